@@ -1,0 +1,7 @@
+"""``python -m hoppercas`` runs the command-line interface."""
+
+import sys
+
+from hoppercas.cli import main
+
+sys.exit(main())

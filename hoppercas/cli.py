@@ -1,0 +1,111 @@
+"""Command-line interface: argument parsing and output only.
+
+Exit codes: 0 success, 2 invalid input (message on stderr, no traceback),
+3 no solution or the solver did not converge (message says why).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from hoppercas.parameters import Hopper, Material
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_INPUT, EXIT_FAILED = 0, 2, 3
+FIELD_KEYS = ("theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own exit code is 2 as well; keep its usage line
+        self.print_usage(sys.stderr)
+        print(f"hoppercas: error: {message}", file=sys.stderr)
+        sys.exit(EXIT_INPUT)
+
+
+def _add_material_arguments(sub):
+    g = sub.add_argument_group("material and geometry")
+    g.add_argument("--delta", type=float, required=True, help="angle of internal friction, degrees")
+    g.add_argument("--wall-friction", type=float, help="hopper wall friction angle, degrees")
+    g.add_argument("--mu", type=float, help="hopper wall friction coefficient (instead of --wall-friction)")
+    g.add_argument("--insert-wall-friction", type=float, help="insert wall friction angle, degrees "
+                   "(default: as the hopper wall)")
+    g.add_argument("--insert-mu", type=float, help="insert wall friction coefficient")
+    g.add_argument("--half-angle", type=float, required=True, help="hopper half opening angle, degrees")
+    g.add_argument("--a", type=float, default=1.0, help="distance of the origin O from the axis (default 1)")
+
+
+def _build_parser():
+    parser = _Parser(prog="hoppercas", description=__doc__.splitlines()[0])
+    subs = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    solve = subs.add_parser("solve", help="stress and velocity fields on a theta grid")
+    _add_material_arguments(solve)
+    solve.add_argument("--points", type=int, default=41, help="grid points from theta1 to theta2 (default 41)")
+    solve.add_argument("--method", choices=("shooting",), default="shooting", help="solver (default shooting)")
+    solve.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def _inputs(args):
+    material = Material(args.delta, wall_friction=args.wall_friction, mu=args.mu,
+                        insert_wall_friction=args.insert_wall_friction, insert_mu=args.insert_mu)
+    return material, Hopper(args.half_angle, a=args.a)
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, list):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    return value
+
+
+def _solve(args):
+    from hoppercas.shooting import solve_shooting
+
+    if args.points < 2:
+        raise ValueError(f"--points must be >= 2, got {args.points}")
+    material, hopper = _inputs(args)
+    result = solve_shooting(material, hopper, "velocity")
+    grid = result.on_grid(args.points) if result.stages else {}
+    fields = {k: grid.get(k) for k in FIELD_KEYS}
+    if args.json:
+        out = dict(fields)
+        out.update(bc_residuals={k: v.tolist() for k, v in result.bc_residuals.items()},
+                   status=result.status, success=result.success, message=result.message, method=result.method)
+        print(json.dumps(_json_safe(out)))
+    else:
+        print(f"hoppercas solve: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
+              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
+        print(f"method: {result.method}; status {result.status}: {result.message}")
+        if grid:
+            present = [k for k in FIELD_KEYS if fields[k] is not None]
+            print("".join(f"{k:>14s}" for k in present))
+            for i in range(len(grid["theta_deg"])):
+                print("".join(f"{fields[k][i]:14.6g}" for k in present))
+            worst = result.max_bc_residual
+            print(f"max boundary-condition residual: {worst:.2e}")
+    if not result.success:
+        print(f"hoppercas: {result.message}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``hoppercas`` console script; returns the exit code."""
+    args = _build_parser().parse_args(argv)
+    handlers = {"solve": _solve}
+    try:
+        return handlers[args.command](args)
+    except ValueError as exc:
+        print(f"hoppercas: invalid input: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""Material and geometry parameters, validated where they enter.
+
+Angles are given in degrees at this interface and kept in radians inside
+(the ``*_rad`` properties).  Every invalid value raises :class:`ValueError`
+naming the parameter, the value received and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from hoppercas import equations
+
+__all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES"]
+
+#: Order of the numeric parameter vector ``p`` every CasADi function takes.
+PARAMETER_NAMES = equations.PARAMETER_NAMES
+
+
+def _real(name: str, value, *, allow_none: bool = False):
+    """Return ``value`` as a finite float or raise ValueError naming ``name``."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{name} must be a real number, got {value!r} of type {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return value
+
+
+def _in_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool, hi_open: bool, unit: str = ""):
+    below = value <= lo if lo_open else value < lo
+    above = value >= hi if hi_open else value > hi
+    if below or above:
+        left = "(" if lo_open else "["
+        right = ")" if hi_open else "]"
+        raise ValueError(f"{name} must lie in {left}{lo:g}, {hi:g}{right}{unit}, got {value:g}{unit}")
+
+
+def _wall_friction(delta: float, name: str, angle, mu, default: float | None):
+    """Resolve a wall friction given as an angle (deg) or as mu = tan(angle)."""
+    angle = _real(name, angle, allow_none=True)
+    mu_name = {"wall_friction": "mu", "insert_wall_friction": "insert_mu"}[name]
+    mu = _real(mu_name, mu, allow_none=True)
+    if angle is not None and mu is not None:
+        raise ValueError(f"give {name} (an angle in degrees) or {mu_name} (= tan of it), not both")
+    if angle is None and mu is None:
+        if default is None:
+            raise ValueError(f"{name} (degrees) or {mu_name} is required")
+        angle = default
+    if mu is not None:
+        if mu < 0:
+            raise ValueError(f"{mu_name} must be >= 0, got {mu:g}")
+        angle = math.degrees(math.atan(mu))
+        mu_max = math.tan(math.radians(delta))
+        if angle > delta:
+            raise ValueError(
+                f"{mu_name} must lie in [0, tan(delta)] = [0, {mu_max:.6g}] (wall friction cannot exceed "
+                f"internal friction delta = {delta:g} deg), got {mu:g}"
+            )
+    else:
+        _in_range(name, angle, 0.0, delta, lo_open=False, hi_open=False, unit=" deg")
+    return angle
+
+
+@dataclass(frozen=True)
+class Material:
+    """Bulk solid and wall friction.
+
+    Parameters
+    ----------
+    delta : float
+        Angle of internal friction δ, degrees, in (0, 90).
+    wall_friction, mu : float, optional
+        Hopper wall friction, as the angle Φ in degrees (0 ≤ Φ ≤ δ) or as the
+        coefficient μ = tan Φ (0 ≤ μ ≤ tan δ). Exactly one of the two.
+    insert_wall_friction, insert_mu : float, optional
+        Friction on the insert wall, same conventions; defaults to the
+        hopper's value (the paper's assumption).
+
+    Attributes ``wall_friction`` and ``insert_wall_friction`` always hold the
+    angle in degrees afterwards; ``mu`` and ``insert_mu`` the coefficients.
+    """
+
+    delta: float
+    wall_friction: float | None = None
+    mu: float | None = None
+    insert_wall_friction: float | None = None
+    insert_mu: float | None = None
+
+    def __post_init__(self):
+        delta = _real("delta", self.delta)
+        _in_range("delta", delta, 0.0, 90.0, lo_open=True, hi_open=True, unit=" deg")
+        hopper = _wall_friction(delta, "wall_friction", self.wall_friction, self.mu, None)
+        insert = _wall_friction(delta, "insert_wall_friction", self.insert_wall_friction, self.insert_mu, hopper)
+        object.__setattr__(self, "delta", delta)
+        object.__setattr__(self, "wall_friction", hopper)
+        object.__setattr__(self, "mu", math.tan(math.radians(hopper)))
+        object.__setattr__(self, "insert_wall_friction", insert)
+        object.__setattr__(self, "insert_mu", math.tan(math.radians(insert)))
+
+    @property
+    def delta_rad(self) -> float:
+        return math.radians(self.delta)
+
+    @property
+    def psi_w_hopper(self) -> float:
+        """ψ_w of (3.6) on the hopper wall, radians."""
+        return equations.psi_wall(self.delta_rad, self.mu)
+
+    @property
+    def psi_w_insert(self) -> float:
+        """ψ_w of (3.6) on the insert wall, radians."""
+        return equations.psi_wall(self.delta_rad, self.insert_mu)
+
+
+@dataclass(frozen=True)
+class Hopper:
+    """Geometry: hopper half opening angle θW (degrees, in (0, 90)) and scale a > 0.
+
+    The hopper wall is the ray θ2 = +θW, the insert wall the ray θ1 = −θW
+    (NOTES.md, geometry); ``a`` is the distance of the origin O from the axis.
+    """
+
+    half_angle: float
+    a: float = 1.0
+
+    def __post_init__(self):
+        half_angle = _real("half_angle", self.half_angle)
+        _in_range("half_angle", half_angle, 0.0, 90.0, lo_open=True, hi_open=True, unit=" deg")
+        a = _real("a", self.a)
+        if a <= 0:
+            raise ValueError(f"a must be > 0 (a length), got {a:g}")
+        object.__setattr__(self, "half_angle", half_angle)
+        object.__setattr__(self, "a", a)
+
+    @property
+    def theta_w_rad(self) -> float:
+        return math.radians(self.half_angle)
+
+    @property
+    def theta1(self) -> float:
+        """Insert wall angle θ1 = −θW, radians."""
+        return -self.theta_w_rad
+
+    @property
+    def theta2(self) -> float:
+        """Hopper wall angle θ2 = +θW, radians."""
+        return self.theta_w_rad
+
+
+def parameter_vector(material: Material, hopper: Hopper) -> np.ndarray:
+    """Numeric parameter vector ``p`` in the order :data:`PARAMETER_NAMES`, shape (5,)."""
+    return np.array([material.delta_rad, material.insert_mu, material.mu, hopper.theta_w_rad, hopper.a])

@@ -1,0 +1,194 @@
+"""Result objects: small frozen dataclasses with named fields and interpolants.
+
+Status codes (``status``), shared by every solver:
+
+====  ==========================================================
+0     success: converged and re-checked
+1     the iteration did not converge (iteration limit, stalled)
+2     no solution exists for these parameters (explained in ``message``)
+3     a singularity or an integration failure stopped the solve
+4     the solver claimed success but the independent re-check failed
+====  ==========================================================
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hoppercas import equations
+from hoppercas.parameters import Hopper, Material, parameter_vector
+
+__all__ = ["FieldSolution", "STATUS_MESSAGES", "hermite_interpolate"]
+
+STATUS_MESSAGES = {
+    0: "success",
+    1: "not converged",
+    2: "no solution exists",
+    3: "singularity or integration failure",
+    4: "re-check failed",
+}
+
+
+def hermite_interpolate(x_nodes, y_nodes, dy_nodes, x):
+    """Piecewise cubic Hermite interpolation.
+
+    Parameters
+    ----------
+    x_nodes : (m,) increasing; y_nodes, dy_nodes : (n, m) values and slopes;
+    x : (k,) query points inside [x_nodes[0], x_nodes[-1]].
+
+    Returns
+    -------
+    (n, k) array.
+    """
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    lo, hi = x_nodes[0], x_nodes[-1]
+    tol = 1e-12 * max(1.0, abs(hi - lo))
+    if np.any(~np.isfinite(x)) or np.any(x < lo - tol) or np.any(x > hi + tol):
+        raise ValueError(
+            f"theta must lie between the walls [{math.degrees(lo):.6g}, {math.degrees(hi):.6g}] deg, "
+            f"got values in [{math.degrees(np.nanmin(x)):.6g}, {math.degrees(np.nanmax(x)):.6g}] deg")
+    x = np.clip(x, lo, hi)
+    i = np.clip(np.searchsorted(x_nodes, x, side="right") - 1, 0, len(x_nodes) - 2)
+    h = x_nodes[i + 1] - x_nodes[i]
+    t = (x - x_nodes[i]) / h
+    h00 = (1 + 2 * t) * (1 - t) ** 2
+    h10 = t * (1 - t) ** 2
+    h01 = t**2 * (3 - 2 * t)
+    h11 = t**2 * (t - 1)
+    return (h00 * y_nodes[:, i] + h10 * h * dy_nodes[:, i]
+            + h01 * y_nodes[:, i + 1] + h11 * h * dy_nodes[:, i + 1])
+
+
+@dataclass(frozen=True)
+class FieldSolution:
+    """Stress (and velocity) fields between the insert wall θ1 and the hopper wall θ2.
+
+    Attributes
+    ----------
+    method : str
+        ``"shooting"`` or ``"nlp"`` (with its settings in ``diagnostics``).
+    status : int
+        See the module table; ``success`` is ``status == 0``.
+    message : str
+        What happened, in words; on failure, why.
+    material, hopper : Material, Hopper
+    stages : tuple of str
+        The stages solved, e.g. ``("order0", "order1")``.
+    theta : (m,) ndarray
+        Nodes, radians, θ1 … θ2.
+    states : (n, m) ndarray
+        State values at the nodes, rows named by ``state_names``.
+    rates : (n, m) ndarray
+        dstate/dθ at the nodes (from the ODE), used by the interpolants.
+    state_names : tuple of str
+    bc_residuals : dict
+        Stage name → boundary residual vector (3.16)–(3.18).
+    diagnostics : dict
+        Iterations, times, solver-specific details.
+
+    Field values at any θ (degrees, θ1 ≤ θ ≤ θ2) come from the methods
+    ``sigma0``, ``psi0`` (radians), ``w``, ``z``, ``sigma1``, ``v_r0``,
+    ``v_r1``, ``v_theta1`` and ``stress``; accurate to the cubic-Hermite
+    error on the node grid (O(h⁴)).
+    """
+
+    method: str
+    status: int
+    message: str
+    material: Material
+    hopper: Hopper
+    stages: tuple
+    theta: np.ndarray = field(repr=False)
+    states: np.ndarray = field(repr=False)
+    rates: np.ndarray = field(repr=False)
+    state_names: tuple = ()
+    bc_residuals: dict = field(default_factory=dict)
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.status == 0
+
+    @property
+    def max_bc_residual(self) -> float:
+        vals = [np.max(np.abs(v)) for v in self.bc_residuals.values() if np.size(v)]
+        return float(max(vals)) if vals else math.nan
+
+    def has(self, name: str) -> bool:
+        return name in self.state_names
+
+    def state(self, theta_deg, names=None) -> np.ndarray:
+        """States at θ (degrees); returns (len(names), k)."""
+        names = self.state_names if names is None else tuple(names)
+        missing = [n for n in names if n not in self.state_names]
+        if missing:
+            raise ValueError(f"field(s) {missing} were not solved for; this solution has stages {self.stages}")
+        rows = [self.state_names.index(n) for n in names]
+        values = hermite_interpolate(self.theta, self.states[rows], self.rates[rows], np.radians(theta_deg))
+        return values
+
+    def _one(self, name, theta_deg):
+        values = self.state(theta_deg, (name,))[0]
+        return values if np.ndim(theta_deg) else float(values[0])
+
+    def sigma0(self, theta_deg):
+        """σ⁰ (units ρ g length)."""
+        return self._one("sigma0", theta_deg)
+
+    def psi0(self, theta_deg):
+        """ψ⁰, radians."""
+        return self._one("psi0", theta_deg)
+
+    def w(self, theta_deg):
+        return self._one("w", theta_deg)
+
+    def z(self, theta_deg):
+        return self._one("z", theta_deg)
+
+    def v_r0(self, theta_deg):
+        """v_r⁰, normalised so that ∫ v_r⁰ dθ = −1."""
+        return self._one("v_r0", theta_deg)
+
+    def v_r1(self, theta_deg):
+        return self._one("v_r1", theta_deg)
+
+    def v_theta1(self, theta_deg):
+        return self._one("v_theta1", theta_deg)
+
+    def stress(self, theta_deg) -> dict:
+        """T⁰, T¹ components and σ¹ at θ (degrees).
+
+        Returns a dict with ``T0`` and ``T1`` of shape (4, k) — rows
+        (rr, rθ, θθ, φφ) — and ``sigma1`` of shape (k,).
+        """
+        theta_deg = np.atleast_1d(np.asarray(theta_deg, dtype=float))
+        x = self.state(theta_deg, ("sigma0", "psi0", "w", "z"))
+        fn = equations.functions()["stress"].map(theta_deg.size)
+        T0, T1, s1 = fn(np.radians(theta_deg)[None, :], x[0:2], x[2:4],
+                        parameter_vector(self.material, self.hopper))
+        return {"T0": T0.full(), "T1": T1.full(), "sigma1": s1.full().ravel()}
+
+    def sigma1(self, theta_deg):
+        """σ¹ from (3.8)."""
+        values = self.stress(theta_deg)["sigma1"]
+        return values if np.ndim(theta_deg) else float(values[0])
+
+    def on_grid(self, points: int = 41) -> dict:
+        """All solved fields on ``points`` equally spaced θ from θ1 to θ2 (inclusive), as lists."""
+        if not isinstance(points, int) or isinstance(points, bool) or points < 2:
+            raise ValueError(f"points must be an integer >= 2, got {points!r}")
+        theta_deg = np.linspace(-self.hopper.half_angle, self.hopper.half_angle, points)
+        out = {"theta_deg": theta_deg.tolist(),
+               "sigma0": self.sigma0(theta_deg).tolist(),
+               "psi0_deg": np.degrees(self.psi0(theta_deg)).tolist()}
+        if self.has("w"):
+            out.update(w=self.w(theta_deg).tolist(), z=self.z(theta_deg).tolist(),
+                       sigma1=self.sigma1(theta_deg).tolist())
+        if self.has("v_r0"):
+            out.update(v_r0=self.v_r0(theta_deg).tolist(), v_r1=self.v_r1(theta_deg).tolist(),
+                       v_theta1=self.v_theta1(theta_deg).tolist())
+        return out

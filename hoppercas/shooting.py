@@ -1,0 +1,348 @@
+"""The reference solver: staged single shooting, the paper's method.
+
+Each stage integrates its block (with the blocks it depends on) from the
+insert wall θ1 to the hopper wall θ2 with CVODES and adjusts the unknown
+initial values by Newton's method until the boundary conditions hold:
+
+* order 0: the one unknown σ⁰(θ1) (ψ⁰(θ1) = −ψ_w fixes the other), found by a
+  bracketing search that survives initial-value problems which fail for part
+  of the σ⁰(θ1) range, then a safeguarded Newton iteration in the bracket;
+* order 1: (w, z)(θ1) — a linear problem, Newton converges in one step;
+* velocity: (v_r⁰, v_r¹, v_θ¹, flux⁰)(θ1) — linear as well.
+
+Everything is built from the CasADi Functions of :mod:`hoppercas.stages` (and
+through them :mod:`hoppercas.equations`); integrators are built once per
+(stage, tolerance, grid) and take the parameters as ``p``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+
+import casadi as ca
+import numpy as np
+
+from hoppercas import equations
+from hoppercas._quiet import quiet_stderr
+from hoppercas.errors import SolverError
+from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.results import FieldSolution
+from hoppercas.stages import stage, stages_for
+
+__all__ = ["solve_shooting", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
+
+DEFAULT_RTOL = 1e-12
+DEFAULT_NODES = 257
+#: A converged shooting solution must meet every boundary condition to this.
+BC_TOLERANCE = 1e-9
+_TASKS = ("order0", "order1", "velocity")
+
+
+class _IVPFailure(Exception):
+    """The initial-value problem could not be integrated across (θ1, θ2)."""
+
+
+def _validate_tolerance(rtol):
+    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not (0 < rtol <= 1e-3):
+        raise ValueError(f"rtol must be a number in (0, 1e-3], got {rtol!r}")
+    return float(rtol)
+
+
+def _cvodes_options(rtol):
+    return {"abstol": rtol * 1e-1, "reltol": rtol, "max_num_steps": 20000, "linear_multistep_method": "adams",
+            "disable_internal_warnings": True, "show_eval_warnings": False}
+
+
+def _dae(st):
+    s = ca.SX.sym("s")
+    x = ca.SX.sym("x", st.n_states)
+    p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
+    return {"t": s, "x": x, "p": p, "ode": st.rhs(s, x, p)}
+
+
+@functools.lru_cache(maxsize=None)
+def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
+    """(u, known, p) → (bc residual, d residual / du, states on the node grid) for one stage.
+
+    The residual is taken from the very trajectory that is returned as the
+    dense output, so the fields meet the boundary conditions to the Newton
+    tolerance, not merely to the integration tolerance.
+    """
+    st = stage(stage_name)
+    grid = np.linspace(0.0, 1.0, nodes)
+    F = ca.integrator(f"{stage_name}_shoot", "cvodes", _dae(st), 0.0, grid[1:], _cvodes_options(rtol))
+    u = ca.MX.sym("u", st.n_unknown)
+    known = ca.MX.sym("known", st.unknown.start)
+    p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
+    xa = ca.vertcat(known, u)
+    xs = ca.horzcat(xa, F(x0=xa, p=p)["xf"])
+    res = st.bc(xa, xs[:, -1], p)
+    return ca.Function(f"{stage_name}_newton", [u, known, p], [res, ca.jacobian(res, u), xs],
+                       ["u", "known", "p"], ["residual", "jacobian", "states"])
+
+
+@functools.lru_cache(maxsize=None)
+def _chunk_integrator(stage_name: str, rtol: float) -> ca.Function:
+    """Integrates s0 → s0 + ds (parameters p, s0, ds): used only to locate an IVP failure."""
+    st = stage(stage_name)
+    tau = ca.SX.sym("tau")
+    x = ca.SX.sym("x", st.n_states)
+    p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
+    s0, ds = ca.SX.sym("s0"), ca.SX.sym("ds")
+    dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0, ds), "ode": ds * st.rhs(s0 + tau * ds, x, p)}
+    return ca.integrator(f"{stage_name}_chunk", "cvodes", dae, 0.0, 1.0, _cvodes_options(rtol))
+
+
+def _call(evaluate):
+    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into _IVPFailure."""
+    try:
+        with quiet_stderr():
+            out = evaluate()
+    except RuntimeError as exc:  # CVODES raises through CasADi as RuntimeError
+        raise _IVPFailure(str(exc).splitlines()[-1] if str(exc) else "integration failed") from None
+    out = [np.asarray(o.full() if hasattr(o, "full") else o, dtype=float) for o in
+           (out if isinstance(out, (list, tuple)) else [out])]
+    if not all(np.all(np.isfinite(o)) for o in out):
+        raise _IVPFailure("non-finite values in the integration")
+    return out
+
+
+def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int = 128) -> str:
+    """Describe where the IVP from ``xa`` fails: the last angle reached and the state there."""
+    F = _chunk_integrator(stage_name, rtol)
+    theta_w = float(p[3])
+    x = np.asarray(xa, dtype=float)
+    ds = 1.0 / pieces
+    for k in range(pieces):
+        try:
+            x_next = _call(lambda: F(x0=x, p=np.concatenate([p, [k * ds, ds]]))["xf"])[0].ravel()
+        except _IVPFailure:
+            x_next = None
+        if x_next is None:
+            theta = math.degrees(-theta_w + 2 * theta_w * k * ds)
+            delta = float(p[0])
+            psi_sing = 0.5 * math.degrees(math.acos(-math.sin(delta)))
+            return (f"the integration stops near theta = {theta:.4g} deg with sigma0 = {x[0]:.4g}, "
+                    f"psi0 = {math.degrees(x[1]):.4g} deg (stress singularity (3.20) at psi0 = "
+                    f"{psi_sing:.4g} deg)")
+        x = x_next
+    return "the integration reaches theta2 in pieces (the failure is a tolerance or step-count limit)"
+
+
+def _order0(p, rtol, nodes, max_iter=200):
+    """Find σ⁰(θ1) with ψ⁰(θ2) = ψ_w(hopper), given ψ⁰(θ1) = −ψ_w(insert).
+
+    Returns ``(states or None, evaluations, failure or None)``; ``failure`` is
+    a (status, message) pair.
+    """
+    fn = _newton_function("order0", rtol, nodes)
+    psi1 = equations.psi_wall(p[0], p[1])
+    evaluations = 0
+    last = {}
+
+    def residual(sig):
+        nonlocal evaluations
+        evaluations += 1
+        try:
+            res, jac, xs = _call(lambda: fn([sig, -psi1], [], p))
+        except _IVPFailure:
+            return None, None
+        last[sig] = xs
+        return float(res[1, 0]), float(jac[1, 0])
+
+    # Phase 1: a point with R < 0 (σ⁰(θ1) large enough) and a lower point where
+    # R ≥ 0 or the IVP fails.  R decreased with σ⁰(θ1) in every case examined;
+    # the phases below rely only on the bracket, not on monotonicity.
+    factor = 4.0
+    sig = 1.0
+    R, dR = residual(sig)
+    lo = hi = None  # (σ, R, dR); R is None where the IVP failed
+    if R is not None and R < 0:
+        hi = (sig, R, dR)
+        while lo is None:
+            sig /= factor
+            if sig < 1e-12:
+                return None, evaluations, (2, f"psi0(theta2) - psi_w stays negative down to sigma0(theta1) = "
+                                               f"{sig:.3g}: no order-0 solution")
+            R, dR = residual(sig)
+            if R is None or R >= 0:
+                lo = (sig, R, dR)
+            else:
+                hi = (sig, R, dR)
+    else:
+        lo = (sig, R, dR)
+        while hi is None:
+            sig *= factor
+            if sig > 1e12:
+                what = ("the initial-value problem fails" if lo[1] is None
+                        else f"psi0(theta2) - psi_w stays positive ({lo[1]:.3g} rad)")
+                return None, evaluations, (2, f"{what} for all sigma0(theta1) up to {sig:.3g}: "
+                                              f"no order-0 solution for these parameters")
+            R, dR = residual(sig)
+            if R is not None and R < 0:
+                hi = (sig, R, dR)
+            else:
+                lo = (sig, R, dR)
+    # Phase 2: while the lower end is a failure, bisect (in log σ) towards the
+    # edge of the failing range, looking for R ≥ 0.
+    while lo[1] is None:
+        if hi[0] / lo[0] - 1 < 1e-13:
+            why = locate_failure("order0", [lo[0], -psi1], p, rtol)
+            return None, evaluations, (
+                2, f"no order-0 solution for these parameters: for sigma0(theta1) >= {hi[0]:.10g} the "
+                   f"hopper-wall condition is missed (psi0(theta2) - psi_w = {math.degrees(hi[1]):.4g} deg < 0), "
+                   f"and for smaller sigma0(theta1) the initial-value problem fails: {why}")
+        mid = math.sqrt(lo[0] * hi[0])
+        R, dR = residual(mid)
+        if R is None or R >= 0:
+            lo = (mid, R, dR)
+        else:
+            hi = (mid, R, dR)
+    # Phase 3: safeguarded Newton inside the bracket [a (R ≥ 0), b (R < 0)].
+    a, b = lo[0], hi[0]
+    x, R, dR = lo if abs(lo[1]) < abs(hi[1]) else hi
+    for _ in range(max_iter):
+        if abs(R) <= 1e-14 or (b - a) <= 1e-15 * b:
+            return last[x], evaluations, None
+        x_new = x - R / dR if dR != 0 else math.inf
+        if not (a < x_new < b):
+            x_new = 0.5 * (a + b)
+        R_new, dR_new = residual(x_new)
+        if R_new is None:
+            return None, evaluations, (3, f"the order-0 IVP failed at sigma0(theta1) = {x_new:.10g} inside "
+                                          f"the bracket [{a:.10g}, {b:.10g}]")
+        if R_new >= 0:
+            a = x_new
+        else:
+            b = x_new
+        x, R, dR = x_new, R_new, dR_new
+    return last[x], evaluations, (1, f"order-0 Newton did not converge in {max_iter} iterations "
+                                     f"(|R| = {abs(R):.3g})")
+
+
+def _linear_stage(name, known, p, rtol, nodes, max_iter=8):
+    """Newton on a stage whose unknowns enter linearly (order1, velocity).
+
+    Returns ``(states, iterations, failure or None)``.
+    """
+    st = stage(name)
+    fn = _newton_function(name, rtol, nodes)
+    u = np.zeros(st.n_unknown)
+    if name == "velocity":
+        u[0] = -1.0 / (2 * float(p[3]))  # uniform inflow; the problem is linear, any guess works
+    previous = math.inf
+    for it in range(1, max_iter + 1):
+        res, jac, xs = _call(lambda: fn(u, known, p))
+        worst = float(np.max(np.abs(res)))
+        scale = max(1.0, float(np.max(np.abs(u))))
+        # Converged, or stalled at the integrator's noise floor well inside the BC tolerance
+        # (adaptive steps make the map u → residual linear only to about rtol).
+        if worst <= 1e-13 * scale or (worst > 0.5 * previous and worst <= 0.1 * BC_TOLERANCE * scale):
+            return xs, it, None
+        previous = worst
+        u = u - np.linalg.solve(jac, res.ravel())
+    return xs, max_iter, (1, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
+
+
+def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *,
+                   rtol: float = DEFAULT_RTOL, nodes: int = DEFAULT_NODES, check: bool = False) -> FieldSolution:
+    """Solve the staged system by shooting from the insert wall.
+
+    Parameters
+    ----------
+    material, hopper : Material, Hopper
+    task : {"order0", "order1", "velocity"}
+        The last stage to solve; the stages before it are solved first.
+        ``"order1"`` gives the stresses only (no velocity equations are built).
+    rtol : float
+        CVODES relative tolerance (absolute tolerance rtol/10), default 1e-12.
+    nodes : int
+        Nodes of the dense output used by the interpolants, ≥ 17.
+    check : bool
+        If true, raise :class:`SolverError` instead of returning a failed result.
+
+    Returns
+    -------
+    FieldSolution
+        ``method == "shooting"``; diagnostics hold iterations and the solve time.
+        If a later stage fails (e.g. the velocities in a stagnant zone), the
+        earlier stages' fields are kept and ``status``/``message`` say why.
+    """
+    if not isinstance(material, Material):
+        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
+    if not isinstance(hopper, Hopper):
+        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+    if task not in _TASKS:
+        raise ValueError(f"task must be one of {_TASKS}, got {task!r}")
+    rtol = _validate_tolerance(rtol)
+    if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 17:
+        raise ValueError(f"nodes must be an integer >= 17, got {nodes!r}")
+
+    t_start = time.perf_counter()
+    p = parameter_vector(material, hopper)
+    diagnostics = {"rtol": rtol, "nodes": nodes, "iterations": {}}
+    states, failure, solved = None, None, []
+    for name in stages_for(task):
+        if name == "order0":
+            new_states, its, failure = _order0(p, rtol, nodes)
+        else:
+            failure = _velocity_singularity(states, p) if name == "velocity" else None
+            if failure is not None:
+                break
+            try:
+                new_states, its, failure = _linear_stage(name, states[:, 0], p, rtol, nodes)
+            except _IVPFailure as exc:
+                failure = (3, f"{name}: the initial-value problem failed: {exc}")
+                break
+        diagnostics["iterations"][name] = its
+        if new_states is None:
+            break
+        states = new_states
+        solved.append(name)
+        if failure is not None:
+            break
+    diagnostics["solve_time_s"] = time.perf_counter() - t_start
+
+    result = _result(material, hopper, solved, states, p, failure, diagnostics)
+    if check and not result.success:
+        raise SolverError(f"shooting: {result.message}", result)
+    return result
+
+
+def _velocity_singularity(states, p):
+    """(status, message) if |ψ⁰| reaches 45° on the node grid (velocity singular (3.21)), else None."""
+    over = np.abs(states[1]) >= math.pi / 4
+    if not np.any(over):
+        return None
+    theta_w = math.degrees(float(p[3]))
+    theta = np.linspace(-theta_w, theta_w, states.shape[1])
+    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta[over].min():.4g}, {theta[over].max():.4g}] "
+               f"deg on the {states.shape[1]}-node grid): the velocity equations (3.12)-(3.14) are singular at "
+               f"psi0 = +-45 deg (3.21), a stagnant zone; the stress fields are returned, the velocities are not")
+
+
+def _result(material, hopper, solved, states, p, failure, diagnostics):
+    """Assemble the FieldSolution, with rates, BC residuals and the re-check."""
+    common = dict(method="shooting", material=material, hopper=hopper, diagnostics=diagnostics)
+    if not solved:
+        status, message = failure
+        return FieldSolution(status=status, message=message, stages=(), theta=np.zeros(0),
+                             states=np.zeros((0, 0)), rates=np.zeros((0, 0)), **common)
+    last = stage(solved[-1])
+    nodes = states.shape[1]
+    s_nodes = np.linspace(0.0, 1.0, nodes)
+    theta_w = float(p[3])
+    theta = -theta_w + 2 * theta_w * s_nodes
+    rates = last.rhs.map(nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
+    bc = {}
+    for name in solved:
+        n = stage(name).n_states
+        bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p).full().ravel()
+    status, message = (0, "converged") if failure is None else failure
+    worst = max(float(np.max(np.abs(v))) for v in bc.values())
+    if status == 0 and not (np.all(np.isfinite(states)) and np.all(np.isfinite(rates)) and worst <= BC_TOLERANCE):
+        status, message = 4, f"re-check failed: max boundary residual {worst:.3g} > {BC_TOLERANCE:g}"
+    return FieldSolution(status=status, message=message, stages=tuple(solved), theta=theta, states=states,
+                         rates=rates, state_names=last.states, bc_residuals=bc, **common)

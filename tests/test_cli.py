@@ -1,0 +1,72 @@
+"""The command-line contract: output, JSON keys, exit codes."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from hoppercas.cli import main
+
+ARGS = ["solve", "--delta", "40", "--wall-friction", "23", "--half-angle", "35"]
+JSON_KEYS = {"theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1",
+             "bc_residuals", "status", "method"}
+
+
+def test_solve_json(capsys):
+    assert main(ARGS + ["--json", "--points", "11"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert JSON_KEYS <= set(out)
+    assert len(out["theta_deg"]) == 11 and out["theta_deg"][0] == -35 and out["theta_deg"][-1] == 35
+    assert all(len(out[k]) == 11 for k in JSON_KEYS - {"bc_residuals", "status", "method"})
+    assert out["status"] == 0 and out["method"] == "shooting"
+    assert max(abs(v) for res in out["bc_residuals"].values() for v in res) <= 1e-9
+
+
+def test_solve_table_default_points(capsys):
+    assert main(ARGS) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = next(i for i, line in enumerate(lines) if "theta_deg" in line)
+    assert len(lines[header + 1: header + 42]) == 41
+
+
+def test_mu_instead_of_angle(capsys):
+    assert main(["solve", "--delta", "30", "--mu", "0.2", "--half-angle", "40", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["status"] == 0
+
+
+@pytest.mark.parametrize("extra,needle", [
+    (["--delta", "40", "--wall-friction", "45", "--half-angle", "35"], "wall_friction must lie in [0, 40]"),
+    (["--delta", "40", "--wall-friction", "20", "--mu", "0.3", "--half-angle", "35"], "not both"),
+    (["--delta", "nan", "--wall-friction", "20", "--half-angle", "35"], "delta must be finite"),
+    (["--delta", "40", "--wall-friction", "20", "--half-angle", "95"], "half_angle must lie in"),
+    (["--delta", "40", "--wall-friction", "20", "--half-angle", "35", "--points", "1"], "points"),
+    (["--delta", "abc", "--wall-friction", "20", "--half-angle", "35"], "invalid float"),
+])
+def test_bad_input_exit_2(capsys, extra, needle):
+    with pytest.raises(SystemExit) if "abc" in extra else _no_raise():
+        code = main(["solve"] + extra)
+        assert code == 2
+    err = capsys.readouterr().err
+    assert needle in err and "Traceback" not in err
+
+
+class _no_raise:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def test_no_solution_exit_3(capsys):
+    assert main(["solve", "--delta", "5", "--wall-friction", "2", "--half-angle", "30", "--json"]) == 3
+    captured = capsys.readouterr()
+    assert "no order-0 solution" in captured.err
+    assert json.loads(captured.out)["status"] == 2
+
+
+def test_python_dash_m_and_console_script_exit_codes():
+    bad = subprocess.run([sys.executable, "-m", "hoppercas", "solve", "--delta", "40", "--wall-friction", "41",
+                          "--half-angle", "30"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and "wall_friction" in bad.stderr

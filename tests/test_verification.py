@@ -1,0 +1,62 @@
+"""The residual-order test of NOTES.md: the arbiter of every derived equation.
+
+The truncated fields are put into the full equations (2.6)–(2.11) at fixed θ
+and r from 1e-1 to 1e-3; each relative residual's log-log slope must match the
+table in NOTES.md within ±0.2, or be at round-off where the equation holds exactly.
+"""
+
+import numpy as np
+import pytest
+
+import problems
+from hoppercas.verification import expansion_residuals, fitted_slopes
+
+R = np.logspace(-1, -3, 9)
+SLOPE_TOLERANCE = 0.2
+ROUND_OFF = 1e-13
+# NOTES.md table: None means "satisfied exactly" (round-off).
+EXPECTED = {
+    False: {"2.6": 1, "2.7": 1, "2.8": None, "2.9": 0, "2.10": None, "2.11": 1},
+    True: {"2.6": 2, "2.7": 2, "2.8": 2, "2.9": 1, "2.10": 2, "2.11": 2},
+}
+SCENARIOS = [problems.family("fig41")[4], problems.family("delta40")[2], problems.family("special")[0]]
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.name)
+@pytest.mark.parametrize("with_order1", [False, True], ids=["order0", "order0+1"])
+@pytest.mark.parametrize("theta_fraction", [-0.6, 0.25])
+def test_residual_order(scenario, with_order1, theta_fraction):
+    sol = problems.reference(scenario)
+    assert sol.success, sol.message
+    theta = theta_fraction * scenario.hopper["half_angle"]
+    res = expansion_residuals(sol, theta, R, with_order1)
+    slopes = fitted_slopes(R, res)
+    for eq, expected in EXPECTED[with_order1].items():
+        if expected is None:
+            assert np.max(res[eq]) <= ROUND_OFF, (eq, res[eq])
+        else:
+            assert abs(slopes[eq] - expected) <= SLOPE_TOLERANCE, (eq, slopes[eq], res[eq])
+            if expected > 0:
+                assert np.max(res[eq]) > 1e3 * ROUND_OFF, "a slope fitted to round-off proves nothing"
+
+
+def test_residual_test_catches_the_misprinted_T1phiphi(monkeypatch):
+    """With the Appendix's T¹φφ (1/3 instead of 3/2) the test fails: (2.9) drops to slope 0, (2.8) to 1."""
+    import hoppercas.equations as eq
+
+    scenario = SCENARIOS[1]
+    good = problems.reference(scenario)
+    original = eq.stress_order1
+
+    def misprinted(theta, x0, x1, delta, a):
+        T1 = original(theta, x0, x1, delta, a)
+        s1 = eq.sigma1(theta, x0, x1, delta, a)
+        excess = eq._excess_phiphi1(theta, x0, delta, a)
+        return eq.ca.vertcat(T1[0], T1[1], T1[2], s1 + excess / 3)
+
+    monkeypatch.setattr(eq, "stress_order1", misprinted)
+    monkeypatch.setattr(eq, "_FUNCTIONS", {})
+    res = expansion_residuals(good, 0.25 * scenario.hopper["half_angle"], R, True)
+    slopes = fitted_slopes(R, res)
+    assert abs(slopes["2.9"]) < 0.2
+    assert abs(slopes["2.8"] - 1) < 0.2
