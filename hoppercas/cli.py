@@ -44,7 +44,8 @@ def _build_parser():
     solve = subs.add_parser("solve", help="stress and velocity fields on a theta grid")
     _add_material_arguments(solve)
     solve.add_argument("--points", type=int, default=41, help="grid points from theta1 to theta2 (default 41)")
-    solve.add_argument("--method", choices=("shooting",), default="shooting", help="solver (default shooting)")
+    solve.add_argument("--method", choices=("nlp", "shooting"), default="nlp",
+                       help="nlp: multiple-shooting NLPs solved by IPOPT (default); shooting: the reference solver")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
@@ -67,22 +68,27 @@ def _json_safe(value):
 
 def _solve(args):
     from hoppercas.shooting import solve_shooting
+    from hoppercas.solve import solve_nlp
 
     if args.points < 2:
         raise ValueError(f"--points must be >= 2, got {args.points}")
     material, hopper = _inputs(args)
-    result = solve_shooting(material, hopper, "velocity")
+    solver = solve_nlp if args.method == "nlp" else solve_shooting
+    result = solver(material, hopper, "velocity")
+    d = result.diagnostics
     grid = result.on_grid(args.points) if result.stages else {}
     fields = {k: grid.get(k) for k in FIELD_KEYS}
     if args.json:
         out = dict(fields)
         out.update(bc_residuals={k: v.tolist() for k, v in result.bc_residuals.items()},
-                   status=result.status, success=result.success, message=result.message, method=result.method)
+                   status=result.status, success=result.success, message=result.message, method=result.method,
+                   ipopt_status=d.get("ipopt_status"), iterations=d.get("iterations"),
+                   solve_time_s=d.get("total_solve_time_s", d.get("solve_time_s")))
         print(json.dumps(_json_safe(out)))
     else:
         print(f"hoppercas solve: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
               f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
-        print(f"method: {result.method}; status {result.status}: {result.message}")
+        print(f"method: {result.method}; status {result.status}: {result.message}; iterations {d.get('iterations')}")
         if grid:
             present = [k for k in FIELD_KEYS if fields[k] is not None]
             print("".join(f"{k:>14s}" for k in present))

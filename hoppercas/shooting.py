@@ -31,7 +31,7 @@ from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.stages import stage, stages_for
 
-__all__ = ["solve_shooting", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
+__all__ = ["solve_shooting", "order0_existence", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
 
 DEFAULT_RTOL = 1e-12
 DEFAULT_NODES = 257
@@ -220,6 +220,19 @@ def _order0(p, rtol, nodes, max_iter=200):
         x, R, dR = x_new, R_new, dR_new
     return last[x], evaluations, (1, f"order-0 Newton did not converge in {max_iter} iterations "
                                      f"(|R| = {abs(R):.3g})")
+
+
+def order0_existence(material: Material, hopper: Hopper, rtol: float = DEFAULT_RTOL):
+    """Whether an order-0 solution exists, by the shooting search.
+
+    Returns ``(True, sigma0_at_theta1)`` or ``(False, (status, message))``.
+    Used by the NLP solver to explain a failure.
+    """
+    p = parameter_vector(material, hopper)
+    states, _, failure = _order0(p, _validate_tolerance(rtol), 17)
+    if states is None or failure is not None:
+        return False, failure
+    return True, float(states[0, 0])
 
 
 def _linear_stage(name, known, p, rtol, nodes, max_iter=8):

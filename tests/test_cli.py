@@ -9,8 +9,8 @@ import pytest
 from hoppercas.cli import main
 
 ARGS = ["solve", "--delta", "40", "--wall-friction", "23", "--half-angle", "35"]
-JSON_KEYS = {"theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1",
-             "bc_residuals", "status", "method"}
+FIELD_KEYS = {"theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1"}
+JSON_KEYS = FIELD_KEYS | {"bc_residuals", "status", "method", "ipopt_status", "iterations", "solve_time_s"}
 
 
 def test_solve_json(capsys):
@@ -18,9 +18,22 @@ def test_solve_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert JSON_KEYS <= set(out)
     assert len(out["theta_deg"]) == 11 and out["theta_deg"][0] == -35 and out["theta_deg"][-1] == 35
-    assert all(len(out[k]) == 11 for k in JSON_KEYS - {"bc_residuals", "status", "method"})
-    assert out["status"] == 0 and out["method"] == "shooting"
+    assert all(len(out[k]) == 11 for k in FIELD_KEYS)
+    assert out["status"] == 0 and out["method"] == "nlp"
+    assert set(out["ipopt_status"].values()) == {"Solve_Succeeded"}
+    assert out["solve_time_s"] > 0 and out["iterations"]["order1"] >= 1
     assert max(abs(v) for res in out["bc_residuals"].values() for v in res) <= 1e-9
+
+
+def test_nlp_and_shooting_agree_through_the_cli(capsys):
+    assert main(ARGS + ["--json", "--method", "shooting"]) == 0
+    shoot = json.loads(capsys.readouterr().out)
+    assert main(ARGS + ["--json", "--method", "nlp"]) == 0
+    nlp = json.loads(capsys.readouterr().out)
+    assert shoot["method"] == "shooting" and shoot["ipopt_status"] is None
+    for key in FIELD_KEYS:
+        tol = 1e-8 * (180 / 3.141592653589793 if key == "psi0_deg" else 1)  # 1e-8 rad in degrees
+        assert max(abs(a - b) for a, b in zip(shoot[key], nlp[key])) <= tol, key
 
 
 def test_solve_table_default_points(capsys):

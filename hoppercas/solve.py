@@ -1,0 +1,334 @@
+"""IPOPT solves of the transcribed stages: build once, solve many times, re-check.
+
+:class:`FieldSolver` builds the NLPs of only the stages a task needs (a
+stress-only task never builds the velocity NLP) and reuses them for any
+material and geometry, since those are NLP parameters.  ``success`` is never
+copied from IPOPT: the returned states are re-evaluated, and continuity and
+boundary conditions must hold within ``tolerance`` with no NaN.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from hoppercas import equations
+from hoppercas._quiet import quiet_stderr
+from hoppercas.errors import SolverError
+from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.results import FieldSolution
+from hoppercas.stages import stage, stages_for
+from hoppercas.transcription import MultipleShooting, Transcription
+
+__all__ = ["FieldSolver", "solve_nlp", "DEFAULT_TRANSCRIPTION", "TASKS"]
+
+TASKS = ("order0", "order1", "velocity")
+#: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
+#: scenario of problems/ (worst 4.5e-9); N = 30 was the fastest split of those steps.
+DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
+DEFAULT_TOLERANCE = 1e-9
+# The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
+# fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
+_IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "max_iter": 100, "print_level": 0,
+                   "sb": "yes", "mu_strategy": "adaptive", "hessian_approximation": "limited-memory"}
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    states: np.ndarray
+    unknown_nodes: np.ndarray
+    violation: float
+    finite: bool
+    passed: bool
+    status: str
+    iterations: int
+    time_s: float
+    multipliers: dict
+
+
+@dataclass(frozen=True)
+class _BuiltStage:
+    transcription: Transcription
+    solver: ca.Function
+    build_time_s: float
+
+
+class FieldSolver:
+    """Reusable NLP solver for the fields of one task.
+
+    Parameters
+    ----------
+    task : {"order0", "order1", "velocity"}
+        The last stage needed; ``"order1"`` = stresses only.
+    transcription : MultipleShooting, optional
+        Default :data:`DEFAULT_TRANSCRIPTION`.
+    monolithic : bool
+        Solve one NLP with all states (task must be ``"velocity"``) instead of
+        the staged sequence.
+    ipopt_options : dict, optional
+        Overrides of the IPOPT options (``ipopt.*`` without the prefix).
+    tolerance : float
+        Re-check tolerance on continuity and boundary residuals.
+
+    Examples
+    --------
+    >>> solver = FieldSolver("order1")                      # doctest: +SKIP
+    >>> sol = solver.solve(Material(40, wall_friction=23), Hopper(35))
+    >>> sol2 = solver.solve(Material(40, wall_friction=24), Hopper(35), initial_guess=sol)
+    """
+
+    def __init__(self, task: str = "velocity", transcription: MultipleShooting | None = None, *,
+                 monolithic: bool = False, ipopt_options: dict | None = None,
+                 tolerance: float = DEFAULT_TOLERANCE):
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {TASKS}, got {task!r}")
+        if monolithic and task != "velocity":
+            raise ValueError("monolithic=True solves all seven fields: task must be 'velocity'")
+        if transcription is None:
+            transcription = DEFAULT_TRANSCRIPTION
+        if not isinstance(transcription, MultipleShooting):
+            raise ValueError(f"transcription must be a MultipleShooting, got {type(transcription).__name__}")
+        self.task = task
+        self.transcription = transcription
+        self.monolithic = monolithic
+        self.tolerance = float(tolerance)
+        self.ipopt_options = {**_IPOPT_DEFAULTS, **(ipopt_options or {})}
+        self.chain = ("monolithic",) if monolithic else stages_for(task)
+        self._built = {name: self._build(name) for name in self.chain}
+
+    @property
+    def build_time_s(self) -> float:
+        return sum(b.build_time_s for b in self._built.values())
+
+    def _build(self, name: str) -> _BuiltStage:
+        t0 = time.perf_counter()
+        tr = self.transcription.transcribe(stage(name))
+        opts = {"ipopt": dict(self.ipopt_options), "print_time": False, "error_on_fail": False}
+        if self.transcription.expandable:
+            opts["expand"] = True
+        solver = ca.nlpsol(f"{name}_nlp", "ipopt", tr.nlp, opts)
+        return _BuiltStage(tr, solver, time.perf_counter() - t0)
+
+    # -- initial guesses ----------------------------------------------------
+
+    def _guess(self, tr: Transcription, p, known, initial_guess):
+        """Unknown-state guess at the nodes, (n_unknown, N + 1), and IPOPT multipliers if reusable."""
+        st = tr.stage
+        s = np.linspace(0.0, 1.0, tr.n_nodes)
+        names = st.states[st.unknown]
+        if isinstance(initial_guess, FieldSolution) and all(initial_guess.has(n) for n in names):
+            # A neighbouring solution (another parameter, a coarse solve): resample in s.
+            theta_deg = -initial_guess.hopper.half_angle + 2 * initial_guess.hopper.half_angle * s
+            values = initial_guess.state(theta_deg, names)
+            lam = initial_guess.diagnostics.get("multipliers", {}).get(st.name)
+            same = lam is not None and lam["lam_g"].size == tr.nlp["g"].numel() \
+                and initial_guess.diagnostics.get("transcription") == self.transcription
+            return values, (lam if same else None)
+        if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
+            raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
+        # No guess given: one built from the boundary values only (never from a solution).
+        values = np.zeros((len(names), tr.n_nodes))
+        for i, n in enumerate(names):
+            if n == "sigma0":
+                values[i] = 1.0
+            elif n == "psi0":
+                psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+                values[i] = -psi1 + (psi1 + psi2) * s
+            elif n == "v_r0":
+                values[i] = -1.0 / (2 * p[3])
+            elif n == "flux0":
+                values[i] = -s
+        return values, None
+
+    # -- solve --------------------------------------------------------------
+
+    def _run(self, built: _BuiltStage, p, known, guess, lam) -> "_Attempt":
+        """One IPOPT solve of a built stage, re-checked on the dense output."""
+        tr = built.transcription
+        args = {"x0": tr.pack_unknowns(guess), "p": tr.pack_parameters(p, known), "lbg": 0.0, "ubg": 0.0}
+        if lam is not None:
+            args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
+        t0 = time.perf_counter()
+        with quiet_stderr():
+            out = built.solver(**args)
+        elapsed = time.perf_counter() - t0
+        stats = built.solver.stats()
+        states, g = (m.full() for m in tr.dense(out["x"].full().ravel(), args["p"]))
+        finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
+        violation = float(np.max(np.abs(g))) if finite else math.inf
+        return _Attempt(states=states, unknown_nodes=out["x"].full().ravel()[tr.unknown_index()],
+                        violation=violation, finite=finite, passed=finite and violation <= self.tolerance,
+                        status=stats.get("return_status", "unknown"), iterations=int(stats.get("iter_count", -1)),
+                        time_s=elapsed,
+                        multipliers={"lam_g": out["lam_g"].full().ravel(), "lam_x": out["lam_x"].full().ravel()})
+
+    def _friction_continuation(self, built, p, known, failed, diag, max_halvings=6):
+        """Solve at zero wall friction, then step the friction up to its value, warm-starting each step."""
+        tr = built.transcription
+        total_time, total_iter = failed.time_s, failed.iterations
+        steps = []  # friction fractions that converged
+
+        def at(t):
+            q = np.array(p, dtype=float)
+            q[1:3] *= t
+            return q
+
+        start, _ = self._guess(tr, at(0.0), known, None)
+        current = self._run(built, at(0.0), known, start, None)
+        total_time += current.time_s
+        total_iter += current.iterations
+        if not current.passed:
+            diag["continuation"] = {"steps": [0.0], "reached": None}
+            return failed
+        t, dt, halvings = 0.0, 0.25, 0
+        steps.append(0.0)
+        while t < 1.0:
+            t_next = min(1.0, t + dt)
+            trial = self._run(built, at(t_next), known, current.unknown_nodes, current.multipliers)
+            total_time += trial.time_s
+            total_iter += trial.iterations
+            if trial.passed:
+                t, current = t_next, trial
+                steps.append(t)
+            else:
+                halvings += 1
+                if halvings > max_halvings:
+                    break
+                dt /= 2
+        diag["continuation"] = {"steps": steps, "reached": t}
+        best = current if t == 1.0 else failed
+        return _Attempt(**{**best.__dict__, "time_s": total_time, "iterations": total_iter})
+
+    def solve(self, material: Material, hopper: Hopper, *, initial_guess: FieldSolution | None = None,
+              check: bool = False) -> FieldSolution:
+        """Solve for ``material`` and ``hopper``.
+
+        Parameters
+        ----------
+        initial_guess : FieldSolution, optional
+            A neighbouring solution (other parameters, coarser grid, any method).
+            If it came from this solver, IPOPT's multipliers are reused too.
+        check : bool
+            Raise :class:`SolverError` (carrying the result) on failure.
+
+        Returns
+        -------
+        FieldSolution
+            ``method == "nlp"``; ``diagnostics`` holds per-stage IPOPT status,
+            iterations, solve time, constraint violation, and the primal and
+            multipliers for warm starts.
+        """
+        if not isinstance(material, Material):
+            raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
+        if not isinstance(hopper, Hopper):
+            raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        p = parameter_vector(material, hopper)
+        diag = {"transcription": self.transcription, "monolithic": self.monolithic,
+                "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
+                "solve_time_s": {}, "max_violation": {}, "multipliers": {}}
+        known = np.zeros((0, self.transcription.N + 1))
+        failure, solved, good = None, [], None  # good: (states, transcription) of the last stage that passed
+        for name in self.chain:
+            built = self._built[name]
+            tr = built.transcription
+            if name == "velocity":
+                failure = _velocity_singularity(good[0], tr.s_dense, hopper)
+                if failure is not None:
+                    break
+            guess, lam = self._guess(tr, p, known, initial_guess)
+            attempt = self._run(built, p, known, guess, lam)
+            if not attempt.passed and initial_guess is None and tr.stage.unknown.start == 0:
+                # The guess built from the boundary values was not good enough for the
+                # nonlinear order-0 block: continue in wall friction from mu = 0.
+                attempt = self._friction_continuation(built, p, known, attempt, diag)
+            diag["solve_time_s"][name] = attempt.time_s
+            diag["ipopt_status"][name] = attempt.status
+            diag["iterations"][name] = attempt.iterations
+            diag["multipliers"][name] = attempt.multipliers
+            diag["max_violation"][name] = attempt.violation
+            if not attempt.passed:
+                # IPOPT's own flag is not trusted either way: the re-check decides.
+                reached = diag.get("continuation", {}).get("reached")
+                tried = "" if "continuation" not in diag else (
+                    f"; continuation in wall friction from 0 reached {reached:.3g} of the friction"
+                    if reached is not None else "; continuation from zero wall friction failed at its start")
+                failure = (1 if attempt.finite else 3,
+                           f"{name}: IPOPT returned '{attempt.status}' after {attempt.iterations} iterations; "
+                           f"re-check: max constraint violation {attempt.violation:.3g} "
+                           f"(tolerance {self.tolerance:g}){tried}")
+                if tr.stage.unknown.start == 0:
+                    failure = _explain_order0_failure(material, hopper, failure)
+                diag["last_iterate"] = {"stage": name, "state_names": tr.stage.states, "states": attempt.states,
+                                        "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
+                break
+            states = attempt.states
+            solved.append(name)
+            good = (states, tr)
+            known = states[:, ::self.transcription.substeps]
+        diag["total_solve_time_s"] = sum(diag["solve_time_s"].values())
+        result = _result(material, hopper, solved, good, p, failure, diag)
+        if check and not result.success:
+            raise SolverError(f"nlp: {result.message}", result)
+        return result
+
+
+def _explain_order0_failure(material, hopper, failure):
+    """Ask the shooting search whether an order-0 solution exists at all, and say so."""
+    from hoppercas.shooting import order0_existence
+
+    exists, info = order0_existence(material, hopper)
+    if exists:
+        return (failure[0], f"{failure[1]}. An order-0 solution does exist (shooting: sigma0(theta1) = "
+                            f"{info:.8g}): pass initial_guess=solve_shooting(...) or a neighbouring solution")
+    return (info[0], f"{info[1]} (the NLP did not converge either: {failure[1]})")
+
+
+def _velocity_singularity(states, s_dense, hopper):
+    """(status, message) if |ψ⁰| reaches 45° on the dense grid (velocity singular (3.21)), else None."""
+    over = np.abs(states[1]) >= math.pi / 4
+    if not np.any(over):
+        return None
+    theta = -hopper.half_angle + 2 * hopper.half_angle * s_dense
+    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta[over].min():.4g}, {theta[over].max():.4g}] "
+               f"deg): the velocity equations (3.12)-(3.14) are singular at psi0 = +-45 deg (3.21), a stagnant "
+               f"zone; the stress fields are returned, the velocities are not")
+
+
+def _result(material, hopper, solved, good, p, failure, diag):
+    """FieldSolution of the stages that passed the re-check (the failed stage's iterate is in diagnostics)."""
+    common = dict(method="nlp", material=material, hopper=hopper, diagnostics=diag)
+    if good is None:
+        status, message = failure
+        return FieldSolution(status=status, message=message, stages=(), theta=np.zeros(0),
+                             states=np.zeros((0, 0)), rates=np.zeros((0, 0)), **common)
+    states, tr = good
+    st = tr.stage
+    theta_w = float(p[3])
+    s = tr.s_dense
+    rates = st.rhs.map(s.size)(s[None, :], states, p).full() / (2 * theta_w)
+    stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
+    bc = {}
+    for name in stages_solved:
+        n = stage(name).n_states
+        bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p).full().ravel()
+    status, message = (0, "converged") if failure is None else failure
+    return FieldSolution(status=status, message=message, stages=stages_solved,
+                         theta=-theta_w + 2 * theta_w * s, states=states, rates=rates,
+                         state_names=st.states, bc_residuals=bc, **common)
+
+
+_SOLVERS: dict = {}
+
+
+def solve_nlp(material: Material, hopper: Hopper, task: str = "velocity", *,
+              transcription: MultipleShooting | None = None, monolithic: bool = False,
+              initial_guess: FieldSolution | None = None, check: bool = False) -> FieldSolution:
+    """Solve the fields as multiple-shooting NLPs (IPOPT), reusing a cached :class:`FieldSolver`."""
+    key = (task, transcription or DEFAULT_TRANSCRIPTION, monolithic)
+    if key not in _SOLVERS:
+        _SOLVERS[key] = FieldSolver(task, transcription, monolithic=monolithic)
+    return _SOLVERS[key].solve(material, hopper, initial_guess=initial_guess, check=check)
