@@ -34,7 +34,8 @@ from hoppercas.stages import stage, stages_for
 __all__ = ["solve_shooting", "order0_existence", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
 
 DEFAULT_RTOL = 1e-12
-DEFAULT_NODES = 257
+# 320 intervals: the 41-point output grid falls on nodes, so no interpolation error enters there.
+DEFAULT_NODES = 321
 #: A converged shooting solution must meet every boundary condition to this.
 BC_TOLERANCE = 1e-9
 _TASKS = ("order0", "order1", "velocity")
