@@ -40,6 +40,8 @@ __all__ = [
     "order1_bc",
     "velocity_bc",
     "full_equation_terms",
+    "truncated_stress",
+    "characteristic_slopes",
     "FULL_EQUATIONS",
     "functions",
 ]
@@ -283,6 +285,55 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True):
 
 
 # ---------------------------------------------------------------------------
+# Characteristics (Section 4.3, NOTES.md)
+# ---------------------------------------------------------------------------
+
+CHARACTERISTIC_KINDS = ("stress", "velocity")
+FAMILIES = ("downstream", "upstream")
+
+
+def truncated_stress(r, theta, x0, x1, p, order):
+    """T = r T⁰ (order 0) or r T⁰ + r² T¹ (order 1) at (r, θ), components (rr, rθ, θθ, φφ)."""
+    delta, a = p[0], p[4]
+    T = r * stress_order0(x0, delta)
+    if order == 1:
+        T = T + r**2 * stress_order1(theta, x0, x1, delta, a)
+    return T
+
+
+def characteristic_slopes(r, theta, x0, x1, p, kind, order):
+    """d ln r / dθ of the downstream and upstream characteristics, and their admissibility margins.
+
+    Stress (4.6), ε = π/4 − δ/2: downstream −tan(ε + ψ), upstream +tan(ε − ψ), with ψ
+    the principal-direction angle of the truncated stress (τ cos 2ψ = −(Trr − Tθθ)/2,
+    τ sin 2ψ = −Trθ, τ ≥ 0).  The margins are cos(ε + ψ) and cos(ε − ψ): a curve is
+    admissible while they stay positive (at order 0 this is |ψ⁰| < π/4 + δ/2, i.e.
+    away from the stress singularity (3.20)).
+
+    Velocity (4.4): downstream k − √(k² + 1), upstream k + √(k² + 1), k = Trθ/(Tθθ − p),
+    written as (Trθ ∓ √(Trθ² + D²))/D with D = Tθθ − p; both margins are D/|T|
+    (admissible while positive, i.e. away from ψ = ±45°, (3.21)).
+
+    Returns
+    -------
+    (down, up, margin_down, margin_up) : SX scalars
+    """
+    if kind not in CHARACTERISTIC_KINDS:
+        raise ValueError(f"kind must be one of {CHARACTERISTIC_KINDS}, got {kind!r}")
+    if order not in (0, 1):
+        raise ValueError(f"order must be 0 or 1, got {order!r}")
+    T = truncated_stress(r, theta, x0, x1, p, order)
+    if kind == "stress":
+        eps = ca.pi / 4 - p[0] / 2
+        psi = 0.5 * ca.atan2(-T[1], -(T[0] - T[2]) / 2)
+        return -ca.tan(eps + psi), ca.tan(eps - psi), ca.cos(eps + psi), ca.cos(eps - psi)
+    D = T[2] - _mean(T)
+    root = ca.sqrt(T[1] ** 2 + D**2)
+    margin = D / (ca.fabs(T[1]) + ca.fabs(D) + ca.fabs(_mean(T)))
+    return (T[1] - root) / D, (T[1] + root) / D, margin, margin
+
+
+# ---------------------------------------------------------------------------
 # CasADi Functions with named inputs and outputs (built once, cached)
 # ---------------------------------------------------------------------------
 
@@ -317,6 +368,13 @@ def _build_functions() -> dict[str, ca.Function]:
         "velocity_bc": ca.Function("velocity_bc", [xv, xvb], [velocity_bc(xv, xvb)],
                                    ["xva", "xvb"], ["residual"]),
     }
+    lnr = ca.SX.sym("ln_r")
+    for kind in CHARACTERISTIC_KINDS:
+        for order in (0, 1):
+            fns[f"characteristic_{kind}_order{order}"] = ca.Function(
+                f"characteristic_{kind}_order{order}", [lnr, theta, x0, x1, p],
+                list(characteristic_slopes(ca.exp(lnr), theta, x0, x1, p, kind, order)),
+                ["ln_r", "theta", "x0", "x1", "p"], ["down", "up", "margin_down", "margin_up"])
     for with_order1, tag in ((False, "order0"), (True, "order01")):
         terms = full_equation_terms(r, theta, x0, x1, xv, p, with_order1)
         fns[f"full_terms_{tag}"] = ca.Function(

@@ -31,7 +31,7 @@ from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.stages import stage, stages_for
 
-__all__ = ["solve_shooting", "order0_existence", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
+__all__ = ["solve_shooting", "order0_existence", "newton_stage", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
 
 DEFAULT_RTOL = 1e-12
 # 320 intervals: the 41-point output grid falls on nodes, so no interpolation error enters there.
@@ -67,6 +67,8 @@ def _dae(st):
 def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     """(u, known, p) → (bc residual, d residual / du, states on the node grid) for one stage.
 
+    ``u`` holds the stage's unknown states at θ1, then its free scalars (r* of sizing).
+
     The residual is taken from the very trajectory that is returned as the
     dense output, so the fields meet the boundary conditions to the Newton
     tolerance, not merely to the integration tolerance.
@@ -74,12 +76,12 @@ def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     st = stage(stage_name)
     grid = np.linspace(0.0, 1.0, nodes)
     F = ca.integrator(f"{stage_name}_shoot", "cvodes", _dae(st), 0.0, grid[1:], _cvodes_options(rtol))
-    u = ca.MX.sym("u", st.n_unknown)
+    u = ca.MX.sym("u", st.n_unknown + st.n_free)  # unknown initial states, then the free scalars
     known = ca.MX.sym("known", st.unknown.start)
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
-    xa = ca.vertcat(known, u)
+    xa = ca.vertcat(known, u[:st.n_unknown])
     xs = ca.horzcat(xa, F(x0=xa, p=p)["xf"])
-    res = st.bc(xa, xs[:, -1], p)
+    res = st.bc(xa, xs[:, -1], p, u[st.n_unknown:])
     return ca.Function(f"{stage_name}_newton", [u, known, p], [res, ca.jacobian(res, u), xs],
                        ["u", "known", "p"], ["residual", "jacobian", "states"])
 
@@ -236,28 +238,48 @@ def order0_existence(material: Material, hopper: Hopper, rtol: float = DEFAULT_R
     return True, float(states[0, 0])
 
 
-def _linear_stage(name, known, p, rtol, nodes, max_iter=8):
-    """Newton on a stage whose unknowns enter linearly (order1, velocity).
+def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=None, max_iter=30):
+    """Newton's method on one stage's unknown initial values and free scalars.
 
-    Returns ``(states, iterations, failure or None)``.
+    Used for the stages after order 0 (order 1 and velocity are linear; the
+    sizing characteristics nearly so).  Returns ``(states, free, iterations,
+    failure or None)``; states of shape (n, nodes).
     """
     st = stage(name)
     fn = _newton_function(name, rtol, nodes)
-    u = np.zeros(st.n_unknown)
-    if name == "velocity":
-        u[0] = -1.0 / (2 * float(p[3]))  # uniform inflow; the problem is linear, any guess works
+    u = np.zeros(st.n_unknown + st.n_free) if guess is None else np.array(guess, dtype=float)
     previous = math.inf
+    xs = None
     for it in range(1, max_iter + 1):
-        res, jac, xs = _call(lambda: fn(u, known, p))
+        try:
+            res, jac, xs_new = _call(lambda: fn(u, known, p))
+        except _IVPFailure:
+            if xs is None:
+                raise
+            step = 0.5 * step  # backtrack along the last Newton direction
+            u = u_prev - step
+            continue
+        xs = xs_new
         worst = float(np.max(np.abs(res)))
         scale = max(1.0, float(np.max(np.abs(u))))
         # Converged, or stalled at the integrator's noise floor well inside the BC tolerance
-        # (adaptive steps make the map u → residual linear only to about rtol).
+        # (adaptive steps make the map u → residual smooth only to about rtol).
         if worst <= 1e-13 * scale or (worst > 0.5 * previous and worst <= 0.1 * BC_TOLERANCE * scale):
-            return xs, it, None
+            return xs, u[st.n_unknown:], it, None
         previous = worst
-        u = u - np.linalg.solve(jac, res.ravel())
-    return xs, max_iter, (1, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
+        step = np.linalg.solve(jac, res.ravel())
+        u_prev = u
+        u = u - step
+    return xs, u[st.n_unknown:], max_iter, (1, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
+
+
+def _initial_unknowns(name, p):
+    """Starting values for a stage's unknowns: from its boundary values, never from a solution."""
+    st = stage(name)
+    u = np.zeros(st.n_unknown + st.n_free)
+    if name == "velocity":
+        u[0] = -1.0 / (2 * float(p[3]))  # uniform inflow; the problem is linear, any guess works
+    return u
 
 
 def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *,
@@ -306,7 +328,8 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
             if failure is not None:
                 break
             try:
-                new_states, its, failure = _linear_stage(name, states[:, 0], p, rtol, nodes)
+                new_states, _, its, failure = newton_stage(name, states[:, 0], p, rtol, nodes,
+                                                           _initial_unknowns(name, p))
             except _IVPFailure as exc:
                 failure = (3, f"{name}: the initial-value problem failed: {exc}")
                 break
@@ -353,7 +376,7 @@ def _result(material, hopper, solved, states, p, failure, diagnostics):
     bc = {}
     for name in solved:
         n = stage(name).n_states
-        bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p).full().ravel()
+        bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p, []).full().ravel()
     status, message = (0, "converged") if failure is None else failure
     worst = max(float(np.max(np.abs(v))) for v in bc.values())
     if status == 0 and not (np.all(np.isfinite(states)) and np.all(np.isfinite(rates)) and worst <= BC_TOLERANCE):

@@ -21,7 +21,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
-from hoppercas.stages import stage, stages_for
+from hoppercas.stages import STAGE_NAMES, stage, stages_for
 from hoppercas.transcription import MultipleShooting, Transcription
 
 __all__ = ["FieldSolver", "solve_nlp", "DEFAULT_TRANSCRIPTION", "TASKS"]
@@ -41,6 +41,7 @@ _IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "max_iter": 100, "pri
 class _Attempt:
     states: np.ndarray
     unknown_nodes: np.ndarray
+    free: np.ndarray
     violation: float
     finite: bool
     passed: bool
@@ -84,7 +85,7 @@ class FieldSolver:
     def __init__(self, task: str = "velocity", transcription: MultipleShooting | None = None, *,
                  monolithic: bool = False, ipopt_options: dict | None = None,
                  tolerance: float = DEFAULT_TOLERANCE):
-        if task not in TASKS:
+        if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
             raise ValueError("monolithic=True solves all seven fields: task must be 'velocity'")
@@ -116,22 +117,24 @@ class FieldSolver:
     # -- initial guesses ----------------------------------------------------
 
     def _guess(self, tr: Transcription, p, known, initial_guess):
-        """Unknown-state guess at the nodes, (n_unknown, N + 1), and IPOPT multipliers if reusable."""
+        """Guesses for one stage: unknown states at the nodes (n_unknown, N + 1), free scalars, multipliers."""
         st = tr.stage
         s = np.linspace(0.0, 1.0, tr.n_nodes)
         names = st.states[st.unknown]
-        if isinstance(initial_guess, FieldSolution) and all(initial_guess.has(n) for n in names):
+        if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
+            raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
+        if initial_guess is not None and all(initial_guess.has(n) for n in names):
             # A neighbouring solution (another parameter, a coarse solve): resample in s.
             theta_deg = -initial_guess.hopper.half_angle + 2 * initial_guess.hopper.half_angle * s
             values = initial_guess.state(theta_deg, names)
+            free = initial_guess.diagnostics.get("free", {}).get(st.name)
             lam = initial_guess.diagnostics.get("multipliers", {}).get(st.name)
             same = lam is not None and lam["lam_g"].size == tr.nlp["g"].numel() \
                 and initial_guess.diagnostics.get("transcription") == self.transcription
-            return values, (lam if same else None)
-        if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
-            raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
+            return values, (free if free is not None else _default_free(st, p)), (lam if same else None)
         # No guess given: one built from the boundary values only (never from a solution).
         values = np.zeros((len(names), tr.n_nodes))
+        ln_r_top = math.log(p[4] / math.sin(p[3]))
         for i, n in enumerate(names):
             if n == "sigma0":
                 values[i] = 1.0
@@ -142,14 +145,14 @@ class FieldSolver:
                 values[i] = -1.0 / (2 * p[3])
             elif n == "flux0":
                 values[i] = -s
-        return values, None
+            elif n.startswith("ln_r_"):
+                values[i] = ln_r_top
+        return values, _default_free(st, p), None
 
-    # -- solve --------------------------------------------------------------
-
-    def _run(self, built: _BuiltStage, p, known, guess, lam) -> "_Attempt":
+    def _run(self, built: _BuiltStage, p, known, guess, free, lam) -> "_Attempt":
         """One IPOPT solve of a built stage, re-checked on the dense output."""
         tr = built.transcription
-        args = {"x0": tr.pack_unknowns(guess), "p": tr.pack_parameters(p, known), "lbg": 0.0, "ubg": 0.0}
+        args = {"x0": tr.pack_unknowns(guess, free), "p": tr.pack_parameters(p, known), "lbg": 0.0, "ubg": 0.0}
         if lam is not None:
             args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
         t0 = time.perf_counter()
@@ -160,7 +163,8 @@ class FieldSolver:
         states, g = (m.full() for m in tr.dense(out["x"].full().ravel(), args["p"]))
         finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
         violation = float(np.max(np.abs(g))) if finite else math.inf
-        return _Attempt(states=states, unknown_nodes=out["x"].full().ravel()[tr.unknown_index()],
+        x_opt = out["x"].full().ravel()
+        return _Attempt(states=states, unknown_nodes=x_opt[tr.unknown_index()], free=x_opt[tr.free_index()],
                         violation=violation, finite=finite, passed=finite and violation <= self.tolerance,
                         status=stats.get("return_status", "unknown"), iterations=int(stats.get("iter_count", -1)),
                         time_s=elapsed,
@@ -177,8 +181,8 @@ class FieldSolver:
             q[1:3] *= t
             return q
 
-        start, _ = self._guess(tr, at(0.0), known, None)
-        current = self._run(built, at(0.0), known, start, None)
+        start, free, _ = self._guess(tr, at(0.0), known, None)
+        current = self._run(built, at(0.0), known, start, free, None)
         total_time += current.time_s
         total_iter += current.iterations
         if not current.passed:
@@ -188,7 +192,7 @@ class FieldSolver:
         steps.append(0.0)
         while t < 1.0:
             t_next = min(1.0, t + dt)
-            trial = self._run(built, at(t_next), known, current.unknown_nodes, current.multipliers)
+            trial = self._run(built, at(t_next), known, current.unknown_nodes, current.free, current.multipliers)
             total_time += trial.time_s
             total_iter += trial.iterations
             if trial.passed:
@@ -229,7 +233,7 @@ class FieldSolver:
         p = parameter_vector(material, hopper)
         diag = {"transcription": self.transcription, "monolithic": self.monolithic,
                 "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
-                "solve_time_s": {}, "max_violation": {}, "multipliers": {}}
+                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}}
         known = np.zeros((0, self.transcription.N + 1))
         failure, solved, good = None, [], None  # good: (states, transcription) of the last stage that passed
         for name in self.chain:
@@ -239,8 +243,8 @@ class FieldSolver:
                 failure = _velocity_singularity(good[0], tr.s_dense, hopper)
                 if failure is not None:
                     break
-            guess, lam = self._guess(tr, p, known, initial_guess)
-            attempt = self._run(built, p, known, guess, lam)
+            guess, free, lam = self._guess(tr, p, known, initial_guess)
+            attempt = self._run(built, p, known, guess, free, lam)
             if not attempt.passed and initial_guess is None and tr.stage.unknown.start == 0:
                 # The guess built from the boundary values was not good enough for the
                 # nonlinear order-0 block: continue in wall friction from mu = 0.
@@ -250,6 +254,7 @@ class FieldSolver:
             diag["iterations"][name] = attempt.iterations
             diag["multipliers"][name] = attempt.multipliers
             diag["max_violation"][name] = attempt.violation
+            diag["free"][name] = attempt.free
             if not attempt.passed:
                 # IPOPT's own flag is not trusted either way: the re-check decides.
                 reached = diag.get("continuation", {}).get("reached")
@@ -274,6 +279,11 @@ class FieldSolver:
         if check and not result.success:
             raise SolverError(f"nlp: {result.message}", result)
         return result
+
+
+def _default_free(st, p):
+    """Guess for a stage's free scalars (r*): a third of the insert's slant length, from geometry alone."""
+    return np.full(st.n_free, p[4] / math.sin(p[3]) / 3)
 
 
 def _explain_order0_failure(material, hopper, failure):
@@ -313,8 +323,10 @@ def _result(material, hopper, solved, good, p, failure, diag):
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
     bc = {}
     for name in stages_solved:
-        n = stage(name).n_states
-        bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p).full().ravel()
+        sub = stage(name)
+        n = sub.n_states
+        free = diag["free"].get(name, np.zeros(sub.n_free))
+        bc[name] = sub.bc(states[:n, 0], states[:n, -1], p, free).full().ravel()
     status, message = (0, "converged") if failure is None else failure
     return FieldSolution(status=status, message=message, stages=stages_solved,
                          theta=-theta_w + 2 * theta_w * s, states=states, rates=rates,

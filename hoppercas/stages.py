@@ -2,9 +2,14 @@
 
 The expansion gives a block-triangular ODE system (3.19): order-0 stress
 (σ⁰, ψ⁰), then order-1 stress (w, z), then velocities (v_r⁰, v_r¹, v_θ¹ and
-the flux quadrature).  A stage integrates its own block together with the
-blocks it depends on (so a transcription or a shooting solver can integrate
-the previous blocks alongside), but only its own block is unknown.
+the flux quadrature).  Insert sizing adds blocks for the characteristics:
+ln r of the downstream and the upstream curve at each order, with the free
+scalar r* of that order.
+
+A stage integrates its own blocks together with the blocks it depends on (so
+a transcription or a shooting solver can integrate the previous blocks
+alongside), but only its own blocks are unknown.  Monolithic variants make
+every block unknown.
 
 All stages use the normalised angle ``s ∈ [0, 1]``, θ = θ1 + s (θ2 − θ1) with
 θ1 = −θW, θ2 = θW, so that θW may be a parameter or even a decision variable.
@@ -18,14 +23,9 @@ import casadi as ca
 
 from hoppercas import equations
 
-__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for"]
+__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name"]
 
-_BLOCKS = {
-    "order0": equations.ORDER0_STATES,
-    "order1": equations.ORDER1_STATES,
-    "velocity": equations.VELOCITY_STATES,
-}
-STAGE_NAMES = ("order0", "order1", "velocity", "monolithic")
+N_PARAMETERS = len(equations.PARAMETER_NAMES)
 
 
 @dataclass(frozen=True)
@@ -35,22 +35,24 @@ class Stage:
     Attributes
     ----------
     name : str
-        ``order0``, ``order1``, ``velocity`` or ``monolithic`` (all blocks at once).
     states : tuple of str
-        All states integrated, shape (n,): the known blocks first, then the new one.
+        All states integrated, shape (n,): the known blocks first, then the unknown ones.
     unknown : slice
         Which entries of the state are this stage's unknowns.
+    free : tuple of str
+        Scalar unknowns that are not states (r* of the sizing stages).
     requires : str or None
         The stage whose solution supplies the known blocks.
     rhs : casadi.Function
         (s, x[n], p[5]) → dx/ds[n].
     bc : casadi.Function
-        (xa[n], xb[n], p[5]) → residual[len(unknown)] at θ1 (xa) and θ2 (xb).
+        (xa[n], xb[n], p[5], v[len(free)]) → residual[n_unknown + len(free)] at θ1 (xa) and θ2 (xb).
     """
 
     name: str
     states: tuple
     unknown: slice
+    free: tuple
     requires: str | None
     rhs: ca.Function
     bc: ca.Function
@@ -63,47 +65,122 @@ class Stage:
     def n_unknown(self) -> int:
         return self.unknown.stop - self.unknown.start
 
+    @property
+    def n_free(self) -> int:
+        return len(self.free)
+
+
+# ---------------------------------------------------------------------------
+# Blocks: states, free scalars, right-hand side and boundary conditions
+# ---------------------------------------------------------------------------
 
 def _theta_of_s(s, p):
-    theta_w = p[3]
-    return -theta_w + 2 * theta_w * s
+    return -p[3] + 2 * p[3] * s
+
+
+def _blocks():
+    fn = equations.functions()
+    zero2 = ca.DM.zeros(2)
+
+    def stress_block(name, states, rhs, bc):
+        return {"states": states, "free": (), "rhs": rhs, "bc": bc}
+
+    blocks = {
+        "order0": stress_block(
+            "order0", equations.ORDER0_STATES,
+            lambda th, x, p: fn["order0_rhs"](th, x["order0"], p),
+            lambda xa, xb, p, v: fn["order0_bc"](xa["order0"], xb["order0"], p)),
+        "order1": stress_block(
+            "order1", equations.ORDER1_STATES,
+            lambda th, x, p: fn["order1_rhs"](th, x["order0"], x["order1"], p),
+            lambda xa, xb, p, v: fn["order1_bc"](xa["order0"], xa["order1"], xb["order0"], xb["order1"], p)),
+        "velocity": stress_block(
+            "velocity", equations.VELOCITY_STATES,
+            lambda th, x, p: fn["velocity_rhs"](th, x["order0"], x["order1"], x["velocity"], p),
+            lambda xa, xb, p, v: fn["velocity_bc"](xa["velocity"], xb["velocity"])),
+    }
+    for kind in equations.CHARACTERISTIC_KINDS:
+        for order in (0, 1):
+            blocks[f"char_{kind}{order}"] = _characteristic_block(fn, kind, order, zero2)
+    return blocks
+
+
+def _characteristic_block(fn, kind, order, zero2):
+    """ln r of the downstream curve from the insert top and the upstream curve from r* (order ``order``)."""
+    slope = fn[f"characteristic_{kind}_order{order}"]
+    name = f"char_{kind}{order}"
+
+    def rhs(th, x, p):
+        x1 = x["order1"] if order == 1 else zero2
+        ln_down, ln_up = x[name][0], x[name][1]
+        return ca.vertcat(slope(ln_down, th, x["order0"], x1, p)[0], slope(ln_up, th, x["order0"], x1, p)[1])
+
+    def bc(xa, xb, p, v):
+        ln_r_top = ca.log(p[4] / ca.sin(p[3]))  # the insert's vertex: r_top = a / sin θW on θ1
+        return ca.vertcat(xa[name][0] - ln_r_top,            # downstream curve starts at the top
+                          ca.exp(xa[name][1]) - v[0],        # upstream curve starts at the bottom edge r*
+                          xb[name][1] - xb[name][0])         # the two meet on the hopper wall
+
+    return {"states": (f"ln_r_down{order}", f"ln_r_up{order}"), "free": (f"r_star{order}",), "rhs": rhs, "bc": bc}
+
+
+# (blocks integrated, how many trailing blocks are unknown, required stage)
+_LAYOUT = {
+    "order0": (("order0",), 1, None),
+    "order1": (("order0", "order1"), 1, "order0"),
+    "velocity": (("order0", "order1", "velocity"), 1, "order1"),
+    "monolithic": (("order0", "order1", "velocity"), 3, None),
+}
+for _kind in equations.CHARACTERISTIC_KINDS:
+    _LAYOUT[f"sizing_{_kind}"] = (("order0", "order1", f"char_{_kind}0", f"char_{_kind}1"), 2, "order1")
+    _LAYOUT[f"sizing_{_kind}_monolithic"] = (("order0", "order1", f"char_{_kind}0", f"char_{_kind}1"), 4, None)
+    _LAYOUT[f"sizing0_{_kind}"] = (("order0", f"char_{_kind}0"), 1, "order0")
+    _LAYOUT[f"sizing0_{_kind}_monolithic"] = (("order0", f"char_{_kind}0"), 2, None)
+STAGE_NAMES = tuple(_LAYOUT)
+
+
+def sizing_stage_name(kind: str, orders: int = 1, monolithic: bool = True) -> str:
+    """Name of the sizing stage for characteristics ``kind`` up to order ``orders`` (0 or 1)."""
+    if kind not in equations.CHARACTERISTIC_KINDS:
+        raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {kind!r}")
+    base = f"sizing_{kind}" if orders == 1 else f"sizing0_{kind}"
+    return base + ("_monolithic" if monolithic else "")
 
 
 def _build(name: str) -> Stage:
-    blocks = {"order0": ["order0"], "order1": ["order0", "order1"],
-              "velocity": ["order0", "order1", "velocity"],
-              "monolithic": ["order0", "order1", "velocity"]}[name]
-    states = tuple(n for b in blocks for n in _BLOCKS[b])
+    block_names, n_unknown_blocks, requires = _LAYOUT[name]
+    blocks = _blocks()
+    states, slices, start = [], {}, 0
+    for b in block_names:
+        k = len(blocks[b]["states"])
+        slices[b] = slice(start, start + k)
+        states.extend(blocks[b]["states"])
+        start += k
+    unknown_blocks = block_names[len(block_names) - n_unknown_blocks:]
+    free = tuple(f for b in unknown_blocks for f in blocks[b]["free"])
     n = len(states)
     s = ca.SX.sym("s")
-    p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
+    p = ca.SX.sym("p", N_PARAMETERS)
     x, xa, xb = ca.SX.sym("x", n), ca.SX.sym("xa", n), ca.SX.sym("xb", n)
+    v = ca.SX.sym("v", len(free))
     theta = _theta_of_s(s, p)
-    x0, x1, xv = x[0:2], x[2:4] if n > 2 else None, x[4:8] if n > 4 else None
+
+    def split(vec):
+        return {b: vec[sl] for b, sl in slices.items()}
+
     # The equation Functions are called (not the expression builders): their
     # arguments here are expressions (θ(s), slices of x), not pure symbols.
-    fn = equations.functions()
-    dtheta = [fn["order0_rhs"](theta, x0, p)]
-    bcs = [fn["order0_bc"](xa[0:2], xb[0:2], p)]
-    if x1 is not None:
-        dtheta.append(fn["order1_rhs"](theta, x0, x1, p))
-        bcs.append(fn["order1_bc"](xa[0:2], xa[2:4], xb[0:2], xb[2:4], p))
-    if xv is not None:
-        dtheta.append(fn["velocity_rhs"](theta, x0, x1, xv, p))
-        bcs.append(fn["velocity_bc"](xa[4:8], xb[4:8]))
-    dx_ds = 2 * p[3] * ca.vertcat(*dtheta)
-    if name == "monolithic":
-        unknown, requires, bc = slice(0, n), None, ca.vertcat(*bcs)
-    else:
-        k = len(_BLOCKS[blocks[-1]])
-        unknown, requires, bc = slice(n - k, n), (blocks[-2] if len(blocks) > 1 else None), bcs[-1]
+    dx_ds = 2 * p[3] * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
+    bcs, offset = [], 0
+    for b in unknown_blocks:
+        nf = len(blocks[b]["free"])
+        bcs.append(blocks[b]["bc"](split(xa), split(xb), p, v[offset:offset + nf]))
+        offset += nf
+    unknown = slice(slices[unknown_blocks[0]].start, n)
     return Stage(
-        name=name,
-        states=states,
-        unknown=unknown,
-        requires=requires,
+        name=name, states=tuple(states), unknown=unknown, free=free, requires=requires,
         rhs=ca.Function(f"{name}_rhs", [s, x, p], [dx_ds], ["s", "x", "p"], ["dx_ds"]),
-        bc=ca.Function(f"{name}_bc", [xa, xb, p], [bc], ["xa", "xb", "p"], ["residual"]),
+        bc=ca.Function(f"{name}_bc", [xa, xb, p, v], [ca.vertcat(*bcs)], ["xa", "xb", "p", "v"], ["residual"]),
     )
 
 

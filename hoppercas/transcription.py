@@ -124,7 +124,8 @@ class Transcription:
     """The multiple-shooting NLP of one stage, with a named index map.
 
     Decision variables ``x``: the unknown states at the nodes, laid out by
-    :meth:`unknown_index` (shape (n_unknown, N + 1)).  NLP parameters ``p``:
+    :meth:`unknown_index` (shape (n_unknown, N + 1)), then the stage's free
+    scalars (:meth:`free_index`, e.g. r*).  NLP parameters ``p``:
     the 5 model parameters, then the known states at the nodes
     (:meth:`known_index`).  Constraints ``g``: continuity of the unknown block
     on every interval (``continuity`` slice), then the stage's boundary
@@ -135,15 +136,17 @@ class Transcription:
         self.stage = st
         self.method = method
         N, n, k = method.N, st.n_states, st.unknown.start
-        nu = st.n_unknown
+        nu, nf = st.n_unknown, st.n_free
         self.n_nodes = N + 1
         self._unknown_index = np.arange(nu * (N + 1)).reshape(N + 1, nu).T
+        self._free_index = nu * (N + 1) + np.arange(nf)
         self._known_index = N_PARAMETERS + np.arange(k * (N + 1)).reshape(N + 1, k).T
         Sym = ca.SX if method.expandable else ca.MX
-        x = Sym.sym("w", nu * (N + 1))
+        x = Sym.sym("w", nu * (N + 1) + nf)
         p = Sym.sym("p", N_PARAMETERS + k * (N + 1))
         model = p[:N_PARAMETERS]
-        U = ca.reshape(x, nu, N + 1)
+        U = ca.reshape(x[:nu * (N + 1)], nu, N + 1)
+        free = x[nu * (N + 1):]
         K = ca.reshape(p[N_PARAMETERS:], k, N + 1) if k else Sym(0, N + 1)
         X = ca.vertcat(K, U)  # full states at the nodes, (n, N + 1)
         interval = method.interval(st)
@@ -152,10 +155,10 @@ class Transcription:
         M = method.substeps
         ends = dense[:, [M * (j + 1) - 1 for j in range(N)]]
         continuity = ends[k:, :] - U[:, 1:]
-        bc = st.bc(X[:, 0], X[:, N], model)
+        bc = st.bc(X[:, 0], X[:, N], model, free)
         g = ca.vertcat(ca.vec(continuity), bc)
         self.continuity = slice(0, nu * N)
-        self.bc = slice(nu * N, nu * N + nu)
+        self.bc = slice(nu * N, nu * N + nu + nf)
         self.nlp = {"x": x, "p": p, "g": g, "f": 0}
         # Dense output: node 0, then the substep states of every interval, shape (n, N·M + 1).
         states = ca.horzcat(X[:, 0], dense)
@@ -174,6 +177,10 @@ class Transcription:
         """Indices into ``x`` of the unknown states, shape (n_unknown, N + 1)."""
         return self._unknown_index
 
+    def free_index(self) -> np.ndarray:
+        """Indices into ``x`` of the free scalars, shape (n_free,)."""
+        return self._free_index
+
     def known_index(self) -> np.ndarray:
         """Indices into ``p`` of the known states, shape (n_known, N + 1)."""
         return self._known_index
@@ -186,8 +193,9 @@ class Transcription:
             out[self._known_index] = known_nodes
         return out
 
-    def pack_unknowns(self, unknown_nodes) -> np.ndarray:
-        """Decision vector from the unknown states at the nodes, (n_unknown, N + 1)."""
+    def pack_unknowns(self, unknown_nodes, free=()) -> np.ndarray:
+        """Decision vector from the unknown states at the nodes, (n_unknown, N + 1), and the free scalars."""
         out = np.zeros(self.n_x)
         out[self._unknown_index] = unknown_nodes
+        out[self._free_index] = free
         return out
