@@ -27,7 +27,7 @@ SETTINGS = [
 
 
 def main():
-    scenarios = [s for s in problems.all_scenarios() if s.expect == "converged"]
+    scenarios = [s for s in problems.all_scenarios() if s.expect == "converged" and "fields" in s.tasks]
     refs = [problems.reference(s) for s in scenarios]
     print(f"{'integrator':>12s} {'N':>4s} {'M':>3s} {'build_s':>8s} {'solve_ms':>9s} {'max_error':>10s} failed")
     for tr in SETTINGS:

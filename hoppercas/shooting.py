@@ -26,12 +26,13 @@ import numpy as np
 
 from hoppercas import equations
 from hoppercas._quiet import quiet_stderr
-from hoppercas.errors import SolverError
+from hoppercas.errors import HoppercasError, SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.stages import stage, stages_for
 
-__all__ = ["solve_shooting", "order0_existence", "newton_stage", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
+__all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached",
+           "IntegrationFailure", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
 
 DEFAULT_RTOL = 1e-12
 # 320 intervals: the 41-point output grid falls on nodes, so no interpolation error enters there.
@@ -41,8 +42,9 @@ BC_TOLERANCE = 1e-9
 _TASKS = ("order0", "order1", "velocity")
 
 
-class _IVPFailure(Exception):
+class IntegrationFailure(HoppercasError):
     """The initial-value problem could not be integrated across (θ1, θ2)."""
+
 
 
 def _validate_tolerance(rtol):
@@ -99,39 +101,62 @@ def _chunk_integrator(stage_name: str, rtol: float) -> ca.Function:
 
 
 def _call(evaluate):
-    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into _IVPFailure."""
+    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into IntegrationFailure."""
     try:
         with quiet_stderr():
             out = evaluate()
     except RuntimeError as exc:  # CVODES raises through CasADi as RuntimeError
-        raise _IVPFailure(str(exc).splitlines()[-1] if str(exc) else "integration failed") from None
+        raise IntegrationFailure(str(exc).splitlines()[-1] if str(exc) else "integration failed") from None
     out = [np.asarray(o.full() if hasattr(o, "full") else o, dtype=float) for o in
            (out if isinstance(out, (list, tuple)) else [out])]
     if not all(np.all(np.isfinite(o)) for o in out):
-        raise _IVPFailure("non-finite values in the integration")
+        raise IntegrationFailure("non-finite values in the integration")
     return out
 
 
-def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int = 128) -> str:
-    """Describe where the IVP from ``xa`` fails: the last angle reached and the state there."""
+def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int = 128):
+    """Integrate in ``pieces`` chunks; return (θ in degrees, state) where the IVP from ``xa`` stops, or None."""
     F = _chunk_integrator(stage_name, rtol)
     theta_w = float(p[3])
     x = np.asarray(xa, dtype=float)
     ds = 1.0 / pieces
     for k in range(pieces):
         try:
-            x_next = _call(lambda: F(x0=x, p=np.concatenate([p, [k * ds, ds]]))["xf"])[0].ravel()
-        except _IVPFailure:
-            x_next = None
-        if x_next is None:
-            theta = math.degrees(-theta_w + 2 * theta_w * k * ds)
-            delta = float(p[0])
-            psi_sing = 0.5 * math.degrees(math.acos(-math.sin(delta)))
-            return (f"the integration stops near theta = {theta:.4g} deg with sigma0 = {x[0]:.4g}, "
-                    f"psi0 = {math.degrees(x[1]):.4g} deg (stress singularity (3.20) at psi0 = "
-                    f"{psi_sing:.4g} deg)")
-        x = x_next
-    return "the integration reaches theta2 in pieces (the failure is a tolerance or step-count limit)"
+            x = _call(lambda: F(x0=x, p=np.concatenate([p, [k * ds, ds]]))["xf"])[0].ravel()
+        except IntegrationFailure:
+            return math.degrees(-theta_w + 2 * theta_w * k * ds), x
+    return None
+
+
+def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:
+    """Describe where the order-0 IVP from ``xa`` fails: the last angle reached and the state there."""
+    stop = last_reached(stage_name, xa, p, rtol)
+    if stop is None:
+        return "the integration reaches theta2 in pieces (the failure is a tolerance or step-count limit)"
+    theta, x = stop
+    psi_sing = 0.5 * math.degrees(math.acos(-math.sin(float(p[0]))))
+    return (f"the integration stops near theta = {theta:.4g} deg with sigma0 = {x[0]:.4g}, "
+            f"psi0 = {math.degrees(x[1]):.4g} deg (stress singularity (3.20) at psi0 = {psi_sing:.4g} deg)")
+
+
+@functools.lru_cache(maxsize=None)
+def _grid_integrator(stage_name: str, rtol: float, nodes: int) -> ca.Function:
+    st = stage(stage_name)
+    grid = np.linspace(0.0, 1.0, nodes)
+    return ca.integrator(f"{stage_name}_ivp", "cvodes", _dae(st), 0.0, grid[1:], _cvodes_options(rtol))
+
+
+def integrate(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, nodes: int = DEFAULT_NODES) -> np.ndarray:
+    """The IVP of a stage from θ1: states on ``nodes`` equally spaced angles, (n, nodes).
+
+    Raises
+    ------
+    IntegrationFailure
+        If CVODES cannot cross (θ1, θ2) or the values stop being finite.
+    """
+    F = _grid_integrator(stage_name, rtol, nodes)
+    xa = np.asarray(xa, dtype=float)
+    return np.column_stack([xa, _call(lambda: F(x0=xa, p=p)["xf"])[0]])
 
 
 def _order0(p, rtol, nodes, max_iter=200):
@@ -150,7 +175,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         evaluations += 1
         try:
             res, jac, xs = _call(lambda: fn([sig, -psi1], [], p))
-        except _IVPFailure:
+        except IntegrationFailure:
             return None, None
         last[sig] = xs
         return float(res[1, 0]), float(jac[1, 0])
@@ -253,7 +278,7 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
     for it in range(1, max_iter + 1):
         try:
             res, jac, xs_new = _call(lambda: fn(u, known, p))
-        except _IVPFailure:
+        except IntegrationFailure:
             if xs is None:
                 raise
             step = 0.5 * step  # backtrack along the last Newton direction
@@ -330,7 +355,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
             try:
                 new_states, _, its, failure = newton_stage(name, states[:, 0], p, rtol, nodes,
                                                            _initial_unknowns(name, p))
-            except _IVPFailure as exc:
+            except IntegrationFailure as exc:
                 failure = (3, f"{name}: the initial-value problem failed: {exc}")
                 break
         diagnostics["iterations"][name] = its

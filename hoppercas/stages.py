@@ -82,27 +82,43 @@ def _blocks():
     fn = equations.functions()
     zero2 = ca.DM.zeros(2)
 
-    def stress_block(name, states, rhs, bc):
+    def stress_block(states, rhs, bc):
         return {"states": states, "free": (), "rhs": rhs, "bc": bc}
 
     blocks = {
         "order0": stress_block(
-            "order0", equations.ORDER0_STATES,
+            equations.ORDER0_STATES,
             lambda th, x, p: fn["order0_rhs"](th, x["order0"], p),
             lambda xa, xb, p, v: fn["order0_bc"](xa["order0"], xb["order0"], p)),
         "order1": stress_block(
-            "order1", equations.ORDER1_STATES,
+            equations.ORDER1_STATES,
             lambda th, x, p: fn["order1_rhs"](th, x["order0"], x["order1"], p),
             lambda xa, xb, p, v: fn["order1_bc"](xa["order0"], xa["order1"], xb["order0"], xb["order1"], p)),
         "velocity": stress_block(
-            "velocity", equations.VELOCITY_STATES,
+            equations.VELOCITY_STATES,
             lambda th, x, p: fn["velocity_rhs"](th, x["order0"], x["order1"], x["velocity"], p),
             lambda xa, xb, p, v: fn["velocity_bc"](xa["velocity"], xb["velocity"])),
     }
     for kind in equations.CHARACTERISTIC_KINDS:
         for order in (0, 1):
             blocks[f"char_{kind}{order}"] = _characteristic_block(fn, kind, order, zero2)
+            for short in ("down", "up"):
+                blocks[f"curve_{kind}{order}{short}"] = _single_curve_block(fn, kind, order, short, zero2)
     return blocks
+
+
+def _single_curve_block(fn, kind, order, short, zero2):
+    """One characteristic's ln r, no boundary conditions: for tracing a curve from any start."""
+    slope = fn[f"characteristic_{kind}_order{order}"]
+    name = f"curve_{kind}{order}{short}"
+    out = 0 if short == "down" else 1
+
+    def rhs(th, x, p):
+        x1 = x["order1"] if order == 1 else zero2
+        return slope(x[name][0], th, x["order0"], x1, p)[out]
+
+    return {"states": (f"ln_r_{short}{order}",), "free": (), "rhs": rhs,
+            "bc": lambda xa, xb, p, v: ca.SX(0, 1)}
 
 
 def _characteristic_block(fn, kind, order, zero2):
@@ -136,6 +152,11 @@ for _kind in equations.CHARACTERISTIC_KINDS:
     _LAYOUT[f"sizing_{_kind}_monolithic"] = (("order0", "order1", f"char_{_kind}0", f"char_{_kind}1"), 4, None)
     _LAYOUT[f"sizing0_{_kind}"] = (("order0", f"char_{_kind}0"), 1, "order0")
     _LAYOUT[f"sizing0_{_kind}_monolithic"] = (("order0", f"char_{_kind}0"), 2, None)
+    for _order, _stress in ((0, ("order0",)), (1, ("order0", "order1"))):
+        for _short in ("down", "up"):
+            # Integration only (no boundary conditions): one curve with the stresses it needs.
+            _LAYOUT[f"trace_{_kind}{_order}_{_short}"] = (_stress + (f"curve_{_kind}{_order}{_short}",), 1,
+                                                           _stress[-1])
 STAGE_NAMES = tuple(_LAYOUT)
 
 

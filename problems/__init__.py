@@ -27,9 +27,11 @@ class Scenario:
         Keyword arguments of :class:`hoppercas.Hopper`.
     tasks : tuple of str
         What the scenario is for: ``"fields"`` (all stages), ``"stress"`` (order 0 + 1 only:
-        a stagnant zone makes the velocities singular), ``"none"`` (no order-0 solution exists).
+        a stagnant zone makes the velocities singular), ``"none"`` (no order-0 solution exists),
+        ``"size"`` / ``"size_velocity"`` (insert sizing with stress / velocity characteristics).
     expect : str
-        ``"converged"``, ``"stagnant"`` (stresses converge, velocities singular) or ``"no_solution"``.
+        ``"converged"``, ``"stagnant"`` (stresses converge, velocities singular), ``"no_solution"``,
+        or ``"order1_undefined"`` (sizing: the corrected characteristics break down).
     tolerances : dict
         Agreement tolerances for cross-method tests (absolute, in field units).
     """
@@ -69,7 +71,26 @@ def _special():
     )
 
 
-FAMILIES = {"fig41": _fig41(), "delta40": _delta40(), "special": _special()}
+def _sizing():
+    # Fig. 4.7 (mu = 0.2, W/R against the half angle) and Fig. 4.8 (theta_W = 30 deg, against mu),
+    # plus a scaled geometry and the velocity-characteristics variant.
+    fig47 = tuple(Scenario(f"fig47_delta{d}_tw{tw}", {"delta": float(d), "mu": 0.2}, {"half_angle": float(tw)},
+                           tasks=("size",), tolerances={"W_over_R": 1e-8})
+                  for d in (30, 40) for tw in (20, 30, 40))
+    fig48 = tuple(Scenario(f"fig48_delta40_mu{mu:g}", {"delta": 40.0, "mu": mu}, {"half_angle": 30.0},
+                           tasks=("size",), tolerances={"W_over_R": 1e-8})
+                  for mu in (0.0, 0.1, 0.3, 0.5))
+    return fig47 + fig48 + (
+        Scenario("size_scaled_a", {"delta": 40.0, "mu": 0.2}, {"half_angle": 30.0, "a": 2.5},
+                 tasks=("size",), tolerances={"W_over_R": 1e-8}),
+        Scenario("size_velocity", {"delta": 30.0, "mu": 0.2}, {"half_angle": 30.0},
+                 tasks=("size_velocity",), tolerances={"W_over_R": 1e-8}),
+        Scenario("size_order1_breakdown", {"delta": 45.0, "mu": 0.4}, {"half_angle": 40.0},
+                 tasks=("size",), expect="order1_undefined"),
+    )
+
+
+FAMILIES = {"fig41": _fig41(), "delta40": _delta40(), "special": _special(), "sizing": _sizing()}
 
 
 def family(name: str) -> tuple:
@@ -86,11 +107,20 @@ _REFERENCES: dict = {}
 
 
 def reference(scenario: Scenario, task: str = "velocity"):
-    """The shooting solution of ``scenario`` for ``task`` (computed once per process)."""
+    """The shooting solution of ``scenario`` for ``task`` (computed once per process).
+
+    ``task`` is a field task (``"order0"``, ``"order1"``, ``"velocity"``) or ``"size"`` /
+    ``"size_velocity"`` (a :class:`~hoppercas.sizing.SizingResult` by the shooting method).
+    """
     from hoppercas.shooting import solve_shooting
+    from hoppercas.sizing import size_insert
 
     key = (scenario.name, task)
     if key not in _REFERENCES:
         material, hopper = scenario.build()
-        _REFERENCES[key] = solve_shooting(material, hopper, task)
+        if task.startswith("size"):
+            kind = "velocity" if task == "size_velocity" else "stress"
+            _REFERENCES[key] = size_insert(material, hopper, characteristics=kind, method="shooting")
+        else:
+            _REFERENCES[key] = solve_shooting(material, hopper, task)
     return _REFERENCES[key]

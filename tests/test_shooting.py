@@ -9,7 +9,7 @@ import problems
 from hoppercas import Hopper, Material, SolverError, solve_shooting
 from hoppercas.shooting import BC_TOLERANCE, DEFAULT_NODES
 
-CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged"]
+CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged" and "fields" in s.tasks]
 
 
 @pytest.mark.parametrize("scenario", CONVERGED, ids=lambda s: s.name)

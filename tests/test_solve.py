@@ -9,7 +9,7 @@ from hoppercas.solve import DEFAULT_TRANSCRIPTION, FieldSolver, solve_nlp
 from hoppercas.transcription import MultipleShooting
 
 FIELD_TOLERANCE = 1e-8  # issue: default settings agree with shooting to <= 1e-8 on the output grid
-CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged"]
+CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged" and "fields" in s.tasks]
 
 
 @pytest.fixture(scope="module")
