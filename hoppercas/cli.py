@@ -47,6 +47,14 @@ def _build_parser():
     solve.add_argument("--method", choices=("nlp", "shooting"), default="nlp",
                        help="nlp: multiple-shooting NLPs solved by IPOPT (default); shooting: the reference solver")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
+
+    size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R)")
+    _add_material_arguments(size)
+    size.add_argument("--method", choices=("nlp", "shooting"), default="nlp",
+                      help="nlp: one NLP with r* free (default); shooting: the reference")
+    size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
+                      help="stress (Johanson's criterion, default) or velocity characteristics")
+    size.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
@@ -102,10 +110,35 @@ def _solve(args):
     return EXIT_OK
 
 
+def _size(args):
+    from hoppercas.sizing import size_insert
+
+    material, hopper = _inputs(args)
+    result = size_insert(material, hopper, characteristics=args.characteristics, method=args.method)
+    out = result.as_dict()
+    if args.json:
+        print(json.dumps(_json_safe(out)))
+    else:
+        print(f"hoppercas size: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
+              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
+        print(f"{args.characteristics} characteristics, method {result.method}; status {result.status}: "
+              f"{result.message}")
+        print(f"{'':22s}{'r*':>12s}{'R':>12s}{'W':>12s}{'W/R':>12s}{'r_wall':>12s}")
+        for order, label in ((0, "without correction"), (1, "with correction")):
+            row = [out[f"{k}_order{order}"] for k in ("r_star", "R", "W", "W_over_R", "r_wall")]
+            print(f"{label:22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}" for v in row))
+        if out["solve_time_s"] is not None:
+            print(f"solve time: {out['solve_time_s']:.3g} s")
+    if not result.success:
+        print(f"hoppercas: {result.message}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
-    handlers = {"solve": _solve}
+    handlers = {"solve": _solve, "size": _size}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

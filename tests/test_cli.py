@@ -83,3 +83,38 @@ def test_python_dash_m_and_console_script_exit_codes():
     bad = subprocess.run([sys.executable, "-m", "hoppercas", "solve", "--delta", "40", "--wall-friction", "41",
                           "--half-angle", "30"], capture_output=True, text=True)
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and "wall_friction" in bad.stderr
+
+
+SIZE = ["size", "--delta", "40", "--wall-friction", "23", "--half-angle", "35"]
+SIZE_KEYS = {f"{k}_order{o}" for k in ("r_star", "W_over_R", "R", "W", "r_wall") for o in (0, 1)} | {
+    "status", "method", "characteristics", "solve_time_s"}
+
+
+@pytest.mark.parametrize("method", ["nlp", "shooting"])
+def test_size_json(capsys, method):
+    assert main(SIZE + ["--json", "--method", method]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert SIZE_KEYS <= set(out)
+    assert out["method"] == method and out["characteristics"] == "stress" and out["status"] == 0
+    assert out["W_over_R_order1"] < out["W_over_R_order0"]
+
+
+def test_size_table(capsys):
+    assert main(SIZE) == 0
+    text = capsys.readouterr().out
+    assert "without correction" in text and "with correction" in text and "W/R" in text
+
+
+def test_size_exit_codes(capsys):
+    assert main(["size", "--delta", "40", "--wall-friction", "50", "--half-angle", "35"]) == 2
+    assert "wall_friction" in capsys.readouterr().err
+    # the corrected criterion is undefined here: exit 3, reason on stderr, order 0 still printed
+    assert main(["size", "--delta", "45", "--mu", "0.4", "--half-angle", "40", "--method", "shooting",
+                 "--json"]) == 3
+    captured = capsys.readouterr()
+    assert "admissible range" in captured.err
+    out = json.loads(captured.out)
+    assert out["W_over_R_order1"] is None and out["W_over_R_order0"] > 0
+    assert main(["size", "--delta", "40", "--wall-friction", "35", "--half-angle", "30",
+                 "--characteristics", "velocity", "--method", "shooting"]) == 3
+    assert "velocity characteristics are undefined" in capsys.readouterr().err

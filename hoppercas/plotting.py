@@ -1,0 +1,87 @@
+"""Matplotlib figures (matplotlib is imported only when a function here is called)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["meridian_xy", "plot_geometry"]
+
+
+def meridian_xy(r, theta_rad, a):
+    """Meridian-plane coordinates of (r, θ): distance from the axis a + r sin θ, height r cos θ above O."""
+    r = np.asarray(r, dtype=float)
+    return a + r * np.sin(theta_rad), r * np.cos(theta_rad)
+
+
+def plot_geometry(result, order: int = 1, ax=None):
+    """Hopper, insert and the two characteristics that define r* (Fig. 4.6).
+
+    Parameters
+    ----------
+    result : SizingResult
+        With the curves of ``order`` available.
+    order : {0, 1}
+        Which criterion to draw (0: without, 1: with the first-order correction).
+    ax : matplotlib Axes, optional
+
+    Returns
+    -------
+    matplotlib Axes
+    """
+    import matplotlib.pyplot as plt
+
+    r_star = getattr(result, f"r_star_order{order}")
+    if r_star is None:
+        raise ValueError(f"the order-{order} insert size is undefined for this result: {result.message}")
+    h = result.hopper
+    a, tw = h.a, h.theta_w_rad
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.4, 6.0))
+    r_top = result.r_top
+    r_max = 1.15 * r_top
+    # hopper wall (θ2 = θW), from the hopper's vertex on the axis upwards; mirrored on the left
+    rr = np.linspace(-a / math.sin(tw), r_max, 2)
+    for sign in (1, -1):
+        x, y = meridian_xy(rr, tw, a)
+        ax.plot(sign * x, y, color="k", lw=2, label="hopper wall" if sign == 1 else None)
+        # insert: cone from its top (on the axis) down to the bottom edge at r*, flat base
+        xi, yi = meridian_xy(np.array([r_top, r_star]), -tw, a)
+        ax.fill([0, sign * xi[1], 0], [yi[0], yi[1], yi[1]], color="0.75", lw=0,
+                label="insert" if sign == 1 else None)
+        ax.plot(sign * xi, yi, color="0.3", lw=1.5)
+    # the insert wall continued to O (dashed), as in Fig. 1.1
+    xd, yd = meridian_xy(np.array([r_star, 0.0]), -tw, a)
+    ax.plot(xd, yd, "k--", lw=0.8)
+    colours = {"downstream": "tab:blue", "upstream": "tab:red"}
+    for family in ("downstream", "upstream"):
+        theta_deg, r = result.curves[(order, family)]
+        x, y = meridian_xy(r, np.radians(theta_deg), a)
+        start = "insert top" if family == "downstream" else "bottom edge r*"
+        ax.plot(x, y, color=colours[family], lw=1.8, label=f"{family} {result.characteristics} characteristic "
+                                                           f"from the {start}")
+    r_w = getattr(result, f"r_wall_order{order}")
+    xw, yw = meridian_xy(r_w, tw, a)
+    xs, ys = meridian_xy(r_star, -tw, a)
+    ax.plot([xw], [yw], "ko", ms=5)
+    ax.annotate("r_w: the curves meet\non the hopper wall", (xw, yw), xytext=(10, -25), textcoords="offset points",
+                fontsize=8)
+    ax.plot([a], [0], "ko", ms=4)
+    ax.annotate("O", (a, 0), xytext=(6, -12), textcoords="offset points")
+    ax.annotate("", (xs + 2 * r_star * math.sin(tw), ys), (xs, ys),
+                arrowprops={"arrowstyle": "<->", "color": "tab:green"})
+    ax.text(xs + r_star * math.sin(tw), ys + 0.02 * r_top, "W", color="tab:green", ha="center", va="bottom")
+    ax.annotate("", (xs, ys - 0.04 * r_top), (0, ys - 0.04 * r_top),
+                arrowprops={"arrowstyle": "<->", "color": "tab:purple"})
+    ax.text(xs / 2, ys - 0.05 * r_top, "R", color="tab:purple", ha="center", va="top")
+    ax.axvline(0, color="0.5", lw=0.6, ls=":")
+    label = "with" if order == 1 else "without"
+    ax.set_title(f"Insert size {label} correction: W/R = {getattr(result, f'W_over_R_order{order}'):.4g}\n"
+                 f"delta = {result.material.delta:g} deg, mu = {result.material.mu:.3g}, "
+                 f"theta_W = {h.half_angle:g} deg, a = {a:g}", fontsize=9)
+    ax.set_xlabel("distance from the axis (units of a)")
+    ax.set_ylabel("height above O (units of a)")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7, loc="lower right")
+    return ax
