@@ -36,7 +36,7 @@ from hoppercas.results import FieldSolution
 from hoppercas.stages import sizing_stage_name, stage
 from hoppercas.transcription import MultipleShooting
 
-__all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "METHODS"]
+__all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS"]
 
 METHODS = ("nlp", "shooting")
 
@@ -400,7 +400,12 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         if check and not result.success:
             raise SolverError(f"sizing ({characteristics}, shooting): {result.message}", result)
         return result
+    return sizing_solver(characteristics, transcription).solve(material, hopper, check=check)
+
+
+def sizing_solver(characteristics: str = "stress", transcription: MultipleShooting | None = None) -> SizingSolver:
+    """The process-wide cached :class:`SizingSolver` for these settings (built on first use)."""
     key = (characteristics, transcription)
     if key not in _SOLVERS:
         _SOLVERS[key] = SizingSolver(characteristics, transcription)
-    return _SOLVERS[key].solve(material, hopper, check=check)
+    return _SOLVERS[key]

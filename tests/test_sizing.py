@@ -9,6 +9,7 @@ import problems
 from hoppercas import Hopper, Material, SolverError
 from hoppercas.characteristics import trace_characteristic
 from hoppercas.sizing import SizingSolver, insert_geometry, size_insert
+from hoppercas.transcription import MultipleShooting
 
 SIZING = [s for s in problems.family("sizing") if s.expect == "converged"]
 
@@ -136,3 +137,19 @@ def test_bad_arguments():
         size_insert(m, h, method="bisection")
     with pytest.raises(ValueError, match="initial_guess must be"):
         SizingSolver("stress").solve(m, h, initial_guess=1.0)
+
+
+@pytest.mark.slow
+def test_near_breakdown_accuracy_as_documented():
+    """docs/sizing.md: δ = 45°, μ = 0.2, θW = 40° is the worst case for the RK4 default (measured 6e-8)."""
+    m, h = Material(45, mu=0.2), Hopper(40)
+    ref = size_insert(m, h, method="shooting")
+    errors = {}
+    for label, tr in {"default": None, "N60": MultipleShooting(N=60, substeps=8),
+                      "cvodes": MultipleShooting(N=20, integrator="cvodes", substeps=1)}.items():
+        res = SizingSolver("stress", tr).solve(m, h)
+        assert res.success, res.message
+        errors[label] = abs(res.W_over_R_order1 - ref.W_over_R_order1)
+    assert errors["default"] <= 1e-7
+    assert errors["N60"] <= 1e-8
+    assert errors["cvodes"] <= 1e-10

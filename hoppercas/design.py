@@ -1,0 +1,294 @@
+"""Design problems on top of the sizing NLP: free design variables, user constraints, an objective.
+
+The sizing NLP (one multiple-shooting problem with r* free, :mod:`hoppercas.sizing`)
+becomes the equality constraints of a CasADi ``Opti`` problem whose extra variables are
+the chosen design variables (θW, a).  Named quantities — ``r_star``, ``R``, ``W``,
+``W_over_R``, ``r_wall`` (each at order 0 or 1), ``theta_w`` (degrees) and ``a`` — are
+CasADi expressions; constraints and the objective are written with them::
+
+    prob = DesignProblem(Material(40, mu=0.2), Hopper(30), free={"theta_w": (15, 40), "a": (0.2, 10)})
+    prob.subject_to(prob.R >= 0.5)
+    prob.subject_to(prob.W >= 0.4)
+    prob.minimize(prob.a)
+    result = prob.solve()
+
+The optimum is re-checked independently: the sizing problem is solved again at the
+optimal design (fixed θW, a) and must reproduce the design's r*, and every user
+constraint must hold.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from hoppercas._quiet import quiet_stderr
+from hoppercas.errors import SolverError
+from hoppercas.parameters import Hopper, Material
+from hoppercas.sizing import insert_geometry, sizing_solver
+from hoppercas.stages import sizing_stage_name, stage
+from hoppercas.transcription import MultipleShooting
+
+__all__ = ["DesignProblem", "DesignResult", "DESIGN_VARIABLES", "QUANTITIES"]
+
+DESIGN_VARIABLES = ("theta_w", "a")
+QUANTITIES = ("r_star", "R", "W", "W_over_R", "r_wall")
+_RECHECK_TOLERANCE = 1e-7
+
+
+@dataclass(frozen=True)
+class DesignResult:
+    """Outcome of a design NLP.
+
+    Attributes
+    ----------
+    status : int
+        0 optimum found and re-checked; 1 IPOPT did not converge; 4 the re-check failed.
+    message : str
+    values : dict
+        Every named quantity at the optimum: ``theta_w`` (deg), ``a``, and ``r_star``, ``R``, ``W``,
+        ``W_over_R``, ``r_wall`` with suffixes ``_order0`` and ``_order1``.
+    objective : float
+    hopper : Hopper
+        The optimal geometry.
+    diagnostics : dict
+        IPOPT status, iterations, times, the re-check's sizing result.
+    """
+
+    status: int
+    message: str
+    values: dict
+    objective: float
+    hopper: Hopper | None
+    diagnostics: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == 0
+
+
+class DesignProblem:
+    """A design NLP over the sizing problem.
+
+    Parameters
+    ----------
+    material : Material
+        Fixed material (sweep it by building one problem per material).
+    hopper : Hopper
+        The starting design (and the fixed values of variables that are not free).
+    free : dict, optional
+        Design variables to free, name → (lower, upper): ``"theta_w"`` in degrees, ``"a"``.
+        r* (both orders) is always free: it is the sizing unknown.
+    characteristics : {"stress", "velocity"}
+    order : {0, 1}
+        Order of the shortcut properties ``r_star``, ``R``, ``W``, ``W_over_R``, ``r_wall``
+        (default 1: with the correction); :meth:`quantity` reaches both.
+    transcription : MultipleShooting, optional
+    """
+
+    def __init__(self, material: Material, hopper: Hopper, *, free: dict | None = None,
+                 characteristics: str = "stress", order: int = 1, transcription: MultipleShooting | None = None):
+        from hoppercas.solve import DEFAULT_TRANSCRIPTION
+
+        if not isinstance(material, Material):
+            raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
+        if not isinstance(hopper, Hopper):
+            raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        if order not in (0, 1):
+            raise ValueError(f"order must be 0 or 1, got {order!r}")
+        free = dict(free or {})
+        for name, bounds in free.items():
+            if name not in DESIGN_VARIABLES:
+                raise ValueError(f"free design variables must be among {DESIGN_VARIABLES}, got {name!r}")
+            if not (isinstance(bounds, (tuple, list)) and len(bounds) == 2 and bounds[0] < bounds[1]):
+                raise ValueError(f"free[{name!r}] must be a (lower, upper) pair with lower < upper, got {bounds!r}")
+            for b in bounds:  # the bounds must be valid geometry values themselves
+                if name == "theta_w":
+                    Hopper(b, a=hopper.a)
+                else:
+                    Hopper(hopper.half_angle, a=b)
+        self.material, self.hopper, self.free = material, hopper, free
+        self.characteristics, self.order = characteristics, order
+        self.transcription = transcription or DEFAULT_TRANSCRIPTION
+        self._stage_name = sizing_stage_name(characteristics, 1, monolithic=True)
+        self._tr = self.transcription.transcribe(stage(self._stage_name))
+        self._opti = ca.Opti()
+        self._x = self._opti.variable(self._tr.n_x)
+        self._vars = {}
+        theta_w = math.radians(hopper.half_angle)
+        a = hopper.a
+        if "theta_w" in free:
+            theta_w = self._vars["theta_w"] = self._opti.variable()
+            lo, hi = free["theta_w"]
+            self._opti.subject_to(self._opti.bounded(math.radians(lo), theta_w, math.radians(hi)))
+        if "a" in free:
+            a = self._vars["a"] = self._opti.variable()
+            lo, hi = free["a"]
+            self._opti.subject_to(self._opti.bounded(lo, a, hi))
+        m = material
+        self._p = ca.vertcat(m.delta_rad, m.insert_mu, m.mu, theta_w, a)
+        g = ca.Function("sizing_g", [self._tr.nlp["x"], self._tr.nlp["p"]], [self._tr.nlp["g"]])
+        self._opti.subject_to(g(self._x, self._p) == 0)
+        self._theta_w, self._a = theta_w, a
+        self._objective = None
+        self._user_constraints = []
+        self._q = self._quantities()
+
+    # -- named quantities ---------------------------------------------------
+
+    def _quantities(self):
+        q = {"theta_w": self._theta_w * 180 / math.pi, "a": self._a}
+        names = self._tr.stage.states[self._tr.stage.unknown]
+        last = self._tr.unknown_index()[:, -1]
+        for order in (0, 1):
+            r_star = self._x[int(self._tr.free_index()[order])]
+            R, W, ratio = insert_geometry(r_star, self._theta_w, self._a)
+            q.update({f"r_star_order{order}": r_star, f"R_order{order}": R, f"W_order{order}": W,
+                      f"W_over_R_order{order}": ratio,
+                      f"r_wall_order{order}": ca.exp(self._x[int(last[names.index(f"ln_r_down{order}")])])})
+        return q
+
+    def quantity(self, name: str, order: int | None = None):
+        """The CasADi expression of a named quantity (``theta_w`` in degrees)."""
+        if name in DESIGN_VARIABLES:
+            return self._q[name]
+        if name not in QUANTITIES:
+            raise ValueError(f"quantity must be one of {QUANTITIES + DESIGN_VARIABLES}, got {name!r}")
+        order = self.order if order is None else order
+        if order not in (0, 1):
+            raise ValueError(f"order must be 0 or 1, got {order!r}")
+        return self._q[f"{name}_order{order}"]
+
+    r_star = property(lambda self: self.quantity("r_star"), doc="r* (order of the problem)")
+    R = property(lambda self: self.quantity("R"), doc="insert base radius R = a − r* sin θW")
+    W = property(lambda self: self.quantity("W"), doc="gap W = 2 r* sin θW")
+    W_over_R = property(lambda self: self.quantity("W_over_R"), doc="W/R")
+    r_wall = property(lambda self: self.quantity("r_wall"), doc="where the characteristics meet the wall")
+    theta_w = property(lambda self: self.quantity("theta_w"), doc="hopper half angle, degrees")
+    a = property(lambda self: self.quantity("a"), doc="scale a")
+
+    # -- the problem --------------------------------------------------------
+
+    def subject_to(self, constraint):
+        """Add a constraint written with the named quantities, e.g. ``prob.R >= 0.5``."""
+        if not isinstance(constraint, ca.MX):
+            raise ValueError("a constraint must be a CasADi relation of the problem's quantities, "
+                             f"e.g. prob.R >= 0.5; got {type(constraint).__name__}")
+        self._opti.subject_to(constraint)
+        self._user_constraints.append(constraint)
+
+    def minimize(self, expr):
+        """Set the objective (a scalar expression of the named quantities)."""
+        self._objective = expr
+        self._opti.minimize(expr)
+
+    def maximize(self, expr):
+        self.minimize(-expr)
+
+    def solve(self, *, check: bool = False, ipopt_options: dict | None = None) -> DesignResult:
+        """Solve with IPOPT from the sizing solution of the starting design, then re-check.
+
+        Parameters
+        ----------
+        check : bool
+            Raise :class:`SolverError` (carrying the result) unless ``success``.
+        ipopt_options : dict, optional
+            IPOPT options (without the ``ipopt.`` prefix), e.g. ``{"hessian_approximation": "exact"}``.
+        """
+        if self._objective is None:
+            raise ValueError("set an objective with minimize() or maximize() before solve()")
+        start = self._start_design()
+        t0 = time.perf_counter()
+        sizing = sizing_solver(self.characteristics, self.transcription).solve(self.material, start)
+        if sizing.r_star_order1 is None:
+            return self._fail(1, f"the sizing problem at the starting design failed: {sizing.message}", {})
+        sol = sizing.diagnostics["field_solution"]
+        M = self.transcription.substeps
+        x0 = self._tr.pack_unknowns(sol.states[:, ::M], [sizing.r_star_order0, sizing.r_star_order1])
+        opti = self._opti
+        opti.set_initial(self._x, x0)
+        for name, var in self._vars.items():
+            opti.set_initial(var, math.radians(start.half_angle) if name == "theta_w" else start.a)
+        # Quasi-Newton: beyond the square sizing system only the few design variables are free, and
+        # the exact Hessian of the RK4 graph costs seconds to generate (measured: 12 s vs 4.7 s in all).
+        ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 500,
+                 "hessian_approximation": "limited-memory", **(ipopt_options or {})}
+        opts = {"ipopt": ipopt,
+                "print_time": False, "expand": self.transcription.expandable, "error_on_fail": False}
+        opti.solver("ipopt", opts)
+        with quiet_stderr():
+            out = opti.solve_limited()
+        diag = {"build_and_guess_s": time.perf_counter() - t0}
+        stats = opti.stats()
+        diag.update(ipopt_status=stats.get("return_status"), iterations=stats.get("iter_count"),
+                    solve_time_s=time.perf_counter() - t0)
+        values = {k: float(out.value(v)) for k, v in self._q.items()}
+        objective = float(out.value(self._objective))
+        hopper = _hopper_or_none(values)
+        result = self._recheck(values, objective, hopper, diag, out)
+        if check and not result.success:
+            raise SolverError(f"design: {result.message}", result)
+        return result
+
+    def _start_design(self):
+        theta = self.hopper.half_angle
+        a = self.hopper.a
+        if "theta_w" in self.free:
+            theta = min(max(theta, self.free["theta_w"][0]), self.free["theta_w"][1])
+        if "a" in self.free:
+            a = min(max(a, self.free["a"][0]), self.free["a"][1])
+        return Hopper(theta, a=a)
+
+    def _recheck(self, values, objective, hopper, diag, out):
+        """Independent re-check: re-size at the optimal design; user constraints must hold."""
+        status_ok = diag["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        if hopper is None or not all(np.isfinite(v) for v in values.values()):
+            return self._fail(1, f"IPOPT returned '{diag['ipopt_status']}' with non-finite or invalid values",
+                              diag, values, objective)
+        check = sizing_solver(self.characteristics, self.transcription).solve(self.material, hopper)
+        diag["recheck"] = check
+        if not status_ok:
+            return self._fail(1, f"IPOPT returned '{diag['ipopt_status']}' after {diag['iterations']} iterations",
+                              diag, values, objective, hopper)
+        if check.r_star_order1 is None:
+            return self._fail(4, f"re-check failed: sizing at the optimum: {check.message}", diag, values,
+                              objective, hopper)
+        gaps = [abs(check.r_star_order0 - values["r_star_order0"]),
+                abs(check.r_star_order1 - values["r_star_order1"])]
+        worst_user = 0.0
+        for c in self._user_constraints:
+            worst_user = max(worst_user, _violation(out, c))
+        diag["recheck_r_star_gap"] = max(gaps)
+        diag["max_user_violation"] = worst_user
+        if max(gaps) > _RECHECK_TOLERANCE or worst_user > _RECHECK_TOLERANCE:
+            return self._fail(4, f"re-check failed: r* gap {max(gaps):.3g}, user-constraint violation "
+                                 f"{worst_user:.3g} (tolerance {_RECHECK_TOLERANCE:g})",
+                              diag, values, objective, hopper)
+        return DesignResult(status=0, message="optimum found; re-checked by an independent sizing solve",
+                            values=values, objective=objective, hopper=hopper, diagnostics=diag)
+
+    def _fail(self, status, message, diag, values=None, objective=math.nan, hopper=None):
+        return DesignResult(status=status, message=message, values=values or {}, objective=objective,
+                            hopper=hopper, diagnostics=diag)
+
+
+def _violation(out, constraint) -> float:
+    """How far a relation `lhs <= rhs`, `lhs >= rhs` or `lhs == rhs` is violated at the solution."""
+    dep = constraint.dep(0), constraint.dep(1)
+    lhs, rhs = (np.asarray(out.value(d), dtype=float) for d in dep)
+    if constraint.is_op(ca.OP_LE):
+        return float(np.max(np.maximum(lhs - rhs, 0)))
+    if constraint.is_op(ca.OP_LT):
+        return float(np.max(np.maximum(lhs - rhs, 0)))
+    return float(np.max(np.abs(lhs - rhs)))
+
+
+def _hopper_or_none(values):
+    try:
+        return Hopper(values["theta_w"], a=values["a"])
+    except ValueError:
+        return None

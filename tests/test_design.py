@@ -1,0 +1,63 @@
+"""Design NLPs: the worked examples against brute force, and the API's input checks."""
+
+import importlib.util
+import pathlib
+
+import pytest
+
+from hoppercas import Hopper, Material
+from hoppercas.design import DesignProblem
+
+EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+
+
+def _example(name):
+    spec = importlib.util.spec_from_file_location(name, EXAMPLES / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.slow
+def test_min_insert_example_matches_brute_force():
+    ex = _example("design_min_insert")
+    result = ex.solve()
+    assert result.success, result.message
+    theta_bf, a_bf, _ = ex.brute_force()
+    assert result.values["theta_w"] == pytest.approx(theta_bf, abs=1e-5)
+    assert result.values["a"] == pytest.approx(a_bf, rel=1e-6)
+    # both constraints active at the optimum, within IPOPT's interior-point tolerance
+    assert result.values["R_order1"] == pytest.approx(ex.R_MIN, abs=1e-7)
+    assert result.values["W_order1"] == pytest.approx(ex.W_MIN, abs=1e-7)
+    assert result.diagnostics["recheck_r_star_gap"] <= 1e-7
+
+
+@pytest.mark.slow
+def test_flattest_hopper_example_matches_bisection():
+    ex = _example("design_flattest_hopper")
+    result = ex.solve()
+    assert result.success, result.message
+    assert result.values["theta_w"] == pytest.approx(ex.brute_force(), abs=1e-5)
+    assert result.values["W_over_R_order1"] == pytest.approx(ex.K, abs=1e-7)
+    assert result.hopper.half_angle == pytest.approx(result.values["theta_w"])
+
+
+def test_quantities_and_validation():
+    m, h = Material(40, mu=0.2), Hopper(30)
+    prob = DesignProblem(m, h, free={"theta_w": (20, 40)})
+    for name in ("r_star", "R", "W", "W_over_R", "r_wall"):
+        assert prob.quantity(name, 0) is not prob.quantity(name, 1)
+    with pytest.raises(ValueError, match="quantity must be one of"):
+        prob.quantity("height")
+    with pytest.raises(ValueError, match="a constraint must be a CasADi relation"):
+        prob.subject_to(True)
+    with pytest.raises(ValueError, match="set an objective"):
+        prob.solve()
+    with pytest.raises(ValueError, match="free design variables must be among"):
+        DesignProblem(m, h, free={"delta": (20, 30)})
+    with pytest.raises(ValueError, match="lower < upper"):
+        DesignProblem(m, h, free={"theta_w": (40, 20)})
+    with pytest.raises(ValueError, match="half_angle must lie in"):
+        DesignProblem(m, h, free={"theta_w": (10, 95)})
+    with pytest.raises(ValueError, match="a must be > 0"):
+        DesignProblem(m, h, free={"a": (-1, 2)})
