@@ -31,7 +31,7 @@ from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.stages import stage, stages_for
 
-__all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached",
+__all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached", "interval_defects",
            "IntegrationFailure", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
 
 DEFAULT_RTOL = 1e-12
@@ -126,6 +126,27 @@ def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int
         except IntegrationFailure:
             return math.degrees(-theta_w + 2 * theta_w * k * ds), x
     return None
+
+
+def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL) -> np.ndarray:
+    """Independent check of a multiple-shooting solution: CVODES from each node to the next.
+
+    Parameters
+    ----------
+    node_states : (n, N + 1) array
+        All states of the stage at equally spaced nodes in s (θ1 … θ2).
+
+    Returns
+    -------
+    (n, N) array of |x_CVODES(s_{j+1}; from x_j) − x_{j+1}|.
+    """
+    node_states = np.asarray(node_states, dtype=float)
+    N = node_states.shape[1] - 1
+    F = _chunk_integrator(stage_name, rtol).map(N)
+    ps = np.vstack([np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1),
+                    np.linspace(0.0, 1.0, N + 1)[None, :N], np.full((1, N), 1.0 / N)])
+    ends = _call(lambda: F(x0=node_states[:, :N], p=ps)["xf"])[0]
+    return np.abs(ends - node_states[:, 1:])
 
 
 def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:
@@ -342,8 +363,23 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         raise ValueError(f"nodes must be an integer >= 17, got {nodes!r}")
 
     t_start = time.perf_counter()
+    result = _solve(material, hopper, task, rtol, nodes)
+    # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
+    # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
+    while result.status == 4 and result.diagnostics["rtol"] > 1.5e-14:
+        result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
+    result.diagnostics["solve_time_s"] = time.perf_counter() - t_start
+    if check and not result.success:
+        raise SolverError(f"shooting: {result.message}", result)
+    return result
+
+
+def _solve(material, hopper, task, rtol, nodes):
     p = parameter_vector(material, hopper)
     diagnostics = {"rtol": rtol, "nodes": nodes, "iterations": {}}
+    singular = _wall_on_stress_singularity(material)
+    if singular:
+        return _result(material, hopper, [], None, p, (2, singular), diagnostics)
     states, failure, solved = None, None, []
     for name in stages_for(task):
         if name == "order0":
@@ -365,12 +401,17 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         solved.append(name)
         if failure is not None:
             break
-    diagnostics["solve_time_s"] = time.perf_counter() - t_start
+    return _result(material, hopper, solved, states, p, failure, diagnostics)
 
-    result = _result(material, hopper, solved, states, p, failure, diagnostics)
-    if check and not result.success:
-        raise SolverError(f"shooting: {result.message}", result)
-    return result
+
+def _wall_on_stress_singularity(material: Material) -> str:
+    """Message if a wall value ψ_w lies on the stress singularity (3.20) (Φ = δ), else ''."""
+    for where, psi in (("hopper", material.psi_w_hopper), ("insert", material.psi_w_insert)):
+        if math.cos(2 * psi) + math.sin(material.delta_rad) <= 1e-12:
+            return (f"no order-0 solution: the {where} wall friction equals the internal friction (Phi = delta), "
+                    f"so psi_w = {math.degrees(psi):.6g} deg lies on the stress singularity "
+                    f"cos 2 psi0 + sin delta = 0 (3.20)")
+    return ""
 
 
 def _velocity_singularity(states, p):

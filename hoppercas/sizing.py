@@ -270,8 +270,14 @@ class SizingSolver:
             status = sol.status if sol.status in (2, 3) else 1
             return _failed("nlp", self.characteristics, material, hopper, status, sol.message, diag)
         free = dict(zip(orders, sol.diagnostics["free"][name]))
-        return _assemble("nlp", self.characteristics, material, hopper, sol.states, sol.state_names, sol.theta,
-                         free, diag)
+        result = _assemble("nlp", self.characteristics, material, hopper, sol.states, sol.state_names, sol.theta,
+                           free, diag)
+        if "fallback" in sol.diagnostics and result.success:
+            fb = sol.diagnostics["fallback"]["to"]
+            result = _replace_message(result, 0, f"{result.message}; solved with the fallback transcription "
+                                                 f"({fb.integrator}, N = {fb.N}) because the default failed the "
+                                                 f"re-check")
+        return result
 
 
 def _replace_message(result, status, message):

@@ -9,6 +9,7 @@ boundary conditions must hold within ``tolerance`` with no NaN.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
@@ -31,6 +32,11 @@ TASKS = ("order0", "order1", "velocity")
 #: scenario of problems/ (worst 4.5e-9); N = 30 was the fastest split of those steps.
 DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 DEFAULT_TOLERANCE = 1e-9
+#: Used when the re-check rejects the default (steep fields near existence limits).
+DEFAULT_FALLBACK = MultipleShooting(N=20, integrator="cvodes", substeps=2)
+#: Independent re-check: CVODES from every node to the next must land within this of the NLP's
+#: next node (the NLP's own discretisation error per interval).
+DEFAULT_RECHECK_TOLERANCE = 1e-8
 # The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
 _IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "max_iter": 100, "print_level": 0,
@@ -74,6 +80,13 @@ class FieldSolver:
         Overrides of the IPOPT options (``ipopt.*`` without the prefix).
     tolerance : float
         Re-check tolerance on continuity and boundary residuals.
+    fallback : MultipleShooting or None
+        Transcription used when the re-check rejects the first one (default: CVODES on 20
+        intervals — slow but accurate; built only when first needed).
+    recheck_tolerance : float or None
+        Independent re-check: each interval is re-integrated by CVODES (rtol 1e-12) from the
+        NLP's node and must reach the next node within this; None skips it (sweeps that
+        trade this safety for speed).
 
     Examples
     --------
@@ -84,7 +97,8 @@ class FieldSolver:
 
     def __init__(self, task: str = "velocity", transcription: MultipleShooting | None = None, *,
                  monolithic: bool = False, ipopt_options: dict | None = None,
-                 tolerance: float = DEFAULT_TOLERANCE):
+                 tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
+                 fallback: MultipleShooting | None = DEFAULT_FALLBACK):
         if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
@@ -97,6 +111,10 @@ class FieldSolver:
         self.transcription = transcription
         self.monolithic = monolithic
         self.tolerance = float(tolerance)
+        self.recheck_tolerance = recheck_tolerance
+        self.fallback = fallback if fallback != transcription else None
+        self._fallback_solver = None
+        self._user_ipopt_options = ipopt_options
         self.ipopt_options = {**_IPOPT_DEFAULTS, **(ipopt_options or {})}
         self.chain = ("monolithic",) if monolithic else stages_for(task)
         self._built = {name: self._build(name) for name in self.chain}
@@ -170,6 +188,20 @@ class FieldSolver:
                         time_s=elapsed,
                         multipliers={"lam_g": out["lam_g"].full().ravel(), "lam_x": out["lam_x"].full().ravel()})
 
+    def _independent_recheck(self, tr, states, p, diag):
+        """Max interval defect against CVODES if it exceeds the tolerance, else None (recorded in diag)."""
+        if self.recheck_tolerance is None:
+            return None
+        from hoppercas.shooting import IntegrationFailure, interval_defects
+
+        nodes = states[:, ::self.transcription.substeps]
+        try:
+            defect = float(np.max(interval_defects(tr.stage.name, nodes, p)))
+        except IntegrationFailure:
+            defect = math.inf
+        diag.setdefault("recheck_defect", {})[tr.stage.name] = defect
+        return defect if not defect <= self.recheck_tolerance else None
+
     def _friction_continuation(self, built, p, known, failed, diag, max_halvings=6):
         """Solve at zero wall friction, then step the friction up to its value, warm-starting each step."""
         tr = built.transcription
@@ -211,6 +243,10 @@ class FieldSolver:
               check: bool = False) -> FieldSolution:
         """Solve for ``material`` and ``hopper``.
 
+        If the independent re-check finds the discretisation too coarse (status 4) and a
+        ``fallback`` transcription is set, the task is solved again with it, warm-started from
+        the rejected iterate; ``diagnostics["fallback"]`` then says why.
+
         Parameters
         ----------
         initial_guess : FieldSolution, optional
@@ -230,6 +266,28 @@ class FieldSolver:
             raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
         if not isinstance(hopper, Hopper):
             raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
+            raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
+        result = self._solve_once(material, hopper, initial_guess)
+        if result.status == 4 and self.fallback is not None:
+            if self._fallback_solver is None:
+                self._fallback_solver = FieldSolver(self.task, self.fallback, monolithic=self.monolithic,
+                                                    ipopt_options=self._user_ipopt_options, tolerance=self.tolerance,
+                                                    recheck_tolerance=self.recheck_tolerance, fallback=None)
+            rejected = result
+            result = self._fallback_solver.solve(material, hopper,
+                                                 initial_guess=result.diagnostics.get("last_iterate_solution"))
+            result.diagnostics["fallback"] = {"from": self.transcription, "to": self.fallback,
+                                              "reason": rejected.message}
+            if result.success:
+                result = dataclasses.replace(result, message=(
+                    f"converged with the fallback transcription ({self.fallback.integrator}, N = {self.fallback.N}) "
+                    f"after: {rejected.message}"))
+        if check and not result.success:
+            raise SolverError(f"nlp: {result.message}", result)
+        return result
+
+    def _solve_once(self, material, hopper, initial_guess):
         p = parameter_vector(material, hopper)
         diag = {"transcription": self.transcription, "monolithic": self.monolithic,
                 "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
@@ -271,14 +329,23 @@ class FieldSolver:
                                         "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
                 break
             states = attempt.states
+            defect = self._independent_recheck(tr, states, p, diag)
+            if defect is not None:
+                failure = (4, f"{name}: re-check failed: re-integrating each shooting interval with CVODES misses "
+                              f"the next node by up to {defect:.3g} (tolerance {self.recheck_tolerance:g}); the "
+                              f"{self.transcription.integrator} discretisation (N = {self.transcription.N}, "
+                              f"substeps = {self.transcription.substeps}) is too coarse here: refine it or use "
+                              f"the shooting solver")
+                diag["last_iterate"] = {"stage": name, "state_names": tr.stage.states, "states": states,
+                                        "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
+                diag["last_iterate_solution"] = _result(material, hopper, [name], (states, tr), p,
+                                                        failure, {"free": {name: attempt.free}})
+                break
             solved.append(name)
             good = (states, tr)
             known = states[:, ::self.transcription.substeps]
         diag["total_solve_time_s"] = sum(diag["solve_time_s"].values())
-        result = _result(material, hopper, solved, good, p, failure, diag)
-        if check and not result.success:
-            raise SolverError(f"nlp: {result.message}", result)
-        return result
+        return _result(material, hopper, solved, good, p, failure, diag)
 
 
 def _default_free(st, p):

@@ -9,6 +9,8 @@ import problems
 from hoppercas import Hopper, Material, SolverError
 from hoppercas.characteristics import trace_characteristic
 from hoppercas.sizing import SizingSolver, insert_geometry, size_insert
+from hoppercas.solve import FieldSolver
+from hoppercas.stages import sizing_stage_name
 from hoppercas.transcription import MultipleShooting
 
 SIZING = [s for s in problems.family("sizing") if s.expect == "converged"]
@@ -141,15 +143,20 @@ def test_bad_arguments():
 
 @pytest.mark.slow
 def test_near_breakdown_accuracy_as_documented():
-    """docs/sizing.md: δ = 45°, μ = 0.2, θW = 40° is the worst case for the RK4 default (measured 6e-8)."""
+    """docs/sizing.md: δ = 45°, μ = 0.2, θW = 40° is the worst case for the RK4 default.
+
+    The default's independent re-check rejects it (interval defects > 1e-8) and the CVODES
+    fallback answers to 1e-10; without a fallback the failure is explicit.
+    """
     m, h = Material(45, mu=0.2), Hopper(40)
     ref = size_insert(m, h, method="shooting")
-    errors = {}
-    for label, tr in {"default": None, "N60": MultipleShooting(N=60, substeps=8),
-                      "cvodes": MultipleShooting(N=20, integrator="cvodes", substeps=1)}.items():
-        res = SizingSolver("stress", tr).solve(m, h)
-        assert res.success, res.message
-        errors[label] = abs(res.W_over_R_order1 - ref.W_over_R_order1)
-    assert errors["default"] <= 1e-7
-    assert errors["N60"] <= 1e-8
-    assert errors["cvodes"] <= 1e-10
+    res = SizingSolver("stress").solve(m, h)
+    assert res.success and "fallback" in res.message
+    assert res.diagnostics["nlp"]["fallback"]["reason"].count("re-check failed") == 1
+    assert abs(res.W_over_R_order1 - ref.W_over_R_order1) <= 1e-10
+    no_fallback = FieldSolver(sizing_stage_name("stress"), fallback=None).solve(m, h)
+    assert no_fallback.status == 4 and "too coarse" in no_fallback.message
+    assert no_fallback.stages == ()
+    fine = SizingSolver("stress", MultipleShooting(N=60, substeps=8)).solve(m, h)
+    assert fine.success
+    assert abs(fine.W_over_R_order1 - ref.W_over_R_order1) <= 1e-8

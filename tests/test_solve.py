@@ -56,7 +56,7 @@ def test_stress_task_builds_no_velocity_nlp():
 
 
 def test_one_solver_serves_a_sweep_and_warm_starts_cut_iterations():
-    solver = FieldSolver("order0", MultipleShooting(N=10, substeps=4))
+    solver = FieldSolver("order0")
     cold = [solver.solve(Material(30, mu=mu), Hopper(40)) for mu in (0.20, 0.21)]
     warm = solver.solve(Material(30, mu=0.21), Hopper(40), initial_guess=cold[0])
     assert all(s.success for s in cold + [warm])
@@ -73,12 +73,26 @@ def test_convergence_order_rk4():
     Ns = (5, 10, 20)
     errors = []
     for N in Ns:
-        sol = FieldSolver("order1", MultipleShooting(N=N, substeps=1)).solve(m, h)
+        # the discretisation itself is measured: no re-check, no fallback
+        sol = FieldSolver("order1", MultipleShooting(N=N, substeps=1), recheck_tolerance=None,
+                          fallback=None).solve(m, h)
         assert sol.success, sol.message
         th = np.degrees(sol.theta)
         errors.append(np.max(np.abs(sol.states - ref.state(th, sol.state_names))))
     slope = np.polyfit(np.log(Ns), np.log(errors), 1)[0]
     assert -4.5 < slope < -3.5, (errors, slope)
+
+
+def test_coarse_grid_is_rejected_by_the_recheck_then_the_fallback_answers():
+    scenario = problems.family("fig41")[3]
+    m, h = scenario.build()
+    ref = problems.reference(scenario)
+    plain = FieldSolver("order1", MultipleShooting(N=4, substeps=1), fallback=None).solve(m, h)
+    assert plain.status == 4 and "too coarse" in plain.message
+    assert plain.diagnostics["recheck_defect"]["order0"] > 1e-8
+    rescued = FieldSolver("order1", MultipleShooting(N=4, substeps=1)).solve(m, h)
+    assert rescued.success and "fallback" in rescued.message
+    assert np.max(np.abs(rescued.states - ref.state(np.degrees(rescued.theta), rescued.state_names))) <= 1e-8
 
 
 def test_cvodes_transcription_is_accurate_at_coarse_N():
