@@ -55,6 +55,12 @@ def _build_parser():
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")
+
+    stagnant = subs.add_parser("stagnant", help="stagnant-zone boundary theta* (psi0 reaches 45 deg)")
+    _add_material_arguments(stagnant)
+    stagnant.add_argument("--method", choices=("shooting", "nlp"), default="shooting",
+                          help="solver of the order-0 fields (default shooting: robust near Phi = delta)")
+    stagnant.add_argument("--json", action="store_true", help="print one JSON object")
     return parser
 
 
@@ -135,10 +141,30 @@ def _size(args):
     return EXIT_OK
 
 
+def _stagnant(args):
+    from hoppercas.stagnant import stagnant_zone
+
+    material, hopper = _inputs(args)
+    result = stagnant_zone(material, hopper, method=args.method)
+    if args.json:
+        print(json.dumps(_json_safe(result.as_dict())))
+    else:
+        print(f"hoppercas stagnant: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
+              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg")
+        print(f"method {result.method}; status {result.status}: {result.message}")
+        if result.success:
+            print(f"theta* = {result.theta_star_deg:.6f} deg; stagnant zone: "
+                  f"{'yes' if result.has_stagnant_zone else 'no'}; psi_w = {result.psi_w_deg:.6f} deg")
+    if not result.success:
+        print(f"hoppercas: {result.message}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
-    handlers = {"solve": _solve, "size": _size}
+    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

@@ -33,7 +33,7 @@ TASKS = ("order0", "order1", "velocity")
 DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 DEFAULT_TOLERANCE = 1e-9
 #: Used when the re-check rejects the default (steep fields near existence limits).
-DEFAULT_FALLBACK = MultipleShooting(N=20, integrator="cvodes", substeps=2)
+DEFAULT_FALLBACK = MultipleShooting(N=20, integrator="cvodes", substeps=16)
 #: Independent re-check: CVODES from every node to the next must land within this of the NLP's
 #: next node (the NLP's own discretisation error per interval).
 DEFAULT_RECHECK_TOLERANCE = 1e-8
@@ -174,8 +174,15 @@ class FieldSolver:
         if lam is not None:
             args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
         t0 = time.perf_counter()
-        with quiet_stderr():
-            out = built.solver(**args)
+        try:
+            with quiet_stderr():
+                out = built.solver(**args)
+        except RuntimeError as exc:  # an integrator inside the NLP failed where IPOPT could not recover
+            last = str(exc).strip().splitlines()[-1] if str(exc).strip() else "evaluation failed"
+            nan = np.full((tr.stage.n_states, tr.s_dense.size), np.nan)
+            return _Attempt(states=nan, unknown_nodes=guess, free=np.asarray(free, dtype=float), violation=math.inf,
+                            finite=False, passed=False, status=f"evaluation failed: {last}", iterations=0,
+                            time_s=time.perf_counter() - t0, multipliers=lam or {})
         elapsed = time.perf_counter() - t0
         stats = built.solver.stats()
         states, g = (m.full() for m in tr.dense(out["x"].full().ravel(), args["p"]))

@@ -118,3 +118,16 @@ def test_size_exit_codes(capsys):
     assert main(["size", "--delta", "40", "--wall-friction", "35", "--half-angle", "30",
                  "--characteristics", "velocity", "--method", "shooting"]) == 3
     assert "velocity characteristics are undefined" in capsys.readouterr().err
+
+
+def test_stagnant_json_and_exit_codes(capsys):
+    assert main(["stagnant", "--delta", "40", "--wall-friction", "36", "--half-angle", "30", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"theta_star_deg", "has_stagnant_zone", "status"} <= set(out)
+    assert out["has_stagnant_zone"] is True and 0 < out["theta_star_deg"] < 30
+    assert main(["stagnant", "--delta", "40", "--wall-friction", "20", "--half-angle", "30", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["has_stagnant_zone"] is False and out["theta_star_deg"] == 30
+    assert main(["stagnant", "--delta", "30", "--wall-friction", "30", "--half-angle", "30"]) == 3
+    assert "stress singularity" in capsys.readouterr().err
+    assert main(["stagnant", "--delta", "30", "--wall-friction", "31", "--half-angle", "30"]) == 2
