@@ -26,15 +26,15 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(EXIT_INPUT)
 
 
-def _add_material_arguments(sub):
+def _add_material_arguments(sub, required=True):
     g = sub.add_argument_group("material and geometry")
-    g.add_argument("--delta", type=float, required=True, help="angle of internal friction, degrees")
+    g.add_argument("--delta", type=float, required=required, help="angle of internal friction, degrees")
     g.add_argument("--wall-friction", type=float, help="hopper wall friction angle, degrees")
     g.add_argument("--mu", type=float, help="hopper wall friction coefficient (instead of --wall-friction)")
     g.add_argument("--insert-wall-friction", type=float, help="insert wall friction angle, degrees "
                    "(default: as the hopper wall)")
     g.add_argument("--insert-mu", type=float, help="insert wall friction coefficient")
-    g.add_argument("--half-angle", type=float, required=True, help="hopper half opening angle, degrees")
+    g.add_argument("--half-angle", type=float, required=required, help="hopper half opening angle, degrees")
     g.add_argument("--a", type=float, default=1.0, help="distance of the origin O from the axis (default 1)")
 
 
@@ -61,6 +61,20 @@ def _build_parser():
     stagnant.add_argument("--method", choices=("shooting", "nlp"), default="shooting",
                           help="solver of the order-0 fields (default shooting: robust near Phi = delta)")
     stagnant.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sw = subs.add_parser("sweep", help="sweep one parameter with continuation (fields, sizing or stagnant zone)")
+    _add_material_arguments(sw, required=False)
+    sw.add_argument("--task", choices=("size", "stagnant", "solve"), required=True)
+    sw.add_argument("--param", choices=("mu", "wall_friction", "delta", "half_angle", "a"), required=True,
+                    help="the swept parameter (angles in degrees)")
+    sw.add_argument("--from", dest="start", type=float, required=True)
+    sw.add_argument("--to", dest="stop", type=float, required=True)
+    sw.add_argument("--steps", type=int, default=21, help="number of values, end points included (default 21)")
+    sw.add_argument("--method", choices=("nlp", "shooting"), default="nlp")
+    sw.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    sw.add_argument("--out", help="write the rows to this .csv or .json file")
+    sw.add_argument("--plot", help="write a plot of the main outputs to this PNG")
+    sw.add_argument("--progress", action="store_true", help="progress bar on stderr")
     return parser
 
 
@@ -161,10 +175,55 @@ def _stagnant(args):
     return EXIT_OK
 
 
+_SWEEP_COLUMNS = {"size": ("W_over_R_order0", "W_over_R_order1", "r_star_order0", "r_star_order1"),
+                  "stagnant": ("theta_star_deg", "psi_w_deg"),
+                  "solve": ("sigma0_insert", "sigma0_mid", "sigma1_insert", "v_r1_insert")}
+
+
+def _sweep(args):
+    import numpy as np
+
+    from hoppercas.sweep import sweep
+
+    if args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    names = {"delta": args.delta, "wall_friction": args.wall_friction, "mu": args.mu,
+             "insert_wall_friction": args.insert_wall_friction, "insert_mu": args.insert_mu,
+             "half_angle": args.half_angle, "a": args.a}
+    base = {k: v for k, v in names.items() if v is not None and k != args.param}
+    for needed in ("delta", "half_angle"):
+        if needed not in base and args.param != needed:
+            raise ValueError(f"--{needed.replace('_', '-')} is required (it is not the swept parameter)")
+    if args.param not in ("mu", "wall_friction") and "mu" not in base and "wall_friction" not in base:
+        raise ValueError("--wall-friction or --mu is required (it is not the swept parameter)")
+    values = np.linspace(args.start, args.stop, args.steps)
+    result = sweep(args.task, args.param, values, base, method=args.method, workers=args.workers,
+                   progress=args.progress)
+    columns = _SWEEP_COLUMNS[args.task]
+    print(f"hoppercas sweep: task {args.task}, {args.param} from {args.start:g} to {args.stop:g} "
+          f"({args.steps} values), method {args.method}, {result.wall_time_s:.3g} s")
+    print(f"{args.param:>14s}{'status':>8s}" + "".join(f"{c:>18s}" for c in columns))
+    for p in result.points:
+        cells = "".join(f"{p.outputs.get(c):18.8g}" if isinstance(p.outputs.get(c), (int, float))
+                        and p.outputs.get(c) is not None else f"{'-':>18s}" for c in columns)
+        print(f"{p.value:14.6g}{p.status:8d}{cells}")
+    for lim in result.limits:
+        print(f"existence limit: {lim['message']}")
+    if args.out:
+        (result.to_json if args.out.endswith(".json") else result.to_csv)(args.out)
+        print(f"wrote {args.out}")
+    if args.plot:
+        from hoppercas.plotting import plot_sweep
+
+        plot_sweep(result, columns, args.plot)
+        print(f"wrote {args.plot}")
+    return EXIT_OK if any(p.success for p in result.points) else EXIT_FAILED
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
-    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant}
+    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

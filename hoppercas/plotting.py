@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["meridian_xy", "plot_geometry"]
+__all__ = ["meridian_xy", "plot_geometry", "plot_sweep"]
 
 
 def meridian_xy(r, theta_rad, a):
@@ -85,3 +85,32 @@ def plot_geometry(result, order: int = 1, ax=None):
     ax.set_aspect("equal")
     ax.legend(fontsize=7, loc="lower right")
     return ax
+
+
+_LABELS = {"W_over_R_order0": "W/R without correction", "W_over_R_order1": "W/R with correction",
+           "r_star_order0": "r* without correction", "r_star_order1": "r* with correction",
+           "theta_star_deg": "theta* (deg)", "psi_w_deg": "psi_w (deg)"}
+_UNITS = {"mu": "mu (-)", "wall_friction": "wall friction angle (deg)", "delta": "delta (deg)",
+          "half_angle": "half angle theta_W (deg)", "a": "a (length)"}
+
+
+def plot_sweep(result, columns, out):
+    """Outputs of a :class:`~hoppercas.sweep.SweepResult` against the swept parameter, saved to ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for c in columns:
+        ax.plot(result.values, result.column(c), "o-", ms=3, label=_LABELS.get(c, c))
+    for lim in result.limits:
+        ax.axvspan(lim["last_solved"], lim["first_failed"], color="red", alpha=0.15)
+    ax.set_xlabel(_UNITS.get(result.parameter, result.parameter))
+    ax.set_title(f"sweep: {result.task}, {result.method}; fixed {result.base}", fontsize=8)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

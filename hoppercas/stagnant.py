@@ -20,7 +20,7 @@ from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material
 from hoppercas.results import FieldSolution, hermite_interpolate
 
-__all__ = ["StagnantResult", "stagnant_zone", "theta_star_from_fields"]
+__all__ = ["StagnantResult", "stagnant_zone", "stagnant_from_fields", "theta_star_from_fields"]
 
 _QUARTER = math.pi / 4
 
@@ -112,23 +112,28 @@ def stagnant_zone(material: Material, hopper: Hopper, *, method: str = "shooting
         raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
     t0 = time.perf_counter()
     fields = (solve_shooting if method == "shooting" else solve_nlp)(material, hopper, "order0")
-    diag = {"solve_time_s": time.perf_counter() - t0, "fields": fields}
-    psi_w = math.degrees(material.psi_w_hopper)
-    if not fields.success:
-        result = StagnantResult(method, fields.status, fields.message, material, hopper, None, None, psi_w, diag)
-    else:
-        crossing = theta_star_from_fields(fields)
-        has = crossing is not None and math.degrees(crossing) < hopper.half_angle
-        theta_star = math.degrees(crossing) if has else hopper.half_angle
-        message = (f"psi0 reaches 45 deg at theta* = {theta_star:.6g} deg: the flow beyond it is stagnant"
-                   if has else f"no stagnant zone: psi0 stays below 45 deg up to the hopper wall "
-                               f"(psi_w = {psi_w:.6g} deg)")
-        if has and not _symmetric(material):
-            message += " (unequal wall frictions: the insert-side boundary is not at -theta*)"
-        result = StagnantResult(method, 0, message, material, hopper, theta_star, has, psi_w, diag)
+    result = stagnant_from_fields(fields, method, time.perf_counter() - t0)
     if check and not result.success:
         raise SolverError(f"stagnant zone: {result.message}", result)
     return result
+
+
+def stagnant_from_fields(fields: FieldSolution, method: str, solve_time_s: float = math.nan) -> StagnantResult:
+    """θ* and the verdict from already solved order-0 fields (used by sweeps to warm-start)."""
+    material, hopper = fields.material, fields.hopper
+    diag = {"solve_time_s": solve_time_s, "fields": fields}
+    psi_w = math.degrees(material.psi_w_hopper)
+    if not fields.success:
+        return StagnantResult(method, fields.status, fields.message, material, hopper, None, None, psi_w, diag)
+    crossing = theta_star_from_fields(fields)
+    has = crossing is not None and math.degrees(crossing) < hopper.half_angle
+    theta_star = math.degrees(crossing) if has else hopper.half_angle
+    message = (f"psi0 reaches 45 deg at theta* = {theta_star:.6g} deg: the flow beyond it is stagnant"
+               if has else f"no stagnant zone: psi0 stays below 45 deg up to the hopper wall "
+                           f"(psi_w = {psi_w:.6g} deg)")
+    if has and not _symmetric(material):
+        message += " (unequal wall frictions: the insert-side boundary is not at -theta*)"
+    return StagnantResult(method, 0, message, material, hopper, theta_star, has, psi_w, diag)
 
 
 def _symmetric(material: Material) -> bool:
