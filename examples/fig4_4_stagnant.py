@@ -1,0 +1,45 @@
+"""Fig. 4.4: stagnant-zone boundary theta* against the wall friction angle, theta_W = 30 deg.
+
+theta* = 30 deg means no stagnant zone. Each curve runs up to Phi = delta - 0.01 deg, where the
+order-0 problem is stiff; the robust shooting search solves it (the sweep reports the limit at
+Phi = delta, where no solution exists).
+
+Run:  python examples/fig4_4_stagnant.py [out.png]
+"""
+
+import sys
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from hoppercas.sweep import sweep  # noqa: E402
+
+DELTAS = (22.5, 25.0, 30.0, 35.0, 40.0)
+
+
+def curve(delta, points=16):
+    phis = np.concatenate([np.linspace(0.5 * delta, delta - 0.5, points - 2), [delta - 0.1, delta - 0.01]])
+    return sweep("stagnant", "wall_friction", phis, {"delta": delta, "half_angle": 30.0}, method="shooting")
+
+
+def main(out="fig4_4_stagnant.png"):
+    fig, ax = plt.subplots(figsize=(6.4, 4.4))
+    for delta in DELTAS:
+        res = curve(delta)
+        ax.plot(res.values, res.column("theta_star_deg"), "o-", ms=3, label=f"delta = {delta:g} deg")
+    ax.set_xlabel("wall friction angle Phi (deg)")
+    ax.set_ylabel("theta* (deg); 30 = no stagnant zone")
+    ax.set_title("Fig. 4.4: stagnant-zone boundary, theta_W = 30 deg")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+if __name__ == "__main__":
+    print(main(*sys.argv[1:]))
