@@ -79,7 +79,7 @@ def _validate(kind, family, order):
 def curve_margin(kind, family, order, theta, ln_r, x0, x1, p) -> np.ndarray:
     """Admissibility margin along a curve; arrays of shape (m,), x0 (2, m), x1 (2, m)."""
     _validate(kind, family, order)
-    fn = equations.functions()[f"characteristic_{kind}_order{order}"].map(len(theta))
+    fn = equations.mapped(equations.functions()[f"characteristic_{kind}_order{order}"], len(theta))
     out = fn(np.asarray(ln_r)[None, :], np.asarray(theta)[None, :], x0, x1, p)
     return out[2 if family == "downstream" else 3].full().ravel()
 

@@ -75,6 +75,12 @@ def _build_parser():
     sw.add_argument("--out", help="write the rows to this .csv or .json file")
     sw.add_argument("--plot", help="write a plot of the main outputs to this PNG")
     sw.add_argument("--progress", action="store_true", help="progress bar on stderr")
+
+    bench = subs.add_parser("bench", help="speed against error: hoppercas' methods and scipy peers")
+    bench.add_argument("--quick", action="store_true", help="fewer rows; under a minute on 2 cores")
+    bench.add_argument("--json", action="store_true", help="print the rows as JSON")
+    bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
+    bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
     return parser
 
 
@@ -220,10 +226,24 @@ def _sweep(args):
     return EXIT_OK if any(p.success for p in result.points) else EXIT_FAILED
 
 
+def _bench(args):
+    from hoppercas.bench import format_table, plot_pareto, rows_json, run_bench
+
+    if args.repeats is not None and args.repeats < 1:
+        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    rows = run_bench(quick=args.quick, repeats=args.repeats)
+    print(rows_json(rows) if args.json else format_table(rows))
+    if args.plot:
+        plot_pareto(rows, args.plot)
+        if not args.json:
+            print(f"wrote {args.plot}")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
-    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep}
+    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

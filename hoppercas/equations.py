@@ -383,6 +383,17 @@ def _build_functions() -> dict[str, ca.Function]:
     return fns
 
 
+_MAPPED: dict = {}
+
+
+def mapped(fn: ca.Function, n: int) -> ca.Function:
+    """``fn.map(n)``, built once per (function, n): numeric callers evaluate on many points."""
+    key = (fn.name(), n)
+    if key not in _MAPPED:
+        _MAPPED[key] = fn.map(n)
+    return _MAPPED[key]
+
+
 def functions() -> dict[str, ca.Function]:
     """The named CasADi Functions of this module (built on first use)."""
     if not _FUNCTIONS:

@@ -167,7 +167,7 @@ class FieldSolution:
         """
         theta_deg = np.atleast_1d(np.asarray(theta_deg, dtype=float))
         x = self.state(theta_deg, ("sigma0", "psi0", "w", "z"))
-        fn = equations.functions()["stress"].map(theta_deg.size)
+        fn = equations.mapped(equations.functions()["stress"], theta_deg.size)
         T0, T1, s1 = fn(np.radians(theta_deg)[None, :], x[0:2], x[2:4],
                         parameter_vector(self.material, self.hopper))
         return {"T0": T0.full(), "T1": T1.full(), "sigma1": s1.full().ravel()}

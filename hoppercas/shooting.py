@@ -438,7 +438,7 @@ def _result(material, hopper, solved, states, p, failure, diagnostics):
     s_nodes = np.linspace(0.0, 1.0, nodes)
     theta_w = float(p[3])
     theta = -theta_w + 2 * theta_w * s_nodes
-    rates = last.rhs.map(nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
+    rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
     bc = {}
     for name in solved:
         n = stage(name).n_states

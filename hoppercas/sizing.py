@@ -36,9 +36,14 @@ from hoppercas.results import FieldSolution
 from hoppercas.stages import sizing_stage_name, stage
 from hoppercas.transcription import MultipleShooting
 
-__all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS"]
+__all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS",
+           "FAST_SIZING"]
 
 METHODS = ("nlp", "shooting")
+#: The fast path, measured by ``hoppercas bench``: 100 RK4 steps and CasADi's Newton rootfinder on the
+#: square sizing system, without the CVODES re-check (≤ 1e-8 in W/R on the bench's typical case).
+FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=5), "nonlinear_solver": "newton",
+               "recheck_tolerance": None, "fallback": None}
 
 
 def insert_geometry(r_star, theta_w_rad, a):
@@ -204,16 +209,19 @@ class SizingSolver:
     transcription : MultipleShooting, optional
         Default: the field NLPs' default.
     ipopt_options : dict, optional
+    **field_solver_options
+        Passed to :class:`~hoppercas.solve.FieldSolver`: ``nonlinear_solver="newton"`` (the fast
+        path for the square sizing system), ``recheck_tolerance``, ``fallback``.
     """
 
     def __init__(self, characteristics: str = "stress", transcription: MultipleShooting | None = None, *,
-                 ipopt_options: dict | None = None):
+                 ipopt_options: dict | None = None, **field_solver_options):
         from hoppercas.solve import FieldSolver
 
         self.characteristics = characteristics
         self._name = sizing_stage_name(characteristics, 1, monolithic=True)  # validates the kind
-        self._options = dict(transcription=transcription, ipopt_options=ipopt_options)
-        self._full = FieldSolver(self._name, transcription, ipopt_options=ipopt_options)
+        self._options = dict(transcription=transcription, ipopt_options=ipopt_options, **field_solver_options)
+        self._full = FieldSolver(self._name, transcription, ipopt_options=ipopt_options, **field_solver_options)
         self._order0 = None  # built only if the corrected problem fails
         self._stress = None  # built only to explain a failure
 

@@ -80,6 +80,10 @@ class FieldSolver:
         Overrides of the IPOPT options (``ipopt.*`` without the prefix).
     tolerance : float
         Re-check tolerance on continuity and boundary residuals.
+    nonlinear_solver : {"ipopt", "newton"}
+        IPOPT (default; a damped Newton method for these square systems) or CasADi's
+        ``rootfinder("newton")`` on the very same residual: less overhead per solve, no
+        globalisation (a failure from a poor guess falls back to continuation like IPOPT's).
     fallback : MultipleShooting or None
         Transcription used when the re-check rejects the first one (default: CVODES on 20
         intervals — slow but accurate; built only when first needed).
@@ -98,7 +102,7 @@ class FieldSolver:
     def __init__(self, task: str = "velocity", transcription: MultipleShooting | None = None, *,
                  monolithic: bool = False, ipopt_options: dict | None = None,
                  tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
-                 fallback: MultipleShooting | None = DEFAULT_FALLBACK):
+                 fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt"):
         if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
@@ -111,6 +115,9 @@ class FieldSolver:
         self.transcription = transcription
         self.monolithic = monolithic
         self.tolerance = float(tolerance)
+        if nonlinear_solver not in ("ipopt", "newton"):
+            raise ValueError(f"nonlinear_solver must be 'ipopt' or 'newton', got {nonlinear_solver!r}")
+        self.nonlinear_solver = nonlinear_solver
         self.recheck_tolerance = recheck_tolerance
         self.fallback = fallback if fallback != transcription else None
         self._fallback_solver = None
@@ -126,10 +133,16 @@ class FieldSolver:
     def _build(self, name: str) -> _BuiltStage:
         t0 = time.perf_counter()
         tr = self.transcription.transcribe(stage(name))
-        opts = {"ipopt": dict(self.ipopt_options), "print_time": False, "error_on_fail": False}
-        if self.transcription.expandable:
-            opts["expand"] = True
-        solver = ca.nlpsol(f"{name}_nlp", "ipopt", tr.nlp, opts)
+        if self.nonlinear_solver == "newton":
+            # The NLP is square: Newton's method on the very same residual, no IPOPT overhead.
+            residual = ca.Function(f"{name}_residual", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])
+            solver = ca.rootfinder(f"{name}_newton", "newton", residual,
+                                   {"abstol": 1e-12, "abstolStep": 1e-14, "max_iter": 30, "error_on_fail": False})
+        else:
+            opts = {"ipopt": dict(self.ipopt_options), "print_time": False, "error_on_fail": False}
+            if self.transcription.expandable:
+                opts["expand"] = True
+            solver = ca.nlpsol(f"{name}_nlp", "ipopt", tr.nlp, opts)
         return _BuiltStage(tr, solver, time.perf_counter() - t0)
 
     # -- initial guesses ----------------------------------------------------
@@ -171,12 +184,16 @@ class FieldSolver:
         """One IPOPT solve of a built stage, re-checked on the dense output."""
         tr = built.transcription
         args = {"x0": tr.pack_unknowns(guess, free), "p": tr.pack_parameters(p, known), "lbg": 0.0, "ubg": 0.0}
-        if lam is not None:
+        if lam is not None and self.nonlinear_solver == "ipopt":
             args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
         t0 = time.perf_counter()
         try:
             with quiet_stderr():
-                out = built.solver(**args)
+                if self.nonlinear_solver == "newton":
+                    x = built.solver(args["x0"], args["p"])
+                    out = {"x": x, "lam_g": ca.DM.zeros(tr.nlp["g"].numel()), "lam_x": ca.DM.zeros(tr.n_x)}
+                else:
+                    out = built.solver(**args)
         except RuntimeError as exc:  # an integrator inside the NLP failed where IPOPT could not recover
             last = str(exc).strip().splitlines()[-1] if str(exc).strip() else "evaluation failed"
             nan = np.full((tr.stage.n_states, tr.s_dense.size), np.nan)
@@ -185,6 +202,9 @@ class FieldSolver:
                             time_s=time.perf_counter() - t0, multipliers=lam or {})
         elapsed = time.perf_counter() - t0
         stats = built.solver.stats()
+        if self.nonlinear_solver == "newton":
+            stats = {"return_status": stats.get("return_status", "success" if stats.get("success") else "failed"),
+                     "iter_count": stats.get("iter_count", stats.get("n_iter", -1))}
         states, g = (m.full() for m in tr.dense(out["x"].full().ravel(), args["p"]))
         finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
         violation = float(np.max(np.abs(g))) if finite else math.inf
@@ -280,7 +300,8 @@ class FieldSolver:
             if self._fallback_solver is None:
                 self._fallback_solver = FieldSolver(self.task, self.fallback, monolithic=self.monolithic,
                                                     ipopt_options=self._user_ipopt_options, tolerance=self.tolerance,
-                                                    recheck_tolerance=self.recheck_tolerance, fallback=None)
+                                                    recheck_tolerance=self.recheck_tolerance, fallback=None,
+                                                    nonlinear_solver="ipopt")
             rejected = result
             result = self._fallback_solver.solve(material, hopper,
                                                  initial_guess=result.diagnostics.get("last_iterate_solution"))
@@ -393,7 +414,7 @@ def _result(material, hopper, solved, good, p, failure, diag):
     st = tr.stage
     theta_w = float(p[3])
     s = tr.s_dense
-    rates = st.rhs.map(s.size)(s[None, :], states, p).full() / (2 * theta_w)
+    rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / (2 * theta_w)
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
     bc = {}
     for name in stages_solved:

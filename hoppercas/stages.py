@@ -192,6 +192,9 @@ def _build(name: str) -> Stage:
     # The equation Functions are called (not the expression builders): their
     # arguments here are expressions (θ(s), slices of x), not pure symbols.
     dx_ds = 2 * p[3] * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
+    # Blocks repeat sub-expressions (the order-1 rhs needs the order-0 rhs, the slopes the stresses):
+    # common-subexpression elimination makes every integrator step cheaper.
+    dx_ds = ca.cse(dx_ds)
     bcs, offset = [], 0
     for b in unknown_blocks:
         nf = len(blocks[b]["free"])

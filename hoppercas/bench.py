@@ -1,0 +1,391 @@
+"""Speed against error, for the sizing task and for each stage, with outside peers in the same run.
+
+Error is measured against an accurate reference: hoppercas' shooting solver at rtol 1e-12
+(CVODES, Adams; Newton on the boundary conditions), for W/R (both orders) and for the
+fields (max over a 41-point θ grid).  Times are medians of repeats; build time is reported
+apart from solve time.  Peers (need scipy): ``scipy.integrate.solve_bvp`` on the whole sizing
+BVP, and ``scipy.integrate.solve_ivp`` + ``scipy.optimize.brentq`` shooting — both on the same
+equations (the CasADi Functions of :mod:`hoppercas.stages`, evaluated numerically).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from hoppercas import equations
+from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.stages import sizing_stage_name, stage
+from hoppercas.transcription import MultipleShooting
+
+__all__ = ["BenchRow", "run_bench", "CASES", "format_table", "plot_pareto"]
+
+#: The bench cases: a typical design and a hard one (near the breakdown of the corrected curves).
+CASES = {
+    "typical": (dict(delta=40.0, mu=0.2), dict(half_angle=30.0)),
+    "hard": (dict(delta=45.0, mu=0.2), dict(half_angle=40.0)),
+}
+REFERENCE = "shooting, CVODES rtol 1e-12"
+
+
+@dataclass(frozen=True)
+class BenchRow:
+    task: str
+    method: str
+    settings: str
+    case: str
+    build_s: float
+    solve_s: float
+    error_W_over_R: float | None
+    error_fields: float | None
+    note: str = ""
+
+
+def _median_time(fn, repeats):
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def _wr_error(res, ref):
+    if res is None or res.W_over_R_order1 is None or res.W_over_R_order0 is None:
+        return None
+    return max(abs(res.W_over_R_order0 - ref.W_over_R_order0), abs(res.W_over_R_order1 - ref.W_over_R_order1))
+
+
+def _field_error(sol, ref, names):
+    if sol is None or not sol.success:
+        return None
+    th = np.linspace(-ref.hopper.half_angle, ref.hopper.half_angle, 41)
+    return float(np.max(np.abs(sol.state(th, names) - ref.state(th, names))))
+
+
+# ---------------------------------------------------------------------------
+# hoppercas' own methods
+# ---------------------------------------------------------------------------
+
+def _sizing_rows(case, m, h, ref, repeats, quick):
+    from hoppercas.sizing import SizingSolver
+
+    rows = []
+    for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
+        import hoppercas.sizing as sizing
+
+        t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
+        rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
+    settings = [("ipopt", MultipleShooting(N=30, substeps=8), 1e-8, "default (with CVODES re-check)"),
+                ("ipopt", MultipleShooting(N=15, substeps=5), None, "no re-check"),
+                ("newton", MultipleShooting(N=20, substeps=5), None, "fast path (FAST_SIZING): rootfinder"),
+                ("newton", MultipleShooting(N=15, substeps=5), None, "rootfinder, no re-check"),
+                ("newton", MultipleShooting(N=10, substeps=4), None, "rootfinder, no re-check")]
+    if not quick:
+        settings += [("newton", MultipleShooting(N=30, substeps=8), None, "rootfinder, no re-check"),
+                     ("ipopt", MultipleShooting(N=10, integrator="collocation", substeps=2), None, "no re-check"),
+                     ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), None, "no re-check")]
+    for solver_name, tr, recheck, note in settings:
+        t0 = time.perf_counter()
+        solver = SizingSolver("stress", tr, nonlinear_solver=solver_name, recheck_tolerance=recheck, fallback=None)
+        build = time.perf_counter() - t0
+        # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep
+        neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
+        guess = neighbour if neighbour.r_star_order1 is not None else None
+        t, res = _median_time(lambda: solver.solve(m, h, initial_guess=guess), repeats)
+        t_cold, _ = _median_time(lambda: solver.solve(m, h), 1)
+        label = f"{tr.integrator} N={tr.N} M={tr.substeps}"
+        rows.append(BenchRow("size", f"nlp-{solver_name}", label, case, build, t, _wr_error(res, ref), None,
+                             f"{note}; warm from mu-0.01 (cold: {t_cold * 1e3:.1f} ms)"))
+    return rows
+
+
+def _stage_rows(case, m, h, repeats, quick):
+    from hoppercas.shooting import solve_shooting
+    from hoppercas.solve import FieldSolver
+
+    rows = []
+    for task, names in (("order0", ("sigma0", "psi0")), ("order1", ("sigma0", "psi0", "w", "z")),
+                        ("velocity", None)):
+        ref = solve_shooting(m, h, task, rtol=1e-12)
+        if not ref.success:
+            rows.append(BenchRow(task, "shooting", "rtol=1e-12", case, 0.0, math.nan, None, None, ref.message))
+            continue
+        names = names or ref.state_names
+        t, sol = _median_time(lambda: solve_shooting(m, h, task, rtol=1e-10), repeats)
+        rows.append(BenchRow(task, "shooting", "rtol=1e-10", case, 0.0, t, None, _field_error(sol, ref, names)))
+        for solver_name in ("ipopt", "newton") if not quick or task == "order0" else ("ipopt",):
+            t0 = time.perf_counter()
+            solver = FieldSolver(task, nonlinear_solver=solver_name, recheck_tolerance=None, fallback=None)
+            build = time.perf_counter() - t0
+            solver.solve(m, h)
+            t, sol = _median_time(lambda: solver.solve(m, h), repeats)
+            rows.append(BenchRow(task, f"nlp-{solver_name}", "rk4 N=30 M=8", case, build, t, None,
+                                 _field_error(sol, ref, names), "cold start"))
+    return rows
+
+
+def _sweep_row(repeats):
+    from hoppercas.sizing import FAST_SIZING, SizingSolver
+
+    h = Hopper(30)
+    mus = np.linspace(0.0, 0.4, 100)
+    t0 = time.perf_counter()
+    solver = SizingSolver("stress", **FAST_SIZING)
+    build = time.perf_counter() - t0
+    solver.solve(Material(40, mu=0.0), h)
+
+    def run():
+        guess, out = None, []
+        for mu in mus:
+            guess = solver.solve(Material(40, mu=float(mu)), h, initial_guess=guess)
+            out.append(guess)
+        return out
+
+    t, results = _median_time(run, max(1, repeats // 2))
+    from hoppercas.sizing import size_insert
+
+    errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
+              for k in (0, 50, 99)]
+    tr = FAST_SIZING["transcription"]
+    return BenchRow("sweep100_mu", "nlp-newton", f"rk4 N={tr.N} M={tr.substeps}", "typical", build, t,
+                    max(e for e in errors if e is not None), None, "100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4")
+
+
+# ---------------------------------------------------------------------------
+# Peers (scipy)
+# ---------------------------------------------------------------------------
+
+class _StageCallables:
+    """Numerical rhs / bc of a stage for scipy, from the CasADi Functions (the same equations)."""
+
+    def __init__(self, name, p):
+        st = stage(name)
+        self.st, self.p = st, np.asarray(p, dtype=float)
+        self._rhs1 = st.rhs
+
+    def rhs(self, s, x):
+        return self._rhs1(s, x, self.p).full().ravel()
+
+    def rhs_vec(self, s, X):
+        m = X.shape[1]
+        return equations.mapped(self.st.rhs, m)(s[None, :], X, self.p).full()
+
+
+def _scipy_shooting(m, h, rtol):
+    """solve_ivp (DOP853) + brentq: σ0(θ1), then r* of each order; order 1 by affine superposition."""
+    from scipy.integrate import solve_ivp
+    from scipy.optimize import brentq
+
+
+    p = parameter_vector(m, h)
+    opts = dict(method="DOP853", rtol=rtol, atol=rtol * 1e-2)
+    o0 = _StageCallables("order0", p)
+    psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+
+    def end(st, x0):
+        sol = solve_ivp(st.rhs, (0.0, 1.0), x0, **opts)
+        if not sol.success:
+            raise ArithmeticError(sol.message)
+        return sol.y[:, -1]
+
+    def residual0(log_sigma):
+        try:
+            return end(o0, [math.exp(log_sigma), -psi1])[1] - psi2
+        except ArithmeticError:
+            return math.nan
+
+    hi = 0.0
+    while not residual0(hi) < 0:  # large σ0(θ1): ψ0(θ2) below ψ_w (a failed IVP is NaN)
+        hi += 1.0
+        if hi > 30:
+            raise ArithmeticError("no bracket")
+    lo, step = hi, 0.5
+    while True:  # walk down to R > 0; where the IVP fails, shorten the step towards the failure edge
+        r = residual0(lo - step)
+        if r > 0:
+            lo -= step
+            break
+        if r < 0:
+            lo -= step
+            hi = lo
+        else:
+            step /= 2
+            if step < 1e-12:
+                raise ArithmeticError("no bracket: the IVP fails before the residual changes sign")
+    sigma = math.exp(brentq(residual0, lo, hi, xtol=1e-14, rtol=1e-15))
+    x0 = [sigma, -psi1]
+    o1 = _StageCallables("order1", p)
+    bc1 = stage("order1").bc
+
+    def bc_of(u):
+        xa = np.array(x0 + list(u))
+        return bc1(xa, end(o1, xa), p, []).full().ravel()
+
+    base = bc_of([0.0, 0.0])
+    J = np.column_stack([bc_of([1.0, 0.0]) - base, bc_of([0.0, 1.0]) - base])
+    w_z = np.linalg.solve(J, -base)
+    xa = np.array(x0 + list(w_z))
+    out = {}
+    ln_top = math.log(h.a / math.sin(h.theta_w_rad))
+    for order in (0, 1):
+        down = _StageCallables(f"trace_stress{order}_down", p)
+        up = _StageCallables(f"trace_stress{order}_up", p)
+        stress0 = xa[:2] if order == 0 else xa
+        ln_wall = end(down, np.concatenate([stress0, [ln_top]]))[-1]
+        f = lambda ln_r: end(up, np.concatenate([stress0, [ln_r]]))[-1] - ln_wall  # noqa: E731
+        out[order] = math.exp(brentq(f, ln_top - 6.0, ln_top, xtol=1e-14, rtol=1e-15))
+    return _as_sizing(m, h, out)
+
+
+def _scipy_bvp(m, h, tol):
+    """solve_bvp on the whole sizing BVP (8 states, r*0 and r*1 as unknown parameters)."""
+    from scipy.integrate import solve_bvp
+
+    p = parameter_vector(m, h)
+    st = stage(sizing_stage_name("stress", 1, monolithic=True))
+    calls = _StageCallables(st.name, p)
+    mesh = np.linspace(0.0, 1.0, 21)
+    psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+    ln_top = math.log(h.a / math.sin(h.theta_w_rad))
+    y0 = np.zeros((st.n_states, mesh.size))
+    y0[0], y0[1] = 1.0, -psi1 + (psi1 + psi2) * mesh
+    y0[4:] = ln_top
+    guess_r = np.full(2, h.a / math.sin(h.theta_w_rad) / 3)
+
+    def fun(s, y, v):
+        return calls.rhs_vec(s, y)
+
+    def bc(ya, yb, v):
+        return st.bc(ya, yb, p, v).full().ravel()
+
+    sol = solve_bvp(fun, bc, mesh, y0, p=guess_r, tol=tol, max_nodes=20000)
+    if not sol.success:
+        raise ArithmeticError(sol.message)
+    return _as_sizing(m, h, {0: sol.p[0], 1: sol.p[1]})
+
+
+def _as_sizing(m, h, r_star):
+    from hoppercas.sizing import SizingResult
+
+    return SizingResult(method="peer", characteristics="stress", status=0, message="", material=m, hopper=h,
+                        r_star_order0=float(r_star[0]), r_star_order1=float(r_star[1]))
+
+
+def _peer_rows(case, m, h, ref, repeats, quick):
+    rows = []
+    try:
+        import scipy  # noqa: F401
+    except ImportError:
+        return [BenchRow("size", "scipy", "-", case, 0.0, math.nan, None, None, "scipy not installed")]
+    for rtol in ((1e-10,) if quick else (1e-8, 1e-10, 1e-12)):
+        try:
+            t, res = _median_time(lambda: _scipy_shooting(m, h, rtol), max(1, repeats // 2))
+            rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, t,
+                                 _wr_error(res, ref), None))
+        except (ArithmeticError, ValueError) as exc:
+            rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, math.nan,
+                                 None, None, f"failed: {exc}"))
+    for tol in ((1e-6,) if quick else (1e-4, 1e-6, 1e-8)):
+        try:
+            t, res = _median_time(lambda: _scipy_bvp(m, h, tol), max(1, repeats // 2))
+            rows.append(BenchRow("size", "scipy solve_bvp", f"tol={tol:g}", case, 0.0, t, _wr_error(res, ref), None))
+        except (ArithmeticError, ValueError) as exc:
+            rows.append(BenchRow("size", "scipy solve_bvp", f"tol={tol:g}", case, 0.0, math.nan, None, None,
+                                 f"failed: {exc}"))
+    return rows
+
+
+# ---------------------------------------------------------------------------
+# Driver and output
+# ---------------------------------------------------------------------------
+
+def run_bench(quick: bool = False, repeats: int | None = None, include_stages: bool = True) -> list:
+    """All rows; ``quick`` keeps it under a minute on 2 cores (fewer settings, no hard-case peers)."""
+    from hoppercas.sizing import size_insert
+
+    repeats = repeats or (3 if quick else 7)
+    rows = []
+    for case, (mkw, hkw) in CASES.items():
+        if quick and case == "hard":
+            continue
+        m, h = Material(**mkw), Hopper(**hkw)
+        ref = size_insert(m, h, method="shooting")  # shooting at its default rtol 1e-12: the reference
+        rows += _sizing_rows(case, m, h, ref, repeats, quick)
+        rows += _peer_rows(case, m, h, ref, repeats, quick)
+        if include_stages and case == "typical":
+            rows += _stage_rows(case, m, h, repeats, quick)
+    rows.append(_sweep_row(repeats))
+    rows += _compiled_rows(repeats, quick)
+    return rows
+
+
+def _compiled_rows(repeats, quick):
+    """Row for the C-compiled sizing function, when the export module and a C compiler are available."""
+    try:
+        from hoppercas.export import compiled_sizing_function
+    except ImportError:
+        return []
+    try:
+        fn, build = compiled_sizing_function()
+    except (OSError, RuntimeError) as exc:  # no compiler, or compilation failed: a note in the table
+        return [BenchRow("size", "compiled C", "-", "typical", 0.0, math.nan, None, None, f"unavailable: {exc}")]
+    from hoppercas.sizing import size_insert
+
+    m, h = Material(**CASES["typical"][0]), Hopper(**CASES["typical"][1])
+    ref = size_insert(m, h, method="shooting")
+    args = [m.delta_rad, m.mu, h.theta_w_rad, h.a]
+    t, out = _median_time(lambda: fn(*args), repeats * 5)
+    wr0, wr1 = (float(v) for v in out[:2])
+    err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
+    return [BenchRow("size", "compiled C", "fast_newton, rk4 N=20 M=5", "typical", build, t, err, None,
+                     "(delta, mu, theta_W, a) -> W/R without Python")]
+
+
+def format_table(rows) -> str:
+    head = f"{'task':<12}{'method':<24}{'settings':<28}{'case':<9}{'build_s':>9}{'solve_ms':>10}" \
+           f"{'err W/R':>11}{'err fields':>11}  note"
+    lines = [f"reference: {REFERENCE}", head, "-" * len(head)]
+    for r in rows:
+        fmt = lambda v: f"{v:11.2e}" if isinstance(v, float) else f"{'-':>11}"  # noqa: E731
+        solve = f"{r.solve_s * 1e3:10.2f}" if math.isfinite(r.solve_s) else f"{'-':>10}"
+        lines.append(f"{r.task:<12}{r.method:<24}{r.settings:<28}{r.case:<9}{r.build_s:9.2f}{solve}"
+                     f"{fmt(r.error_W_over_R)}{fmt(r.error_fields)}  {r.note}")
+    return "\n".join(lines)
+
+
+def rows_json(rows) -> str:
+    keys = ("task", "method", "settings", "build_s", "solve_s", "error_W_over_R", "error_fields")
+    return json.dumps([{**{k: asdict(r)[k] for k in keys}, "case": r.case, "note": r.note} for r in rows],
+                      default=lambda o: None)
+
+
+def plot_pareto(rows, out):
+    """Solve time against W/R error, log-log, one marker per method (sizing rows)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.8))
+    methods = sorted({r.method for r in rows if r.task == "size"})
+    for method, marker in zip(methods, "osD^v<>ph*"):
+        pts = [(r.solve_s, max(r.error_W_over_R, 1e-16)) for r in rows
+               if r.task == "size" and r.method == method and r.error_W_over_R is not None and
+               math.isfinite(r.solve_s)]
+        if pts:
+            ax.loglog(*zip(*pts), marker, ls="none", label=method)
+    ax.set_xlabel("solve time per sizing (s, median)")
+    ax.set_ylabel("max |error in W/R| (orders 0 and 1)")
+    ax.set_title(f"Sizing: speed against error (reference: {REFERENCE})", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
