@@ -81,6 +81,12 @@ def _build_parser():
     bench.add_argument("--json", action="store_true", help="print the rows as JSON")
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
+
+    exp = subs.add_parser("export", help="write C sources (CasADi code generation) and a README")
+    exp.add_argument("--out", required=True, help="output directory")
+    exp.add_argument("--what", choices=("rhs", "stages", "sizing"), action="append",
+                     help="what to export (repeatable; default all)")
+    exp.add_argument("--compile", action="store_true", help="also compile each file into a shared library")
     return parser
 
 
@@ -240,10 +246,30 @@ def _bench(args):
     return EXIT_OK
 
 
+def _export(args):
+    import os
+
+    from hoppercas.export import WHAT, compile_shared, export
+
+    files = export(args.out, tuple(args.what) if args.what else WHAT)
+    for f in files:
+        print(f)
+    if args.compile:
+        for src in (f for f in files if f.endswith(".c")):
+            lib = os.path.join(os.path.dirname(src), "lib" + os.path.basename(src)[:-2] + ".so")
+            try:
+                print(compile_shared(src, lib))
+            except RuntimeError as exc:
+                print(f"hoppercas: {exc}", file=sys.stderr)
+                return EXIT_FAILED
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
-    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench}
+    handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench,
+                "export": _export}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

@@ -115,9 +115,13 @@ class MultipleShooting:
         xs = F(x0=xm, p=ca.vertcat(pm, s0m))["xf"]
         return ca.Function(f"{st.name}_{self.integrator}_interval", [xm, s0m, pm], [xs], ["x", "s0", "p"], ["xs"])
 
-    def transcribe(self, st: Stage) -> "Transcription":
-        """Build the NLP of stage ``st`` (see :class:`Transcription`)."""
-        return Transcription(st, self)
+    def transcribe(self, st: Stage, symbolic: str | None = None) -> "Transcription":
+        """Build the NLP of stage ``st`` (see :class:`Transcription`).
+
+        ``symbolic="MX"`` keeps the interval integrator as one mapped function (compact
+        generated C); the default is SX for RK4 (fastest to evaluate) and MX otherwise.
+        """
+        return Transcription(st, self, symbolic)
 
 
 class Transcription:
@@ -132,7 +136,7 @@ class Transcription:
     conditions (``bc`` slice).  Objective 0: the system is square.
     """
 
-    def __init__(self, st: Stage, method: MultipleShooting):
+    def __init__(self, st: Stage, method: MultipleShooting, symbolic: str | None = None):
         self.stage = st
         self.method = method
         N, n, k = method.N, st.n_states, st.unknown.start
@@ -141,7 +145,11 @@ class Transcription:
         self._unknown_index = np.arange(nu * (N + 1)).reshape(N + 1, nu).T
         self._free_index = nu * (N + 1) + np.arange(nf)
         self._known_index = N_PARAMETERS + np.arange(k * (N + 1)).reshape(N + 1, k).T
-        Sym = ca.SX if method.expandable else ca.MX
+        if symbolic not in (None, "SX", "MX"):
+            raise ValueError(f"symbolic must be None, 'SX' or 'MX', got {symbolic!r}")
+        if symbolic == "SX" and not method.expandable:
+            raise ValueError(f"the {method.integrator} integrator cannot be expressed in SX; use symbolic='MX'")
+        Sym = ca.MX if symbolic == "MX" or not method.expandable else ca.SX
         x = Sym.sym("w", nu * (N + 1) + nf)
         p = Sym.sym("p", N_PARAMETERS + k * (N + 1))
         model = p[:N_PARAMETERS]

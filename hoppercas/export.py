@@ -1,0 +1,258 @@
+"""Export CasADi functions to C: right-hand sides, multiple-shooting residuals, and W/R.
+
+Everything exported is built from code-generable parts only: SX right-hand sides, the
+fixed-step RK4 interval integrator (mapped over the intervals, MX, so the C stays compact),
+and CasADi's ``fast_newton`` rootfinder for the sizing function.  ``fast_newton`` is used
+rather than IPOPT because the sizing system is square (Newton's method is what IPOPT does
+on it anyway) and because CasADi generates self-contained C for it, with no IPOPT library
+to link.  The sizing function carries its own initial guess (built from the boundary values,
+as the Python solver's) and a fixed five-step continuation in wall friction (μ·0, μ/4, …, μ).
+
+Generated files: ``hoppercas_rhs.c/.h``, ``hoppercas_stages.c/.h``, ``hoppercas_sizing.c/.h``
+and ``README.md`` (how to compile and call).
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import subprocess
+import tempfile
+import textwrap
+import time
+
+import casadi as ca
+import numpy as np
+
+from hoppercas import equations
+from hoppercas.stages import sizing_stage_name, stage
+from hoppercas.transcription import MultipleShooting
+
+__all__ = ["export", "find_c_compiler", "compile_shared", "sizing_function", "compiled_sizing_function",
+           "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT", "STAGE_TRANSCRIPTION", "SIZING_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES"]
+
+WHAT = ("rhs", "stages", "sizing")
+RHS_STAGES = ("order0", "order1", "velocity", "sizing_stress_monolithic")
+RESIDUAL_STAGES = ("order0", "order1", "velocity")
+#: Fixed structure of the exported residuals (the library's default transcription).
+STAGE_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
+#: The sizing function's discretisation (the bench's fast path).
+SIZING_TRANSCRIPTION = MultipleShooting(N=20, integrator="rk4", substeps=5)
+_CONTINUATION = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def find_c_compiler() -> str:
+    """Path of the C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on the PATH."""
+    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
+    for name in candidates:
+        path = shutil.which(name)
+        if path:
+            return path
+    raise RuntimeError(f"no C compiler found (looked for {', '.join(candidates)}): install one "
+                       f"(e.g. 'apt-get install gcc') or set CC to its path")
+
+
+def compile_shared(source: str, output: str, optimisation: str = "-O1") -> str:
+    """Compile a generated C file into a shared library; returns ``output``."""
+    cc = find_c_compiler()
+    cmd = [cc, optimisation, "-fPIC", "-shared", source, "-o", output, "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
+    return output
+
+
+# ---------------------------------------------------------------------------
+# The functions
+# ---------------------------------------------------------------------------
+
+def rhs_functions() -> list:
+    """Each stage's right-hand side dx/ds(s, x, p) and its Jacobian d(dx/ds)/dx."""
+    out = []
+    for name in RHS_STAGES:
+        st = stage(name)
+        s, x, p = ca.SX.sym("s"), ca.SX.sym("x", st.n_states), ca.SX.sym("p", len(equations.PARAMETER_NAMES))
+        f = st.rhs(s, x, p)
+        base = f"hoppercas_{name}"
+        out.append(ca.Function(f"{base}_rhs", [s, x, p], [f], ["s", "x", "p"], ["dx_ds"]))
+        out.append(ca.Function(f"{base}_rhs_jac", [s, x, p], [ca.jacobian(f, x)], ["s", "x", "p"], ["jac"]))
+    return out
+
+
+def residual_functions(transcription: MultipleShooting = STAGE_TRANSCRIPTION) -> list:
+    """Each stage's multiple-shooting residual g(x, p) and its Jacobian dg/dx (fixed structure)."""
+    out = []
+    for name in RESIDUAL_STAGES:
+        tr = transcription.transcribe(stage(name), symbolic="MX")
+        x, p, g = tr.nlp["x"], tr.nlp["p"], tr.nlp["g"]
+        base = f"hoppercas_{name}"
+        out.append(ca.Function(f"{base}_residual", [x, p], [g], ["x", "p"], ["g"]))
+        out.append(ca.Function(f"{base}_residual_jac", [x, p], [ca.jacobian(g, x)], ["x", "p"], ["jac"]))
+    return out
+
+
+@functools.lru_cache(maxsize=None)
+def sizing_function(transcription: MultipleShooting = SIZING_TRANSCRIPTION) -> ca.Function:
+    """``hoppercas_w_over_r(params) → (W_over_R, r_star)``, params = (δ, μ, θW, a) in radians.
+
+    Outputs are 2-vectors: order 0 (without correction) and order 1 (with correction).
+    Stress characteristics; the same friction on both walls.  No admissibility re-check is
+    done inside (a breakdown of the corrected curves gives a meaningless order-1 value):
+    callers needing that guarantee use :func:`hoppercas.sizing.size_insert`.
+    """
+    tr = transcription.transcribe(stage(sizing_stage_name("stress")), symbolic="MX")
+    residual = ca.Function("hoppercas_sizing_residual", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])
+    newton = ca.rootfinder("hoppercas_sizing_newton", "fast_newton", residual, {"abstol": 1e-13, "max_iter": 40})
+    q = ca.MX.sym("params", 4)
+    delta, mu, theta_w, a = q[0], q[1], q[2], q[3]
+    N = transcription.N
+    s = ca.DM(np.linspace(0.0, 1.0, N + 1)).T
+    psi_w = equations.psi_wall(delta, mu)
+    r_top = a / ca.sin(theta_w)
+    rows = []
+    for n in tr.stage.states:  # the guess the Python solver builds from the boundary values
+        if n == "sigma0":
+            rows.append(ca.DM.ones(1, N + 1))
+        elif n == "psi0":
+            rows.append(-psi_w + 2 * psi_w * s)
+        elif n.startswith("ln_r_"):
+            rows.append(ca.repmat(ca.log(r_top), 1, N + 1))
+        else:
+            rows.append(ca.DM.zeros(1, N + 1))
+    x = ca.vertcat(ca.vec(ca.vertcat(*rows)), ca.repmat(r_top / 3, tr.stage.n_free, 1))
+    for t in _CONTINUATION:
+        x = newton(x, ca.vertcat(delta, t * mu, t * mu, theta_w, a))
+    r_star = ca.vertcat(*[x[int(i)] for i in tr.free_index()])
+    sw = ca.sin(theta_w)
+    w_over_r = 2 * r_star * sw / (a - r_star * sw)
+    return ca.Function("hoppercas_w_over_r", [q], [w_over_r, r_star], ["params"], ["W_over_R", "r_star"])
+
+
+# ---------------------------------------------------------------------------
+# Writing C
+# ---------------------------------------------------------------------------
+
+def _generate(functions, name, directory):
+    cg = ca.CodeGenerator(f"{name}.c", {"with_header": True})
+    for f in functions:
+        cg.add(f)
+    cg.generate(os.path.join(directory, ""))
+    return [os.path.join(directory, f"{name}.c"), os.path.join(directory, f"{name}.h")]
+
+
+def export(out_dir: str, what=WHAT) -> list:
+    """Write C sources, headers and a README for ``what`` into ``out_dir``; returns the paths.
+
+    Parameters
+    ----------
+    out_dir : str
+        Created if missing.
+    what : str or sequence of {"rhs", "stages", "sizing"}
+    """
+    what = (what,) if isinstance(what, str) else tuple(what)
+    bad = [w for w in what if w not in WHAT]
+    if bad or not what:
+        raise ValueError(f"what must be among {WHAT}, got {what!r}")
+    os.makedirs(out_dir, exist_ok=True)
+    files = []
+    if "rhs" in what:
+        files += _generate(rhs_functions(), "hoppercas_rhs", out_dir)
+    if "stages" in what:
+        files += _generate(residual_functions(), "hoppercas_stages", out_dir)
+    if "sizing" in what:
+        files += _generate([sizing_function()], "hoppercas_sizing", out_dir)
+    readme = os.path.join(out_dir, "README.md")
+    with open(readme, "w") as fh:
+        fh.write(_readme(what))
+    return files + [readme]
+
+
+def _readme(what) -> str:
+    tr, sz = STAGE_TRANSCRIPTION, SIZING_TRANSCRIPTION
+    parts = [textwrap.dedent(f"""\
+        # hoppercas: generated C
+
+        CasADi-generated, self-contained C (no CasADi or Python at run time). Compile each file into
+        a shared library or link it into your program:
+
+            cc -O2 -fPIC -shared hoppercas_sizing.c -o libhoppercas_sizing.so -lm
+
+        Every function `f` comes with `f_work(&sz_arg, &sz_res, &sz_iw, &sz_w)` (work sizes),
+        `f_sparsity_in/out`, and `int f(const casadi_real** arg, casadi_real** res, casadi_int* iw,
+        casadi_real* w, int mem)` which returns 0 on success. Inputs and outputs are dense column-major
+        arrays unless the sparsity says otherwise (the Jacobians are sparse: read their sparsity
+        patterns with `f_sparsity_out(0)`, in CasADi's compressed-column format). From Python,
+        `casadi.external("f", "lib.so")` loads any of them.
+
+        Units and conventions are the library's: rho = g = 1, angles in radians, the parameter vector
+        p = (delta, mu_insert, mu_hopper, theta_W, a), and s in [0, 1] with theta = -theta_W + 2 theta_W s.
+        """)]
+    if "rhs" in what:
+        parts.append(textwrap.dedent("""\
+            ## hoppercas_rhs.c
+            `hoppercas_<stage>_rhs(s, x, p) -> dx/ds` and `hoppercas_<stage>_rhs_jac(s, x, p) -> d(dx/ds)/dx`
+            for the stages order0 (x = sigma0, psi0), order1 (+ w, z), velocity (+ v_r0, v_r1, v_theta1,
+            flux0) and sizing_stress_monolithic (sigma0, psi0, w, z, ln_r_down0, ln_r_up0, ln_r_down1,
+            ln_r_up1).
+            """))
+    if "stages" in what:
+        parts.append(textwrap.dedent(f"""\
+            ## hoppercas_stages.c
+            `hoppercas_<stage>_residual(x, p) -> g` and `hoppercas_<stage>_residual_jac(x, p) -> dg/dx` for
+            order0, order1 and velocity: multiple shooting with N = {tr.N} intervals and {tr.substeps} RK4
+            steps per interval. `x` holds the stage's unknown states at the N + 1 nodes, node after node;
+            `p` the 5 model parameters followed by the known states (of the earlier stages) at the nodes,
+            node after node. `g` = continuity of every interval, then the boundary conditions (3.16)-(3.18).
+            Solve g = 0 with Newton's method (the system is square).
+            """))
+    if "sizing" in what:
+        parts.append(textwrap.dedent(f"""\
+            ## hoppercas_sizing.c
+            `hoppercas_w_over_r(params[4]) -> (W_over_R[2], r_star[2])` with params = (delta, mu, theta_W, a),
+            radians; index 0 is without, 1 with the first-order correction (stress characteristics, the
+            same friction on both walls). Inside: fast_newton on the sizing residual (N = {sz.N}, {sz.substeps}
+            RK4 steps per interval) from a guess built from the boundary values, continued in wall friction
+            over mu * (0, 1/4, 1/2, 3/4, 1). A non-zero return value or NaN outputs mean the Newton iteration
+            failed. No
+            admissibility check of the corrected characteristics is made here; use the Python library where
+            that matters.
+
+                #include "hoppercas_sizing.h"
+                #include <stdio.h>
+                #include <math.h>
+                int main(void) {{
+                  casadi_int sz_arg, sz_res, sz_iw, sz_w;
+                  hoppercas_w_over_r_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+                  casadi_int iw[sz_iw]; casadi_real w[sz_w];
+                  casadi_real params[4] = {{40 * M_PI / 180, 0.2, 30 * M_PI / 180, 1.0}}, wr[2], rs[2];
+                  const casadi_real* arg[sz_arg]; casadi_real* res[sz_res];
+                  arg[0] = params; res[0] = wr; res[1] = rs;
+                  if (hoppercas_w_over_r(arg, res, iw, w, 0)) return 1;
+                  printf("W/R = %.10g (order 0), %.10g (order 1)\\n", wr[0], wr[1]);
+                  return 0;
+                }}
+            """))
+    return "\n".join(parts)
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_sizing_function():
+    """The sizing function compiled to a shared library and loaded back: (Function, build seconds)."""
+    t0 = time.perf_counter()
+    directory = tempfile.mkdtemp(prefix="hoppercas_c_")
+    source = _generate([sizing_function()], "hoppercas_sizing", directory)[0]
+    lib = compile_shared(source, os.path.join(directory, "libhoppercas_sizing.so"), "-O1")
+    return ca.external("hoppercas_w_over_r", lib), time.perf_counter() - t0
+
+
+def _degrees_to_params(material, hopper):
+    return [material.delta_rad, material.mu, hopper.theta_w_rad, hopper.a]
+
+
+def evaluate_sizing(fn, material, hopper):
+    """(W/R order 0, W/R order 1) from a sizing function (Python or compiled)."""
+    out = fn(_degrees_to_params(material, hopper))
+    wr = np.asarray(out[0] if isinstance(out, (list, tuple)) else out).ravel()
+    return float(wr[0]), float(wr[1])
+
