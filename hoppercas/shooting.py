@@ -138,7 +138,8 @@ def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL
 
     Returns
     -------
-    (n, N) array of |x_CVODES(s_{j+1}; from x_j) − x_{j+1}|.
+    (n, N) array of |x_CVODES(s_{j+1}; from x_j) − x_{j+1}| / max(1, |x_{j+1}|): absolute for
+    fields of order one, relative for large ones (near the stress singularity w, z grow large).
     """
     node_states = np.asarray(node_states, dtype=float)
     N = node_states.shape[1] - 1
@@ -146,7 +147,7 @@ def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL
     ps = np.vstack([np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1),
                     np.linspace(0.0, 1.0, N + 1)[None, :N], np.full((1, N), 1.0 / N)])
     ends = _call(lambda: F(x0=node_states[:, :N], p=ps)["xf"])[0]
-    return np.abs(ends - node_states[:, 1:])
+    return np.abs(ends - node_states[:, 1:]) / np.maximum(1.0, np.abs(node_states[:, 1:]))
 
 
 def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:

@@ -14,7 +14,10 @@ from hoppercas import equations
 from hoppercas.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 
-__all__ = ["expansion_residuals", "fitted_slopes"]
+__all__ = ["expansion_residuals", "fitted_slopes", "recheck_fields", "recheck_sizing", "RECHECK_TOLERANCE"]
+
+#: Independent re-check tolerance (issue: BCs and the wall-intersection condition within 1e-8).
+RECHECK_TOLERANCE = 1e-8
 
 
 def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, with_order1: bool = True) -> dict:
@@ -54,3 +57,89 @@ def fitted_slopes(r_values, residuals: dict) -> dict:
     """Least-squares slope of log(residual) against log(r) for each equation."""
     logr = np.log(np.asarray(r_values, dtype=float))
     return {k: float(np.polyfit(logr, np.log(np.maximum(v, 1e-300)), 1)[0]) for k, v in residuals.items()}
+
+
+def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: float = RECHECK_TOLERANCE):
+    """Independent re-check of any solver's fields: CVODES (rtol 1e-12) from node to node, and the BCs.
+
+    The solution's states are taken at ``intervals`` + 1 equally spaced angles; each piece is
+    re-integrated from the solution's own state, so the check is well conditioned even where a
+    single shot across the gap is not.  Returns ``(ok, worst, message)``.
+    """
+    from hoppercas.shooting import IntegrationFailure, interval_defects
+    from hoppercas.stages import stage
+
+    if not solution.stages:
+        return False, float("inf"), "no fields to check"
+    # the largest field stage whose states the solution holds (a sizing solution holds order1's)
+    name = next(n for n in ("velocity", "order1", "order0") if all(solution.has(k) for k in stage(n).states))
+    names = stage(name).states
+    theta = np.linspace(-solution.hopper.half_angle, solution.hopper.half_angle, intervals + 1)
+    nodes = solution.state(theta, names)
+    p = parameter_vector(solution.material, solution.hopper)
+    try:
+        defect = float(np.max(interval_defects(name, nodes, p)))
+    except IntegrationFailure as exc:
+        return False, float("inf"), f"re-integration failed: {exc}"
+    bc = max(float(np.max(np.abs(v))) for v in solution.bc_residuals.values())
+    worst = max(defect, bc)
+    ok = bool(np.isfinite(worst) and worst <= tolerance)
+    return ok, worst, f"max interval defect {defect:.3g}, max BC residual {bc:.3g} (tolerance {tolerance:g})"
+
+
+def _trace_piecewise(fields: FieldSolution, r0, family, order, kind, pieces=32):
+    """ln r(θ2) of a characteristic from (r0, θ1), re-integrated by CVODES piece by piece.
+
+    On each of ``pieces`` intervals the stresses restart from the solution's own values, so the
+    trace is as well conditioned as a multiple-shooting solve (a single shot across the gap is
+    not, near Φ = δ).
+    """
+    from hoppercas.shooting import _chunk_integrator, _call
+
+    short = "down" if family == "downstream" else "up"
+    name = f"trace_{kind}{order}_{short}"
+    n_stress = 4 if order == 1 else 2
+    theta = np.linspace(-fields.hopper.half_angle, fields.hopper.half_angle, pieces + 1)
+    stress = fields.state(theta, ("sigma0", "psi0", "w", "z")[:n_stress])
+    F = _chunk_integrator(name, 1e-12)
+    p = parameter_vector(fields.material, fields.hopper)
+    ln_r = float(np.log(r0))
+    for j in range(pieces):
+        pj = np.concatenate([p, [j / pieces, 1.0 / pieces]])
+        x0 = np.concatenate([stress[:, j], [ln_r]])
+        ln_r = float(_call(lambda: F(x0=x0, p=pj)["xf"])[0][-1, 0])
+    return ln_r
+
+
+def recheck_sizing(result, tolerance: float = RECHECK_TOLERANCE):
+    """Independent re-check of a sizing result: its stress fields, then both curves re-traced.
+
+    The stress fields the result was computed with (``diagnostics["field_solution"]``) are
+    re-checked by :func:`recheck_fields`; then the downstream curve from the insert top and the
+    upstream curve from the result's r* are re-integrated by CVODES (piecewise, see
+    :func:`_trace_piecewise`) and must meet on the hopper wall, at the result's r_w, within
+    ``tolerance`` in ln r.  Returns ``(ok, worst, message)`` for the orders the result claims.
+    """
+    from hoppercas.shooting import IntegrationFailure
+
+    fields = result.diagnostics.get("field_solution")
+    if fields is None or not fields.stages:
+        return False, float("inf"), "the result carries no stress fields to check"
+    ok, worst, why = recheck_fields(fields, tolerance=tolerance)
+    if not ok:
+        return False, worst, f"stress fields: {why}"
+    notes = [f"stress fields: {why}"]
+    for order in (0, 1):
+        r_star = getattr(result, f"r_star_order{order}")
+        if r_star is None:
+            continue
+        try:
+            down = _trace_piecewise(fields, result.r_top, "downstream", order, result.characteristics)
+            up = _trace_piecewise(fields, r_star, "upstream", order, result.characteristics)
+        except IntegrationFailure as exc:
+            return False, float("inf"), f"order {order}: re-tracing failed: {exc}"
+        gap = abs(down - up)
+        wall = abs(down - np.log(getattr(result, f"r_wall_order{order}")))
+        worst = max(worst, gap, wall)
+        notes.append(f"order {order}: curves meet within {gap:.3g}, r_w within {wall:.3g}")
+    return bool(worst <= tolerance), worst, "; ".join(notes) + f" (tolerance {tolerance:g})"

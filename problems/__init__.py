@@ -90,7 +90,47 @@ def _sizing():
     )
 
 
-FAMILIES = {"fig41": _fig41(), "delta40": _delta40(), "special": _special(), "sizing": _sizing()}
+def wall_friction_for_psi_w(delta: float, psi_w_deg: float) -> float:
+    """The wall friction angle (deg) at which psi_w of (3.6) equals ``psi_w_deg`` (bisection)."""
+    import math
+
+    from hoppercas.equations import psi_wall
+
+    lo, hi = 0.0, delta
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if math.degrees(psi_wall(math.radians(delta), math.tan(math.radians(mid)))) < psi_w_deg:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _hard():
+    """Issue 8's hard-case suite: each case says what it stresses; ``expect`` is informative only."""
+    near45 = [(f"hard_psiw_{tag}", {"delta": 40.0, "wall_friction": wall_friction_for_psi_w(40.0, target)},
+               {"half_angle": 30.0}) for tag, target in (("44p6", 44.6), ("45p4", 45.4))]
+    cases = [
+        ("hard_phi_near_delta30", {"delta": 30.0, "wall_friction": 29.95}, {"half_angle": 30.0}),
+        ("hard_phi_near_delta40", {"delta": 40.0, "wall_friction": 39.95}, {"half_angle": 35.0}),
+        *near45,
+        ("hard_stagnant_beyond45", {"delta": 40.0, "wall_friction": 36.0}, {"half_angle": 30.0}),
+        ("hard_mu_zero", {"delta": 30.0, "mu": 0.0}, {"half_angle": 40.0}),
+        ("hard_small_delta", {"delta": 5.0, "wall_friction": 2.0}, {"half_angle": 30.0}),
+        ("hard_half_angle_60", {"delta": 40.0, "wall_friction": 20.0}, {"half_angle": 60.0}),
+        ("hard_half_angle_70", {"delta": 30.0, "mu": 0.2}, {"half_angle": 70.0}),
+        ("hard_a_small", {"delta": 40.0, "mu": 0.2}, {"half_angle": 30.0, "a": 0.3}),
+        ("hard_a_large", {"delta": 40.0, "mu": 0.2}, {"half_angle": 30.0, "a": 5.0}),
+        ("hard_fig44_delta22p5_end", {"delta": 22.5, "wall_friction": 22.49}, {"half_angle": 30.0}),
+        ("hard_fig44_delta40_end", {"delta": 40.0, "wall_friction": 39.99}, {"half_angle": 30.0}),
+        ("hard_order1_turns_far", {"delta": 45.0, "mu": 0.2}, {"half_angle": 40.0}),
+        ("hard_order1_breakdown", {"delta": 45.0, "mu": 0.4}, {"half_angle": 40.0}),
+    ]
+    return tuple(Scenario(name, m, h, tasks=("hard",), expect="any") for name, m, h in cases)
+
+
+FAMILIES = {"fig41": _fig41(), "delta40": _delta40(), "special": _special(), "sizing": _sizing(),
+            "hard": _hard()}
 
 
 def family(name: str) -> tuple:
