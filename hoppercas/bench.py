@@ -339,9 +339,9 @@ def _compiled_rows(repeats, quick):
 
     m, h = Material(**CASES["typical"][0]), Hopper(**CASES["typical"][1])
     ref = size_insert(m, h, method="shooting")
-    args = [m.delta_rad, m.mu, h.theta_w_rad, h.a]
-    t, out = _median_time(lambda: fn(args), repeats * 5)
-    wr0, wr1 = (float(v) for v in out[:2])
+    from hoppercas.export import evaluate_sizing
+
+    t, (wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
     return [BenchRow("size", "compiled C", "fast_newton, rk4 N=20 M=5", "typical", build, t, err, None,
                      "(delta, mu, theta_W, a) -> W/R without Python")]
