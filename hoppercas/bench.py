@@ -73,7 +73,8 @@ def _field_error(sol, ref, names):
 # ---------------------------------------------------------------------------
 
 def _sizing_rows(case, m, h, ref, repeats, quick):
-    from hoppercas.sizing import SizingSolver
+    from hoppercas.sizing import FAST_SIZING, SizingSolver
+    from hoppercas.solve import DEFAULT_FALLBACK
 
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
@@ -81,9 +82,10 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
 
         t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
         rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
-    settings = [("ipopt", MultipleShooting(N=30, substeps=8), 1e-8, "default (with CVODES re-check)"),
+    settings = [("ipopt", MultipleShooting(N=30, substeps=8), 1e-8, "default: CVODES re-check and fallback"),
                 ("ipopt", MultipleShooting(N=15, substeps=5), None, "no re-check"),
-                ("newton", MultipleShooting(N=20, substeps=5), None, "fast path (FAST_SIZING): rootfinder"),
+                ("newton", FAST_SIZING["transcription"], 1e-8,
+                 "fast path (FAST_SIZING): rootfinder, doubling re-check, fallback"),
                 ("newton", MultipleShooting(N=15, substeps=5), None, "rootfinder, no re-check"),
                 ("newton", MultipleShooting(N=10, substeps=4), None, "rootfinder, no re-check")]
     if not quick:
@@ -92,7 +94,13 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
                      ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), None, "no re-check")]
     for solver_name, tr, recheck, note in settings:
         t0 = time.perf_counter()
-        solver = SizingSolver("stress", tr, nonlinear_solver=solver_name, recheck_tolerance=recheck, fallback=None)
+        if note.startswith("fast path"):
+            solver = SizingSolver("stress", **FAST_SIZING)
+        else:
+            # the default keeps its CVODES fallback (it answers the hard case); the others run bare
+            fallback = DEFAULT_FALLBACK if recheck is not None else None
+            solver = SizingSolver("stress", tr, nonlinear_solver=solver_name, recheck_tolerance=recheck,
+                                  fallback=fallback)
         build = time.perf_counter() - t0
         # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep
         neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
@@ -279,9 +287,9 @@ def _as_sizing(m, h, r_star):
 
 def _peer_rows(case, m, h, ref, repeats, quick):
     rows = []
-    try:
-        import scipy  # noqa: F401
-    except ImportError:
+    import importlib.util
+
+    if importlib.util.find_spec("scipy") is None:
         return [BenchRow("size", "scipy", "-", case, 0.0, math.nan, None, None, "scipy not installed")]
     for rtol in ((1e-10,) if quick else (1e-8, 1e-10, 1e-12)):
         try:

@@ -96,6 +96,14 @@ def _inputs(args):
     return material, Hopper(args.half_angle, a=args.a)
 
 
+def _describe(command, material, hopper):
+    """The first line of a human-readable output: what was computed for which parameters."""
+    insert = ("" if material.insert_mu == material.mu else
+              f", insert wall friction = {material.insert_wall_friction:g} deg")
+    return (f"hoppercas {command}: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
+            f"(mu = {material.mu:.6g}){insert}, half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
+
+
 def _json_safe(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -126,8 +134,7 @@ def _solve(args):
                    solve_time_s=d.get("total_solve_time_s", d.get("solve_time_s")))
         print(json.dumps(_json_safe(out)))
     else:
-        print(f"hoppercas solve: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
-              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
+        print(_describe("solve", material, hopper))
         print(f"method: {result.method}; status {result.status}: {result.message}; iterations {d.get('iterations')}")
         if grid:
             present = [k for k in FIELD_KEYS if fields[k] is not None]
@@ -151,8 +158,7 @@ def _size(args):
     if args.json:
         print(json.dumps(_json_safe(out)))
     else:
-        print(f"hoppercas size: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
-              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
+        print(_describe("size", material, hopper))
         print(f"{args.characteristics} characteristics, method {result.method}; status {result.status}: "
               f"{result.message}")
         print(f"{'':22s}{'r*':>12s}{'R':>12s}{'W':>12s}{'W/R':>12s}{'r_wall':>12s}")
@@ -175,8 +181,7 @@ def _stagnant(args):
     if args.json:
         print(json.dumps(_json_safe(result.as_dict())))
     else:
-        print(f"hoppercas stagnant: delta = {material.delta:g} deg, wall friction = {material.wall_friction:g} deg "
-              f"(mu = {material.mu:.6g}), half angle = {hopper.half_angle:g} deg")
+        print(_describe("stagnant", material, hopper))
         print(f"method {result.method}; status {result.status}: {result.message}")
         if result.success:
             print(f"theta* = {result.theta_star_deg:.6f} deg; stagnant zone: "

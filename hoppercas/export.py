@@ -170,7 +170,7 @@ def export(out_dir: str, what=WHAT) -> list:
 
 def _readme(what) -> str:
     tr, sz = STAGE_TRANSCRIPTION, SIZING_TRANSCRIPTION
-    parts = [textwrap.dedent(f"""\
+    parts = [textwrap.dedent("""\
         # hoppercas: generated C
 
         CasADi-generated, self-contained C (no CasADi or Python at run time). Compile each file into

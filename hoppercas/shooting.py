@@ -296,12 +296,12 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
     fn = _newton_function(name, rtol, nodes)
     u = np.zeros(st.n_unknown + st.n_free) if guess is None else np.array(guess, dtype=float)
     previous = math.inf
-    xs = None
+    xs, u_prev, step = None, None, None
     for it in range(1, max_iter + 1):
         try:
             res, jac, xs_new = _call(lambda: fn(u, known, p))
         except IntegrationFailure:
-            if xs is None:
+            if step is None:
                 raise
             step = 0.5 * step  # backtrack along the last Newton direction
             u = u_prev - step

@@ -41,9 +41,11 @@ __all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "inse
 
 METHODS = ("nlp", "shooting")
 #: The fast path, measured by ``hoppercas bench``: 100 RK4 steps and CasADi's Newton rootfinder on the
-#: square sizing system, without the CVODES re-check (≤ 1e-8 in W/R on the bench's typical case).
+#: square sizing system, re-checked cheaply by step doubling; where that re-check fails (steep
+#: curves), the default transcription (and its CVODES fallback) answers instead.
 FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=5), "nonlinear_solver": "newton",
-               "recheck_tolerance": None, "fallback": None}
+               "recheck_method": "doubling", "recheck_tolerance": 1e-8,
+               "fallback": MultipleShooting(N=30, substeps=8)}
 
 
 def insert_geometry(r_star, theta_w_rad, a):

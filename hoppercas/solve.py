@@ -87,6 +87,9 @@ class FieldSolver:
     fallback : MultipleShooting or None
         Transcription used when the re-check rejects the first one (default: CVODES on 20
         intervals — slow but accurate; built only when first needed).
+    recheck_method : {"cvodes", "doubling"}
+        How the independent re-check re-integrates the intervals: CVODES at rtol 1e-12 (default),
+        or RK4 with twice the substeps (a cheap estimate of RK4's own error, for fast paths).
     recheck_tolerance : float or None
         Independent re-check: each interval is re-integrated by CVODES (rtol 1e-12) from the
         NLP's node and must reach the next node within this; None skips it (sweeps that
@@ -102,7 +105,8 @@ class FieldSolver:
     def __init__(self, task: str = "velocity", transcription: MultipleShooting | None = None, *,
                  monolithic: bool = False, ipopt_options: dict | None = None,
                  tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
-                 fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt"):
+                 fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt",
+                 recheck_method: str = "cvodes"):
         if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
@@ -118,6 +122,12 @@ class FieldSolver:
         if nonlinear_solver not in ("ipopt", "newton"):
             raise ValueError(f"nonlinear_solver must be 'ipopt' or 'newton', got {nonlinear_solver!r}")
         self.nonlinear_solver = nonlinear_solver
+        if recheck_method not in ("cvodes", "doubling"):
+            raise ValueError(f"recheck_method must be 'cvodes' or 'doubling', got {recheck_method!r}")
+        if recheck_method == "doubling" and not transcription.expandable:
+            raise ValueError("recheck_method='doubling' needs the rk4 integrator")
+        self.recheck_method = recheck_method
+        self._doubling = {}
         self.recheck_tolerance = recheck_tolerance
         self.fallback = fallback if fallback != transcription else None
         self._fallback_solver = None
@@ -216,18 +226,38 @@ class FieldSolver:
                         multipliers={"lam_g": out["lam_g"].full().ravel(), "lam_x": out["lam_x"].full().ravel()})
 
     def _independent_recheck(self, tr, states, p, diag):
-        """Max interval defect against CVODES if it exceeds the tolerance, else None (recorded in diag)."""
+        """Max interval defect if it exceeds the tolerance, else None (recorded in diag).
+
+        ``recheck_method="cvodes"``: each interval re-integrated by CVODES from the node.
+        ``"doubling"``: by RK4 with twice the substeps (cheap; estimates RK4's own error).
+        """
         if self.recheck_tolerance is None:
             return None
         from hoppercas.shooting import IntegrationFailure, interval_defects
 
         nodes = states[:, ::self.transcription.substeps]
         try:
-            defect = float(np.max(interval_defects(tr.stage.name, nodes, p)))
+            if self.recheck_method == "doubling":
+                defect = self._doubling_defect(tr, nodes, p)
+            else:
+                defect = float(np.max(interval_defects(tr.stage.name, nodes, p)))
         except IntegrationFailure:
             defect = math.inf
         diag.setdefault("recheck_defect", {})[tr.stage.name] = defect
         return defect if not defect <= self.recheck_tolerance else None
+
+    def _doubling_defect(self, tr, nodes, p):
+        name = tr.stage.name
+        if name not in self._doubling:
+            fine = MultipleShooting(N=self.transcription.N, integrator="rk4",
+                                    substeps=2 * self.transcription.substeps).interval(tr.stage)
+            self._doubling[name] = fine.map(self.transcription.N)
+        N = self.transcription.N
+        ends = self._doubling[name](nodes[:, :N], np.linspace(0.0, 1.0, N + 1)[None, :N],
+                                    np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1)).full()
+        ends = ends[:, 2 * self.transcription.substeps - 1::2 * self.transcription.substeps]
+        scaled = np.abs(ends - nodes[:, 1:]) / np.maximum(1.0, np.abs(nodes[:, 1:]))
+        return float(np.max(scaled)) if np.all(np.isfinite(scaled)) else math.inf
 
     def _friction_continuation(self, built, p, known, failed, diag, max_halvings=6):
         """Solve at zero wall friction, then step the friction up to its value, warm-starting each step."""
@@ -298,18 +328,20 @@ class FieldSolver:
         result = self._solve_once(material, hopper, initial_guess)
         if result.status == 4 and self.fallback is not None:
             if self._fallback_solver is None:
-                self._fallback_solver = FieldSolver(self.task, self.fallback, monolithic=self.monolithic,
-                                                    ipopt_options=self._user_ipopt_options, tolerance=self.tolerance,
-                                                    recheck_tolerance=self.recheck_tolerance, fallback=None,
-                                                    nonlinear_solver="ipopt")
+                # the fallback re-checks with CVODES and may fall back once more, to CVODES intervals
+                self._fallback_solver = FieldSolver(
+                    self.task, self.fallback, monolithic=self.monolithic, ipopt_options=self._user_ipopt_options,
+                    tolerance=self.tolerance, recheck_tolerance=DEFAULT_RECHECK_TOLERANCE,
+                    fallback=None if self.fallback == DEFAULT_FALLBACK else DEFAULT_FALLBACK,
+                    nonlinear_solver="ipopt")
             rejected = result
             result = self._fallback_solver.solve(material, hopper,
                                                  initial_guess=result.diagnostics.get("last_iterate_solution"))
-            result.diagnostics["fallback"] = {"from": self.transcription, "to": self.fallback,
-                                              "reason": rejected.message}
+            used = result.diagnostics.get("transcription", self.fallback)  # a nested fallback may have answered
+            result.diagnostics["fallback"] = {"from": self.transcription, "to": used, "reason": rejected.message}
             if result.success:
                 result = dataclasses.replace(result, message=(
-                    f"converged with the fallback transcription ({self.fallback.integrator}, N = {self.fallback.N}) "
+                    f"converged with the fallback transcription ({used.integrator}, N = {used.N}) "
                     f"after: {rejected.message}"))
         if check and not result.success:
             raise SolverError(f"nlp: {result.message}", result)

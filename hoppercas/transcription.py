@@ -139,7 +139,7 @@ class Transcription:
     def __init__(self, st: Stage, method: MultipleShooting, symbolic: str | None = None):
         self.stage = st
         self.method = method
-        N, n, k = method.N, st.n_states, st.unknown.start
+        N, k = method.N, st.unknown.start
         nu, nf = st.n_unknown, st.n_free
         self.n_nodes = N + 1
         self._unknown_index = np.arange(nu * (N + 1)).reshape(N + 1, nu).T

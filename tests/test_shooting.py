@@ -1,6 +1,5 @@
 """The shooting reference: boundary conditions, symmetry, failures that say why."""
 
-import math
 
 import numpy as np
 import pytest
