@@ -160,3 +160,20 @@ def test_near_breakdown_accuracy_as_documented():
     fine = SizingSolver("stress", MultipleShooting(N=60, substeps=8)).solve(m, h)
     assert fine.success
     assert abs(fine.W_over_R_order1 - ref.W_over_R_order1) <= 1e-8
+
+
+@pytest.mark.slow
+def test_fast_path_checks_itself():
+    """FAST_SIZING: accurate on a typical design; on the hard case its step-doubling re-check rejects
+    the coarse grid and the fallbacks answer (never a silently coarse number)."""
+    from hoppercas.sizing import FAST_SIZING
+
+    solver = SizingSolver("stress", **FAST_SIZING)
+    typical = Material(40, mu=0.2), Hopper(30)
+    res = solver.solve(*typical)
+    assert res.success and "fallback" not in res.message
+    assert res.W_over_R_order1 == pytest.approx(size_insert(*typical, method="shooting").W_over_R_order1, abs=1e-8)
+    hard = Material(45, mu=0.2), Hopper(40)
+    res = solver.solve(*hard)
+    assert res.success and "fallback" in res.message
+    assert res.W_over_R_order1 == pytest.approx(size_insert(*hard, method="shooting").W_over_R_order1, abs=1e-10)
