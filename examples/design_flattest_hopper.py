@@ -18,6 +18,7 @@ import numpy as np  # noqa: E402
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.design import DesignProblem  # noqa: E402
 from hoppercas.sizing import size_insert  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 MATERIAL = Material(delta=40, mu=0.2)
 K = 0.6
@@ -59,9 +60,7 @@ def main(out="design_flattest_hopper.png"):
     ax.set_ylabel("W/R")
     ax.set_title("Flattest hopper meeting W/R >= 0.6 (delta = 40 deg, mu = 0.2)", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     print(f"design NLP : theta_W = {result.values['theta_w']:.8f} deg, W/R = {result.values['W_over_R_order1']:.8f}")
     print(f"bisection  : theta_W = {theta_bf:.8f} deg")
     return out

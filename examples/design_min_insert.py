@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.design import DesignProblem  # noqa: E402
 from hoppercas.sizing import size_insert  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 MATERIAL = Material(delta=40, mu=0.2)
 R_MIN, W_MIN = 0.5, 0.4
@@ -76,9 +77,7 @@ def main(out="design_min_insert.png"):
     ax.set_ylabel("smallest scale a (length)")
     ax.set_title(f"Smallest hopper with R >= {R_MIN}, W >= {W_MIN} (delta = 40 deg, mu = 0.2)", fontsize=9)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     print(f"design NLP : theta_W = {result.values['theta_w']:.6f} deg, a = {result.values['a']:.8f}, "
           f"R = {result.values['R_order1']:.6f}, W = {result.values['W_order1']:.6f}")
     print(f"brute force: theta_W = {theta_bf:.6f} deg, a = {a_bf:.8f}")

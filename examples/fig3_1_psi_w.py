@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.equations import psi_wall  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 
 def main(out="fig3_1_psi_w.png"):
@@ -28,9 +29,7 @@ def main(out="fig3_1_psi_w.png"):
     ax.set_title("Fig. 3.1: boundary value psi_w of (3.6)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 

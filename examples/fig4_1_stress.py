@@ -16,6 +16,7 @@ import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.solve import FieldSolver  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 NAMES = ("rr", "r theta", "theta theta", "phi phi")
 
@@ -47,9 +48,7 @@ def main(out="fig4_1_stress.png"):
     axes[1, 0].set_ylabel("order 1 (rho g r^2 / a)")
     axes[0, 0].legend(fontsize=6)
     fig.suptitle("Fig. 4.1: stress components, delta = 30 deg, theta_W = 40 deg, mu = i/20")
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out, dpi=100)
     return out
 
 

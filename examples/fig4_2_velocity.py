@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.solve import FieldSolver  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 
 def main(out="fig4_2_velocity.png"):
@@ -33,9 +34,7 @@ def main(out="fig4_2_velocity.png"):
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=6)
     fig.suptitle("Fig. 4.2: velocity components, delta = 30 deg, theta_W = 40 deg, mu = i/20")
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out, dpi=100)
     return out
 
 

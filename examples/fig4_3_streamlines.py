@@ -15,6 +15,7 @@ import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.solve import solve_nlp  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 R_MAX = 0.6
 
@@ -46,9 +47,7 @@ def main(out="fig4_3_streamlines.png"):
     ax.set_ylabel("height above O (units of a)")
     ax.set_title("Fig. 4.3: streamlines of v0/r + v1 (delta = 30 deg, theta_W = 40 deg, mu = 0.2)", fontsize=9)
     ax.set_aspect("equal")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 

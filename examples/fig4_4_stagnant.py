@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.sweep import sweep  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 DELTAS = (22.5, 25.0, 30.0, 35.0, 40.0)
 
@@ -35,9 +36,7 @@ def main(out="fig4_4_stagnant.png"):
     ax.set_title("Fig. 4.4: stagnant-zone boundary, theta_W = 30 deg")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 

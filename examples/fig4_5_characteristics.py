@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.characteristics import trace_characteristic  # noqa: E402
-from hoppercas.plotting import meridian_xy  # noqa: E402
+from hoppercas.plotting import meridian_xy, save_figure  # noqa: E402
 from hoppercas.solve import solve_nlp  # noqa: E402
 
 
@@ -42,9 +42,7 @@ def main(out="fig4_5_characteristics.png"):
         ax.set_aspect("equal")
         ax.legend(fontsize=7)
     fig.suptitle("Fig. 4.5: delta = 30 deg, theta_W = 40 deg; dash-dot: order 0, solid: order 1")
-    fig.tight_layout()
-    fig.savefig(out, dpi=100)
-    plt.close(fig)
+    save_figure(fig, out, dpi=100)
     return out
 
 

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.plotting import plot_geometry  # noqa: E402
+from hoppercas.plotting import plot_geometry, save_figure  # noqa: E402
 from hoppercas.sizing import size_insert  # noqa: E402
 
 
@@ -23,9 +23,7 @@ def main(out="fig4_6_geometry.png"):
     fig, axes = plt.subplots(1, 2, figsize=(12, 6))
     plot_geometry(result, order=0, ax=axes[0])
     plot_geometry(result, order=1, ax=axes[1])
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 

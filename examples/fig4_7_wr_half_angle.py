@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.sweep import sweep  # noqa: E402
+from hoppercas.plotting import save_figure  # noqa: E402
 
 
 def main(out="fig4_7_wr_half_angle.png"):
@@ -29,9 +30,7 @@ def main(out="fig4_7_wr_half_angle.png"):
     ax.set_title("Fig. 4.7: mu = 0.2; dash-dot without, solid with correction", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    save_figure(fig, out, dpi=110)
     return out
 
 

@@ -104,6 +104,14 @@ def _describe(command, material, hopper):
             f"(mu = {material.mu:.6g}){insert}, half angle = {hopper.half_angle:g} deg, a = {hopper.a:g}")
 
 
+def _exit_code(result) -> int:
+    """0 on success; otherwise the reason on stderr and 3 (no solution / not converged)."""
+    if result.success:
+        return EXIT_OK
+    print(f"hoppercas: {result.message}", file=sys.stderr)
+    return EXIT_FAILED
+
+
 def _json_safe(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
@@ -143,10 +151,7 @@ def _solve(args):
                 print("".join(f"{fields[k][i]:14.6g}" for k in present))
             worst = result.max_bc_residual
             print(f"max boundary-condition residual: {worst:.2e}")
-    if not result.success:
-        print(f"hoppercas: {result.message}", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK
+    return _exit_code(result)
 
 
 def _size(args):
@@ -167,10 +172,7 @@ def _size(args):
             print(f"{label:22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}" for v in row))
         if out["solve_time_s"] is not None:
             print(f"solve time: {out['solve_time_s']:.3g} s")
-    if not result.success:
-        print(f"hoppercas: {result.message}", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK
+    return _exit_code(result)
 
 
 def _stagnant(args):
@@ -186,10 +188,7 @@ def _stagnant(args):
         if result.success:
             print(f"theta* = {result.theta_star_deg:.6f} deg; stagnant zone: "
                   f"{'yes' if result.has_stagnant_zone else 'no'}; psi_w = {result.psi_w_deg:.6f} deg")
-    if not result.success:
-        print(f"hoppercas: {result.message}", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK
+    return _exit_code(result)
 
 
 _SWEEP_COLUMNS = {"size": ("W_over_R_order0", "W_over_R_order1", "r_star_order0", "r_star_order1"),

@@ -6,13 +6,23 @@ import math
 
 import numpy as np
 
-__all__ = ["meridian_xy", "plot_geometry", "plot_sweep"]
+__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure"]
 
 
 def meridian_xy(r, theta_rad, a):
     """Meridian-plane coordinates of (r, θ): distance from the axis a + r sin θ, height r cos θ above O."""
     r = np.asarray(r, dtype=float)
     return a + r * np.sin(theta_rad), r * np.cos(theta_rad)
+
+
+def save_figure(fig, out, dpi: int = 110):
+    """Lay out, write ``fig`` to ``out`` (PNG), close it; returns ``out``."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(out, dpi=dpi)
+    plt.close(fig)
+    return out
 
 
 def plot_geometry(result, order: int = 1, ax=None):
@@ -110,7 +120,4 @@ def plot_sweep(result, columns, out):
     ax.set_title(f"sweep: {result.task}, {result.method}; fixed {result.base}", fontsize=8)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out)
