@@ -2,7 +2,8 @@
 
 For every converged scenario in problems/, solve the fields with the NLP at several
 (integrator, N, substeps) and report the worst field error on the 41-point output grid
-against the shooting reference, and the median cold solve time (build time apart).
+against the shooting reference, and the median cold solve time (build time apart). The
+independent re-check and its fallback are switched off: the discretisations themselves are compared.
 
 Run:  python examples/nlp_settings_study.py
 """
@@ -32,7 +33,8 @@ def main():
     print(f"{'integrator':>12s} {'N':>4s} {'M':>3s} {'build_s':>8s} {'solve_ms':>9s} {'max_error':>10s} failed")
     for tr in SETTINGS:
         t0 = time.perf_counter()
-        solver = FieldSolver("velocity", tr)
+        # the discretisation itself is measured: no re-check, no fallback
+        solver = FieldSolver("velocity", tr, recheck_tolerance=None, fallback=None)
         build = time.perf_counter() - t0
         errors, times, failed = [], [], 0
         for s, ref in zip(scenarios, refs):
