@@ -21,7 +21,7 @@ import numpy as np
 from hoppercas import equations
 from hoppercas.parameters import Hopper, Material, parameter_vector
 
-__all__ = ["FieldSolution", "STATUS_MESSAGES", "hermite_interpolate"]
+__all__ = ["FieldSolution", "STATUS_MESSAGES", "hermite_interpolate", "velocity_singularity"]
 
 STATUS_MESSAGES = {
     0: "success",
@@ -30,6 +30,22 @@ STATUS_MESSAGES = {
     3: "singularity or integration failure",
     4: "re-check failed",
 }
+
+
+def velocity_singularity(psi0, theta_deg):
+    """(status 3, message) if |ψ⁰| reaches 45° on the grid (the velocity equations are singular, (3.21)), else None.
+
+    Parameters
+    ----------
+    psi0 : (m,) array, radians; theta_deg : (m,) array, degrees (the same grid).
+    """
+    over = np.abs(np.asarray(psi0)) >= math.pi / 4
+    if not np.any(over):
+        return None
+    theta = np.asarray(theta_deg)[over]
+    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta.min():.4g}, {theta.max():.4g}] deg on a "
+               f"{over.size}-point grid): the velocity equations (3.12)-(3.14) are singular at psi0 = +-45 deg "
+               f"(3.21), a stagnant zone; the stress fields are returned, the velocities are not")
 
 
 def hermite_interpolate(x_nodes, y_nodes, dy_nodes, x):

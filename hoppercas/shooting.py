@@ -28,7 +28,7 @@ from hoppercas import equations
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import HoppercasError, SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
-from hoppercas.results import FieldSolution
+from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.stages import stage, stages_for
 
 __all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached", "interval_defects",
@@ -386,7 +386,9 @@ def _solve(material, hopper, task, rtol, nodes):
         if name == "order0":
             new_states, its, failure = _order0(p, rtol, nodes)
         else:
-            failure = _velocity_singularity(states, p) if name == "velocity" else None
+            theta_w = math.degrees(float(p[3]))
+            failure = (velocity_singularity(states[1], np.linspace(-theta_w, theta_w, states.shape[1]))
+                       if name == "velocity" else None)
             if failure is not None:
                 break
             try:
@@ -413,18 +415,6 @@ def _wall_on_stress_singularity(material: Material) -> str:
                     f"so psi_w = {math.degrees(psi):.6g} deg lies on the stress singularity "
                     f"cos 2 psi0 + sin delta = 0 (3.20)")
     return ""
-
-
-def _velocity_singularity(states, p):
-    """(status, message) if |ψ⁰| reaches 45° on the node grid (velocity singular (3.21)), else None."""
-    over = np.abs(states[1]) >= math.pi / 4
-    if not np.any(over):
-        return None
-    theta_w = math.degrees(float(p[3]))
-    theta = np.linspace(-theta_w, theta_w, states.shape[1])
-    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta[over].min():.4g}, {theta[over].max():.4g}] "
-               f"deg on the {states.shape[1]}-node grid): the velocity equations (3.12)-(3.14) are singular at "
-               f"psi0 = +-45 deg (3.21), a stagnant zone; the stress fields are returned, the velocities are not")
 
 
 def _result(material, hopper, solved, states, p, failure, diagnostics):

@@ -21,7 +21,7 @@ from hoppercas import equations
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
-from hoppercas.results import FieldSolution
+from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.stages import STAGE_NAMES, stage, stages_for
 from hoppercas.transcription import MultipleShooting, Transcription
 
@@ -358,7 +358,7 @@ class FieldSolver:
             built = self._built[name]
             tr = built.transcription
             if name == "velocity":
-                failure = _velocity_singularity(good[0], tr.s_dense, hopper)
+                failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_dense)
                 if failure is not None:
                     break
             guess, free, lam = self._guess(tr, p, known, initial_guess)
@@ -422,17 +422,6 @@ def _explain_order0_failure(material, hopper, failure):
         return (failure[0], f"{failure[1]}. An order-0 solution does exist (shooting: sigma0(theta1) = "
                             f"{info:.8g}): pass initial_guess=solve_shooting(...) or a neighbouring solution")
     return (info[0], f"{info[1]} (the NLP did not converge either: {failure[1]})")
-
-
-def _velocity_singularity(states, s_dense, hopper):
-    """(status, message) if |ψ⁰| reaches 45° on the dense grid (velocity singular (3.21)), else None."""
-    over = np.abs(states[1]) >= math.pi / 4
-    if not np.any(over):
-        return None
-    theta = -hopper.half_angle + 2 * hopper.half_angle * s_dense
-    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta[over].min():.4g}, {theta[over].max():.4g}] "
-               f"deg): the velocity equations (3.12)-(3.14) are singular at psi0 = +-45 deg (3.21), a stagnant "
-               f"zone; the stress fields are returned, the velocities are not")
 
 
 def _result(material, hopper, solved, good, p, failure, diag):
