@@ -23,7 +23,7 @@ from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.stages import sizing_stage_name, stage
 from hoppercas.transcription import MultipleShooting
 
-__all__ = ["BenchRow", "run_bench", "CASES", "format_table", "plot_pareto"]
+__all__ = ["BenchRow", "run_bench", "CASES", "format_table", "format_targets", "targets", "plot_pareto"]
 
 #: The bench cases: a typical design and a hard one (near the breakdown of the corrected curves).
 CASES = {
@@ -31,6 +31,8 @@ CASES = {
     "hard": (dict(delta=45.0, mu=0.2), dict(half_angle=40.0)),
 }
 REFERENCE = "shooting, CVODES rtol 1e-12"
+#: Settings of the bare rows: no independent re-check, no fallback (the solver alone is timed).
+_BARE = {"recheck_tolerance": None, "fallback": None}
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,6 @@ def _field_error(sol, ref, names):
 
 def _sizing_rows(case, m, h, ref, repeats, quick):
     from hoppercas.sizing import FAST_SIZING, SizingSolver
-    from hoppercas.solve import DEFAULT_FALLBACK
 
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
@@ -82,26 +83,32 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
 
         t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
         rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
-    settings = [("ipopt", MultipleShooting(N=30, substeps=8), 1e-8, "default: CVODES re-check and fallback"),
-                ("ipopt", MultipleShooting(N=15, substeps=5), None, "no re-check"),
-                ("newton", FAST_SIZING["transcription"], 1e-8,
-                 "fast path (FAST_SIZING): rootfinder, doubling re-check, fallback"),
-                ("newton", MultipleShooting(N=15, substeps=5), None, "rootfinder, no re-check"),
-                ("newton", MultipleShooting(N=10, substeps=4), None, "rootfinder, no re-check")]
+    # (nonlinear solver, transcription, keyword arguments, note); "fast path" = FAST_SIZING exactly
+    settings = [("ipopt", MultipleShooting(N=30, substeps=8), {}, "default: CVODES re-check and fallback"),
+                ("ipopt", MultipleShooting(N=15, substeps=5), _BARE, "no re-check"),
+                ("condensed", FAST_SIZING["transcription"], FAST_SIZING, "fast path (FAST_SIZING): condensed "
+                 "Newton, doubling re-check, fallback"),
+                ("condensed", FAST_SIZING["transcription"], {**_BARE, "compiled": False},
+                 "condensed Newton in CasADi's VM (not compiled), no re-check"),
+                ("condensed", MultipleShooting(N=15, substeps=5), _BARE, "condensed Newton, no re-check"),
+                ("newton", FAST_SIZING["transcription"], _BARE, "CasADi rootfinder, no re-check"),
+                ("newton", MultipleShooting(N=10, substeps=4), _BARE, "CasADi rootfinder, no re-check")]
     if not quick:
-        settings += [("newton", MultipleShooting(N=30, substeps=8), None, "rootfinder, no re-check"),
-                     ("ipopt", MultipleShooting(N=10, integrator="collocation", substeps=2), None, "no re-check"),
-                     ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), None, "no re-check")]
-    for solver_name, tr, recheck, note in settings:
+        settings += [("condensed", MultipleShooting(N=30, substeps=8), _BARE, "condensed Newton, no re-check"),
+                     ("newton", MultipleShooting(N=30, substeps=8), _BARE, "CasADi rootfinder, no re-check"),
+                     ("ipopt", MultipleShooting(N=10, integrator="collocation", substeps=2), _BARE, "no re-check"),
+                     ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), _BARE, "no re-check")]
+    for solver_name, tr, options, note in settings:
+        options = {k: v for k, v in options.items() if k != "transcription"}
+        options.setdefault("nonlinear_solver", solver_name)
         t0 = time.perf_counter()
-        if note.startswith("fast path"):
-            solver = SizingSolver("stress", **FAST_SIZING)
-        else:
-            # the default keeps its CVODES fallback (it answers the hard case); the others run bare
-            fallback = DEFAULT_FALLBACK if recheck is not None else None
-            solver = SizingSolver("stress", tr, nonlinear_solver=solver_name, recheck_tolerance=recheck,
-                                  fallback=fallback)
+        solver = SizingSolver("stress", tr, **options)
         build = time.perf_counter() - t0
+        newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
+        if solver_name == "condensed":
+            how = ("compiled C (library from the disk cache)" if newton.cached else "compiled C (compiled now)") \
+                if newton.compiled else "CasADi VM"
+            note = f"{note}; {how}"
         # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep
         neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
         guess = neighbour if neighbour.r_star_order1 is not None else None
@@ -161,7 +168,8 @@ def _sweep_row(repeats):
     errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
     tr = FAST_SIZING["transcription"]
-    return BenchRow("sweep100_mu", "nlp-newton", f"rk4 N={tr.N} M={tr.substeps}", "typical", build, t,
+    return BenchRow("sweep100_mu", f"nlp-{FAST_SIZING['nonlinear_solver']}", f"rk4 N={tr.N} M={tr.substeps}",
+                    "typical", build, t,
                     max(e for e in errors if e is not None), None, "100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4")
 
 
@@ -291,7 +299,7 @@ def _peer_rows(case, m, h, ref, repeats, quick):
 
     if importlib.util.find_spec("scipy") is None:
         return [BenchRow("size", "scipy", "-", case, 0.0, math.nan, None, None, "scipy not installed")]
-    for rtol in ((1e-10,) if quick else (1e-8, 1e-10, 1e-12)):
+    for rtol in ((1e-8, 1e-10) if quick else (1e-8, 1e-10, 1e-12)):
         try:
             t, res = _median_time(lambda: _scipy_shooting(m, h, rtol), max(1, repeats // 2))
             rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, t,
@@ -353,6 +361,55 @@ def _compiled_rows(repeats, quick):
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
     return [BenchRow("size", "compiled C", "fast_newton, rk4 N=20 M=5", "typical", build, t, err, None,
                      "(delta, mu, theta_W, a) -> W/R without Python")]
+
+
+#: Issue 6's performance targets (checked by the bench, never by a timed unit test).
+TARGET_SOLVE_S, TARGET_ERROR, TARGET_SPEEDUP, TARGET_SWEEP_S = 10e-3, 1e-8, 50.0, 1.0
+
+
+def targets(rows) -> list:
+    """The performance targets as measured in ``rows``: dicts with ``target``, ``measured``, ``met``.
+
+    Speed-up "at equal error": the fast path against the fastest scipy shooting row (same case)
+    whose W/R error is at least the fast path's (scipy is allowed to be less accurate, never
+    more), so the ratio is a lower bound on the speed-up at equal error.
+    """
+    fast = [r for r in rows if r.task == "size" and r.case == "typical" and r.note.startswith("fast path")]
+    out = []
+    if not fast or fast[0].error_W_over_R is None:
+        return [{"target": "fast path", "measured": "no fast-path row", "met": False}]
+    f = fast[0]
+    out.append({"target": f"one sizing to <= {TARGET_ERROR:g} in W/R in <= {TARGET_SOLVE_S * 1e3:g} ms warm",
+                "measured": f"{f.solve_s * 1e3:.2f} ms at {f.error_W_over_R:.2e} ({f.settings}, {f.method})",
+                "met": f.solve_s <= TARGET_SOLVE_S and f.error_W_over_R <= TARGET_ERROR})
+    peers = [r for r in rows if r.task == "size" and r.case == "typical" and r.method == "scipy solve_ivp+brentq"
+             and r.error_W_over_R is not None and math.isfinite(r.solve_s)]
+    comparable = [r for r in peers if r.error_W_over_R >= f.error_W_over_R]
+    name = f">= {TARGET_SPEEDUP:g}x faster than scipy solve_ivp+brentq at equal error"
+    if comparable:
+        peer = min(comparable, key=lambda r: r.solve_s)
+        ratio = peer.solve_s / f.solve_s
+        out.append({"target": name, "measured": f"scipy {peer.settings}: {peer.solve_s * 1e3:.1f} ms at "
+                                                f"{peer.error_W_over_R:.2e}; fast path {f.solve_s * 1e3:.2f} ms at "
+                                                f"{f.error_W_over_R:.2e}: {ratio:.0f}x",
+                    "met": ratio >= TARGET_SPEEDUP})
+    else:
+        out.append({"target": name, "measured": "no scipy shooting row at an error >= the fast path's", "met": False})
+    sweep = [r for r in rows if r.task == "sweep100_mu"]
+    if sweep:
+        s = sweep[0]
+        out.append({"target": f"100-point mu sweep of sizing in <= {TARGET_SWEEP_S:g} s warm",
+                    "measured": f"{s.solve_s:.3f} s, worst error {s.error_W_over_R:.2e}",
+                    "met": s.solve_s <= TARGET_SWEEP_S and s.error_W_over_R is not None
+                    and s.error_W_over_R <= TARGET_ERROR})
+    return out
+
+
+def format_targets(rows) -> str:
+    lines = ["targets (issue 6):"]
+    for t in targets(rows):
+        lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
+    return "\n".join(lines)
 
 
 def format_table(rows) -> str:

@@ -237,12 +237,12 @@ def _sweep(args):
 
 
 def _bench(args):
-    from hoppercas.bench import format_table, plot_pareto, rows_json, run_bench
+    from hoppercas.bench import format_table, format_targets, plot_pareto, rows_json, run_bench
 
     if args.repeats is not None and args.repeats < 1:
         raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
     rows = run_bench(quick=args.quick, repeats=args.repeats)
-    print(rows_json(rows) if args.json else format_table(rows))
+    print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.plot:
         plot_pareto(rows, args.plot)
         if not args.json:

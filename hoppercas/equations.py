@@ -322,11 +322,22 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
         raise ValueError(f"kind must be one of {CHARACTERISTIC_KINDS}, got {kind!r}")
     if order not in (0, 1):
         raise ValueError(f"order must be 0 or 1, got {order!r}")
-    T = truncated_stress(r, theta, x0, x1, p, order)
     if kind == "stress":
         eps = ca.pi / 4 - p[0] / 2
-        psi = 0.5 * ca.atan2(-T[1], -(T[0] - T[2]) / 2)
-        return -ca.tan(eps + psi), ca.tan(eps - psi), ca.cos(eps + psi), ca.cos(eps - psi)
+        # ψ depends on T only up to a positive factor: use T/r = T⁰ + r T¹ (r > 0), so the
+        # order-0 slopes do not depend on r at all.
+        S = stress_order0(x0, p[0])
+        if order == 1:
+            S = S + r * stress_order1(theta, x0, x1, p[0], p[4])
+        X, Y = -(S[0] - S[2]) / 2, -S[1]  # τ cos 2ψ, τ sin 2ψ
+        # tan ψ = Y / (τ + X) (|ψ| < π/2), so tan(ε ± ψ) is algebraic in T: the integrators'
+        # inner loop then needs one square root per curve instead of atan2 and tan.
+        c = X + ca.sqrt(X**2 + Y**2)
+        t_eps = ca.tan(eps)
+        psi = 0.5 * ca.atan2(Y, X)
+        return (-(t_eps * c + Y) / (c - t_eps * Y), (t_eps * c - Y) / (c + t_eps * Y),
+                ca.cos(eps + psi), ca.cos(eps - psi))
+    T = truncated_stress(r, theta, x0, x1, p, order)
     D = T[2] - _mean(T)
     root = ca.sqrt(T[1] ** 2 + D**2)
     margin = D / (ca.fabs(T[1]) + ca.fabs(D) + ca.fabs(_mean(T)))

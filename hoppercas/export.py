@@ -18,9 +18,7 @@ import functools
 import os
 import shutil
 import subprocess
-import tempfile
 import textwrap
-import time
 
 import casadi as ca
 import numpy as np
@@ -238,12 +236,11 @@ def _readme(what) -> str:
 
 @functools.lru_cache(maxsize=None)
 def compiled_sizing_function():
-    """The sizing function compiled to a shared library and loaded back: (Function, build seconds)."""
-    t0 = time.perf_counter()
-    directory = tempfile.mkdtemp(prefix="hoppercas_c_")
-    source = _generate([sizing_function()], "hoppercas_sizing", directory)[0]
-    lib = compile_shared(source, os.path.join(directory, "libhoppercas_sizing.so"), "-O1")
-    return ca.external("hoppercas_w_over_r", lib), time.perf_counter() - t0
+    """The sizing function compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
+    from hoppercas.jit import compile_functions
+
+    lib = compile_functions([sizing_function()], "hoppercas_sizing")
+    return lib.functions["hoppercas_w_over_r"], lib.build_time_s
 
 
 def _degrees_to_params(material, hopper):

@@ -29,7 +29,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas import equations
-from hoppercas.characteristics import ADMISSIBLE_MARGIN, curve_margin, describe_breakdown
+from hoppercas.characteristics import ADMISSIBLE_MARGIN, curve_margins, describe_breakdown
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
@@ -40,10 +40,11 @@ __all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "inse
            "FAST_SIZING"]
 
 METHODS = ("nlp", "shooting")
-#: The fast path, measured by ``hoppercas bench``: 100 RK4 steps and CasADi's Newton rootfinder on the
-#: square sizing system, re-checked cheaply by step doubling; where that re-check fails (steep
-#: curves), the default transcription (and its CVODES fallback) answers instead.
-FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=5), "nonlinear_solver": "newton",
+#: The fast path, measured by ``hoppercas bench``: 100 RK4 steps and the condensed Newton solver
+#: (:mod:`hoppercas.newton`, compiled to C when a compiler is found) on the square sizing system,
+#: re-checked cheaply by step doubling; where that re-check fails (steep curves), the default
+#: transcription (and its CVODES fallback) answers instead.
+FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=5), "nonlinear_solver": "condensed",
                "recheck_method": "doubling", "recheck_tolerance": 1e-8,
                "fallback": MultipleShooting(N=30, substeps=8)}
 
@@ -156,19 +157,22 @@ def _check_curves(states, names, theta, p, kind, orders):
     curves, failures = {}, {}
     x0 = states[[names.index("sigma0"), names.index("psi0")]]
     x1 = states[[names.index("w"), names.index("z")]] if "w" in names else np.zeros_like(x0)
-    for order in orders:
-        failures[order] = None
-        for family, short in (("downstream", "down"), ("upstream", "up")):
-            ln_r = states[names.index(f"ln_r_{short}{order}")]
-            if not np.all(np.isfinite(ln_r)):
-                failures[order] = failures[order] or f"the order-{order} {family} curve is not finite"
-                continue
-            margin = curve_margin(kind, family, order, theta, ln_r, x0, x1 if order == 1 else np.zeros_like(x0), p)
-            if np.min(margin) <= ADMISSIBLE_MARGIN:
-                k = int(np.argmax(margin <= ADMISSIBLE_MARGIN))
-                failures[order] = failures[order] or describe_breakdown(
-                    kind, family, order, math.degrees(theta[k]), math.exp(ln_r[k]))
-            curves[(order, family)] = (np.degrees(theta), np.exp(ln_r))
+    families = (("downstream", "down"), ("upstream", "up"))
+    ln_r = states[[names.index(f"ln_r_{short}{order}") for order in orders for _, short in families]]
+    margins = curve_margins(kind, orders, theta, ln_r, x0, x1, p)
+    theta_deg = np.degrees(theta)
+    for i, (order, (family, _)) in enumerate((o, f) for o in orders for f in families):
+        if i % 2 == 0:
+            failures[order] = None
+        if not np.all(np.isfinite(ln_r[i])):
+            failures[order] = failures[order] or f"the order-{order} {family} curve is not finite"
+            continue
+        bad = ~(margins[i] > ADMISSIBLE_MARGIN)
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            failures[order] = failures[order] or describe_breakdown(
+                kind, family, order, theta_deg[k], math.exp(ln_r[i, k]))
+        curves[(order, family)] = (theta_deg, np.exp(ln_r[i]))
     return curves, failures
 
 

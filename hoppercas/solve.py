@@ -20,6 +20,7 @@ import numpy as np
 from hoppercas import equations
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
+from hoppercas.newton import COMPILE_MODES, CondensedNewton, doubling_defects_function
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.stages import STAGE_NAMES, stage, stages_for
@@ -28,6 +29,7 @@ from hoppercas.transcription import MultipleShooting, Transcription
 __all__ = ["FieldSolver", "solve_nlp", "DEFAULT_TRANSCRIPTION", "TASKS"]
 
 TASKS = ("order0", "order1", "velocity")
+NONLINEAR_SOLVERS = ("ipopt", "newton", "condensed")
 #: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
 #: scenario of problems/ (worst 4.5e-9); N = 30 was the fastest split of those steps.
 DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
@@ -55,6 +57,7 @@ class _Attempt:
     iterations: int
     time_s: float
     multipliers: dict
+    rates_ds: np.ndarray | None = None  # dx/ds at the dense points, when the solver computed it
 
 
 @dataclass(frozen=True)
@@ -80,10 +83,15 @@ class FieldSolver:
         Overrides of the IPOPT options (``ipopt.*`` without the prefix).
     tolerance : float
         Re-check tolerance on continuity and boundary residuals.
-    nonlinear_solver : {"ipopt", "newton"}
-        IPOPT (default; a damped Newton method for these square systems) or CasADi's
-        ``rootfinder("newton")`` on the very same residual: less overhead per solve, no
-        globalisation (a failure from a poor guess falls back to continuation like IPOPT's).
+    nonlinear_solver : {"ipopt", "newton", "condensed"}
+        IPOPT (default; a damped Newton method for these square systems), CasADi's
+        ``rootfinder("newton")`` on the very same residual (less overhead per solve, no
+        globalisation: a failure from a poor guess falls back to continuation like IPOPT's), or
+        :class:`~hoppercas.newton.CondensedNewton`: Newton's method on the same residual with the
+        multiple-shooting structure condensed and chord steps, compiled to C when possible (rk4 only).
+    compiled : {"auto", True, False}
+        For ``"condensed"``: compile its functions to C (cached on disk); ``"auto"`` does so when a
+        C compiler is found.
     fallback : MultipleShooting or None
         Transcription used when the re-check rejects the first one (default: CVODES on 20
         intervals — slow but accurate; built only when first needed).
@@ -106,7 +114,7 @@ class FieldSolver:
                  monolithic: bool = False, ipopt_options: dict | None = None,
                  tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
                  fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt",
-                 recheck_method: str = "cvodes"):
+                 recheck_method: str = "cvodes", compiled="auto"):
         if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
@@ -119,9 +127,14 @@ class FieldSolver:
         self.transcription = transcription
         self.monolithic = monolithic
         self.tolerance = float(tolerance)
-        if nonlinear_solver not in ("ipopt", "newton"):
-            raise ValueError(f"nonlinear_solver must be 'ipopt' or 'newton', got {nonlinear_solver!r}")
+        if nonlinear_solver not in NONLINEAR_SOLVERS:
+            raise ValueError(f"nonlinear_solver must be one of {NONLINEAR_SOLVERS}, got {nonlinear_solver!r}")
+        if nonlinear_solver == "condensed" and not transcription.expandable:
+            raise ValueError(f"nonlinear_solver='condensed' needs the rk4 integrator, got {transcription.integrator!r}")
+        if compiled not in COMPILE_MODES:
+            raise ValueError(f"compiled must be one of {COMPILE_MODES}, got {compiled!r}")
         self.nonlinear_solver = nonlinear_solver
+        self.compiled = compiled
         if recheck_method not in ("cvodes", "doubling"):
             raise ValueError(f"recheck_method must be 'cvodes' or 'doubling', got {recheck_method!r}")
         if recheck_method == "doubling" and not transcription.expandable:
@@ -142,6 +155,9 @@ class FieldSolver:
 
     def _build(self, name: str) -> _BuiltStage:
         t0 = time.perf_counter()
+        if self.nonlinear_solver == "condensed":
+            solver = CondensedNewton(self.transcription, stage(name), compiled=self.compiled)
+            return _BuiltStage(solver.transcription, solver, time.perf_counter() - t0)
         tr = self.transcription.transcribe(stage(name))
         if self.nonlinear_solver == "newton":
             # The NLP is square: Newton's method on the very same residual, no IPOPT overhead.
@@ -166,12 +182,14 @@ class FieldSolver:
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
         if initial_guess is not None and all(initial_guess.has(n) for n in names):
             # A neighbouring solution (another parameter, a coarse solve): resample in s.
-            theta_deg = -initial_guess.hopper.half_angle + 2 * initial_guess.hopper.half_angle * s
-            values = initial_guess.state(theta_deg, names)
+            same_grid = initial_guess.diagnostics.get("transcription") == self.transcription
+            values = initial_guess.diagnostics.get("unknown_nodes", {}).get(st.name) if same_grid else None
+            if values is None:
+                theta_deg = -initial_guess.hopper.half_angle + 2 * initial_guess.hopper.half_angle * s
+                values = initial_guess.state(theta_deg, names)
             free = initial_guess.diagnostics.get("free", {}).get(st.name)
             lam = initial_guess.diagnostics.get("multipliers", {}).get(st.name)
-            same = lam is not None and lam["lam_g"].size == tr.nlp["g"].numel() \
-                and initial_guess.diagnostics.get("transcription") == self.transcription
+            same = lam is not None and lam["lam_g"].size == tr.nlp["g"].numel() and same_grid
             return values, (free if free is not None else _default_free(st, p)), (lam if same else None)
         # No guess given: one built from the boundary values only (never from a solution).
         values = np.zeros((len(names), tr.n_nodes))
@@ -197,6 +215,8 @@ class FieldSolver:
         if lam is not None and self.nonlinear_solver == "ipopt":
             args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
         t0 = time.perf_counter()
+        if self.nonlinear_solver == "condensed":
+            return self._run_condensed(built, args, lam, t0)
         try:
             with quiet_stderr():
                 if self.nonlinear_solver == "newton":
@@ -225,6 +245,20 @@ class FieldSolver:
                         time_s=elapsed,
                         multipliers={"lam_g": out["lam_g"].full().ravel(), "lam_x": out["lam_x"].full().ravel()})
 
+    def _run_condensed(self, built: _BuiltStage, args, lam, t0) -> "_Attempt":
+        """One condensed-Newton solve (compiled dense output and rates included)."""
+        tr, newton = built.transcription, built.solver
+        x_opt, report = newton.solve(args["x0"], args["p"])
+        elapsed = time.perf_counter() - t0
+        states, g, ds = (m.full() for m in newton.dense(x_opt, args["p"]))
+        finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
+        violation = float(np.max(np.abs(g))) if finite else math.inf
+        zeros = {"lam_g": np.zeros(tr.nlp["g"].numel()), "lam_x": np.zeros(tr.n_x)}
+        return _Attempt(states=states, unknown_nodes=x_opt[tr.unknown_index()], free=x_opt[tr.free_index()],
+                        violation=violation, finite=finite, passed=finite and violation <= self.tolerance,
+                        status=report.status, iterations=report.iterations, time_s=elapsed,
+                        multipliers=lam or zeros, rates_ds=ds)
+
     def _independent_recheck(self, tr, states, p, diag):
         """Max interval defect if it exceeds the tolerance, else None (recorded in diag).
 
@@ -249,14 +283,10 @@ class FieldSolver:
     def _doubling_defect(self, tr, nodes, p):
         name = tr.stage.name
         if name not in self._doubling:
-            fine = MultipleShooting(N=self.transcription.N, integrator="rk4",
-                                    substeps=2 * self.transcription.substeps).interval(tr.stage)
-            self._doubling[name] = fine.map(self.transcription.N)
-        N = self.transcription.N
-        ends = self._doubling[name](nodes[:, :N], np.linspace(0.0, 1.0, N + 1)[None, :N],
-                                    np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1)).full()
-        ends = ends[:, 2 * self.transcription.substeps - 1::2 * self.transcription.substeps]
-        scaled = np.abs(ends - nodes[:, 1:]) / np.maximum(1.0, np.abs(nodes[:, 1:]))
+            built = self._built[name].solver
+            self._doubling[name] = built.doubling_defects if isinstance(built, CondensedNewton) else \
+                doubling_defects_function(self.transcription, tr.stage)
+        scaled = self._doubling[name](nodes, p).full()
         return float(np.max(scaled)) if np.all(np.isfinite(scaled)) else math.inf
 
     def _friction_continuation(self, built, p, known, failed, diag, max_halvings=6):
@@ -351,9 +381,9 @@ class FieldSolver:
         p = parameter_vector(material, hopper)
         diag = {"transcription": self.transcription, "monolithic": self.monolithic,
                 "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
-                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}}
+                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}, "unknown_nodes": {}}
         known = np.zeros((0, self.transcription.N + 1))
-        failure, solved, good = None, [], None  # good: (states, transcription) of the last stage that passed
+        failure, solved, good = None, [], None  # good: (states, transcription, dx/ds or None) of the last stage that passed
         for name in self.chain:
             built = self._built[name]
             tr = built.transcription
@@ -373,6 +403,7 @@ class FieldSolver:
             diag["multipliers"][name] = attempt.multipliers
             diag["max_violation"][name] = attempt.violation
             diag["free"][name] = attempt.free
+            diag["unknown_nodes"][name] = attempt.unknown_nodes  # a warm start on the same grid reuses them
             if not attempt.passed:
                 # IPOPT's own flag is not trusted either way: the re-check decides.
                 reached = diag.get("continuation", {}).get("reached")
@@ -398,11 +429,11 @@ class FieldSolver:
                               f"the shooting solver")
                 diag["last_iterate"] = {"stage": name, "state_names": tr.stage.states, "states": states,
                                         "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
-                diag["last_iterate_solution"] = _result(material, hopper, [name], (states, tr), p,
+                diag["last_iterate_solution"] = _result(material, hopper, [name], (states, tr, attempt.rates_ds), p,
                                                         failure, {"free": {name: attempt.free}})
                 break
             solved.append(name)
-            good = (states, tr)
+            good = (states, tr, attempt.rates_ds)
             known = states[:, ::self.transcription.substeps]
         diag["total_solve_time_s"] = sum(diag["solve_time_s"].values())
         return _result(material, hopper, solved, good, p, failure, diag)
@@ -431,11 +462,13 @@ def _result(material, hopper, solved, good, p, failure, diag):
         status, message = failure
         return FieldSolution(status=status, message=message, stages=(), theta=np.zeros(0),
                              states=np.zeros((0, 0)), rates=np.zeros((0, 0)), **common)
-    states, tr = good
+    states, tr, rates_ds = good
     st = tr.stage
     theta_w = float(p[3])
     s = tr.s_dense
-    rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / (2 * theta_w)
+    if rates_ds is None:
+        rates_ds = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full()
+    rates = rates_ds / (2 * theta_w)
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
     bc = {}
     for name in stages_solved:

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from hoppercas.bench import format_table, plot_pareto, rows_json, run_bench
+from hoppercas.bench import BenchRow, format_table, format_targets, plot_pareto, rows_json, run_bench, targets
 
 KEYS = {"task", "method", "settings", "build_s", "solve_s", "error_W_over_R", "error_fields"}
 
@@ -20,7 +20,8 @@ def test_rows_and_json(rows, tmp_path):
     data = json.loads(rows_json(rows))
     assert all(KEYS <= set(r) for r in data)
     methods = {r["method"] for r in data}
-    assert {"shooting", "nlp-ipopt", "nlp-newton", "scipy solve_ivp+brentq", "scipy solve_bvp"} <= methods
+    assert {"shooting", "nlp-ipopt", "nlp-newton", "nlp-condensed", "scipy solve_ivp+brentq",
+            "scipy solve_bvp"} <= methods
     assert "reference: shooting, CVODES rtol 1e-12" in format_table(rows)
     out = plot_pareto(rows, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 10_000 and out
@@ -28,9 +29,10 @@ def test_rows_and_json(rows, tmp_path):
 
 @pytest.mark.slow
 def test_accuracy_claims(rows):
-    by = {(r.task, r.method, r.settings): r for r in rows}
-    fast = by[("size", "nlp-newton", "rk4 N=20 M=5")]
+    by = {(r.task, r.method, r.settings): r for r in rows if not r.note.startswith("fast path")}
+    fast = [r for r in rows if r.note.startswith("fast path") and r.case == "typical"][0]
     assert fast.error_W_over_R is not None and fast.error_W_over_R <= 1e-8
+    assert "target" in format_targets(rows) and len(targets(rows)) == 3
     default = by[("size", "nlp-ipopt", "rk4 N=30 M=8")]
     assert default.error_W_over_R <= 1e-9
     peers = [r for r in rows if r.method.startswith("scipy")]
@@ -39,3 +41,22 @@ def test_accuracy_claims(rows):
     assert sweep.error_W_over_R <= 1e-8 and math.isfinite(sweep.solve_s)
     compiled = [r for r in rows if r.method == "compiled C"]
     assert compiled and compiled[0].error_W_over_R is not None and compiled[0].error_W_over_R <= 1e-8
+
+
+def _row(method, solve_s, error, note=""):
+    return BenchRow("size", method, "-", "typical", 0.0, solve_s, error, None, note)
+
+
+def test_speedup_is_only_claimed_against_a_peer_at_least_as_inaccurate():
+    fast = _row("nlp-condensed", 1e-3, 1e-9, "fast path (FAST_SIZING)")
+    sweep = BenchRow("sweep100_mu", "nlp-condensed", "-", "typical", 0.0, 0.5, 2e-9, None)
+    peers = [_row("scipy solve_ivp+brentq", 0.2, 1e-10), _row("scipy solve_ivp+brentq", 0.1, 3e-9),
+             _row("scipy solve_ivp+brentq", 0.04, 1e-6)]
+    speed, ratio, swept = targets([fast, sweep] + peers)
+    assert speed["met"] and swept["met"]
+    # the fastest peer at an error >= 1e-9 is the 0.04 s one: 40x, short of 50x
+    assert "40x" in ratio["measured"] and not ratio["met"]
+    speed, ratio, _ = targets([fast, sweep, peers[0]])  # scipy more accurate at every setting: no claim
+    assert not ratio["met"] and "no scipy" in ratio["measured"]
+    slow = _row("nlp-condensed", 20e-3, 1e-9, "fast path (FAST_SIZING)")
+    assert not targets([slow, sweep] + peers)[0]["met"]

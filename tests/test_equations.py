@@ -102,3 +102,26 @@ def test_order0_singularity_is_3_20(fn):
     p = _p(30)
     near = [np.abs(fn["order0_rhs"](0.1, [1.0, psi_sing - eps], p).full()).max() for eps in (1e-3, 1e-5)]
     assert near[1] > 50 * near[0]
+
+
+def test_stress_characteristic_slopes_equal_the_trigonometric_form(fn):
+    """The algebraic slopes (docs/derivation.md §6) equal −tan(ε + ψ), tan(ε − ψ) with ψ from atan2 of T."""
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        delta, theta, a = math.radians(rng.uniform(20, 50)), math.radians(rng.uniform(-40, 40)), rng.uniform(0.5, 2)
+        x0 = [rng.uniform(0.5, 3), math.radians(rng.uniform(-40, 40))]
+        x1 = list(rng.uniform(-2, 2, 2))
+        r = rng.uniform(0.05, 1.5)
+        p = [delta, 0.2, 0.2, math.radians(30), a]
+        eps = math.pi / 4 - delta / 2
+        for order in (0, 1):
+            T0, T1, _ = (np.asarray(v.full()).ravel() for v in fn["stress"](theta, x0, x1, p))
+            T = r * T0 + (r**2 * T1 if order == 1 else 0)
+            psi = 0.5 * math.atan2(-T[1], -(T[0] - T[2]) / 2)
+            if min(math.cos(eps + psi), math.cos(eps - psi)) < 0.05:
+                continue  # near a vertical slope: both forms are large and ill-conditioned
+            down, up, m_down, m_up = (float(v) for v in fn[f"characteristic_stress_order{order}"](
+                math.log(r), theta, x0, x1, p))
+            assert down == pytest.approx(-math.tan(eps + psi), rel=1e-12, abs=1e-12)
+            assert up == pytest.approx(math.tan(eps - psi), rel=1e-12, abs=1e-12)
+            assert (m_down, m_up) == pytest.approx((math.cos(eps + psi), math.cos(eps - psi)), abs=1e-14)
