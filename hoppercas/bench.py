@@ -48,9 +48,11 @@ class BenchRow:
     note: str = ""
 
 
-def _median_time(fn, repeats):
+def _median_time(fn, repeats, min_total_s=0.25, max_repeats=200):
+    """Median wall time of ``fn`` over at least ``repeats`` calls; fast calls are repeated until
+    ``min_total_s`` has passed (at most ``max_repeats``), so millisecond medians are stable too."""
     times, out = [], None
-    for _ in range(repeats):
+    while len(times) < repeats or (sum(times) < min_total_s and len(times) < max_repeats):
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
@@ -301,7 +303,7 @@ def _peer_rows(case, m, h, ref, repeats, quick):
         return [BenchRow("size", "scipy", "-", case, 0.0, math.nan, None, None, "scipy not installed")]
     for rtol in ((1e-8, 1e-10) if quick else (1e-8, 1e-10, 1e-12)):
         try:
-            t, res = _median_time(lambda: _scipy_shooting(m, h, rtol), max(1, repeats // 2))
+            t, res = _median_time(lambda: _scipy_shooting(m, h, rtol), repeats)
             rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, t,
                                  _wr_error(res, ref), None))
         except (ArithmeticError, ValueError) as exc:
@@ -359,7 +361,9 @@ def _compiled_rows(repeats, quick):
 
     t, (wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
-    return [BenchRow("size", "compiled C", "fast_newton, rk4 N=20 M=5", "typical", build, t, err, None,
+    from hoppercas.export import SIZING_TRANSCRIPTION as tr
+
+    return [BenchRow("size", "compiled C", f"fast_newton, rk4 N={tr.N} M={tr.substeps}", "typical", build, t, err, None,
                      "(delta, mu, theta_W, a) -> W/R without Python")]
 
 

@@ -301,6 +301,17 @@ def truncated_stress(r, theta, x0, x1, p, order):
     return T
 
 
+def insert_geometry(r_star, theta_w_rad, a):
+    """(R, W, W/R) of the insert whose bottom edge is at r* on θ1: floats or CasADi expressions.
+
+    R = a − r* sin θW (base radius), W = 2 r* sin θW (horizontal gap to the wall).
+    """
+    s = ca.sin(theta_w_rad)
+    R = a - r_star * s
+    W = 2 * r_star * s
+    return R, W, W / R
+
+
 def characteristic_slopes(r, theta, x0, x1, p, kind, order):
     """d ln r / dθ of the downstream and upstream characteristics, and their admissibility margins.
 

@@ -35,8 +35,8 @@ RHS_STAGES = ("order0", "order1", "velocity", "sizing_stress_monolithic")
 RESIDUAL_STAGES = ("order0", "order1", "velocity")
 #: Fixed structure of the exported residuals (the library's default transcription).
 STAGE_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
-#: The sizing function's discretisation (the bench's fast path).
-SIZING_TRANSCRIPTION = MultipleShooting(N=20, integrator="rk4", substeps=5)
+#: The sizing function's discretisation: the grid of the library's fast path (sizing.FAST_SIZING).
+SIZING_TRANSCRIPTION = MultipleShooting(N=20, integrator="rk4", substeps=8)
 _CONTINUATION = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
@@ -61,6 +61,7 @@ class NewtonReport:
     iterations: int
     jacobians: int
     residual_norm: float
+    linearisation: tuple = field(default=(), repr=False, compare=False)  # the last (A, Ba, Bb, Bv) used
 
     @property
     def success(self) -> bool:
@@ -90,8 +91,9 @@ class CondensedNewton:
         Whether the compiled functions are in use.
     build_time_s : float
     dense : casadi.Function
-        (x, p) → (states (n, N·M + 1), g, dx/ds (n, N·M + 1)): the transcription's dense output,
-        its residual, and the right-hand side at the dense points.
+        (x, p) → (states (n, N·M + 1), g, dx/ds (n, N·M + 1), margins (len(stage.margin_states),
+        N·M + 1)): the transcription's dense output, its residual, the right-hand side and the
+        curves' admissibility margins at the dense points.
     doubling_defects : casadi.Function
         (nodes (n, N + 1), p (5)) → |RK4 with 2M substeps from each node − the next node| /
         max(1, |node|), shape (n, N): the step-doubling estimate of the discretisation error.
@@ -131,37 +133,52 @@ class CondensedNewton:
         self._chord = functions["chord"]
         self.dense = functions["dense"]
         self.doubling_defects = functions["doubling_defects"]
+        self._error_estimate = functions["error_estimate"]
         self.build_time_s = time.perf_counter() - t0
 
     def solve(self, x0, p) -> tuple[np.ndarray, NewtonReport]:
         """Solve g(x, p) = 0 from ``x0``; returns (last iterate, report).  Never raises on divergence."""
-        x = np.asarray(x0, dtype=float).ravel()
-        p = np.asarray(p, dtype=float).ravel()
+        # x stays a CasADi DM inside the loop: only the answer is converted to numpy
+        x = ca.DM(np.asarray(x0, dtype=float).ravel())
+        p = ca.DM(np.asarray(p, dtype=float).ravel())
         out = self._linearise(x, p)
-        norm, dx, lin = _max_norm(out[0]), out[1], out[2:]
+        norm, x_next, lin = _max_norm(out[0], out[1]), out[2], out[3:]
         iterations, jacobians = 0, 1
         while True:
             if not math.isfinite(norm):
-                return x, NewtonReport("not finite", iterations, jacobians, norm)
+                return x.full().ravel(), NewtonReport("not finite", iterations, jacobians, norm, lin)
             if norm <= self.abstol:
-                return x, NewtonReport("converged", iterations, jacobians, norm)
+                return x.full().ravel(), NewtonReport("converged", iterations, jacobians, norm, lin)
             if iterations >= self.max_iter:
-                return x, NewtonReport("max_iter", iterations, jacobians, norm)
-            x = x + dx.full().ravel()
+                return x.full().ravel(), NewtonReport("max_iter", iterations, jacobians, norm, lin)
+            x = x_next
             iterations += 1
-            g, dx = self._chord(x, p, *lin)
-            new_norm = _max_norm(g)
+            g_max, g_sum, x_next = self._chord(x, p, *lin)
+            new_norm = _max_norm(g_max, g_sum)
             if not new_norm <= CHORD_RATE * norm and new_norm > self.abstol:
                 out = self._linearise(x, p)  # the frozen Jacobian is no longer good enough
-                new_norm, dx, lin = _max_norm(out[0]), out[1], out[2:]
+                new_norm, x_next, lin = _max_norm(out[0], out[1]), out[2], out[3:]
                 jacobians += 1
             norm = new_norm
 
 
-def _max_norm(g) -> float:
-    """max |g|, NaN if any entry is not finite."""
-    g = g.full()
-    return float(np.max(np.abs(g))) if np.all(np.isfinite(g)) else math.nan
+    def error_estimate(self, x, p, report: NewtonReport) -> np.ndarray:
+        """Estimated discretisation error of a solution ``x``, shape of ``x`` (states and free scalars).
+
+        Defect correction: the interval defects of ``x`` against RK4 with twice the substeps
+        are the residual of the finer discretisation at ``x``; one Newton step of that residual
+        (with ``report``'s linearisation) moves ``x`` to the finer solution, so it estimates the
+        global error of ``x`` (amplification by the boundary-value problem included), the
+        free scalars (r*) too.  Step doubling per interval would only see the local error.
+        """
+        if not report.linearisation:
+            raise ValueError("report carries no linearisation: pass the report of solve(x, p)")
+        return self._error_estimate(x, p, *report.linearisation).full().ravel()
+
+
+def _max_norm(g_max, g_sum) -> float:
+    """max |g|, or NaN when the sum of g is not finite (CasADi's max-norm alone would drop a NaN)."""
+    return float(g_max) if math.isfinite(float(g_sum)) else math.nan
 
 
 def _build_functions(tr: Transcription, prefix: str) -> dict:
@@ -202,29 +219,40 @@ def _build_functions(tr: Transcription, prefix: str) -> dict:
         dU = ca.horzcat(*[ca.mtimes(ph, d[:nu]) + ej for ph, ej in zip(phis, es)])
         return ca.vertcat(ca.vec(dU), d[nu:])
 
-    def residual(C, b_val):
-        # the vector, not its norm: CasADi's max-norm (fmax) would drop a NaN
-        return ca.vertcat(ca.vec(C), b_val)
+    def norms(C, b_val):
+        # max |g| drops NaN (fmax), so the sum goes along: it is NaN or inf if any entry is
+        g = ca.vertcat(ca.vec(C), b_val)
+        return [ca.mmax(ca.fabs(g)), ca.sum1(g)]
 
     E, A = end_jac.map(N)(X[:, :N], s_nodes, P)
     C = E - U[:, 1:]
     b_val, Ba, Bb, Bv = bc_jac(X[:, 0], X[:, N], model, free)
     lin_names = ["A", "Ba", "Bb", "Bv"]
-    linearise = ca.Function(f"{prefix}_linearise", [x, p], [residual(C, b_val), step(C, b_val, A, Ba, Bb, Bv), A, Ba, Bb, Bv],
-                            ["x", "p"], ["g", "dx"] + lin_names)
+    linearise = ca.Function(f"{prefix}_linearise", [x, p], norms(C, b_val) + [x + step(C, b_val, A, Ba, Bb, Bv), A, Ba, Bb, Bv],
+                            ["x", "p"], ["g_max", "g_sum", "x_next"] + lin_names)
     A_in, Ba_in, Bb_in, Bv_in = (ca.MX.sym(name, out.sparsity()) for name, out in zip(lin_names, (A, Ba, Bb, Bv)))
     C2 = end_only.map(N)(X[:, :N], s_nodes, P) - U[:, 1:]
     b2 = st.bc(X[:, 0], X[:, N], model, free)
     chord = ca.Function(f"{prefix}_chord", [x, p, A_in, Ba_in, Bb_in, Bv_in],
-                        [residual(C2, b2), step(C2, b2, A_in, Ba_in, Bb_in, Bv_in)], ["x", "p"] + lin_names,
-                        ["g", "dx"])
+                        norms(C2, b2) + [x + step(C2, b2, A_in, Ba_in, Bb_in, Bv_in)], ["x", "p"] + lin_names,
+                        ["g_max", "g_sum", "x_next"])
 
     doubling = doubling_defects_function(method, st, f"{prefix}_doubling_defects")
+    fine = MultipleShooting(N=N, integrator="rk4", substeps=2 * method.substeps).interval(st)
+    fine_ends = fine.map(N)(X[:, :N], s_nodes, P)[k:, [2 * method.substeps * (j + 1) - 1 for j in range(N)]]
+    defects = fine_ends - end_only.map(N)(X[:, :N], s_nodes, P)
+    estimate = ca.Function(f"{prefix}_error_estimate", [x, p, A_in, Ba_in, Bb_in, Bv_in],
+                           [step(defects, ca.MX.zeros(nu + nf), A_in, Ba_in, Bb_in, Bv_in)],
+                           ["x", "p"] + lin_names, ["correction"])
     states, g = tr.dense(x, p)
     s_dense = ca.DM(tr.s_dense).T
-    ds = st.rhs.map(s_dense.numel())(s_dense, states, ca.repmat(model, 1, s_dense.numel()))
-    dense = ca.Function(f"{prefix}_dense", [x, p], [states, g, ds], ["x", "p"], ["states", "g", "dx_ds"])
-    return {"linearise": linearise, "chord": chord, "dense": dense, "doubling_defects": doubling}
+    m = s_dense.numel()
+    ds = st.rhs.map(m)(s_dense, states, ca.repmat(model, 1, m))
+    margins = st.margins.map(m)(s_dense, states, ca.repmat(model, 1, m)) if st.margins is not None else ca.MX(0, m)
+    dense = ca.Function(f"{prefix}_dense", [x, p], [states, g, ds, margins], ["x", "p"],
+                        ["states", "g", "dx_ds", "margins"])
+    return {"linearise": linearise, "chord": chord, "dense": dense, "doubling_defects": doubling,
+            "error_estimate": estimate}
 
 
 def doubling_defects_function(method: MultipleShooting, st, name: str = "doubling_defects") -> ca.Function:

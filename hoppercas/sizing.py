@@ -25,10 +25,10 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from hoppercas import equations
+from hoppercas.equations import insert_geometry
 from hoppercas.characteristics import ADMISSIBLE_MARGIN, curve_margins, describe_breakdown
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
@@ -40,24 +40,17 @@ __all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "inse
            "FAST_SIZING"]
 
 METHODS = ("nlp", "shooting")
-#: The fast path, measured by ``hoppercas bench``: 100 RK4 steps and the condensed Newton solver
-#: (:mod:`hoppercas.newton`, compiled to C when a compiler is found) on the square sizing system,
-#: re-checked cheaply by step doubling; where that re-check fails (steep curves), the default
-#: transcription (and its CVODES fallback) answers instead.
-FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=5), "nonlinear_solver": "condensed",
-               "recheck_method": "doubling", "recheck_tolerance": 1e-8,
+#: The fast path, measured by ``hoppercas bench``: 160 RK4 steps and the condensed Newton solver
+#: (:mod:`hoppercas.newton`, compiled to C when a compiler is found) on the square sizing system.
+#: It is re-checked by its global error estimate, with r* judged in units of W/R. Over the 39
+#: sizing designs of problems/ the true W/R error was at most 1.6x that estimate
+#: (``examples/fast_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
+#: W/R within about 3e-9 (the target is 1e-8). Where the estimate is larger (steep curves, high
+#: friction) or Newton does not converge, the default transcription (IPOPT, then its CVODES
+#: fallback) answers instead.
+FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
+               "recheck_method": "estimate", "recheck_tolerance": 2e-9,
                "fallback": MultipleShooting(N=30, substeps=8)}
-
-
-def insert_geometry(r_star, theta_w_rad, a):
-    """(R, W, W/R) of the insert whose bottom edge is at r* on θ1: floats or CasADi expressions.
-
-    R = a − r* sin θW (base radius), W = 2 r* sin θW (horizontal gap to the wall).
-    """
-    s = ca.sin(theta_w_rad)
-    R = a - r_star * s
-    W = 2 * r_star * s
-    return R, W, W / R
 
 
 @dataclass(frozen=True)
@@ -152,14 +145,21 @@ class SizingResult:
 # Shared post-processing: curves and the admissibility re-check
 # ---------------------------------------------------------------------------
 
-def _check_curves(states, names, theta, p, kind, orders):
-    """Curves (order, family) → (θ°, r) and the first admissibility failure per order (or None)."""
+def _check_curves(states, names, theta, p, kind, orders, margins=None):
+    """Curves (order, family) → (θ°, r) and the first admissibility failure per order (or None).
+
+    ``margins``: (Stage.margin_states, margins) already evaluated on these states by the solver.
+    """
     curves, failures = {}, {}
-    x0 = states[[names.index("sigma0"), names.index("psi0")]]
-    x1 = states[[names.index("w"), names.index("z")]] if "w" in names else np.zeros_like(x0)
     families = (("downstream", "down"), ("upstream", "up"))
-    ln_r = states[[names.index(f"ln_r_{short}{order}") for order in orders for _, short in families]]
-    margins = curve_margins(kind, orders, theta, ln_r, x0, x1, p)
+    curve_names = [f"ln_r_{short}{order}" for order in orders for _, short in families]
+    ln_r = states[[names.index(n) for n in curve_names]]
+    if margins is not None:
+        margins = margins[1][[margins[0].index(n) for n in curve_names]]
+    else:
+        x0 = states[[names.index("sigma0"), names.index("psi0")]]
+        x1 = states[[names.index("w"), names.index("z")]] if "w" in names else np.zeros_like(x0)
+        margins = curve_margins(kind, orders, theta, ln_r, x0, x1, p)
     theta_deg = np.degrees(theta)
     for i, (order, (family, _)) in enumerate((o, f) for o in orders for f in families):
         if i % 2 == 0:
@@ -176,11 +176,12 @@ def _check_curves(states, names, theta, p, kind, orders):
     return curves, failures
 
 
-def _assemble(method, kind, material, hopper, states, names, theta, free_by_order, diag, failure=None):
+def _assemble(method, kind, material, hopper, states, names, theta, free_by_order, diag, failure=None,
+              margins=None):
     """SizingResult from dense states of a sizing stage (either method)."""
     p = parameter_vector(material, hopper)
     orders = sorted(free_by_order)
-    curves, bad = _check_curves(states, names, theta, p, kind, orders)
+    curves, bad = _check_curves(states, names, theta, p, kind, orders, margins)
     values = {}
     for order in (0, 1):
         ok = order in free_by_order and bad.get(order) is None
@@ -264,8 +265,9 @@ class SizingSolver:
                 return result
         sol = self._full.solve(material, hopper, initial_guess=guess)
         result = self._from_solution(sol, self._name, material, hopper, (0, 1), time.perf_counter() - t0)
-        if result.r_star_order0 is None and result.status not in (2, 3):
-            # The corrected problem failed as a whole: solve the order-0 problem alone.
+        if result.r_star_order0 is None and result.status != 2:
+            # The corrected problem failed as a whole (not converged, or its curves ran into the
+            # singular region so that an integration failed): solve the order-0 problem alone.
             name0 = sizing_stage_name(self.characteristics, 0, monolithic=True)
             if self._order0 is None:
                 self._order0 = FieldSolver(name0, **self._options)
@@ -284,8 +286,10 @@ class SizingSolver:
             status = sol.status if sol.status in (2, 3) else 1
             return _failed("nlp", self.characteristics, material, hopper, status, sol.message, diag)
         free = dict(zip(orders, sol.diagnostics["free"][name]))
+        computed = sol.diagnostics.get("margins", {}).get(name)
+        margins = (stage(name).margin_states, computed) if computed is not None else None
         result = _assemble("nlp", self.characteristics, material, hopper, sol.states, sol.state_names, sol.theta,
-                           free, diag)
+                           free, diag, margins=margins)
         if "fallback" in sol.diagnostics and result.success:
             fb = sol.diagnostics["fallback"]["to"]
             result = _replace_message(result, 0, f"{result.message}; solved with the fallback transcription "

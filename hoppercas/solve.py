@@ -30,6 +30,12 @@ __all__ = ["FieldSolver", "solve_nlp", "DEFAULT_TRANSCRIPTION", "TASKS"]
 
 TASKS = ("order0", "order1", "velocity")
 NONLINEAR_SOLVERS = ("ipopt", "newton", "condensed")
+RECHECK_METHODS = ("cvodes", "doubling", "estimate")
+_RECHECK_WHAT = {"cvodes": "re-integrating each shooting interval with CVODES misses the next node by up to",
+                 "doubling": "re-integrating each shooting interval with twice the RK4 substeps misses the next "
+                             "node by up to",
+                 "estimate": "the estimated global discretisation error (defect correction against twice the RK4 "
+                             "substeps) reaches"}
 #: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
 #: scenario of problems/ (worst 4.5e-9); N = 30 was the fastest split of those steps.
 DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
@@ -58,6 +64,8 @@ class _Attempt:
     time_s: float
     multipliers: dict
     rates_ds: np.ndarray | None = None  # dx/ds at the dense points, when the solver computed it
+    margins: np.ndarray | None = None  # the curves' admissibility margins (Stage.margins), likewise
+    newton_report: object = None  # hoppercas.newton.NewtonReport of a condensed-Newton solve
 
 
 @dataclass(frozen=True)
@@ -95,9 +103,12 @@ class FieldSolver:
     fallback : MultipleShooting or None
         Transcription used when the re-check rejects the first one (default: CVODES on 20
         intervals — slow but accurate; built only when first needed).
-    recheck_method : {"cvodes", "doubling"}
-        How the independent re-check re-integrates the intervals: CVODES at rtol 1e-12 (default),
-        or RK4 with twice the substeps (a cheap estimate of RK4's own error, for fast paths).
+    recheck_method : {"cvodes", "doubling", "estimate"}
+        How the independent re-check judges the discretisation: ``"cvodes"`` (default) re-integrates
+        every interval by CVODES at rtol 1e-12 from the node; ``"doubling"`` by RK4 with twice the
+        substeps (a cheap estimate of RK4's local error); ``"estimate"`` (condensed Newton only)
+        estimates the *global* error of every unknown, free scalars included, by defect correction
+        against RK4 with twice the substeps (:meth:`~hoppercas.newton.CondensedNewton.error_estimate`).
     recheck_tolerance : float or None
         Independent re-check: each interval is re-integrated by CVODES (rtol 1e-12) from the
         NLP's node and must reach the next node within this; None skips it (sweeps that
@@ -135,10 +146,12 @@ class FieldSolver:
             raise ValueError(f"compiled must be one of {COMPILE_MODES}, got {compiled!r}")
         self.nonlinear_solver = nonlinear_solver
         self.compiled = compiled
-        if recheck_method not in ("cvodes", "doubling"):
-            raise ValueError(f"recheck_method must be 'cvodes' or 'doubling', got {recheck_method!r}")
+        if recheck_method not in RECHECK_METHODS:
+            raise ValueError(f"recheck_method must be one of {RECHECK_METHODS}, got {recheck_method!r}")
         if recheck_method == "doubling" and not transcription.expandable:
             raise ValueError("recheck_method='doubling' needs the rk4 integrator")
+        if recheck_method == "estimate" and nonlinear_solver != "condensed":
+            raise ValueError("recheck_method='estimate' needs nonlinear_solver='condensed' (it uses its linearisation)")
         self.recheck_method = recheck_method
         self._doubling = {}
         self.recheck_tolerance = recheck_tolerance
@@ -250,20 +263,22 @@ class FieldSolver:
         tr, newton = built.transcription, built.solver
         x_opt, report = newton.solve(args["x0"], args["p"])
         elapsed = time.perf_counter() - t0
-        states, g, ds = (m.full() for m in newton.dense(x_opt, args["p"]))
+        states, g, ds, margins = (m.full() for m in newton.dense(x_opt, args["p"]))
         finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
         violation = float(np.max(np.abs(g))) if finite else math.inf
         zeros = {"lam_g": np.zeros(tr.nlp["g"].numel()), "lam_x": np.zeros(tr.n_x)}
         return _Attempt(states=states, unknown_nodes=x_opt[tr.unknown_index()], free=x_opt[tr.free_index()],
                         violation=violation, finite=finite, passed=finite and violation <= self.tolerance,
                         status=report.status, iterations=report.iterations, time_s=elapsed,
-                        multipliers=lam or zeros, rates_ds=ds)
+                        multipliers=lam or zeros, rates_ds=ds, margins=margins if margins.size else None,
+                        newton_report=report)
 
-    def _independent_recheck(self, tr, states, p, diag):
-        """Max interval defect if it exceeds the tolerance, else None (recorded in diag).
+    def _independent_recheck(self, tr, states, p, diag, attempt):
+        """Max scaled defect (or error estimate) if it exceeds the tolerance, else None (recorded in diag).
 
         ``recheck_method="cvodes"``: each interval re-integrated by CVODES from the node.
-        ``"doubling"``: by RK4 with twice the substeps (cheap; estimates RK4's own error).
+        ``"doubling"``: by RK4 with twice the substeps (cheap; estimates RK4's own local error).
+        ``"estimate"``: the condensed Newton's global error estimate of every unknown.
         """
         if self.recheck_tolerance is None:
             return None
@@ -271,7 +286,18 @@ class FieldSolver:
 
         nodes = states[:, ::self.transcription.substeps]
         try:
-            if self.recheck_method == "doubling":
+            if self.recheck_method == "estimate":
+                x = tr.pack_unknowns(attempt.unknown_nodes, attempt.free)
+                correction = self._built[tr.stage.name].solver.error_estimate(x, tr.pack_parameters(p, nodes[
+                    :tr.stage.unknown.start]), attempt.newton_report)
+                scaled = np.abs(correction) / np.maximum(1.0, np.abs(x))
+                if tr.stage.free_weights is not None:  # free scalars also in the units of the result (W/R)
+                    fi = tr.free_index()
+                    weights = tr.stage.free_weights(p, x[fi]).full().ravel()
+                    scaled[fi] = np.maximum(scaled[fi], np.abs(correction[fi]) * weights)
+                diag.setdefault("error_estimate", {})[tr.stage.name] = correction
+                defect = float(np.max(scaled)) if np.all(np.isfinite(scaled)) else math.inf
+            elif self.recheck_method == "doubling":
                 defect = self._doubling_defect(tr, nodes, p)
             else:
                 defect = float(np.max(interval_defects(tr.stage.name, nodes, p)))
@@ -330,9 +356,10 @@ class FieldSolver:
               check: bool = False) -> FieldSolution:
         """Solve for ``material`` and ``hopper``.
 
-        If the independent re-check finds the discretisation too coarse (status 4) and a
-        ``fallback`` transcription is set, the task is solved again with it, warm-started from
-        the rejected iterate; ``diagnostics["fallback"]`` then says why.
+        If the independent re-check finds the discretisation too coarse (status 4), or a Newton
+        method (``"newton"``, ``"condensed"``) did not converge, and a ``fallback`` transcription is
+        set, the task is solved again with it by IPOPT (warm-started from a rejected iterate);
+        ``diagnostics["fallback"]`` then says why.
 
         Parameters
         ----------
@@ -356,7 +383,10 @@ class FieldSolver:
         if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
         result = self._solve_once(material, hopper, initial_guess)
-        if result.status == 4 and self.fallback is not None:
+        # Fall back when the discretisation was rejected (status 4), or when a Newton method (no
+        # globalisation) did not converge: the fallback uses IPOPT.
+        retry = result.status == 4 or result.diagnostics.get("newton_failed", False)
+        if retry and self.fallback is not None:
             if self._fallback_solver is None:
                 # the fallback re-checks with CVODES and may fall back once more, to CVODES intervals
                 self._fallback_solver = FieldSolver(
@@ -381,7 +411,7 @@ class FieldSolver:
         p = parameter_vector(material, hopper)
         diag = {"transcription": self.transcription, "monolithic": self.monolithic,
                 "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
-                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}, "unknown_nodes": {}}
+                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}, "unknown_nodes": {}, "margins": {}}
         known = np.zeros((0, self.transcription.N + 1))
         failure, solved, good = None, [], None  # good: (states, transcription, dx/ds or None) of the last stage that passed
         for name in self.chain:
@@ -404,6 +434,8 @@ class FieldSolver:
             diag["max_violation"][name] = attempt.violation
             diag["free"][name] = attempt.free
             diag["unknown_nodes"][name] = attempt.unknown_nodes  # a warm start on the same grid reuses them
+            if attempt.margins is not None:
+                diag["margins"][name] = attempt.margins
             if not attempt.passed:
                 # IPOPT's own flag is not trusted either way: the re-check decides.
                 reached = diag.get("continuation", {}).get("reached")
@@ -416,14 +448,15 @@ class FieldSolver:
                            f"(tolerance {self.tolerance:g}){tried}")
                 if tr.stage.unknown.start == 0:
                     failure = _explain_order0_failure(material, hopper, failure)
+                diag["newton_failed"] = self.nonlinear_solver != "ipopt" and failure[0] != 2
                 diag["last_iterate"] = {"stage": name, "state_names": tr.stage.states, "states": attempt.states,
                                         "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
                 break
             states = attempt.states
-            defect = self._independent_recheck(tr, states, p, diag)
+            defect = self._independent_recheck(tr, states, p, diag, attempt)
             if defect is not None:
-                failure = (4, f"{name}: re-check failed: re-integrating each shooting interval with CVODES misses "
-                              f"the next node by up to {defect:.3g} (tolerance {self.recheck_tolerance:g}); the "
+                failure = (4, f"{name}: re-check failed: {_RECHECK_WHAT[self.recheck_method]} {defect:.3g} "
+                              f"(scaled; tolerance {self.recheck_tolerance:g}); the "
                               f"{self.transcription.integrator} discretisation (N = {self.transcription.N}, "
                               f"substeps = {self.transcription.substeps}) is too coarse here: refine it or use "
                               f"the shooting solver")

@@ -47,6 +47,14 @@ class Stage:
         (s, x[n], p[5]) → dx/ds[n].
     bc : casadi.Function
         (xa[n], xb[n], p[5], v[len(free)]) → residual[n_unknown + len(free)] at θ1 (xa) and θ2 (xb).
+    margin_states : tuple of str
+        The characteristics (their ln r states) whose admissibility margins ``margins`` returns.
+    margins : casadi.Function or None
+        (s, x[n], p[5]) → margins[len(margin_states)]: a curve is admissible while its margin is
+        positive (:func:`hoppercas.equations.characteristic_slopes`); None if the stage has no curves.
+    free_weights : casadi.Function or None
+        (p[5], v[len(free)]) → |∂(result)/∂v|: how much an error in each free scalar moves the
+        number the user gets (W/R for r*), so that error estimates can be judged in its units.
     """
 
     name: str
@@ -56,6 +64,9 @@ class Stage:
     requires: str | None
     rhs: ca.Function
     bc: ca.Function
+    margin_states: tuple = ()
+    margins: ca.Function | None = None
+    free_weights: ca.Function | None = None
 
     @property
     def n_states(self) -> int:
@@ -137,7 +148,17 @@ def _characteristic_block(fn, kind, order, zero2):
                           ca.exp(xa[name][1]) - v[0],        # upstream curve starts at the bottom edge r*
                           xb[name][1] - xb[name][0])         # the two meet on the hopper wall
 
-    return {"states": (f"ln_r_down{order}", f"ln_r_up{order}"), "free": (f"r_star{order}",), "rhs": rhs, "bc": bc}
+    def margins(th, x, p):
+        x1 = x["order1"] if order == 1 else zero2
+        return ca.vertcat(slope(x[name][0], th, x["order0"], x1, p)[2], slope(x[name][1], th, x["order0"], x1, p)[3])
+
+    def free_weights(p, v):
+        r_star = ca.SX.sym("r_star")
+        w_over_r = equations.insert_geometry(r_star, p[3], p[4])[2]
+        return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
+
+    return {"states": (f"ln_r_down{order}", f"ln_r_up{order}"), "free": (f"r_star{order}",), "rhs": rhs, "bc": bc,
+            "margins": margins, "free_weights": free_weights}
 
 
 # (blocks integrated, how many trailing blocks are unknown, required stage)
@@ -201,10 +222,27 @@ def _build(name: str) -> Stage:
         bcs.append(blocks[b]["bc"](split(xa), split(xb), p, v[offset:offset + nf]))
         offset += nf
     unknown = slice(slices[unknown_blocks[0]].start, n)
+    curves = [b for b in block_names if "margins" in blocks[b]]
+    margins = None
+    if curves:
+        margins = ca.Function(f"{name}_margins", [s, x, p],
+                              [ca.vertcat(*[blocks[b]["margins"](theta, split(x), p) for b in curves])],
+                              ["s", "x", "p"], ["margins"])
+    weights = None
+    if free:
+        rows, offset = [], 0
+        for b in unknown_blocks:
+            nf = len(blocks[b]["free"])
+            if nf:
+                rows.append(ca.fabs(blocks[b]["free_weights"](p, v[offset:offset + nf])))
+            offset += nf
+        weights = ca.Function(f"{name}_free_weights", [p, v], [ca.vertcat(*rows)], ["p", "v"], ["weights"])
     return Stage(
         name=name, states=tuple(states), unknown=unknown, free=free, requires=requires,
         rhs=ca.Function(f"{name}_rhs", [s, x, p], [dx_ds], ["s", "x", "p"], ["dx_ds"]),
         bc=ca.Function(f"{name}_bc", [xa, xb, p, v], [ca.vertcat(*bcs)], ["xa", "xb", "p", "v"], ["residual"]),
+        margin_states=tuple(state for b in curves for state in blocks[b]["states"]), margins=margins,
+        free_weights=weights,
     )
 
 

@@ -129,8 +129,18 @@ def _hard():
     return tuple(Scenario(name, m, h, tasks=("hard",), expect="any") for name, m, h in cases)
 
 
+def _design_grid():
+    # A coarse grid over the design space, for the fast path's error estimate (docs/sizing.md):
+    # steep hoppers with high friction are where 160 RK4 steps stop being enough.
+    undefined = {(50, 0.3, 40)}  # the corrected curves break down (shooting says so)
+    return tuple(Scenario(f"grid_delta{d}_mu{mu:g}_tw{tw}", {"delta": float(d), "mu": mu}, {"half_angle": float(tw)},
+                          tasks=("size",), expect="order1_undefined" if (d, mu, tw) in undefined else "converged",
+                          tolerances={"W_over_R": 1e-8})
+                 for d in (30, 40, 50) for mu in (0.1, 0.3, 0.5) for tw in (15, 30, 40))
+
+
 FAMILIES = {"fig41": _fig41(), "delta40": _delta40(), "special": _special(), "sizing": _sizing(),
-            "hard": _hard()}
+            "hard": _hard(), "design_grid": _design_grid()}
 
 
 def family(name: str) -> tuple:

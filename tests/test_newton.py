@@ -124,3 +124,43 @@ def test_field_solver_with_condensed_newton_matches_shooting(scenario):
     th = np.linspace(-h.half_angle, h.half_angle, 41)
     names = ("sigma0", "psi0", "w", "z")
     assert np.max(np.abs(sol.state(th, names) - ref.state(th, names))) <= 1e-8
+
+
+def test_dense_margins_are_the_characteristics_margins():
+    """The margins the solver evaluates with its dense output are those of characteristics.curve_margins."""
+    from hoppercas.characteristics import curve_margins
+
+    name = sizing_stage_name("stress")
+    (x0, p), _, tr = _problem(name, *TYPICAL)
+    newton = CondensedNewton(METHOD, stage(name), compiled=False)
+    x, _ = newton.solve(x0, p)
+    states, _, _, margins = (m.full() for m in newton.dense(x, p))
+    names = list(tr.stage.states)
+    assert tr.stage.margin_states == ("ln_r_down0", "ln_r_up0", "ln_r_down1", "ln_r_up1")
+    theta = -p[3] + 2 * p[3] * tr.s_dense
+    expected = curve_margins("stress", (0, 1), theta, states[[names.index(n) for n in tr.stage.margin_states]],
+                             states[0:2], states[2:4], p[:5])
+    np.testing.assert_allclose(margins, expected, rtol=0, atol=1e-13)
+    assert np.all(margins > 0)
+
+
+def test_error_estimate_is_the_step_to_the_finer_grid():
+    """The defect-correction estimate predicts x(2M substeps) − x(M substeps) to first order."""
+    name = sizing_stage_name("stress")
+    (x0, p), _, _ = _problem(name, *TYPICAL)
+    coarse = CondensedNewton(METHOD, stage(name), compiled=False)
+    fine = CondensedNewton(MultipleShooting(N=METHOD.N, substeps=2 * METHOD.substeps), stage(name), compiled=False)
+    x_coarse, report = coarse.solve(x0, p)
+    x_fine, fine_report = fine.solve(x_coarse, p)
+    assert report.success and fine_report.success
+    estimate = coarse.error_estimate(x_coarse, p, report)
+    actual = x_fine - x_coarse
+    assert np.max(np.abs(actual)) > 1e-9  # the grids do differ: a meaningful comparison
+    np.testing.assert_allclose(estimate, actual, rtol=0, atol=0.02 * np.max(np.abs(actual)))
+    with pytest.raises(ValueError, match="linearisation"):
+        coarse.error_estimate(x_coarse, p, type(report)("converged", 0, 0, 0.0))
+
+
+def test_estimate_recheck_needs_the_condensed_solver():
+    with pytest.raises(ValueError, match="condensed"):
+        FieldSolver("order0", METHOD, recheck_method="estimate")

@@ -93,10 +93,16 @@ def test_velocity_characteristics_ask_for_bigger_inserts():
     assert velocity.W_over_R_order0 < stress.W_over_R_order0 / 2
 
 
-@pytest.mark.parametrize("method", ["shooting", "nlp"])
+@pytest.mark.parametrize("method", ["shooting", "nlp", "fast"])
 def test_order1_breakdown_keeps_order0_and_says_why(solvers, method):
+    from hoppercas.sizing import FAST_SIZING
+
     s = [x for x in problems.family("sizing") if x.expect == "order1_undefined"][0]
-    res = _ref(s) if method == "shooting" else solvers["stress"].solve(*s.build())
+    if method == "shooting":
+        res = _ref(s)
+    else:  # the fast path evaluates the margins inside its compiled dense output
+        res = (SizingSolver("stress", **FAST_SIZING) if method == "fast" else solvers["stress"]).solve(*s.build())
+        method = "nlp"
     assert res.status == 3 and not res.success
     assert res.r_star_order1 is None and res.W_over_R_order1 is None
     assert res.r_star_order0 is not None
@@ -177,3 +183,36 @@ def test_fast_path_checks_itself():
     res = solver.solve(*hard)
     assert res.success and "fallback" in res.message
     assert res.W_over_R_order1 == pytest.approx(size_insert(*hard, method="shooting").W_over_R_order1, abs=1e-10)
+
+
+GRID = problems.family("design_grid")
+
+
+@pytest.fixture(scope="module")
+def fast_solver():
+    from hoppercas.sizing import FAST_SIZING
+
+    return SizingSolver("stress", **FAST_SIZING)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", GRID, ids=lambda s: s.name)
+def test_fast_path_meets_its_accuracy_claim_across_the_design_grid(fast_solver, scenario):
+    """FAST_SIZING (sizing.py): what its own error estimate accepts is within 2x the estimate (above a
+    1e-10 floor) and 4e-9 of shooting; what it rejects, or where Newton fails, the fallback answers
+    (within 1e-8)."""
+    from hoppercas.sizing import FAST_SIZING
+
+    res = fast_solver.solve(*scenario.build())
+    ref = _ref(scenario)
+    assert res.status == ref.status, (res.message, ref.message)
+    sol = res.diagnostics["field_solution"]
+    fell_back = "fallback" in sol.diagnostics
+    orders = (0, 1) if ref.success else (0,)
+    errors = [abs(getattr(res, f"W_over_R_order{o}") - getattr(ref, f"W_over_R_order{o}")) for o in orders]
+    if fell_back or not ref.success:
+        assert max(errors) <= 1e-8
+    else:
+        estimate = sol.diagnostics["recheck_defect"][sol.stages[0]]
+        assert estimate <= FAST_SIZING["recheck_tolerance"]
+        assert max(errors) <= 2 * max(estimate, 1e-10) and max(errors) <= 4e-9, (errors, estimate)
