@@ -89,7 +89,7 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
     settings = [("ipopt", MultipleShooting(N=30, substeps=8), {}, "default: CVODES re-check and fallback"),
                 ("ipopt", MultipleShooting(N=15, substeps=5), _BARE, "no re-check"),
                 ("condensed", FAST_SIZING["transcription"], FAST_SIZING, "fast path (FAST_SIZING): condensed "
-                 "Newton, doubling re-check, fallback"),
+                 "Newton, error-estimate re-check, fallback"),
                 ("condensed", FAST_SIZING["transcription"], {**_BARE, "compiled": False},
                  "condensed Newton in CasADi's VM (not compiled), no re-check"),
                 ("condensed", MultipleShooting(N=15, substeps=5), _BARE, "condensed Newton, no re-check"),
