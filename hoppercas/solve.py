@@ -446,9 +446,11 @@ class FieldSolver:
                            f"{name}: IPOPT returned '{attempt.status}' after {attempt.iterations} iterations; "
                            f"re-check: max constraint violation {attempt.violation:.3g} "
                            f"(tolerance {self.tolerance:g}){tried}")
-                if tr.stage.unknown.start == 0:
+                newton_failed = self.nonlinear_solver != "ipopt"
+                if tr.stage.unknown.start == 0 and not (newton_failed and self.fallback is not None):
+                    # (when IPOPT is about to try, the explanation waits for its verdict)
                     failure = _explain_order0_failure(material, hopper, failure)
-                diag["newton_failed"] = self.nonlinear_solver != "ipopt" and failure[0] != 2
+                diag["newton_failed"] = newton_failed and failure[0] != 2
                 diag["last_iterate"] = {"stage": name, "state_names": tr.stage.states, "states": attempt.states,
                                         "theta": -hopper.theta_w_rad + 2 * hopper.theta_w_rad * tr.s_dense}
                 break
