@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from hoppercas import equations
@@ -83,31 +82,6 @@ def curve_margin(kind, family, order, theta, ln_r, x0, x1, p) -> np.ndarray:
     fn = equations.mapped(equations.functions()[f"characteristic_{kind}_order{order}"], len(theta))
     out = fn(np.asarray(ln_r)[None, :], np.asarray(theta)[None, :], x0, x1, p)
     return out[2 if family == "downstream" else 3].full().ravel()
-
-
-_MARGINS: dict = {}
-
-
-def curve_margins(kind, orders, theta, ln_r, x0, x1, p) -> np.ndarray:
-    """Margins of several curves in one evaluation, shape (2·len(orders), m).
-
-    Rows (and rows of ``ln_r``): for each order in ``orders``, the downstream then the upstream
-    curve.  ``theta`` (m,), ``x0``/``x1`` (2, m), ``p`` (5,).
-    """
-    orders = tuple(orders)
-    for order in orders:
-        _validate(kind, "downstream", order)
-    key = (kind, orders, len(theta))
-    if key not in _MARGINS:
-        fn = equations.functions()
-        lnr, th = ca.SX.sym("ln_r", 2 * len(orders)), ca.SX.sym("theta")
-        y0, y1, q = ca.SX.sym("x0", 2), ca.SX.sym("x1", 2), ca.SX.sym("p", len(equations.PARAMETER_NAMES))
-        rows = []
-        for i, order in enumerate(orders):
-            slope = fn[f"characteristic_{kind}_order{order}"]
-            rows += [slope(lnr[2 * i], th, y0, y1, q)[2], slope(lnr[2 * i + 1], th, y0, y1, q)[3]]
-        _MARGINS[key] = ca.Function("curve_margins", [lnr, th, y0, y1, q], [ca.vertcat(*rows)]).map(len(theta))
-    return _MARGINS[key](ln_r, np.asarray(theta)[None, :], x0, x1, p).full()
 
 
 def describe_breakdown(kind, family, order, theta_deg, r) -> str:

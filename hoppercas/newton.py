@@ -18,6 +18,9 @@ linearisation is frozen (chord iterations: residual evaluations only) for as lon
 residual falls by at least :data:`CHORD_RATE` per step; otherwise it is rebuilt.  The
 result is Newton's on the same equations, so the solution is the same to round-off.
 
+:meth:`CondensedNewton.error_estimate` estimates the global discretisation error of a
+solution by defect correction: one such Newton step towards RK4 with twice the substeps.
+
 Everything is a CasADi Function of (x, p) laid out as the transcription's NLP; compiled
 to C through :mod:`hoppercas.jit` (cached on disk) when a compiler is available.
 """
@@ -161,7 +164,6 @@ class CondensedNewton:
                 jacobians += 1
             norm = new_norm
 
-
     def error_estimate(self, x, p, report: NewtonReport) -> np.ndarray:
         """Estimated discretisation error of a solution ``x``, shape of ``x`` (states and free scalars).
 
@@ -174,6 +176,21 @@ class CondensedNewton:
         if not report.linearisation:
             raise ValueError("report carries no linearisation: pass the report of solve(x, p)")
         return self._error_estimate(x, p, *report.linearisation).full().ravel()
+
+    def scaled_error(self, x, p, report: NewtonReport) -> tuple[float, np.ndarray]:
+        """(max scaled estimated error, the estimate): what the ``"estimate"`` re-check compares.
+
+        States are scaled by max(1, |x|); free scalars also in the units of the result, through
+        ``stage.free_weights`` (r* → W/R).  inf if the estimate is not finite.
+        """
+        x = np.asarray(x, dtype=float)
+        correction = self.error_estimate(x, p, report)
+        scaled = np.abs(correction) / np.maximum(1.0, np.abs(x))
+        if self.stage.free_weights is not None:
+            fi = self.transcription.free_index()
+            weights = self.stage.free_weights(np.asarray(p)[:N_PARAMETERS], x[fi]).full().ravel()
+            scaled[fi] = np.maximum(scaled[fi], np.abs(correction[fi]) * weights)
+        return (float(np.max(scaled)) if np.all(np.isfinite(scaled)) else math.inf), correction
 
 
 def _max_norm(g_max, g_sum) -> float:
@@ -228,7 +245,8 @@ def _build_functions(tr: Transcription, prefix: str) -> dict:
     C = E - U[:, 1:]
     b_val, Ba, Bb, Bv = bc_jac(X[:, 0], X[:, N], model, free)
     lin_names = ["A", "Ba", "Bb", "Bv"]
-    linearise = ca.Function(f"{prefix}_linearise", [x, p], norms(C, b_val) + [x + step(C, b_val, A, Ba, Bb, Bv), A, Ba, Bb, Bv],
+    linearise = ca.Function(f"{prefix}_linearise", [x, p],
+                            norms(C, b_val) + [x + step(C, b_val, A, Ba, Bb, Bv), A, Ba, Bb, Bv],
                             ["x", "p"], ["g_max", "g_sum", "x_next"] + lin_names)
     A_in, Ba_in, Bb_in, Bv_in = (ca.MX.sym(name, out.sparsity()) for name, out in zip(lin_names, (A, Ba, Bb, Bv)))
     C2 = end_only.map(N)(X[:, :N], s_nodes, P) - U[:, 1:]
@@ -238,9 +256,7 @@ def _build_functions(tr: Transcription, prefix: str) -> dict:
                         ["g_max", "g_sum", "x_next"])
 
     doubling = doubling_defects_function(method, st, f"{prefix}_doubling_defects")
-    fine = MultipleShooting(N=N, integrator="rk4", substeps=2 * method.substeps).interval(st)
-    fine_ends = fine.map(N)(X[:, :N], s_nodes, P)[k:, [2 * method.substeps * (j + 1) - 1 for j in range(N)]]
-    defects = fine_ends - end_only.map(N)(X[:, :N], s_nodes, P)
+    defects = _doubled_ends(method, st, X, model)[k:, :] - end_only.map(N)(X[:, :N], s_nodes, P)
     estimate = ca.Function(f"{prefix}_error_estimate", [x, p, A_in, Ba_in, Bb_in, Bv_in],
                            [step(defects, ca.MX.zeros(nu + nf), A_in, Ba_in, Bb_in, Bv_in)],
                            ["x", "p"] + lin_names, ["correction"])
@@ -261,10 +277,15 @@ def doubling_defects_function(method: MultipleShooting, st, name: str = "doublin
     From each node, the interval is integrated again with 2M RK4 steps; the miss of the next
     node, divided by max(1, |node|), estimates RK4's own error on the interval (step doubling).
     """
-    N, M = method.N, method.substeps
-    fine = MultipleShooting(N=N, integrator="rk4", substeps=2 * M).interval(st)
-    nodes, p = ca.MX.sym("nodes", st.n_states, N + 1), ca.MX.sym("p", N_PARAMETERS)
-    s_nodes = ca.DM(np.linspace(0.0, 1.0, N + 1)[:N]).T
-    ends = fine.map(N)(nodes[:, :N], s_nodes, ca.repmat(p, 1, N))[:, [2 * M * (j + 1) - 1 for j in range(N)]]
+    nodes, p = ca.MX.sym("nodes", st.n_states, method.N + 1), ca.MX.sym("p", N_PARAMETERS)
+    ends = _doubled_ends(method, st, nodes, p)
     defects = ca.fabs(ends - nodes[:, 1:]) / ca.fmax(1.0, ca.fabs(nodes[:, 1:]))
     return ca.Function(name, [nodes, p], [defects], ["nodes", "p"], ["defects"])
+
+
+def _doubled_ends(method: MultipleShooting, st, nodes, p):
+    """Ends (n, N) of every interval integrated from ``nodes`` (n, N + 1) by RK4 with 2M substeps."""
+    N, M = method.N, method.substeps
+    fine = MultipleShooting(N=N, integrator="rk4", substeps=2 * M).interval(st)
+    s_nodes = ca.DM(np.linspace(0.0, 1.0, N + 1)[:N]).T
+    return fine.map(N)(nodes[:, :N], s_nodes, ca.repmat(p, 1, N))[:, [2 * M * (j + 1) - 1 for j in range(N)]]

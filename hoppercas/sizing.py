@@ -28,8 +28,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas import equations
+from hoppercas.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
 from hoppercas.equations import insert_geometry
-from hoppercas.characteristics import ADMISSIBLE_MARGIN, curve_margins, describe_breakdown
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
@@ -145,21 +145,20 @@ class SizingResult:
 # Shared post-processing: curves and the admissibility re-check
 # ---------------------------------------------------------------------------
 
-def _check_curves(states, names, theta, p, kind, orders, margins=None):
+def _check_curves(states, st, theta, p, kind, orders, margins=None):
     """Curves (order, family) → (θ°, r) and the first admissibility failure per order (or None).
 
-    ``margins``: (Stage.margin_states, margins) already evaluated on these states by the solver.
+    ``states``: dense states of the sizing stage ``st`` at ``theta``; ``margins``: its
+    ``Stage.margins`` there, if the solver already evaluated them.
     """
     curves, failures = {}, {}
     families = (("downstream", "down"), ("upstream", "up"))
     curve_names = [f"ln_r_{short}{order}" for order in orders for _, short in families]
-    ln_r = states[[names.index(n) for n in curve_names]]
-    if margins is not None:
-        margins = margins[1][[margins[0].index(n) for n in curve_names]]
-    else:
-        x0 = states[[names.index("sigma0"), names.index("psi0")]]
-        x1 = states[[names.index("w"), names.index("z")]] if "w" in names else np.zeros_like(x0)
-        margins = curve_margins(kind, orders, theta, ln_r, x0, x1, p)
+    ln_r = states[[st.states.index(n) for n in curve_names]]
+    if margins is None:
+        s = (np.asarray(theta) + p[3]) / (2 * p[3])
+        margins = equations.mapped(st.margins, s.size)(s[None, :], states, p).full()
+    margins = margins[[st.margin_states.index(n) for n in curve_names]]
     theta_deg = np.degrees(theta)
     for i, (order, (family, _)) in enumerate((o, f) for o in orders for f in families):
         if i % 2 == 0:
@@ -176,12 +175,12 @@ def _check_curves(states, names, theta, p, kind, orders, margins=None):
     return curves, failures
 
 
-def _assemble(method, kind, material, hopper, states, names, theta, free_by_order, diag, failure=None,
+def _assemble(method, kind, material, hopper, states, st, theta, free_by_order, diag, failure=None,
               margins=None):
     """SizingResult from dense states of a sizing stage (either method)."""
     p = parameter_vector(material, hopper)
     orders = sorted(free_by_order)
-    curves, bad = _check_curves(states, names, theta, p, kind, orders, margins)
+    curves, bad = _check_curves(states, st, theta, p, kind, orders, margins)
     values = {}
     for order in (0, 1):
         ok = order in free_by_order and bad.get(order) is None
@@ -286,10 +285,8 @@ class SizingSolver:
             status = sol.status if sol.status in (2, 3) else 1
             return _failed("nlp", self.characteristics, material, hopper, status, sol.message, diag)
         free = dict(zip(orders, sol.diagnostics["free"][name]))
-        computed = sol.diagnostics.get("margins", {}).get(name)
-        margins = (stage(name).margin_states, computed) if computed is not None else None
-        result = _assemble("nlp", self.characteristics, material, hopper, sol.states, sol.state_names, sol.theta,
-                           free, diag, margins=margins)
+        result = _assemble("nlp", self.characteristics, material, hopper, sol.states, stage(name), sol.theta,
+                           free, diag, margins=sol.diagnostics.get("margins", {}).get(name))
         if "fallback" in sol.diagnostics and result.success:
             fb = sol.diagnostics["fallback"]["to"]
             result = _replace_message(result, 0, f"{result.message}; solved with the fallback transcription "
@@ -347,11 +344,11 @@ def _size_shooting(material, hopper, kind, rtol=None):
     diag["solve_time_s"] = time.perf_counter() - t0
     if states1 is not None and fail1 is None:
         st = stage(name1)
-        return _assemble("shooting", kind, material, hopper, states1, st.states, theta,
+        return _assemble("shooting", kind, material, hopper, states1, st, theta,
                          {0: free1[0], 1: free1[1]}, diag)
     # The corrected problem failed: report order 0 and why order 1 is undefined.
     st0 = stage(name0)
-    result = _assemble("shooting", kind, material, hopper, states0, st0.states, theta, {0: free0[0]}, diag,
+    result = _assemble("shooting", kind, material, hopper, states0, st0, theta, {0: free0[0]}, diag,
                        failure=fail1)
     if result.r_star_order0 is not None:
         why = _explain_order1(stress, kind, result.r_star_order0) or fail1[1]

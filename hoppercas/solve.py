@@ -110,9 +110,8 @@ class FieldSolver:
         estimates the *global* error of every unknown, free scalars included, by defect correction
         against RK4 with twice the substeps (:meth:`~hoppercas.newton.CondensedNewton.error_estimate`).
     recheck_tolerance : float or None
-        Independent re-check: each interval is re-integrated by CVODES (rtol 1e-12) from the
-        NLP's node and must reach the next node within this; None skips it (sweeps that
-        trade this safety for speed).
+        Tolerance of the independent re-check, in its scaled units (``recheck_method``); None
+        skips it (sweeps that trade this safety for speed).
 
     Examples
     --------
@@ -288,15 +287,9 @@ class FieldSolver:
         try:
             if self.recheck_method == "estimate":
                 x = tr.pack_unknowns(attempt.unknown_nodes, attempt.free)
-                correction = self._built[tr.stage.name].solver.error_estimate(x, tr.pack_parameters(p, nodes[
-                    :tr.stage.unknown.start]), attempt.newton_report)
-                scaled = np.abs(correction) / np.maximum(1.0, np.abs(x))
-                if tr.stage.free_weights is not None:  # free scalars also in the units of the result (W/R)
-                    fi = tr.free_index()
-                    weights = tr.stage.free_weights(p, x[fi]).full().ravel()
-                    scaled[fi] = np.maximum(scaled[fi], np.abs(correction[fi]) * weights)
+                q = tr.pack_parameters(p, nodes[:tr.stage.unknown.start])
+                defect, correction = self._built[tr.stage.name].solver.scaled_error(x, q, attempt.newton_report)
                 diag.setdefault("error_estimate", {})[tr.stage.name] = correction
-                defect = float(np.max(scaled)) if np.all(np.isfinite(scaled)) else math.inf
             elif self.recheck_method == "doubling":
                 defect = self._doubling_defect(tr, nodes, p)
             else:

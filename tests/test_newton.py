@@ -127,8 +127,8 @@ def test_field_solver_with_condensed_newton_matches_shooting(scenario):
 
 
 def test_dense_margins_are_the_characteristics_margins():
-    """The margins the solver evaluates with its dense output are those of characteristics.curve_margins."""
-    from hoppercas.characteristics import curve_margins
+    """The margins the solver evaluates with its dense output are those of characteristics.curve_margin."""
+    from hoppercas.characteristics import curve_margin
 
     name = sizing_stage_name("stress")
     (x0, p), _, tr = _problem(name, *TYPICAL)
@@ -138,9 +138,11 @@ def test_dense_margins_are_the_characteristics_margins():
     names = list(tr.stage.states)
     assert tr.stage.margin_states == ("ln_r_down0", "ln_r_up0", "ln_r_down1", "ln_r_up1")
     theta = -p[3] + 2 * p[3] * tr.s_dense
-    expected = curve_margins("stress", (0, 1), theta, states[[names.index(n) for n in tr.stage.margin_states]],
-                             states[0:2], states[2:4], p[:5])
-    np.testing.assert_allclose(margins, expected, rtol=0, atol=1e-13)
+    for row, curve in enumerate(tr.stage.margin_states):
+        family, order = ("downstream" if "down" in curve else "upstream"), int(curve[-1])
+        x1 = states[2:4] if order == 1 else np.zeros((2, theta.size))
+        expected = curve_margin("stress", family, order, theta, states[names.index(curve)], states[0:2], x1, p[:5])
+        np.testing.assert_allclose(margins[row], expected, rtol=0, atol=1e-13)
     assert np.all(margins > 0)
 
 
