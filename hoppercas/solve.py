@@ -403,8 +403,11 @@ class FieldSolver:
     def _solve_once(self, material, hopper, initial_guess):
         p = parameter_vector(material, hopper)
         diag = {"transcription": self.transcription, "monolithic": self.monolithic,
-                "build_time_s": self.build_time_s, "ipopt_status": {}, "iterations": {},
-                "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {}, "unknown_nodes": {}, "margins": {}}
+                "nonlinear_solver": self.nonlinear_solver, "build_time_s": self.build_time_s, "ipopt_status": {},
+                "iterations": {}, "solve_time_s": {}, "max_violation": {}, "multipliers": {}, "free": {},
+                "unknown_nodes": {}, "margins": {}}
+        if self.nonlinear_solver == "condensed":  # compiled C, or CasADi's VM and why
+            diag["compiled"] = {name: b.solver.compiled or b.solver.compile_error for name, b in self._built.items()}
         known = np.zeros((0, self.transcription.N + 1))
         failure, solved, good = None, [], None  # good: (states, transcription, dx/ds or None) of the last stage that passed
         for name in self.chain:

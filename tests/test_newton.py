@@ -1,5 +1,8 @@
 """The condensed Newton solver: same solution as CasADi's rootfinder on the same residual, honest reports."""
 
+import os
+import tempfile
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -102,6 +105,22 @@ def test_missing_compiler(monkeypatch):
         CondensedNewton(METHOD, stage("order0"), compiled=True)
     auto = CondensedNewton(METHOD, stage("order0"), compiled="auto")
     assert not auto.compiled and "no C compiler" in auto.compile_error
+    # the field solver still solves (in CasADi's VM) and says why it did not compile
+    sol = FieldSolver("order0", METHOD, nonlinear_solver="condensed", recheck_tolerance=None).solve(*TYPICAL)
+    assert sol.success and "no C compiler" in sol.diagnostics["compiled"]["order0"]
+
+
+def test_cache_directory_falls_back_when_unwritable(tmp_path, monkeypatch):
+    from hoppercas.jit import cache_directory
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    monkeypatch.setenv("HOPPERCAS_CACHE_DIR", str(blocker / "cache"))  # cannot be created
+    monkeypatch.setenv("HOME", str(blocker))
+    path = cache_directory()
+    assert path.startswith(tempfile.gettempdir()) and os.access(path, os.W_OK)
+    monkeypatch.setenv("HOPPERCAS_CACHE_DIR", str(tmp_path / "ok"))
+    assert cache_directory() == str(tmp_path / "ok")
 
 
 @needs_cc
