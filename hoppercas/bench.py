@@ -16,6 +16,7 @@ import statistics
 import time
 from dataclasses import asdict, dataclass
 
+import casadi as ca
 import numpy as np
 
 from hoppercas import equations
@@ -179,31 +180,86 @@ def _sweep_row(repeats):
 # Peers (scipy)
 # ---------------------------------------------------------------------------
 
-class _StageCallables:
-    """Numerical rhs / bc of a stage for scipy, from the CasADi Functions (the same equations)."""
+_PY_BINARY = {"OP_ADD": "{} + {}", "OP_SUB": "{} - {}", "OP_MUL": "{} * {}", "OP_DIV": "{} / {}",
+              "OP_POW": "{} ** {}", "OP_ATAN2": "math.atan2({}, {})", "OP_FMIN": "min({}, {})",
+              "OP_FMAX": "max({}, {})"}
+_PY_UNARY = {"OP_NEG": "-{}", "OP_TWICE": "2.0 * {}", "OP_SQ": "{0} * {0}", "OP_SQRT": "math.sqrt({})",
+             "OP_SIN": "math.sin({})", "OP_COS": "math.cos({})", "OP_TAN": "math.tan({})",
+             "OP_EXP": "math.exp({})", "OP_LOG": "math.log({})", "OP_FABS": "abs({})",
+             "OP_ATAN": "math.atan({})", "OP_ASIN": "math.asin({})", "OP_ACOS": "math.acos({})",
+             "OP_INV": "1.0 / {}", "OP_ASSIGN": "{}"}
+_PY_CACHE: dict = {}
 
-    def __init__(self, name, p):
+
+def python_function(fn):
+    """A plain-Python version of the SX Function ``fn`` (floats in, list of floats out, 1 output).
+
+    The peers' right-hand side: the same instructions as ``fn``, written out as Python
+    arithmetic on floats, as a scipy user would hand-code the equations, without CasADi's
+    per-call overhead (tens of µs) in every callback.
+    """
+    if fn.name() in _PY_CACHE:
+        return _PY_CACHE[fn.name()]
+    if fn.n_out() != 1 or not fn.is_a("SXFunction"):
+        raise ValueError(f"python_function needs an SX Function with one output, got {fn}")
+    ops = {getattr(ca, k): k for k in dir(ca) if k.startswith("OP_")}
+    lines = [f"def f({', '.join(f'a{i}' for i in range(fn.n_in()))}):",
+             f"    out = [0.0] * {fn.nnz_out(0)}"]
+    for k in range(fn.n_instructions()):
+        op, i, o = ops[fn.instruction_id(k)], fn.instruction_input(k), fn.instruction_output(k)
+        if op == "OP_INPUT":
+            lines.append(f"    w{o[0]} = a{i[0]}[{i[1]}]")
+        elif op == "OP_OUTPUT":
+            lines.append(f"    out[{o[1]}] = w{i[0]}")
+        elif op == "OP_CONST":
+            lines.append(f"    w{o[0]} = {float(fn.instruction_constant(k))!r}")
+        elif op in _PY_BINARY:
+            lines.append(f"    w{o[0]} = " + _PY_BINARY[op].format(f"w{i[0]}", f"w{i[1]}"))
+        elif op in _PY_UNARY:
+            lines.append(f"    w{o[0]} = " + _PY_UNARY[op].format(f"w{i[0]}"))
+        else:
+            raise ValueError(f"python_function: operation {op} of {fn.name()} is not translated")
+    lines.append("    return out")
+    namespace = {"math": math}
+    exec("\n".join(lines), namespace)  # noqa: S102 - source generated from our own SX graph above
+    _PY_CACHE[fn.name()] = namespace["f"]
+    return namespace["f"]
+
+
+class _StageCallables:
+    """Numerical rhs / bc of a stage for scipy, from the CasADi Functions (the same equations).
+
+    ``callbacks="python"``: the rhs as plain Python arithmetic (:func:`python_function`);
+    ``"casadi"``: by calling the CasADi Function from Python in every callback.
+    """
+
+    def __init__(self, name, p, callbacks="python"):
         st = stage(name)
         self.st, self.p = st, np.asarray(p, dtype=float)
-        self._rhs1 = st.rhs
+        self._p_list = [float(v) for v in self.p]
+        self._python = python_function(st.rhs) if callbacks == "python" else None
 
     def rhs(self, s, x):
-        return self._rhs1(s, x, self.p).full().ravel()
+        if self._python is not None:
+            return np.array(self._python((float(s),), x.tolist(), self._p_list))
+        return self.st.rhs(s, x, self.p).full().ravel()
 
     def rhs_vec(self, s, X):
         m = X.shape[1]
         return equations.mapped(self.st.rhs, m)(s[None, :], X, self.p).full()
 
 
-def _scipy_shooting(m, h, rtol):
-    """solve_ivp (DOP853) + brentq: σ0(θ1), then r* of each order; order 1 by affine superposition."""
+def _scipy_shooting(m, h, rtol, callbacks="python"):
+    """solve_ivp (DOP853) + brentq: σ0(θ1), then r* of each order; order 1 by affine superposition.
+
+    ``callbacks``: how the right-hand side is evaluated (:class:`_StageCallables`).
+    """
     from scipy.integrate import solve_ivp
     from scipy.optimize import brentq
 
-
     p = parameter_vector(m, h)
     opts = dict(method="DOP853", rtol=rtol, atol=rtol * 1e-2)
-    o0 = _StageCallables("order0", p)
+    o0 = _StageCallables("order0", p, callbacks)
     psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
 
     def end(st, x0):
@@ -238,7 +294,7 @@ def _scipy_shooting(m, h, rtol):
                 raise ArithmeticError("no bracket: the IVP fails before the residual changes sign")
     sigma = math.exp(brentq(residual0, lo, hi, xtol=1e-14, rtol=1e-15))
     x0 = [sigma, -psi1]
-    o1 = _StageCallables("order1", p)
+    o1 = _StageCallables("order1", p, callbacks)
     bc1 = stage("order1").bc
 
     def bc_of(u):
@@ -252,8 +308,8 @@ def _scipy_shooting(m, h, rtol):
     out = {}
     ln_top = math.log(h.a / math.sin(h.theta_w_rad))
     for order in (0, 1):
-        down = _StageCallables(f"trace_stress{order}_down", p)
-        up = _StageCallables(f"trace_stress{order}_up", p)
+        down = _StageCallables(f"trace_stress{order}_down", p, callbacks)
+        up = _StageCallables(f"trace_stress{order}_up", p, callbacks)
         stress0 = xa[:2] if order == 0 else xa
         ln_wall = end(down, np.concatenate([stress0, [ln_top]]))[-1]
         f = lambda ln_r: end(up, np.concatenate([stress0, [ln_r]]))[-1] - ln_wall  # noqa: E731
@@ -301,14 +357,19 @@ def _peer_rows(case, m, h, ref, repeats, quick):
 
     if importlib.util.find_spec("scipy") is None:
         return [BenchRow("size", "scipy", "-", case, 0.0, math.nan, None, None, "scipy not installed")]
-    for rtol in ((1e-8, 1e-10) if quick else (1e-8, 1e-10, 1e-12)):
+    # The peer proper evaluates the right-hand side as plain Python arithmetic (as a scipy user would
+    # code it); one row calls the CasADi Function in every callback instead, to show what that costs.
+    shooting = [(rtol, "python", "scipy solve_ivp+brentq", "rhs as Python arithmetic")
+                for rtol in ((1e-8, 1e-10) if quick else (1e-8, 1e-10, 1e-12))]
+    shooting.append((1e-8, "casadi", "scipy ivp+brentq/casadi", "rhs by a CasADi Function call in every callback"))
+    for rtol, callbacks, method, note in shooting:
         try:
-            t, res = _median_time(lambda: _scipy_shooting(m, h, rtol), repeats)
-            rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, t,
-                                 _wr_error(res, ref), None))
+            t, res = _median_time(lambda: _scipy_shooting(m, h, rtol, callbacks), repeats)
+            rows.append(BenchRow("size", method, f"DOP853 rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None,
+                                 note))
         except (ArithmeticError, ValueError) as exc:
-            rows.append(BenchRow("size", "scipy solve_ivp+brentq", f"DOP853 rtol={rtol:g}", case, 0.0, math.nan,
-                                 None, None, f"failed: {exc}"))
+            rows.append(BenchRow("size", method, f"DOP853 rtol={rtol:g}", case, 0.0, math.nan, None, None,
+                                 f"failed: {exc}"))
     for tol in ((1e-6,) if quick else (1e-4, 1e-6, 1e-8)):
         try:
             t, res = _median_time(lambda: _scipy_bvp(m, h, tol), max(1, repeats // 2))

@@ -60,3 +60,35 @@ def test_speedup_is_only_claimed_against_a_peer_at_least_as_inaccurate():
     assert not ratio["met"] and "no scipy" in ratio["measured"]
     slow = _row("nlp-condensed", 20e-3, 1e-9, "fast path (FAST_SIZING)")
     assert not targets([slow, sweep] + peers)[0]["met"]
+
+
+@pytest.mark.parametrize("name", ["order0", "order1", "trace_stress0_down", "trace_stress1_up",
+                                  "sizing_stress_monolithic"])
+def test_peer_rhs_in_python_is_the_casadi_rhs(name):
+    """The scipy peer's plain-Python right-hand side is the same equations, to round-off."""
+    import numpy as np
+
+    from hoppercas.bench import python_function
+    from hoppercas.stages import stage
+
+    st = stage(name)
+    f = python_function(st.rhs)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        s, x = rng.uniform(0, 1), rng.uniform(-0.5, 1.5, st.n_states)
+        x[0] = rng.uniform(0.5, 2.0)  # sigma0 > 0
+        p = [math.radians(rng.uniform(25, 50)), 0.2, 0.3, math.radians(rng.uniform(15, 40)), 1.0]
+        np.testing.assert_allclose(f((s,), x.tolist(), p), st.rhs(s, x, p).full().ravel(), rtol=1e-13, atol=1e-13)
+
+
+def test_python_function_refuses_what_it_cannot_translate():
+    import casadi as ca
+
+    from hoppercas.bench import python_function
+
+    x = ca.MX.sym("x")
+    with pytest.raises(ValueError, match="SX Function"):
+        python_function(ca.Function("mx_f", [x], [2 * x]))
+    y = ca.SX.sym("y")
+    with pytest.raises(ValueError, match="not translated"):
+        python_function(ca.Function("erf_f", [y], [ca.erf(y)]))
