@@ -46,11 +46,12 @@ METHODS = ("nlp", "shooting")
 #: sizing designs of problems/ the true W/R error was at most 1.6x that estimate
 #: (``examples/fast_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
 #: W/R within about 3e-9 (the target is 1e-8). Where the estimate is larger (steep curves, high
-#: friction) or Newton does not converge, the default transcription (IPOPT, then its CVODES
-#: fallback) answers instead.
+#: friction), the same method on twice the intervals tries next (estimates about 16x smaller);
+#: where that is rejected too, or Newton does not converge, the default transcription (IPOPT,
+#: then its CVODES fallback) answers instead.
 FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
                "recheck_method": "estimate", "recheck_tolerance": 2e-9,
-               "fallback": MultipleShooting(N=30, substeps=8)}
+               "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
 
 
 @dataclass(frozen=True)
@@ -287,6 +288,10 @@ class SizingSolver:
         free = dict(zip(orders, sol.diagnostics["free"][name]))
         result = _assemble("nlp", self.characteristics, material, hopper, sol.states, stage(name), sol.theta,
                            free, diag, margins=sol.diagnostics.get("margins", {}).get(name))
+        if "refined" in sol.diagnostics and result.success:
+            to = sol.diagnostics["refined"]["to"]
+            result = _replace_message(result, 0, f"{result.message}; solved on the refined grid ({to.integrator}, "
+                                                 f"N = {to.N}) because the first one failed the re-check")
         if "fallback" in sol.diagnostics and result.success:
             fb = sol.diagnostics["fallback"]["to"]
             result = _replace_message(result, 0, f"{result.message}; solved with the fallback transcription "

@@ -103,6 +103,10 @@ class FieldSolver:
     fallback : MultipleShooting or None
         Transcription used when the re-check rejects the first one (default: CVODES on 20
         intervals — slow but accurate; built only when first needed).
+    refine : MultipleShooting or None
+        A finer grid tried first, with the same nonlinear solver and re-check, when the re-check
+        rejects the first grid (warm-started from the rejected iterate; built when first needed);
+        ``fallback`` answers only if it is rejected too.
     recheck_method : {"cvodes", "doubling", "estimate"}
         How the independent re-check judges the discretisation: ``"cvodes"`` (default) re-integrates
         every interval by CVODES at rtol 1e-12 from the node; ``"doubling"`` by RK4 with twice the
@@ -124,7 +128,7 @@ class FieldSolver:
                  monolithic: bool = False, ipopt_options: dict | None = None,
                  tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
                  fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt",
-                 recheck_method: str = "cvodes", compiled="auto"):
+                 recheck_method: str = "cvodes", compiled="auto", refine: MultipleShooting | None = None):
         if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
@@ -156,6 +160,13 @@ class FieldSolver:
         self.recheck_tolerance = recheck_tolerance
         self.fallback = fallback if fallback != transcription else None
         self._fallback_solver = None
+        if refine is not None and not isinstance(refine, MultipleShooting):
+            raise ValueError(f"refine must be a MultipleShooting or None, got {type(refine).__name__}")
+        if refine is not None and nonlinear_solver == "condensed" and not refine.expandable:
+            raise ValueError(f"refine must use the rk4 integrator with nonlinear_solver='condensed', got "
+                             f"{refine.integrator!r}")
+        self.refine = refine if refine != transcription else None
+        self._refine_solver = None
         self._user_ipopt_options = ipopt_options
         self.ipopt_options = {**_IPOPT_DEFAULTS, **(ipopt_options or {})}
         self.chain = ("monolithic",) if monolithic else stages_for(task)
@@ -349,10 +360,12 @@ class FieldSolver:
               check: bool = False) -> FieldSolution:
         """Solve for ``material`` and ``hopper``.
 
-        If the independent re-check finds the discretisation too coarse (status 4), or a Newton
-        method (``"newton"``, ``"condensed"``) did not converge, and a ``fallback`` transcription is
-        set, the task is solved again with it by IPOPT (warm-started from a rejected iterate);
-        ``diagnostics["fallback"]`` then says why.
+        If the independent re-check finds the discretisation too coarse (status 4) and ``refine``
+        is set, the task is solved again on that grid by the same method (``diagnostics["refined"]``
+        says why). If the re-check still rejects the result, or a Newton method (``"newton"``,
+        ``"condensed"``) did not converge, and a ``fallback`` transcription is set, the task is solved
+        again with it by IPOPT (warm-started from a rejected iterate); ``diagnostics["fallback"]``
+        then says why.
 
         Parameters
         ----------
@@ -376,6 +389,21 @@ class FieldSolver:
         if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
         result = self._solve_once(material, hopper, initial_guess)
+        if result.status == 4 and self.refine is not None:
+            # The grid was too coarse: the same method on the finer grid, from the rejected iterate.
+            if self._refine_solver is None:
+                self._refine_solver = FieldSolver(
+                    self.task, self.refine, monolithic=self.monolithic, ipopt_options=self._user_ipopt_options,
+                    tolerance=self.tolerance, recheck_tolerance=self.recheck_tolerance, fallback=None,
+                    nonlinear_solver=self.nonlinear_solver, recheck_method=self.recheck_method,
+                    compiled=self.compiled)
+            refined = self._refine_solver.solve(material, hopper,
+                                                initial_guess=result.diagnostics.get("last_iterate_solution"))
+            refined.diagnostics["refined"] = {"from": self.transcription, "to": self.refine, "reason": result.message}
+            if refined.success:
+                result = dataclasses.replace(refined, message=(
+                    f"converged on the refined grid ({self.refine.integrator}, N = {self.refine.N}, substeps = "
+                    f"{self.refine.substeps}) after: {result.message}"))
         # Fall back when the discretisation was rejected (status 4), or when a Newton method (no
         # globalisation) did not converge: the fallback uses IPOPT.
         retry = result.status == 4 or result.diagnostics.get("newton_failed", False)

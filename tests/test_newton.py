@@ -185,3 +185,21 @@ def test_error_estimate_is_the_step_to_the_finer_grid():
 def test_estimate_recheck_needs_the_condensed_solver():
     with pytest.raises(ValueError, match="condensed"):
         FieldSolver("order0", METHOD, recheck_method="estimate")
+
+
+def test_rejected_grid_is_refined_before_falling_back():
+    coarse, fine = MultipleShooting(N=6, substeps=2), MultipleShooting(N=30, substeps=8)
+    solver = FieldSolver("order1", coarse, nonlinear_solver="condensed", recheck_method="estimate",
+                         recheck_tolerance=1e-9, refine=fine, fallback=None, compiled=False)
+    sol = solver.solve(*TYPICAL)
+    assert sol.success and "refined grid" in sol.message, sol.message
+    assert sol.diagnostics["refined"]["to"] == fine and sol.diagnostics["transcription"] == fine
+    assert sol.diagnostics["recheck_defect"]["order1"] <= 1e-9
+    # without the finer grid, the coarse one is rejected explicitly (status 4, no silent answer)
+    bare = FieldSolver("order1", coarse, nonlinear_solver="condensed", recheck_method="estimate",
+                       recheck_tolerance=1e-9, fallback=None, compiled=False).solve(*TYPICAL)
+    assert bare.status == 4 and "re-check failed" in bare.message
+    with pytest.raises(ValueError, match="refine"):
+        FieldSolver("order0", METHOD, refine="fine")
+    with pytest.raises(ValueError, match="refine"):
+        FieldSolver("order0", METHOD, nonlinear_solver="condensed", refine=MultipleShooting(N=4, integrator="cvodes"))
