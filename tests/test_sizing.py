@@ -216,3 +216,16 @@ def test_fast_path_meets_its_accuracy_claim_across_the_design_grid(fast_solver, 
         estimate = sol.diagnostics["recheck_defect"][sol.stages[0]]
         assert estimate <= FAST_SIZING["recheck_tolerance"]
         assert max(errors) <= 2 * max(estimate, 1e-10) and max(errors) <= 4e-9, (errors, estimate)
+
+
+@pytest.mark.slow
+def test_fast_path_refines_a_high_friction_design(fast_solver):
+    """The README's design (delta 40, phi 23, theta_W 35): rejected on 20x8, answered on the refined grid."""
+    scenario = [s for s in problems.family("delta40") if s.name == "delta40_phi23"][0]
+    res = fast_solver.solve(*scenario.build())
+    sol = res.diagnostics["field_solution"]
+    assert res.success and "refined grid" in res.message and "fallback" not in sol.diagnostics
+    assert "reaches 6.6" in sol.diagnostics["refined"]["reason"]  # the first grid's estimate, docs/sizing.md
+    ref = size_insert(*scenario.build(), method="shooting")
+    for order in (0, 1):
+        assert abs(getattr(res, f"W_over_R_order{order}") - getattr(ref, f"W_over_R_order{order}")) <= 4e-9
