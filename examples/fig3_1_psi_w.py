@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.equations import psi_wall  # noqa: E402
-from hoppercas.plotting import save_figure  # noqa: E402
+from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 
 def main(out="fig3_1_psi_w.png"):
@@ -24,13 +24,8 @@ def main(out="fig3_1_psi_w.png"):
         ax.plot(mu, [math.degrees(psi_wall(d, m)) for m in mu], label=f"delta = {delta} deg")
     ax.axhline(45, color="0.5", ls=":", lw=1)
     ax.text(0.02, 45.5, "45 deg: velocity singularity (3.21)", fontsize=7, color="0.4")
-    ax.set_xlabel("wall friction coefficient mu = tan(Phi) (-)")
-    ax.set_ylabel("psi_w (deg)")
-    ax.set_title("Fig. 3.1: boundary value psi_w of (3.6)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save_figure(fig, out, dpi=110)
-    return out
+    return finish_line_plot(fig, ax, out, "wall friction coefficient mu = tan(Phi) (-)", "psi_w (deg)",
+                            "Fig. 3.1: boundary value psi_w of (3.6)")
 
 
 if __name__ == "__main__":

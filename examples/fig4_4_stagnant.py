@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.sweep import sweep  # noqa: E402
-from hoppercas.plotting import save_figure  # noqa: E402
+from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 DELTAS = (22.5, 25.0, 30.0, 35.0, 40.0)
 
@@ -31,13 +31,8 @@ def main(out="fig4_4_stagnant.png"):
     for delta in DELTAS:
         res = curve(delta)
         ax.plot(res.values, res.column("theta_star_deg"), "o-", ms=3, label=f"delta = {delta:g} deg")
-    ax.set_xlabel("wall friction angle Phi (deg)")
-    ax.set_ylabel("theta* (deg); 30 = no stagnant zone")
-    ax.set_title("Fig. 4.4: stagnant-zone boundary, theta_W = 30 deg")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save_figure(fig, out, dpi=110)
-    return out
+    return finish_line_plot(fig, ax, out, "wall friction angle Phi (deg)", "theta* (deg); 30 = no stagnant zone",
+                            "Fig. 4.4: stagnant-zone boundary, theta_W = 30 deg")
 
 
 if __name__ == "__main__":

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas.sweep import sweep  # noqa: E402
-from hoppercas.plotting import save_figure  # noqa: E402
+from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 
 def main(out="fig4_7_wr_half_angle.png"):
@@ -25,13 +25,8 @@ def main(out="fig4_7_wr_half_angle.png"):
         res = sweep("size", "half_angle", angles, {"delta": float(delta), "mu": 0.2})
         ax.plot(res.values, res.column("W_over_R_order0"), "-.", color=colour)
         ax.plot(res.values, res.column("W_over_R_order1"), "-", color=colour, label=f"delta = {delta} deg")
-    ax.set_xlabel("half opening angle theta_W (deg)")
-    ax.set_ylabel("critical W/R (-)")
-    ax.set_title("Fig. 4.7: mu = 0.2; dash-dot without, solid with correction", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    save_figure(fig, out, dpi=110)
-    return out
+    return finish_line_plot(fig, ax, out, "half opening angle theta_W (deg)", "critical W/R (-)",
+                            "Fig. 4.7: mu = 0.2; dash-dot without, solid with correction", title_fontsize=9)
 
 
 if __name__ == "__main__":

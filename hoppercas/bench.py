@@ -107,8 +107,8 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
         t0 = time.perf_counter()
         solver = SizingSolver("stress", tr, **options)
         build = time.perf_counter() - t0
-        newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
         if solver_name == "condensed":
+            newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
             how = ("compiled C (library from the disk cache)" if newton.cached else "compiled C (compiled now)") \
                 if newton.compiled else "CasADi VM"
             note = f"{note}; {how}"

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure"]
+__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure", "finish_line_plot"]
 
 
 def meridian_xy(r, theta_rad, a):
@@ -23,6 +23,16 @@ def save_figure(fig, out, dpi: int = 110):
     fig.savefig(out, dpi=dpi)
     plt.close(fig)
     return out
+
+
+def finish_line_plot(fig, ax, out, xlabel, ylabel, title, title_fontsize=None, dpi: int = 110):
+    """Label ``ax`` (axes, title, legend, light grid), then :func:`save_figure`; returns ``out``."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=title_fontsize)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, out, dpi=dpi)
 
 
 def plot_geometry(result, order: int = 1, ax=None):
