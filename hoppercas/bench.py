@@ -78,7 +78,8 @@ def _field_error(sol, ref, names):
 # ---------------------------------------------------------------------------
 
 def _sizing_rows(case, m, h, ref, repeats, quick):
-    from hoppercas.sizing import FAST_SIZING, SizingSolver
+    from hoppercas.fast_shooting import FixedStepShooting
+    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING, SizingSolver
 
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
@@ -86,40 +87,63 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
 
         t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
         rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
-    # (nonlinear solver, transcription, keyword arguments, note); "fast path" = FAST_SIZING exactly
-    settings = [("ipopt", MultipleShooting(N=30, substeps=8), {}, "default: CVODES re-check and fallback"),
-                ("ipopt", MultipleShooting(N=15, substeps=5), _BARE, "no re-check"),
-                ("condensed", FAST_SIZING["transcription"], FAST_SIZING, "fast path (FAST_SIZING): condensed "
-                 "Newton, error-estimate re-check, fallback"),
-                ("condensed", FAST_SIZING["transcription"], {**_BARE, "compiled": False},
+    fast = FAST_SIZING["fast_shooting"]
+    condensed_tr = CONDENSED_SIZING["transcription"]
+    # (method, transcription, keyword arguments, note); "fast path" = FAST_SIZING exactly
+    settings = [("fast-shooting", None, FAST_SIZING, "fast path (FAST_SIZING): block-by-block shooting, Richardson "
+                 "estimate and extrapolation, refinement, fallback"),
+                ("fast-shooting", None, {"fast_shooting": FixedStepShooting(fast.steps, compiled=False),
+                                         **CONDENSED_SIZING}, "the same in CasADi's VM (not compiled)"),
+                ("fast-shooting", None, {"fast_shooting": FixedStepShooting(40, tolerance=1.0), **CONDENSED_SIZING},
+                 "40 steps, estimate not enforced"),
+                ("condensed", condensed_tr, CONDENSED_SIZING, "CONDENSED_SIZING: condensed Newton, error-estimate "
+                 "re-check, refinement, fallback"),
+                ("condensed", condensed_tr, {**_BARE, "compiled": False},
                  "condensed Newton in CasADi's VM (not compiled), no re-check"),
+                ("ipopt", MultipleShooting(N=30, substeps=8), {}, "default: CVODES re-check and fallback"),
+                ("ipopt", MultipleShooting(N=15, substeps=5), _BARE, "no re-check"),
                 ("condensed", MultipleShooting(N=15, substeps=5), _BARE, "condensed Newton, no re-check"),
-                ("newton", FAST_SIZING["transcription"], _BARE, "CasADi rootfinder, no re-check"),
+                ("newton", condensed_tr, _BARE, "CasADi rootfinder, no re-check"),
                 ("newton", MultipleShooting(N=10, substeps=4), _BARE, "CasADi rootfinder, no re-check")]
     if not quick:
-        settings += [("condensed", MultipleShooting(N=30, substeps=8), _BARE, "condensed Newton, no re-check"),
+        settings += [("fast-shooting", None, {"fast_shooting": FixedStepShooting(160, tolerance=1.0),
+                                              **CONDENSED_SIZING}, "160 steps, estimate not enforced"),
+                     ("condensed", MultipleShooting(N=30, substeps=8), _BARE, "condensed Newton, no re-check"),
                      ("newton", MultipleShooting(N=30, substeps=8), _BARE, "CasADi rootfinder, no re-check"),
                      ("ipopt", MultipleShooting(N=10, integrator="collocation", substeps=2), _BARE, "no re-check"),
                      ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), _BARE, "no re-check")]
-    for solver_name, tr, options, note in settings:
+    for method, tr, options, note in settings:
         options = {k: v for k, v in options.items() if k != "transcription"}
-        options.setdefault("nonlinear_solver", solver_name)
+        if method != "fast-shooting":
+            options.setdefault("nonlinear_solver", method)
+            tr = tr or condensed_tr
+        else:
+            tr = CONDENSED_SIZING["transcription"]
         t0 = time.perf_counter()
         solver = SizingSolver("stress", tr, **options)
-        build = time.perf_counter() - t0
-        if solver_name == "condensed":
-            newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
-            how = ("compiled C (library from the disk cache)" if newton.cached else "compiled C (compiled now)") \
-                if newton.compiled else "CasADi VM"
-            note = f"{note}; {how}"
         # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep
         neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
+        build = time.perf_counter() - t0  # the fast path builds on first use: included here
         guess = neighbour if neighbour.r_star_order1 is not None else None
         t, res = _median_time(lambda: solver.solve(m, h, initial_guess=guess), repeats)
         t_cold, _ = _median_time(lambda: solver.solve(m, h), 1)
-        label = f"{tr.integrator} N={tr.N} M={tr.substeps}"
-        rows.append(BenchRow("size", f"nlp-{solver_name}", label, case, build, t, _wr_error(res, ref), None,
-                             f"{note}; warm from mu-0.01 (cold: {t_cold * 1e3:.1f} ms)"))
+        if method == "fast-shooting":
+            settings_fast = options["fast_shooting"]
+            built = solver._fast[settings_fast.steps]
+            label = f"rk4 {settings_fast.steps} + {settings_fast.steps // 2} steps"
+            answered = res.diagnostics.get("fast_shooting", {}).get("steps")
+            how = "compiled C" if built.compiled else "CasADi VM"
+            note = f"{note}; {how}; answered on {answered} steps" if answered else \
+                f"{note}; {how}; fast path rejected ({res.diagnostics.get('fast_shooting_rejected')})"
+        else:
+            label = f"{tr.integrator} N={tr.N} M={tr.substeps}"
+            if method == "condensed":
+                newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
+                how = ("compiled C (library from the disk cache)" if newton.cached else "compiled C (compiled now)") \
+                    if newton.compiled else "CasADi VM"
+                note = f"{note}; {how}"
+        rows.append(BenchRow("size", f"nlp-{method}" if method != "fast-shooting" else method, label, case, build, t,
+                             _wr_error(res, ref), None, f"{note}; warm from mu-0.01 (cold: {t_cold * 1e3:.2f} ms)"))
     return rows
 
 
@@ -155,8 +179,8 @@ def _sweep_row(repeats):
     mus = np.linspace(0.0, 0.4, 100)
     t0 = time.perf_counter()
     solver = SizingSolver("stress", **FAST_SIZING)
+    solver.solve(Material(40, mu=0.0), h)  # the fast path builds on first use
     build = time.perf_counter() - t0
-    solver.solve(Material(40, mu=0.0), h)
 
     def run():
         guess, out = None, []
@@ -170,8 +194,8 @@ def _sweep_row(repeats):
 
     errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
-    tr = FAST_SIZING["transcription"]
-    return BenchRow("sweep100_mu", f"nlp-{FAST_SIZING['nonlinear_solver']}", f"rk4 N={tr.N} M={tr.substeps}",
+    fast = FAST_SIZING["fast_shooting"]
+    return BenchRow("sweep100_mu", "fast-shooting", f"rk4 {fast.steps} + {fast.steps // 2} steps",
                     "typical", build, t,
                     max(e for e in errors if e is not None), None, "100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4")
 

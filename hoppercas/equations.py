@@ -343,11 +343,14 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
         X, Y = -(S[0] - S[2]) / 2, -S[1]  # τ cos 2ψ, τ sin 2ψ
         # tan ψ = Y / (τ + X) (|ψ| < π/2), so tan(ε ± ψ) is algebraic in T: the integrators'
         # inner loop then needs one square root per curve instead of atan2 and tan.
-        c = X + ca.sqrt(X**2 + Y**2)
+        R = ca.sqrt(X**2 + Y**2)  # τ
+        c = X + R  # 2τ cos²ψ
         t_eps = ca.tan(eps)
-        psi = 0.5 * ca.atan2(Y, X)
+        # cos ψ = c/q and sin ψ = Y/q with q = √(2τc): the margins cos(ε ± ψ) without atan2 and cos.
+        q = ca.sqrt(2 * R * c)
+        cos_e, sin_e = ca.cos(eps), ca.sin(eps)
         return (-(t_eps * c + Y) / (c - t_eps * Y), (t_eps * c - Y) / (c + t_eps * Y),
-                ca.cos(eps + psi), ca.cos(eps - psi))
+                (cos_e * c - sin_e * Y) / q, (cos_e * c + sin_e * Y) / q)
     T = truncated_stress(r, theta, x0, x1, p, order)
     D = T[2] - _mean(T)
     root = ca.sqrt(T[1] ** 2 + D**2)

@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from hoppercas import equations
 from hoppercas.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
 from hoppercas.equations import insert_geometry
+from hoppercas.fast_shooting import FixedStepShooting
 from hoppercas.errors import SolverError
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
@@ -37,21 +38,30 @@ from hoppercas.stages import sizing_stage_name, stage
 from hoppercas.transcription import MultipleShooting
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS",
-           "FAST_SIZING"]
+           "FAST_SIZING", "CONDENSED_SIZING"]
 
 METHODS = ("nlp", "shooting")
-#: The fast path, measured by ``hoppercas bench``: 160 RK4 steps and the condensed Newton solver
+#: The condensed-Newton NLP path: 160 RK4 steps and the condensed Newton solver
 #: (:mod:`hoppercas.newton`, compiled to C when a compiler is found) on the square sizing system.
 #: It is re-checked by its global error estimate, with r* judged in units of W/R. Over the 39
 #: sizing designs of problems/ the true W/R error was at most 1.6x that estimate
-#: (``examples/fast_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
-#: W/R within about 3e-9 (the target is 1e-8). Where the estimate is larger (steep curves, high
-#: friction), the same method on twice the intervals tries next (estimates about 16x smaller);
-#: where that is rejected too, or Newton does not converge, the default transcription (IPOPT,
-#: then its CVODES fallback) answers instead.
-FAST_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
-               "recheck_method": "estimate", "recheck_tolerance": 2e-9,
-               "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
+#: (``examples/condensed_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
+#: W/R within about 3e-9. Where the estimate is larger (steep curves, high friction), the same
+#: method on twice the intervals tries next (estimates about 16x smaller); where that is rejected
+#: too, or Newton does not converge, the default transcription (IPOPT, then its CVODES fallback)
+#: answers instead.
+CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
+                    "recheck_method": "estimate", "recheck_tolerance": 2e-9,
+                    "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
+#: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 96 fixed RK4 steps,
+#: compiled (:mod:`hoppercas.fast_shooting`), with its Richardson error estimates (the same solve
+#: on 48 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
+#: extrapolated value returned; on 192 steps where an estimate on 96 is larger. Over the sizing
+#: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
+#: accepts on 64 to 128 steps was within 4.3e-10 of shooting. What it cannot answer (no
+#: convergence, a curve leaving its admissible range, an estimate still too large) goes to
+#: :data:`CONDENSED_SIZING`.
+FAST_SIZING = {"fast_shooting": FixedStepShooting(steps=80, refine_steps=160, tolerance=1e-8), **CONDENSED_SIZING}
 
 
 @dataclass(frozen=True)
@@ -216,17 +226,27 @@ class SizingSolver:
     transcription : MultipleShooting, optional
         Default: the field NLPs' default.
     ipopt_options : dict, optional
+    fast_shooting : FixedStepShooting, optional
+        Try block-by-block shooting on fixed RK4 steps first (:mod:`hoppercas.fast_shooting`);
+        where it does not converge, a curve leaves its admissible range, or its error estimate
+        exceeds its tolerance, the NLP answers instead (``diagnostics["fast_shooting_rejected"]``
+        says why).
     **field_solver_options
         Passed to :class:`~hoppercas.solve.FieldSolver`: ``nonlinear_solver="newton"`` (the fast
         path for the square sizing system), ``recheck_tolerance``, ``fallback``.
     """
 
     def __init__(self, characteristics: str = "stress", transcription: MultipleShooting | None = None, *,
-                 ipopt_options: dict | None = None, **field_solver_options):
+                 ipopt_options: dict | None = None, fast_shooting: FixedStepShooting | None = None,
+                 **field_solver_options):
         from hoppercas.solve import FieldSolver
 
+        if fast_shooting is not None and not isinstance(fast_shooting, FixedStepShooting):
+            raise ValueError(f"fast_shooting must be a FixedStepShooting or None, got {type(fast_shooting).__name__}")
         self.characteristics = characteristics
         self._name = sizing_stage_name(characteristics, 1, monolithic=True)  # validates the kind
+        self.fast_shooting = fast_shooting
+        self._fast = None  # the FastSizingFunction, built on first use
         self._options = dict(transcription=transcription, ipopt_options=ipopt_options, **field_solver_options)
         self._full = FieldSolver(self._name, transcription, ipopt_options=ipopt_options, **field_solver_options)
         self._order0 = None  # built only if the corrected problem fails
@@ -247,22 +267,32 @@ class SizingSolver:
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
               check: bool = False) -> SizingResult:
         """Size the insert for ``material`` and ``hopper``; ``initial_guess`` a neighbouring result."""
-        from hoppercas.solve import FieldSolver
-
         if initial_guess is not None and not isinstance(initial_guess, SizingResult):
             raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
         guess = initial_guess.diagnostics.get("field_solution") if initial_guess is not None else None
         t0 = time.perf_counter()
+        rejected = None
+        if self.fast_shooting is not None:
+            result, rejected = self._solve_fast(material, hopper, initial_guess, t0)
+            if result is not None:
+                return result
+        result = self._solve_nlp(material, hopper, guess, t0)
+        if rejected is not None:
+            result.diagnostics["fast_shooting_rejected"] = rejected
+        if check and not result.success:
+            raise SolverError(f"sizing ({self.characteristics}, nlp): {result.message}", result)
+        return result
+
+    def _solve_nlp(self, material, hopper, guess, t0):
+        from hoppercas.solve import FieldSolver
+
         if self.characteristics == "velocity":
             # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.
             stress = self._stress_solver().solve(material, hopper)
             undefined = _velocity_characteristics_undefined("velocity", stress) if stress.success else ""
             if undefined or not stress.success:
-                result = _failed("nlp", "velocity", material, hopper, 3 if undefined else stress.status,
-                                 undefined or stress.message, {"solve_time_s": time.perf_counter() - t0})
-                if check:
-                    raise SolverError(f"sizing (velocity, nlp): {result.message}", result)
-                return result
+                return _failed("nlp", "velocity", material, hopper, 3 if undefined else stress.status,
+                               undefined or stress.message, {"solve_time_s": time.perf_counter() - t0})
         sol = self._full.solve(material, hopper, initial_guess=guess)
         result = self._from_solution(sol, self._name, material, hopper, (0, 1), time.perf_counter() - t0)
         if result.r_star_order0 is None and result.status != 2:
@@ -276,9 +306,32 @@ class SizingSolver:
             result = self._from_solution(sol0, name0, material, hopper, (0,), time.perf_counter() - t0)
             if result.r_star_order0 is not None:
                 result = _replace_message(result, 3, f"order 0 found; with correction the NLP failed: {why}")
-        if check and not result.success:
-            raise SolverError(f"sizing ({self.characteristics}, nlp): {result.message}", result)
         return result
+
+    def _solve_fast(self, material, hopper, initial_guess, t0):
+        """(SizingResult, None) from the fast path, or (None, why it was rejected)."""
+        from hoppercas.fast_shooting import fast_sizing_function
+
+        settings = self.fast_shooting
+        if self._fast is None:
+            self._fast = {}
+        p = parameter_vector(material, hopper)
+        u0 = _fast_guess(initial_guess)
+        reasons = []
+        for steps in (settings.steps,) + ((settings.refine_steps,) if settings.refine_steps else ()):
+            if steps not in self._fast:
+                self._fast[steps] = fast_sizing_function(self.characteristics, steps, settings.compiled)
+            fast = self._fast[steps]
+            result, why, u0, estimate_only = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p,
+                                                           fast.default_guess(p) if u0 is None else u0, t0)
+            if result is not None:
+                if reasons:
+                    result = _replace_message(result, 0, f"{result.message} (on {settings.steps} steps: {reasons[0]})")
+                return result, None
+            reasons.append(why)
+            if not estimate_only:
+                break  # a finer grid does not help a solve that failed for another reason
+        return None, "; then ".join(reasons)
 
     def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, elapsed):
         diag = {"solve_time_s": elapsed, "field_solution": sol, "nlp": sol.diagnostics}
@@ -300,10 +353,73 @@ class SizingSolver:
         return result
 
 
-def _replace_message(result, status, message):
-    from dataclasses import replace
+def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
+    """One fast-path solve: (SizingResult or None, why not, fine unknowns or None, rejected only by an estimate)."""
+    from hoppercas.fast_shooting import CURVE_KEYS, RESIDUAL_TOLERANCE
 
+    out = fast.evaluate(u0, p)
+    residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
+    if not math.isfinite(total):
+        return None, "not finite (an integration ran into a singularity)", None, False
+    worst = max(residual_fine, residual_coarse)
+    if not worst <= RESIDUAL_TOLERANCE:
+        return None, f"Newton did not converge: boundary residual {worst:.3g} > {RESIDUAL_TOLERANCE:g}", None, False
+    if not min_margin > ADMISSIBLE_MARGIN:
+        return None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None, False
+    if not smallest > 0:
+        return None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None, False
+    # RK4: the fine grid's error is about (fine − coarse) / 15 (module docstring of fast_shooting);
+    # the curves' own estimate guards against the two curves' errors cancelling in W/R.
+    for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
+        if not value <= tolerance:
+            return None, (f"error estimate of {what} {value:.3g} > tolerance {tolerance:g} on {fast.steps} RK4 "
+                          f"steps"), out["u_fine"], True
+    st = stage(fast.stage_names[-1])
+    theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
+    theta_deg = np.degrees(theta)
+    # min_margin > ADMISSIBLE_MARGIN above covers every node and RK4 stage of every curve.
+    curves = {key: (theta_deg, out["curves_r"][i]) for i, key in enumerate(CURVE_KEYS)}
+    fast_diag = {"unknowns": out["u_fine"], "unknown_names": fast.unknown_names, "steps": fast.steps,
+                 "error_estimate_W_over_R": out["estimate"], "curve_error_estimate": out["curve_estimate"],
+                 "W_over_R_fine": out["W_over_R_fine"], "W_over_R_coarse": out["W_over_R_coarse"],
+                 "residual": worst, "compiled": fast.compiled,
+                 "iterations": dict(zip(fast.iteration_names, out["iterations"].astype(int).tolist()))}
+    fields = FieldSolution(method="fast-shooting", status=0, message="converged", material=material, hopper=hopper,
+                           stages=fast.stage_names, theta=theta, states=out["nodes"], rates=out["rates"],
+                           state_names=st.states, bc_residuals={"all": out["residual_fine"]},
+                           diagnostics={"free": {name: out["r_star_fine"]}, **fast_diag})
+    diag = {"solve_time_s": time.perf_counter() - t0, "field_solution": fields, "fast_shooting": fast_diag}
+    r_star, r_wall = out["r_star"], out["r_wall"]
+    message = (f"converged; curves admissible; fast path: {fast.steps} RK4 steps, Richardson-extrapolated, "
+               f"estimated W/R error {max(estimate, curves_estimate):.2g}")
+    result = SizingResult(method="fast-shooting", characteristics=fast.kind, status=0, message=message,
+                          material=material, hopper=hopper, r_star_order0=float(r_star[0]),
+                          r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
+                          r_wall_order1=float(r_wall[1]), curves=curves, diagnostics=diag)
+    return result, None, out["u_fine"], False
+
+
+def _replace_message(result, status, message):
     return replace(result, status=status, message=message)
+
+
+def _fast_guess(initial_guess):
+    """Newton's start for the fast path from a neighbouring SizingResult (either path), or None."""
+    if initial_guess is None or initial_guess.r_star_order1 is None:
+        return None
+    fast = initial_guess.diagnostics.get("fast_shooting")
+    if fast is not None:
+        return fast["unknowns"]
+    fields = initial_guess.diagnostics.get("field_solution")
+    names = ("sigma0", "w", "z")
+    if fields is None or not all(fields.has(n) for n in names):
+        return None
+    sigma0, w, z = fields.states[[fields.state_names.index(n) for n in names], 0]
+    if not sigma0 > 0:
+        return None
+    return np.array([math.log(sigma0), w, z, math.log(initial_guess.r_star_order0),
+                     math.log(initial_guess.r_star_order1)])
+
 
 
 # ---------------------------------------------------------------------------

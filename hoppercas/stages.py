@@ -225,8 +225,9 @@ def _build(name: str) -> Stage:
     curves = [b for b in block_names if "margins" in blocks[b]]
     margins = None
     if curves:
+        # The curves share T⁰ and T¹: common-subexpression elimination halves the operations.
         margins = ca.Function(f"{name}_margins", [s, x, p],
-                              [ca.vertcat(*[blocks[b]["margins"](theta, split(x), p) for b in curves])],
+                              [ca.cse(ca.vertcat(*[blocks[b]["margins"](theta, split(x), p) for b in curves]))],
                               ["s", "x", "p"], ["margins"])
     weights = None
     if free:

@@ -125,3 +125,20 @@ def test_stress_characteristic_slopes_equal_the_trigonometric_form(fn):
             assert down == pytest.approx(-math.tan(eps + psi), rel=1e-12, abs=1e-12)
             assert up == pytest.approx(math.tan(eps - psi), rel=1e-12, abs=1e-12)
             assert (m_down, m_up) == pytest.approx((math.cos(eps + psi), math.cos(eps - psi)), abs=1e-14)
+
+
+def test_stress_characteristic_margins_equal_the_trigonometric_form_on_both_sides_of_zero(fn):
+    """The algebraic margins (docs/derivation.md §6) are cos(ε ± ψ), also where a curve is inadmissible (< 0)."""
+    rng = np.random.default_rng(11)
+    signs = set()
+    for _ in range(200):
+        delta, theta = math.radians(rng.uniform(20, 50)), math.radians(rng.uniform(-40, 40))
+        x0 = [rng.uniform(0.5, 3), math.radians(rng.uniform(-89, 89))]
+        p = [delta, 0.2, 0.2, math.radians(30), 1.0]
+        eps = math.pi / 4 - delta / 2
+        T0 = np.asarray(fn["stress"](theta, x0, [0, 0], p)[0].full()).ravel()
+        psi = 0.5 * math.atan2(-T0[1], -(T0[0] - T0[2]) / 2)
+        _, _, m_down, m_up = (float(v) for v in fn["characteristic_stress_order0"](0.0, theta, x0, [0, 0], p))
+        assert (m_down, m_up) == pytest.approx((math.cos(eps + psi), math.cos(eps - psi)), abs=1e-13)
+        signs.update((m_down > 0, m_up > 0))
+    assert signs == {True, False}  # both admissible and inadmissible points were tested

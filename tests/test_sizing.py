@@ -169,12 +169,12 @@ def test_near_breakdown_accuracy_as_documented():
 
 
 @pytest.mark.slow
-def test_fast_path_checks_itself():
-    """FAST_SIZING: accurate on a typical design; on the hard case its step-doubling re-check rejects
-    the coarse grid and the fallbacks answer (never a silently coarse number)."""
-    from hoppercas.sizing import FAST_SIZING
+def test_condensed_path_checks_itself():
+    """CONDENSED_SIZING: accurate on a typical design; on the hard case its re-check rejects the
+    coarse grid and the fallbacks answer (never a silently coarse number)."""
+    from hoppercas.sizing import CONDENSED_SIZING
 
-    solver = SizingSolver("stress", **FAST_SIZING)
+    solver = SizingSolver("stress", **CONDENSED_SIZING)
     typical = Material(40, mu=0.2), Hopper(30)
     res = solver.solve(*typical)
     assert res.success and "fallback" not in res.message
@@ -183,6 +183,98 @@ def test_fast_path_checks_itself():
     res = solver.solve(*hard)
     assert res.success and "fallback" in res.message
     assert res.W_over_R_order1 == pytest.approx(size_insert(*hard, method="shooting").W_over_R_order1, abs=1e-10)
+
+
+def test_fast_path_answers_the_typical_case_and_hands_the_hard_one_on():
+    """FAST_SIZING: block-by-block shooting answers the typical design; on the hard case (steep
+    corrected curves) its estimates stay above the tolerance on both grids, and the condensed path
+    with its fallback answers instead, as accurately."""
+    from hoppercas.sizing import FAST_SIZING
+
+    solver = SizingSolver("stress", **FAST_SIZING)
+    settings = FAST_SIZING["fast_shooting"]
+    typical = Material(40, mu=0.2), Hopper(30)
+    res = solver.solve(*typical)
+    fast = res.diagnostics["fast_shooting"]
+    assert res.success and res.method == "fast-shooting" and fast["steps"] == settings.steps, res.message
+    ref = size_insert(*typical, method="shooting")
+    for order in (0, 1):
+        err = abs(getattr(res, f"W_over_R_order{order}") - getattr(ref, f"W_over_R_order{order}"))
+        # the claim: the returned (extrapolated) value is within the estimates (docs/sizing.md)
+        bound = max(fast["error_estimate_W_over_R"][order], fast["curve_error_estimate"][order])
+        assert err <= bound, (order, err, fast)
+        assert abs(getattr(res, f"r_wall_order{order}") - getattr(ref, f"r_wall_order{order}")) <= 1e-9
+    hard = Material(45, mu=0.2), Hopper(40)
+    res = solver.solve(*hard)
+    why = res.diagnostics["fast_shooting_rejected"]
+    assert res.success and res.method == "nlp", res.message
+    assert f"on {settings.steps} RK4 steps" in why and f"on {settings.refine_steps} RK4 steps" in why, why
+    assert res.W_over_R_order1 == pytest.approx(size_insert(*hard, method="shooting").W_over_R_order1, abs=1e-9)
+
+
+def test_fast_path_result_passes_the_independent_recheck():
+    """Its fields and both curves, re-traced by CVODES, agree with the fast path's r* and r_w."""
+    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.verification import recheck_sizing
+
+    res = SizingSolver("stress", **FAST_SIZING).solve(Material(40, mu=0.2), Hopper(30))
+    ok, worst, message = recheck_sizing(res)
+    assert ok, message
+    assert worst <= 1e-8
+
+
+def test_fast_path_rejections_fall_back_and_say_why():
+    """A rejected fast solve is never returned: the NLP answers, and diagnostics say what was rejected."""
+    from dataclasses import replace
+
+    from hoppercas.fast_shooting import FixedStepShooting
+    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING
+
+    design = Material(40, mu=0.2), Hopper(30)
+    ref = size_insert(*design, method="shooting")
+    # An estimate above the tolerance on both grids (16 and 32 steps, estimates about 1e-6 and 6e-8).
+    strict = SizingSolver("stress", fast_shooting=FixedStepShooting(steps=16, refine_steps=32, tolerance=1e-9),
+                          **CONDENSED_SIZING)
+    res = strict.solve(*design)
+    why = res.diagnostics["fast_shooting_rejected"]
+    assert res.success and res.method == "nlp" and why.count("error estimate of W/R") == 2, why
+    assert res.W_over_R_order1 == pytest.approx(ref.W_over_R_order1, abs=1e-8)
+    # A start from which Newton cannot even integrate: no refinement is tried, the NLP answers.
+    solver = SizingSolver("stress", **FAST_SIZING)
+    good = solver.solve(*design)
+    broken = replace(good, diagnostics={"fast_shooting": {"unknowns": np.full(5, np.nan)}})
+    res = solver.solve(*design, initial_guess=broken)
+    assert res.success and res.method == "nlp"
+    assert res.diagnostics["fast_shooting_rejected"] == "not finite (an integration ran into a singularity)"
+    assert res.W_over_R_order1 == pytest.approx(ref.W_over_R_order1, abs=1e-8)
+
+
+def test_fast_path_warm_start_from_either_path_needs_fewer_iterations():
+    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING
+
+    solver = SizingSolver("stress", **FAST_SIZING)
+    cold = solver.solve(Material(40, mu=0.2), Hopper(30)).diagnostics["fast_shooting"]["iterations"]
+    for neighbour in (solver.solve(Material(40, mu=0.21), Hopper(30)),
+                      SizingSolver("stress", **CONDENSED_SIZING).solve(Material(40, mu=0.21), Hopper(30))):
+        warm = solver.solve(Material(40, mu=0.2), Hopper(30), initial_guess=neighbour)
+        its = warm.diagnostics["fast_shooting"]["iterations"]
+        assert warm.success and its["fine order0"] < cold["fine order0"] and its["fine sizing_stress"] <= 3, its
+
+
+def test_fast_path_velocity_characteristics():
+    """Velocity characteristics: answered by the fast path on a typical design; in a stagnant zone
+    (|psi0| >= 45 deg) it is rejected and the NLP path's explanation is returned."""
+    from hoppercas.sizing import FAST_SIZING
+
+    solver = SizingSolver("velocity", **FAST_SIZING)
+    design = Material(40, mu=0.2), Hopper(30)
+    res = solver.solve(*design)
+    ref = size_insert(*design, characteristics="velocity", method="shooting")
+    assert res.success and res.method == "fast-shooting", res.message
+    assert res.W_over_R_order1 == pytest.approx(ref.W_over_R_order1, abs=1e-8)
+    stagnant = solver.solve(*problems.family("special")[1].build())
+    assert stagnant.status == 3 and "velocity characteristics are undefined" in stagnant.message
+    assert stagnant.diagnostics["fast_shooting_rejected"]  # (4.4) is singular there: Newton fails
 
 
 GRID = problems.family("design_grid")
@@ -195,15 +287,53 @@ def fast_solver():
     return SizingSolver("stress", **FAST_SIZING)
 
 
-@pytest.mark.slow
+@pytest.fixture(scope="module")
+def condensed_solver():
+    from hoppercas.sizing import CONDENSED_SIZING
+
+    return SizingSolver("stress", **CONDENSED_SIZING)
+
+
 @pytest.mark.parametrize("scenario", GRID, ids=lambda s: s.name)
 def test_fast_path_meets_its_accuracy_claim_across_the_design_grid(fast_solver, scenario):
-    """FAST_SIZING (sizing.py): what its own error estimate accepts is within 2x the estimate (above a
-    1e-10 floor) and 4e-9 of shooting; what it rejects, or where Newton fails, the fallback answers
-    (within 1e-8)."""
-    from hoppercas.sizing import FAST_SIZING
-
+    """FAST_SIZING (sizing.py): what the fast path accepts is within its error estimates (of W/R and
+    of the curves) of shooting, and they are within its tolerance; what it rejects, the condensed
+    path answers (within 1e-8)."""
     res = fast_solver.solve(*scenario.build())
+    ref = _ref(scenario)
+    assert res.status == ref.status, (res.message, ref.message)
+    orders = (0, 1) if ref.success else (0,)
+    errors = [abs(getattr(res, f"W_over_R_order{o}") - getattr(ref, f"W_over_R_order{o}")) for o in orders]
+    if res.method == "fast-shooting":
+        fast = res.diagnostics["fast_shooting"]
+        bound = np.maximum(fast["error_estimate_W_over_R"], fast["curve_error_estimate"])
+        assert max(bound) <= fast_solver.fast_shooting.tolerance
+        assert all(e <= max(bound[o], 1e-11) for e, o in zip(errors, orders)), (errors, bound)
+    else:
+        assert "fast_shooting_rejected" in res.diagnostics
+        assert max(errors) <= 1e-8
+
+
+def test_design_grid_exercises_every_outcome_of_the_fast_path(fast_solver):
+    """On the grid, some designs are answered on the first grid, some on the refined one, and some
+    are handed to the condensed path (so the accuracy test above covers all three)."""
+    settings = fast_solver.fast_shooting
+    outcomes = set()
+    for scenario in GRID:
+        res = fast_solver.solve(*scenario.build())
+        outcomes.add(res.diagnostics["fast_shooting"]["steps"] if res.method == "fast-shooting" else "handed on")
+    assert outcomes == {settings.steps, settings.refine_steps, "handed on"}, outcomes
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", GRID, ids=lambda s: s.name)
+def test_condensed_path_meets_its_accuracy_claim_across_the_design_grid(condensed_solver, scenario):
+    """CONDENSED_SIZING (sizing.py): what its own error estimate accepts is within 2x the estimate
+    (above a 1e-10 floor) and 4e-9 of shooting; what it rejects, or where Newton fails, the fallback
+    answers (within 1e-8)."""
+    from hoppercas.sizing import CONDENSED_SIZING
+
+    res = condensed_solver.solve(*scenario.build())
     ref = _ref(scenario)
     assert res.status == ref.status, (res.message, ref.message)
     sol = res.diagnostics["field_solution"]
@@ -214,15 +344,15 @@ def test_fast_path_meets_its_accuracy_claim_across_the_design_grid(fast_solver, 
         assert max(errors) <= 1e-8
     else:
         estimate = sol.diagnostics["recheck_defect"][sol.stages[0]]
-        assert estimate <= FAST_SIZING["recheck_tolerance"]
+        assert estimate <= CONDENSED_SIZING["recheck_tolerance"]
         assert max(errors) <= 2 * max(estimate, 1e-10) and max(errors) <= 4e-9, (errors, estimate)
 
 
 @pytest.mark.slow
-def test_fast_path_refines_a_high_friction_design(fast_solver):
+def test_condensed_path_refines_a_high_friction_design(condensed_solver):
     """The README's design (delta 40, phi 23, theta_W 35): rejected on 20x8, answered on the refined grid."""
     scenario = [s for s in problems.family("delta40") if s.name == "delta40_phi23"][0]
-    res = fast_solver.solve(*scenario.build())
+    res = condensed_solver.solve(*scenario.build())
     sol = res.diagnostics["field_solution"]
     assert res.success and "refined grid" in res.message and "fallback" not in sol.diagnostics
     assert "reaches 6.6" in sol.diagnostics["refined"]["reason"]  # the first grid's estimate, docs/sizing.md

@@ -1,7 +1,7 @@
 """How well the condensed Newton's error estimate predicts the true W/R error (docs/sizing.md).
 
 For every sizing design of problems/ (the sizing and design_grid families), solve on
-FAST_SIZING's grid with the re-check switched off, and compare the error estimate (global,
+CONDENSED_SIZING's grid with the re-check switched off, and compare the error estimate (global,
 by defect correction; r* in units of W/R) with the true W/R error against shooting at rtol
 1e-12.  Prints one row per design and the largest error/estimate ratio, from which the fast
 path's acceptance tolerance is chosen.  Takes about a minute.
@@ -10,11 +10,11 @@ path's acceptance tolerance is chosen.  Takes about a minute.
 import math
 
 import problems
-from hoppercas.sizing import FAST_SIZING, SizingSolver
+from hoppercas.sizing import CONDENSED_SIZING, SizingSolver
 
 
 def main():
-    options = {**FAST_SIZING, "recheck_tolerance": 1.0, "fallback": None}
+    options = {**CONDENSED_SIZING, "recheck_tolerance": 1.0, "fallback": None}
     transcription = options.pop("transcription")
     solver = SizingSolver("stress", transcription, **options)
     designs = [s for name in ("sizing", "design_grid") for s in problems.family(name)

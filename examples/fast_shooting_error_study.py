@@ -1,0 +1,64 @@
+"""How well the fast path's Richardson estimate predicts the true W/R error (docs/sizing.md).
+
+For every sizing design of problems/ (the sizing and design_grid families), run the
+block-by-block fixed-step shooting (hoppercas.fast_shooting) on 80 and on 160 RK4 steps (FAST_SIZING)
+(each with its half-step solve) from the default guess, and compare, per order, the estimate
+(fine - coarse)/15 of the fine value's error with the true errors of the fine and of the
+extrapolated value, against shooting at rtol 1e-12.  Rows where Newton did not converge or a
+curve left its admissible range are marked; those designs go to the condensed path.
+Takes about a minute.
+"""
+
+import numpy as np
+
+import problems
+from hoppercas.characteristics import ADMISSIBLE_MARGIN
+from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, fast_sizing_function
+from hoppercas.parameters import parameter_vector
+from hoppercas.sizing import insert_geometry
+
+
+def study(steps_list=(80, 160)):
+    """Rows (design, steps, order, estimate, fine error, extrapolated error, usable, largest state estimate)."""
+    rows = []
+    designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
+    for scenario in designs:
+        material, hopper = scenario.build()
+        ref = problems.reference(scenario, "size")
+        p = parameter_vector(material, hopper)
+        for steps in steps_list:
+            fast = fast_sizing_function("stress", steps)
+            out = fast.evaluate(fast.default_guess(p), p)
+            usable = bool(np.all(np.isfinite(out["u_fine"])) and np.all(np.isfinite(out["u_coarse"]))
+                          and max(np.max(np.abs(out["residual_fine"])), np.max(np.abs(out["residual_coarse"])))
+                          <= RESIDUAL_TOLERANCE and np.all(out["min_margin"] > ADMISSIBLE_MARGIN))
+            fine, coarse = out["W_over_R_fine"], out["W_over_R_coarse"]
+            extrapolated = insert_geometry(out["r_star"], hopper.theta_w_rad, hopper.a)[2]
+            for order in (0, 1):
+                exact = getattr(ref, f"W_over_R_order{order}")
+                if exact is None:
+                    continue
+                rows.append((scenario.name, steps, order, abs(fine[order] - coarse[order]) / 15,
+                             abs(fine[order] - exact), abs(extrapolated[order] - exact), usable,
+                             out["curve_estimate"][order]))
+    return rows
+
+
+def main():
+    rows = study()
+    print("reference: shooting rtol 1e-12; estimate = |fine - coarse|/15 (of the fine value)")
+    print(f"{'design':<32}{'steps':>6}{'order':>6}{'estimate':>10}{'fine err':>10}{'extrap err':>11}"
+          f"{'curves':>10}  usable")
+    for name, steps, order, est, fine, extrap, usable, curves in rows:
+        print(f"{name:<32}{steps:6d}{order:6d}{est:10.2e}{fine:10.2e}{extrap:11.2e}{curves:10.2e}  "
+              f"{'yes' if usable else 'no'}")
+    for tol in (1e-8, 5e-9):
+        for with_states in (False, True):
+            ok = [r for r in rows if r[6] and r[3] <= tol and (not with_states or r[7] <= tol)]
+            rule = "W/R and the curves' estimates" if with_states else "W/R estimate"
+            print(f"{rule} <= {tol:g}: {len(ok)} rows accepted; worst fine err {max(r[4] for r in ok):.2e}, "
+                  f"worst extrapolated err {max(r[5] for r in ok):.2e}")
+
+
+if __name__ == "__main__":
+    main()
