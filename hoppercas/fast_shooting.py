@@ -464,6 +464,20 @@ class FastSizingFunction:
         return np.array([0.0, 0.0, 0.0, ln_top - 1, ln_top - 1])
 
 
+def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
+    """``fn(s, x, p)`` at n points, (s [1, n], X [., n], p [5]) → [., n], with what depends on p alone
+    (tan ε, sin δ, ...) computed once instead of at every point."""
+    s, x, p = ca.SX.sym("s"), ca.SX.sym("x", fn.size1_in(1)), ca.SX.sym("p", N_PARAMETERS)
+    expr, q, q_exprs = ca.extract_parametric(fn(s, x, p), p)
+    if not q:
+        return ca.Function(f"{fn.name()}_on_{n}", [s, x, p], [fn(s, x, p)]).map(n, [False, False, True], [False])
+    q = ca.vertcat(*q)
+    at_point = ca.Function(f"{fn.name()}_q", [s, x, q, p], [expr]).map(n, [False, False, True, True], [False])
+    S, X, P = ca.MX.sym("s", 1, n), ca.MX.sym("x", x.numel(), n), ca.MX.sym("p", N_PARAMETERS)
+    hoisted = ca.Function(f"{fn.name()}_parametric", [p], [ca.cse(ca.vertcat(*q_exprs))])
+    return ca.Function(f"{fn.name()}_on_{n}", [S, X, P], [at_point(S, X, hoisted(P), P)])
+
+
 def _unknown_names(chain):
     return tuple(("ln_" if state in _LOGARITHMIC else "") + f"{state}_theta1"
                  for name in chain for state in _shooting_unknowns(name))
@@ -497,10 +511,11 @@ def fast_sizing_function(kind: str = "stress", steps: int = 80, compiled="auto")
     P = ca.repmat(p, 1, steps + 1)
     # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
-    margins = equations.mapped(st.margins, steps + 1)(s_nodes, nodes, P)
+    margins_at = _hoisted_map(st.margins, steps + 1)
+    margins = margins_at(s_nodes, nodes, p)
     # The margins at every RK4 stage, so that a curve cannot leave its admissible range between nodes.
     stage_s = ca.DM((np.arange(steps)[:, None] + np.array([0.0, 0.5, 0.5, 1.0])[None, :]).ravel() / steps).T
-    stage_margins = equations.mapped(st.margins, 4 * steps)(stage_s, all_stages, ca.repmat(p, 1, 4 * steps))
+    stage_margins = _hoisted_map(st.margins, 4 * steps)(stage_s, all_stages, p)
     every = ca.horzcat(stage_margins, margins)  # RK4 stage values do not include the last node
     min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
     # What the user gets, all from the same compiled call (sizing.py only checks and packages):
