@@ -448,8 +448,19 @@ def _compiled_rows(repeats, quick):
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
     from hoppercas.export import SIZING_TRANSCRIPTION as tr
 
-    return [BenchRow("size", "compiled C", f"fast_newton, rk4 N={tr.N} M={tr.substeps}", "typical", build, t, err, None,
-                     "(delta, mu, theta_W, a) -> W/R without Python")]
+    rows = [BenchRow("size", "compiled C", f"fast_newton, rk4 N={tr.N} M={tr.substeps}", "typical", build, t, err, None,
+                     "hoppercas_w_over_r: (delta, mu, theta_W, a) -> W/R without Python")]
+    from hoppercas.export import _degrees_to_params, compiled_fast_sizing_function
+
+    fast, build = compiled_fast_sizing_function()
+    t, out = _median_time(lambda: fast(_degrees_to_params(m, h)), repeats * 5)
+    status = int(out[3])
+    err = max(abs(float(out[0][0]) - ref.W_over_R_order0), abs(float(out[0][1]) - ref.W_over_R_order1)) \
+        if status == 0 else None
+    rows.append(BenchRow("size", "compiled C", "fast-shooting, rk4 80 + 40 steps", "typical", build, t, err, None,
+                         f"hoppercas_fast_w_over_r: the fast path with its checks, cold (status {status}), "
+                         f"called from Python"))
+    return rows
 
 
 #: Issue 6's performance targets (checked by the bench, never by a timed unit test).

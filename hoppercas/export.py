@@ -9,7 +9,10 @@ to link.  The sizing function carries its own initial guess (built from the boun
 as the Python solver's) and a fixed five-step continuation in wall friction (μ·0, μ/4, …, μ).
 
 Generated files: ``hoppercas_rhs.c/.h``, ``hoppercas_stages.c/.h``, ``hoppercas_sizing.c/.h``
-and ``README.md`` (how to compile and call).
+and ``README.md`` (how to compile and call).  ``hoppercas_sizing.c`` also holds
+``hoppercas_fast_w_over_r``: the library's fast path (block-by-block fixed-step shooting,
+:mod:`hoppercas.fast_shooting`) with its convergence, admissibility and error-estimate checks
+inside, reported as a status.
 """
 
 from __future__ import annotations
@@ -27,7 +30,8 @@ from hoppercas import equations
 from hoppercas.stages import sizing_stage_name, stage
 from hoppercas.transcription import MultipleShooting
 
-__all__ = ["export", "find_c_compiler", "compile_shared", "sizing_function", "compiled_sizing_function",
+__all__ = ["export", "find_c_compiler", "compile_shared", "sizing_function", "fast_sizing_function", "FAST_STATUS",
+           "compiled_sizing_function", "compiled_fast_sizing_function",
            "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT", "STAGE_TRANSCRIPTION", "SIZING_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES"]
 
 WHAT = ("rhs", "stages", "sizing")
@@ -127,6 +131,50 @@ def sizing_function(transcription: MultipleShooting = SIZING_TRANSCRIPTION) -> c
     return ca.Function("hoppercas_w_over_r", [q], [w_over_r, r_star], ["params"], ["W_over_R", "r_star"])
 
 
+#: Status codes of ``hoppercas_fast_w_over_r`` (those of :mod:`hoppercas.results`).
+FAST_STATUS = {0: "success: converged, curves admissible, error estimate within tolerance",
+               1: "Newton did not converge (or NaN)", 3: "a characteristic left its admissible range",
+               4: "the error estimate exceeds the tolerance"}
+
+
+def fast_sizing_function(steps: int = 80, tolerance: float = 1e-8) -> ca.Function:
+    """``hoppercas_fast_w_over_r(params) → (W_over_R[2], r_star[2], error_estimate, status)``.
+
+    The library's fast path (:mod:`hoppercas.fast_shooting`, ``steps`` RK4 steps and the
+    half-step solve), from the guess built from the boundary values, with its checks done
+    inside: ``status`` is 0 only if Newton converged (every boundary residual ≤ 1e-10), every
+    curve stayed admissible at every node and RK4 stage, and both error estimates (of W/R and
+    of the curves, in W/R) are ≤ ``tolerance``; otherwise see :data:`FAST_STATUS` (the values
+    are then not to be used).  params = (δ, μ, θW, a) in radians, the same friction on both
+    walls; W/R and r* are Richardson-extrapolated, index 0 without and 1 with the correction.
+    """
+    from hoppercas.characteristics import ADMISSIBLE_MARGIN
+    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, fast_sizing_function as fast_function
+
+    fast = fast_function("stress", steps, compiled=False)  # the CasADi graph, generated below
+    q = ca.MX.sym("params", 4)
+    delta, mu, theta_w, a = q[0], q[1], q[2], q[3]
+    p = ca.vertcat(delta, mu, mu, theta_w, a)
+    ln_top = ca.log(a / ca.sin(theta_w))
+    u0 = ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)  # FastSizingFunction.default_guess, symbolically
+    packed = fast.function(u0, p)
+
+    def out(name):
+        offset, size, _ = fast.layout[name]
+        return packed[offset:offset + size]
+
+    summary = out("summary")
+    residual, margin, total, smallest = ca.fmax(summary[0], summary[1]), summary[2], summary[3], summary[4]
+    estimate = ca.fmax(summary[5], summary[6])
+    r_star = out("r_star")
+    w_over_r = equations.insert_geometry(r_star, theta_w, a)[2]
+    converged = ca.logic_and(ca.fabs(total) < 1e300, residual <= RESIDUAL_TOLERANCE)  # NaN compares false
+    status = ca.if_else(converged, ca.if_else(ca.logic_and(margin > ADMISSIBLE_MARGIN, smallest > 0),
+                                              ca.if_else(estimate <= tolerance, 0, 4), 3), 1)
+    return ca.Function("hoppercas_fast_w_over_r", [q], [w_over_r, r_star, estimate, status],
+                       ["params"], ["W_over_R", "r_star", "error_estimate", "status"])
+
+
 # ---------------------------------------------------------------------------
 # Writing C
 # ---------------------------------------------------------------------------
@@ -159,7 +207,7 @@ def export(out_dir: str, what=WHAT) -> list:
     if "stages" in what:
         files += _generate(residual_functions(), "hoppercas_stages", out_dir)
     if "sizing" in what:
-        files += _generate([sizing_function()], "hoppercas_sizing", out_dir)
+        files += _generate([sizing_function(), fast_sizing_function()], "hoppercas_sizing", out_dir)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
         fh.write(_readme(what))
@@ -216,6 +264,16 @@ def _readme(what) -> str:
             admissibility check of the corrected characteristics is made here; use the Python library where
             that matters.
 
+            `hoppercas_fast_w_over_r(params[4]) -> (W_over_R[2], r_star[2], error_estimate[1], status[1])`,
+            the same params: the library's fast path (block-by-block shooting on 80 RK4 steps and a 40-step
+            solve for the Richardson error estimates, extrapolated values; docs/sizing.md), with its
+            checks inside. Use the values only if status == 0 (converged, curves admissible, estimated W/R
+            error <= 1e-8); 1: Newton did not converge, 3: a characteristic left its admissible range,
+            4: the estimate exceeds 1e-8. It starts from the boundary values alone, so designs far from
+            that guess (high friction, steep curves) give status != 0 where the Python library's
+            fallbacks would still answer. Called like `hoppercas_w_over_r` below, with res[2] and res[3]
+            pointing at one casadi_real each.
+
                 #include "hoppercas_sizing.h"
                 #include <stdio.h>
                 #include <math.h>
@@ -241,6 +299,15 @@ def compiled_sizing_function():
 
     lib = compile_functions([sizing_function()], "hoppercas_sizing")
     return lib.functions["hoppercas_w_over_r"], lib.build_time_s
+
+
+@functools.lru_cache(maxsize=None)
+def compiled_fast_sizing_function():
+    """:func:`fast_sizing_function` compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
+    from hoppercas.jit import compile_functions
+
+    lib = compile_functions([fast_sizing_function()], "hoppercas_fast_sizing")
+    return lib.functions["hoppercas_fast_w_over_r"], lib.build_time_s
 
 
 def _degrees_to_params(material, hopper):

@@ -81,7 +81,8 @@ def test_readme_and_headers_written(built):
     assert {"hoppercas_rhs.h", "hoppercas_stages.h", "hoppercas_sizing.h", "README.md"} <= names
     text = open(os.path.join(d, "README.md")).read()
     assert "cc -O2 -fPIC -shared" in text and "hoppercas_w_over_r" in text
-    assert "hoppercas_w_over_r" in open(os.path.join(d, "hoppercas_sizing.h")).read()
+    header = open(os.path.join(d, "hoppercas_sizing.h")).read()
+    assert "hoppercas_w_over_r" in header and "hoppercas_fast_w_over_r" in header and "hoppercas_fast_w_over_r" in text
 
 
 def test_no_compiler_is_a_clear_error(monkeypatch):
@@ -100,3 +101,28 @@ def test_cli_export(tmp_path, capsys):
     assert main(["export", "--out", str(tmp_path), "--what", "rhs"]) == 0
     assert (tmp_path / "hoppercas_rhs.c").exists() and (tmp_path / "README.md").exists()
     assert "hoppercas_rhs.c" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("scenario", [s for s in problems.family("sizing") if "size_velocity" not in s.tasks],
+                         ids=lambda s: s.name)
+def test_compiled_fast_sizing_is_the_python_fast_path(built, scenario):
+    """hoppercas_fast_w_over_r gives the Python fast path's numbers (80 steps, from the default guess)
+    and status 0 exactly where that path accepts its answer; its checks are the same."""
+    from hoppercas.fast_shooting import FixedStepShooting
+    from hoppercas.sizing import CONDENSED_SIZING
+
+    _, _, libs = built
+    compiled = ca.external("hoppercas_fast_w_over_r", libs["hoppercas_sizing"])
+    m, h = scenario.build()
+    if m.insert_mu != m.mu:
+        pytest.skip("the exported function takes one friction for both walls")
+    wr, r_star, estimate, status = (np.asarray(v).ravel() for v in compiled(ex._degrees_to_params(m, h)))
+    python = SizingSolver("stress", fast_shooting=FixedStepShooting(80, tolerance=1e-8), **CONDENSED_SIZING)
+    res = python.solve(m, h)
+    accepted = res.method == "fast-shooting"
+    assert (int(status[0]) == 0) == accepted, (status, res.diagnostics.get("fast_shooting_rejected"))
+    if accepted:
+        assert wr == pytest.approx([res.W_over_R_order0, res.W_over_R_order1], abs=1e-12)
+        assert estimate[0] <= 1e-8
+        ref = problems.reference(scenario, "size")
+        assert wr[1] == pytest.approx(ref.W_over_R_order1, abs=estimate[0] + 1e-11)
