@@ -86,7 +86,8 @@ class FieldSolution:
     Attributes
     ----------
     method : str
-        ``"shooting"`` or ``"nlp"`` (with its settings in ``diagnostics``).
+        ``"shooting"``, ``"nlp"`` (with its settings in ``diagnostics``) or ``"fast-shooting"``
+        (:mod:`hoppercas.fast_shooting`, the sizing fast path).
     status : int
         See the module table; ``success`` is ``status == 0``.
     message : str

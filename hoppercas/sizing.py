@@ -14,6 +14,10 @@ Two methods:
   ``r_down(θ1) = r_top``, ``r_up(θ1) = r*``, ``r_down(θ2) = r_up(θ2)``.
 * ``"shooting"`` — the reference: shooting stresses, then Newton on r* with CVODES.
 
+``SizingSolver(fast_shooting=...)`` (and :data:`FAST_SIZING`) first tries block-by-block
+shooting on fixed RK4 steps, compiled (:mod:`hoppercas.fast_shooting`), and uses its answer
+only where its own error estimates accept it; otherwise the NLP answers.
+
 Either way the curves are re-checked for admissibility on a dense grid; if the
 first-order curves leave their admissible range the order-0 answer is still
 given and ``status``/``message`` say why the corrected one is not.
@@ -30,8 +34,8 @@ import numpy as np
 from hoppercas import equations
 from hoppercas.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
 from hoppercas.equations import insert_geometry
-from hoppercas.fast_shooting import FixedStepShooting
 from hoppercas.errors import SolverError
+from hoppercas.fast_shooting import FixedStepShooting
 from hoppercas.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.stages import sizing_stage_name, stage
@@ -53,14 +57,13 @@ METHODS = ("nlp", "shooting")
 CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
                     "recheck_method": "estimate", "recheck_tolerance": 2e-9,
                     "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
-#: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 96 fixed RK4 steps,
+#: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 80 fixed RK4 steps,
 #: compiled (:mod:`hoppercas.fast_shooting`), with its Richardson error estimates (the same solve
-#: on 48 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
-#: extrapolated value returned; on 192 steps where an estimate on 96 is larger. Over the sizing
+#: on 40 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
+#: extrapolated values returned; on 160 steps where an estimate on 80 is larger. Over the sizing
 #: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
-#: accepts on 64 to 128 steps was within 4.3e-10 of shooting. What it cannot answer (no
-#: convergence, a curve leaving its admissible range, an estimate still too large) goes to
-#: :data:`CONDENSED_SIZING`.
+#: accepted was within 3.8e-10 of shooting. What it cannot answer (no convergence, a curve leaving
+#: its admissible range, an estimate still too large) goes to :data:`CONDENSED_SIZING`.
 FAST_SIZING = {"fast_shooting": FixedStepShooting(steps=80, refine_steps=160, tolerance=1e-8), **CONDENSED_SIZING}
 
 
@@ -70,7 +73,8 @@ class SizingResult:
 
     Attributes
     ----------
-    method : {"nlp", "shooting"}
+    method : {"nlp", "shooting", "fast-shooting"}
+        "fast-shooting": answered by the fast path (``SizingSolver(fast_shooting=...)``).
     characteristics : {"stress", "velocity"}
     status : int
         0 both orders found; 3 the order-1 curve left its admissible range (order 0 still given);
@@ -246,7 +250,7 @@ class SizingSolver:
         self.characteristics = characteristics
         self._name = sizing_stage_name(characteristics, 1, monolithic=True)  # validates the kind
         self.fast_shooting = fast_shooting
-        self._fast = None  # the FastSizingFunction, built on first use
+        self._fast = {}  # steps → FastSizingFunction, built on first use
         self._options = dict(transcription=transcription, ipopt_options=ipopt_options, **field_solver_options)
         self._full = FieldSolver(self._name, transcription, ipopt_options=ipopt_options, **field_solver_options)
         self._order0 = None  # built only if the corrected problem fails
@@ -313,8 +317,6 @@ class SizingSolver:
         from hoppercas.fast_shooting import fast_sizing_function
 
         settings = self.fast_shooting
-        if self._fast is None:
-            self._fast = {}
         p = parameter_vector(material, hopper)
         u0 = _fast_guess(initial_guess)
         reasons = []
@@ -419,7 +421,6 @@ def _fast_guess(initial_guess):
         return None
     return np.array([math.log(sigma0), w, z, math.log(initial_guess.r_star_order0),
                      math.log(initial_guess.r_star_order1)])
-
 
 
 # ---------------------------------------------------------------------------
