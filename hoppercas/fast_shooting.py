@@ -508,11 +508,9 @@ def fast_sizing_function(kind: str = "stress", steps: int = 80, compiled="auto")
     difference = ca.fabs(nodes[:, ::2] - nodes_coarse)
     node_estimate = ca.vertcat(*[ca.mmax(difference[i, :]) for i in range(st.n_states)]) / 15
     s_nodes = ca.DM(np.arange(steps + 1) / steps).T
-    P = ca.repmat(p, 1, steps + 1)
     # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
-    margins_at = _hoisted_map(st.margins, steps + 1)
-    margins = margins_at(s_nodes, nodes, p)
+    margins = _hoisted_map(st.margins, steps + 1)(s_nodes, nodes, p)
     # The margins at every RK4 stage, so that a curve cannot leave its admissible range between nodes.
     stage_s = ca.DM((np.arange(steps)[:, None] + np.array([0.0, 0.5, 0.5, 1.0])[None, :]).ravel() / steps).T
     stage_margins = _hoisted_map(st.margins, 4 * steps)(stage_s, all_stages, p)
