@@ -14,6 +14,7 @@ import json
 import math
 import statistics
 import time
+from collections import Counter
 from dataclasses import asdict, dataclass
 
 import casadi as ca
@@ -177,10 +178,7 @@ def _sweep_row(repeats):
 
     h = Hopper(30)
     mus = np.linspace(0.0, 0.4, 100)
-    t0 = time.perf_counter()
     solver = SizingSolver("stress", **FAST_SIZING)
-    solver.solve(Material(40, mu=0.0), h)  # the fast path builds on first use
-    build = time.perf_counter() - t0
 
     def run():
         guess, out = None, []
@@ -189,15 +187,25 @@ def _sweep_row(repeats):
             out.append(guess)
         return out
 
+    # The first pass builds what the sweep needs (the fast path's libraries, on 80 and on 160 steps
+    # for the higher frictions): build time, reported apart; "warm" is every later pass.
+    t0 = time.perf_counter()
+    first = run()
+    build = time.perf_counter() - t0
     t, results = _median_time(run, max(1, repeats // 2))
     from hoppercas.sizing import size_insert
 
     errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
     fast = FAST_SIZING["fast_shooting"]
+    answered = Counter(r.diagnostics["fast_shooting"]["steps"] if r.method == "fast-shooting" else "handed on"
+                       for r in first)
+    how = ", ".join(f"{n} on {k} steps" if k != "handed on" else f"{n} handed on" for k, n in sorted(
+        answered.items(), key=lambda kv: str(kv[0])))
     return BenchRow("sweep100_mu", "fast-shooting", f"rk4 {fast.steps} + {fast.steps // 2} steps",
-                    "typical", build, t,
-                    max(e for e in errors if e is not None), None, "100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4")
+                    "typical", build, t, max(e for e in errors if e is not None), None,
+                    f"100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4 ({how}); build_s: the "
+                    f"first pass, compiling included")
 
 
 # ---------------------------------------------------------------------------
@@ -457,7 +465,7 @@ def _compiled_rows(repeats, quick):
     status = int(out[3])
     err = max(abs(float(out[0][0]) - ref.W_over_R_order0), abs(float(out[0][1]) - ref.W_over_R_order1)) \
         if status == 0 else None
-    rows.append(BenchRow("size", "compiled C", "fast-shooting, rk4 80 + 40 steps", "typical", build, t, err, None,
+    rows.append(BenchRow("size", "compiled C", "rk4 80 + 40 steps", "typical", build, t, err, None,
                          f"hoppercas_fast_w_over_r: the fast path with its checks, cold (status {status}), "
                          f"called from Python"))
     return rows
