@@ -408,9 +408,10 @@ class FastSizingFunction:
     Notes
     -----
     The outputs are ``u_fine``, ``u_coarse`` [n_u]; ``r_star_fine``, ``r_star_coarse`` [2];
-    ``residual_fine``, ``residual_coarse`` [10] (every boundary residual of every block); ``iterations`` [2 × blocks]; ``nodes``,
-    ``rates`` (d/dθ) [8, steps + 1] in the sizing stage's state order; ``margins``
-    [4, steps + 1] and ``min_margin`` [4] (over every RK4 stage); ``wall_coarse`` [2] (ln r of
+    ``residual_fine``, ``residual_coarse`` [10] (every boundary residual of every block);
+    ``iterations`` [2 × blocks]; ``nodes``, ``rates`` (d/dθ) [8, steps + 1] in the sizing
+    stage's state order; ``margins`` [4, steps + 1] and ``min_margin`` [4] (over every node and
+    RK4 stage); ``wall_coarse`` [2] (ln r of
     the order-0 and order-1 downstream curves on the hopper wall, coarse grid);
     ``node_estimate`` [8] (every state's Richardson estimate, max over the coarse nodes);
     ``W_over_R_fine``, ``W_over_R_coarse``, ``estimate`` (|fine − coarse|/15), ``curve_estimate``

@@ -319,19 +319,27 @@ class SizingSolver:
         settings = self.fast_shooting
         p = parameter_vector(material, hopper)
         u0 = _fast_guess(initial_guess)
+        cold = u0 is None
         reasons = []
         for steps in (settings.steps,) + ((settings.refine_steps,) if settings.refine_steps else ()):
             if steps not in self._fast:
                 self._fast[steps] = fast_sizing_function(self.characteristics, steps, settings.compiled)
             fast = self._fast[steps]
-            result, why, u0, estimate_only = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p,
-                                                           fast.default_guess(p) if u0 is None else u0, t0)
+            attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p,
+                                    fast.default_guess(p) if u0 is None else u0, t0)
+            if attempt[3] == "convergence" and cold and not reasons:
+                # Newton did not converge from the boundary-value guess: continue in wall friction.
+                start = _friction_continuation(fast, p)
+                if start is not None:
+                    reasons.append(f"{attempt[1]} (from the boundary-value guess; then continued in friction)")
+                    attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p, start, t0)
+            result, why, u0, rejected_by = attempt
             if result is not None:
                 if reasons:
-                    result = _replace_message(result, 0, f"{result.message} (on {settings.steps} steps: {reasons[0]})")
+                    result = _replace_message(result, 0, f"{result.message} (before: {'; '.join(reasons)})")
                 return result, None
             reasons.append(why)
-            if not estimate_only:
+            if rejected_by != "estimate":
                 break  # a finer grid does not help a solve that failed for another reason
         return None, "; then ".join(reasons)
 
@@ -356,26 +364,32 @@ class SizingSolver:
 
 
 def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
-    """One fast-path solve: (SizingResult or None, why not, fine unknowns or None, rejected only by an estimate)."""
+    """One fast-path solve: (SizingResult or None, why not, fine unknowns or None, what rejected it).
+
+    What rejected it: None (accepted), "convergence", "admissibility" or "estimate".
+    """
     from hoppercas.fast_shooting import CURVE_KEYS, RESIDUAL_TOLERANCE
 
     out = fast.evaluate(u0, p)
     residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
     if not math.isfinite(total):
-        return None, "not finite (an integration ran into a singularity)", None, False
+        return None, "not finite (an integration ran into a singularity)", None, "convergence"
     worst = max(residual_fine, residual_coarse)
     if not worst <= RESIDUAL_TOLERANCE:
-        return None, f"Newton did not converge: boundary residual {worst:.3g} > {RESIDUAL_TOLERANCE:g}", None, False
+        return (None, f"Newton did not converge: boundary residual {worst:.3g} > {RESIDUAL_TOLERANCE:g}", None,
+                "convergence")
     if not min_margin > ADMISSIBLE_MARGIN:
-        return None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None, False
+        return (None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None,
+                "admissibility")
     if not smallest > 0:
-        return None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None, False
+        return (None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None,
+                "admissibility")
     # RK4: the fine grid's error is about (fine − coarse) / 15 (module docstring of fast_shooting);
     # the curves' own estimate guards against the two curves' errors cancelling in W/R.
     for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
         if not value <= tolerance:
             return None, (f"error estimate of {what} {value:.3g} > tolerance {tolerance:g} on {fast.steps} RK4 "
-                          f"steps"), out["u_fine"], True
+                          f"steps"), out["u_fine"], "estimate"
     st = stage(fast.stage_names[-1])
     theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
     theta_deg = np.degrees(theta)
@@ -398,7 +412,27 @@ def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
                           material=material, hopper=hopper, r_star_order0=float(r_star[0]),
                           r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
                           r_wall_order1=float(r_wall[1]), curves=curves, diagnostics=diag)
-    return result, None, out["u_fine"], False
+    return result, None, out["u_fine"], None
+
+
+#: Fractions of the wall friction through which a cold fast solve that did not converge is continued.
+FRICTION_CONTINUATION = (0.0, 0.25, 0.5, 0.75)
+
+
+def _friction_continuation(fast, p):
+    """Newton's start for ``p`` from the solutions at the friction fractions of
+    :data:`FRICTION_CONTINUATION` (each from the previous), or None if one of them fails."""
+    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE
+
+    u = fast.default_guess(p)
+    for t in FRICTION_CONTINUATION:
+        q = np.array(p, dtype=float).ravel()
+        q[1:3] *= t  # the insert's and the hopper's wall friction (parameters.PARAMETER_NAMES)
+        out = fast.evaluate(u, q)
+        if not (math.isfinite(out["summary"][3]) and max(out["summary"][:2]) <= RESIDUAL_TOLERANCE):
+            return None
+        u = out["u_fine"]
+    return u
 
 
 def _replace_message(result, status, message):

@@ -249,6 +249,27 @@ def test_fast_path_rejections_fall_back_and_say_why():
     assert res.W_over_R_order1 == pytest.approx(ref.W_over_R_order1, abs=1e-8)
 
 
+def test_fast_path_continues_in_friction_where_the_cold_newton_fails(fast_solver):
+    """delta 40, mu 0.5, theta_W 15: Newton does not converge from the boundary-value guess; the
+    solutions at 0, 1/4, 1/2, 3/4 of the friction lead it there (answered on the refined grid, within
+    its estimates). A curve leaving its admissible range is not retried that way."""
+    from hoppercas.sizing import FRICTION_CONTINUATION
+
+    assert FRICTION_CONTINUATION == (0.0, 0.25, 0.5, 0.75)
+    scenario = [s for s in GRID if s.name == "grid_delta40_mu0.5_tw15"][0]
+    res = fast_solver.solve(*scenario.build())
+    assert res.method == "fast-shooting" and "Newton did not converge" in res.message
+    assert "continued in friction" in res.message
+    ref = _ref(scenario)
+    fast = res.diagnostics["fast_shooting"]
+    bound = np.maximum(fast["error_estimate_W_over_R"], fast["curve_error_estimate"])
+    for order in (0, 1):
+        assert abs(getattr(res, f"W_over_R_order{order}") - getattr(ref, f"W_over_R_order{order}")) <= bound[order]
+    breakdown = [x for x in problems.family("sizing") if x.expect == "order1_undefined"][0]
+    why = fast_solver.solve(*breakdown.build()).diagnostics["fast_shooting_rejected"]
+    assert why.startswith("a characteristic leaves its admissible range") and "continued" not in why
+
+
 def test_fast_path_warm_start_from_either_path_needs_fewer_iterations():
     from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING
 
@@ -315,14 +336,17 @@ def test_fast_path_meets_its_accuracy_claim_across_the_design_grid(fast_solver, 
 
 
 def test_design_grid_exercises_every_outcome_of_the_fast_path(fast_solver):
-    """On the grid, some designs are answered on the first grid, some on the refined one, and some
-    are handed to the condensed path (so the accuracy test above covers all three)."""
+    """Over the sizing designs of problems/ (cold), docs/sizing.md's counts: answered on the first grid,
+    on the refined one, or handed to the condensed path (so the accuracy test above covers all three)."""
+    from collections import Counter
+
     settings = fast_solver.fast_shooting
-    outcomes = set()
-    for scenario in GRID:
+    designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
+    outcomes = Counter()
+    for scenario in designs:
         res = fast_solver.solve(*scenario.build())
-        outcomes.add(res.diagnostics["fast_shooting"]["steps"] if res.method == "fast-shooting" else "handed on")
-    assert outcomes == {settings.steps, settings.refine_steps, "handed on"}, outcomes
+        outcomes[res.diagnostics["fast_shooting"]["steps"] if res.method == "fast-shooting" else "handed on"] += 1
+    assert outcomes == {settings.steps: 18, settings.refine_steps: 11, "handed on": 10}, outcomes
 
 
 @pytest.mark.slow
