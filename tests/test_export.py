@@ -107,7 +107,8 @@ def test_cli_export(tmp_path, capsys):
                          ids=lambda s: s.name)
 def test_compiled_fast_sizing_is_the_python_fast_path(built, scenario):
     """hoppercas_fast_w_over_r gives the Python fast path's numbers (80 steps, from the default guess)
-    and status 0 exactly where that path accepts its answer; its checks are the same."""
+    and status 0 exactly where that path accepts its answer without continuing in friction; its
+    checks are the same."""
     from hoppercas.fast_shooting import FixedStepShooting
     from hoppercas.sizing import CONDENSED_SIZING
 
@@ -119,8 +120,9 @@ def test_compiled_fast_sizing_is_the_python_fast_path(built, scenario):
     wr, r_star, estimate, status = (np.asarray(v).ravel() for v in compiled(ex._degrees_to_params(m, h)))
     python = SizingSolver("stress", fast_shooting=FixedStepShooting(80, tolerance=1e-8), **CONDENSED_SIZING)
     res = python.solve(m, h)
-    accepted = res.method == "fast-shooting"
-    assert (int(status[0]) == 0) == accepted, (status, res.diagnostics.get("fast_shooting_rejected"))
+    # Python continues in friction where the cold Newton fails; the exported function does not.
+    accepted = res.method == "fast-shooting" and "continued in friction" not in res.message
+    assert (int(status[0]) == 0) == accepted, (status, res.diagnostics.get("fast_shooting_rejected"), res.message)
     if accepted:
         assert wr == pytest.approx([res.W_over_R_order0, res.W_over_R_order1], abs=1e-12)
         assert estimate[0] <= 1e-8
