@@ -283,7 +283,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     if fixed:
         ivp = _block(name, steps, fixed, tuple(range(nk)), 0)
         X_fixed, V_fixed, R_fixed = ivp.nominal(rows_of(x0_all, fixed), ivp.parametric(s_grid, K, P), s_grid, K, P)
-        K_shot = _restack(ivp, K, V_fixed, steps)
+        K_shot = _restack(ivp, K, V_fixed)
         nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
     else:
         K_shot = K
@@ -347,7 +347,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
-def _restack(ivp: _Block, K, V_fixed, steps):
+def _restack(ivp: _Block, K, V_fixed):
     """K for the shot states: the stage values of every state but them, in stage order."""
     st = stage(ivp.name)
     nk = st.unknown.start
