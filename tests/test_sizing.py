@@ -383,3 +383,15 @@ def test_condensed_path_refines_a_high_friction_design(condensed_solver):
     ref = size_insert(*scenario.build(), method="shooting")
     for order in (0, 1):
         assert abs(getattr(res, f"W_over_R_order{order}") - getattr(ref, f"W_over_R_order{order}")) <= 4e-9
+
+
+def test_readme_fast_path_example(fast_solver):
+    """The README's fast-path snippet: the values it shows, and that they are shooting's to 1e-8."""
+    res = fast_solver.solve(Material(40, mu=0.2), Hopper(30))
+    assert res.method == "fast-shooting" and res.W_over_R_order1 == pytest.approx(0.9167762691513206, abs=1e-12)
+    assert res.message.endswith("fast path: 80 RK4 steps, Richardson-extrapolated, estimated W/R error 6.4e-09")
+    nxt = fast_solver.solve(Material(40, mu=0.21), Hopper(30), initial_guess=res)
+    assert nxt.W_over_R_order1 == pytest.approx(0.9071633567485203, abs=1e-12)
+    for r, mu in ((res, 0.2), (nxt, 0.21)):
+        assert r.W_over_R_order1 == pytest.approx(size_insert(Material(40, mu=mu), Hopper(30),
+                                                              method="shooting").W_over_R_order1, abs=1e-8)
