@@ -117,9 +117,7 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
         options = {k: v for k, v in options.items() if k != "transcription"}
         if method != "fast-shooting":
             options.setdefault("nonlinear_solver", method)
-            tr = tr or condensed_tr
-        else:
-            tr = CONDENSED_SIZING["transcription"]
+        tr = tr or condensed_tr  # the fast-shooting rows: the condensed path they hand on to
         t0 = time.perf_counter()
         solver = SizingSolver("stress", tr, **options)
         # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep

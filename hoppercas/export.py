@@ -149,15 +149,14 @@ def fast_sizing_function(steps: int = 80, tolerance: float = 1e-8) -> ca.Functio
     walls; W/R and r* are Richardson-extrapolated, index 0 without and 1 with the correction.
     """
     from hoppercas.characteristics import ADMISSIBLE_MARGIN
-    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, fast_sizing_function as fast_function
+    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, default_guess
+    from hoppercas.fast_shooting import fast_sizing_function as fast_function
 
     fast = fast_function("stress", steps, compiled=False)  # the CasADi graph, generated below
     q = ca.MX.sym("params", 4)
     delta, mu, theta_w, a = q[0], q[1], q[2], q[3]
     p = ca.vertcat(delta, mu, mu, theta_w, a)
-    ln_top = ca.log(a / ca.sin(theta_w))
-    u0 = ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)  # FastSizingFunction.default_guess, symbolically
-    packed = fast.function(u0, p)
+    packed = fast.function(default_guess(p), p)
 
     def out(name):
         offset, size, _ = fast.layout[name]

@@ -46,8 +46,8 @@ import numpy as np
 from hoppercas import equations
 from hoppercas.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 
-__all__ = ["FixedStepShooting", "FastSizingFunction", "fast_sizing_function", "SHOOTING_UNKNOWNS", "CURVE_KEYS",
-           "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS"]
+__all__ = ["FixedStepShooting", "FastSizingFunction", "fast_sizing_function", "default_guess", "SHOOTING_UNKNOWNS",
+           "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS"]
 
 #: A block stops iterating after a Newton step of max-norm at most this (relative to max(1, |u|)):
 #: Newton's convergence is quadratic, so what is left after such a step is of the order of its
@@ -458,11 +458,17 @@ class FastSizingFunction:
 
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,)."""
-        p = np.asarray(p, dtype=float).ravel()
-        ln_top = math.log(p[4] / math.sin(p[3]))
-        # σ⁰(θ1) = 1 (ρ g a units); order 1 zero (linear: any start); the upstream curves of both
-        # orders from one e-fold below the insert's top.
-        return np.array([0.0, 0.0, 0.0, ln_top - 1, ln_top - 1])
+        return np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+
+
+def default_guess(p):
+    """The shooting unknowns' start from the boundary values alone, for p (floats or CasADi).
+
+    σ⁰(θ1) = 1 (ρ g a units); order 1 zero (linear: any start); the upstream curves of both
+    orders from one e-fold below the insert's top.
+    """
+    ln_top = ca.log(p[4] / ca.sin(p[3]))
+    return ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)
 
 
 def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
