@@ -10,7 +10,7 @@ path's acceptance tolerance is chosen.  Takes about a minute.
 import math
 
 import problems
-from hoppercas.sizing import CONDENSED_SIZING, SizingSolver
+from hoppercas.tasks.sizing import CONDENSED_SIZING, SizingSolver
 
 
 def main():

@@ -21,8 +21,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.design import DesignProblem  # noqa: E402
-from hoppercas.sizing import size_insert  # noqa: E402
+from hoppercas.tasks.design import DesignProblem  # noqa: E402
+from hoppercas.tasks.sizing import size_insert  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 MATERIAL = Material(delta=40, mu=0.2)

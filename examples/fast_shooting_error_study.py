@@ -1,7 +1,7 @@
 """How well the fast path's Richardson estimate predicts the true W/R error (docs/sizing.md).
 
 For every sizing design of problems/ (the sizing and design_grid families), run the
-block-by-block fixed-step shooting (hoppercas.fast_shooting) on 80 and on 160 RK4 steps (FAST_SIZING)
+block-by-block fixed-step shooting (hoppercas.methods.fast) on 80 and on 160 RK4 steps (FAST_SIZING)
 (each with its half-step solve) from the default guess, and compare, per order, the estimate
 (fine - coarse)/15 of the fine value's error with the true errors of the fine and of the
 extrapolated value, against shooting at rtol 1e-12.  Rows where Newton did not converge or a
@@ -12,10 +12,10 @@ Takes about a minute.
 import numpy as np
 
 import problems
-from hoppercas.characteristics import ADMISSIBLE_MARGIN
-from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, fast_sizing_function
-from hoppercas.parameters import parameter_vector
-from hoppercas.sizing import insert_geometry
+from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
+from hoppercas.methods.fast import RESIDUAL_TOLERANCE, fast_sizing_function
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.tasks.sizing import insert_geometry
 
 
 def study(steps_list=(80, 160)):

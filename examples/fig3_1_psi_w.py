@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas.equations import psi_wall  # noqa: E402
+from hoppercas.model.equations import psi_wall  # noqa: E402
 from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 

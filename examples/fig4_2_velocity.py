@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.solve import FieldSolver  # noqa: E402
+from hoppercas.methods.ipopt import FieldSolver  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 

@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.solve import solve_nlp  # noqa: E402
+from hoppercas.methods.ipopt import solve_nlp  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 R_MAX = 0.6

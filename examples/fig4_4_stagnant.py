@@ -15,7 +15,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas.sweep import sweep  # noqa: E402
+from hoppercas.tasks.sweep import sweep  # noqa: E402
 from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 DELTAS = (22.5, 25.0, 30.0, 35.0, 40.0)

@@ -16,9 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.characteristics import trace_characteristic  # noqa: E402
+from hoppercas.tasks.characteristics import trace_characteristic  # noqa: E402
 from hoppercas.plotting import meridian_xy, save_figure  # noqa: E402
-from hoppercas.solve import solve_nlp  # noqa: E402
+from hoppercas.methods.ipopt import solve_nlp  # noqa: E402
 
 
 def main(out="fig4_5_characteristics.png"):

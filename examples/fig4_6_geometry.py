@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from hoppercas import Hopper, Material  # noqa: E402
 from hoppercas.plotting import plot_geometry, save_figure  # noqa: E402
-from hoppercas.sizing import size_insert  # noqa: E402
+from hoppercas.tasks.sizing import size_insert  # noqa: E402
 
 
 def main(out="fig4_6_geometry.png"):

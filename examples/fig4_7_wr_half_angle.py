@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas.sweep import sweep  # noqa: E402
+from hoppercas.tasks.sweep import sweep  # noqa: E402
 from hoppercas.plotting import finish_line_plot  # noqa: E402
 
 

@@ -10,9 +10,9 @@ Run:  python examples/hard_case_table.py > table.md
 import time
 
 import problems
-from hoppercas.shooting import solve_shooting
-from hoppercas.sizing import size_insert
-from hoppercas.solve import FieldSolver
+from hoppercas.methods.shooting import solve_shooting
+from hoppercas.tasks.sizing import size_insert
+from hoppercas.methods.ipopt import FieldSolver
 from hoppercas.verification import recheck_fields, recheck_sizing
 
 METHODS = ("shooting", "staged NLP", "monolithic NLP", "sizing NLP", "sizing shooting")

@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 import problems
-from hoppercas.solve import FieldSolver
-from hoppercas.transcription import MultipleShooting
+from hoppercas.methods.ipopt import FieldSolver
+from hoppercas.methods.transcription import MultipleShooting
 
 SETTINGS = [
     MultipleShooting(N=20, substeps=4),

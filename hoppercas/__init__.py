@@ -11,9 +11,9 @@ Quick start::
 """
 
 from hoppercas.errors import HoppercasError, SolverError
-from hoppercas.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material
 from hoppercas.results import FieldSolution
-from hoppercas.shooting import solve_shooting
+from hoppercas.methods.shooting import solve_shooting
 
 __all__ = ["Material", "Hopper", "FieldSolution", "solve_shooting", "HoppercasError", "SolverError"]
 __version__ = "0.1.0"

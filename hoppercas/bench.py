@@ -5,7 +5,7 @@ Error is measured against an accurate reference: hoppercas' shooting solver at r
 fields (max over a 41-point θ grid).  Times are medians of repeats; build time is reported
 apart from solve time.  Peers (need scipy): ``scipy.integrate.solve_bvp`` on the whole sizing
 BVP, and ``scipy.integrate.solve_ivp`` + ``scipy.optimize.brentq`` shooting — both on the same
-equations (the CasADi Functions of :mod:`hoppercas.stages`, evaluated numerically).
+equations (the CasADi Functions of :mod:`hoppercas.model.stages`, evaluated numerically).
 """
 
 from __future__ import annotations
@@ -20,10 +20,10 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.parameters import Hopper, Material, parameter_vector
-from hoppercas.stages import sizing_stage_name, stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.model import equations
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.methods.transcription import MultipleShooting
 
 __all__ = ["BenchRow", "run_bench", "CASES", "format_table", "format_targets", "targets", "plot_pareto"]
 
@@ -79,12 +79,12 @@ def _field_error(sol, ref, names):
 # ---------------------------------------------------------------------------
 
 def _sizing_rows(case, m, h, ref, repeats, quick):
-    from hoppercas.fast_shooting import FixedStepShooting
-    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING, SizingSolver
+    from hoppercas.methods.fast import FixedStepShooting
+    from hoppercas.tasks.sizing import CONDENSED_SIZING, FAST_SIZING, SizingSolver
 
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
-        import hoppercas.sizing as sizing
+        import hoppercas.tasks.sizing as sizing
 
         t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
         rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
@@ -147,8 +147,8 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
 
 
 def _stage_rows(case, m, h, repeats, quick):
-    from hoppercas.shooting import solve_shooting
-    from hoppercas.solve import FieldSolver
+    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.methods.ipopt import FieldSolver
 
     rows = []
     for task, names in (("order0", ("sigma0", "psi0")), ("order1", ("sigma0", "psi0", "w", "z")),
@@ -172,7 +172,7 @@ def _stage_rows(case, m, h, repeats, quick):
 
 
 def _sweep_row(repeats):
-    from hoppercas.sizing import FAST_SIZING, SizingSolver
+    from hoppercas.tasks.sizing import FAST_SIZING, SizingSolver
 
     h = Hopper(30)
     mus = np.linspace(0.0, 0.4, 100)
@@ -191,7 +191,7 @@ def _sweep_row(repeats):
     first = run()
     build = time.perf_counter() - t0
     t, results = _median_time(run, max(1, repeats // 2))
-    from hoppercas.sizing import size_insert
+    from hoppercas.tasks.sizing import size_insert
 
     errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
@@ -375,7 +375,7 @@ def _scipy_bvp(m, h, tol):
 
 
 def _as_sizing(m, h, r_star):
-    from hoppercas.sizing import SizingResult
+    from hoppercas.tasks.sizing import SizingResult
 
     return SizingResult(method="peer", characteristics="stress", status=0, message="", material=m, hopper=h,
                         r_star_order0=float(r_star[0]), r_star_order1=float(r_star[1]))
@@ -416,7 +416,7 @@ def _peer_rows(case, m, h, ref, repeats, quick):
 
 def run_bench(quick: bool = False, repeats: int | None = None, include_stages: bool = True) -> list:
     """All rows; ``quick`` keeps it under a minute on 2 cores (fewer settings, no hard-case peers)."""
-    from hoppercas.sizing import size_insert
+    from hoppercas.tasks.sizing import size_insert
 
     repeats = repeats or (3 if quick else 7)
     rows = []
@@ -437,26 +437,26 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
 def _compiled_rows(repeats, quick):
     """Row for the C-compiled sizing function, when the export module and a C compiler are available."""
     try:
-        from hoppercas.export import compiled_sizing_function
+        from hoppercas.codegen.export import compiled_sizing_function
     except ImportError:
         return []
     try:
         fn, build = compiled_sizing_function()
     except (OSError, RuntimeError) as exc:  # no compiler, or compilation failed: a note in the table
         return [BenchRow("size", "compiled C", "-", "typical", 0.0, math.nan, None, None, f"unavailable: {exc}")]
-    from hoppercas.sizing import size_insert
+    from hoppercas.tasks.sizing import size_insert
 
     m, h = Material(**CASES["typical"][0]), Hopper(**CASES["typical"][1])
     ref = size_insert(m, h, method="shooting")
-    from hoppercas.export import evaluate_sizing
+    from hoppercas.codegen.export import evaluate_sizing
 
     t, (wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
-    from hoppercas.export import SIZING_TRANSCRIPTION as tr
+    from hoppercas.codegen.export import SIZING_TRANSCRIPTION as tr
 
     rows = [BenchRow("size", "compiled C", f"fast_newton, rk4 N={tr.N} M={tr.substeps}", "typical", build, t, err, None,
                      "hoppercas_w_over_r: (delta, mu, theta_W, a) -> W/R without Python")]
-    from hoppercas.export import _degrees_to_params, compiled_fast_sizing_function
+    from hoppercas.codegen.export import _degrees_to_params, compiled_fast_sizing_function
 
     fast, build = compiled_fast_sizing_function()
     t, out = _median_time(lambda: fast(_degrees_to_params(m, h)), repeats * 5)

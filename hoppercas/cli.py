@@ -11,7 +11,7 @@ import json
 import math
 import sys
 
-from hoppercas.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material
 
 __all__ = ["main"]
 
@@ -123,8 +123,8 @@ def _json_safe(value):
 
 
 def _solve(args):
-    from hoppercas.shooting import solve_shooting
-    from hoppercas.solve import solve_nlp
+    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.methods.ipopt import solve_nlp
 
     if args.points < 2:
         raise ValueError(f"--points must be >= 2, got {args.points}")
@@ -155,7 +155,7 @@ def _solve(args):
 
 
 def _size(args):
-    from hoppercas.sizing import size_insert
+    from hoppercas.tasks.sizing import size_insert
 
     material, hopper = _inputs(args)
     result = size_insert(material, hopper, characteristics=args.characteristics, method=args.method)
@@ -176,7 +176,7 @@ def _size(args):
 
 
 def _stagnant(args):
-    from hoppercas.stagnant import stagnant_zone
+    from hoppercas.tasks.stagnant import stagnant_zone
 
     material, hopper = _inputs(args)
     result = stagnant_zone(material, hopper, method=args.method)
@@ -199,7 +199,7 @@ _SWEEP_COLUMNS = {"size": ("W_over_R_order0", "W_over_R_order1", "r_star_order0"
 def _sweep(args):
     import numpy as np
 
-    from hoppercas.sweep import sweep
+    from hoppercas.tasks.sweep import sweep
 
     if args.steps < 1:
         raise ValueError(f"--steps must be >= 1, got {args.steps}")
@@ -253,7 +253,8 @@ def _bench(args):
 def _export(args):
     import os
 
-    from hoppercas.export import WHAT, compile_shared, export
+    from hoppercas.codegen.compiler import compile_shared
+    from hoppercas.codegen.export import WHAT, export
 
     files = export(args.out, tuple(args.what) if args.what else WHAT)
     for f in files:

@@ -115,7 +115,7 @@ _UNITS = {"mu": "mu (-)", "wall_friction": "wall friction angle (deg)", "delta":
 
 
 def plot_sweep(result, columns, out):
-    """Outputs of a :class:`~hoppercas.sweep.SweepResult` against the swept parameter, saved to ``out``."""
+    """Outputs of a :class:`~hoppercas.tasks.sweep.SweepResult` against the swept parameter, saved to ``out``."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.model import equations
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
 
 __all__ = ["FieldSolution", "STATUS_MESSAGES", "hermite_interpolate", "velocity_singularity"]
 
@@ -87,7 +87,7 @@ class FieldSolution:
     ----------
     method : str
         ``"shooting"``, ``"nlp"`` (with its settings in ``diagnostics``) or ``"fast-shooting"``
-        (:mod:`hoppercas.fast_shooting`, the sizing fast path).
+        (:mod:`hoppercas.methods.fast`, the sizing fast path).
     status : int
         See the module table; ``success`` is ``status == 0``.
     message : str

@@ -3,15 +3,15 @@
 The truncated expansion T = r T⁰ + r² T¹, v = v⁰/r + v¹ is put into the full
 equations at a fixed θ and shrinking r; each equation's relative residual
 |Σ terms| / max |term| must fall off at the order NOTES.md gives.  This is the
-arbiter of every derived equation in :mod:`hoppercas.equations`.
+arbiter of every derived equation in :mod:`hoppercas.model.equations`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.parameters import parameter_vector
+from hoppercas.model import equations
+from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 
 __all__ = ["expansion_residuals", "fitted_slopes", "recheck_fields", "recheck_sizing", "RECHECK_TOLERANCE"]
@@ -66,8 +66,8 @@ def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: floa
     re-integrated from the solution's own state, so the check is well conditioned even where a
     single shot across the gap is not.  Returns ``(ok, worst, message)``.
     """
-    from hoppercas.shooting import IntegrationFailure, interval_defects
-    from hoppercas.stages import stage
+    from hoppercas.methods.shooting import IntegrationFailure, interval_defects
+    from hoppercas.model.stages import stage
 
     if not solution.stages:
         return False, float("inf"), "no fields to check"
@@ -94,7 +94,7 @@ def _trace_piecewise(fields: FieldSolution, r0, family, order, kind, pieces=32):
     trace is as well conditioned as a multiple-shooting solve (a single shot across the gap is
     not, near Φ = δ).
     """
-    from hoppercas.shooting import _chunk_integrator, _call
+    from hoppercas.methods.shooting import _chunk_integrator, _call
 
     short = "down" if family == "downstream" else "up"
     name = f"trace_{kind}{order}_{short}"
@@ -120,7 +120,7 @@ def recheck_sizing(result, tolerance: float = RECHECK_TOLERANCE):
     :func:`_trace_piecewise`) and must meet on the hopper wall, at the result's r_w, within
     ``tolerance`` in ln r.  Returns ``(ok, worst, message)`` for the orders the result claims.
     """
-    from hoppercas.shooting import IntegrationFailure
+    from hoppercas.methods.shooting import IntegrationFailure
 
     fields = result.diagnostics.get("field_solution")
     if fields is None or not fields.stages:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from hoppercas.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material
 
 __all__ = ["Scenario", "FAMILIES", "all_scenarios", "family", "reference"]
 
@@ -94,7 +94,7 @@ def wall_friction_for_psi_w(delta: float, psi_w_deg: float) -> float:
     """The wall friction angle (deg) at which psi_w of (3.6) equals ``psi_w_deg`` (bisection)."""
     import math
 
-    from hoppercas.equations import psi_wall
+    from hoppercas.model.equations import psi_wall
 
     lo, hi = 0.0, delta
     for _ in range(200):
@@ -160,10 +160,10 @@ def reference(scenario: Scenario, task: str = "velocity"):
     """The shooting solution of ``scenario`` for ``task`` (computed once per process).
 
     ``task`` is a field task (``"order0"``, ``"order1"``, ``"velocity"``) or ``"size"`` /
-    ``"size_velocity"`` (a :class:`~hoppercas.sizing.SizingResult` by the shooting method).
+    ``"size_velocity"`` (a :class:`~hoppercas.tasks.sizing.SizingResult` by the shooting method).
     """
-    from hoppercas.shooting import solve_shooting
-    from hoppercas.sizing import size_insert
+    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.tasks.sizing import size_insert
 
     key = (scenario.name, task)
     if key not in _REFERENCES:

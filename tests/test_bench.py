@@ -69,7 +69,7 @@ def test_peer_rhs_in_python_is_the_casadi_rhs(name):
     import numpy as np
 
     from hoppercas.bench import python_function
-    from hoppercas.stages import stage
+    from hoppercas.model.stages import stage
 
     st = stage(name)
     f = python_function(st.rhs)

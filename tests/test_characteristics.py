@@ -7,7 +7,7 @@ import pytest
 
 import problems
 from hoppercas import Hopper, Material, solve_shooting
-from hoppercas.characteristics import trace_characteristic
+from hoppercas.tasks.characteristics import trace_characteristic
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import pathlib
 import pytest
 
 from hoppercas import Hopper, Material
-from hoppercas.design import DesignProblem
+from hoppercas.tasks.design import DesignProblem
 
 EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 

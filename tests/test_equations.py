@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from hoppercas import equations
+from hoppercas.model import equations
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 import problems
-from hoppercas import export as ex
+from hoppercas.codegen import export as ex
 from hoppercas.cli import main
-from hoppercas.parameters import parameter_vector
-from hoppercas.sizing import SizingSolver
-from hoppercas.stages import stage
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.tasks.sizing import SizingSolver
+from hoppercas.model.stages import stage
 
 
 @pytest.fixture(scope="module")
@@ -109,8 +109,8 @@ def test_compiled_fast_sizing_is_the_python_fast_path(built, scenario):
     """hoppercas_fast_w_over_r gives the Python fast path's numbers (80 steps, from the default guess)
     and status 0 exactly where that path accepts its answer without continuing in friction; its
     checks are the same."""
-    from hoppercas.fast_shooting import FixedStepShooting
-    from hoppercas.sizing import CONDENSED_SIZING
+    from hoppercas.methods.fast import FixedStepShooting
+    from hoppercas.tasks.sizing import CONDENSED_SIZING
 
     _, _, libs = built
     compiled = ca.external("hoppercas_fast_w_over_r", libs["hoppercas_sizing"])

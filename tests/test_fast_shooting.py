@@ -1,4 +1,4 @@
-"""Block-by-block fixed-step shooting (hoppercas.fast_shooting): settings, discretisation, estimate."""
+"""Block-by-block fixed-step shooting (hoppercas.methods.fast): settings, discretisation, estimate."""
 
 import math
 
@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from hoppercas import Hopper, Material
-from hoppercas.equations import psi_wall
-from hoppercas.fast_shooting import (MAX_ITERATIONS, RESIDUAL_TOLERANCE, FixedStepShooting,
+from hoppercas.model.equations import psi_wall
+from hoppercas.methods.fast import (MAX_ITERATIONS, RESIDUAL_TOLERANCE, FixedStepShooting,
                                      fast_sizing_function)
-from hoppercas.jit import compiler_available
-from hoppercas.parameters import parameter_vector
-from hoppercas.sizing import SizingSolver, insert_geometry, size_insert
-from hoppercas.transcription import MultipleShooting
+from hoppercas.codegen.cache import compiler_available
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.tasks.sizing import SizingSolver, insert_geometry, size_insert
+from hoppercas.methods.transcription import MultipleShooting
 
 TYPICAL = Material(40, mu=0.2), Hopper(30)
 
@@ -101,8 +101,8 @@ def test_richardson_estimates_against_the_true_error():
 
 
 def test_margins_and_dense_output_are_those_of_the_stage(vm16):
-    from hoppercas.equations import mapped
-    from hoppercas.stages import stage
+    from hoppercas.model.equations import mapped
+    from hoppercas.model.stages import stage
 
     out, p = _solve(vm16, *TYPICAL)
     st = stage(vm16.stage_names[-1])

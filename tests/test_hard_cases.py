@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import problems
-from hoppercas.shooting import solve_shooting
-from hoppercas.sizing import size_insert
-from hoppercas.solve import FieldSolver
+from hoppercas.methods.shooting import solve_shooting
+from hoppercas.tasks.sizing import size_insert
+from hoppercas.methods.ipopt import FieldSolver
 from hoppercas.verification import recheck_fields, recheck_sizing
 
 HARD = problems.family("hard")

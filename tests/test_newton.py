@@ -9,12 +9,12 @@ import pytest
 
 import problems
 from hoppercas import Hopper, Material
-from hoppercas.jit import compile_functions, compiler_available
-from hoppercas.newton import CondensedNewton
-from hoppercas.parameters import parameter_vector
-from hoppercas.solve import FieldSolver
-from hoppercas.stages import sizing_stage_name, stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.codegen.cache import compile_functions, compiler_available
+from hoppercas.methods.newton import CondensedNewton
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.methods.ipopt import FieldSolver
+from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.methods.transcription import MultipleShooting
 
 needs_cc = pytest.mark.skipif(not compiler_available(), reason="no C compiler")
 METHOD = MultipleShooting(N=12, substeps=4)
@@ -111,7 +111,7 @@ def test_missing_compiler(monkeypatch):
 
 
 def test_cache_directory_falls_back_when_unwritable(tmp_path, monkeypatch):
-    from hoppercas.jit import cache_directory
+    from hoppercas.codegen.cache import cache_directory
 
     blocker = tmp_path / "a_file"
     blocker.write_text("")
@@ -147,7 +147,7 @@ def test_field_solver_with_condensed_newton_matches_shooting(scenario):
 
 def test_dense_margins_are_the_characteristics_margins():
     """The margins the solver evaluates with its dense output are those of characteristics.curve_margin."""
-    from hoppercas.characteristics import curve_margin
+    from hoppercas.tasks.characteristics import curve_margin
 
     name = sizing_stage_name("stress")
     (x0, p), _, tr = _problem(name, *TYPICAL)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hoppercas import Hopper, Material
-from hoppercas.equations import psi_wall
+from hoppercas.model.equations import psi_wall
 
 
 def test_angle_and_mu_are_equivalent():

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from hoppercas import Hopper, Material, solve_shooting
-from hoppercas.sizing import size_insert
-from hoppercas.solve import solve_nlp
+from hoppercas.tasks.sizing import size_insert
+from hoppercas.methods.ipopt import solve_nlp
 
 RNG = np.random.default_rng(20261212)
 VALID = [dict(delta=float(d), wall_friction=float(f * d), half_angle=float(t), a=float(a))

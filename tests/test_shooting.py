@@ -6,7 +6,7 @@ import pytest
 
 import problems
 from hoppercas import Hopper, Material, SolverError, solve_shooting
-from hoppercas.shooting import BC_TOLERANCE, DEFAULT_NODES
+from hoppercas.methods.shooting import BC_TOLERANCE, DEFAULT_NODES
 
 CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged" and "fields" in s.tasks]
 

@@ -7,11 +7,11 @@ import pytest
 
 import problems
 from hoppercas import Hopper, Material, SolverError
-from hoppercas.characteristics import trace_characteristic
-from hoppercas.sizing import SizingSolver, insert_geometry, size_insert
-from hoppercas.solve import FieldSolver
-from hoppercas.stages import sizing_stage_name
-from hoppercas.transcription import MultipleShooting
+from hoppercas.tasks.characteristics import trace_characteristic
+from hoppercas.tasks.sizing import SizingSolver, insert_geometry, size_insert
+from hoppercas.methods.ipopt import FieldSolver
+from hoppercas.model.stages import sizing_stage_name
+from hoppercas.methods.transcription import MultipleShooting
 
 SIZING = [s for s in problems.family("sizing") if s.expect == "converged"]
 
@@ -95,7 +95,7 @@ def test_velocity_characteristics_ask_for_bigger_inserts():
 
 @pytest.mark.parametrize("method", ["shooting", "nlp", "fast"])
 def test_order1_breakdown_keeps_order0_and_says_why(solvers, method):
-    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.tasks.sizing import FAST_SIZING
 
     s = [x for x in problems.family("sizing") if x.expect == "order1_undefined"][0]
     if method == "shooting":
@@ -172,7 +172,7 @@ def test_near_breakdown_accuracy_as_documented():
 def test_condensed_path_checks_itself():
     """CONDENSED_SIZING: accurate on a typical design; on the hard case its re-check rejects the
     coarse grid and the fallbacks answer (never a silently coarse number)."""
-    from hoppercas.sizing import CONDENSED_SIZING
+    from hoppercas.tasks.sizing import CONDENSED_SIZING
 
     solver = SizingSolver("stress", **CONDENSED_SIZING)
     typical = Material(40, mu=0.2), Hopper(30)
@@ -189,7 +189,7 @@ def test_fast_path_answers_the_typical_case_and_hands_the_hard_one_on():
     """FAST_SIZING: block-by-block shooting answers the typical design; on the hard case (steep
     corrected curves) its estimates stay above the tolerance on both grids, and the condensed path
     with its fallback answers instead, as accurately."""
-    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.tasks.sizing import FAST_SIZING
 
     solver = SizingSolver("stress", **FAST_SIZING)
     settings = FAST_SIZING["fast_shooting"]
@@ -214,7 +214,7 @@ def test_fast_path_answers_the_typical_case_and_hands_the_hard_one_on():
 
 def test_fast_path_result_passes_the_independent_recheck():
     """Its fields and both curves, re-traced by CVODES, agree with the fast path's r* and r_w."""
-    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.tasks.sizing import FAST_SIZING
     from hoppercas.verification import recheck_sizing
 
     res = SizingSolver("stress", **FAST_SIZING).solve(Material(40, mu=0.2), Hopper(30))
@@ -227,8 +227,8 @@ def test_fast_path_rejections_fall_back_and_say_why():
     """A rejected fast solve is never returned: the NLP answers, and diagnostics say what was rejected."""
     from dataclasses import replace
 
-    from hoppercas.fast_shooting import FixedStepShooting
-    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING
+    from hoppercas.methods.fast import FixedStepShooting
+    from hoppercas.tasks.sizing import CONDENSED_SIZING, FAST_SIZING
 
     design = Material(40, mu=0.2), Hopper(30)
     ref = size_insert(*design, method="shooting")
@@ -253,7 +253,7 @@ def test_fast_path_continues_in_friction_where_the_cold_newton_fails(fast_solver
     """delta 40, mu 0.5, theta_W 15: Newton does not converge from the boundary-value guess; the
     solutions at 0, 1/4, 1/2, 3/4 of the friction lead it there (answered on the refined grid, within
     its estimates). A curve leaving its admissible range is not retried that way."""
-    from hoppercas.sizing import FRICTION_CONTINUATION
+    from hoppercas.tasks.sizing import FRICTION_CONTINUATION
 
     assert FRICTION_CONTINUATION == (0.0, 0.25, 0.5, 0.75)
     scenario = [s for s in GRID if s.name == "grid_delta40_mu0.5_tw15"][0]
@@ -271,7 +271,7 @@ def test_fast_path_continues_in_friction_where_the_cold_newton_fails(fast_solver
 
 
 def test_fast_path_warm_start_from_either_path_needs_fewer_iterations():
-    from hoppercas.sizing import CONDENSED_SIZING, FAST_SIZING
+    from hoppercas.tasks.sizing import CONDENSED_SIZING, FAST_SIZING
 
     solver = SizingSolver("stress", **FAST_SIZING)
     cold = solver.solve(Material(40, mu=0.2), Hopper(30)).diagnostics["fast_shooting"]["iterations"]
@@ -285,7 +285,7 @@ def test_fast_path_warm_start_from_either_path_needs_fewer_iterations():
 def test_fast_path_velocity_characteristics():
     """Velocity characteristics: answered by the fast path on a typical design; in a stagnant zone
     (|psi0| >= 45 deg) it is rejected and the NLP path's explanation is returned."""
-    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.tasks.sizing import FAST_SIZING
 
     solver = SizingSolver("velocity", **FAST_SIZING)
     design = Material(40, mu=0.2), Hopper(30)
@@ -303,14 +303,14 @@ GRID = problems.family("design_grid")
 
 @pytest.fixture(scope="module")
 def fast_solver():
-    from hoppercas.sizing import FAST_SIZING
+    from hoppercas.tasks.sizing import FAST_SIZING
 
     return SizingSolver("stress", **FAST_SIZING)
 
 
 @pytest.fixture(scope="module")
 def condensed_solver():
-    from hoppercas.sizing import CONDENSED_SIZING
+    from hoppercas.tasks.sizing import CONDENSED_SIZING
 
     return SizingSolver("stress", **CONDENSED_SIZING)
 
@@ -355,7 +355,7 @@ def test_condensed_path_meets_its_accuracy_claim_across_the_design_grid(condense
     """CONDENSED_SIZING (sizing.py): what its own error estimate accepts is within 2x the estimate
     (above a 1e-10 floor) and 4e-9 of shooting; what it rejects, or where Newton fails, the fallback
     answers (within 1e-8)."""
-    from hoppercas.sizing import CONDENSED_SIZING
+    from hoppercas.tasks.sizing import CONDENSED_SIZING
 
     res = condensed_solver.solve(*scenario.build())
     ref = _ref(scenario)

@@ -5,8 +5,8 @@ import pytest
 
 import problems
 from hoppercas import Hopper, Material, SolverError
-from hoppercas.solve import DEFAULT_TRANSCRIPTION, FieldSolver, solve_nlp
-from hoppercas.transcription import MultipleShooting
+from hoppercas.methods.ipopt import DEFAULT_TRANSCRIPTION, FieldSolver, solve_nlp
+from hoppercas.methods.transcription import MultipleShooting
 
 FIELD_TOLERANCE = 1e-8  # issue: default settings agree with shooting to <= 1e-8 on the output grid
 CONVERGED = [s for s in problems.all_scenarios() if s.expect == "converged" and "fields" in s.tasks]

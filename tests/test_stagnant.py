@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hoppercas import Hopper, Material
-from hoppercas.stagnant import stagnant_zone
+from hoppercas.tasks.stagnant import stagnant_zone
 
 HOPPER = Hopper(30)  # Fig. 4.4
 

@@ -9,8 +9,8 @@ import pytest
 
 from hoppercas import Hopper, Material
 from hoppercas.cli import main
-from hoppercas.sizing import size_insert
-from hoppercas.sweep import sweep
+from hoppercas.tasks.sizing import size_insert
+from hoppercas.tasks.sweep import sweep
 
 BASE = {"delta": 40.0, "half_angle": 35.0}
 MUS = np.linspace(0.0, 0.35, 8)

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from hoppercas.stages import stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.model.stages import stage
+from hoppercas.methods.transcription import MultipleShooting
 
 
 @pytest.mark.parametrize("name", ["order0", "order1", "velocity", "monolithic"])

@@ -42,7 +42,7 @@ def test_residual_order(scenario, with_order1, theta_fraction):
 
 def test_residual_test_catches_the_misprinted_T1phiphi(monkeypatch):
     """With the Appendix's T¹φφ (1/3 instead of 3/2) the test fails: (2.9) drops to slope 0, (2.8) to 1."""
-    import hoppercas.equations as eq
+    import hoppercas.model.equations as eq
 
     scenario = SCENARIOS[1]
     good = problems.reference(scenario)

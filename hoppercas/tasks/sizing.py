@@ -15,7 +15,7 @@ Two methods:
 * ``"shooting"`` — the reference: shooting stresses, then Newton on r* with CVODES.
 
 ``SizingSolver(fast_shooting=...)`` (and :data:`FAST_SIZING`) first tries block-by-block
-shooting on fixed RK4 steps, compiled (:mod:`hoppercas.fast_shooting`), and uses its answer
+shooting on fixed RK4 steps, compiled (:mod:`hoppercas.methods.fast`), and uses its answer
 only where its own error estimates accept it; otherwise the NLP answers.
 
 Either way the curves are re-checked for admissibility on a dense grid; if the
@@ -31,22 +31,22 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
-from hoppercas.equations import insert_geometry
+from hoppercas.model import equations
+from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
+from hoppercas.model.equations import insert_geometry
 from hoppercas.errors import SolverError
-from hoppercas.fast_shooting import FixedStepShooting
-from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.methods.fast import FixedStepShooting
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution
-from hoppercas.stages import sizing_stage_name, stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.methods.transcription import MultipleShooting
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS",
            "FAST_SIZING", "CONDENSED_SIZING"]
 
 METHODS = ("nlp", "shooting")
 #: The condensed-Newton NLP path: 160 RK4 steps and the condensed Newton solver
-#: (:mod:`hoppercas.newton`, compiled to C when a compiler is found) on the square sizing system.
+#: (:mod:`hoppercas.methods.newton`, compiled to C when a compiler is found) on the square sizing system.
 #: It is re-checked by its global error estimate, with r* judged in units of W/R. Over the 39
 #: sizing designs of problems/ the true W/R error was at most 1.6x that estimate
 #: (``examples/condensed_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
@@ -58,7 +58,7 @@ CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlin
                     "recheck_method": "estimate", "recheck_tolerance": 2e-9,
                     "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
 #: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 80 fixed RK4 steps,
-#: compiled (:mod:`hoppercas.fast_shooting`), with its Richardson error estimates (the same solve
+#: compiled (:mod:`hoppercas.methods.fast`), with its Richardson error estimates (the same solve
 #: on 40 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
 #: extrapolated values returned; on 160 steps where an estimate on 80 is larger. Over the sizing
 #: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
@@ -231,19 +231,19 @@ class SizingSolver:
         Default: the field NLPs' default.
     ipopt_options : dict, optional
     fast_shooting : FixedStepShooting, optional
-        Try block-by-block shooting on fixed RK4 steps first (:mod:`hoppercas.fast_shooting`);
+        Try block-by-block shooting on fixed RK4 steps first (:mod:`hoppercas.methods.fast`);
         where it does not converge, a curve leaves its admissible range, or its error estimate
         exceeds its tolerance, the NLP answers instead (``diagnostics["fast_shooting_rejected"]``
         says why).
     **field_solver_options
-        Passed to :class:`~hoppercas.solve.FieldSolver`: ``nonlinear_solver="newton"`` (the fast
+        Passed to :class:`~hoppercas.methods.ipopt.FieldSolver`: ``nonlinear_solver="newton"`` (the fast
         path for the square sizing system), ``recheck_tolerance``, ``fallback``.
     """
 
     def __init__(self, characteristics: str = "stress", transcription: MultipleShooting | None = None, *,
                  ipopt_options: dict | None = None, fast_shooting: FixedStepShooting | None = None,
                  **field_solver_options):
-        from hoppercas.solve import FieldSolver
+        from hoppercas.methods.ipopt import FieldSolver
 
         if fast_shooting is not None and not isinstance(fast_shooting, FixedStepShooting):
             raise ValueError(f"fast_shooting must be a FixedStepShooting or None, got {type(fast_shooting).__name__}")
@@ -257,7 +257,7 @@ class SizingSolver:
         self._stress = None  # built only to explain a failure
 
     def _stress_solver(self):
-        from hoppercas.solve import FieldSolver
+        from hoppercas.methods.ipopt import FieldSolver
 
         if self._stress is None:
             self._stress = FieldSolver("order1", self._options["transcription"])
@@ -265,7 +265,7 @@ class SizingSolver:
 
     @property
     def field_solver(self):
-        """The underlying :class:`~hoppercas.solve.FieldSolver` of the one sizing NLP."""
+        """The underlying :class:`~hoppercas.methods.ipopt.FieldSolver` of the one sizing NLP."""
         return self._full
 
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
@@ -288,7 +288,7 @@ class SizingSolver:
         return result
 
     def _solve_nlp(self, material, hopper, guess, t0):
-        from hoppercas.solve import FieldSolver
+        from hoppercas.methods.ipopt import FieldSolver
 
         if self.characteristics == "velocity":
             # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.
@@ -314,7 +314,7 @@ class SizingSolver:
 
     def _solve_fast(self, material, hopper, initial_guess, t0):
         """(SizingResult, None) from the fast path, or (None, why it was rejected)."""
-        from hoppercas.fast_shooting import fast_sizing_function
+        from hoppercas.methods.fast import fast_sizing_function
 
         settings = self.fast_shooting
         p = parameter_vector(material, hopper)
@@ -368,7 +368,7 @@ def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
 
     What rejected it: None (accepted), "convergence", "admissibility" or "estimate".
     """
-    from hoppercas.fast_shooting import CURVE_KEYS, RESIDUAL_TOLERANCE
+    from hoppercas.methods.fast import CURVE_KEYS, RESIDUAL_TOLERANCE
 
     out = fast.evaluate(u0, p)
     residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
@@ -422,7 +422,7 @@ FRICTION_CONTINUATION = (0.0, 0.25, 0.5, 0.75)
 def _friction_continuation(fast, p):
     """Newton's start for ``p`` from the solutions at the friction fractions of
     :data:`FRICTION_CONTINUATION` (each from the previous), or None if one of them fails."""
-    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE
+    from hoppercas.methods.fast import RESIDUAL_TOLERANCE
 
     u = fast.default_guess(p)
     for t in FRICTION_CONTINUATION:
@@ -462,7 +462,7 @@ def _fast_guess(initial_guess):
 # ---------------------------------------------------------------------------
 
 def _size_shooting(material, hopper, kind, rtol=None):
-    from hoppercas import shooting
+    from hoppercas.methods import shooting
 
     rtol = shooting.DEFAULT_RTOL if rtol is None else rtol
     t0 = time.perf_counter()
@@ -527,7 +527,7 @@ def _velocity_characteristics_undefined(kind, stress: FieldSolution):
 
 def _explain_order1(stress, kind, r_star0):
     """Trace the order-1 curves (from the top, and upstream from r*0) to say where they break down."""
-    from hoppercas.characteristics import trace_characteristic
+    from hoppercas.tasks.characteristics import trace_characteristic
 
     r_top = stress.hopper.a / math.sin(stress.hopper.theta_w_rad)
     for family, r0 in (("downstream", r_top), ("upstream", r_star0)):

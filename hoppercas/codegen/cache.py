@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from hoppercas.codegen.compiler import compile_shared, compiler_available, find_c_compiler
+
 __all__ = ["CompiledLibrary", "compile_functions", "cache_directory", "compiler_available"]
 
 DEFAULT_FLAGS = "-O1"
@@ -62,25 +64,12 @@ def cache_directory() -> str:
     return fallback
 
 
-def compiler_available() -> bool:
-    """True if :func:`hoppercas.export.find_c_compiler` finds a C compiler."""
-    from hoppercas.export import find_c_compiler
-
-    try:
-        find_c_compiler()
-    except RuntimeError:
-        return False
-    return True
-
-
 def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS) -> CompiledLibrary:
     """Generate C for ``functions`` (sequence of ``casadi.Function``), compile once, load.
 
     Raises ``RuntimeError`` (with the compiler's message) if no compiler is found or
     compilation fails.
     """
-    from hoppercas.export import compile_shared, find_c_compiler
-
     t0 = time.perf_counter()
     compiler = find_c_compiler()
     with tempfile.TemporaryDirectory(prefix="hoppercas_gen_") as tmp:

@@ -3,7 +3,7 @@
 The transcribed stages are square: continuity ``F_k(X_k) − X_{k+1} = 0`` on the N
 intervals and the boundary conditions ``b(X_0, X_N, v) = 0`` (v: free scalars such as r*),
 as many equations as unknowns.  Newton's method on exactly that residual (the one IPOPT and
-CasADi's rootfinder solve, :class:`~hoppercas.transcription.Transcription`) needs, per step,
+CasADi's rootfinder solve, :class:`~hoppercas.methods.transcription.Transcription`) needs, per step,
 the interval Jacobians ``A_k = ∂F_k/∂X_k`` and the boundary Jacobians, and the linear system
 has the multiple-shooting structure, solved by condensing (the linear algebra of the
 paper's shooting method)::
@@ -22,7 +22,7 @@ result is Newton's on the same equations, so the solution is the same to round-o
 solution by defect correction: one such Newton step towards RK4 with twice the substeps.
 
 Everything is a CasADi Function of (x, p) laid out as the transcription's NLP; compiled
-to C through :mod:`hoppercas.jit` (cached on disk) when a compiler is available.
+to C through :mod:`hoppercas.codegen.cache` (cached on disk) when a compiler is available.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from hoppercas.stages import N_PARAMETERS
-from hoppercas.transcription import MultipleShooting, Transcription
+from hoppercas.model.stages import N_PARAMETERS
+from hoppercas.methods.transcription import MultipleShooting, Transcription
 
 __all__ = ["CondensedNewton", "NewtonReport", "doubling_defects_function", "CHORD_RATE", "COMPILE_MODES"]
 
@@ -121,7 +121,7 @@ class CondensedNewton:
         self.compile_error = None
         self.cached = False
         if compiled:
-            from hoppercas.jit import compile_functions
+            from hoppercas.codegen.cache import compile_functions
 
             try:
                 lib = compile_functions(list(functions.values()), prefix)

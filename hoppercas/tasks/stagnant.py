@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material
 from hoppercas.results import FieldSolution, hermite_interpolate
 
 __all__ = ["StagnantResult", "stagnant_zone", "stagnant_from_fields", "theta_star_from_fields"]
@@ -101,8 +101,8 @@ def stagnant_zone(material: Material, hopper: Hopper, *, method: str = "shooting
     check : bool
         Raise :class:`SolverError` on failure.
     """
-    from hoppercas.shooting import solve_shooting
-    from hoppercas.solve import solve_nlp
+    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.methods.ipopt import solve_nlp
 
     if method not in ("shooting", "nlp"):
         raise ValueError(f"method must be 'shooting' or 'nlp', got {method!r}")

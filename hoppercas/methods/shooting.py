@@ -10,8 +10,8 @@ initial values by Newton's method until the boundary conditions hold:
 * order 1: (w, z)(θ1) — a linear problem, Newton converges in one step;
 * velocity: (v_r⁰, v_r¹, v_θ¹, flux⁰)(θ1) — linear as well.
 
-Everything is built from the CasADi Functions of :mod:`hoppercas.stages` (and
-through them :mod:`hoppercas.equations`); integrators are built once per
+Everything is built from the CasADi Functions of :mod:`hoppercas.model.stages` (and
+through them :mod:`hoppercas.model.equations`); integrators are built once per
 (stage, tolerance, grid) and take the parameters as ``p``.
 """
 
@@ -24,12 +24,12 @@ import time
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
+from hoppercas.model import equations
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import HoppercasError, SolverError
-from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
-from hoppercas.stages import stage, stages_for
+from hoppercas.model.stages import stage, stages_for
 
 __all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached", "interval_defects",
            "IntegrationFailure", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from hoppercas.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material
 
 __all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASKS"]
 
@@ -140,11 +140,11 @@ class _Task:
     def solver(self):
         if self._solver is None and self.method == "nlp":
             if self.task == "size":
-                from hoppercas.sizing import sizing_solver
+                from hoppercas.tasks.sizing import sizing_solver
 
                 self._solver = sizing_solver("stress")
             else:
-                from hoppercas.solve import FieldSolver
+                from hoppercas.methods.ipopt import FieldSolver
 
                 self._solver = FieldSolver("velocity" if self.task == "solve" else "order0")
         return self._solver
@@ -152,7 +152,7 @@ class _Task:
     def run(self, material, hopper, guess):
         """(status, message, outputs, warm-start object) for one point."""
         if self.task == "size":
-            from hoppercas.sizing import size_insert
+            from hoppercas.tasks.sizing import size_insert
 
             res = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
                    else size_insert(material, hopper, method="shooting"))
@@ -161,13 +161,13 @@ class _Task:
             # a broken-down corrected criterion still yields the order-0 size: keep it as a solution
             ok = res.r_star_order0 is not None
             return res.status, res.message, out, (res if ok else None)
-        from hoppercas.shooting import solve_shooting
+        from hoppercas.methods.shooting import solve_shooting
 
         fields_task = "velocity" if self.task == "solve" else "order0"
         sol = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
                else solve_shooting(material, hopper, fields_task))
         if self.task == "stagnant":
-            from hoppercas.stagnant import stagnant_from_fields
+            from hoppercas.tasks.stagnant import stagnant_from_fields
 
             res = stagnant_from_fields(sol, self.method)
             out = {"theta_star_deg": res.theta_star_deg, "has_stagnant_zone": res.has_stagnant_zone,

@@ -2,7 +2,7 @@
 
 As rockit separates ``ocp`` from ``MultipleShooting(N=…)``, a
 :class:`MultipleShooting` object knows nothing of hoppers: given a
-:class:`~hoppercas.stages.Stage` it lays N shooting intervals on s ∈ [0, 1]
+:class:`~hoppercas.model.stages.Stage` it lays N shooting intervals on s ∈ [0, 1]
 (θ1 … θ2), makes the stage's unknown states at the N + 1 nodes the decision
 variables, and returns the continuity constraints and the boundary
 conditions as equality constraints.  States of the blocks the stage depends
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.stages import Stage
+from hoppercas.model import equations
+from hoppercas.model.stages import Stage
 
 __all__ = ["MultipleShooting", "Transcription", "INTEGRATORS"]
 

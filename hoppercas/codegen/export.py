@@ -11,7 +11,7 @@ as the Python solver's) and a fixed five-step continuation in wall friction (μ�
 Generated files: ``hoppercas_rhs.c/.h``, ``hoppercas_stages.c/.h``, ``hoppercas_sizing.c/.h``
 and ``README.md`` (how to compile and call).  ``hoppercas_sizing.c`` also holds
 ``hoppercas_fast_w_over_r``: the library's fast path (block-by-block fixed-step shooting,
-:mod:`hoppercas.fast_shooting`) with its convergence, admissibility and error-estimate checks
+:mod:`hoppercas.methods.fast`) with its convergence, admissibility and error-estimate checks
 inside, reported as a status.
 """
 
@@ -19,16 +19,15 @@ from __future__ import annotations
 
 import functools
 import os
-import shutil
-import subprocess
 import textwrap
 
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.stages import sizing_stage_name, stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.model import equations
+from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.methods.transcription import MultipleShooting
+from hoppercas.codegen.compiler import compile_shared, find_c_compiler
 
 __all__ = ["export", "find_c_compiler", "compile_shared", "sizing_function", "fast_sizing_function", "FAST_STATUS",
            "compiled_sizing_function", "compiled_fast_sizing_function",
@@ -42,27 +41,6 @@ STAGE_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 #: The sizing function's discretisation: the grid of the library's fast path (sizing.FAST_SIZING).
 SIZING_TRANSCRIPTION = MultipleShooting(N=20, integrator="rk4", substeps=8)
 _CONTINUATION = (0.0, 0.25, 0.5, 0.75, 1.0)
-
-
-def find_c_compiler() -> str:
-    """Path of the C compiler: ``$CC``, else ``cc``, ``gcc`` or ``clang`` on the PATH."""
-    candidates = [os.environ["CC"]] if os.environ.get("CC") else ["cc", "gcc", "clang"]
-    for name in candidates:
-        path = shutil.which(name)
-        if path:
-            return path
-    raise RuntimeError(f"no C compiler found (looked for {', '.join(candidates)}): install one "
-                       f"(e.g. 'apt-get install gcc') or set CC to its path")
-
-
-def compile_shared(source: str, output: str, optimisation: str = "-O1") -> str:
-    """Compile a generated C file into a shared library; returns ``output``."""
-    cc = find_c_compiler()
-    cmd = [cc, optimisation, "-fPIC", "-shared", source, "-o", output, "-lm"]
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
-    return output
 
 
 # ---------------------------------------------------------------------------
@@ -101,7 +79,7 @@ def sizing_function(transcription: MultipleShooting = SIZING_TRANSCRIPTION) -> c
     Outputs are 2-vectors: order 0 (without correction) and order 1 (with correction).
     Stress characteristics; the same friction on both walls.  No admissibility re-check is
     done inside (a breakdown of the corrected curves gives a meaningless order-1 value):
-    callers needing that guarantee use :func:`hoppercas.sizing.size_insert`.
+    callers needing that guarantee use :func:`hoppercas.tasks.sizing.size_insert`.
     """
     tr = transcription.transcribe(stage(sizing_stage_name("stress")), symbolic="MX")
     residual = ca.Function("hoppercas_sizing_residual", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])
@@ -140,7 +118,7 @@ FAST_STATUS = {0: "success: converged, curves admissible, error estimate within 
 def fast_sizing_function(steps: int = 80, tolerance: float = 1e-8) -> ca.Function:
     """``hoppercas_fast_w_over_r(params) → (W_over_R[2], r_star[2], error_estimate, status)``.
 
-    The library's fast path (:mod:`hoppercas.fast_shooting`, ``steps`` RK4 steps and the
+    The library's fast path (:mod:`hoppercas.methods.fast`, ``steps`` RK4 steps and the
     half-step solve), from the guess built from the boundary values, with its checks done
     inside: ``status`` is 0 only if Newton converged (every boundary residual ≤ 1e-10), every
     curve stayed admissible at every node and RK4 stage, and both error estimates (of W/R and
@@ -148,9 +126,9 @@ def fast_sizing_function(steps: int = 80, tolerance: float = 1e-8) -> ca.Functio
     are then not to be used).  params = (δ, μ, θW, a) in radians, the same friction on both
     walls; W/R and r* are Richardson-extrapolated, index 0 without and 1 with the correction.
     """
-    from hoppercas.characteristics import ADMISSIBLE_MARGIN
-    from hoppercas.fast_shooting import RESIDUAL_TOLERANCE, default_guess
-    from hoppercas.fast_shooting import fast_sizing_function as fast_function
+    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
+    from hoppercas.methods.fast import RESIDUAL_TOLERANCE, default_guess
+    from hoppercas.methods.fast import fast_sizing_function as fast_function
 
     fast = fast_function("stress", steps, compiled=False)  # the CasADi graph, generated below
     q = ca.MX.sym("params", 4)
@@ -294,7 +272,7 @@ def _readme(what) -> str:
 @functools.lru_cache(maxsize=None)
 def compiled_sizing_function():
     """The sizing function compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
-    from hoppercas.jit import compile_functions
+    from hoppercas.codegen.cache import compile_functions
 
     lib = compile_functions([sizing_function()], "hoppercas_sizing")
     return lib.functions["hoppercas_w_over_r"], lib.build_time_s
@@ -303,7 +281,7 @@ def compiled_sizing_function():
 @functools.lru_cache(maxsize=None)
 def compiled_fast_sizing_function():
     """:func:`fast_sizing_function` compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
-    from hoppercas.jit import compile_functions
+    from hoppercas.codegen.cache import compile_functions
 
     lib = compile_functions([fast_sizing_function()], "hoppercas_fast_sizing")
     return lib.functions["hoppercas_fast_w_over_r"], lib.build_time_s

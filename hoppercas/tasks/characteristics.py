@@ -1,6 +1,6 @@
 """Stress and velocity characteristics traced from the insert wall to the hopper wall.
 
-The slopes d ln r/dθ are those of :func:`hoppercas.equations.characteristic_slopes`
+The slopes d ln r/dθ are those of :func:`hoppercas.model.equations.characteristic_slopes`
 (NOTES.md, Johanson's criterion): at order 0 they depend on θ through ψ⁰ only; with
 the first-order correction, ψ (or T_rθ/(T_θθ − p)) is that of the truncated stress
 ``r T⁰ + r² T¹`` at the point (r, θ) of the curve, so the curve depends on r/a.
@@ -18,8 +18,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.parameters import parameter_vector
+from hoppercas.model import equations
+from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 
 __all__ = ["Characteristic", "trace_characteristic", "curve_margin", "ADMISSIBLE_MARGIN"]
@@ -105,7 +105,7 @@ def trace_characteristic(solution: FieldSolution, r_start: float, family: str = 
     nodes : int
         Points on the returned curve.
     """
-    from hoppercas.shooting import IntegrationFailure, integrate, last_reached  # cycle-free at call time
+    from hoppercas.methods.shooting import IntegrationFailure, integrate, last_reached  # cycle-free at call time
 
     _validate(kind, family, order)
     if isinstance(r_start, bool) or not isinstance(r_start, (int, float)) or not (r_start > 0) \

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hoppercas import equations
+from hoppercas.model import equations
 
 __all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES"]
 

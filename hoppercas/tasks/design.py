@@ -1,6 +1,6 @@
 """Design problems on top of the sizing NLP: free design variables, user constraints, an objective.
 
-The sizing NLP (one multiple-shooting problem with r* free, :mod:`hoppercas.sizing`)
+The sizing NLP (one multiple-shooting problem with r* free, :mod:`hoppercas.tasks.sizing`)
 becomes the equality constraints of a CasADi ``Opti`` problem whose extra variables are
 the chosen design variables (θW, a).  Named quantities — ``r_star``, ``R``, ``W``,
 ``W_over_R``, ``r_wall`` (each at order 0 or 1), ``theta_w`` (degrees) and ``a`` — are
@@ -28,10 +28,10 @@ import numpy as np
 
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
-from hoppercas.parameters import Hopper, Material
-from hoppercas.sizing import insert_geometry, sizing_solver
-from hoppercas.stages import sizing_stage_name, stage
-from hoppercas.transcription import MultipleShooting
+from hoppercas.model.parameters import Hopper, Material
+from hoppercas.tasks.sizing import insert_geometry, sizing_solver
+from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.methods.transcription import MultipleShooting
 
 __all__ = ["DesignProblem", "DesignResult", "DESIGN_VARIABLES", "QUANTITIES"]
 
@@ -92,7 +92,7 @@ class DesignProblem:
 
     def __init__(self, material: Material, hopper: Hopper, *, free: dict | None = None,
                  characteristics: str = "stress", order: int = 1, transcription: MultipleShooting | None = None):
-        from hoppercas.solve import DEFAULT_TRANSCRIPTION
+        from hoppercas.methods.ipopt import DEFAULT_TRANSCRIPTION
 
         if not isinstance(material, Material):
             raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")

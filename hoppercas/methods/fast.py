@@ -1,6 +1,6 @@
 """Block-by-block shooting with fixed-step RK4, compiled to C: the fast path of insert sizing.
 
-The sizing system is block-triangular (:mod:`hoppercas.stages`): order-0 stress, then
+The sizing system is block-triangular (:mod:`hoppercas.model.stages`): order-0 stress, then
 order-1 stress, then the characteristics.  The stages of an RK4 step of a block-triangular
 system are block-triangular too, so the RK4 solution of the whole system is computed block by
 block, each block integrated with the RK4 stage values of the blocks before it as inputs.
@@ -28,7 +28,7 @@ cannot cancel in, unlike W/R's); docs/sizing.md shows why the second is needed.
 :class:`FixedStepShooting` accepts a solve only where both are below its tolerance.
 
 Both solves, all Newton iterations, the dense output, the curves' margins (at every node and RK4
-stage) and the estimates are one CasADi Function, compiled once through :mod:`hoppercas.jit`
+stage) and the estimates are one CasADi Function, compiled once through :mod:`hoppercas.codegen.cache`
 (or evaluated in CasADi's VM without a compiler) and called through CasADi's buffer interface.
 The RK4 steps are ``mapaccum`` loops, so the C code is small and compiles in seconds.
 """
@@ -43,8 +43,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
-from hoppercas.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
+from hoppercas.model import equations
+from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 
 __all__ = ["FixedStepShooting", "FastSizingFunction", "fast_sizing_function", "default_guess", "SHOOTING_UNKNOWNS",
            "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS"]
@@ -561,7 +561,7 @@ def fast_sizing_function(kind: str = "stress", steps: int = 80, compiled="auto")
                      [ca.vertcat(*[ca.vec(value) for value in outputs.values()])], ["u0", "p"], ["packed"])
     is_compiled, error = False, None
     if compiled:
-        from hoppercas.jit import compile_functions
+        from hoppercas.codegen.cache import compile_functions
 
         try:
             lib = compile_functions([fn], fn.name())

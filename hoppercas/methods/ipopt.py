@@ -17,14 +17,14 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hoppercas import equations
+from hoppercas.model import equations
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
-from hoppercas.newton import COMPILE_MODES, CondensedNewton, doubling_defects_function
-from hoppercas.parameters import Hopper, Material, parameter_vector
+from hoppercas.methods.newton import COMPILE_MODES, CondensedNewton, doubling_defects_function
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
-from hoppercas.stages import STAGE_NAMES, stage, stages_for
-from hoppercas.transcription import MultipleShooting, Transcription
+from hoppercas.model.stages import STAGE_NAMES, stage, stages_for
+from hoppercas.methods.transcription import MultipleShooting, Transcription
 
 __all__ = ["FieldSolver", "solve_nlp", "DEFAULT_TRANSCRIPTION", "TASKS"]
 
@@ -65,7 +65,7 @@ class _Attempt:
     multipliers: dict
     rates_ds: np.ndarray | None = None  # dx/ds at the dense points, when the solver computed it
     margins: np.ndarray | None = None  # the curves' admissibility margins (Stage.margins), likewise
-    newton_report: object = None  # hoppercas.newton.NewtonReport of a condensed-Newton solve
+    newton_report: object = None  # hoppercas.methods.newton.NewtonReport of a condensed-Newton solve
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ class FieldSolver:
         IPOPT (default; a damped Newton method for these square systems), CasADi's
         ``rootfinder("newton")`` on the very same residual (less overhead per solve, no
         globalisation: a failure from a poor guess falls back to continuation like IPOPT's), or
-        :class:`~hoppercas.newton.CondensedNewton`: Newton's method on the same residual with the
+        :class:`~hoppercas.methods.newton.CondensedNewton`: Newton's method on the same residual with the
         multiple-shooting structure condensed and chord steps, compiled to C when possible (rk4 only).
     compiled : {"auto", True, False}
         For ``"condensed"``: compile its functions to C (cached on disk); ``"auto"`` does so when a
@@ -112,7 +112,7 @@ class FieldSolver:
         every interval by CVODES at rtol 1e-12 from the node; ``"doubling"`` by RK4 with twice the
         substeps (a cheap estimate of RK4's local error); ``"estimate"`` (condensed Newton only)
         estimates the *global* error of every unknown, free scalars included, by defect correction
-        against RK4 with twice the substeps (:meth:`~hoppercas.newton.CondensedNewton.error_estimate`).
+        against RK4 with twice the substeps (:meth:`~hoppercas.methods.newton.CondensedNewton.error_estimate`).
     recheck_tolerance : float or None
         Tolerance of the independent re-check, in its scaled units (``recheck_method``); None
         skips it (sweeps that trade this safety for speed).
@@ -292,7 +292,7 @@ class FieldSolver:
         """
         if self.recheck_tolerance is None:
             return None
-        from hoppercas.shooting import IntegrationFailure, interval_defects
+        from hoppercas.methods.shooting import IntegrationFailure, interval_defects
 
         nodes = states[:, ::self.transcription.substeps]
         try:
@@ -505,7 +505,7 @@ def _default_free(st, p):
 
 def _explain_order0_failure(material, hopper, failure):
     """Ask the shooting search whether an order-0 solution exists at all, and say so."""
-    from hoppercas.shooting import order0_existence
+    from hoppercas.methods.shooting import order0_existence
 
     exists, info = order0_existence(material, hopper)
     if exists:

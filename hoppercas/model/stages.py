@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from hoppercas import equations
+from hoppercas.model import equations
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name"]
 
@@ -51,7 +51,7 @@ class Stage:
         The characteristics (their ln r states) whose admissibility margins ``margins`` returns.
     margins : casadi.Function or None
         (s, x[n], p[5]) → margins[len(margin_states)]: a curve is admissible while its margin is
-        positive (:func:`hoppercas.equations.characteristic_slopes`); None if the stage has no curves.
+        positive (:func:`hoppercas.model.equations.characteristic_slopes`); None if the stage has no curves.
     free_weights : casadi.Function or None
         (p[5], v[len(free)]) → |∂(result)/∂v|: how much an error in each free scalar moves the
         number the user gets (W/R for r*), so that error estimates can be judged in its units.
