@@ -11,7 +11,7 @@ Takes about a minute.
 
 import numpy as np
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
 from hoppercas.methods.fast import RESIDUAL_TOLERANCE, fast_sizing_function
 from hoppercas.model.parameters import parameter_vector

@@ -9,7 +9,7 @@ Run:  python examples/hard_case_table.py > table.md
 
 import time
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.methods.shooting import solve_shooting
 from hoppercas.tasks.sizing import size_insert
 from hoppercas.methods.ipopt import FieldSolver

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.methods.ipopt import FieldSolver
 from hoppercas.methods.transcription import MultipleShooting
 

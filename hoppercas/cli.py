@@ -10,12 +10,18 @@ import argparse
 import json
 import math
 import sys
+import time
 
+from hoppercas.ladder import METHODS
 from hoppercas.model.parameters import Hopper, Material
+from hoppercas.results import MAX_GRID_POINTS
+from hoppercas.status import Status
 
 __all__ = ["main"]
 
-EXIT_OK, EXIT_INPUT, EXIT_FAILED = 0, 2, 3
+EXIT_OK, EXIT_INPUT, EXIT_FAILED = Status.OK.exit_code, Status.INVALID_INPUT.exit_code, Status.NOT_CONVERGED.exit_code
+_METHOD_HELP = ("auto (default): the fast path where it applies, then IPOPT, then the shooting reference; "
+                "fast: the fast path only (sizing); nlp: IPOPT on multiple shooting; shooting: the reference")
 FIELD_KEYS = ("theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1")
 
 
@@ -43,23 +49,21 @@ def _build_parser():
     subs = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     solve = subs.add_parser("solve", help="stress and velocity fields on a theta grid")
     _add_material_arguments(solve)
-    solve.add_argument("--points", type=int, default=41, help="grid points from theta1 to theta2 (default 41)")
-    solve.add_argument("--method", choices=("nlp", "shooting"), default="nlp",
-                       help="nlp: multiple-shooting NLPs solved by IPOPT (default); shooting: the reference solver")
+    solve.add_argument("--points", type=int, default=41,
+                       help=f"grid points from theta1 to theta2 (default 41, at most {MAX_GRID_POINTS})")
+    solve.add_argument("--method", choices=("auto", "nlp", "shooting"), default="auto", help=_METHOD_HELP)
     solve.add_argument("--json", action="store_true", help="print one JSON object")
 
     size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R)")
     _add_material_arguments(size)
-    size.add_argument("--method", choices=("nlp", "shooting"), default="nlp",
-                      help="nlp: one NLP with r* free (default); shooting: the reference")
+    size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")
 
     stagnant = subs.add_parser("stagnant", help="stagnant-zone boundary theta* (psi0 reaches 45 deg)")
     _add_material_arguments(stagnant)
-    stagnant.add_argument("--method", choices=("shooting", "nlp"), default="shooting",
-                          help="solver of the order-0 fields (default shooting: robust near Phi = delta)")
+    stagnant.add_argument("--method", choices=("auto", "nlp", "shooting"), default="auto", help=_METHOD_HELP)
     stagnant.add_argument("--json", action="store_true", help="print one JSON object")
 
     sw = subs.add_parser("sweep", help="sweep one parameter with continuation (fields, sizing or stagnant zone)")
@@ -70,7 +74,7 @@ def _build_parser():
     sw.add_argument("--from", dest="start", type=float, required=True)
     sw.add_argument("--to", dest="stop", type=float, required=True)
     sw.add_argument("--steps", type=int, default=21, help="number of values, end points included (default 21)")
-    sw.add_argument("--method", choices=("nlp", "shooting"), default="nlp")
+    sw.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     sw.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     sw.add_argument("--out", help="write the rows to this .csv or .json file")
     sw.add_argument("--plot", help="write a plot of the main outputs to this PNG")
@@ -105,11 +109,10 @@ def _describe(command, material, hopper):
 
 
 def _exit_code(result) -> int:
-    """0 on success; otherwise the reason on stderr and 3 (no solution / not converged)."""
-    if result.success:
-        return EXIT_OK
-    print(f"hoppercas: {result.message}", file=sys.stderr)
-    return EXIT_FAILED
+    """The status's exit code (0 success, 3 no answer); on failure the reason on stderr."""
+    if not result.success:
+        print(f"hoppercas: {result.status.name}: {result.message}", file=sys.stderr)
+    return result.status.exit_code
 
 
 def _json_safe(value):
@@ -123,27 +126,29 @@ def _json_safe(value):
 
 
 def _solve(args):
-    from hoppercas.methods.shooting import solve_shooting
-    from hoppercas.methods.ipopt import solve_nlp
+    from hoppercas.tasks.fields import solve
 
-    if args.points < 2:
-        raise ValueError(f"--points must be >= 2, got {args.points}")
+    if not 2 <= args.points <= MAX_GRID_POINTS:
+        raise ValueError(f"--points must lie in [2, {MAX_GRID_POINTS}], got {args.points}")
     material, hopper = _inputs(args)
-    solver = solve_nlp if args.method == "nlp" else solve_shooting
-    result = solver(material, hopper, "velocity")
+    t0 = time.perf_counter()
+    result = solve(material, hopper, "velocity", method=args.method)
+    solve_time = time.perf_counter() - t0
     d = result.diagnostics
     grid = result.on_grid(args.points) if result.stages else {}
     fields = {k: grid.get(k) for k in FIELD_KEYS}
     if args.json:
         out = dict(fields)
         out.update(bc_residuals={k: v.tolist() for k, v in result.bc_residuals.items()},
-                   status=result.status, success=result.success, message=result.message, method=result.method,
-                   ipopt_status=d.get("ipopt_status"), iterations=d.get("iterations"),
-                   solve_time_s=d.get("total_solve_time_s", d.get("solve_time_s")))
+                   status=int(result.status), status_name=result.status.name, success=result.success,
+                   message=result.message, method=result.method, answered_by=result.answered_by,
+                   attempts=[a.as_dict() for a in result.attempts], ipopt_status=d.get("ipopt_status"),
+                   iterations=d.get("iterations"), solve_time_s=solve_time)
         print(json.dumps(_json_safe(out)))
     else:
         print(_describe("solve", material, hopper))
-        print(f"method: {result.method}; status {result.status}: {result.message}; iterations {d.get('iterations')}")
+        print(f"answered by: {result.answered_by or 'none'}; status {int(result.status)} ({result.status.name}): "
+              f"{result.message}")
         if grid:
             present = [k for k in FIELD_KEYS if fields[k] is not None]
             print("".join(f"{k:>14s}" for k in present))
@@ -164,8 +169,8 @@ def _size(args):
         print(json.dumps(_json_safe(out)))
     else:
         print(_describe("size", material, hopper))
-        print(f"{args.characteristics} characteristics, method {result.method}; status {result.status}: "
-              f"{result.message}")
+        print(f"{args.characteristics} characteristics, answered by {result.answered_by or 'none'}; status "
+              f"{int(result.status)} ({result.status.name}): {result.message}")
         print(f"{'':22s}{'r*':>12s}{'R':>12s}{'W':>12s}{'W/R':>12s}{'r_wall':>12s}")
         for order, label in ((0, "without correction"), (1, "with correction")):
             row = [out[f"{k}_order{order}"] for k in ("r_star", "R", "W", "W_over_R", "r_wall")]
@@ -184,7 +189,8 @@ def _stagnant(args):
         print(json.dumps(_json_safe(result.as_dict())))
     else:
         print(_describe("stagnant", material, hopper))
-        print(f"method {result.method}; status {result.status}: {result.message}")
+        print(f"answered by {result.answered_by or 'none'}; status {int(result.status)} ({result.status.name}): "
+              f"{result.message}")
         if result.success:
             print(f"theta* = {result.theta_star_deg:.6f} deg; stagnant zone: "
                   f"{'yes' if result.has_stagnant_zone else 'no'}; psi_w = {result.psi_w_deg:.6f} deg")

@@ -1,14 +1,8 @@
 """Result objects: small frozen dataclasses with named fields and interpolants.
 
-Status codes (``status``), shared by every solver:
-
-====  ==========================================================
-0     success: converged and re-checked
-1     the iteration did not converge (iteration limit, stalled)
-2     no solution exists for these parameters (explained in ``message``)
-3     a singularity or an integration failure stopped the solve
-4     the solver claimed success but the independent re-check failed
-====  ==========================================================
+Every result carries a :class:`~hoppercas.status.Status` (``status``; ``success`` is
+``status == Status.OK``), a ``message`` in words, ``answered_by`` (the method whose answer it is)
+and ``attempts`` (the ordered trail of :class:`~hoppercas.status.Attempt` the fallback ladder made).
 """
 
 from __future__ import annotations
@@ -20,20 +14,16 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.status import Status
 
-__all__ = ["FieldSolution", "STATUS_MESSAGES", "hermite_interpolate", "velocity_singularity"]
+__all__ = ["FieldSolution", "hermite_interpolate", "velocity_singularity", "MAX_GRID_POINTS"]
 
-STATUS_MESSAGES = {
-    0: "success",
-    1: "not converged",
-    2: "no solution exists",
-    3: "singularity or integration failure",
-    4: "re-check failed",
-}
+#: The largest output grid (``on_grid``, ``hoppercas solve --points``): 100,001 points are a few MB.
+MAX_GRID_POINTS = 100_001
 
 
 def velocity_singularity(psi0, theta_deg):
-    """(status 3, message) if |ψ⁰| reaches 45° on the grid (the velocity equations are singular, (3.21)), else None.
+    """(Status.VELOCITY_SINGULAR, message) if |ψ⁰| reaches 45° on the grid (the velocity equations are singular, (3.21)), else None.
 
     Parameters
     ----------
@@ -43,7 +33,7 @@ def velocity_singularity(psi0, theta_deg):
     if not np.any(over):
         return None
     theta = np.asarray(theta_deg)[over]
-    return (3, f"|psi0| >= 45 deg on part of the gap (theta in [{theta.min():.4g}, {theta.max():.4g}] deg on a "
+    return (Status.VELOCITY_SINGULAR, f"|psi0| >= 45 deg on part of the gap (theta in [{theta.min():.4g}, {theta.max():.4g}] deg on a "
                f"{over.size}-point grid): the velocity equations (3.12)-(3.14) are singular at psi0 = +-45 deg "
                f"(3.21), a stagnant zone; the stress fields are returned, the velocities are not")
 
@@ -85,11 +75,10 @@ class FieldSolution:
 
     Attributes
     ----------
-    method : str
-        ``"shooting"``, ``"nlp"`` (with its settings in ``diagnostics``) or ``"fast-shooting"``
-        (:mod:`hoppercas.methods.fast`, the sizing fast path).
-    status : int
-        See the module table; ``success`` is ``status == 0``.
+    method : {"fast", "nlp", "shooting"}
+        The method that computed these fields.
+    status : Status
+        ``success`` is ``status == Status.OK``.
     message : str
         What happened, in words; on failure, why.
     material, hopper : Material, Hopper
@@ -104,8 +93,19 @@ class FieldSolution:
     state_names : tuple of str
     bc_residuals : dict
         Stage name → boundary residual vector (3.16)–(3.18).
+    free : dict
+        Stage name → its free scalars (r* of the sizing stages), (n_free,).
+    answered_by : str
+        The ladder's method that gave this answer ("" for a single method's result).
+    attempts : tuple of Attempt
+        The ladder's trail, in order.
+    warm_start : object
+        Method-specific data for a warm start on the same discretisation (e.g.
+        :class:`~hoppercas.methods.ipopt.NLPWarmStart`), or None.
+    last_iterate : FieldSolution or None
+        On failure: the failed stage's last iterate (a warm start for another grid).
     diagnostics : dict
-        Iterations, times, solver-specific details.
+        Iterations and times per stage (informative only: nothing reads it to decide anything).
 
     Field values at any θ (degrees, θ1 ≤ θ ≤ θ2) come from the methods
     ``sigma0``, ``psi0`` (radians), ``w``, ``z``, ``sigma1``, ``v_r0``,
@@ -114,7 +114,7 @@ class FieldSolution:
     """
 
     method: str
-    status: int
+    status: Status
     message: str
     material: Material
     hopper: Hopper
@@ -124,11 +124,19 @@ class FieldSolution:
     rates: np.ndarray = field(repr=False)
     state_names: tuple = ()
     bc_residuals: dict = field(default_factory=dict)
-    diagnostics: dict = field(default_factory=dict)
+    free: dict = field(default_factory=dict, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
+    warm_start: object = field(default=None, repr=False)
+    last_iterate: "FieldSolution | None" = field(default=None, repr=False)
+    diagnostics: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", Status(self.status))
 
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
     @property
     def max_bc_residual(self) -> float:
@@ -196,8 +204,8 @@ class FieldSolution:
 
     def on_grid(self, points: int = 41) -> dict:
         """All solved fields on ``points`` equally spaced θ from θ1 to θ2 (inclusive), as lists."""
-        if not isinstance(points, int) or isinstance(points, bool) or points < 2:
-            raise ValueError(f"points must be an integer >= 2, got {points!r}")
+        if not isinstance(points, int) or isinstance(points, bool) or not 2 <= points <= MAX_GRID_POINTS:
+            raise ValueError(f"points must be an integer in [2, {MAX_GRID_POINTS}], got {points!r}")
         theta_deg = np.linspace(-self.hopper.half_angle, self.hopper.half_angle, points)
         out = {"theta_deg": theta_deg.tolist(),
                "sigma0": self.sigma0(theta_deg).tolist(),

@@ -66,7 +66,7 @@ def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: floa
     re-integrated from the solution's own state, so the check is well conditioned even where a
     single shot across the gap is not.  Returns ``(ok, worst, message)``.
     """
-    from hoppercas.methods.shooting import IntegrationFailure, interval_defects
+    from hoppercas.methods.integrate import IntegrationFailure, interval_defects
     from hoppercas.model.stages import stage
 
     if not solution.stages:
@@ -94,35 +94,35 @@ def _trace_piecewise(fields: FieldSolution, r0, family, order, kind, pieces=32):
     trace is as well conditioned as a multiple-shooting solve (a single shot across the gap is
     not, near Φ = δ).
     """
-    from hoppercas.methods.shooting import _chunk_integrator, _call
+    from hoppercas.methods.integrate import call_integrator, chunk_integrator
 
     short = "down" if family == "downstream" else "up"
     name = f"trace_{kind}{order}_{short}"
     n_stress = 4 if order == 1 else 2
     theta = np.linspace(-fields.hopper.half_angle, fields.hopper.half_angle, pieces + 1)
     stress = fields.state(theta, ("sigma0", "psi0", "w", "z")[:n_stress])
-    F = _chunk_integrator(name, 1e-12)
+    F = chunk_integrator(name, 1e-12)
     p = parameter_vector(fields.material, fields.hopper)
     ln_r = float(np.log(r0))
     for j in range(pieces):
         pj = np.concatenate([p, [j / pieces, 1.0 / pieces]])
         x0 = np.concatenate([stress[:, j], [ln_r]])
-        ln_r = float(_call(lambda: F(x0=x0, p=pj)["xf"])[0][-1, 0])
+        ln_r = float(call_integrator(lambda: F(x0=x0, p=pj)["xf"])[0][-1, 0])
     return ln_r
 
 
 def recheck_sizing(result, tolerance: float = RECHECK_TOLERANCE):
     """Independent re-check of a sizing result: its stress fields, then both curves re-traced.
 
-    The stress fields the result was computed with (``diagnostics["field_solution"]``) are
+    The stress fields the result was computed with (``result.fields``) are
     re-checked by :func:`recheck_fields`; then the downstream curve from the insert top and the
     upstream curve from the result's r* are re-integrated by CVODES (piecewise, see
     :func:`_trace_piecewise`) and must meet on the hopper wall, at the result's r_w, within
     ``tolerance`` in ln r.  Returns ``(ok, worst, message)`` for the orders the result claims.
     """
-    from hoppercas.methods.shooting import IntegrationFailure
+    from hoppercas.methods.integrate import IntegrationFailure
 
-    fields = result.diagnostics.get("field_solution")
+    fields = result.fields
     if fields is None or not fields.stages:
         return False, float("inf"), "the result carries no stress fields to check"
     ok, worst, why = recheck_fields(fields, tolerance=tolerance)

@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-import problems
+from hoppercas.status import Status
+from hoppercas import testing as problems
 from hoppercas import Hopper, Material, solve_shooting
 from hoppercas.tasks.characteristics import trace_characteristic
 
@@ -64,7 +65,7 @@ def test_breakdown_is_explicit():
     sol = solve_shooting(Material(45, mu=0.2), Hopper(40), "order1")
     r_top = 1 / math.sin(math.radians(40))
     curve = trace_characteristic(sol, r_top, "upstream", order=1)
-    assert curve.status == 3 and not curve.success
+    assert curve.status is Status.BREAKDOWN and not curve.success
     assert "leaves its admissible range" in curve.message and "undefined" in curve.message
     with pytest.raises(ValueError, match="did not reach the hopper wall"):
         curve.r_wall
@@ -74,7 +75,7 @@ def test_breakdown_is_explicit():
 def test_velocity_characteristics_fail_in_a_stagnant_zone():
     sol = problems.reference(problems.family("special")[1], "order1")
     curve = trace_characteristic(sol, 1.0, "downstream", order=0, kind="velocity")
-    assert curve.status == 3 and "45 deg" in curve.message
+    assert curve.status is Status.BREAKDOWN and "45 deg" in curve.message
 
 
 def test_bad_arguments(fields):

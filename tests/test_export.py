@@ -7,7 +7,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.codegen import export as ex
 from hoppercas.cli import main
 from hoppercas.model.parameters import parameter_vector

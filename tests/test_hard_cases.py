@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.methods.shooting import solve_shooting
 from hoppercas.tasks.sizing import size_insert
 from hoppercas.methods.ipopt import FieldSolver

@@ -4,7 +4,8 @@
 import numpy as np
 import pytest
 
-import problems
+from hoppercas import testing as problems
+from hoppercas.status import Status
 from hoppercas import Hopper, Material, SolverError, solve_shooting
 from hoppercas.methods.shooting import BC_TOLERANCE, DEFAULT_NODES
 
@@ -71,7 +72,7 @@ def test_stress_only_task_builds_no_velocity():
 def test_stagnant_case_keeps_stresses_and_says_why():
     scenario = problems.family("special")[1]
     sol = problems.reference(scenario)
-    assert sol.status == 3 and not sol.success
+    assert sol.status is Status.VELOCITY_SINGULAR and not sol.success
     assert "singular" in sol.message and "45 deg" in sol.message
     assert sol.stages == ("order0", "order1")
     assert np.max(np.abs(sol.bc_residuals["order0"])) <= 1e-9
@@ -79,7 +80,7 @@ def test_stagnant_case_keeps_stresses_and_says_why():
 
 def test_no_order0_solution_is_reported():
     sol = problems.reference(problems.family("special")[2])
-    assert sol.status == 2 and not sol.success
+    assert sol.status is Status.NO_SOLUTION and not sol.success
     assert "no order-0 solution" in sol.message
     assert sol.stages == ()
     with pytest.raises(SolverError, match="no order-0 solution"):

@@ -8,7 +8,7 @@ table in NOTES.md within ±0.2, or be at round-off where the equation holds exac
 import numpy as np
 import pytest
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.verification import expansion_residuals, fitted_slopes
 
 R = np.logspace(-1, -3, 9)

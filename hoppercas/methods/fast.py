@@ -100,6 +100,10 @@ class FixedStepShooting:
         if self.compiled not in (True, False, "auto"):
             raise ValueError(f"compiled must be one of (True, False, 'auto'), got {self.compiled!r}")
 
+    def describe(self) -> str:
+        refine = f", refined to {self.refine_steps}" if self.refine_steps else ""
+        return f"fixed-step RK4 shooting, {self.steps} steps{refine}, estimate tolerance {self.tolerance:g} (relative)"
+
 
 # ---------------------------------------------------------------------------
 # One block: RK4 steps with the known blocks' stage values as inputs

@@ -20,49 +20,51 @@ from __future__ import annotations
 import functools
 import math
 import time
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations
-from hoppercas._quiet import quiet_stderr
-from hoppercas.errors import HoppercasError, SolverError
+from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
+from hoppercas.status import Status
+from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.stages import stage, stages_for
+from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, IntegrationFailure, call_integrator,
+                                         cvodes_options, locate_failure, stage_dae, validate_tolerance)
 
-__all__ = ["solve_shooting", "order0_existence", "newton_stage", "integrate", "last_reached", "interval_defects",
-           "IntegrationFailure", "DEFAULT_RTOL", "DEFAULT_NODES", "BC_TOLERANCE"]
+__all__ = ["solve_shooting", "order0_existence", "newton_stage", "Shooting", "DEFAULT_RTOL", "DEFAULT_NODES",
+           "BC_TOLERANCE", "IntegrationFailure"]
 
-DEFAULT_RTOL = 1e-12
-# 320 intervals: the 41-point output grid falls on nodes, so no interpolation error enters there.
-DEFAULT_NODES = 321
 #: A converged shooting solution must meet every boundary condition to this.
-BC_TOLERANCE = 1e-9
+BC_TOLERANCE = TOLERANCES["shooting_bc"]
+
+
+@dataclass(frozen=True)
+class Shooting:
+    """Options of the ``"shooting"`` method, the reference: CVODES + Newton, the paper's method.
+
+    Parameters
+    ----------
+    rtol : float
+        CVODES relative tolerance (absolute: a tenth of it), in (0, 1e-3].
+    nodes : int
+        Dense-output nodes of the returned fields, >= 17.
+    """
+
+    rtol: float = DEFAULT_RTOL
+    nodes: int = DEFAULT_NODES
+
+    def __post_init__(self):
+        validate_tolerance(self.rtol)
+        if isinstance(self.nodes, bool) or not isinstance(self.nodes, int) or self.nodes < 17:
+            raise ValueError(f"nodes must be an integer >= 17, got {self.nodes!r}")
+
+    def describe(self) -> str:
+        return f"CVODES shooting, rtol = {self.rtol:g}"
 _TASKS = ("order0", "order1", "velocity")
-
-
-class IntegrationFailure(HoppercasError):
-    """The initial-value problem could not be integrated across (θ1, θ2)."""
-
-
-
-def _validate_tolerance(rtol):
-    if isinstance(rtol, bool) or not isinstance(rtol, (int, float)) or not (0 < rtol <= 1e-3):
-        raise ValueError(f"rtol must be a number in (0, 1e-3], got {rtol!r}")
-    return float(rtol)
-
-
-def _cvodes_options(rtol):
-    return {"abstol": rtol * 1e-1, "reltol": rtol, "max_num_steps": 20000, "linear_multistep_method": "adams",
-            "disable_internal_warnings": True, "show_eval_warnings": False}
-
-
-def _dae(st):
-    s = ca.SX.sym("s")
-    x = ca.SX.sym("x", st.n_states)
-    p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
-    return {"t": s, "x": x, "p": p, "ode": st.rhs(s, x, p)}
 
 
 @functools.lru_cache(maxsize=None)
@@ -77,7 +79,7 @@ def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     """
     st = stage(stage_name)
     grid = np.linspace(0.0, 1.0, nodes)
-    F = ca.integrator(f"{stage_name}_shoot", "cvodes", _dae(st), 0.0, grid[1:], _cvodes_options(rtol))
+    F = ca.integrator(f"{stage_name}_shoot", "cvodes", stage_dae(st), 0.0, grid[1:], cvodes_options(rtol))
     u = ca.MX.sym("u", st.n_unknown + st.n_free)  # unknown initial states, then the free scalars
     known = ca.MX.sym("known", st.unknown.start)
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
@@ -86,99 +88,6 @@ def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     res = st.bc(xa, xs[:, -1], p, u[st.n_unknown:])
     return ca.Function(f"{stage_name}_newton", [u, known, p], [res, ca.jacobian(res, u), xs],
                        ["u", "known", "p"], ["residual", "jacobian", "states"])
-
-
-@functools.lru_cache(maxsize=None)
-def _chunk_integrator(stage_name: str, rtol: float) -> ca.Function:
-    """Integrates s0 → s0 + ds (parameters p, s0, ds): used only to locate an IVP failure."""
-    st = stage(stage_name)
-    tau = ca.SX.sym("tau")
-    x = ca.SX.sym("x", st.n_states)
-    p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
-    s0, ds = ca.SX.sym("s0"), ca.SX.sym("ds")
-    dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0, ds), "ode": ds * st.rhs(s0 + tau * ds, x, p)}
-    return ca.integrator(f"{stage_name}_chunk", "cvodes", dae, 0.0, 1.0, _cvodes_options(rtol))
-
-
-def _call(evaluate):
-    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into IntegrationFailure."""
-    try:
-        with quiet_stderr():
-            out = evaluate()
-    except RuntimeError as exc:  # CVODES raises through CasADi as RuntimeError
-        raise IntegrationFailure(str(exc).splitlines()[-1] if str(exc) else "integration failed") from None
-    out = [np.asarray(o.full() if hasattr(o, "full") else o, dtype=float) for o in
-           (out if isinstance(out, (list, tuple)) else [out])]
-    if not all(np.all(np.isfinite(o)) for o in out):
-        raise IntegrationFailure("non-finite values in the integration")
-    return out
-
-
-def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int = 128):
-    """Integrate in ``pieces`` chunks; return (θ in degrees, state) where the IVP from ``xa`` stops, or None."""
-    F = _chunk_integrator(stage_name, rtol)
-    theta_w = float(p[3])
-    x = np.asarray(xa, dtype=float)
-    ds = 1.0 / pieces
-    for k in range(pieces):
-        try:
-            x = _call(lambda: F(x0=x, p=np.concatenate([p, [k * ds, ds]]))["xf"])[0].ravel()
-        except IntegrationFailure:
-            return math.degrees(-theta_w + 2 * theta_w * k * ds), x
-    return None
-
-
-def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL) -> np.ndarray:
-    """Independent check of a multiple-shooting solution: CVODES from each node to the next.
-
-    Parameters
-    ----------
-    node_states : (n, N + 1) array
-        All states of the stage at equally spaced nodes in s (θ1 … θ2).
-
-    Returns
-    -------
-    (n, N) array of |x_CVODES(s_{j+1}; from x_j) − x_{j+1}| / max(1, |x_{j+1}|): absolute for
-    fields of order one, relative for large ones (near the stress singularity w, z grow large).
-    """
-    node_states = np.asarray(node_states, dtype=float)
-    N = node_states.shape[1] - 1
-    F = _chunk_integrator(stage_name, rtol).map(N)
-    ps = np.vstack([np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1),
-                    np.linspace(0.0, 1.0, N + 1)[None, :N], np.full((1, N), 1.0 / N)])
-    ends = _call(lambda: F(x0=node_states[:, :N], p=ps)["xf"])[0]
-    return np.abs(ends - node_states[:, 1:]) / np.maximum(1.0, np.abs(node_states[:, 1:]))
-
-
-def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:
-    """Describe where the order-0 IVP from ``xa`` fails: the last angle reached and the state there."""
-    stop = last_reached(stage_name, xa, p, rtol)
-    if stop is None:
-        return "the integration reaches theta2 in pieces (the failure is a tolerance or step-count limit)"
-    theta, x = stop
-    psi_sing = 0.5 * math.degrees(math.acos(-math.sin(float(p[0]))))
-    return (f"the integration stops near theta = {theta:.4g} deg with sigma0 = {x[0]:.4g}, "
-            f"psi0 = {math.degrees(x[1]):.4g} deg (stress singularity (3.20) at psi0 = {psi_sing:.4g} deg)")
-
-
-@functools.lru_cache(maxsize=None)
-def _grid_integrator(stage_name: str, rtol: float, nodes: int) -> ca.Function:
-    st = stage(stage_name)
-    grid = np.linspace(0.0, 1.0, nodes)
-    return ca.integrator(f"{stage_name}_ivp", "cvodes", _dae(st), 0.0, grid[1:], _cvodes_options(rtol))
-
-
-def integrate(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, nodes: int = DEFAULT_NODES) -> np.ndarray:
-    """The IVP of a stage from θ1: states on ``nodes`` equally spaced angles, (n, nodes).
-
-    Raises
-    ------
-    IntegrationFailure
-        If CVODES cannot cross (θ1, θ2) or the values stop being finite.
-    """
-    F = _grid_integrator(stage_name, rtol, nodes)
-    xa = np.asarray(xa, dtype=float)
-    return np.column_stack([xa, _call(lambda: F(x0=xa, p=p)["xf"])[0]])
 
 
 def _order0(p, rtol, nodes, max_iter=200):
@@ -196,7 +105,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         nonlocal evaluations
         evaluations += 1
         try:
-            res, jac, xs = _call(lambda: fn([sig, -psi1], [], p))
+            res, jac, xs = call_integrator(lambda: fn([sig, -psi1], [], p))
         except IntegrationFailure:
             return None, None
         last[sig] = xs
@@ -214,7 +123,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         while lo is None:
             sig /= factor
             if sig < 1e-12:
-                return None, evaluations, (2, f"psi0(theta2) - psi_w stays negative down to sigma0(theta1) = "
+                return None, evaluations, (Status.NO_SOLUTION, f"psi0(theta2) - psi_w stays negative down to sigma0(theta1) = "
                                                f"{sig:.3g}: no order-0 solution")
             R, dR = residual(sig)
             if R is None or R >= 0:
@@ -228,7 +137,7 @@ def _order0(p, rtol, nodes, max_iter=200):
             if sig > 1e12:
                 what = ("the initial-value problem fails" if lo[1] is None
                         else f"psi0(theta2) - psi_w stays positive ({lo[1]:.3g} rad)")
-                return None, evaluations, (2, f"{what} for all sigma0(theta1) up to {sig:.3g}: "
+                return None, evaluations, (Status.NO_SOLUTION, f"{what} for all sigma0(theta1) up to {sig:.3g}: "
                                               f"no order-0 solution for these parameters")
             R, dR = residual(sig)
             if R is not None and R < 0:
@@ -241,7 +150,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         if hi[0] / lo[0] - 1 < 1e-13:
             why = locate_failure("order0", [lo[0], -psi1], p, rtol)
             return None, evaluations, (
-                2, f"no order-0 solution for these parameters: for sigma0(theta1) >= {hi[0]:.10g} the "
+                Status.NO_SOLUTION, f"no order-0 solution for these parameters: for sigma0(theta1) >= {hi[0]:.10g} the "
                    f"hopper-wall condition is missed (psi0(theta2) - psi_w = {math.degrees(hi[1]):.4g} deg < 0), "
                    f"and for smaller sigma0(theta1) the initial-value problem fails: {why}")
         mid = math.sqrt(lo[0] * hi[0])
@@ -261,14 +170,14 @@ def _order0(p, rtol, nodes, max_iter=200):
             x_new = 0.5 * (a + b)
         R_new, dR_new = residual(x_new)
         if R_new is None:
-            return None, evaluations, (3, f"the order-0 IVP failed at sigma0(theta1) = {x_new:.10g} inside "
+            return None, evaluations, (Status.NOT_CONVERGED, f"the order-0 IVP failed at sigma0(theta1) = {x_new:.10g} inside "
                                           f"the bracket [{a:.10g}, {b:.10g}]")
         if R_new >= 0:
             a = x_new
         else:
             b = x_new
         x, R, dR = x_new, R_new, dR_new
-    return last[x], evaluations, (1, f"order-0 Newton did not converge in {max_iter} iterations "
+    return last[x], evaluations, (Status.NOT_CONVERGED, f"order-0 Newton did not converge in {max_iter} iterations "
                                      f"(|R| = {abs(R):.3g})")
 
 
@@ -279,7 +188,7 @@ def order0_existence(material: Material, hopper: Hopper, rtol: float = DEFAULT_R
     Used by the NLP solver to explain a failure.
     """
     p = parameter_vector(material, hopper)
-    states, _, failure = _order0(p, _validate_tolerance(rtol), 17)
+    states, _, failure = _order0(p, validate_tolerance(rtol), 17)
     if states is None or failure is not None:
         return False, failure
     return True, float(states[0, 0])
@@ -299,7 +208,7 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
     xs, u_prev, step = None, None, None
     for it in range(1, max_iter + 1):
         try:
-            res, jac, xs_new = _call(lambda: fn(u, known, p))
+            res, jac, xs_new = call_integrator(lambda: fn(u, known, p))
         except IntegrationFailure:
             if step is None:
                 raise
@@ -317,7 +226,7 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
         step = np.linalg.solve(jac, res.ravel())
         u_prev = u
         u = u - step
-    return xs, u[st.n_unknown:], max_iter, (1, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
+    return xs, u[st.n_unknown:], max_iter, (Status.NOT_CONVERGED, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
 
 
 def _initial_unknowns(name, p):
@@ -359,7 +268,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
     if task not in _TASKS:
         raise ValueError(f"task must be one of {_TASKS}, got {task!r}")
-    rtol = _validate_tolerance(rtol)
+    rtol = validate_tolerance(rtol)
     if isinstance(nodes, bool) or not isinstance(nodes, int) or nodes < 17:
         raise ValueError(f"nodes must be an integer >= 17, got {nodes!r}")
 
@@ -367,7 +276,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
     result = _solve(material, hopper, task, rtol, nodes)
     # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
     # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
-    while result.status == 4 and result.diagnostics["rtol"] > 1.5e-14:
+    while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5e-14:
         result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
     result.diagnostics["solve_time_s"] = time.perf_counter() - t_start
     if check and not result.success:
@@ -380,7 +289,7 @@ def _solve(material, hopper, task, rtol, nodes):
     diagnostics = {"rtol": rtol, "nodes": nodes, "iterations": {}}
     singular = _wall_on_stress_singularity(material)
     if singular:
-        return _result(material, hopper, [], None, p, (2, singular), diagnostics)
+        return _result(material, hopper, [], None, p, (Status.NO_SOLUTION, singular), diagnostics)
     states, failure, solved = None, None, []
     for name in stages_for(task):
         if name == "order0":
@@ -395,7 +304,7 @@ def _solve(material, hopper, task, rtol, nodes):
                 new_states, _, its, failure = newton_stage(name, states[:, 0], p, rtol, nodes,
                                                            _initial_unknowns(name, p))
             except IntegrationFailure as exc:
-                failure = (3, f"{name}: the initial-value problem failed: {exc}")
+                failure = (Status.NOT_CONVERGED, f"{name}: the initial-value problem failed: {exc}")
                 break
         diagnostics["iterations"][name] = its
         if new_states is None:
@@ -434,9 +343,9 @@ def _result(material, hopper, solved, states, p, failure, diagnostics):
     for name in solved:
         n = stage(name).n_states
         bc[name] = stage(name).bc(states[:n, 0], states[:n, -1], p, []).full().ravel()
-    status, message = (0, "converged") if failure is None else failure
+    status, message = (Status.OK, "converged") if failure is None else failure
     worst = max(float(np.max(np.abs(v))) for v in bc.values())
-    if status == 0 and not (np.all(np.isfinite(states)) and np.all(np.isfinite(rates)) and worst <= BC_TOLERANCE):
-        status, message = 4, f"re-check failed: max boundary residual {worst:.3g} > {BC_TOLERANCE:g}"
+    if status is Status.OK and not (np.all(np.isfinite(states)) and np.all(np.isfinite(rates)) and worst <= BC_TOLERANCE):
+        status, message = Status.RECHECK_FAILED, f"re-check failed: max boundary residual {worst:.3g} > {BC_TOLERANCE:g}"
     return FieldSolution(status=status, message=message, stages=tuple(solved), theta=theta, states=states,
                          rates=rates, state_names=last.states, bc_residuals=bc, **common)

@@ -22,6 +22,8 @@ theta_w, a)`` (:data:`PARAMETER_NAMES`).
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 __all__ = [
@@ -42,6 +44,8 @@ __all__ = [
     "full_equation_terms",
     "truncated_stress",
     "characteristic_slopes",
+    "r_top",
+    "insert_geometry",
     "FULL_EQUATIONS",
     "functions",
 ]
@@ -299,6 +303,13 @@ def truncated_stress(r, theta, x0, x1, p, order):
     if order == 1:
         T = T + r**2 * stress_order1(theta, x0, x1, delta, a)
     return T
+
+
+def r_top(theta_w_rad, a):
+    """Distance from O of the insert's top (its vertex, on the axis) along θ1: a / sin θW (floats or CasADi)."""
+    if isinstance(theta_w_rad, (ca.SX, ca.MX, ca.DM)) or isinstance(a, (ca.SX, ca.MX, ca.DM)):
+        return a / ca.sin(theta_w_rad)
+    return float(a) / math.sin(float(theta_w_rad))
 
 
 def insert_geometry(r_star, theta_w_rad, a):

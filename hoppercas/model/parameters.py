@@ -42,10 +42,36 @@ def _in_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool, h
         raise ValueError(f"{name} must lie in {left}{lo:g}, {hi:g}{right}{unit}, got {value:g}{unit}")
 
 
+class _Derived(float):
+    """A friction value this module computed from its partner (the angle from μ, or μ from the angle).
+
+    It marks the value as not given by the user, so that ``dataclasses.replace(material, mu=0.3)``
+    (which passes every stored field back to ``__init__``) changes the friction instead of
+    failing on an angle and a coefficient that disagree.
+    """
+
+    __slots__ = ()
+
+
+class _FromHopper(_Derived):
+    """An insert friction value that defaulted to the hopper's."""
+
+    __slots__ = ()
+
+
 def _wall_friction(delta: float, name: str, angle, mu, default: float | None):
-    """Resolve a wall friction given as an angle (deg) or as mu = tan(angle)."""
-    angle = _real(name, angle, allow_none=True)
+    """Resolve a wall friction given as an angle (deg) or as mu = tan(angle); returns the angle."""
     mu_name = {"wall_friction": "mu", "insert_wall_friction": "insert_mu"}[name]
+    if isinstance(angle, _Derived) and isinstance(mu, _Derived):
+        if isinstance(angle, _FromHopper) and isinstance(mu, _FromHopper):
+            angle = mu = None  # both were the hopper's: follow the hopper again
+        else:
+            angle = None  # both derived from the same value: keep the coefficient
+    elif isinstance(angle, _Derived) and mu is not None:
+        angle = None  # the coefficient was given (replace(..., mu=...)): the old angle yields
+    elif isinstance(mu, _Derived) and angle is not None:
+        mu = None
+    angle = _real(name, angle, allow_none=True)
     mu = _real(mu_name, mu, allow_none=True)
     if angle is not None and mu is not None:
         raise ValueError(f"give {name} (an angle in degrees) or {mu_name} (= tan of it), not both")
@@ -97,12 +123,26 @@ class Material:
         delta = _real("delta", self.delta)
         _in_range("delta", delta, 0.0, 90.0, lo_open=True, hi_open=True, unit=" deg")
         hopper = _wall_friction(delta, "wall_friction", self.wall_friction, self.mu, None)
+        defaulted = ((self.insert_wall_friction is None and self.insert_mu is None)
+                     or (isinstance(self.insert_wall_friction, _FromHopper) and isinstance(self.insert_mu, _FromHopper)))
         insert = _wall_friction(delta, "insert_wall_friction", self.insert_wall_friction, self.insert_mu, hopper)
+        # The stored angle and coefficient are marked as derived (see _Derived), so that
+        # dataclasses.replace works on any field; they compare and print as plain floats.
+        mark = _FromHopper if defaulted else _Derived
         object.__setattr__(self, "delta", delta)
-        object.__setattr__(self, "wall_friction", hopper)
-        object.__setattr__(self, "mu", math.tan(math.radians(hopper)))
-        object.__setattr__(self, "insert_wall_friction", insert)
-        object.__setattr__(self, "insert_mu", math.tan(math.radians(insert)))
+        object.__setattr__(self, "wall_friction", _Derived(hopper))
+        object.__setattr__(self, "mu", _Derived(math.tan(math.radians(hopper))))
+        object.__setattr__(self, "insert_wall_friction", mark(insert))
+        object.__setattr__(self, "insert_mu", mark(math.tan(math.radians(insert))))
+
+    def __repr__(self):
+        insert = "" if self.insert_mu == self.mu else f", insert_wall_friction={float(self.insert_wall_friction)!r}"
+        return f"Material(delta={self.delta!r}, wall_friction={float(self.wall_friction)!r}{insert})"
+
+    def with_friction_scaled(self, factor: float) -> "Material":
+        """The same material with both wall friction coefficients multiplied by ``factor`` in [0, 1]
+        (the friction continuation of :mod:`hoppercas.ladder`)."""
+        return Material(self.delta, mu=float(self.mu) * factor, insert_mu=float(self.insert_mu) * factor)
 
     @property
     def delta_rad(self) -> float:
@@ -124,7 +164,7 @@ class Hopper:
     """Geometry: hopper half opening angle θW (degrees, in (0, 90)) and scale a > 0.
 
     The hopper wall is the ray θ2 = +θW, the insert wall the ray θ1 = −θW
-    (NOTES.md, geometry); ``a`` is the distance of the origin O from the axis.
+    (docs/notation.md, geometry); ``a`` is the distance of the origin O from the axis.
     """
 
     half_angle: float
@@ -142,6 +182,11 @@ class Hopper:
     @property
     def theta_w_rad(self) -> float:
         return math.radians(self.half_angle)
+
+    @property
+    def r_top(self) -> float:
+        """Distance from O of the insert's top along θ1, a / sin θW (same unit as ``a``)."""
+        return equations.r_top(self.theta_w_rad, self.a)
 
     @property
     def theta1(self) -> float:

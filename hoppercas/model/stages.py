@@ -19,11 +19,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
 import casadi as ca
+import numpy as np
 
 from hoppercas.model import equations
 
-__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name"]
+__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top"]
 
 N_PARAMETERS = len(equations.PARAMETER_NAMES)
 
@@ -89,6 +92,11 @@ def _theta_of_s(s, p):
     return -p[3] + 2 * p[3] * s
 
 
+def r_top(p):
+    """Distance of the insert's top (its vertex, on the axis) from O along θ1: a / sin θW (floats or CasADi)."""
+    return equations.r_top(p[3], p[4])
+
+
 def _blocks():
     fn = equations.functions()
     zero2 = ca.DM.zeros(2)
@@ -143,7 +151,7 @@ def _characteristic_block(fn, kind, order, zero2):
         return ca.vertcat(slope(ln_down, th, x["order0"], x1, p)[0], slope(ln_up, th, x["order0"], x1, p)[1])
 
     def bc(xa, xb, p, v):
-        ln_r_top = ca.log(p[4] / ca.sin(p[3]))  # the insert's vertex: r_top = a / sin θW on θ1
+        ln_r_top = ca.log(r_top(p))  # the insert's vertex
         return ca.vertcat(xa[name][0] - ln_r_top,            # downstream curve starts at the top
                           ca.exp(xa[name][1]) - v[0],        # upstream curve starts at the bottom edge r*
                           xb[name][1] - xb[name][0])         # the two meet on the hopper wall
@@ -267,3 +275,35 @@ def stages_for(last: str) -> tuple[str, ...]:
         chain.append(name)
         name = stage(name).requires
     return tuple(reversed(chain))
+
+
+def initial_guess(st: Stage, s, p) -> tuple:
+    """A stage's starting point from its boundary values alone (never from a solution).
+
+    Parameters
+    ----------
+    st : Stage
+    s : (m,) array, normalised angles of the nodes; p : (5,) parameter vector.
+
+    Returns
+    -------
+    (values (n_unknown, m), free (n_free,)):  σ⁰ = 1, ψ⁰ linear between its wall values, v_r⁰
+    uniform with unit inflow, the flux linear, ln r of every characteristic at the insert's top;
+    order-1 fields zero (their systems are linear); r* a third of the insert's slant length.
+    """
+    s = np.asarray(s, dtype=float)
+    names = st.states[st.unknown]
+    values = np.zeros((len(names), s.size))
+    for i, name in enumerate(names):
+        if name == "sigma0":
+            values[i] = 1.0
+        elif name == "psi0":
+            psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+            values[i] = -psi1 + (psi1 + psi2) * s
+        elif name == "v_r0":
+            values[i] = -1.0 / (2 * p[3])
+        elif name == "flux0":
+            values[i] = -s
+        elif name.startswith("ln_r_"):
+            values[i] = math.log(r_top(p))
+    return values, np.full(st.n_free, r_top(p) / 3)

@@ -21,11 +21,13 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
+from hoppercas.status import Status
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["Characteristic", "trace_characteristic", "curve_margin", "ADMISSIBLE_MARGIN"]
 
 #: A curve whose margin falls to this is treated as having left its admissible range.
-ADMISSIBLE_MARGIN = 1e-6
+ADMISSIBLE_MARGIN = TOLERANCES["margin"]
 
 
 @dataclass(frozen=True)
@@ -37,8 +39,8 @@ class Characteristic:
     kind : {"stress", "velocity"}
     family : {"downstream", "upstream"}
     order : {0, 1}
-    status : int
-        0 success; 3 the curve left its admissible range or could not be integrated.
+    status : Status
+        OK, or BREAKDOWN: the curve left its admissible range or could not be integrated.
     message : str
     theta_deg, r : (m,) ndarray
         The curve (empty when the integration failed before θ2 … up to the failure).
@@ -49,7 +51,7 @@ class Characteristic:
     kind: str
     family: str
     order: int
-    status: int
+    status: Status
     message: str
     theta_deg: np.ndarray = field(repr=False)
     r: np.ndarray = field(repr=False)
@@ -57,7 +59,7 @@ class Characteristic:
 
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
     @property
     def r_wall(self) -> float:
@@ -105,7 +107,7 @@ def trace_characteristic(solution: FieldSolution, r_start: float, family: str = 
     nodes : int
         Points on the returned curve.
     """
-    from hoppercas.methods.shooting import IntegrationFailure, integrate, last_reached  # cycle-free at call time
+    from hoppercas.methods.integrate import IntegrationFailure, integrate, last_reached
 
     _validate(kind, family, order)
     if isinstance(r_start, bool) or not isinstance(r_start, (int, float)) or not (r_start > 0) \
@@ -128,14 +130,14 @@ def trace_characteristic(solution: FieldSolution, r_start: float, family: str = 
     except IntegrationFailure:
         stop = last_reached(stage_name, xa, p)
         th, x = stop if stop is not None else (math.degrees(theta[-1]), xa)
-        return Characteristic(status=3, message=describe_breakdown(kind, family, order, th, math.exp(x[row])),
+        return Characteristic(status=Status.BREAKDOWN, message=describe_breakdown(kind, family, order, th, math.exp(x[row])),
                               theta_deg=np.zeros(0), r=np.zeros(0), **common)
     x1 = states[2:4] if order == 1 else np.zeros((2, nodes))
     margin = curve_margin(kind, family, order, theta, states[row], states[0:2], x1, p)
     r = np.exp(states[row])
     if np.min(margin) <= ADMISSIBLE_MARGIN:
         k = int(np.argmax(margin <= ADMISSIBLE_MARGIN))
-        return Characteristic(status=3, message=describe_breakdown(kind, family, order, math.degrees(theta[k]), r[k]),
+        return Characteristic(status=Status.BREAKDOWN, message=describe_breakdown(kind, family, order, math.degrees(theta[k]), r[k]),
                               theta_deg=np.degrees(theta[:k]), r=r[:k], min_margin=float(np.min(margin)), **common)
-    return Characteristic(status=0, message="reached the hopper wall", theta_deg=np.degrees(theta), r=r,
+    return Characteristic(status=Status.OK, message="reached the hopper wall", theta_deg=np.degrees(theta), r=r,
                           min_margin=float(np.min(margin)), **common)

@@ -29,6 +29,10 @@ import numpy as np
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material
+from hoppercas.ladder import Ladder, Rung
+from hoppercas.methods.ipopt import IpoptNLP
+from hoppercas.status import Status
+from hoppercas.tolerances import TOLERANCES
 from hoppercas.tasks.sizing import insert_geometry, sizing_solver
 from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.methods.transcription import MultipleShooting
@@ -37,7 +41,7 @@ __all__ = ["DesignProblem", "DesignResult", "DESIGN_VARIABLES", "QUANTITIES"]
 
 DESIGN_VARIABLES = ("theta_w", "a")
 QUANTITIES = ("r_star", "R", "W", "W_over_R", "r_wall")
-_RECHECK_TOLERANCE = 1e-7
+_RECHECK_TOLERANCE = TOLERANCES["design_constraint"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,7 @@ class DesignResult:
 
     Attributes
     ----------
-    status : int
+    status : Status
         0 optimum found and re-checked; 1 IPOPT did not converge; 4 the re-check failed.
     message : str
     values : dict
@@ -59,7 +63,7 @@ class DesignResult:
         IPOPT status, iterations, times, the re-check's sizing result.
     """
 
-    status: int
+    status: Status
     message: str
     values: dict
     objective: float
@@ -68,7 +72,7 @@ class DesignResult:
 
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
 
 class DesignProblem:
@@ -203,10 +207,13 @@ class DesignProblem:
             raise ValueError("set an objective with minimize() or maximize() before solve()")
         start = self._start_design()
         t0 = time.perf_counter()
-        sizing = sizing_solver(self.characteristics, self.transcription).solve(self.material, start)
+        # The start: the sizing NLP of the design's own transcription (its grid is the Opti's grid).
+        nlp_only = Ladder((Rung("nlp", IpoptNLP(self.transcription)),), budget_s=math.inf)
+        sizing = sizing_solver(self.characteristics, nlp_only).solve(self.material, start)
         if sizing.r_star_order1 is None:
-            return self._fail(1, f"the sizing problem at the starting design failed: {sizing.message}", {})
-        sol = sizing.diagnostics["field_solution"]
+            return self._fail(Status.NOT_CONVERGED, f"the sizing problem at the starting design failed: "
+                                                    f"{sizing.message}", {})
+        sol = sizing.fields
         M = self.transcription.substeps
         x0 = self._tr.pack_unknowns(sol.states[:, ::M], [sizing.r_star_order0, sizing.r_star_order1])
         opti = self._opti
@@ -247,15 +254,16 @@ class DesignProblem:
         """Independent re-check: re-size at the optimal design; user constraints must hold."""
         status_ok = diag["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         if hopper is None or not all(np.isfinite(v) for v in values.values()):
-            return self._fail(1, f"IPOPT returned '{diag['ipopt_status']}' with non-finite or invalid values",
+            return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' with non-finite or invalid values",
                               diag, values, objective)
-        check = sizing_solver(self.characteristics, self.transcription).solve(self.material, hopper)
+        # Independent: the shooting reference, not the NLP that produced the optimum.
+        check = sizing_solver(self.characteristics, "shooting").solve(self.material, hopper)
         diag["recheck"] = check
         if not status_ok:
-            return self._fail(1, f"IPOPT returned '{diag['ipopt_status']}' after {diag['iterations']} iterations",
+            return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' after {diag['iterations']} iterations",
                               diag, values, objective, hopper)
         if check.r_star_order1 is None:
-            return self._fail(4, f"re-check failed: sizing at the optimum: {check.message}", diag, values,
+            return self._fail(Status.RECHECK_FAILED, f"re-check failed: sizing at the optimum: {check.message}", diag, values,
                               objective, hopper)
         gaps = [abs(check.r_star_order0 - values["r_star_order0"]),
                 abs(check.r_star_order1 - values["r_star_order1"])]
@@ -265,10 +273,10 @@ class DesignProblem:
         diag["recheck_r_star_gap"] = max(gaps)
         diag["max_user_violation"] = worst_user
         if max(gaps) > _RECHECK_TOLERANCE or worst_user > _RECHECK_TOLERANCE:
-            return self._fail(4, f"re-check failed: r* gap {max(gaps):.3g}, user-constraint violation "
+            return self._fail(Status.RECHECK_FAILED, f"re-check failed: r* gap {max(gaps):.3g}, user-constraint violation "
                                  f"{worst_user:.3g} (tolerance {_RECHECK_TOLERANCE:g})",
                               diag, values, objective, hopper)
-        return DesignResult(status=0, message="optimum found; re-checked by an independent sizing solve",
+        return DesignResult(status=Status.OK, message="optimum found; re-checked by an independent sizing solve",
                             values=values, objective=objective, hopper=hopper, diagnostics=diag)
 
     def _fail(self, status, message, diag, values=None, objective=math.nan, hopper=None):

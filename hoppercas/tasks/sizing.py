@@ -1,70 +1,57 @@
 """Insert sizing by Johanson's criterion: r*, R, W and W/R at order 0 and with the first-order correction.
 
-Geometry (NOTES.md): the insert's top is at r_top = a / sin θW on the insert wall θ1;
+Geometry (docs/notation.md): the insert's top is at r_top = a / sin θW on the insert wall θ1;
 the downstream characteristic from the top meets the hopper wall at r_w; r* is the
 distance along θ1 of the insert's bottom edge for which the upstream characteristic
 from (r*, θ1) meets the hopper wall at the same r_w.  Then R = a − r* sin θW,
 W = 2 r* sin θW and W/R = 2 r* sin θW / (a − r* sin θW).
 
-Two methods:
+The methods (one rung each of the fallback ladder, :mod:`hoppercas.ladder`):
 
-* ``"nlp"`` — one multiple-shooting NLP (IPOPT) whose unknowns are the order-0 and
-  order-1 stress states and ln r of both characteristics of both orders on the
-  grid, and the free scalars r*₀, r*₁; constraints: continuity, the stress BCs,
-  ``r_down(θ1) = r_top``, ``r_up(θ1) = r*``, ``r_down(θ2) = r_up(θ2)``.
+* ``"fast"`` — block-by-block shooting on fixed RK4 steps, compiled (:mod:`hoppercas.methods.fast`):
+  accepted only where its Richardson error estimates are within the relative tolerance;
+* ``"nlp"`` — one multiple-shooting NLP (IPOPT) whose unknowns are the order-0 and order-1 stress
+  states and ln r of both characteristics of both orders on the grid, and the free scalars r*₀,
+  r*₁; constraints: continuity, the stress BCs, ``r_down(θ1) = r_top``, ``r_up(θ1) = r*``,
+  ``r_down(θ2) = r_up(θ2)``;
 * ``"shooting"`` — the reference: shooting stresses, then Newton on r* with CVODES.
 
-``SizingSolver(fast_shooting=...)`` (and :data:`FAST_SIZING`) first tries block-by-block
-shooting on fixed RK4 steps, compiled (:mod:`hoppercas.methods.fast`), and uses its answer
-only where its own error estimates accept it; otherwise the NLP answers.
-
-Either way the curves are re-checked for admissibility on a dense grid; if the
-first-order curves leave their admissible range the order-0 answer is still
-given and ``status``/``message`` say why the corrected one is not.
+Every answer's curves are re-checked for admissibility; where the first-order curves leave
+their admissible range, the order-0 answer is still given and the status is ``BREAKDOWN``.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from hoppercas.model import equations
-from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
-from hoppercas.model.equations import insert_geometry
 from hoppercas.errors import SolverError
-from hoppercas.methods.fast import FixedStepShooting
+from hoppercas.ladder import Ladder, ladder_for
+from hoppercas.methods import shooting
+from hoppercas.methods.fast import CURVE_KEYS, FixedStepShooting, fast_sizing_function
+from hoppercas.methods.integrate import IntegrationFailure
+from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
+from hoppercas.model import equations
+from hoppercas.model.equations import insert_geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
-from hoppercas.results import FieldSolution
 from hoppercas.model.stages import sizing_stage_name, stage
-from hoppercas.methods.transcription import MultipleShooting
+from hoppercas.results import FieldSolution
+from hoppercas.status import Status
+from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
+from hoppercas.tolerances import ATOL, TOLERANCES
 
-__all__ = ["SizingResult", "SizingSolver", "size_insert", "sizing_solver", "insert_geometry", "METHODS",
-           "FAST_SIZING", "CONDENSED_SIZING"]
+__all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
-METHODS = ("nlp", "shooting")
-#: The condensed-Newton NLP path: 160 RK4 steps and the condensed Newton solver
-#: (:mod:`hoppercas.methods.newton`, compiled to C when a compiler is found) on the square sizing system.
-#: It is re-checked by its global error estimate, with r* judged in units of W/R. Over the 39
-#: sizing designs of problems/ the true W/R error was at most 1.6x that estimate
-#: (``examples/condensed_path_error_study.py``, docs/sizing.md), so accepting estimates <= 2e-9 keeps
-#: W/R within about 3e-9. Where the estimate is larger (steep curves, high friction), the same
-#: method on twice the intervals tries next (estimates about 16x smaller); where that is rejected
-#: too, or Newton does not converge, the default transcription (IPOPT, then its CVODES fallback)
-#: answers instead.
-CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
-                    "recheck_method": "estimate", "recheck_tolerance": 2e-9,
-                    "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
-#: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 80 fixed RK4 steps,
-#: compiled (:mod:`hoppercas.methods.fast`), with its Richardson error estimates (the same solve
-#: on 40 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
-#: extrapolated values returned; on 160 steps where an estimate on 80 is larger. Over the sizing
-#: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
-#: accepted was within 3.8e-10 of shooting. What it cannot answer (no convergence, a curve leaving
-#: its admissible range, an estimate still too large) goes to :data:`CONDENSED_SIZING`.
-FAST_SIZING = {"fast_shooting": FixedStepShooting(steps=80, refine_steps=160, tolerance=1e-8), **CONDENSED_SIZING}
+
+@dataclass(frozen=True)
+class FastWarmStart:
+    """The fast path's shooting unknowns (``methods.fast.SHOOTING_UNKNOWNS``), for a warm start."""
+
+    unknowns: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -73,12 +60,12 @@ class SizingResult:
 
     Attributes
     ----------
-    method : {"nlp", "shooting", "fast-shooting"}
-        "fast-shooting": answered by the fast path (``SizingSolver(fast_shooting=...)``).
+    method : {"fast", "nlp", "shooting"}
+        The method that computed these numbers.
     characteristics : {"stress", "velocity"}
-    status : int
-        0 both orders found; 3 the order-1 curve left its admissible range (order 0 still given);
-        1 not converged; 2 no order-0 stress solution.
+    status : Status
+        OK both orders found; BREAKDOWN the order-1 curves leave their admissible range (order 0
+        given); NO_SOLUTION / VELOCITY_SINGULAR (velocity characteristics) / NOT_CONVERGED.
     message : str
     material, hopper : Material, Hopper
     r_star_order0, r_star_order1 : float or None
@@ -87,12 +74,23 @@ class SizingResult:
         Where the downstream characteristic from the insert's top meets the hopper wall.
     curves : dict
         ``(order, "downstream"|"upstream") → (theta_deg, r)`` arrays for plotting.
+    fields : FieldSolution or None
+        The stress fields the answer was computed with.
+    answered_by : str
+        The ladder's rung that answered ("" if none did).
+    attempts : tuple of Attempt
+    solve_time_s : float
+        Seconds of solving, without building solvers (``build_time_s``: compiled functions loaded or
+        NLPs built during this call, a once-per-process cost).
+    build_time_s : float
+    warm_start : FastWarmStart or None
     diagnostics : dict
+        Informative only (iterations, estimates).
     """
 
     method: str
     characteristics: str
-    status: int
+    status: Status
     message: str
     material: Material
     hopper: Hopper
@@ -101,15 +99,25 @@ class SizingResult:
     r_wall_order0: float | None = None
     r_wall_order1: float | None = None
     curves: dict = field(default_factory=dict, repr=False)
+    fields: FieldSolution | None = field(default=None, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
+    solve_time_s: float = math.nan
+    build_time_s: float = 0.0
+    warm_start: FastWarmStart | None = field(default=None, repr=False)
+    last_iterate: FieldSolution | None = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", Status(self.status))
 
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
     @property
     def r_top(self) -> float:
-        return self.hopper.a / math.sin(self.hopper.theta_w_rad)
+        return self.hopper.r_top
 
     def _derived(self, order, what):
         r_star = self.r_star_order0 if order == 0 else self.r_star_order1
@@ -150,9 +158,10 @@ class SizingResult:
         for order in (0, 1):
             for key in ("r_star", "W_over_R", "R", "W", "r_wall"):
                 out[f"{key}_order{order}"] = getattr(self, f"{key}_order{order}")
-        solve_time = self.diagnostics.get("solve_time_s")
-        out.update(status=self.status, success=self.success, message=self.message, method=self.method,
-                   characteristics=self.characteristics, solve_time_s=solve_time)
+        out.update(status=int(self.status), status_name=self.status.name, success=self.success,
+                   message=self.message, method=self.method, answered_by=self.answered_by,
+                   attempts=[a.as_dict() for a in self.attempts], characteristics=self.characteristics,
+                   solve_time_s=self.solve_time_s, build_time_s=self.build_time_s)
         return out
 
 
@@ -190,326 +199,38 @@ def _check_curves(states, st, theta, p, kind, orders, margins=None):
     return curves, failures
 
 
-def _assemble(method, kind, material, hopper, states, st, theta, free_by_order, diag, failure=None,
-              margins=None):
-    """SizingResult from dense states of a sizing stage (either method)."""
+def _assemble(method, kind, material, hopper, states, st, theta, free_by_order, fields, failure=None,
+              diagnostics=None):
+    """SizingResult from dense states of a sizing stage (either method).
+
+    ``failure``: (status, why) of the order-1 problem when only order 0 was solved.
+    """
     p = parameter_vector(material, hopper)
     orders = sorted(free_by_order)
-    curves, bad = _check_curves(states, st, theta, p, kind, orders, margins)
+    curves, bad = _check_curves(states, st, theta, p, kind, orders)
     values = {}
     for order in (0, 1):
         ok = order in free_by_order and bad.get(order) is None
         values[f"r_star_order{order}"] = float(free_by_order[order]) if ok else None
         values[f"r_wall_order{order}"] = float(curves[(order, "downstream")][1][-1]) if ok else None
     if values["r_star_order0"] is None:
-        status, message = 3, bad.get(0) or (failure or (1, "order 0 not solved"))[1]
+        status, message = (Status.BREAKDOWN, bad[0]) if bad.get(0) else (failure or (Status.NOT_CONVERGED,
+                                                                                    "order 0 not solved"))
     elif values["r_star_order1"] is None:
-        status = 3
-        message = f"order 0 found; with correction: {bad.get(1) or (failure[1] if failure else 'not solved')}"
+        if bad.get(1):
+            status, message = Status.BREAKDOWN, f"order 0 found; with correction: {bad[1]}"
+        else:
+            status, message = failure or (Status.NOT_CONVERGED, "order 1 not solved")
+            message = f"order 0 found; with correction: {message}"
     else:
-        status, message = 0, "converged; curves admissible"
+        status, message = Status.OK, "converged; curves admissible"
     return SizingResult(method=method, characteristics=kind, status=status, message=message, material=material,
-                        hopper=hopper, curves=curves, diagnostics=diag, **values)
+                        hopper=hopper, curves=curves, fields=fields, diagnostics=diagnostics or {}, **values)
 
 
-def _failed(method, kind, material, hopper, status, message, diag):
+def _failed(method, kind, material, hopper, status, message, fields=None, last_iterate=None):
     return SizingResult(method=method, characteristics=kind, status=status, message=message, material=material,
-                        hopper=hopper, diagnostics=diag)
-
-
-# ---------------------------------------------------------------------------
-# The NLP
-# ---------------------------------------------------------------------------
-
-class SizingSolver:
-    """Reusable sizing NLP: one IPOPT problem with r* free, for any material and geometry.
-
-    Parameters
-    ----------
-    characteristics : {"stress", "velocity"}
-    transcription : MultipleShooting, optional
-        Default: the field NLPs' default.
-    ipopt_options : dict, optional
-    fast_shooting : FixedStepShooting, optional
-        Try block-by-block shooting on fixed RK4 steps first (:mod:`hoppercas.methods.fast`);
-        where it does not converge, a curve leaves its admissible range, or its error estimate
-        exceeds its tolerance, the NLP answers instead (``diagnostics["fast_shooting_rejected"]``
-        says why).
-    **field_solver_options
-        Passed to :class:`~hoppercas.methods.ipopt.FieldSolver`: ``nonlinear_solver="newton"`` (the fast
-        path for the square sizing system), ``recheck_tolerance``, ``fallback``.
-    """
-
-    def __init__(self, characteristics: str = "stress", transcription: MultipleShooting | None = None, *,
-                 ipopt_options: dict | None = None, fast_shooting: FixedStepShooting | None = None,
-                 **field_solver_options):
-        from hoppercas.methods.ipopt import FieldSolver
-
-        if fast_shooting is not None and not isinstance(fast_shooting, FixedStepShooting):
-            raise ValueError(f"fast_shooting must be a FixedStepShooting or None, got {type(fast_shooting).__name__}")
-        self.characteristics = characteristics
-        self._name = sizing_stage_name(characteristics, 1, monolithic=True)  # validates the kind
-        self.fast_shooting = fast_shooting
-        self._fast = {}  # steps → FastSizingFunction, built on first use
-        self._options = dict(transcription=transcription, ipopt_options=ipopt_options, **field_solver_options)
-        self._full = FieldSolver(self._name, transcription, ipopt_options=ipopt_options, **field_solver_options)
-        self._order0 = None  # built only if the corrected problem fails
-        self._stress = None  # built only to explain a failure
-
-    def _stress_solver(self):
-        from hoppercas.methods.ipopt import FieldSolver
-
-        if self._stress is None:
-            self._stress = FieldSolver("order1", self._options["transcription"])
-        return self._stress
-
-    @property
-    def field_solver(self):
-        """The underlying :class:`~hoppercas.methods.ipopt.FieldSolver` of the one sizing NLP."""
-        return self._full
-
-    def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
-              check: bool = False) -> SizingResult:
-        """Size the insert for ``material`` and ``hopper``; ``initial_guess`` a neighbouring result."""
-        if initial_guess is not None and not isinstance(initial_guess, SizingResult):
-            raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
-        guess = initial_guess.diagnostics.get("field_solution") if initial_guess is not None else None
-        t0 = time.perf_counter()
-        rejected = None
-        if self.fast_shooting is not None:
-            result, rejected = self._solve_fast(material, hopper, initial_guess, t0)
-            if result is not None:
-                return result
-        result = self._solve_nlp(material, hopper, guess, t0)
-        if rejected is not None:
-            result.diagnostics["fast_shooting_rejected"] = rejected
-        if check and not result.success:
-            raise SolverError(f"sizing ({self.characteristics}, nlp): {result.message}", result)
-        return result
-
-    def _solve_nlp(self, material, hopper, guess, t0):
-        from hoppercas.methods.ipopt import FieldSolver
-
-        if self.characteristics == "velocity":
-            # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.
-            stress = self._stress_solver().solve(material, hopper)
-            undefined = _velocity_characteristics_undefined("velocity", stress) if stress.success else ""
-            if undefined or not stress.success:
-                return _failed("nlp", "velocity", material, hopper, 3 if undefined else stress.status,
-                               undefined or stress.message, {"solve_time_s": time.perf_counter() - t0})
-        sol = self._full.solve(material, hopper, initial_guess=guess)
-        result = self._from_solution(sol, self._name, material, hopper, (0, 1), time.perf_counter() - t0)
-        if result.r_star_order0 is None and result.status != 2:
-            # The corrected problem failed as a whole (not converged, or its curves ran into the
-            # singular region so that an integration failed): solve the order-0 problem alone.
-            name0 = sizing_stage_name(self.characteristics, 0, monolithic=True)
-            if self._order0 is None:
-                self._order0 = FieldSolver(name0, **self._options)
-            sol0 = self._order0.solve(material, hopper)
-            why = result.message
-            result = self._from_solution(sol0, name0, material, hopper, (0,), time.perf_counter() - t0)
-            if result.r_star_order0 is not None:
-                result = _replace_message(result, 3, f"order 0 found; with correction the NLP failed: {why}")
-        return result
-
-    def _solve_fast(self, material, hopper, initial_guess, t0):
-        """(SizingResult, None) from the fast path, or (None, why it was rejected)."""
-        from hoppercas.methods.fast import fast_sizing_function
-
-        settings = self.fast_shooting
-        p = parameter_vector(material, hopper)
-        u0 = _fast_guess(initial_guess)
-        cold = u0 is None
-        reasons = []
-        for steps in (settings.steps,) + ((settings.refine_steps,) if settings.refine_steps else ()):
-            if steps not in self._fast:
-                self._fast[steps] = fast_sizing_function(self.characteristics, steps, settings.compiled)
-            fast = self._fast[steps]
-            attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p,
-                                    fast.default_guess(p) if u0 is None else u0, t0)
-            if attempt[3] == "convergence" and cold and not reasons:
-                # Newton did not converge from the boundary-value guess: continue in wall friction.
-                start = _friction_continuation(fast, p)
-                if start is not None:
-                    reasons.append(f"{attempt[1]} (from the boundary-value guess; then continued in friction)")
-                    attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p, start, t0)
-            result, why, u0, rejected_by = attempt
-            if result is not None:
-                if reasons:
-                    result = _replace_message(result, 0, f"{result.message} (before: {'; '.join(reasons)})")
-                return result, None
-            reasons.append(why)
-            if rejected_by != "estimate":
-                break  # a finer grid does not help a solve that failed for another reason
-        return None, "; then ".join(reasons)
-
-    def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, elapsed):
-        diag = {"solve_time_s": elapsed, "field_solution": sol, "nlp": sol.diagnostics}
-        if not sol.success:
-            status = sol.status if sol.status in (2, 3) else 1
-            return _failed("nlp", self.characteristics, material, hopper, status, sol.message, diag)
-        free = dict(zip(orders, sol.diagnostics["free"][name]))
-        result = _assemble("nlp", self.characteristics, material, hopper, sol.states, stage(name), sol.theta,
-                           free, diag, margins=sol.diagnostics.get("margins", {}).get(name))
-        if "refined" in sol.diagnostics and result.success:
-            to = sol.diagnostics["refined"]["to"]
-            result = _replace_message(result, 0, f"{result.message}; solved on the refined grid ({to.integrator}, "
-                                                 f"N = {to.N}) because the first one failed the re-check")
-        if "fallback" in sol.diagnostics and result.success:
-            fb = sol.diagnostics["fallback"]["to"]
-            result = _replace_message(result, 0, f"{result.message}; solved with the fallback transcription "
-                                                 f"({fb.integrator}, N = {fb.N}) because the default failed the "
-                                                 f"re-check")
-        return result
-
-
-def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
-    """One fast-path solve: (SizingResult or None, why not, fine unknowns or None, what rejected it).
-
-    What rejected it: None (accepted), "convergence", "admissibility" or "estimate".
-    """
-    from hoppercas.methods.fast import CURVE_KEYS, RESIDUAL_TOLERANCE
-
-    out = fast.evaluate(u0, p)
-    residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
-    if not math.isfinite(total):
-        return None, "not finite (an integration ran into a singularity)", None, "convergence"
-    worst = max(residual_fine, residual_coarse)
-    if not worst <= RESIDUAL_TOLERANCE:
-        return (None, f"Newton did not converge: boundary residual {worst:.3g} > {RESIDUAL_TOLERANCE:g}", None,
-                "convergence")
-    if not min_margin > ADMISSIBLE_MARGIN:
-        return (None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None,
-                "admissibility")
-    if not smallest > 0:
-        return (None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None,
-                "admissibility")
-    # RK4: the fine grid's error is about (fine − coarse) / 15 (module docstring of fast_shooting);
-    # the curves' own estimate guards against the two curves' errors cancelling in W/R.
-    for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
-        if not value <= tolerance:
-            return None, (f"error estimate of {what} {value:.3g} > tolerance {tolerance:g} on {fast.steps} RK4 "
-                          f"steps"), out["u_fine"], "estimate"
-    st = stage(fast.stage_names[-1])
-    theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
-    theta_deg = np.degrees(theta)
-    # min_margin > ADMISSIBLE_MARGIN above covers every node and RK4 stage of every curve.
-    curves = {key: (theta_deg, out["curves_r"][i]) for i, key in enumerate(CURVE_KEYS)}
-    fast_diag = {"unknowns": out["u_fine"], "unknown_names": fast.unknown_names, "steps": fast.steps,
-                 "error_estimate_W_over_R": out["estimate"], "curve_error_estimate": out["curve_estimate"],
-                 "W_over_R_fine": out["W_over_R_fine"], "W_over_R_coarse": out["W_over_R_coarse"],
-                 "residual": worst, "compiled": fast.compiled,
-                 "iterations": dict(zip(fast.iteration_names, out["iterations"].astype(int).tolist()))}
-    fields = FieldSolution(method="fast-shooting", status=0, message="converged", material=material, hopper=hopper,
-                           stages=fast.stage_names, theta=theta, states=out["nodes"], rates=out["rates"],
-                           state_names=st.states, bc_residuals={"all": out["residual_fine"]},
-                           diagnostics={"free": {name: out["r_star_fine"]}, **fast_diag})
-    diag = {"solve_time_s": time.perf_counter() - t0, "field_solution": fields, "fast_shooting": fast_diag}
-    r_star, r_wall = out["r_star"], out["r_wall"]
-    message = (f"converged; curves admissible; fast path: {fast.steps} RK4 steps, Richardson-extrapolated, "
-               f"estimated W/R error {max(estimate, curves_estimate):.2g}")
-    result = SizingResult(method="fast-shooting", characteristics=fast.kind, status=0, message=message,
-                          material=material, hopper=hopper, r_star_order0=float(r_star[0]),
-                          r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
-                          r_wall_order1=float(r_wall[1]), curves=curves, diagnostics=diag)
-    return result, None, out["u_fine"], None
-
-
-#: Fractions of the wall friction through which a cold fast solve that did not converge is continued.
-FRICTION_CONTINUATION = (0.0, 0.25, 0.5, 0.75)
-
-
-def _friction_continuation(fast, p):
-    """Newton's start for ``p`` from the solutions at the friction fractions of
-    :data:`FRICTION_CONTINUATION` (each from the previous), or None if one of them fails."""
-    from hoppercas.methods.fast import RESIDUAL_TOLERANCE
-
-    u = fast.default_guess(p)
-    for t in FRICTION_CONTINUATION:
-        q = np.array(p, dtype=float).ravel()
-        q[1:3] *= t  # the insert's and the hopper's wall friction (parameters.PARAMETER_NAMES)
-        out = fast.evaluate(u, q)
-        if not (math.isfinite(out["summary"][3]) and max(out["summary"][:2]) <= RESIDUAL_TOLERANCE):
-            return None
-        u = out["u_fine"]
-    return u
-
-
-def _replace_message(result, status, message):
-    return replace(result, status=status, message=message)
-
-
-def _fast_guess(initial_guess):
-    """Newton's start for the fast path from a neighbouring SizingResult (either path), or None."""
-    if initial_guess is None or initial_guess.r_star_order1 is None:
-        return None
-    fast = initial_guess.diagnostics.get("fast_shooting")
-    if fast is not None:
-        return fast["unknowns"]
-    fields = initial_guess.diagnostics.get("field_solution")
-    names = ("sigma0", "w", "z")
-    if fields is None or not all(fields.has(n) for n in names):
-        return None
-    sigma0, w, z = fields.states[[fields.state_names.index(n) for n in names], 0]
-    if not sigma0 > 0:
-        return None
-    return np.array([math.log(sigma0), w, z, math.log(initial_guess.r_star_order0),
-                     math.log(initial_guess.r_star_order1)])
-
-
-# ---------------------------------------------------------------------------
-# The shooting reference
-# ---------------------------------------------------------------------------
-
-def _size_shooting(material, hopper, kind, rtol=None):
-    from hoppercas.methods import shooting
-
-    rtol = shooting.DEFAULT_RTOL if rtol is None else rtol
-    t0 = time.perf_counter()
-    stress = shooting.solve_shooting(material, hopper, "order1", rtol=rtol)
-    diag = {"field_solution": stress}
-    if not stress.success:
-        diag["solve_time_s"] = time.perf_counter() - t0
-        return _failed("shooting", kind, material, hopper, stress.status, stress.message, diag)
-    undefined = _velocity_characteristics_undefined(kind, stress)
-    if undefined:
-        diag["solve_time_s"] = time.perf_counter() - t0
-        return _failed("shooting", kind, material, hopper, 3, undefined, diag)
-    p = parameter_vector(material, hopper)
-    ln_top = math.log(hopper.a / math.sin(hopper.theta_w_rad))
-    # Order 0: Newton on r*0 with the order-0 fields integrated alongside.
-    name0 = sizing_stage_name(kind, 0, monolithic=False)
-    guess0 = [ln_top, ln_top - 1.0, math.exp(ln_top - 1.0)]
-    try:
-        states0, free0, it0, fail0 = shooting.newton_stage(name0, stress.states[:2, 0], p, rtol, guess=guess0)
-    except shooting.IntegrationFailure as exc:
-        states0, free0, fail0 = None, None, (3, f"order-0 characteristics: {exc}")
-    if states0 is None or fail0 is not None:
-        diag["solve_time_s"] = time.perf_counter() - t0
-        return _failed("shooting", kind, material, hopper, 3 if states0 is None else fail0[0],
-                       fail0[1] if fail0 else "order-0 characteristics failed", diag)
-    theta = np.linspace(-hopper.theta_w_rad, hopper.theta_w_rad, states0.shape[1])
-    # Order 1: both orders in one Newton (order-0 values as the start).
-    name1 = sizing_stage_name(kind, 1, monolithic=False)
-    ln_star0 = math.log(free0[0])
-    guess1 = [ln_top, ln_star0, ln_top, ln_star0, free0[0], free0[0]]
-    try:
-        states1, free1, it1, fail1 = shooting.newton_stage(name1, stress.states[:4, 0], p, rtol, guess=guess1)
-    except shooting.IntegrationFailure as exc:
-        states1, free1, fail1 = None, None, (3, f"the initial-value problem failed: {exc}")
-    diag["solve_time_s"] = time.perf_counter() - t0
-    if states1 is not None and fail1 is None:
-        st = stage(name1)
-        return _assemble("shooting", kind, material, hopper, states1, st, theta,
-                         {0: free1[0], 1: free1[1]}, diag)
-    # The corrected problem failed: report order 0 and why order 1 is undefined.
-    st0 = stage(name0)
-    result = _assemble("shooting", kind, material, hopper, states0, st0, theta, {0: free0[0]}, diag,
-                       failure=fail1)
-    if result.r_star_order0 is not None:
-        why = _explain_order1(stress, kind, result.r_star_order0) or fail1[1]
-        result = _replace_message(result, 3, f"order 0 found; with correction: {why}")
-    return result
+                        hopper=hopper, fields=fields, last_iterate=last_iterate)
 
 
 def _velocity_characteristics_undefined(kind, stress: FieldSolution):
@@ -525,27 +246,332 @@ def _velocity_characteristics_undefined(kind, stress: FieldSolution):
             f"{theta.max():.4g}] deg (a stagnant zone, (3.21)); use stress characteristics")
 
 
-def _explain_order1(stress, kind, r_star0):
-    """Trace the order-1 curves (from the top, and upstream from r*0) to say where they break down."""
-    from hoppercas.tasks.characteristics import trace_characteristic
+# ---------------------------------------------------------------------------
+# The fast rung
+# ---------------------------------------------------------------------------
 
-    r_top = stress.hopper.a / math.sin(stress.hopper.theta_w_rad)
-    for family, r0 in (("downstream", r_top), ("upstream", r_star0)):
-        curve = trace_characteristic(stress, r0, family, 1, kind)
+class _FastRung:
+    """The fast path for one characteristics kind: the compiled functions of each grid, built on first use."""
+
+    def __init__(self, kind):
+        self.kind = kind
+        self.name = sizing_stage_name(kind, 1, monolithic=False)
+        self._functions = {}
+        self.build_time_s = 0.0  # total spent building (loading compiled) functions, excluded from solve times
+
+    def solve(self, options: FixedStepShooting, material, hopper, guess):
+        p = parameter_vector(material, hopper)
+        u0 = _fast_guess(guess)
+        cold = u0 is None
+        reasons = []
+        steps_list = (options.steps,) + ((options.refine_steps,) if options.refine_steps else ())
+        for steps in steps_list:
+            key = (steps, options.compiled)
+            if key not in self._functions:
+                t0 = time.perf_counter()
+                self._functions[key] = fast_sizing_function(self.kind, steps, options.compiled)
+                self.build_time_s += time.perf_counter() - t0
+            fast = self._functions[key]
+            attempt = self._attempt(fast, options, material, hopper, p, fast.default_guess(p) if u0 is None else u0)
+            if attempt[3] is Status.NOT_CONVERGED and cold and not reasons:
+                # Newton did not converge from the boundary-value guess: continue in wall friction.
+                start = _fast_friction_continuation(fast, p)
+                if start is not None:
+                    reasons.append(f"{attempt[1]} (from the boundary-value guess; then continued in friction)")
+                    attempt = self._attempt(fast, options, material, hopper, p, start)
+            result, why, u0, status = attempt
+            if result is not None:
+                if reasons:
+                    result = replace(result, message=f"{result.message} (before: {'; '.join(reasons)})")
+                return result
+            reasons.append(why)
+            if status is not Status.RECHECK_FAILED:
+                break  # a finer grid does not help a solve that failed for another reason
+        return _failed("fast", self.kind, material, hopper, status, "; then ".join(reasons))
+
+    def _attempt(self, fast, options, material, hopper, p, u0):
+        """(SizingResult or None, why not, fine unknowns or None, status)."""
+        out = fast.evaluate(u0, p)
+        residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
+        if not math.isfinite(total):
+            return None, "not finite (an integration ran into a singularity)", None, Status.NOT_CONVERGED
+        worst = max(residual_fine, residual_coarse)
+        if not worst <= TOLERANCES["fast_residual"]:
+            return (None, f"Newton did not converge: boundary residual {worst:.3g} > {TOLERANCES['fast_residual']:g}",
+                    None, Status.NOT_CONVERGED)
+        if not min_margin > ADMISSIBLE_MARGIN:
+            return (None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None,
+                    Status.BREAKDOWN)
+        if not smallest > 0:
+            return (None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None,
+                    Status.BREAKDOWN)
+        # RK4: the fine grid's error is about (fine − coarse) / 15; the curves' own estimate guards
+        # against the two curves' errors cancelling in W/R.  Both are judged relative to W/R.
+        ratio = float(np.min(np.abs(out["W_over_R_fine"])))
+        allowed = options.tolerance * ratio + ATOL
+        for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
+            if not value <= allowed:
+                return None, (f"error estimate of {what} {value:.3g} > {options.tolerance:g} x W/R on {fast.steps} "
+                              f"RK4 steps"), out["u_fine"], Status.RECHECK_FAILED
+        st = stage(fast.stage_names[-1])
+        theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
+        theta_deg = np.degrees(theta)
+        # min_margin > ADMISSIBLE_MARGIN above covers every node and RK4 stage of every curve.
+        curves = {key: (theta_deg, out["curves_r"][i]) for i, key in enumerate(CURVE_KEYS)}
+        fields = FieldSolution(method="fast", status=Status.OK, message="converged", material=material,
+                               hopper=hopper, stages=fast.stage_names, theta=theta, states=out["nodes"],
+                               rates=out["rates"], state_names=st.states, bc_residuals={"all": out["residual_fine"]},
+                               free={self.name: out["r_star_fine"]})
+        diag = {"steps": fast.steps, "error_estimate_W_over_R": out["estimate"],
+                "curve_error_estimate": out["curve_estimate"], "W_over_R_fine": out["W_over_R_fine"],
+                "W_over_R_coarse": out["W_over_R_coarse"], "residual": worst, "compiled": fast.compiled,
+                "iterations": dict(zip(fast.iteration_names, out["iterations"].astype(int).tolist()))}
+        r_star, r_wall = out["r_star"], out["r_wall"]
+        message = (f"converged; curves admissible; fast path: {fast.steps} RK4 steps, Richardson-extrapolated, "
+                   f"estimated W/R error {max(estimate, curves_estimate) / ratio:.2g} (relative)")
+        result = SizingResult(method="fast", characteristics=fast.kind, status=Status.OK, message=message,
+                              material=material, hopper=hopper, r_star_order0=float(r_star[0]),
+                              r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
+                              r_wall_order1=float(r_wall[1]), curves=curves, fields=fields,
+                              warm_start=FastWarmStart(out["u_fine"]), diagnostics=diag)
+        return result, None, out["u_fine"], Status.OK
+
+
+#: Fractions of the wall friction through which a cold fast solve that did not converge is
+#: continued inside the fast rung (the compiled path has no Python ladder around its steps).
+_FAST_FRICTION = (0.0, 0.25, 0.5, 0.75)
+
+
+def _fast_friction_continuation(fast, p):
+    """Newton's start for ``p`` from the solutions at the friction fractions (each from the previous), or None."""
+    u = fast.default_guess(p)
+    for t in _FAST_FRICTION:
+        q = np.array(p, dtype=float).ravel()
+        q[1:3] *= t  # the insert's and the hopper's wall friction
+        out = fast.evaluate(u, q)
+        if not (math.isfinite(out["summary"][3]) and max(out["summary"][:2]) <= TOLERANCES["fast_residual"]):
+            return None
+        u = out["u_fine"]
+    return u
+
+
+def _fast_guess(guess):
+    """Newton's start for the fast path from a neighbouring SizingResult (any method), or None."""
+    if not isinstance(guess, SizingResult) or guess.r_star_order1 is None or guess.r_star_order0 is None:
+        return None
+    if guess.warm_start is not None:
+        return guess.warm_start.unknowns
+    fields = guess.fields
+    names = ("sigma0", "w", "z")
+    if fields is None or not all(fields.has(n) for n in names):
+        return None
+    sigma0, w, z = fields.states[[fields.state_names.index(n) for n in names], 0]
+    if not sigma0 > 0:
+        return None
+    return np.array([math.log(sigma0), w, z, math.log(guess.r_star_order0), math.log(guess.r_star_order1)])
+
+
+# ---------------------------------------------------------------------------
+# The NLP rung
+# ---------------------------------------------------------------------------
+
+class _NlpRung:
+    """The sizing NLP (r* free) for one kind; one FieldSolver per IpoptNLP option set, built on first use."""
+
+    def __init__(self, kind):
+        self.kind = kind
+        self._solvers = {}
+        self.build_time_s = 0.0
+
+    def _solver(self, task, options):
+        key = (task, options)
+        if key not in self._solvers:
+            t0 = time.perf_counter()
+            self._solvers[key] = FieldSolver(task, options)
+            self.build_time_s += time.perf_counter() - t0
+        return self._solvers[key]
+
+    def solve(self, options: IpoptNLP, material, hopper, guess):
+        fields_guess = guess.fields if isinstance(guess, SizingResult) else guess
+        if isinstance(guess, SizingResult) and guess.last_iterate is not None:
+            fields_guess = guess.last_iterate
+        if self.kind == "velocity":
+            # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.
+            stress = self._solver("order1", options).solve(material, hopper)
+            if not stress.success:
+                return _failed("nlp", self.kind, material, hopper, stress.status, stress.message)
+            undefined = _velocity_characteristics_undefined(self.kind, stress)
+            if undefined:
+                return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
+        name = sizing_stage_name(self.kind, 1, monolithic=True)
+        sol = self._solver(name, options).solve(material, hopper, initial_guess=_fields_or_none(fields_guess))
+        result = self._from_solution(sol, name, material, hopper, (0, 1))
+        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
+            # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
+            # order-0 size is given and the ladder's next rung decides about order 1.
+            name0 = sizing_stage_name(self.kind, 0, monolithic=True)
+            sol0 = self._solver(name0, options).solve(material, hopper)
+            order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=(result.status, result.message))
+            if order0.r_star_order0 is not None:
+                return replace(order0, last_iterate=sol.last_iterate)
+        return result
+
+    def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, failure=None):
+        if not sol.success:
+            return _failed("nlp", self.kind, material, hopper, sol.status, sol.message, last_iterate=sol.last_iterate)
+        free = dict(zip(orders, sol.free[name]))
+        result = _assemble("nlp", self.kind, material, hopper, sol.states, stage(name), sol.theta, free, sol,
+                           failure=failure, diagnostics={"iterations": sol.diagnostics.get("iterations")})
+        return result
+
+
+def _fields_or_none(guess):
+    return guess if isinstance(guess, FieldSolution) else None
+
+
+# ---------------------------------------------------------------------------
+# The shooting rung (the reference)
+# ---------------------------------------------------------------------------
+
+def _size_shooting(material, hopper, kind, options: shooting.Shooting):
+    rtol = options.rtol
+    stress = shooting.solve_shooting(material, hopper, "order1", rtol=rtol)
+    if not stress.success:
+        return _failed("shooting", kind, material, hopper, stress.status, stress.message, stress)
+    undefined = _velocity_characteristics_undefined(kind, stress)
+    if undefined:
+        return _failed("shooting", kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
+    p = parameter_vector(material, hopper)
+    ln_top = math.log(hopper.r_top)
+    # Order 0: Newton on r*0 with the order-0 fields integrated alongside.
+    name0 = sizing_stage_name(kind, 0, monolithic=False)
+    guess0 = [ln_top, ln_top - 1.0, math.exp(ln_top - 1.0)]
+    try:
+        states0, free0, _, fail0 = shooting.newton_stage(name0, stress.states[:2, 0], p, rtol, guess=guess0)
+    except IntegrationFailure as exc:
+        states0, free0, fail0 = None, None, (Status.NOT_CONVERGED, f"order-0 characteristics: {exc}")
+    if states0 is None or fail0 is not None:
+        why = _explain(stress, kind, 0, hopper.r_top) if states0 is None or fail0 is not None else None
+        if why:
+            return _failed("shooting", kind, material, hopper, Status.BREAKDOWN, why, stress)
+        return _failed("shooting", kind, material, hopper, Status.NOT_CONVERGED,
+                       fail0[1] if fail0 else "order-0 characteristics failed", stress)
+    theta = np.linspace(-hopper.theta_w_rad, hopper.theta_w_rad, states0.shape[1])
+    # Order 1: both orders in one Newton (order-0 values as the start).
+    name1 = sizing_stage_name(kind, 1, monolithic=False)
+    ln_star0 = math.log(free0[0])
+    guess1 = [ln_top, ln_star0, ln_top, ln_star0, free0[0], free0[0]]
+    try:
+        states1, free1, _, fail1 = shooting.newton_stage(name1, stress.states[:4, 0], p, rtol, guess=guess1)
+    except IntegrationFailure as exc:
+        states1, free1, fail1 = None, None, (Status.NOT_CONVERGED, f"the initial-value problem failed: {exc}")
+    if states1 is not None and fail1 is None:
+        return _assemble("shooting", kind, material, hopper, states1, stage(name1), theta,
+                         {0: free1[0], 1: free1[1]}, stress)
+    # The corrected problem failed: report order 0, and whether the order-1 curves break down.
+    r_star0 = float(free0[0])
+    why = _explain(stress, kind, 1, r_star0)
+    failure = (Status.BREAKDOWN, why) if why else fail1
+    return _assemble("shooting", kind, material, hopper, states0, stage(name0), theta, {0: free0[0]}, stress,
+                     failure=failure)
+
+
+def _explain(stress, kind, order, r_up):
+    """Trace the curves of ``order`` (from the top, and upstream from ``r_up``): where they break down, or None."""
+    for family, r0 in (("downstream", stress.hopper.r_top), ("upstream", r_up)):
+        curve = trace_characteristic(stress, r0, family, order, kind)
         if not curve.success:
             return curve.message
     return None
 
 
 # ---------------------------------------------------------------------------
-# One public function
+# The task: one solver object, one public function
 # ---------------------------------------------------------------------------
+
+class SizingSolver:
+    """Insert sizing by a ladder of methods, built lazily (each rung's solver on first use) and reused.
+
+    Parameters
+    ----------
+    characteristics : {"stress", "velocity"}
+    method : {"auto", "fast", "nlp", "shooting"} or Ladder
+        ``"auto"`` (default): the fast path, then IPOPT on RK4 multiple shooting, then IPOPT on
+        CVODES intervals, then the shooting reference (:mod:`hoppercas.ladder`).
+
+    Examples
+    --------
+    >>> solver = SizingSolver("stress")                       # doctest: +SKIP
+    >>> res = solver.solve(Material(40, mu=0.2), Hopper(30))
+    >>> solver.solve(Material(40, mu=0.21), Hopper(30), initial_guess=res).W_over_R_order1
+    """
+
+    def __init__(self, characteristics: str = "stress", method="auto"):
+        sizing_stage_name(characteristics)  # validates the kind
+        self.characteristics = characteristics
+        self.ladder: Ladder = ladder_for(method)
+        self._fast = _FastRung(characteristics)
+        self._nlp = _NlpRung(characteristics)
+        self._lock = threading.Lock()
+
+    @property
+    def build_time_s(self) -> float:
+        """Seconds spent so far building the rungs' solvers (not counted in ``solve_time_s``)."""
+        return self._fast.build_time_s + self._nlp.build_time_s
+
+    def _solve_rung(self, rung, material, hopper, guess):
+        if rung.method == "fast":
+            return self._fast.solve(rung.options, material, hopper, guess)
+        if rung.method == "nlp":
+            return self._nlp.solve(rung.options, material, hopper, guess)
+        return _size_shooting(material, hopper, self.characteristics, rung.options)
+
+    def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
+              check: bool = False) -> SizingResult:
+        """Size the insert for ``material`` and ``hopper``.
+
+        Parameters
+        ----------
+        initial_guess : SizingResult, optional
+            A neighbouring answer (any method): warm-starts the first rung.
+        check : bool
+            Raise :class:`SolverError` (carrying the result) unless both orders were found.
+        """
+        _validate_inputs(material, hopper)
+        if initial_guess is not None and not isinstance(initial_guess, SizingResult):
+            raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
+        with self._lock:
+            built = self.build_time_s
+            t0 = time.perf_counter()
+            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess)
+            elapsed = time.perf_counter() - t0
+            building = self.build_time_s - built
+        result = replace(result, solve_time_s=elapsed - building, build_time_s=building)
+        if check and not result.success:
+            raise SolverError(f"sizing ({self.characteristics}): {result.message}", result)
+        return result
+
+
+def _validate_inputs(material, hopper):
+    if not isinstance(material, Material):
+        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
+    if not isinstance(hopper, Hopper):
+        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+
 
 _SOLVERS: dict = {}
 
 
-def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "stress", method: str = "nlp",
-                transcription: MultipleShooting | None = None, check: bool = False) -> SizingResult:
+def sizing_solver(characteristics: str = "stress", method="auto") -> SizingSolver:
+    """The process-wide cached :class:`SizingSolver` for these settings (built on first use)."""
+    key = (characteristics, ladder_for(method))
+    if key not in _SOLVERS:
+        _SOLVERS[key] = SizingSolver(characteristics, method)
+    return _SOLVERS[key]
+
+
+def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "stress", method="auto",
+                initial_guess: SizingResult | None = None, check: bool = False) -> SizingResult:
     """Size the insert by the characteristics criterion, with and without the first-order correction.
 
     Parameters
@@ -554,9 +580,9 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     characteristics : {"stress", "velocity"}
         Johanson's criterion uses stress characteristics; velocity is the variant the
         paper reports as asking for much larger inserts.
-    method : {"nlp", "shooting"}
-    transcription : MultipleShooting, optional
-        For ``method="nlp"`` (a cached :class:`SizingSolver` per setting).
+    method : {"auto", "fast", "nlp", "shooting"} or Ladder
+        See :class:`SizingSolver`; a cached solver per setting is reused.
+    initial_guess : SizingResult, optional
     check : bool
         Raise :class:`SolverError` unless both orders were found.
 
@@ -564,25 +590,8 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     -------
     SizingResult
     """
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-    if not isinstance(hopper, Hopper):
-        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+    _validate_inputs(material, hopper)
     if characteristics not in equations.CHARACTERISTIC_KINDS:
         raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {characteristics!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "shooting":
-        result = _size_shooting(material, hopper, characteristics)
-        if check and not result.success:
-            raise SolverError(f"sizing ({characteristics}, shooting): {result.message}", result)
-        return result
-    return sizing_solver(characteristics, transcription).solve(material, hopper, check=check)
+    return sizing_solver(characteristics, method).solve(material, hopper, initial_guess=initial_guess, check=check)
 
-
-def sizing_solver(characteristics: str = "stress", transcription: MultipleShooting | None = None) -> SizingSolver:
-    """The process-wide cached :class:`SizingSolver` for these settings (built on first use)."""
-    key = (characteristics, transcription)
-    if key not in _SOLVERS:
-        _SOLVERS[key] = SizingSolver(characteristics, transcription)
-    return _SOLVERS[key]

@@ -1,6 +1,6 @@
 """Stagnant zones: where the order-0 velocity equations become singular (ψ⁰ = π/4, (3.21)).
 
-Following the paper (Section 4.2) and NOTES.md, the flow beyond the ray where ψ⁰ first
+Following the paper (Section 4.2, docs/notation.md), the flow beyond the ray where ψ⁰ first
 reaches +45° on the way from the insert wall to the hopper wall is interpreted as stagnant.
 θ* is that ray; θ* = θ2 (= θW) means no stagnant zone.  By the symmetry of the order-0
 problem with equal wall frictions, −θ* bounds the matching region at the insert wall.
@@ -19,6 +19,8 @@ import numpy as np
 from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material
 from hoppercas.results import FieldSolution, hermite_interpolate
+from hoppercas.status import Status
+from hoppercas.tasks.fields import solve
 
 __all__ = ["StagnantResult", "stagnant_zone", "stagnant_from_fields", "theta_star_from_fields"]
 
@@ -31,9 +33,10 @@ class StagnantResult:
 
     Attributes
     ----------
-    method : {"shooting", "nlp"}
-    status : int
-        0 success; 2 no order-0 solution (or ψ_w on the stress singularity); 1/3/4 solver failures.
+    method : {"nlp", "shooting"}
+        The method whose order-0 fields gave θ*.
+    status : Status
+        OK; NO_SOLUTION (no order-0 solution, or ψ_w on the stress singularity); solver failures.
     message : str
     material, hopper : Material, Hopper
     theta_star_deg : float or None
@@ -41,27 +44,39 @@ class StagnantResult:
     has_stagnant_zone : bool or None
     psi_w_deg : float
         Wall value of ψ⁰ on the hopper wall (a stagnant zone needs ψ_w > 45°).
-    diagnostics : dict
+    fields : FieldSolution
+        The order-0 fields θ* was read from.
+    answered_by : str
+    attempts : tuple of Attempt
+    solve_time_s : float
     """
 
     method: str
-    status: int
+    status: Status
     message: str
     material: Material
     hopper: Hopper
     theta_star_deg: float | None
     has_stagnant_zone: bool | None
     psi_w_deg: float
-    diagnostics: dict = field(default_factory=dict, repr=False)
+    fields: FieldSolution | None = field(default=None, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
+    solve_time_s: float = math.nan
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", Status(self.status))
 
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
     def as_dict(self) -> dict:
         return {"theta_star_deg": self.theta_star_deg, "has_stagnant_zone": self.has_stagnant_zone,
-                "status": self.status, "success": self.success, "message": self.message, "method": self.method,
-                "psi_w_deg": self.psi_w_deg}
+                "status": int(self.status), "status_name": self.status.name, "success": self.success,
+                "message": self.message, "method": self.method, "answered_by": self.answered_by,
+                "attempts": [a.as_dict() for a in self.attempts], "psi_w_deg": self.psi_w_deg,
+                "solve_time_s": self.solve_time_s}
 
 
 def theta_star_from_fields(solution: FieldSolution) -> float | None:
@@ -89,42 +104,39 @@ def theta_star_from_fields(solution: FieldSolution) -> float | None:
     return 0.5 * (lo + hi)
 
 
-def stagnant_zone(material: Material, hopper: Hopper, *, method: str = "shooting",
+def stagnant_zone(material: Material, hopper: Hopper, *, method="auto",
                   check: bool = False) -> StagnantResult:
     """Locate the stagnant-zone boundary θ* for ``material`` and ``hopper``.
 
     Parameters
     ----------
-    method : {"shooting", "nlp"}
-        Which solver provides the order-0 fields (default: the robust shooting search,
-        which is what the stiff cases near Φ = δ need).
+    method : {"auto", "nlp", "shooting"} or Ladder
+        How the order-0 fields are found (:func:`hoppercas.tasks.fields.solve`); ``"auto"`` hands the
+        stiff cases near Φ = δ on to the shooting reference.
     check : bool
         Raise :class:`SolverError` on failure.
     """
-    from hoppercas.methods.shooting import solve_shooting
-    from hoppercas.methods.ipopt import solve_nlp
-
-    if method not in ("shooting", "nlp"):
-        raise ValueError(f"method must be 'shooting' or 'nlp', got {method!r}")
     if not isinstance(material, Material):
         raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
     if not isinstance(hopper, Hopper):
         raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
     t0 = time.perf_counter()
-    fields = (solve_shooting if method == "shooting" else solve_nlp)(material, hopper, "order0")
-    result = stagnant_from_fields(fields, method, time.perf_counter() - t0)
+    fields = solve(material, hopper, "order0", method=method)
+    result = stagnant_from_fields(fields, time.perf_counter() - t0)
     if check and not result.success:
         raise SolverError(f"stagnant zone: {result.message}", result)
     return result
 
 
-def stagnant_from_fields(fields: FieldSolution, method: str, solve_time_s: float = math.nan) -> StagnantResult:
+def stagnant_from_fields(fields: FieldSolution, solve_time_s: float = math.nan) -> StagnantResult:
     """θ* and the verdict from already solved order-0 fields (used by sweeps to warm-start)."""
     material, hopper = fields.material, fields.hopper
-    diag = {"solve_time_s": solve_time_s, "fields": fields}
     psi_w = math.degrees(material.psi_w_hopper)
+    common = dict(method=fields.method, material=material, hopper=hopper, psi_w_deg=psi_w, fields=fields,
+                  answered_by=fields.answered_by, attempts=fields.attempts, solve_time_s=solve_time_s)
     if not fields.success:
-        return StagnantResult(method, fields.status, fields.message, material, hopper, None, None, psi_w, diag)
+        return StagnantResult(status=fields.status, message=fields.message, theta_star_deg=None,
+                              has_stagnant_zone=None, **common)
     crossing = theta_star_from_fields(fields)
     has = crossing is not None and math.degrees(crossing) < hopper.half_angle
     theta_star = math.degrees(crossing) if has else hopper.half_angle
@@ -133,7 +145,8 @@ def stagnant_from_fields(fields: FieldSolution, method: str, solve_time_s: float
                            f"(psi_w = {psi_w:.6g} deg)")
     if has and not _symmetric(material):
         message += " (unequal wall frictions: the insert-side boundary is not at -theta*)"
-    return StagnantResult(method, 0, message, material, hopper, theta_star, has, psi_w, diag)
+    return StagnantResult(status=Status.OK, message=message, theta_star_deg=theta_star, has_stagnant_zone=has,
+                          **common)
 
 
 def _symmetric(material: Material) -> bool:

@@ -28,7 +28,7 @@ __all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASK
 
 SWEEP_PARAMETERS = ("mu", "wall_friction", "delta", "half_angle", "a")
 SWEEP_TASKS = ("solve", "size", "stagnant")
-METHODS = ("nlp", "shooting")
+METHODS = ("auto", "fast", "nlp", "shooting")
 
 
 @dataclass(frozen=True)
@@ -131,45 +131,31 @@ def _inputs(base: dict, parameter: str, value: float):
 
 
 class _Task:
-    """A task's solver (built once per process) and its scalar outputs."""
+    """A task's solve by a named method (the tasks cache their built solvers per process) and its outputs."""
 
     def __init__(self, task: str, method: str):
         self.task, self.method = task, method
-        self._solver = None
-
-    def solver(self):
-        if self._solver is None and self.method == "nlp":
-            if self.task == "size":
-                from hoppercas.tasks.sizing import sizing_solver
-
-                self._solver = sizing_solver("stress")
-            else:
-                from hoppercas.methods.ipopt import FieldSolver
-
-                self._solver = FieldSolver("velocity" if self.task == "solve" else "order0")
-        return self._solver
 
     def run(self, material, hopper, guess):
         """(status, message, outputs, warm-start object) for one point."""
         if self.task == "size":
             from hoppercas.tasks.sizing import size_insert
 
-            res = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
-                   else size_insert(material, hopper, method="shooting"))
+            res = size_insert(material, hopper, method=self.method, initial_guess=guess)
             out = {k: v for k, v in res.as_dict().items()
-                   if k not in ("status", "success", "message", "method", "characteristics", "solve_time_s")}
+                   if k not in ("status", "status_name", "success", "message", "method", "characteristics",
+                                "solve_time_s", "answered_by", "attempts")}
             # a broken-down corrected criterion still yields the order-0 size: keep it as a solution
             ok = res.r_star_order0 is not None
             return res.status, res.message, out, (res if ok else None)
-        from hoppercas.methods.shooting import solve_shooting
+        from hoppercas.tasks.fields import solve
 
         fields_task = "velocity" if self.task == "solve" else "order0"
-        sol = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
-               else solve_shooting(material, hopper, fields_task))
+        sol = solve(material, hopper, fields_task, method=self.method, initial_guess=guess)
         if self.task == "stagnant":
             from hoppercas.tasks.stagnant import stagnant_from_fields
 
-            res = stagnant_from_fields(sol, self.method)
+            res = stagnant_from_fields(sol)
             out = {"theta_star_deg": res.theta_star_deg, "has_stagnant_zone": res.has_stagnant_zone,
                    "psi_w_deg": res.psi_w_deg}
             return res.status, res.message, out, (sol if sol.success else None)
@@ -269,7 +255,7 @@ class _Progress:
 # The public function
 # ---------------------------------------------------------------------------
 
-def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp", executor=None,
+def sweep(task: str, parameter: str, values, base: dict, *, method: str = "auto", executor=None,
           workers: int | None = None, progress: bool = False, max_halvings: int = 4) -> SweepResult:
     """Sweep ``parameter`` over ``values`` for ``task`` with continuation.
 
@@ -283,8 +269,8 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     base : dict
         The fixed parameters as Material/Hopper keyword arguments, e.g.
         ``{"delta": 40, "wall_friction": 23, "half_angle": 35}``.
-    method : {"nlp", "shooting"}
-        ``nlp`` reuses one built solver and warm-starts; ``shooting`` solves each point anew.
+    method : {"auto", "fast", "nlp", "shooting"}
+        As in :func:`hoppercas.size_insert`; each point is warm-started from its neighbour.
     executor : concurrent.futures.Executor, optional
         Runs contiguous chunks in parallel (one continuation each).
     workers : int, optional

@@ -1,0 +1,216 @@
+"""The one fallback policy: which method answers, and what happens when it fails.
+
+A :class:`Ladder` is an ordered tuple of :class:`Rung` (a method and its options).  Every task
+(fields, sizing, stagnant zone, sweeps, atlases) climbs a ladder through :meth:`Ladder.climb`,
+which applies the policy below and records every try as an :class:`~hoppercas.status.Attempt`:
+
+1. A rung's answer (``Status.OK``, which each method grants only after its own independent
+   re-check) ends the climb.
+2. A rung that gave up (``NOT_CONVERGED``, ``RECHECK_FAILED``) hands on to the next rung, warm-started
+   from what it reached.  A rung marked ``continuation`` that does not converge from the
+   boundary-value guess is first continued in wall friction (:data:`FRICTION_SCHEDULE`, from
+   frictionless walls, each step warm-started from the last; a failed step is halved).
+3. A physical verdict (no order-0 solution, breakdown of the corrected characteristics) is
+   confirmed by the last rung, the reference, before it is reported: where methods disagree, the
+   reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
+   passed their re-check.
+4. After ``budget_s`` seconds no further rung is started but the reference; the trail says which
+   were skipped.
+
+:data:`LADDERS` names the ladders of ``method="auto" | "fast" | "nlp" | "shooting"``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+from hoppercas.methods.fast import FixedStepShooting
+from hoppercas.methods.ipopt import CVODES_TRANSCRIPTION, IpoptNLP
+from hoppercas.methods.shooting import Shooting
+from hoppercas.status import Attempt, Status
+
+__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "FRICTION_SCHEDULE", "ladder_for"]
+
+#: The method names, with one meaning everywhere (README "Methods").
+METHODS = ("auto", "fast", "nlp", "shooting")
+_OPTIONS = {"fast": FixedStepShooting, "nlp": IpoptNLP, "shooting": Shooting}
+#: Fractions of the wall friction of the friction continuation (then halved steps where one fails).
+FRICTION_SCHEDULE = (0.0, 0.25, 0.5, 0.75, 1.0)
+_MAX_HALVINGS = 4
+
+
+@dataclass(frozen=True)
+class Rung:
+    """One method of a ladder.
+
+    Parameters
+    ----------
+    method : {"fast", "nlp", "shooting"}
+    options : FixedStepShooting, IpoptNLP or Shooting
+        The method's options (its frozen, validated options class).
+    continuation : bool
+        Continue in wall friction when a cold start does not converge.
+    """
+
+    method: str
+    options: object
+    continuation: bool = False
+
+    def __post_init__(self):
+        if self.method not in _OPTIONS:
+            raise ValueError(f"rung method must be one of {tuple(_OPTIONS)}, got {self.method!r}")
+        if not isinstance(self.options, _OPTIONS[self.method]):
+            raise ValueError(f"options of a {self.method!r} rung must be a {_OPTIONS[self.method].__name__}, "
+                             f"got {type(self.options).__name__}")
+
+    def describe(self) -> str:
+        return self.options.describe()
+
+
+@dataclass(frozen=True)
+class Ladder:
+    """An ordered fallback policy (module docstring).
+
+    Parameters
+    ----------
+    rungs : tuple of Rung
+        Tried in order; the last one is the reference that confirms physical verdicts.
+    budget_s : float
+        No rung is started after this many seconds (the running one finishes).
+    """
+
+    rungs: tuple
+    budget_s: float = 2.0
+
+    def __post_init__(self):
+        if not self.rungs or not all(isinstance(r, Rung) for r in self.rungs):
+            raise ValueError("rungs must be a non-empty tuple of Rung")
+        if not (isinstance(self.budget_s, (int, float)) and self.budget_s > 0):
+            raise ValueError(f"budget_s must be a number > 0, got {self.budget_s!r}")
+
+    def climb(self, solve, material, hopper, initial_guess=None):
+        """Climb the ladder for one design.
+
+        Parameters
+        ----------
+        solve : callable
+            ``solve(rung, material, hopper, guess) -> result``: the task's solve by one rung; the
+            result has ``status``, ``message`` and, on failure, may carry ``last_iterate``.
+        initial_guess : result, optional
+            A neighbouring answer (typed warm start), passed to the first rung.
+
+        Returns
+        -------
+        The answering (or the reporting) rung's result, with ``answered_by`` and ``attempts`` set.
+        """
+        t_start = time.perf_counter()
+        attempts, verdict, last = [], None, None
+        rungs = list(self.rungs)
+        i = 0
+        while i < len(rungs):
+            rung = rungs[i]
+            if attempts and i < len(rungs) - 1 and time.perf_counter() - t_start > self.budget_s:
+                for skipped in rungs[i:-1]:
+                    attempts.append(Attempt(skipped.method, skipped.describe(), Status.NOT_CONVERGED,
+                                            f"not started: the ladder's time budget of {self.budget_s:g} s was spent",
+                                            0.0))
+                i = len(rungs) - 1  # the reference still decides
+                continue
+            guess = initial_guess if last is None else _warm(last, initial_guess)
+            t0 = time.perf_counter()
+            result = solve(rung, material, hopper, guess)
+            if (rung.continuation and initial_guess is None and result.status is Status.NOT_CONVERGED
+                    and float(material.mu) + float(material.insert_mu) > 0):
+                attempts.append(Attempt(rung.method, rung.describe(), result.status,
+                                        f"{result.message} (from the boundary-value guess)", time.perf_counter() - t0))
+                t0 = time.perf_counter()
+                result = _continue_in_friction(solve, rung, material, hopper, result)
+                attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
+                                        result.status, result.message, time.perf_counter() - t0))
+            else:
+                attempts.append(Attempt(rung.method, rung.describe(), result.status, result.message,
+                                        time.perf_counter() - t0))
+            if result.status is Status.OK or result.status is Status.VELOCITY_SINGULAR:
+                return _finish(result, rung.method, attempts)
+            if result.status.physical:
+                verdict = result
+                if i < len(rungs) - 1:
+                    i = len(rungs) - 1  # the reference confirms (or overrules) a physical verdict
+                    last = result
+                    continue
+            last = result
+            i += 1
+        if verdict is not None:  # a physical verdict: reported by the method that found it
+            return _finish(verdict, verdict.method, attempts)
+        return _finish(last, "", attempts)
+
+
+def _warm(previous, initial_guess):
+    """The next rung's start: what the failed rung reached, else the caller's guess."""
+    reached = getattr(previous, "last_iterate", None)
+    return reached if reached is not None else initial_guess
+
+
+def _finish(result, answered_by, attempts):
+    return replace(result, answered_by=answered_by, attempts=tuple(attempts))
+
+
+def _continue_in_friction(solve, rung, material, hopper, failed):
+    """Solve at frictionless walls, then step the friction up to its value, each step warm-started.
+
+    Returns the result at the full friction, or ``failed`` (with the furthest fraction reached
+    in its message) if the continuation stalls.
+    """
+    fractions = list(FRICTION_SCHEDULE)
+    reached, guess, halvings = None, None, 0
+    while fractions:
+        t = fractions[0]
+        result = solve(rung, material.with_friction_scaled(t), hopper, guess)
+        if result.status is Status.OK:
+            reached, guess = t, result
+            fractions.pop(0)
+            continue
+        if reached is None or halvings >= _MAX_HALVINGS:
+            break
+        halvings += 1
+        fractions.insert(0, 0.5 * (reached + t))
+    if reached == 1.0:
+        return guess
+    where = "failed at frictionless walls" if reached is None else f"reached {reached:.3g} of the wall friction"
+    return replace(failed, message=f"{failed.message}; continuation in wall friction {where}")
+
+
+def _default_ladders():
+    fast = Rung("fast", FixedStepShooting(steps=80, refine_steps=160))
+    nlp = Rung("nlp", IpoptNLP(max_wall_time_s=1.0), continuation=True)
+    nlp_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    shooting = Rung("shooting", Shooting())
+    return {"auto": Ladder((fast, nlp, nlp_cvodes, shooting)),
+            "fast": Ladder((fast,)),
+            "nlp": Ladder((nlp, nlp_cvodes), budget_s=math.inf),
+            "shooting": Ladder((shooting,), budget_s=math.inf)}
+
+
+#: The ladders behind the method names.  ``auto``: the fast path, IPOPT on RK4 multiple shooting,
+#: IPOPT on CVODES intervals, the shooting reference.
+LADDERS = _default_ladders()
+
+
+def ladder_for(method, *, fast_available: bool = True) -> Ladder:
+    """The :class:`Ladder` for a method name (or a Ladder itself), validated.
+
+    ``fast_available=False`` (tasks without a fast path: fields, the stagnant zone) drops the fast
+    rung from ``auto`` and refuses ``method="fast"``.
+    """
+    if isinstance(method, Ladder):
+        return method
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS} or a hoppercas.ladder.Ladder, got {method!r}")
+    if not fast_available:
+        if method == "fast":
+            raise ValueError("method='fast' is available for insert sizing only; use 'auto', 'nlp' or 'shooting'")
+        if method == "auto":
+            return Ladder(tuple(r for r in LADDERS["auto"].rungs if r.method != "fast"), LADDERS["auto"].budget_s)
+    return LADDERS[method]
