@@ -1,39 +1,82 @@
-"""Randomised tests (seeded) over the valid parameter box and over invalid inputs."""
+"""Seeded random designs over the whole valid range: every method against the shooting reference.
+
+Each design must give, from every method of the ladder, an answer equal to shooting's within the
+relative tolerance, or the same physical status (a property of the equations); ``auto`` may never
+report "not converged" where the reference answers.  Every disagreement is printed with its
+parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60; the quick subset runs 6).
+"""
 
 import math
+import os
 
 import numpy as np
 import pytest
 
-from hoppercas import Hopper, Material, solve_shooting
-from hoppercas.tasks.sizing import size_insert
-from hoppercas.methods.ipopt import solve_nlp
+from hoppercas import Hopper, Material, Status, size_insert
+from hoppercas.testing import rel_error
 
-RNG = np.random.default_rng(20261212)
-VALID = [dict(delta=float(d), wall_friction=float(f * d), half_angle=float(t), a=float(a))
-         for d, f, t, a in zip(RNG.uniform(20, 45, 10), RNG.uniform(0, 0.9, 10), RNG.uniform(15, 45, 10),
-                               RNG.uniform(0.5, 3, 10))]
-
-
-def _build(kw):
-    return Material(kw["delta"], wall_friction=kw["wall_friction"]), Hopper(kw["half_angle"], a=kw["a"])
+N_DESIGNS = int(os.environ.get("HOPPERCAS_RANDOM_DESIGNS", "60"))
+RNG = np.random.default_rng(20261215)
+DESIGNS = [(float(d), float(f * d), float(t)) for d, f, t in
+           zip(RNG.uniform(10, 60, N_DESIGNS), RNG.uniform(0, 1, N_DESIGNS), RNG.uniform(5, 60, N_DESIGNS))]
+RTOL = 1e-8
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("kw", VALID, ids=lambda kw: "d{delta:.1f}_f{wall_friction:.1f}_t{half_angle:.1f}".format(**kw))
-def test_methods_agree_or_fail_alike(kw):
-    m, h = _build(kw)
-    a, b = solve_shooting(m, h, "order1"), solve_nlp(m, h, "order1")
-    assert a.success == b.success, (a.message, b.message)
-    if a.success:
-        th = np.linspace(-h.half_angle, h.half_angle, 41)
-        assert np.max(np.abs(a.state(th) - b.state(th))) <= 1e-7
-    sa, sb = size_insert(m, h, method="shooting"), size_insert(m, h, method="nlp")
-    for order in (0, 1):
-        va, vb = getattr(sa, f"W_over_R_order{order}"), getattr(sb, f"W_over_R_order{order}")
-        assert (va is None) == (vb is None), (order, sa.message, sb.message)
-        if va is not None:
-            assert va == pytest.approx(vb, abs=1e-8)
+def _compare(design, method):
+    """Disagreements of ``method`` with shooting on one design, as strings (empty: agree)."""
+    delta, phi, theta_w = design
+    m, h = Material(delta, wall_friction=phi), Hopper(theta_w)
+    ref = size_insert(m, h, method="shooting")
+    res = size_insert(m, h, method=method)
+    where = f"delta={delta:.4f}, wall_friction={phi:.4f}, half_angle={theta_w:.4f}, method={method}"
+    problems = []
+    if res.status is not ref.status:
+        gave_up = res.status in (Status.NOT_CONVERGED, Status.RECHECK_FAILED)
+        if not (gave_up and method == "fast"):  # the fast path alone may hand on
+            problems.append(f"{where}: status {res.status.name} ({res.message[:120]}) vs shooting "
+                            f"{ref.status.name} ({ref.message[:120]})")
+    for key in ("W_over_R_order0", "W_over_R_order1"):
+        a, b = getattr(res, key), getattr(ref, key)
+        if a is not None and b is not None and not rel_error(a, b) <= RTOL:
+            problems.append(f"{where}: {key} {a!r} vs shooting {b!r} (relative {rel_error(a, b):.2g})")
+        if a is not None and b is None:
+            problems.append(f"{where}: {key} = {a!r} where shooting has none ({ref.message[:120]})")
+    return problems
+
+
+@pytest.mark.parametrize("method", ["auto", "fast"])
+def test_random_designs_agree_with_shooting(method):
+    problems = [p for d in DESIGNS for p in _compare(d, method)]
+    for p in problems:
+        print(p)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_comparison_catches_a_wrong_answer(monkeypatch):
+    """A solver that is off by 1e-6 relative (or gives up everywhere) makes the comparison fail."""
+    import dataclasses
+
+    import hoppercas.tasks.sizing as sizing
+
+    real = sizing.SizingSolver.solve
+
+    def off(self, material, hopper, **kw):
+        res = real(self, material, hopper, **kw)
+        if self.ladder.rungs[0].method == "shooting" or res.r_star_order1 is None:
+            return res
+        return dataclasses.replace(res, r_star_order1=res.r_star_order1 * (1 + 1e-6))
+
+    monkeypatch.setattr(sizing.SizingSolver, "solve", off)
+    assert _compare((40.0, 23.0, 35.0), "auto")
+
+    def gives_up(self, material, hopper, **kw):
+        res = real(self, material, hopper, **kw)
+        if self.ladder.rungs[0].method == "shooting":
+            return res
+        return dataclasses.replace(res, status=Status.NOT_CONVERGED, r_star_order1=None)
+
+    monkeypatch.setattr(sizing.SizingSolver, "solve", gives_up)
+    assert _compare((40.0, 23.0, 35.0), "auto")
 
 
 INVALID = [
@@ -52,3 +95,11 @@ def test_invalid_inputs_name_the_parameter(name, make, values):
     for v in values + extra:
         with pytest.raises(ValueError, match=rf"^{name} "):
             make(v)
+
+
+@pytest.mark.parametrize("bad", [True, 1 + 2j, None, "30", [30.0]])
+def test_wrong_types_are_refused(bad):
+    with pytest.raises(ValueError, match="^delta "):
+        Material(bad, wall_friction=0.0)
+    with pytest.raises(ValueError, match="^half_angle "):
+        Hopper(bad)

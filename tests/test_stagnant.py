@@ -5,6 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from hoppercas.status import Status
+
 from hoppercas import Hopper, Material
 from hoppercas.tasks.stagnant import stagnant_zone
 
@@ -23,7 +25,7 @@ def test_theta_star_is_where_psi0_is_45(delta, phi):
     res = stagnant_zone(Material(delta, wall_friction=phi), HOPPER)
     assert res.success and res.has_stagnant_zone
     assert 0 < res.theta_star_deg < 30
-    assert res.diagnostics["fields"].psi0(res.theta_star_deg) == pytest.approx(math.pi / 4, abs=1e-10)
+    assert res.fields.psi0(res.theta_star_deg) == pytest.approx(math.pi / 4, abs=1e-10)
 
 
 def test_stagnant_zone_exactly_when_psi_w_exceeds_45():
@@ -50,19 +52,19 @@ def test_stiff_end_of_each_curve(delta):
     """Φ within 0.01° of δ: the order-0 problem is stiff; shooting still solves it."""
     res = stagnant_zone(Material(delta, wall_friction=delta - 0.01), HOPPER)
     assert res.success, res.message
-    assert res.diagnostics["fields"].max_bc_residual <= 1e-9
+    assert res.fields.max_bc_residual <= 1e-9
     assert 0 < res.theta_star_deg < 30
 
 
 def test_wall_friction_equal_to_delta_has_no_solution():
     res = stagnant_zone(Material(30, wall_friction=30), HOPPER)
-    assert res.status == 2 and "stress singularity" in res.message and res.theta_star_deg is None
+    assert res.status is Status.NO_SOLUTION and "stress singularity" in res.message and res.theta_star_deg is None
 
 
 @pytest.mark.parametrize("delta,phi", [(30, 27), (40, 36), (30, 29.99)])
-def test_nlp_agrees_with_shooting(delta, phi):
+def test_auto_agrees_with_shooting(delta, phi):
     m = Material(delta, wall_friction=phi)
-    a, b = stagnant_zone(m, HOPPER), stagnant_zone(m, HOPPER, method="nlp")
+    a, b = stagnant_zone(m, HOPPER, method="shooting"), stagnant_zone(m, HOPPER)
     assert b.success, b.message
     assert b.theta_star_deg == pytest.approx(a.theta_star_deg, abs=1e-6)
 
@@ -73,4 +75,5 @@ def test_nlp_at_the_stiff_end_is_right_or_fails_explicitly():
     if res.success:
         assert res.theta_star_deg == pytest.approx(stagnant_zone(m, HOPPER).theta_star_deg, abs=1e-6)
     else:
-        assert res.status in (1, 3, 4) and res.theta_star_deg is None and "order0" in res.message
+        assert res.status in (Status.NOT_CONVERGED, Status.RECHECK_FAILED) and res.theta_star_deg is None
+        assert "order0" in res.message
