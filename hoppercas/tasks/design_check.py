@@ -1,0 +1,405 @@
+"""The designer's check of a hopper with an insert, in physical units.
+
+``check_design(design)`` answers, for a :class:`~hoppercas.model.si.Design`:
+
+1. does the bare hopper discharge in mass flow (θW against the mass-flow limit θ_max)?
+2. the insert by Johanson's criterion, without and with the first-order correction, in metres:
+   base radius R, gap W, bottom edge and apex above the outlet, where the characteristics meet
+   the wall;
+3. whether the flow between insert and wall has a stagnant zone (θ*);
+4. normal and shear stress on the insert and the hopper wall, in kPa, at a few heights.
+
+Everything is computed by the library in its scaled units, through the one conversion
+:func:`hoppercas.model.si.to_paper`; docs/design.md derives the geometry and the scaling.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hoppercas.model import equations
+from hoppercas.model.si import Design, InsertPosition, PaperProblem, insert_position, to_paper, unit_scale_problem
+from hoppercas.results import STATUS_MESSAGES
+
+__all__ = ["DesignCheck", "MassFlowCheck", "WallStress", "check_design", "mass_flow_check",
+           "closed_form_mass_flow_limit", "CLOSED_FORM_LABEL", "WALL_POINTS", "PLACEMENT_RTOL"]
+
+#: How the fallback mass-flow limit is labelled wherever it is shown.
+CLOSED_FORM_LABEL = "closed-form approximation"
+#: Wall stresses are reported at this many equally spaced r from the insert's bottom edge to its apex.
+WALL_POINTS = 5
+#: r*/a of the sizing at the design's scale must reproduce the unit-scale r*/a that placed the insert.
+PLACEMENT_RTOL = 1e-6
+
+
+def _status_text(code) -> str:
+    """One place that turns a status (int or IntEnum) into words; switch to the Status enum here."""
+    return STATUS_MESSAGES.get(int(code), f"status {int(code)}")
+
+
+# ---------------------------------------------------------------------------
+# Mass flow of the bare hopper
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MassFlowCheck:
+    """The bare hopper's mass-flow verdict.
+
+    Attributes
+    ----------
+    theta_max_deg : float or None
+        The mass-flow limit of the half angle, degrees.
+    closed_form_deg : float or None
+        The closed-form approximation of it.
+    status : int
+        0 success.
+    message : str
+    source : str
+        ``"hoppercas.tasks.massflow"`` or :data:`CLOSED_FORM_LABEL` (the fallback when that
+        module is absent).
+    half_angle_deg : float
+    mass_flow : bool or None
+        θW < θ_max; None when θ_max is unknown.
+    verdict : str
+    """
+
+    theta_max_deg: float | None
+    closed_form_deg: float | None
+    status: int
+    message: str
+    source: str
+    half_angle_deg: float
+    mass_flow: bool | None
+    verdict: str
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("theta_max_deg", "closed_form_deg", "status", "message", "source",
+                                               "half_angle_deg", "mass_flow", "verdict")}
+
+
+def closed_form_mass_flow_limit(delta_deg: float, wall_friction_deg: float) -> tuple[float | None, str]:
+    """θ_c = 90° − ½ arccos((1 − sin δ)/(2 sin δ)) − ψ_w, degrees, and a message.
+
+    ψ_w = ½ (Φ + arcsin(sin Φ / sin δ)) is the wall value of ψ of (3.6). The arccos needs
+    sin δ ≥ 1/3 (δ ≥ 19.47°); below that (None, why).
+    """
+    s = math.sin(math.radians(delta_deg))
+    arg = (1 - s) / (2 * s)
+    if arg > 1:
+        return None, (f"the closed form needs sin(delta) >= 1/3 (delta >= 19.47 deg), got delta = {delta_deg:g} deg")
+    psi_w = equations.psi_wall(math.radians(delta_deg), math.tan(math.radians(wall_friction_deg)))
+    theta_c = 90.0 - 0.5 * math.degrees(math.acos(arg)) - math.degrees(float(psi_w))
+    return theta_c, f"{CLOSED_FORM_LABEL}: theta_c = 90 - 1/2 arccos((1 - sin delta)/(2 sin delta)) - psi_w"
+
+
+def _mass_flow_limit(delta_deg: float, wall_friction_deg: float):
+    """(theta_max_deg, closed_form_deg, status, message, source): the one adapter to the mass-flow module.
+
+    Uses ``hoppercas.tasks.massflow.mass_flow_limit`` when it is installed; otherwise, and
+    labelled so, the closed form.
+    """
+    try:
+        from hoppercas.tasks.massflow import mass_flow_limit
+    except ModuleNotFoundError as exc:
+        if exc.name != "hoppercas.tasks.massflow":
+            raise
+        theta_c, message = closed_form_mass_flow_limit(delta_deg, wall_friction_deg)
+        return theta_c, theta_c, 0 if theta_c is not None else 2, message, CLOSED_FORM_LABEL
+    r = mass_flow_limit(delta_deg, wall_friction_deg)
+    return (r.theta_max_deg, r.closed_form_deg, int(r.status), r.message, "hoppercas.tasks.massflow")
+
+
+def mass_flow_check(design: Design) -> MassFlowCheck:
+    """θW of ``design`` against the mass-flow limit of its material and hopper wall."""
+    m, theta_w = design.material, design.hopper.half_angle
+    theta_max, closed, status, message, source = _mass_flow_limit(m.delta, m.wall_friction)
+    if status != 0 or theta_max is None:
+        mass_flow, verdict = None, f"undetermined: {message}"
+    elif theta_w < theta_max:
+        mass_flow = True
+        verdict = (f"mass flow expected for the bare hopper: half angle {theta_w:g} deg < theta_max = "
+                   f"{theta_max:.2f} deg")
+    else:
+        mass_flow = False
+        verdict = (f"funnel flow expected for the bare hopper: half angle {theta_w:g} deg >= theta_max = "
+                   f"{theta_max:.2f} deg; an insert is needed for mass flow")
+    if source == CLOSED_FORM_LABEL:
+        verdict += f" [theta_max from the {CLOSED_FORM_LABEL}]"
+    return MassFlowCheck(theta_max, closed, status, message, source, theta_w, mass_flow, verdict)
+
+
+# ---------------------------------------------------------------------------
+# Wall stresses
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class WallStress:
+    """Stress on one wall at one height, from T = r T⁰(θ) + r² T¹(θ).
+
+    Attributes
+    ----------
+    wall : {"insert", "hopper"}
+    height_m : float
+        Above the outlet plane.
+    r_m, r_over_a : float
+        The point's distance from O along the wall's ray, and r/a.
+    normal_kPa, shear_kPa : float
+        T_θθ (compressive positive) and |T_rθ| of the truncated stress, kPa.
+    normal_order0_kPa : float
+        r T⁰_θθ alone.
+    correction_ratio : float
+        |r T¹_θθ / T⁰_θθ|: the first-order term relative to the leading one (small r/a: ≪ 1).
+    """
+
+    wall: str
+    height_m: float
+    r_m: float
+    r_over_a: float
+    normal_kPa: float
+    shear_kPa: float
+    normal_order0_kPa: float
+    correction_ratio: float
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("wall", "height_m", "r_m", "r_over_a", "normal_kPa", "shear_kPa",
+                                               "normal_order0_kPa", "correction_ratio")}
+
+
+def _wall_stresses(problem: PaperProblem, fields, r_values) -> tuple:
+    """WallStress rows on both walls at the radii ``r_values`` (m) from O."""
+    tw = problem.hopper.half_angle
+    T = fields.stress([-tw, tw])
+    T0, T1 = T["T0"], T["T1"]  # rows rr, rθ, θθ, φφ; columns insert, hopper
+    cos = math.cos(problem.hopper.theta_w_rad)
+    rows = []
+    for col, wall in ((0, "insert"), (1, "hopper")):
+        for r in r_values:
+            t = r * T0[:, col] + r * r * T1[:, col]
+            rows.append(WallStress(wall=wall, height_m=problem.o_height + r * cos, r_m=float(r),
+                                   r_over_a=float(r / problem.a), normal_kPa=float(problem.to_kpa(t[2])),
+                                   shear_kPa=float(abs(problem.to_kpa(t[1]))),
+                                   normal_order0_kPa=float(problem.to_kpa(r * T0[2, col])),
+                                   correction_ratio=float(abs(r * T1[2, col] / T0[2, col]))))
+    return tuple(rows)
+
+
+# ---------------------------------------------------------------------------
+# The check
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class DesignCheck:
+    """Everything the designer's check found.
+
+    Attributes
+    ----------
+    design : Design
+    problem : PaperProblem or None
+        The library's problem (a in metres); None if the insert could not be placed.
+    status : int
+        0: both sizing orders found and the insert fits; otherwise the sizing's status (3: the
+        corrected size is undefined, the uncorrected one is given; 1, 2: no size).
+    message : str
+    mass_flow : MassFlowCheck
+    sizing : SizingResult or None
+        The library's sizing at the design's scale.
+    inserts : dict
+        order (0, 1) → InsertPosition (metres) or None where that order is undefined.
+    recommended_order : int or None
+        1 (with correction) where defined, else 0.
+    expansion_error : float or None
+        The sizing's expansion-error estimate of W/R, where the library provides one.
+    expansion_verdict : str or None
+    stagnant : StagnantResult or None
+    wall_stresses : tuple of WallStress
+    warnings : tuple of str
+        Assumptions the design strains (points outside the hopper, large r/a, ...).
+    diagnostics : dict
+    """
+
+    design: Design
+    problem: PaperProblem | None
+    status: int
+    message: str
+    mass_flow: MassFlowCheck
+    sizing: object = None
+    inserts: dict = field(default_factory=dict)
+    recommended_order: int | None = None
+    expansion_error: float | None = None
+    expansion_verdict: str | None = None
+    stagnant: object = None
+    wall_stresses: tuple = ()
+    warnings: tuple = ()
+    diagnostics: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == 0
+
+    @property
+    def insert(self) -> InsertPosition | None:
+        """The recommended insert (with correction where defined)."""
+        return None if self.recommended_order is None else self.inserts.get(self.recommended_order)
+
+    def as_dict(self) -> dict:
+        """JSON-ready: lengths in metres (keys ``*_m``), stresses in kPa, angles in degrees."""
+        s = self.sizing
+        inserts = {}
+        for order, pos in self.inserts.items():
+            inserts[f"order{order}"] = None if pos is None else {
+                "r_star_m": pos.r_star, "r_wall_m": pos.r_wall, "base_radius_m": pos.base_radius,
+                "base_diameter_m": pos.base_diameter, "gap_m": pos.gap, "W_over_R": pos.W_over_R,
+                "bottom_height_m": pos.bottom_height, "apex_height_m": pos.apex_height,
+                "wall_point_height_m": pos.wall_point_height, "wall_point_radius_m": pos.wall_point_radius}
+        st = self.stagnant
+        return {
+            "status": self.status, "status_text": _status_text(self.status), "success": self.success,
+            "message": self.message, "design": self.design.as_dict(),
+            "paper": None if self.problem is None else {
+                "a_m": self.problem.a, "o_height_m": self.problem.o_height,
+                "stress_unit_Pa_per_rho_g_m": self.problem.stress_unit},
+            "mass_flow": self.mass_flow.as_dict(),
+            "sizing": None if s is None else {"status": int(s.status), "message": s.message, "method": s.method,
+                                              "characteristics": s.characteristics},
+            "inserts": inserts, "recommended_order": self.recommended_order,
+            "expansion_error_W_over_R": self.expansion_error, "expansion_verdict": self.expansion_verdict,
+            "stagnant": None if st is None else {"theta_star_deg": st.theta_star_deg,
+                                                 "has_stagnant_zone": st.has_stagnant_zone,
+                                                 "status": int(st.status), "message": st.message},
+            "wall_stresses": [w.as_dict() for w in self.wall_stresses],
+            "warnings": list(self.warnings),
+        }
+
+
+def _size(material, hopper):
+    """The one call into the sizing task (the method name is switched here when "auto" lands)."""
+    from hoppercas.tasks import sizing
+
+    method = "auto" if "auto" in getattr(sizing, "METHODS", ()) else "nlp"
+    return sizing.size_insert(material, hopper, method=method)
+
+
+def _r_star(result, order):
+    return getattr(result, f"r_star_order{order}") if result is not None else None
+
+
+def _best_order(result):
+    for order in (1, 0):
+        if _r_star(result, order) is not None:
+            return order
+    return None
+
+
+def check_design(design: Design) -> DesignCheck:
+    """Run the designer's whole check on ``design`` (module docstring).
+
+    Raises
+    ------
+    ValueError
+        For a design whose insert does not fit the hopper (its apex above the top, or its bottom
+        edge below the outlet).
+    """
+    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.tasks.stagnant import stagnant_zone
+
+    if not isinstance(design, Design):
+        raise ValueError(f"design must be a hoppercas.model.si.Design, got {type(design).__name__}")
+    mass_flow = mass_flow_check(design)
+    warnings, diagnostics = [], {}
+    if design.insert.a is not None:
+        problem = to_paper(design)
+    else:
+        # r*/a does not depend on a: size the dimensionless problem, then place the insert.
+        unit = _size(*unit_scale_problem(design))
+        diagnostics["unit_scale_sizing"] = unit
+        order = _best_order(unit)
+        if order is None:
+            return DesignCheck(design, None, int(unit.status) or 1,
+                               f"no insert size, so the insert cannot be placed: {unit.message}", mass_flow,
+                               sizing=unit, diagnostics=diagnostics)
+        if order == 0:
+            warnings.append("the insert is placed by its size without correction: the corrected size is "
+                            f"undefined ({unit.message})")
+        problem = to_paper(design, _r_star(unit, order) / unit.hopper.a)
+        diagnostics["placement_order"] = order
+    sizing = _size(problem.material, problem.hopper)
+    inserts = {}
+    for order in (0, 1):
+        r_star, r_wall = _r_star(sizing, order), getattr(sizing, f"r_wall_order{order}")
+        inserts[order] = None if r_star is None else insert_position(problem, r_star, r_wall)
+    best = _best_order(sizing)
+    if design.insert.height is not None and best is not None:
+        placed = inserts[diagnostics["placement_order"]]
+        if placed is not None and abs(placed.bottom_height - design.insert.height) > PLACEMENT_RTOL * \
+                design.insert.height:
+            warnings.append(f"the sizing at the design's scale puts the bottom edge at {placed.bottom_height:.6g} m, "
+                            f"not at insert.height = {design.insert.height:g} m (r*/a differs between scales)")
+    if best is not None:
+        _check_fit(design, problem, inserts[best], best)
+        warnings.extend(_placement_warnings(design, problem, inserts, best))
+    expansion_error = getattr(sizing, "expansion_error_W_over_R", None)
+    expansion_verdict = getattr(sizing, "expansion_verdict", None)
+    stagnant = stagnant_zone(problem.material, problem.hopper)
+    wall_stresses = ()
+    if best is not None:
+        fields = solve_shooting(problem.material, problem.hopper, "order1")
+        diagnostics["fields"] = fields
+        if fields.success:
+            pos = inserts[best]
+            r_top = problem.a / math.sin(problem.hopper.theta_w_rad)
+            wall_stresses = _wall_stresses(problem, fields, np.linspace(pos.r_star, r_top, WALL_POINTS))
+            worst = max(w.correction_ratio for w in wall_stresses)
+            if worst > 0.5:
+                warnings.append(f"the first-order stress term reaches {worst:.2g} of the leading one on the walls "
+                                f"(r/a up to {max(w.r_over_a for w in wall_stresses):.3g}): the expansion in r/a is "
+                                f"used outside its small-r/a range there; treat those stresses as indicative")
+        else:
+            warnings.append(f"wall stresses not available: the field solve failed ({fields.message})")
+    if best is None:
+        status, message = int(sizing.status) or 1, f"no insert size: {sizing.message}"
+    elif best == 0:
+        status, message = int(sizing.status) or 3, (f"the corrected insert size is undefined; the size without "
+                                                     f"correction is given: {sizing.message}")
+    else:
+        status, message = 0, f"insert sized with and without correction: {sizing.message}"
+    return DesignCheck(design=design, problem=problem, status=status, message=message, mass_flow=mass_flow,
+                       sizing=sizing, inserts=inserts, recommended_order=best, expansion_error=expansion_error,
+                       expansion_verdict=expansion_verdict, stagnant=stagnant, wall_stresses=wall_stresses,
+                       warnings=tuple(warnings), diagnostics=diagnostics)
+
+
+def _check_fit(design: Design, problem: PaperProblem, pos: InsertPosition, order: int):
+    """ValueError if the recommended insert's bottom edge is not above the outlet."""
+    if pos.bottom_height > 0:
+        return
+    h = design.hopper
+    ratio = pos.r_star / problem.a
+    a_min = h.outlet_diameter / 2 / (1 + ratio * math.sin(h.theta_w_rad))
+    label = "with" if order == 1 else "without"
+    raise ValueError(f"the insert does not fit: sized {label} correction, its bottom edge would be "
+                     f"{-pos.bottom_height:.4g} m below the outlet (insert.a = {problem.a:.6g} m; it must be > "
+                     f"{a_min:.6g} m, or give insert.height)")
+
+
+def _placement_warnings(design: Design, problem: PaperProblem, inserts: dict, best: int) -> list:
+    out = []
+    h = design.hopper
+    if problem.o_height < 0:
+        out.append(f"O, where the insert's surface continued meets the hopper wall, lies {-problem.o_height:.4g} m "
+                   f"below the outlet plane: the wedge the expansion describes near O is not inside the hopper")
+    for order, pos in inserts.items():
+        if pos is None:
+            continue
+        label = "with" if order == 1 else "without"
+        if pos.wall_point_height > h.height:
+            out.append(f"sized {label} correction, the characteristics meet the hopper wall {pos.wall_point_height:.4g} "
+                       f"m above the outlet, above the top of the conical section ({h.height:g} m)")
+        if pos.wall_point_height < 0:
+            out.append(f"sized {label} correction, the characteristics meet the hopper wall's extension below the "
+                       f"outlet ({pos.wall_point_height:.4g} m)")
+        if order != best and pos.bottom_height <= 0:
+            out.append(f"sized {label} correction, the insert's bottom edge would be below the outlet")
+    return out
