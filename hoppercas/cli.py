@@ -82,6 +82,8 @@ def _build_parser():
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
 
+    _add_design_parser(subs)
+
     exp = subs.add_parser("export", help="write C sources (CasADi code generation) and a README")
     exp.add_argument("--out", required=True, help="output directory")
     exp.add_argument("--what", choices=("rhs", "stages", "sizing"), action="append",
@@ -270,11 +272,102 @@ def _export(args):
     return EXIT_OK
 
 
+# --- design: the designer's check in physical units (hoppercas.tasks.design_check) ---------------
+
+def _add_design_parser(subs):
+    from hoppercas.model.si import FIELDS
+
+    design = subs.add_parser("design", help="check a hopper with an insert in physical units: mass flow, insert "
+                                            "size in mm, stagnant zone, wall stresses; report and drawing")
+    design.add_argument("file", nargs="?", help="TOML design file (examples/design_sample.toml); the flags below "
+                                                "override its values")
+    g = design.add_argument_group("design fields (angles deg, lengths m, density kg/m3)")
+    for section, name, unit, flag, meaning in FIELDS:
+        g.add_argument(flag, dest=f"design_{section}_{name}", type=float, metavar=unit.upper().replace("/", "_"),
+                       help=f"{section}.{name}: {meaning}, {unit}")
+    design.add_argument("--out", help="write design_report.md, design_drawing.png/.svg, design_result.json here")
+    design.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def _design_inputs(args):
+    """The design from the file (if any) with the flags' values on top; validated once."""
+    import copy
+
+    from hoppercas.model.si import ALTERNATIVES, FIELDS, design_from_dict, read_design_file
+
+    data = copy.deepcopy(read_design_file(args.file)) if args.file is not None else {}
+    given = {(s, n): getattr(args, f"design_{s}_{n}") for s, n, _, _, _ in FIELDS
+             if getattr(args, f"design_{s}_{n}") is not None}
+    for (section, name), value in given.items():
+        part = data.setdefault(section, {})
+        if not isinstance(part, dict):
+            break  # design_from_dict names the malformed section
+        part[name] = value
+        other = ALTERNATIVES.get((section, name))
+        if other is not None and (section, other) not in given:
+            part.pop(other, None)  # a flag replaces the file's alternative option (both flags: rejected)
+    return design_from_dict(data, source=args.file or "command line")
+
+
+def _design(args):
+    from hoppercas.report import output_paths, write_outputs
+    from hoppercas.tasks.design_check import check_design
+
+    design = _design_inputs(args)
+    paths = output_paths(args.out) if args.out else None  # checked before any work starts
+    check = check_design(design)
+    written = write_outputs(check, paths) if paths else None
+    if args.json:
+        out = check.as_dict()
+        if written:
+            out["files"] = written["paths"]
+            out["drawing_dimensions"] = written["dimensions"]
+        print(json.dumps(_json_safe(out)))
+    else:
+        _print_design(check)
+        for path in (written["paths"].values() if written else ()):
+            print(f"wrote {path}")
+    return _exit_code(check)
+
+
+def _print_design(check):
+    from hoppercas.report import dimensions, mm
+
+    m, h = check.design.material, check.design.hopper
+    print(f"hoppercas design: delta = {m.delta:g} deg, wall friction = {m.wall_friction:g} deg, density = "
+          f"{m.density:g} kg/m3, half angle = {h.half_angle:g} deg, outlet {mm(h.outlet_diameter)}, "
+          f"height {mm(h.height)}")
+    print(f"mass flow: {check.mass_flow.verdict}")
+    print(f"status {check.status}: {check.message}")
+    if check.insert is not None:
+        order = "with" if check.recommended_order == 1 else "without"
+        print(f"insert ({order} correction): " + ", ".join(f"{k} = {mm(v)}" for k, v in dimensions(check).items()
+                                                          if k not in ("D_out", "D_top", "H")))
+        other = check.inserts.get(1 - check.recommended_order)
+        if other is not None:
+            print(f"  {'without' if check.recommended_order == 1 else 'with'} correction: 2R = "
+                  f"{mm(other.base_diameter)}, W = {mm(other.gap)}, h_edge = {mm(other.bottom_height)}")
+        print(f"  a = {mm(check.problem.a)}, O at {mm(check.problem.o_height)} above the outlet")
+    err = "not available" if check.expansion_error is None else f"{check.expansion_error:.3g}"
+    print(f"expansion-error estimate of W/R: {err}")
+    if check.stagnant is not None:
+        print(f"stagnant zone: {check.stagnant.message}")
+    if check.wall_stresses:
+        print(f"{'wall':>8s}{'height':>12s}{'r/a':>8s}{'normal kPa':>12s}{'shear kPa':>12s}")
+        for w in check.wall_stresses:
+            print(f"{w.wall:>8s}{mm(w.height_m):>12s}{w.r_over_a:8.3f}{w.normal_kPa:12.4g}{w.shear_kPa:12.4g}")
+    for w in check.warnings:
+        print(f"warning: {w}")
+
+
+# --- end of the design block --------------------------------------------------------------------
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
     handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench,
-                "export": _export}
+                "export": _export, "design": _design}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

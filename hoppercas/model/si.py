@@ -24,7 +24,7 @@ from dataclasses import MISSING, dataclass, fields
 from hoppercas.model.parameters import Hopper, Material
 
 __all__ = ["Design", "DesignMaterial", "DesignHopper", "InsertPlacement", "PaperProblem", "InsertPosition",
-           "FIELDS", "G_STANDARD", "HEIGHT_TOP_RTOL", "to_paper", "unit_scale_problem", "insert_position", "load_design",
+           "FIELDS", "ALTERNATIVES", "G_STANDARD", "HEIGHT_TOP_RTOL", "to_paper", "unit_scale_problem", "insert_position", "load_design", "read_design_file",
            "design_from_dict"]
 
 #: Standard gravity, m/s² (the library's stresses are in units of ρ g × length).
@@ -49,11 +49,20 @@ FIELDS = (
     ("insert", "height", "m", "--insert-height", "height of the insert's bottom edge above the outlet"),
     ("insert", "a", "m", "--a", "the paper's scale a: distance of O from the axis (instead of the height)"),
 )
+#: Options of which a design gives one: (section, name) → the alternative's name.
+ALTERNATIVES = {("hopper", "height"): "top_diameter", ("hopper", "top_diameter"): "height",
+                ("insert", "height"): "a", ("insert", "a"): "height"}
 _UNIT_SUFFIXES = ("_mm", "_cm", "_m", "_deg", "_rad", "_kg_m3", "_in", "_ft", "_kpa", "_pa")
 
 
 def _unit(section: str, name: str) -> str:
     return next(u for s, n, u, _, _ in FIELDS if s == section and n == name)
+
+
+def _required(section: str, name: str) -> str:
+    """The 'is required' message: key, unit and the CLI flag."""
+    flag = next(f for s, n, _, f, _ in FIELDS if s == section and n == name)
+    return f"{section}.{name} ({_unit(section, name)}; flag {flag}) is required"
 
 
 def _number(section: str, name: str, value, *, optional: bool = False):
@@ -62,7 +71,7 @@ def _number(section: str, name: str, value, *, optional: bool = False):
     if value is None:
         if optional:
             return None
-        raise ValueError(f"{key} ({unit}) is required")
+        raise ValueError(_required(section, name))
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise ValueError(f"{key} must be a number in {unit}, got {value!r}")
     value = float(value)
@@ -135,7 +144,8 @@ class DesignHopper:
         height = _number(s, "height", self.height, optional=True)
         d_top = _number(s, "top_diameter", self.top_diameter, optional=True)
         if height is None and d_top is None:
-            raise ValueError("hopper.height (m) or hopper.top_diameter (m) is required")
+            raise ValueError("hopper.height (m; flag --height) or hopper.top_diameter (m; flag --top-diameter) is "
+                             "required")
         tan = math.tan(math.radians(theta))
         if height is not None:
             _positive(s, "height", height)
@@ -179,8 +189,8 @@ class InsertPlacement:
         height = _number(s, "height", self.height, optional=True)
         a = _number(s, "a", self.a, optional=True)
         if height is None and a is None:
-            raise ValueError("insert.height (m, the insert's bottom edge above the outlet) or insert.a (m) "
-                             "is required")
+            raise ValueError("insert.height (m, the insert's bottom edge above the outlet; flag --insert-height) "
+                             "or insert.a (m; flag --a) is required")
         if height is not None and a is not None:
             raise ValueError(f"the insert's placement is given twice (insert.height = {height:g} m and "
                              f"insert.a = {a:g} m): give one of the two")
@@ -433,8 +443,19 @@ def _required_present(section, values):
     """Raise the 'is required' error naming the first missing required key of ``section``."""
     for f in fields(_SECTIONS[section]):
         if f.default is MISSING and f.name not in values:
-            raise ValueError(f"{section}.{f.name} ({_unit(section, f.name)}) is required")
+            raise ValueError(_required(section, f.name))
     return True
+
+
+def read_design_file(path) -> dict:
+    """The raw nested dict of a TOML design file (not yet validated; :func:`design_from_dict` does that)."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not a valid TOML file: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the design file: {exc.strerror or exc}") from None
 
 
 def load_design(path) -> Design:
@@ -443,11 +464,4 @@ def load_design(path) -> Design:
     Raises ValueError (naming the file, and the key where one is at fault) for unreadable
     files, TOML syntax errors, unknown or missing keys and invalid values.
     """
-    try:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{path}: not a valid TOML file: {exc}") from None
-    except OSError as exc:
-        raise ValueError(f"{path}: cannot read the design file: {exc.strerror or exc}") from None
-    return design_from_dict(data, source=str(path))
+    return design_from_dict(read_design_file(path), source=str(path))
