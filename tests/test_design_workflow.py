@@ -366,3 +366,28 @@ def test_design_dataclasses_are_frozen():
         d.hopper.height = 3.0  # type: ignore[misc]
     assert isinstance(d.material, DesignMaterial) and isinstance(d.hopper, DesignHopper)
     assert isinstance(d.insert, InsertPlacement)
+
+
+def test_a_stagnant_zone_is_reported_and_warned_about():
+    c = check_design(_design(material__wall_friction=36))
+    assert c.stagnant.success and c.stagnant.has_stagnant_zone
+    assert c.stagnant.theta_star_deg < 30
+    assert any("stagnant zone is predicted" in w for w in c.warnings)
+    assert "**Yes**" in markdown_report(c)
+
+
+@pytest.mark.slow
+def test_undefined_corrected_size_gives_order_0_exit_3_and_a_report(tmp_path, capsys):
+    """δ = 45°, Φ = 21.8° (μ = 0.4), θW = 40°: the corrected curves break down (docs/sizing.md)."""
+    args = ["design", "--delta", "45", "--wall-friction", "21.8", "--density", "800", "--half-angle", "40",
+            "--outlet-diameter", "0.3", "--height", "2", "--a", "0.45", "--out", str(tmp_path)]
+    assert main(args) == 3
+    captured = capsys.readouterr()
+    # (the NLP's own CasADi warnings may precede it on stderr: a solver failure, not an input error)
+    ours = [line for line in captured.err.splitlines() if line.startswith("hoppercas:")]
+    assert len(ours) == 1 and "corrected insert size is undefined" in ours[0] and "Traceback" not in captured.err
+    data = json.loads((tmp_path / OUTPUT_FILES["json"]).read_text())
+    assert data["status"] == 3 and data["recommended_order"] == 0 and data["inserts"]["order1"] is None
+    report = (tmp_path / OUTPUT_FILES["report"]).read_text()
+    assert "without correction (order 0)" in report and "| undefined |" in report
+    assert any("not compressive" in w or "first-order stress term" in w for w in data["warnings"])

@@ -356,8 +356,19 @@ def check_design(design: Design) -> DesignCheck:
                 warnings.append(f"the first-order stress term reaches {worst:.2g} of the leading one on the walls "
                                 f"(r/a up to {max(w.r_over_a for w in wall_stresses):.3g}): the expansion in r/a is "
                                 f"used outside its small-r/a range there; treat those stresses as indicative")
+            tensile = [w for w in wall_stresses if not w.normal_kPa > 0]
+            if tensile:
+                w = tensile[0]
+                warnings.append(f"the truncated normal stress on the {w.wall} wall is not compressive at "
+                                f"{w.height_m:.4g} m above the outlet (r/a = {w.r_over_a:.3g}, {w.normal_kPa:.3g} kPa): "
+                                f"the expansion has broken down there; those stresses are not physical")
         else:
             warnings.append(f"wall stresses not available: the field solve failed ({fields.message})")
+    if stagnant.success and stagnant.has_stagnant_zone:
+        warnings.append(f"a stagnant zone is predicted next to the hopper wall beyond theta* = "
+                        f"{stagnant.theta_star_deg:.4g} deg (hopper wall at {design.hopper.half_angle:g} deg; psi0 "
+                        f"reaches 45 deg there, the source paper's criterion): by that criterion the material next "
+                        f"to the wall does not flow, even with this insert")
     if best is None:
         status, message = int(sizing.status) or 1, f"no insert size: {sizing.message}"
     elif best == 0:
