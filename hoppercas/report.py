@@ -60,10 +60,9 @@ def atomic_write(path: str, data: bytes | str):
         with os.fdopen(fd, "wb") as fh:
             fh.write(data.encode("utf-8") if isinstance(data, str) else data)
         os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
+    finally:
+        if os.path.exists(tmp):  # only if the write or the rename failed
             os.unlink(tmp)
-        raise
 
 
 # ---------------------------------------------------------------------------
@@ -268,7 +267,6 @@ def draw_design(check, ax=None) -> dict:
     if ax is None:
         _, ax = plt.subplots(figsize=(8.0, 8.0))
     h = check.design.hopper
-    tw = h.theta_w_rad
     x_out, x_top, H = h.outlet_diameter / 2, h.top_diameter / 2, h.height
     size = max(H, h.top_diameter)
     dims, texts = dimensions(check), {}

@@ -391,3 +391,22 @@ def test_undefined_corrected_size_gives_order_0_exit_3_and_a_report(tmp_path, ca
     report = (tmp_path / OUTPUT_FILES["report"]).read_text()
     assert "without correction (order 0)" in report and "| undefined |" in report
     assert any("not compressive" in w or "first-order stress term" in w for w in data["warnings"])
+
+
+def test_sample_numbers_as_documented(sample_check):
+    """The numbers docs/designer.md quotes for examples/design_sample.toml (to their printed digits)."""
+    c = sample_check
+    one, zero = c.inserts[1], c.inserts[0]
+    documented = {
+        (one.base_diameter, 0.5082), (one.gap, 0.1846), (one.bottom_height, 0.5000), (one.apex_height, 0.9401),
+        (one.wall_point_height, 0.5792), (zero.base_diameter, 0.4657), (zero.gap, 0.2271),
+        (zero.bottom_height, 0.5368), (c.problem.a, 0.3464), (c.problem.o_height, 0.3401),
+    }
+    for value, doc in documented:
+        assert value == pytest.approx(doc, abs=0.6e-4)
+    assert closed_form_mass_flow_limit(40, 20)[0] == pytest.approx(26.99, abs=0.006)
+    ins = [w for w in c.wall_stresses if w.wall == "insert"]
+    hop = [w for w in c.wall_stresses if w.wall == "hopper"]
+    assert ins[0].normal_kPa == pytest.approx(1.355, abs=6e-4) and ins[0].shear_kPa == pytest.approx(0.4933, abs=6e-5)
+    assert hop[-1].normal_kPa == pytest.approx(7.209, abs=6e-4) and hop[-1].shear_kPa == pytest.approx(2.624, abs=6e-4)
+    assert c.stagnant.has_stagnant_zone is False

@@ -235,6 +235,9 @@ class Design:
 
     def scaled(self, factor: float) -> "Design":
         """The same design with every length multiplied by ``factor`` (angles and density unchanged)."""
+        if isinstance(factor, bool) or not isinstance(factor, numbers.Real) or not (math.isfinite(factor) and
+                                                                                    factor > 0):
+            raise ValueError(f"factor must be a finite number > 0, got {factor!r}")
         h, i = self.hopper, self.insert
         return Design(self.material,
                       DesignHopper(h.half_angle, h.outlet_diameter * factor, height=h.height * factor),
