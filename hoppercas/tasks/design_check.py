@@ -340,8 +340,7 @@ def check_design(design: Design) -> DesignCheck:
     if best is not None:
         _check_fit(design, problem, inserts[best], best)
         warnings.extend(_placement_warnings(design, problem, inserts, best))
-    expansion_error = getattr(sizing, "expansion_error_W_over_R", None)
-    expansion_verdict = getattr(sizing, "expansion_verdict", None)
+    expansion_error, expansion_verdict = _expansion_estimate(sizing)
     stagnant = stagnant_zone(problem.material, problem.hopper)
     wall_stresses = ()
     if best is not None:
@@ -380,6 +379,23 @@ def check_design(design: Design) -> DesignCheck:
                        sizing=sizing, inserts=inserts, recommended_order=best, expansion_error=expansion_error,
                        expansion_verdict=expansion_verdict, stagnant=stagnant, wall_stresses=wall_stresses,
                        warnings=tuple(warnings), diagnostics=diagnostics)
+
+
+def _expansion_estimate(sizing):
+    """(error estimate of W/R as a float or None, verdict as a str or None), where the sizing result has them.
+
+    Read by attribute so that this works before and after the expansion-error estimate lands
+    in :class:`~hoppercas.tasks.sizing.SizingResult`.
+    """
+    error = getattr(sizing, "expansion_error_W_over_R", None)
+    verdict = getattr(sizing, "expansion_verdict", None)
+    if error is not None:
+        try:
+            error = float(error)
+        except (TypeError, ValueError):
+            error = None
+            verdict = f"{verdict or ''} (estimate not a number: {getattr(sizing, 'expansion_error_W_over_R')!r})"
+    return error, (None if verdict is None else str(verdict))
 
 
 def _check_fit(design: Design, problem: PaperProblem, pos: InsertPosition, order: int):
