@@ -298,6 +298,11 @@ def _design_inputs(args):
     data = copy.deepcopy(read_design_file(args.file)) if args.file is not None else {}
     given = {(s, n): getattr(args, f"design_{s}_{n}") for s, n, _, _, _ in FIELDS
              if getattr(args, f"design_{s}_{n}") is not None}
+    if args.file is None:
+        if not given:
+            raise ValueError("give a TOML design file or the design's flags (see hoppercas design --help)")
+        for section, _, _, _, _ in FIELDS:  # so that a missing value is named by its flag
+            data.setdefault(section, {})
     for (section, name), value in given.items():
         part = data.setdefault(section, {})
         if not isinstance(part, dict):

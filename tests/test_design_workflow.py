@@ -410,3 +410,10 @@ def test_sample_numbers_as_documented(sample_check):
     assert ins[0].normal_kPa == pytest.approx(1.355, abs=6e-4) and ins[0].shear_kPa == pytest.approx(0.4933, abs=6e-5)
     assert hop[-1].normal_kPa == pytest.approx(7.209, abs=6e-4) and hop[-1].shear_kPa == pytest.approx(2.624, abs=6e-4)
     assert c.stagnant.has_stagnant_zone is False
+
+
+def test_command_line_only_names_the_missing_flag(capsys):
+    assert main(["design"]) == 2
+    assert "give a TOML design file or the design's flags" in capsys.readouterr().err
+    assert main(["design", "--delta", "40", "--density", "800"]) == 2
+    assert "material.wall_friction (deg; flag --wall-friction) is required" in capsys.readouterr().err
