@@ -15,6 +15,7 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
+from hoppercas.status import Status
 from hoppercas.cli import main
 from hoppercas.model.si import (ALTERNATIVES, G_STANDARD, Design, DesignHopper, DesignMaterial, InsertPlacement,
                                 design_from_dict, insert_position, load_design, to_paper)
@@ -387,7 +388,7 @@ def test_undefined_corrected_size_gives_order_0_exit_3_and_a_report(tmp_path, ca
     ours = [line for line in captured.err.splitlines() if line.startswith("hoppercas:")]
     assert len(ours) == 1 and "corrected insert size is undefined" in ours[0] and "Traceback" not in captured.err
     data = json.loads((tmp_path / OUTPUT_FILES["json"]).read_text())
-    assert data["status"] == 3 and data["recommended_order"] == 0 and data["inserts"]["order1"] is None
+    assert data["status"] == Status.BREAKDOWN and data["recommended_order"] == 0 and data["inserts"]["order1"] is None
     report = (tmp_path / OUTPUT_FILES["report"]).read_text()
     assert "without correction (order 0)" in report and "| undefined |" in report
     assert any("not compressive" in w or "first-order stress term" in w for w in data["warnings"])

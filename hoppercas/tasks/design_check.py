@@ -22,7 +22,7 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.model.si import Design, InsertPosition, PaperProblem, insert_position, to_paper, unit_scale_problem
-from hoppercas.results import STATUS_MESSAGES
+from hoppercas.status import Status
 
 __all__ = ["DesignCheck", "MassFlowCheck", "WallStress", "check_design", "mass_flow_check",
            "closed_form_mass_flow_limit", "CLOSED_FORM_LABEL", "WALL_POINTS", "PLACEMENT_RTOL"]
@@ -36,8 +36,8 @@ PLACEMENT_RTOL = 1e-6
 
 
 def _status_text(code) -> str:
-    """One place that turns a status (int or IntEnum) into words; switch to the Status enum here."""
-    return STATUS_MESSAGES.get(int(code), f"status {int(code)}")
+    """A status in words (the Status enum's own message)."""
+    return Status(int(code)).message
 
 
 # ---------------------------------------------------------------------------
@@ -199,9 +199,9 @@ class DesignCheck:
     design : Design
     problem : PaperProblem or None
         The library's problem (a in metres); None if the insert could not be placed.
-    status : int
-        0: both sizing orders found and the insert fits; otherwise the sizing's status (3: the
-        corrected size is undefined, the uncorrected one is given; 1, 2: no size).
+    status : Status
+        OK: both sizing orders found and the insert fits; otherwise the sizing's status (BREAKDOWN:
+        the corrected size is undefined, the uncorrected one is given; others: no size).
     message : str
     mass_flow : MassFlowCheck
     sizing : SizingResult or None
@@ -222,7 +222,7 @@ class DesignCheck:
 
     design: Design
     problem: PaperProblem | None
-    status: int
+    status: Status
     message: str
     mass_flow: MassFlowCheck
     sizing: object = None
@@ -235,9 +235,12 @@ class DesignCheck:
     warnings: tuple = ()
     diagnostics: dict = field(default_factory=dict, repr=False)
 
+    def __post_init__(self):
+        object.__setattr__(self, "status", Status(self.status))
+
     @property
     def success(self) -> bool:
-        return self.status == 0
+        return self.status is Status.OK
 
     @property
     def insert(self) -> InsertPosition | None:
@@ -256,7 +259,7 @@ class DesignCheck:
                 "wall_point_height_m": pos.wall_point_height, "wall_point_radius_m": pos.wall_point_radius}
         st = self.stagnant
         return {
-            "status": self.status, "status_text": _status_text(self.status), "success": self.success,
+            "status": int(self.status), "status_text": _status_text(self.status), "success": self.success,
             "message": self.message, "design": self.design.as_dict(),
             "paper": None if self.problem is None else {
                 "a_m": self.problem.a, "o_height_m": self.problem.o_height,
@@ -276,10 +279,9 @@ class DesignCheck:
 
 def _size(material, hopper):
     """The one call into the sizing task (the method name is switched here when "auto" lands)."""
-    from hoppercas.tasks import sizing
+    from hoppercas.tasks.sizing import size_insert
 
-    method = "auto" if "auto" in getattr(sizing, "METHODS", ()) else "nlp"
-    return sizing.size_insert(material, hopper, method=method)
+    return size_insert(material, hopper, method="auto")
 
 
 def _r_star(result, order):
@@ -317,7 +319,7 @@ def check_design(design: Design) -> DesignCheck:
         diagnostics["unit_scale_sizing"] = unit
         order = _best_order(unit)
         if order is None:
-            return DesignCheck(design, None, int(unit.status) or 1,
+            return DesignCheck(design, None, unit.status if not unit.success else Status.NOT_CONVERGED,
                                f"no insert size, so the insert cannot be placed: {unit.message}", mass_flow,
                                sizing=unit, diagnostics=diagnostics)
         if order == 0:
@@ -369,12 +371,13 @@ def check_design(design: Design) -> DesignCheck:
                         f"reaches 45 deg there, the source paper's criterion): by that criterion the material next "
                         f"to the wall does not flow, even with this insert")
     if best is None:
-        status, message = int(sizing.status) or 1, f"no insert size: {sizing.message}"
+        status = sizing.status if not sizing.success else Status.NOT_CONVERGED
+        message = f"no insert size: {sizing.message}"
     elif best == 0:
-        status, message = int(sizing.status) or 3, (f"the corrected insert size is undefined; the size without "
-                                                     f"correction is given: {sizing.message}")
+        status = sizing.status if not sizing.success else Status.BREAKDOWN
+        message = f"the corrected insert size is undefined; the size without correction is given: {sizing.message}"
     else:
-        status, message = 0, f"insert sized with and without correction: {sizing.message}"
+        status, message = Status.OK, f"insert sized with and without correction: {sizing.message}"
     return DesignCheck(design=design, problem=problem, status=status, message=message, mass_flow=mass_flow,
                        sizing=sizing, inserts=inserts, recommended_order=best, expansion_error=expansion_error,
                        expansion_verdict=expansion_verdict, stagnant=stagnant, wall_stresses=wall_stresses,
