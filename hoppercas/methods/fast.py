@@ -1,44 +1,44 @@
-"""Block-by-block shooting with fixed-step RK4, compiled to C: the fast path of insert sizing.
+"""Block-by-block shooting on fixed RK4 steps, compiled to C: the fast path of insert sizing.
 
-The sizing system is block-triangular (:mod:`hoppercas.model.stages`): order-0 stress, then
-order-1 stress, then the characteristics.  The stages of an RK4 step of a block-triangular
-system are block-triangular too, so the RK4 solution of the whole system is computed block by
-block, each block integrated with the RK4 stage values of the blocks before it as inputs.
-That is exactly the discretisation of the multiple-shooting NLP on the same steps, at a
-fraction of the work: no block re-integrates the ones before it, and states that neither
-depend on the unknowns nor couple to those that do (the downstream curves) are integrated once.
-What the steps need that depends only on known quantities (sin θ, the known blocks' stresses,
-tan ε, ...) is computed once per block solve (``casadi.extract_parametric``), not once per
-Newton iteration.
+One CasADi Function is the whole fast path: (u0, p, tolerances) → status and numbers.
+Inside it (docs/sizing.md, "The fast path", derives and measures each part):
 
-Newton's method iterates on the shooting unknowns of each block (:data:`SHOOTING_UNKNOWNS`);
-every other initial value and free scalar (r*) follows from a boundary condition at θ1 that is
-affine in it, solved symbolically from ``Stage.bc``, so only the conditions at θ2 are left — the
-paper's shooting method.  The Jacobian is that of the discrete map (the RK4 steps
-differentiated in SX).  A block stops iterating once its Newton step is below
-:data:`STEP_TOLERANCE` (a CasADi conditional, so the remaining iterations cost nothing); the
-returned residuals of every boundary row say whether it converged.
+* **An attempt** solves the sizing system block by block (order-0 stress, order-1 stress, the
+  characteristics) by Newton's method on the shooting unknowns (:data:`SHOOTING_UNKNOWNS`), on
+  a grid of ``steps`` RK4 steps, and again on every other node of that grid (``steps // 2``
+  steps) from the fine solution.  RK4's global error is C h⁴, so ``(y_N − y_{N/2}) / 15``
+  estimates the fine error and ``y_N + (y_N − y_{N/2}) / 15`` (Richardson) is returned.  The RK4
+  solution of a block-triangular system is computed block by block, exactly: the stages of an
+  RK4 step are block-triangular too, so each block is integrated with the earlier blocks'
+  stage values as inputs.
+* **Refinement by regrading.**  Where the estimates exceed the tolerance, the attempt is
+  repeated on a graded grid of as many steps, which equidistributes the local errors the first
+  attempt measured (:func:`_regrade`): the steep stretches of the corrected characteristics get
+  the small steps.  Twice at most (:data:`REGRADES`).
+* **A homotopy in wall friction.**  Where Newton does not converge from the start given (or a
+  curve leaves its admissible range from it), the solve is continued from the boundary-value
+  guess through the wall frictions t·μ, t in :data:`CONTINUATION`, on a coarse grid, and the
+  attempt is repeated from the result.
+* **One status** (:data:`FAST_STATUS`), checked in this order: non-finite, Newton not
+  converged (every boundary residual ≤ :data:`RESIDUAL_TOLERANCE`), a characteristic not
+  admissible at some node or RK4 stage, no admissible insert (r* ≤ 0 or R ≤ 0), an estimate
+  above ``rtol·|W/R| + atol``.
 
-Error estimates and extrapolation: the whole solve is repeated on half the steps, from the fine
-solution.  RK4's global error is C h⁴ + O(h⁵), so for any output y, ``(y_N − y_{N/2}) / 15``
-estimates the fine solution's error, and ``y_N + (y_N − y_{N/2}) / 15`` (Richardson
-extrapolation) is returned for r* and r_w.  Two estimates are returned in units of W/R: of W/R
-itself, and of the curves (their largest discrepancy anywhere, which the two curves' errors
-cannot cancel in, unlike W/R's); docs/sizing.md shows why the second is needed.
-:class:`FixedStepShooting` accepts a solve only where both are below its tolerance.
-
-Both solves, all Newton iterations, the dense output, the curves' margins (at every node and RK4
-stage) and the estimates are one CasADi Function, compiled once through :mod:`hoppercas.codegen.cache`
-(or evaluated in CasADi's VM without a compiler) and called through CasADi's buffer interface.
-The RK4 steps are ``mapaccum`` loops, so the C code is small and compiles in seconds.
+The steps are ``mapaccum`` loops, the branches ``Function.conditional`` and the homotopy a
+``mapaccum`` over its friction values, so the generated C stays small; it is compiled once
+through :mod:`hoppercas.codegen.cache` (or evaluated in CasADi's VM without a compiler) and
+called through CasADi's buffer interface.  :class:`FastSizing` is the Python face of it;
+:mod:`hoppercas.codegen.export` writes the same Function as C.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from fractions import Fraction as _F
 
 import casadi as ca
 import numpy as np
@@ -46,8 +46,28 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 
-__all__ = ["FixedStepShooting", "FastSizingFunction", "fast_sizing_function", "default_guess", "SHOOTING_UNKNOWNS",
-           "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS"]
+__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "FAST_STATUS", "status_name", "fast_sizing_function", "FastSizingFunction",
+           "default_guess", "SHOOTING_UNKNOWNS", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
+           "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "DEFAULT_ATOL",
+           "bench_rows"]
+
+#: Status codes of the fast path (the compiled Function's ``status`` output), in one place:
+#: code → (name, what it means).  :func:`status_name` maps a code to its name.
+FAST_STATUS = {
+    0: ("OK", "answer accepted: converged, curves admissible, error estimates within tolerance"),
+    1: ("NOT_CONVERGED", "Newton did not converge (a boundary residual above 1e-10), after the homotopy too"),
+    2: ("BREAKDOWN", "a characteristic leaves its admissible range (a property of the equations)"),
+    3: ("NO_INSERT", "no admissible insert: r* <= 0 or W/R <= 0"),
+    4: ("ESTIMATE", "an error estimate stays above rtol*|W/R| + atol after the refinement"),
+    5: ("NON_FINITE", "not finite (an integration ran into a singularity)"),
+}
+OK, NOT_CONVERGED, BREAKDOWN, NO_INSERT, ESTIMATE, NON_FINITE = range(6)
+
+
+def status_name(code: int) -> str:
+    """The name of a :data:`FAST_STATUS` code ("OK", "NOT_CONVERGED", ...): the one switch to the lead's enum."""
+    return FAST_STATUS[int(code)][0]
+
 
 #: A block stops iterating after a Newton step of max-norm at most this (relative to max(1, |u|)):
 #: Newton's convergence is quadratic, so what is left after such a step is of the order of its
@@ -55,50 +75,88 @@ __all__ = ["FixedStepShooting", "FastSizingFunction", "fast_sizing_function", "d
 STEP_TOLERANCE = 1e-6
 #: The boundary residuals of every block must end below this, else the solve has not converged.
 RESIDUAL_TOLERANCE = 1e-10
-#: Newton iterations allowed per block on the fine grid and on the coarse one.  Order 1 is
-#: linear: one step solves it.  The others converge in 3–4 steps from a neighbouring design
-#: and in 4–7 from the default guess; the coarse solve starts from the fine solution, which is
-#: within the discretisation error (about 1e-8) of its own, so one step is all it needs.
+#: Newton iterations allowed per block: on the fine grid of an attempt, on its coarse grid (from
+#: the fine solution, which is within the discretisation error of its own: one step), and in each
+#: homotopy step.  Order 1 is linear: one step solves it.
 MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10},
-                  "coarse": {"order0": 3, "order1": 1, "sizing": 3}}
+                  "coarse": {"order0": 3, "order1": 1, "sizing": 3},
+                  "homotopy": {"order0": 8, "order1": 1, "sizing": 8}}
+#: Largest Newton step (max-norm, in ln σ⁰ and ln r*) of the nonlinear blocks: a longer step is
+#: shortened to this.  Full steps far from the solution can carry a characteristic into its
+#: inadmissible range, where its slope has a pole; this keeps the iterates in the basin.
+MAX_STEP = 0.5
+#: The wall-friction fractions of the homotopy, denser towards 1 where r* moves fastest
+#: (ψ_w → 45°); each step starts from the previous one's solution.
+CONTINUATION = (0.0, 0.3, 0.55, 0.75, 0.87, 0.94, 0.98, 1.0)
+#: Steps of the homotopy's grid (coarse: it only has to lead Newton into the basin).
+HOMOTOPY_STEPS = 40
+#: How often an attempt whose estimates are too large is repeated on a regraded grid.
+REGRADES = 1
+DEFAULT_STEPS = 48
+DEFAULT_RTOL, DEFAULT_ATOL = 1e-8, 1e-12
+#: The curves, in the order of the ``curves_r`` output.
+CURVE_KEYS = ((0, "downstream"), (0, "upstream"), (1, "downstream"), (1, "upstream"))
 
 
 @dataclass(frozen=True)
 class FixedStepShooting:
-    """Settings of the fast path: block-by-block shooting on ``steps`` RK4 steps, extrapolated.
+    """Settings of the fast path (what :class:`FastSizing` and ``SizingSolver(fast_shooting=...)`` take).
 
     Parameters
     ----------
     steps : int
-        RK4 steps on the fine grid (even, >= 8); the error estimate solves again on ``steps // 2``.
-    refine_steps : int or None
-        Where only the error estimate rejects the solve, try once more on this many steps
-        (even, > ``steps``), from the rejected solution.  The estimate falls as steps⁻⁴.
-    tolerance : float
-        Largest accepted error estimate, of W/R and of the curves in units of W/R (either order),
-        see the module docstring.
+        RK4 steps of every attempt (even, >= 8); the error estimates solve again on ``steps // 2``.
+    rtol, atol : float
+        An answer is accepted where both error estimates of each order are at most
+        ``rtol * |W/R| + atol`` (relative: W/R can be as small as 1e-5).
+    tolerance : float or None
+        If given, an absolute tolerance instead (``rtol = 0``, ``atol = tolerance``); ``1.0``
+        accepts whatever converged (the bench's rows "estimate not enforced").
     compiled : {True, False, "auto"}
         Compile to C (True: required; "auto": if a compiler is found).
     """
 
-    steps: int = 80
-    refine_steps: int | None = None
-    tolerance: float = 1e-8
+    steps: int = DEFAULT_STEPS
+    rtol: float = DEFAULT_RTOL
+    atol: float = DEFAULT_ATOL
+    tolerance: float | None = None
     compiled: object = "auto"
 
     def __post_init__(self):
-        for name in ("steps", "refine_steps"):
+        _validate_steps(self.steps)
+        for name in ("rtol", "atol", "tolerance"):
             value = getattr(self, name)
-            if value is None and name == "refine_steps":
+            if value is None and name == "tolerance":
                 continue
-            if isinstance(value, bool) or not isinstance(value, int) or value < 8 or value % 2:
-                raise ValueError(f"{name} must be an even integer >= 8, got {value!r}")
-        if self.refine_steps is not None and self.refine_steps <= self.steps:
-            raise ValueError(f"refine_steps must exceed steps ({self.steps}), got {self.refine_steps}")
-        if not (isinstance(self.tolerance, (int, float)) and math.isfinite(self.tolerance) and self.tolerance > 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if self.tolerance is not None and self.tolerance <= 0:
             raise ValueError(f"tolerance must be a finite number > 0, got {self.tolerance!r}")
         if self.compiled not in (True, False, "auto"):
             raise ValueError(f"compiled must be one of (True, False, 'auto'), got {self.compiled!r}")
+
+    @property
+    def tolerances(self) -> tuple:
+        """(rtol, atol) as the compiled Function takes them."""
+        return (0.0, float(self.tolerance)) if self.tolerance is not None else (float(self.rtol), float(self.atol))
+
+
+#: The fixed-step scheme: Butcher's seven-stage Runge-Kutta method of order 6 (Butcher 1964; the
+#: order conditions are checked numerically in tests/test_fast_shooting.py).  Its global error is
+#: C h⁶ + O(h⁷), so the half-step solve gives the estimate (y_N − y_{N/2}) / (2⁶ − 1).
+TABLEAU_C = (0, _F(1, 3), _F(2, 3), _F(1, 3), _F(1, 2), _F(1, 2), 1)
+TABLEAU_A = ((), (_F(1, 3),), (0, _F(2, 3)), (_F(1, 12), _F(1, 3), _F(-1, 12)),
+             (_F(-1, 16), _F(9, 8), _F(-3, 16), _F(-3, 8)), (0, _F(9, 8), _F(-3, 8), _F(-3, 4), _F(1, 2)),
+             (_F(9, 44), _F(-9, 11), _F(63, 44), _F(18, 11), 0, _F(-16, 11)))
+TABLEAU_B = (_F(11, 120), 0, _F(27, 40), _F(27, 40), _F(-4, 15), _F(-4, 15), _F(11, 120))
+ORDER = 6
+STAGES = len(TABLEAU_C)
+#: The estimate of the fine solution's error is |y_N − y_{N/2}| / ESTIMATE_DIVISOR: exact if the
+#: error falls as h⁴ between the two grids, a factor (2⁶ − 1)/(2⁴ − 1) = 4.2 on the safe side where
+#: it already falls as h⁶ (the scheme's order).  The safety is needed: on a grid regraded once the
+#: half-step solve is not always in its asymptotic regime (docs/sizing.md has a case where
+#: (y_N − y_{N/2})/63 is 3× below the true error).
+ESTIMATE_DIVISOR = 2 ** 4 - 1
 
 
 # ---------------------------------------------------------------------------
@@ -110,64 +168,72 @@ class _Block:
     name: str                 # the stage it belongs to
     own: tuple                # the stage's states integrated here (indices into Stage.states)
     known: tuple              # the states its equations need: RK4 stage values given as inputs
-    parametric: ca.Function   # map: (s, K, p) → q, what the steps need that does not depend on x
-    nominal: ca.Function      # mapaccum: (x, q, s, K, p) → (x after each step, stage values, dx/ds at each start)
-    sensitivity: ca.Function | None  # mapaccum: (x, S, q, s, K, p) → (x, S after each step); None for an IVP
+    parametric: ca.Function   # map: (s, h, K, p) → q, what the steps need that does not depend on x
+    nominal: ca.Function      # mapaccum: (x, q, s, h, K, p) → (x after each step, stage values, dx/ds at each start)
+    sensitivity: ca.Function | None  # mapaccum: (x, S, q, s, h, K, p) → (x, S after each step); None for an IVP
 
 
-def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> _Block:
-    """RK4 on ``steps`` steps of the states ``own`` of stage ``name``, the ``known`` ones' stage values as inputs.
-
-    The equations of ``own`` must not involve states outside ``own`` and ``known``.
-    """
+@functools.lru_cache(maxsize=None)
+def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
+    """One RK4 step of the states ``own`` of stage ``name`` from s to s + h, the ``known`` ones'
+    stage values as inputs: (parametric, nominal step, sensitivity step or None), built once so
+    that every grid length shares the same generated code."""
     st = stage(name)
-    n, h = len(own), 1.0 / steps
-    x, s, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("p", N_PARAMETERS)
-    K = ca.SX.sym("K", len(known), 4)  # the known states at the four RK4 stages of this step
+    n = len(own)
+    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)  # the known states at the RK stages of this step
 
-    def f(i, c, y):
+    def f(i, y):
         full = [ca.SX(0)] * st.n_states  # states neither own nor known do not enter (see _split)
         for row, j in enumerate(known):
             full[j] = K[row, i]
         for row, j in enumerate(own):
             full[j] = y[row]
-        return st.rhs(s + c * h, ca.vertcat(*full), p)[list(own)]
+        return st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
 
-    k1 = f(0, 0.0, x)
-    X2 = x + h / 2 * k1
-    k2 = f(1, 0.5, X2)
-    X3 = x + h / 2 * k2
-    k3 = f(2, 0.5, X3)
-    X4 = x + h * k3
-    k4 = f(3, 1.0, X4)
-    x_next = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    values, rates = [], []
+    for i in range(STAGES):
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+        values.append(X)
+        rates.append(f(i, X))
+    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    k1 = rates[0]
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
-    outputs = [x_next, ca.horzcat(x, X2, X3, X4), k1]
+    outputs = [x_next, ca.horzcat(*values), k1]
     if n_unknowns:
         # The derivative of the discrete step (not of the ODE): Newton then solves the RK4 equations
         # exactly.  Forward directional derivatives, or the Jacobian (its structural zeros: the
         # curves do not couple) times S, whichever takes fewer operations.
         S = ca.SX.sym("S", n, n_unknowns)
         tangent = min((ca.jtimes(x_next, x, S), ca.mtimes(ca.jacobian(x_next, x), S)),
-                      key=lambda e: ca.Function("count", [x, S, s, K, p], [e]).n_instructions())
+                      key=lambda e: ca.Function("count", [x, S, s, h, K, p], [e]).n_instructions())
         outputs.append(tangent)
-    # Everything that depends on s, K and p only (sin θ, the known blocks' stresses, tan ε, ...)
+    # Everything that depends on s, h, K and p only (sin θ, the known blocks' stresses, tan ε, ...)
     # is computed once per solve of the block, not once per Newton iteration: q.
     flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
-                                             ca.vertcat(s, ca.vec(K), p))
+                                             ca.vertcat(s, h, ca.vec(K), p))
     q = ca.vertcat(*q) if q else ca.SX(0, 1)
     parts, offset = [], 0
     for o in outputs:
         parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
         offset += o.numel()
-    parametric = ca.Function(f"{tag}_parametric", [s, K, p], [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
-    step = ca.Function(f"{tag}_rk4", [x, q, s, K, p], parts[:3])
-    sensitivity = None
-    if n_unknowns:
-        step_s = ca.Function(f"{tag}_rk4_sens", [x, S, q, s, K, p], [parts[0], parts[3]])
-        sensitivity = step_s.mapaccum(f"{tag}_rk4_sens_N{steps}", steps, 2)
+    parametric = ca.Function(f"{tag}_parametric", [s, h, K, p],
+                             [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
+    step = ca.Function(f"{tag}_rk", [x, q, s, h, K, p], parts[:3])
+    step_s = ca.Function(f"{tag}_rk_sens", [x, S, q, s, h, K, p], [parts[0], parts[3]]) if n_unknowns else None
+    return parametric, step, step_s
+
+
+def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> _Block:
+    """RK4 on ``steps`` steps (any grid) of the states ``own`` of stage ``name``.
+
+    The equations of ``own`` must not involve states outside ``own`` and ``known``.
+    """
+    parametric, step, step_s = _step(name, own, known, n_unknowns)
+    tag = step.name().removesuffix("_rk")
     return _Block(name=name, own=own, known=known, parametric=parametric.map(steps),
-                  nominal=step.mapaccum(f"{tag}_rk4_N{steps}", steps, 1), sensitivity=sensitivity)
+                  nominal=step.mapaccum(f"{tag}_rk_N{steps}", steps, 1),
+                  sensitivity=step_s.mapaccum(f"{tag}_rk_sens_N{steps}", steps, 2) if n_unknowns else None)
 
 
 #: The shooting unknowns of each block: the initial values Newton iterates on.  Every other
@@ -255,20 +321,23 @@ def _split(name: str, initial_values) -> tuple:
     return tuple(fixed), tuple(shot)
 
 
+@functools.lru_cache(maxsize=None)
 def _block_solver(name: str, steps: int, max_iterations: int):
-    """The solve of one stage's unknown block on ``steps`` RK4 steps, as a Function.
+    """The solve of one stage's unknown block on a grid of ``steps`` RK4 steps, as a Function.
 
-    (u0, K, xa_known, xb_known, p) → (u, residual, nodes, stage values, iterations, dx/ds, free),
-    where K, xa_known, xb_known hold the states before the block (stage order) and nodes,
-    stage values and dx/ds the block's states in stage order.
+    (u0, grid [1, steps + 1], K, xa_known, xb_known, p) → (u, residual, nodes, stage values,
+    iterations, dx/ds, free), where K, xa_known, xb_known hold the states before the block
+    (stage order) and nodes, stage values and dx/ds the block's states in stage order.
     """
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
     m, nk, nf = len(rows), st.unknown.start, st.n_free
-    s_grid = ca.DM(np.arange(steps) / steps).T
+    linear = name == "order1"  # one full Newton step solves it: no step limit
     u = ca.MX.sym("u", m)
-    K = ca.MX.sym("K", nk, 4 * steps)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
     xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
     p = ca.MX.sym("p", N_PARAMETERS)
     P = ca.repmat(p, 1, steps)
@@ -282,7 +351,8 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     x0_all = initial_values(u, xa_known, p)[0]
     if fixed:
         ivp = _block(name, steps, fixed, tuple(range(nk)), 0)
-        X_fixed, V_fixed, R_fixed = ivp.nominal(rows_of(x0_all, fixed), ivp.parametric(s_grid, K, P), s_grid, K, P)
+        X_fixed, V_fixed, R_fixed = ivp.nominal(rows_of(x0_all, fixed), ivp.parametric(s_grid, h_grid, K, P),
+                                                s_grid, h_grid, K, P)
         K_shot = _restack(ivp, K, V_fixed)
         nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
     else:
@@ -307,32 +377,37 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     xb_fixed = nodes_fixed[:, -1] if fixed else ca.MX(0, 1)
 
     # One Newton step on the conditions left (at θ2), through the RK4 steps' sensitivities.
-    q = shooting.parametric(s_grid, K_shot, P)
-    u_s, K_s = ca.MX.sym("u", m), ca.MX.sym("K", len(shooting.known), 4 * steps)
+    q = shooting.parametric(s_grid, h_grid, K_shot, P)
+    u_s, K_s = ca.MX.sym("u", m), ca.MX.sym("K", len(shooting.known), STAGES * steps)
     q_s = ca.MX.sym("q", q.shape[0], q.shape[1])
+    g_s = ca.MX.sym("grid", 1, steps + 1)
     xa_s, xb_s, xbf_s, p_s = (ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk),
                               ca.MX.sym("xb_fixed", len(fixed)), ca.MX.sym("p", N_PARAMETERS))
-    newton_in = [u_s, q_s, K_s, xa_s, xb_s, xbf_s, p_s]
+    newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s]
     x0, v, dx0, dv = initial_values(u_s, xa_s, p_s)
-    X, S = shooting.sensitivity(rows_of(x0, shot), rows_of(dx0, shot), q_s, s_grid, K_s, ca.repmat(p_s, 1, steps))
+    X, S = shooting.sensitivity(rows_of(x0, shot), rows_of(dx0, shot), q_s, g_s[:, :steps],
+                                g_s[:, 1:] - g_s[:, :steps], K_s, ca.repmat(p_s, 1, steps))
     xb = assemble(xbf_s, X[:, -1])
     Sb = assemble(ca.MX(len(fixed), m), S[:, -m:])
     res, ja, jb, jv = bc(x0, xb, v, xa_s, xb_s, p_s)
     jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, Sb) + ca.mtimes(jv, dv)
     du = ca.solve(jac, res)
+    size = ca.mmax(ca.fabs(du))
     scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
-    step = ca.Function(f"{name}_newton_step", newton_in, [u_s - du, ca.mmax(ca.fabs(du)) / scale])
-    stay = ca.Function(f"{name}_converged", newton_in, [u_s, ca.MX(0)])
-    iterate = ca.Function.conditional(f"{name}_newton_iteration", [stay], step)
+    # A step longer than MAX_STEP is shortened (not for the linear order-1 block: one full step solves it).
+    shorten = 1 if linear else ca.fmin(1, MAX_STEP / size)
+    step = ca.Function(f"{name}_newton_step_N{steps}", newton_in, [u_s - shorten * du, size / scale])
+    stay = ca.Function(f"{name}_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
+    iterate = ca.Function.conditional(f"{name}_newton_iteration_N{steps}", [stay], step)
     # Unrolled iterations: iteration i runs (conditional index 1 = default = step) unless the
     # previous step was already below STEP_TOLERANCE (index 0 = stay).
     it_u, last, count = u, ca.MX(math.inf), ca.MX(0)
     for _ in range(max_iterations):
         go = last > STEP_TOLERANCE
-        it_u, last = iterate(go, it_u, q, K_shot, xa_known, xb_known, xb_fixed, p)
+        it_u, last = iterate(go, it_u, q, grid, K_shot, xa_known, xb_known, xb_fixed, p)
         count = count + go
     x0, v, _, _ = initial_values(it_u, xa_known, p)
-    X, values, rates = shooting.nominal(rows_of(x0, shot), q, s_grid, K_shot, P)
+    X, values, rates = shooting.nominal(rows_of(x0, shot), q, s_grid, h_grid, K_shot, P)
     nodes_shot = ca.horzcat(rows_of(x0, shot), X)
     if fixed:
         nodes, values, rates = (assemble(nodes_fixed, nodes_shot), assemble(V_fixed, values),
@@ -341,9 +416,9 @@ def _block_solver(name: str, steps: int, max_iterations: int):
         nodes = nodes_shot
     # Every boundary row, those fixed by construction included: the caller's convergence check.
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
-    return ca.Function(f"{name}_solve_N{steps}", [u, K, xa_known, xb_known, p],
+    return ca.Function(f"{name}_solve_N{steps}_it{max_iterations}", [u, grid, K, xa_known, xb_known, p],
                        [it_u, res, nodes, values, count, rates, v],
-                       ["u0", "K", "xa_known", "xb_known", "p"],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
@@ -355,110 +430,9 @@ def _restack(ivp: _Block, K, V_fixed):
     return ca.vertcat(*[rows[j] for j in sorted(rows)])
 
 
-def _staged_solve(kind: str, steps: int, grid: str):
-    """MX graph of one block-by-block solve on ``steps`` steps: (u0 (all blocks), p) → outputs."""
-    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
-    limits = MAX_ITERATIONS[grid]
-    solvers = [_block_solver(name, steps, limits["sizing" if name.startswith("sizing") else name]) for name in chain]
-    u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
-    K = ca.MX(0, 4 * steps)
-    xa_known, xb_known = ca.MX(0, 1), ca.MX(0, 1)
-    offset, us, residuals, iterations, node_rows, rate_rows = 0, [], [], [], [], []
-    for name, solver in zip(chain, solvers):
-        m = len(_shooting_unknowns(name))
-        u, res, nodes, values, count, rates, free = solver(u0[offset:offset + m], K, xa_known, xb_known, p)
-        offset += m
-        us.append(u)
-        residuals.append(res)
-        iterations.append(count)
-        node_rows.append(nodes)
-        rate_rows.append(rates)
-        K = ca.vertcat(K, values)
-        xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return (chain, u0, p, ca.vertcat(*us), ca.vertcat(*residuals), ca.vertcat(*iterations), ca.vertcat(*node_rows),
-            K, ca.vertcat(*rate_rows), free)
-
-
-# ---------------------------------------------------------------------------
-# The fast sizing Function: fine solve, coarse solve, dense output
-# ---------------------------------------------------------------------------
-
-class FastSizingFunction:
-    """The fast-sizing Function of one setting, evaluated without Python-side conversions.
-
-    Parameters
-    ----------
-    function : casadi.Function
-        (u0 [n_u], p [5]) → one packed column, read by :meth:`evaluate` through ``layout``;
-        u: the shooting unknowns (:data:`SHOOTING_UNKNOWNS`).
-    layout : dict
-        Output name → (offset, size, shape) in the packed column.
-    kind : {"stress", "velocity"}
-        The characteristics.
-    stage_names : tuple of str
-        The blocks, in order: order0, order1, sizing_<kind>.
-    unknown_names : tuple of str
-        What ``u`` holds: ``ln_sigma0_theta1``, ``w_theta1``, ``z_theta1``, ``ln_r_up0_theta1``,
-        ``ln_r_up1_theta1``.
-    steps : int
-    compiled : bool
-    compile_error : str or None
-    build_time_s : float
-
-    Notes
-    -----
-    The outputs are ``u_fine``, ``u_coarse`` [n_u]; ``r_star_fine``, ``r_star_coarse`` [2];
-    ``residual_fine``, ``residual_coarse`` [10] (every boundary residual of every block);
-    ``iterations`` [2 × blocks]; ``nodes``, ``rates`` (d/dθ) [8, steps + 1] in the sizing
-    stage's state order; ``margins`` [4, steps + 1] and ``min_margin`` [4] (over every node and
-    RK4 stage); ``wall_coarse`` [2] (ln r of
-    the order-0 and order-1 downstream curves on the hopper wall, coarse grid);
-    ``node_estimate`` [8] (every state's Richardson estimate, max over the coarse nodes);
-    ``W_over_R_fine``, ``W_over_R_coarse``, ``estimate`` (|fine − coarse|/15), ``curve_estimate``
-    (of the curves, in W/R), ``r_star`` and ``r_wall`` (extrapolated) [2, one per order];
-    ``curves_r`` [4, steps + 1] (r of the curves in :data:`CURVE_KEYS` order); ``summary`` [7]:
-    the largest fine and coarse boundary residuals, the smallest margin, a sum of every unknown
-    and node value (not finite if any of them is not), min(r*, W/R), the largest estimate of W/R
-    and of the curves.
-
-    :meth:`evaluate` calls the Function through CasADi's buffer interface (about 0.3 µs
-    instead of about 30 µs of argument and result conversion per call), under a lock, since
-    the buffers are shared.
-    """
-
-    def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
-                 build_time_s):
-        self.function, self.layout, self.kind = function, layout, kind
-        self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
-        self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
-        self._u0 = np.zeros(function.size1_in(0))
-        self._p = np.zeros(N_PARAMETERS)
-        self._out = np.zeros(function.size1_out(0))
-        self._buffer, self._call = function.buffer()
-        self._buffer.set_arg(0, memoryview(self._u0))
-        self._buffer.set_arg(1, memoryview(self._p))
-        self._buffer.set_res(0, memoryview(self._out))
-        self._lock = threading.Lock()
-        #: Normalised angle of the nodes, (steps + 1,); θ = θ1 + s (θ2 − θ1).
-        self.s_nodes = np.linspace(0.0, 1.0, steps + 1)
-        self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
-
-    def evaluate(self, u0, p) -> dict:
-        """The outputs (see Notes) for the start ``u0`` [n_u] and parameters ``p`` [5], as numpy arrays."""
-        if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
-            raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
-                             f"got {np.size(u0)} and {np.size(p)}")
-        with self._lock:
-            self._u0[:] = np.ravel(u0)
-            self._p[:] = np.ravel(p)
-            self._call()
-            out = self._out.copy()
-        return {name: out[offset:offset + size].reshape(shape, order="F")
-                for name, (offset, size, shape) in self.layout.items()}
-
-    def default_guess(self, p) -> np.ndarray:
-        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,)."""
-        return np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+def _unknown_names(chain):
+    return tuple(("ln_" if state in _LOGARITHMIC else "") + f"{state}_theta1"
+                 for name in chain for state in _shooting_unknowns(name))
 
 
 def default_guess(p):
@@ -485,80 +459,360 @@ def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
     return ca.Function(f"{fn.name()}_on_{n}", [S, X, P], [at_point(S, X, hoisted(P), P)])
 
 
-def _unknown_names(chain):
-    return tuple(("ln_" if state in _LOGARITHMIC else "") + f"{state}_theta1"
-                 for name in chain for state in _shooting_unknowns(name))
+@functools.lru_cache(maxsize=None)
+def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
+    """One block-by-block solve on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
+    (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
+    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    limit = MAX_ITERATIONS[limits]
+    solvers = [_block_solver(name, steps, limit["sizing" if name.startswith("sizing") else name]) for name in chain]
+    u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    K = ca.MX(0, STAGES * steps)
+    xa_known, xb_known = ca.MX(0, 1), ca.MX(0, 1)
+    offset, us, residuals, iterations, node_rows, rate_rows = 0, [], [], [], [], []
+    for name, solver in zip(chain, solvers):
+        m = len(_shooting_unknowns(name))
+        u, res, nodes, values, count, rates, free = solver(u0[offset:offset + m], grid, K, xa_known, xb_known, p)
+        offset += m
+        us.append(u)
+        residuals.append(res)
+        iterations.append(count)
+        node_rows.append(nodes)
+        rate_rows.append(rates)
+        K = ca.vertcat(K, values)
+        xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
+    return ca.Function(f"{kind}_chain_N{steps}_{limits}", [u0, grid, p],
+                       [ca.vertcat(*us), ca.vertcat(*residuals), ca.vertcat(*iterations), ca.vertcat(*node_rows),
+                        K, ca.vertcat(*rate_rows), free],
+                       ["u0", "grid", "p"], ["u", "residual", "iterations", "nodes", "stages", "rates_ds", "free"])
 
 
-#: The curves, in the order of the ``curves_r`` output.
-CURVE_KEYS = ((0, "downstream"), (0, "upstream"), (1, "downstream"), (1, "upstream"))
+def _finite(*values):
+    """1 if every entry is finite (NaN and inf compare false), as an MX scalar."""
+    total = sum(ca.sum1(ca.vec(v)) for v in values)
+    return ca.fabs(total) < math.inf
 
-_CACHE: dict = {}
+
+def _uniform(steps):
+    return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
-def fast_sizing_function(kind: str = "stress", steps: int = 80, compiled="auto") -> FastSizingFunction:
-    """The fast-sizing Function for ``kind`` characteristics on ``steps`` RK4 steps (built once per setting)."""
-    FixedStepShooting(steps=steps, compiled=compiled)  # validates
-    sizing_stage_name(kind)
-    key = (kind, steps, compiled)
-    if key in _CACHE:
-        return _CACHE[key]
-    t0 = time.perf_counter()
-    chain, u0, p, u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _staged_solve(kind, steps, "fine")
-    coarse = _staged_solve(kind, steps // 2, "coarse")
+@functools.lru_cache(maxsize=None)
+def _attempt(kind: str, steps: int):
+    """One attempt: the fine solve on ``grid``, the coarse one on every other node, estimates, checks.
+
+    (u0, grid, p, tol = (rtol, atol)) → (packed column, layout); the layout is the
+    :class:`FastSizingFunction` one (its Notes list the entries).
+    """
+    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN  # the library's one threshold
+
+    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     st = stage(chain[-1])
+    n_u = sum(len(_shooting_unknowns(n)) for n in chain)
+    u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine")(u0, grid, p)
+    coarse_grid = grid[:, ::2]
+    u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(kind, steps // 2, "coarse")(
+        u_fine, coarse_grid, p)
     walls = [st.states.index(f"ln_r_down{order}") for order in (0, 1)]
-    coarse_fn = ca.Function("coarse", [coarse[1], coarse[2]], [coarse[3], coarse[4], coarse[5], coarse[6], coarse[9]])
-    u_coarse, res_coarse, it_coarse, nodes_coarse, r_coarse = coarse_fn(u_fine, p)
     wall_coarse = nodes_coarse[walls, -1]
-    # Every state's Richardson estimate, max over the coarse nodes (every other fine node).
-    difference = ca.fabs(nodes[:, ::2] - nodes_coarse)
-    node_estimate = ca.vertcat(*[ca.mmax(difference[i, :]) for i in range(st.n_states)]) / 15
-    s_nodes = ca.DM(np.arange(steps + 1) / steps).T
+    # Richardson: (fine − coarse) at the coarse nodes is 15× the fine error (RK4, C h⁴).
+    difference = nodes[:, ::2] - nodes_coarse
+    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
+    # What each coarse interval adds to it: the local errors that _regrade equidistributes.
+    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
+    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
+    s_nodes, h = grid, grid[:, 1:] - grid[:, :steps]
     # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
     margins = _hoisted_map(st.margins, steps + 1)(s_nodes, nodes, p)
-    # The margins at every RK4 stage, so that a curve cannot leave its admissible range between nodes.
-    stage_s = ca.DM((np.arange(steps)[:, None] + np.array([0.0, 0.5, 0.5, 1.0])[None, :]).ravel() / steps).T
-    stage_margins = _hoisted_map(st.margins, 4 * steps)(stage_s, all_stages, p)
+    # The margins at every RK4 stage too, so that a curve cannot leave its admissible range between nodes.
+    stage_s = ca.vec(ca.vertcat(*[grid[:, :steps] + float(c) * h for c in TABLEAU_C])).T
+    stage_margins = _hoisted_map(st.margins, STAGES * steps)(stage_s, all_stages, p)
     every = ca.horzcat(stage_margins, margins)  # RK4 stage values do not include the last node
     min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
-    # What the user gets, all from the same compiled call (sizing.py only checks and packages):
-    # W/R of both grids, the Richardson estimates, and the extrapolated r*, r_w.
     theta_w, a = p[3], p[4]
-    ratio_fine = equations.insert_geometry(r_fine, theta_w, a)[2]
+    R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
     ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
-    estimate = ca.fabs(ratio_fine - ratio_coarse) / 15
+    estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
     # The curves' estimate: the largest |Δ ln r|/15 of either curve of an order anywhere along it,
     # times d(W/R)/d ln r* = (W/R) a / R — how far W/R would move if r* were off by that much.
     # Unlike the estimate of W/R itself, errors of the two curves cannot cancel in it.
-    R_fine = equations.insert_geometry(r_fine, theta_w, a)[0]
     rows = {(order, family): st.states.index(f"ln_r_{short}{order}")
             for order in (0, 1) for family, short in (("downstream", "down"), ("upstream", "up"))}
     curve_estimate = ca.vertcat(*[ca.fmax(node_estimate[rows[(order, "downstream")]],
                                           node_estimate[rows[(order, "upstream")]]) for order in (0, 1)])
     curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
+    # The fine grid's values are returned: their error is what the estimates estimate (Richardson
+    # extrapolation is usually better, but not on a grid whose half-step solve is pre-asymptotic).
+    r_star, ratio = r_fine, ratio_fine
     wall_fine = nodes[walls, -1]
-    outputs = {"u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine, "r_star_coarse": r_coarse,
-               "residual_fine": res_fine, "residual_coarse": res_coarse,
-               "iterations": ca.vertcat(it_fine, it_coarse), "nodes": nodes, "rates": rates, "margins": margins,
-               "min_margin": min_margin, "wall_coarse": wall_coarse, "node_estimate": node_estimate,
-               "W_over_R_fine": ratio_fine, "W_over_R_coarse": ratio_coarse, "estimate": estimate,
-               "curve_estimate": curve_estimate, "r_star": r_fine + (r_fine - r_coarse) / 15,
-               "r_wall": ca.exp(wall_fine + (wall_fine - wall_coarse) / 15),
-               "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]),
-               # What the caller checks first, as scalars: NaN or inf anywhere makes the last one non-finite.
-               "summary": ca.vertcat(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)), ca.mmin(min_margin),
-                                     ca.sum1(u_fine) + ca.sum1(u_coarse) + ca.sum1(ca.vec(nodes)),
-                                     ca.fmin(ca.mmin(r_fine), ca.mmin(ratio_fine)),
-                                     ca.mmax(estimate), ca.mmax(curve_estimate))}
+    # The checks, in the order of FAST_STATUS.
+    finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_star)
+    residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
+    bound = tol[0] * ca.fabs(ratio) + tol[1]
+    worst = ca.fmax(estimate, curve_estimate)
+    status = ca.if_else(ca.logic_not(finite), NON_FINITE,
+             ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+             ca.if_else(ca.logic_not(ca.mmin(min_margin) > ADMISSIBLE_MARGIN), BREAKDOWN,
+             ca.if_else(ca.logic_not(ca.fmin(ca.mmin(r_fine), ca.mmin(ratio_fine)) > 0), NO_INSERT,
+             ca.if_else(ca.logic_not(ca.mmax(worst - bound) <= 0), ESTIMATE, OK)))))
+    outputs = {"status": status, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
+               "r_star_coarse": r_coarse, "residual_fine": res_fine, "residual_coarse": res_coarse,
+               "iterations": ca.vertcat(it_fine, it_coarse), "grid": grid.T, "nodes": nodes, "rates": rates,
+               "margins": margins, "min_margin": min_margin, "wall_coarse": wall_coarse,
+               "node_estimate": node_estimate, "local_error": local_error.T, "W_over_R_fine": ratio_fine,
+               "W_over_R_coarse": ratio_coarse, "estimate": estimate, "curve_estimate": curve_estimate,
+               "relative_estimate": worst / ca.fabs(ratio), "r_star": r_star,
+               "r_wall": ca.exp(wall_fine), "W_over_R": ratio,
+               "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]), "residual": residual}
     layout, offset = {}, 0
     for name, value in outputs.items():
         layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
         offset += value.numel()
-    # One packed output: a single result buffer (column-major, as CasADi stores matrices).
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}", [u0, p],
-                     [ca.vertcat(*[ca.vec(value) for value in outputs.values()])], ["u0", "p"], ["packed"])
+    packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
+    fn = ca.Function(f"{kind}_attempt_N{steps}", [u0, grid, p, tol], [packed], ["u0", "grid", "p", "tol"], ["packed"])
+    return fn, layout
+
+
+#: Density floor of the regraded grid, relative to its mean: no stretch gets steps longer than
+#: 1/REGRADE_FLOOR times the mean step, so that errors the first attempt did not see stay small.
+REGRADE_FLOOR = 0.3
+
+
+@functools.lru_cache(maxsize=None)
+def _regrade(steps: int) -> ca.Function:
+    """(grid [1, steps + 1], local errors of its steps // 2 coarse intervals) → the regraded grid.
+
+    RK4's local error on an interval of length H is about C H⁵; the total, Σ C_j H_j⁵ with
+    Σ 1/H = N fixed, is least where H ∝ C^(−1/5): the step density ρ ∝ C^(1/5) =
+    e_j^(1/5) / H_j.  ρ is floored at REGRADE_FLOOR × its mean, made piecewise linear in s
+    (node values: the larger of the two neighbouring intervals'), and the new nodes are where
+    its integral reaches i/N of the total: the integral is piecewise quadratic, so each node is
+    the root of a quadratic on its piece.  A continuous density gives neighbouring steps nearly
+    equal lengths, which keeps the half-step (coarse) solve's h⁴ law, hence Richardson, valid.
+    """
+    m = steps // 2
+    grid, errors = ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("local_error", 1, m)
+    nodes = grid[:, ::2]
+    H = nodes[:, 1:] - nodes[:, :-1]
+    rho = (errors + 1e-300) ** 0.2 / H
+    rho = ca.fmax(rho, REGRADE_FLOOR * ca.sum2(rho * H))
+    at_nodes = ca.horzcat(rho[:, :1], ca.fmax(rho[:, :-1], rho[:, 1:]), rho[:, -1:])  # [1, m + 1]
+    r0, r1 = at_nodes[:, :-1], at_nodes[:, 1:]
+    piece = H * (r0 + r1) / 2
+    lower = ca.DM(np.tril(np.ones((m, m)), -1))
+    start = ca.mtimes(lower, piece.T)  # integral up to each piece, [m, 1]
+    total = ca.sum2(piece)
+    targets = ca.DM(np.arange(steps + 1) / steps).T * total  # [1, steps + 1]
+    c = ca.fmin(ca.fmax(ca.repmat(targets, m, 1) - ca.repmat(start, 1, steps + 1), 0), ca.repmat(piece.T, 1, steps + 1))
+    slope = ca.repmat(((r1 - r0) / H).T, 1, steps + 1)
+    r0m = ca.repmat(r0.T, 1, steps + 1)
+    # ∫ρ over [s_j, s_j + x] = r0 x + slope x²/2 = c  ⇒  x = 2c / (r0 + √(r0² + 2 slope c)) (no cancellation).
+    x = 2 * c / (r0m + ca.sqrt(ca.fmax(r0m ** 2 + 2 * slope * c, 0)))
+    new = nodes[0, 0] + ca.sum1(x)
+    new = ca.horzcat(nodes[:, :1], new[:, 1:steps], nodes[:, -1:])
+    return ca.Function(f"regrade_N{steps}", [grid, errors], [new], ["grid", "local_error"], ["regraded"])
+
+
+@functools.lru_cache(maxsize=None)
+def _homotopy(kind: str) -> ca.Function:
+    """p → the shooting unknowns at p, continued from the boundary-value guess through the wall
+    frictions t·μ, t in CONTINUATION, on HOMOTOPY_STEPS uniform steps.  A step that does not
+    converge keeps the previous solution (the attempt after it reports the status)."""
+    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    n_u = sum(len(_shooting_unknowns(n)) for n in chain)
+    solve = _chain_solve(kind, HOMOTOPY_STEPS, "homotopy")
+    u, t, p = ca.MX.sym("u", n_u), ca.MX.sym("t"), ca.MX.sym("p", N_PARAMETERS)
+    q = ca.vertcat(p[0], t * p[1], t * p[2], p[3], p[4])
+    u_new, res, _, nodes, _, _, _ = solve(u, _uniform(HOMOTOPY_STEPS), q)
+    ok = ca.logic_and(_finite(u_new, nodes), ca.mmax(ca.fabs(res)) <= 1e3 * RESIDUAL_TOLERANCE)
+    step = ca.Function(f"{kind}_homotopy_step", [u, t, p], [ca.if_else(ok, u_new, u)])
+    n = len(CONTINUATION)
+    path = step.mapaccum(f"{kind}_homotopy_path", n, 1)
+    pp = ca.MX.sym("p", N_PARAMETERS)
+    us = path(default_guess(pp), ca.DM(CONTINUATION).T, ca.repmat(pp, 1, n))
+    return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
+
+
+def _repacked_double(kind: str, steps: int) -> ca.Function:
+    """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
+    ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
+    of pairs of its coarse intervals merged (the larger)."""
+    small, layout = _attempt(kind, steps)
+    big, big_layout = _attempt(kind, 2 * steps)
+    u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    packed = big(u0, grid, p, tol)
+    parts = []
+    for name, (offset, size, shape) in layout.items():
+        b_offset, b_size, b_shape = big_layout[name]
+        value = packed[b_offset:b_offset + b_size]
+        if b_size != size:
+            if name == "local_error":
+                value = ca.fmax(value[0::2], value[1::2])
+            else:  # a dense output: rows × nodes, column-major
+                rows = b_shape[0] if len(b_shape) == 2 else 1
+                value = ca.vec(ca.reshape(value, rows, b_size // rows)[:, ::2]) if rows > 1 else value[::2]
+        parts.append(value)
+    return ca.Function(f"{kind}_double_attempt_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
+
+
+@functools.lru_cache(maxsize=None)
+def _fast_path(kind: str, steps: int):
+    """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
+
+    An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
+    range), the homotopy and an attempt on the uniform grid; where the estimates are too large,
+    up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
+    grid, each step halved).  The outputs are the last attempt's (:func:`_attempt`), then
+    ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
+    answering attempt) and ``attempts``.
+    """
+    attempt, layout = _attempt(kind, steps)
+    n_u, n_out = attempt.size1_in(0), attempt.size1_out(0)
+    u0, grid0 = ca.MX.sym("u0", n_u), ca.MX.sym("grid0", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    uniform = _uniform(steps)
+
+    def field_of(packed, name):
+        offset, size, _ = layout[name]
+        return packed[offset:offset + size]
+
+    A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    keep = ca.Function(f"{kind}_keep_N{steps}", [A_in, p_in, tol_in], [A_in])
+    again = ca.Function(f"{kind}_homotopy_attempt_N{steps}", [A_in, p_in, tol_in],
+                        [attempt(_homotopy(kind)(p_in), uniform, p_in, tol_in)])
+    after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}", [keep], again)
+    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
+    regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}", [A_in, p_in, tol_in],
+                           [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}", [keep], regraded)
+    halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
+    doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}", [A_in, p_in, tol_in],
+                          [_repacked_double(kind, steps)(field_of(A_in, "u_fine"),
+                                                          ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}", [keep], doubled)
+
+    A = attempt(u0, grid0, p, tol)
+    status = field_of(A, "status")
+    homotopy = ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN)
+    A = after_homotopy(homotopy, A, p, tol)
+    regrades = ca.MX(0)
+    for _ in range(REGRADES):
+        needed = field_of(A, "status") == ESTIMATE
+        A = after_regrade(needed, A, p, tol)
+        regrades = regrades + needed
+    double = field_of(A, "status") == ESTIMATE
+    A = after_double(double, A, p, tol)
+    layout = dict(layout)
+    extra = {"homotopy": homotopy, "regrades": regrades + double, "steps": steps * (1 + double),
+             "attempts": 1 + homotopy + regrades + double}
+    for i, name in enumerate(extra):
+        layout[name] = (n_out + i, 1, (1,))
+    packed = ca.vertcat(A, *extra.values())
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}", [u0, grid0, p, tol], [packed],
+                     ["u0", "grid0", "p", "tol"], ["packed"])
+    return fn, layout
+
+
+class FastSizingFunction:
+    """The fast path of one setting as a compiled (or VM) Function, called without Python-side conversions.
+
+    Parameters
+    ----------
+    function : casadi.Function
+        (u0 [5], p [5], tol [2]) → one packed column, read by :meth:`evaluate` through ``layout``.
+    layout : dict
+        Output name → (offset, size, shape) in the packed column.
+    kind : {"stress", "velocity"}
+    stage_names : tuple of str
+        The blocks, in order: order0, order1, sizing_<kind>.
+    unknown_names : tuple of str
+        What ``u`` holds: ``ln_sigma0_theta1``, ``w_theta1``, ``z_theta1``, ``ln_r_up0_theta1``,
+        ``ln_r_up1_theta1``.
+    steps : int
+    compiled : bool
+    compile_error : str or None
+    build_time_s : float
+
+    Notes
+    -----
+    The outputs (of the attempt that answered): ``status`` (:data:`FAST_STATUS`); ``u_fine``,
+    ``u_coarse`` [5]; ``r_star_fine``, ``r_star_coarse`` [2]; ``residual_fine``,
+    ``residual_coarse`` [10] (every boundary row of every block); ``iterations`` [6] (fine, then
+    coarse, per block); ``grid`` [steps + 1] (s of the nodes, θ = −θW + 2θW s); ``nodes``,
+    ``rates`` (d/dθ) [8, steps + 1] in the sizing stage's state order; ``margins`` [4, steps + 1];
+    ``min_margin`` [4] (over every node and RK4 stage); ``wall_coarse`` [2]; ``node_estimate``
+    [8] (every state's Richardson estimate); ``local_error`` [steps // 2]; ``W_over_R_fine``,
+    ``W_over_R_coarse``, ``estimate`` (of W/R), ``curve_estimate`` (of the curves, in W/R),
+    ``relative_estimate`` (the larger of the two over |W/R|), ``r_star``, ``r_wall``,
+    ``W_over_R`` (extrapolated) [2, one per order]; ``curves_r`` [4, steps + 1]
+    (:data:`CURVE_KEYS` order); ``residual`` (the largest boundary residual); ``homotopy``,
+    ``regrades``, ``attempts``.
+    """
+
+    def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
+                 build_time_s):
+        self.function, self.layout, self.kind = function, layout, kind
+        self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
+        self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
+        self._u0 = np.zeros(function.size1_in(0))
+        self._p = np.zeros(N_PARAMETERS)
+        self._grid = np.zeros(steps + 1)
+        self._tol = np.zeros(2)
+        self._out = np.zeros(function.size1_out(0))
+        self._buffer, self._call = function.buffer()
+        self._buffer.set_arg(0, memoryview(self._u0))
+        self._buffer.set_arg(1, memoryview(self._grid))
+        self._buffer.set_arg(2, memoryview(self._p))
+        self._buffer.set_arg(3, memoryview(self._tol))
+        self._buffer.set_res(0, memoryview(self._out))
+        self._lock = threading.Lock()
+        #: The uniform grid (s of the nodes), the first attempt's default.
+        self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
+        self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
+
+    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
+        """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
+        attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays."""
+        if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
+            raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
+                             f"got {np.size(u0)} and {np.size(p)}")
+        if grid is not None and np.size(grid) != self._grid.size:
+            raise ValueError(f"grid must have {self._grid.size} entries, got {np.size(grid)}")
+        with self._lock:
+            self._grid[:] = self.uniform_grid if grid is None else np.ravel(grid)
+            self._u0[:] = np.ravel(u0)
+            self._p[:] = np.ravel(p)
+            self._tol[:] = (rtol, atol)
+            self._call()
+            out = self._out.copy()
+        return {name: out[offset:offset + size].reshape(shape, order="F")
+                for name, (offset, size, shape) in self.layout.items()}
+
+    def default_guess(self, p) -> np.ndarray:
+        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,)."""
+        return np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+
+
+_CACHE: dict = {}
+
+
+def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto") -> FastSizingFunction:
+    """The fast path for ``kind`` characteristics on ``steps`` RK4 steps (built once per setting)."""
+    _validate_steps(steps)
+    if compiled not in (True, False, "auto"):
+        raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
+    sizing_stage_name(kind)
+    key = (kind, steps, compiled)
+    if key in _CACHE:
+        return _CACHE[key]
+    t0 = time.perf_counter()
+    fn, layout = _fast_path(kind, steps)
+    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     is_compiled, error = False, None
     if compiled:
         from hoppercas.codegen.cache import compile_functions
@@ -575,3 +829,10 @@ def fast_sizing_function(kind: str = "stress", steps: int = 80, compiled="auto")
                                 time.perf_counter() - t0)
     _CACHE[key] = result
     return result
+
+
+def _validate_steps(steps):
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 8 or steps % 2:
+        raise ValueError(f"steps must be an even integer >= 8, got {steps!r}")
+
+

@@ -64,7 +64,7 @@ CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlin
 #: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
 #: accepted was within 3.8e-10 of shooting. What it cannot answer (no convergence, a curve leaving
 #: its admissible range, an estimate still too large) goes to :data:`CONDENSED_SIZING`.
-FAST_SIZING = {"fast_shooting": FixedStepShooting(steps=80, refine_steps=160, tolerance=1e-8), **CONDENSED_SIZING}
+FAST_SIZING = {"fast_shooting": FixedStepShooting(), **CONDENSED_SIZING}
 
 
 @dataclass(frozen=True)
