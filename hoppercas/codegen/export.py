@@ -1,18 +1,14 @@
-"""Export CasADi functions to C: right-hand sides, multiple-shooting residuals, and W/R.
+"""Export CasADi functions to C: right-hand sides, multiple-shooting residuals, and the fast sizing.
 
-Everything exported is built from code-generable parts only: SX right-hand sides, the
-fixed-step RK4 interval integrator (mapped over the intervals, MX, so the C stays compact),
-and CasADi's ``fast_newton`` rootfinder for the sizing function.  ``fast_newton`` is used
-rather than IPOPT because the sizing system is square (Newton's method is what IPOPT does
-on it anyway) and because CasADi generates self-contained C for it, with no IPOPT library
-to link.  The sizing function carries its own initial guess (built from the boundary values,
-as the Python solver's) and a fixed five-step continuation in wall friction (μ·0, μ/4, …, μ).
+Everything exported is built from code-generable parts only.  ``hoppercas_sizing.c`` holds
+``hoppercas_fast_w_over_r``: the library's fast path itself (:class:`hoppercas.methods.fast.FastSizing`,
+the same CasADi Function: block-by-block RK6 shooting, its refinement on regraded grids and its
+homotopy in wall friction inside), with one status output from :data:`FAST_STATUS`.  No exported
+function returns a number without a status.
 
-Generated files: ``hoppercas_rhs.c/.h``, ``hoppercas_stages.c/.h``, ``hoppercas_sizing.c/.h``
-and ``README.md`` (how to compile and call).  ``hoppercas_sizing.c`` also holds
-``hoppercas_fast_w_over_r``: the library's fast path (block-by-block fixed-step shooting,
-:mod:`hoppercas.methods.fast`) with its convergence, admissibility and error-estimate checks
-inside, reported as a status.
+:func:`export` also writes a Makefile, ``main.c`` (sizes the paper's example and prints W/R and
+the status) and ``hoppercas_loader.py`` (ctypes, no CasADi needed) next to the sources, from the
+templates in ``codegen/templates``.
 """
 
 from __future__ import annotations
@@ -25,22 +21,22 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations
-from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.model.stages import stage
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.codegen.compiler import compile_shared, find_c_compiler
 
-__all__ = ["export", "find_c_compiler", "compile_shared", "sizing_function", "fast_sizing_function", "FAST_STATUS",
-           "compiled_sizing_function", "compiled_fast_sizing_function",
-           "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT", "STAGE_TRANSCRIPTION", "SIZING_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES"]
+__all__ = ["export", "find_c_compiler", "compile_shared", "fast_sizing_function", "FAST_STATUS", "FAST_OUTPUTS",
+           "compiled_fast_sizing_function", "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT",
+           "STAGE_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES", "PAPER_EXAMPLE"]
 
 WHAT = ("rhs", "stages", "sizing")
 RHS_STAGES = ("order0", "order1", "velocity", "sizing_stress_monolithic")
 RESIDUAL_STAGES = ("order0", "order1", "velocity")
 #: Fixed structure of the exported residuals (the library's default transcription).
 STAGE_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
-#: The sizing function's discretisation: the grid of the library's fast path (sizing.FAST_SIZING).
-SIZING_TRANSCRIPTION = MultipleShooting(N=20, integrator="rk4", substeps=8)
-_CONTINUATION = (0.0, 0.25, 0.5, 0.75, 1.0)
+#: The paper's example that main.c sizes: δ = 40°, Φ = 23° on both walls, θW = 35°, a = 1.
+PAPER_EXAMPLE = {"delta": 40.0, "wall_friction": 23.0, "half_angle": 35.0, "a": 1.0}
 
 
 # ---------------------------------------------------------------------------
@@ -72,84 +68,51 @@ def residual_functions(transcription: MultipleShooting = STAGE_TRANSCRIPTION) ->
     return out
 
 
+def _fast_status_table():
+    from hoppercas.methods.fast import FAST_STATUS
+
+    return FAST_STATUS
+
+
+#: The exported fast function's status codes: the fast path's own table (one place:
+#: :data:`hoppercas.methods.fast.FAST_STATUS`), code → (name, meaning).
+FAST_STATUS = _fast_status_table()
+#: The exported function's outputs, in order.
+FAST_OUTPUTS = ("status", "W_over_R", "r_star", "r_wall", "estimate")
+
+
 @functools.lru_cache(maxsize=None)
-def sizing_function(transcription: MultipleShooting = SIZING_TRANSCRIPTION) -> ca.Function:
-    """``hoppercas_w_over_r(params) → (W_over_R, r_star)``, params = (δ, μ, θW, a) in radians.
+def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: float | None = None,
+                         atol: float | None = None) -> ca.Function:
+    """``hoppercas_fast_w_over_r(p[5]) → (status, W_over_R[2], r_star[2], r_wall[2], estimate[2])``.
 
-    Outputs are 2-vectors: order 0 (without correction) and order 1 (with correction).
-    Stress characteristics; the same friction on both walls.  No admissibility re-check is
-    done inside (a breakdown of the corrected curves gives a meaningless order-1 value):
-    callers needing that guarantee use :func:`hoppercas.tasks.sizing.size_insert`.
+    The Python fast path's Function itself (:class:`hoppercas.methods.fast.FastSizing`: the
+    homotopy and the refinement inside), called from the boundary-value guess on the uniform grid
+    with the tolerances fixed, so the C needs nothing but ``p`` = (δ, μ_insert, μ_hopper, θW, a)
+    in radians and coefficients (:func:`hoppercas.model.parameters.parameter_vector`).  Use the
+    numbers only where ``status == 0`` (:data:`FAST_STATUS`); elsewhere they are NaN.  Index 0 is
+    without, 1 with the first-order correction; ``estimate`` is the relative error estimate of
+    W/R (≤ rtol where status is 0, with atol/|W/R| added).
     """
-    tr = transcription.transcribe(stage(sizing_stage_name("stress")), symbolic="MX")
-    residual = ca.Function("hoppercas_sizing_residual", [tr.nlp["x"], tr.nlp["p"]], [tr.nlp["g"]])
-    newton = ca.rootfinder("hoppercas_sizing_newton", "fast_newton", residual, {"abstol": 1e-13, "max_iter": 40})
-    q = ca.MX.sym("params", 4)
-    delta, mu, theta_w, a = q[0], q[1], q[2], q[3]
-    N = transcription.N
-    s = ca.DM(np.linspace(0.0, 1.0, N + 1)).T
-    psi_w = equations.psi_wall(delta, mu)
-    r_top = a / ca.sin(theta_w)
-    rows = []
-    for n in tr.stage.states:  # the guess the Python solver builds from the boundary values
-        if n == "sigma0":
-            rows.append(ca.DM.ones(1, N + 1))
-        elif n == "psi0":
-            rows.append(-psi_w + 2 * psi_w * s)
-        elif n.startswith("ln_r_"):
-            rows.append(ca.repmat(ca.log(r_top), 1, N + 1))
-        else:
-            rows.append(ca.DM.zeros(1, N + 1))
-    x = ca.vertcat(ca.vec(ca.vertcat(*rows)), ca.repmat(r_top / 3, tr.stage.n_free, 1))
-    for t in _CONTINUATION:
-        x = newton(x, ca.vertcat(delta, t * mu, t * mu, theta_w, a))
-    r_star = ca.vertcat(*[x[int(i)] for i in tr.free_index()])
-    sw = ca.sin(theta_w)
-    w_over_r = 2 * r_star * sw / (a - r_star * sw)
-    return ca.Function("hoppercas_w_over_r", [q], [w_over_r, r_star], ["params"], ["W_over_R", "r_star"])
+    from hoppercas.methods import fast
 
-
-#: Status codes of ``hoppercas_fast_w_over_r`` (those of :mod:`hoppercas.results`).
-FAST_STATUS = {0: "success: converged, curves admissible, error estimate within tolerance",
-               1: "Newton did not converge (or NaN)", 3: "a characteristic left its admissible range",
-               4: "the error estimate exceeds the tolerance"}
-
-
-def fast_sizing_function(steps: int = 80, tolerance: float = 1e-8) -> ca.Function:
-    """``hoppercas_fast_w_over_r(params) → (W_over_R[2], r_star[2], error_estimate, status)``.
-
-    The library's fast path (:mod:`hoppercas.methods.fast`, ``steps`` RK4 steps and the
-    half-step solve), from the guess built from the boundary values, with its checks done
-    inside: ``status`` is 0 only if Newton converged (every boundary residual ≤ 1e-10), every
-    curve stayed admissible at every node and RK4 stage, and both error estimates (of W/R and
-    of the curves, in W/R) are ≤ ``tolerance``; otherwise see :data:`FAST_STATUS` (the values
-    are then not to be used).  params = (δ, μ, θW, a) in radians, the same friction on both
-    walls; W/R and r* are Richardson-extrapolated, index 0 without and 1 with the correction.
-    """
-    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
-    from hoppercas.methods.fast import RESIDUAL_TOLERANCE, default_guess
-    from hoppercas.methods.fast import fast_sizing_function as fast_function
-
-    fast = fast_function("stress", steps, compiled=False)  # the CasADi graph, generated below
-    q = ca.MX.sym("params", 4)
-    delta, mu, theta_w, a = q[0], q[1], q[2], q[3]
-    p = ca.vertcat(delta, mu, mu, theta_w, a)
-    packed = fast.function(default_guess(p), p)
+    steps = fast.DEFAULT_STEPS if steps is None else steps
+    rtol = fast.DEFAULT_RTOL if rtol is None else rtol
+    atol = fast.DEFAULT_ATOL if atol is None else atol
+    fn, layout = fast._fast_path(kind, steps)
+    p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
+    packed = fn(fast.default_guess(p), fast._uniform(steps), p, ca.DM([rtol, atol]))
 
     def out(name):
-        offset, size, _ = fast.layout[name]
+        offset, size, _ = layout[name]
         return packed[offset:offset + size]
 
-    summary = out("summary")
-    residual, margin, total, smallest = ca.fmax(summary[0], summary[1]), summary[2], summary[3], summary[4]
-    estimate = ca.fmax(summary[5], summary[6])
-    r_star = out("r_star")
-    w_over_r = equations.insert_geometry(r_star, theta_w, a)[2]
-    converged = ca.logic_and(ca.fabs(total) < 1e300, residual <= RESIDUAL_TOLERANCE)  # NaN compares false
-    status = ca.if_else(converged, ca.if_else(ca.logic_and(margin > ADMISSIBLE_MARGIN, smallest > 0),
-                                              ca.if_else(estimate <= tolerance, 0, 4), 3), 1)
-    return ca.Function("hoppercas_fast_w_over_r", [q], [w_over_r, r_star, estimate, status],
-                       ["params"], ["W_over_R", "r_star", "error_estimate", "status"])
+    status = out("status")
+    ok = status == fast.OK
+    nan = ca.DM.nan(2)
+    values = [ca.if_else(ok, out(name), nan) for name in ("W_over_R", "r_star", "r_wall")]
+    name = "hoppercas_fast_w_over_r" if kind == "stress" else f"hoppercas_fast_w_over_r_{kind}"
+    return ca.Function(name, [p], [status, *values, out("relative_estimate")], ["p"], list(FAST_OUTPUTS))
 
 
 # ---------------------------------------------------------------------------
@@ -165,7 +128,8 @@ def _generate(functions, name, directory):
 
 
 def export(out_dir: str, what=WHAT) -> list:
-    """Write C sources, headers and a README for ``what`` into ``out_dir``; returns the paths.
+    """Write C sources, headers, a README and (for "sizing") a Makefile, main.c and
+    hoppercas_loader.py into ``out_dir``; returns the paths.
 
     Parameters
     ----------
@@ -184,15 +148,59 @@ def export(out_dir: str, what=WHAT) -> list:
     if "stages" in what:
         files += _generate(residual_functions(), "hoppercas_stages", out_dir)
     if "sizing" in what:
-        files += _generate([sizing_function(), fast_sizing_function()], "hoppercas_sizing", out_dir)
+        files += _generate([fast_sizing_function()], "hoppercas_sizing", out_dir)
+        for name, text in (("Makefile", _makefile()), ("main.c", _main_c()), ("hoppercas_loader.py", _loader())):
+            path = os.path.join(out_dir, name)
+            with open(path, "w") as fh:
+                fh.write(text)
+            files.append(path)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
         fh.write(_readme(what))
     return files + [readme]
 
 
+def _paper_parameters():
+    from hoppercas.model.parameters import Hopper, Material
+
+    ex = PAPER_EXAMPLE
+    return parameter_vector(Material(ex["delta"], wall_friction=ex["wall_friction"]),
+                            Hopper(ex["half_angle"], a=ex["a"]))
+
+
+_TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
+
+
+def _template(name: str, **values) -> str:
+    with open(os.path.join(_TEMPLATES, name)) as fh:
+        text = fh.read()
+    for key, value in values.items():
+        text = text.replace("@" + key + "@", str(value))
+    return text
+
+
+def _makefile() -> str:
+    return _template("Makefile")
+
+
+def _main_c() -> str:
+    ex = PAPER_EXAMPLE
+    return _template("main.c", P=", ".join(repr(float(v)) for v in _paper_parameters()),
+                     DELTA=f"{ex['delta']:g}", PHI=f"{ex['wall_friction']:g}", THETA_W=f"{ex['half_angle']:g}",
+                     A=f"{ex['a']:g}", W_SIZE=max(1, fast_sizing_function().sz_w()),
+                     STATUS_CASES="\n".join(f'    case {code}: return "{name}";'
+                                            for code, (name, _) in FAST_STATUS.items()))
+
+
+def _loader() -> str:
+    return _template("hoppercas_loader.py",
+                     STATUS_TEXT="; ".join(f"{c} {n}" for c, (n, _) in FAST_STATUS.items()),
+                     STATUS_TABLE=repr({c: tuple(v) for c, v in FAST_STATUS.items()}),
+                     EXAMPLE=repr([float(v) for v in _paper_parameters()]))
+
+
 def _readme(what) -> str:
-    tr, sz = STAGE_TRANSCRIPTION, SIZING_TRANSCRIPTION
+    tr = STAGE_TRANSCRIPTION
     parts = [textwrap.dedent("""\
         # hoppercas: generated C
 
@@ -202,11 +210,11 @@ def _readme(what) -> str:
             cc -O2 -fPIC -shared hoppercas_sizing.c -o libhoppercas_sizing.so -lm
 
         Every function `f` comes with `f_work(&sz_arg, &sz_res, &sz_iw, &sz_w)` (work sizes),
-        `f_sparsity_in/out`, and `int f(const casadi_real** arg, casadi_real** res, casadi_int* iw,
-        casadi_real* w, int mem)` which returns 0 on success. Inputs and outputs are dense column-major
-        arrays unless the sparsity says otherwise (the Jacobians are sparse: read their sparsity
-        patterns with `f_sparsity_out(0)`, in CasADi's compressed-column format). From Python,
-        `casadi.external("f", "lib.so")` loads any of them.
+        `f_sparsity_in/out`, `f_checkout()`/`f_release(mem)`, and `int f(const casadi_real** arg,
+        casadi_real** res, casadi_int* iw, casadi_real* w, int mem)` which returns 0 on success.
+        Inputs and outputs are dense column-major arrays unless the sparsity says otherwise (the
+        Jacobians are sparse: read their sparsity patterns with `f_sparsity_out(0)`, in CasADi's
+        compressed-column format). From Python, `casadi.external("f", "lib.so")` loads any of them.
 
         Units and conventions are the library's: rho = g = 1, angles in radians, the parameter vector
         p = (delta, mu_insert, mu_hopper, theta_W, a), and s in [0, 1] with theta = -theta_W + 2 theta_W s.
@@ -230,52 +238,28 @@ def _readme(what) -> str:
             Solve g = 0 with Newton's method (the system is square).
             """))
     if "sizing" in what:
-        parts.append(textwrap.dedent(f"""\
+        from hoppercas.methods import fast
+
+        codes = "\n".join(f"    {code}  {name:<14} {text}" for code, (name, text) in FAST_STATUS.items())
+        parts.append(textwrap.dedent("""\
             ## hoppercas_sizing.c
-            `hoppercas_w_over_r(params[4]) -> (W_over_R[2], r_star[2])` with params = (delta, mu, theta_W, a),
-            radians; index 0 is without, 1 with the first-order correction (stress characteristics, the
-            same friction on both walls). Inside: fast_newton on the sizing residual (N = {sz.N}, {sz.substeps}
-            RK4 steps per interval) from a guess built from the boundary values, continued in wall friction
-            over mu * (0, 1/4, 1/2, 3/4, 1). A non-zero return value or NaN outputs mean the Newton iteration
-            failed. No
-            admissibility check of the corrected characteristics is made here; use the Python library where
-            that matters.
+            `hoppercas_fast_w_over_r(p[5]) -> (status[1], W_over_R[2], r_star[2], r_wall[2], estimate[2])`,
+            p = (delta, mu_insert, mu_hopper, theta_W, a) in radians and coefficients. Index 0 is without,
+            1 with the first-order correction (stress characteristics). It is the library's fast path,
+            the same CasADi Function as `hoppercas.methods.fast.FastSizing`: block-by-block shooting on
+            {steps} RK6 steps from the boundary-value guess, a homotopy in wall friction where Newton does
+            not converge, refinement (regraded grids, then twice the steps) where the error estimate is
+            too large. `estimate` is the relative error estimate of W/R. Use the numbers only where
+            status == 0 (they are NaN elsewhere):
 
-            `hoppercas_fast_w_over_r(params[4]) -> (W_over_R[2], r_star[2], error_estimate[1], status[1])`,
-            the same params: the library's fast path (block-by-block shooting on 80 RK4 steps and a 40-step
-            solve for the Richardson error estimates, extrapolated values; docs/sizing.md), with its
-            checks inside. Use the values only if status == 0 (converged, curves admissible, estimated W/R
-            error <= 1e-8); 1: Newton did not converge, 3: a characteristic left its admissible range,
-            4: the estimate exceeds 1e-8. It starts from the boundary values alone, so designs far from
-            that guess (high friction, steep curves) give status != 0 where the Python library's
-            fallbacks would still answer. Called like `hoppercas_w_over_r` below, with res[2] and res[3]
-            pointing at one casadi_real each.
+            """).format(steps=fast.DEFAULT_STEPS) + codes + textwrap.dedent("""
 
-                #include "hoppercas_sizing.h"
-                #include <stdio.h>
-                #include <math.h>
-                int main(void) {{
-                  casadi_int sz_arg, sz_res, sz_iw, sz_w;
-                  hoppercas_w_over_r_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-                  casadi_int iw[sz_iw]; casadi_real w[sz_w];
-                  casadi_real params[4] = {{40 * M_PI / 180, 0.2, 30 * M_PI / 180, 1.0}}, wr[2], rs[2];
-                  const casadi_real* arg[sz_arg]; casadi_real* res[sz_res];
-                  arg[0] = params; res[0] = wr; res[1] = rs;
-                  if (hoppercas_w_over_r(arg, res, iw, w, 0)) return 1;
-                  printf("W/R = %.10g (order 0), %.10g (order 1)\\n", wr[0], wr[1]);
-                  return 0;
-                }}
+            `make` builds `libhoppercas_sizing.so` and `hoppercas_main` (main.c: sizes the paper's example,
+            delta = 40 deg, Phi = 23 deg, theta_W = 35 deg, and prints W/R and the status).
+            `python hoppercas_loader.py [delta mu_insert mu_hopper theta_W a]` calls the library through
+            ctypes (no CasADi needed); `FastSizingLibrary().w_over_r(p)` from Python.
             """))
     return "\n".join(parts)
-
-
-@functools.lru_cache(maxsize=None)
-def compiled_sizing_function():
-    """The sizing function compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
-    from hoppercas.codegen.cache import compile_functions
-
-    lib = compile_functions([sizing_function()], "hoppercas_sizing")
-    return lib.functions["hoppercas_w_over_r"], lib.build_time_s
 
 
 @functools.lru_cache(maxsize=None)
@@ -283,17 +267,13 @@ def compiled_fast_sizing_function():
     """:func:`fast_sizing_function` compiled to a shared library (disk-cached) and loaded: (Function, build seconds)."""
     from hoppercas.codegen.cache import compile_functions
 
-    lib = compile_functions([fast_sizing_function()], "hoppercas_fast_sizing")
-    return lib.functions["hoppercas_fast_w_over_r"], lib.build_time_s
-
-
-def _degrees_to_params(material, hopper):
-    return [material.delta_rad, material.mu, hopper.theta_w_rad, hopper.a]
+    fn = fast_sizing_function()
+    lib = compile_functions([fn], "hoppercas_fast_sizing")
+    return lib.functions[fn.name()], lib.build_time_s
 
 
 def evaluate_sizing(fn, material, hopper):
-    """(W/R order 0, W/R order 1) from a sizing function (Python or compiled)."""
-    out = fn(_degrees_to_params(material, hopper))
-    wr = np.asarray(out[0] if isinstance(out, (list, tuple)) else out).ravel()
-    return float(wr[0]), float(wr[1])
-
+    """(status, W/R order 0, W/R order 1) from the exported fast function (Python or compiled)."""
+    out = fn(parameter_vector(material, hopper))
+    wr = np.asarray(out[1]).ravel()
+    return int(np.asarray(out[0]).ravel()[0]), float(wr[0]), float(wr[1])

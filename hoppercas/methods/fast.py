@@ -836,3 +836,199 @@ def _validate_steps(steps):
         raise ValueError(f"steps must be an even integer >= 8, got {steps!r}")
 
 
+# ---------------------------------------------------------------------------
+# The Python face: one method, one frozen outcome
+# ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FastOutcome:
+    """What one call of the fast path gives: a status and, where it is 0, the numbers.
+
+    Attributes
+    ----------
+    status : int
+        :data:`FAST_STATUS` code; 0 = answer accepted.
+    reason : str
+        In words: what was accepted, or why not.
+    r_star, r_wall, W_over_R : (2,) ndarray
+        Order 0 (without) and 1 (with the correction); NaN unless ``status == 0``.
+    estimates : (2,) ndarray
+        Error estimate of W/R per order (the larger of the W/R and the curves' estimates, in W/R).
+    relative_estimates : (2,) ndarray
+        ``estimates / |W/R|``, what ``rtol`` is compared with.
+    unknowns : (5,) ndarray
+        The shooting unknowns of the answering attempt (``unknown_names``): a warm start.
+    grid : (steps + 1,) ndarray
+        s of the nodes of the answering attempt (θ = −θW + 2θW s); with ``unknowns`` a warm start.
+    theta : (steps + 1,) ndarray
+        The nodes in radians.
+    nodes, rates : (8, steps + 1) ndarray
+        States (``state_names``) and dstate/dθ at the nodes, for a FieldSolution.
+    curves_r : (4, steps + 1) ndarray
+        r of the curves in :data:`CURVE_KEYS` order.
+    iterations : dict
+        Newton iterations per grid and block, of the answering attempt.
+    steps : int
+        RK6 steps of the answering attempt (its error estimate solved again on half as many).
+    homotopy : bool
+        True if the homotopy in wall friction ran.
+    regrades : int
+        How many refinements ran (regraded grids, the last on twice the steps).
+    attempts : int
+    residual : float
+        The largest boundary residual.
+    min_margin : (4,) ndarray
+        The smallest admissibility margin of each curve over every node and RK stage.
+    boundary_residuals : (10,) ndarray
+    """
+
+    status: int
+    reason: str
+    r_star: np.ndarray = field(repr=False)
+    r_wall: np.ndarray = field(repr=False)
+    W_over_R: np.ndarray
+    estimates: np.ndarray
+    relative_estimates: np.ndarray
+    unknowns: np.ndarray = field(repr=False)
+    grid: np.ndarray = field(repr=False)
+    theta: np.ndarray = field(repr=False)
+    nodes: np.ndarray = field(repr=False)
+    rates: np.ndarray = field(repr=False)
+    curves_r: np.ndarray = field(repr=False)
+    iterations: dict = field(repr=False)
+    steps: int = 0
+    homotopy: bool = False
+    regrades: int = 0
+    attempts: int = 1
+    residual: float = math.nan
+    min_margin: np.ndarray = field(default=None, repr=False)
+    boundary_residuals: np.ndarray = field(default=None, repr=False)
+    kind: str = "stress"
+    state_names: tuple = field(default=(), repr=False)
+    stage_names: tuple = field(default=(), repr=False)
+    unknown_names: tuple = field(default=(), repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == OK
+
+    @property
+    def status_name(self) -> str:
+        return status_name(self.status)
+
+    def curves(self) -> dict:
+        """(order, "downstream"|"upstream") → (θ in degrees, r) of the four curves."""
+        theta_deg = np.degrees(self.theta)
+        return {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
+
+
+class FastSizing:
+    """The fast path of insert sizing: one compiled call → :class:`FastOutcome`.
+
+    Parameters
+    ----------
+    kind : {"stress", "velocity"}
+        The characteristics.
+    settings : FixedStepShooting, optional
+        Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol 1e-8,
+        atol 1e-12).
+
+    Examples
+    --------
+    >>> from hoppercas import Material, Hopper
+    >>> from hoppercas.model.parameters import parameter_vector
+    >>> fast = FastSizing("stress")
+    >>> out = fast.solve(parameter_vector(Material(40, wall_friction=23), Hopper(35)))
+    >>> out.status, out.status_name
+    (0, 'OK')
+    """
+
+    def __init__(self, kind: str = "stress", settings: FixedStepShooting | None = None):
+        if settings is None:
+            settings = FixedStepShooting()
+        if not isinstance(settings, FixedStepShooting):
+            raise ValueError(f"settings must be a FixedStepShooting or None, got {type(settings).__name__}")
+        self.kind, self.settings = kind, settings
+        self.function = fast_sizing_function(kind, settings.steps, settings.compiled)
+        self.state_names = stage(self.function.stage_names[-1]).states
+
+    @property
+    def compiled(self) -> bool:
+        return self.function.compiled
+
+    @property
+    def steps(self) -> int:
+        return self.settings.steps
+
+    def solve(self, p, guess=None) -> FastOutcome:
+        """Size the insert for the parameter vector ``p`` (5,), from ``guess``.
+
+        Parameters
+        ----------
+        p : array_like (5,)
+            (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
+            (:func:`hoppercas.model.parameters.parameter_vector`).
+        guess : FastOutcome or array_like (5,) or None
+            A neighbouring outcome (its unknowns and grid), the shooting unknowns alone, or None
+            (the boundary-value guess).
+        """
+        p = np.asarray(p, dtype=float).ravel()
+        if p.size != N_PARAMETERS or not np.all(np.isfinite(p)):
+            raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
+        grid = None
+        if guess is None:
+            u0 = self.function.default_guess(p)
+        elif isinstance(guess, FastOutcome):
+            u0 = guess.unknowns
+            if guess.grid.size == self.steps + 1 and np.all(np.isfinite(guess.grid)):
+                grid = guess.grid
+        else:
+            u0 = np.asarray(guess, dtype=float).ravel()
+            if u0.size != len(self.function.unknown_names):
+                raise ValueError(f"guess must be a FastOutcome or {len(self.function.unknown_names)} unknowns "
+                                 f"{self.function.unknown_names}, got {u0.size} values")
+        rtol, atol = self.settings.tolerances
+        out = self.function.evaluate(u0, p, rtol, atol, grid)
+        return self._outcome(out, p, rtol, atol)
+
+    def _outcome(self, out, p, rtol, atol) -> FastOutcome:
+        status = int(out["status"][0])
+        estimates = np.maximum(out["estimate"], out["curve_estimate"])
+        relative = out["relative_estimate"]
+        steps = int(out["steps"][0])
+        if status == OK:
+            reason = (f"converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
+                      f"{np.max(relative):.2g} relative")
+        elif status == ESTIMATE:
+            reason = (f"error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
+                      f"{steps} RK6 steps, after {int(out['regrades'][0])} refinements")
+        elif status == NOT_CONVERGED:
+            reason = f"Newton did not converge: boundary residual {float(out['residual'][0]):.3g} > {RESIDUAL_TOLERANCE:g}"
+        elif status == BREAKDOWN:
+            reason = f"a characteristic leaves its admissible range (margin {float(np.min(out['min_margin'])):.3g})"
+        elif status == NO_INSERT:
+            reason = f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}"
+        else:
+            reason = FAST_STATUS[NON_FINITE][1]
+        if out["homotopy"][0]:
+            reason += " (after the homotopy in wall friction)"
+        nan2 = np.full(2, math.nan)
+        ok = status == OK
+        theta = -p[3] + 2 * p[3] * out["grid"]
+        return FastOutcome(
+            status=status, reason=reason, r_star=out["r_star"] if ok else nan2, r_wall=out["r_wall"] if ok else nan2,
+            W_over_R=out["W_over_R"] if ok else nan2, estimates=estimates, relative_estimates=relative,
+            unknowns=out["u_fine"], grid=out["grid"], theta=theta, nodes=out["nodes"], rates=out["rates"],
+            curves_r=out["curves_r"],
+            iterations=dict(zip(self.function.iteration_names, out["iterations"].astype(int).tolist())),
+            steps=steps, homotopy=bool(out["homotopy"][0]), regrades=int(out["regrades"][0]),
+            attempts=int(out["attempts"][0]), residual=float(out["residual"][0]), min_margin=out["min_margin"],
+            boundary_residuals=out["residual_fine"], kind=self.kind, state_names=self.state_names,
+            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names)
+
+
+def bench_rows(**kwargs):
+    """The fast path's distribution over the sizing designs (see :func:`hoppercas.bench_fast.bench_rows`)."""
+    from hoppercas.bench_fast import bench_rows as rows
+
+    return rows(**kwargs)

@@ -57,13 +57,10 @@ METHODS = ("nlp", "shooting")
 CONDENSED_SIZING = {"transcription": MultipleShooting(N=20, substeps=8), "nonlinear_solver": "condensed",
                     "recheck_method": "estimate", "recheck_tolerance": 2e-9,
                     "refine": MultipleShooting(N=40, substeps=8), "fallback": MultipleShooting(N=30, substeps=8)}
-#: The fast path, measured by ``hoppercas bench``: block-by-block shooting on 80 fixed RK4 steps,
-#: compiled (:mod:`hoppercas.methods.fast`), with its Richardson error estimates (the same solve
-#: on 40 steps; of W/R, and of the curves in units of W/R) accepted up to 1e-8 and the
-#: extrapolated values returned; on 160 steps where an estimate on 80 is larger. Over the sizing
-#: designs of problems/ (``examples/fast_shooting_error_study.py``, docs/sizing.md) what this
-#: accepted was within 3.8e-10 of shooting. What it cannot answer (no convergence, a curve leaving
-#: its admissible range, an estimate still too large) goes to :data:`CONDENSED_SIZING`.
+#: The fast path (:class:`hoppercas.methods.fast.FastSizing`, one compiled call): block-by-block
+#: shooting on 48 RK6 steps, refined on regraded grids, a homotopy in wall friction where Newton
+#: fails, its Richardson estimates accepted up to 1e-8 |W/R| (docs/sizing.md,
+#: ``examples/fast_path_distribution.py``). What it does not answer goes to :data:`CONDENSED_SIZING`.
 FAST_SIZING = {"fast_shooting": FixedStepShooting(), **CONDENSED_SIZING}
 
 
@@ -314,34 +311,16 @@ class SizingSolver:
 
     def _solve_fast(self, material, hopper, initial_guess, t0):
         """(SizingResult, None) from the fast path, or (None, why it was rejected)."""
-        from hoppercas.methods.fast import fast_sizing_function
+        from hoppercas.methods.fast import FastSizing
 
         settings = self.fast_shooting
-        p = parameter_vector(material, hopper)
-        u0 = _fast_guess(initial_guess)
-        cold = u0 is None
-        reasons = []
-        for steps in (settings.steps,) + ((settings.refine_steps,) if settings.refine_steps else ()):
-            if steps not in self._fast:
-                self._fast[steps] = fast_sizing_function(self.characteristics, steps, settings.compiled)
-            fast = self._fast[steps]
-            attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p,
-                                    fast.default_guess(p) if u0 is None else u0, t0)
-            if attempt[3] == "convergence" and cold and not reasons:
-                # Newton did not converge from the boundary-value guess: continue in wall friction.
-                start = _friction_continuation(fast, p)
-                if start is not None:
-                    reasons.append(f"{attempt[1]} (from the boundary-value guess; then continued in friction)")
-                    attempt = _fast_attempt(fast, settings.tolerance, self._name, material, hopper, p, start, t0)
-            result, why, u0, rejected_by = attempt
-            if result is not None:
-                if reasons:
-                    result = _replace_message(result, 0, f"{result.message} (before: {'; '.join(reasons)})")
-                return result, None
-            reasons.append(why)
-            if rejected_by != "estimate":
-                break  # a finer grid does not help a solve that failed for another reason
-        return None, "; then ".join(reasons)
+        if settings.steps not in self._fast:
+            self._fast[settings.steps] = FastSizing(self.characteristics, settings)
+        fast = self._fast[settings.steps]
+        outcome = fast.solve(parameter_vector(material, hopper), _fast_guess(initial_guess))
+        if not outcome.success:
+            return None, outcome.reason
+        return _fast_attempt(outcome, fast, self._name, material, hopper, t0), None
 
     def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, elapsed):
         diag = {"solve_time_s": elapsed, "field_solution": sol, "nlp": sol.diagnostics}
@@ -363,76 +342,23 @@ class SizingSolver:
         return result
 
 
-def _fast_attempt(fast, tolerance, name, material, hopper, p, u0, t0):
-    """One fast-path solve: (SizingResult or None, why not, fine unknowns or None, what rejected it).
-
-    What rejected it: None (accepted), "convergence", "admissibility" or "estimate".
-    """
-    from hoppercas.methods.fast import CURVE_KEYS, RESIDUAL_TOLERANCE
-
-    out = fast.evaluate(u0, p)
-    residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
-    if not math.isfinite(total):
-        return None, "not finite (an integration ran into a singularity)", None, "convergence"
-    worst = max(residual_fine, residual_coarse)
-    if not worst <= RESIDUAL_TOLERANCE:
-        return (None, f"Newton did not converge: boundary residual {worst:.3g} > {RESIDUAL_TOLERANCE:g}", None,
-                "convergence")
-    if not min_margin > ADMISSIBLE_MARGIN:
-        return (None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None,
-                "admissibility")
-    if not smallest > 0:
-        return (None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None,
-                "admissibility")
-    # RK4: the fine grid's error is about (fine − coarse) / 15 (module docstring of fast_shooting);
-    # the curves' own estimate guards against the two curves' errors cancelling in W/R.
-    for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
-        if not value <= tolerance:
-            return None, (f"error estimate of {what} {value:.3g} > tolerance {tolerance:g} on {fast.steps} RK4 "
-                          f"steps"), out["u_fine"], "estimate"
-    st = stage(fast.stage_names[-1])
-    theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
-    theta_deg = np.degrees(theta)
-    # min_margin > ADMISSIBLE_MARGIN above covers every node and RK4 stage of every curve.
-    curves = {key: (theta_deg, out["curves_r"][i]) for i, key in enumerate(CURVE_KEYS)}
-    fast_diag = {"unknowns": out["u_fine"], "unknown_names": fast.unknown_names, "steps": fast.steps,
-                 "error_estimate_W_over_R": out["estimate"], "curve_error_estimate": out["curve_estimate"],
-                 "W_over_R_fine": out["W_over_R_fine"], "W_over_R_coarse": out["W_over_R_coarse"],
-                 "residual": worst, "compiled": fast.compiled,
-                 "iterations": dict(zip(fast.iteration_names, out["iterations"].astype(int).tolist()))}
+def _fast_attempt(outcome, fast, name, material, hopper, t0):
+    """The SizingResult of an accepted :class:`~hoppercas.methods.fast.FastOutcome`."""
+    fast_diag = {"outcome": outcome, "unknowns": outcome.unknowns, "unknown_names": outcome.unknown_names,
+                 "steps": outcome.steps, "error_estimate_W_over_R": outcome.estimates,
+                 "curve_error_estimate": outcome.estimates, "relative_estimate": outcome.relative_estimates,
+                 "residual": outcome.residual, "compiled": fast.compiled, "homotopy": outcome.homotopy,
+                 "regrades": outcome.regrades, "iterations": outcome.iterations}
     fields = FieldSolution(method="fast-shooting", status=0, message="converged", material=material, hopper=hopper,
-                           stages=fast.stage_names, theta=theta, states=out["nodes"], rates=out["rates"],
-                           state_names=st.states, bc_residuals={"all": out["residual_fine"]},
-                           diagnostics={"free": {name: out["r_star_fine"]}, **fast_diag})
+                           stages=outcome.stage_names, theta=outcome.theta, states=outcome.nodes, rates=outcome.rates,
+                           state_names=outcome.state_names, bc_residuals={"all": outcome.boundary_residuals},
+                           diagnostics={"free": {name: outcome.r_star}, **fast_diag})
     diag = {"solve_time_s": time.perf_counter() - t0, "field_solution": fields, "fast_shooting": fast_diag}
-    r_star, r_wall = out["r_star"], out["r_wall"]
-    message = (f"converged; curves admissible; fast path: {fast.steps} RK4 steps, Richardson-extrapolated, "
-               f"estimated W/R error {max(estimate, curves_estimate):.2g}")
-    result = SizingResult(method="fast-shooting", characteristics=fast.kind, status=0, message=message,
-                          material=material, hopper=hopper, r_star_order0=float(r_star[0]),
-                          r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
-                          r_wall_order1=float(r_wall[1]), curves=curves, diagnostics=diag)
-    return result, None, out["u_fine"], None
-
-
-#: Fractions of the wall friction through which a cold fast solve that did not converge is continued.
-FRICTION_CONTINUATION = (0.0, 0.25, 0.5, 0.75)
-
-
-def _friction_continuation(fast, p):
-    """Newton's start for ``p`` from the solutions at the friction fractions of
-    :data:`FRICTION_CONTINUATION` (each from the previous), or None if one of them fails."""
-    from hoppercas.methods.fast import RESIDUAL_TOLERANCE
-
-    u = fast.default_guess(p)
-    for t in FRICTION_CONTINUATION:
-        q = np.array(p, dtype=float).ravel()
-        q[1:3] *= t  # the insert's and the hopper's wall friction (parameters.PARAMETER_NAMES)
-        out = fast.evaluate(u, q)
-        if not (math.isfinite(out["summary"][3]) and max(out["summary"][:2]) <= RESIDUAL_TOLERANCE):
-            return None
-        u = out["u_fine"]
-    return u
+    r_star, r_wall = outcome.r_star, outcome.r_wall
+    return SizingResult(method="fast-shooting", characteristics=outcome.kind, status=0, message=outcome.reason,
+                        material=material, hopper=hopper, r_star_order0=float(r_star[0]),
+                        r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
+                        r_wall_order1=float(r_wall[1]), curves=outcome.curves(), diagnostics=diag)
 
 
 def _replace_message(result, status, message):
@@ -445,7 +371,7 @@ def _fast_guess(initial_guess):
         return None
     fast = initial_guess.diagnostics.get("fast_shooting")
     if fast is not None:
-        return fast["unknowns"]
+        return fast.get("outcome", fast["unknowns"])
     fields = initial_guess.diagnostics.get("field_solution")
     names = ("sigma0", "w", "z")
     if fields is None or not all(fields.has(n) for n in names):

@@ -1,0 +1,116 @@
+"""The fast path's distribution over many designs: share answered, time, error (docs/sizing.md).
+
+:func:`bench_rows` runs :class:`hoppercas.methods.fast.FastSizing` on the sizing designs of
+``problems/`` (families ``sizing`` and ``design_grid``, stress characteristics) and on seeded
+random designs (δ 10–60°, Φ uniform in [0, δ], θW 5–60°), and compares every accepted W/R with
+the shooting reference (CVODES, rtol 1e-12).  Only designs the reference solves (both orders)
+count.  Times are per warm sizing (from the solution of a neighbouring design, Φ − 0.2°), the
+minimum over ``repeats`` calls, on one core: the machine may be shared, and the minimum is the
+least disturbed measurement.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from hoppercas.model.parameters import Hopper, Material, parameter_vector
+
+__all__ = ["bench_rows", "designs", "TARGETS"]
+
+#: Issue 14's targets for the fast path.
+TARGETS = {"share": 0.95, "median_s": 0.3e-3, "p95_s": 1e-3, "worst_s": 2e-3, "worst_error": 1e-8}
+
+
+def designs(n_random: int = 60, seed: int = 14) -> list:
+    """(name, Material, Hopper) of the problems/ sizing designs and ``n_random`` seeded random ones."""
+    import problems
+
+    out = []
+    for family in ("sizing", "design_grid"):
+        for scenario in problems.family(family):
+            if "size" in scenario.tasks:
+                out.append((scenario.name, *scenario.build()))
+    rng = np.random.default_rng(seed)
+    for i in range(n_random):
+        delta = rng.uniform(10, 60)
+        phi = rng.uniform(0, delta)
+        theta_w = rng.uniform(5, 60)
+        out.append((f"random{i:03d}_d{delta:.1f}_phi{phi:.1f}_tw{theta_w:.1f}",
+                    Material(delta, wall_friction=phi), Hopper(theta_w)))
+    return out
+
+
+def _timed(fn, repeats):
+    best, value = math.inf, None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        value = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, value
+
+
+def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str = "stress", settings=None,
+               reference_floor: float = 1e-10, progress=None) -> dict:
+    """Share answered, time and error of the fast path over :func:`designs`.
+
+    Parameters
+    ----------
+    n_random, seed : int
+        How many seeded random designs besides those of problems/.
+    repeats : int
+        Warm calls per design; the minimum is reported.
+    settings : FixedStepShooting, optional
+    reference_floor : float
+        Relative accuracy of the reference itself: an error below ``reference_floor * |W/R|`` is
+        not held against the estimate (``honest`` below).
+    progress : callable, optional
+        Called with each design's row.
+
+    Returns
+    -------
+    dict
+        ``share`` (answered / counted), ``median_s``, ``p95_s``, ``worst_s`` (warm, over the
+        answered designs), ``worst_error`` (relative, over the answered), ``dishonest`` (answered
+        designs whose error exceeds their estimate and the floor), ``counted``, ``answered``,
+        ``rows``: per design ``name``, ``delta``, ``phi``, ``theta_w``, ``status`` (fast path),
+        ``status_name``, ``reference`` (its status), ``warm_s``, ``cold_s``, ``error`` (relative),
+        ``estimate`` (relative), ``steps``, ``homotopy``, ``regrades``.
+    """
+    from hoppercas.methods.fast import FastSizing
+    from hoppercas.tasks.sizing import size_insert
+
+    fast = FastSizing(kind, settings)
+    rows = []
+    for name, material, hopper in designs(n_random, seed):
+        ref = size_insert(material, hopper, characteristics=kind, method="shooting")
+        p = parameter_vector(material, hopper)
+        phi = material.wall_friction
+        neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
+        near = fast.solve(parameter_vector(neighbour, hopper))
+        cold_s, _ = _timed(lambda: fast.solve(p), max(1, repeats // 4))
+        guess = near if near.success else None
+        warm_s, out = _timed(lambda: fast.solve(p, guess), repeats)
+        row = {"name": name, "delta": material.delta, "phi": phi, "theta_w": hopper.half_angle,
+               "status": out.status, "status_name": out.status_name, "reference": ref.status, "warm_s": warm_s,
+               "cold_s": cold_s, "error": None, "estimate": float(np.max(out.relative_estimates)),
+               "steps": out.steps, "homotopy": out.homotopy, "regrades": out.regrades, "counted": ref.success}
+        if ref.success and out.success:
+            exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
+            relative = np.abs(out.W_over_R - exact) / np.abs(exact)
+            row["error"] = float(np.max(relative))
+            row["honest"] = bool(np.all(relative <= np.maximum(out.relative_estimates, reference_floor)))
+        rows.append(row)
+        if progress is not None:
+            progress(row)
+    counted = [r for r in rows if r["counted"]]
+    answered = [r for r in counted if r["status"] == 0]
+    times = np.array([r["warm_s"] for r in answered]) if answered else np.array([math.nan])
+    return {"share": len(answered) / len(counted) if counted else math.nan,
+            "median_s": float(np.median(times)), "p95_s": float(np.percentile(times, 95)),
+            "worst_s": float(np.max(times)),
+            "worst_error": max((r["error"] for r in answered), default=math.nan),
+            "dishonest": [r["name"] for r in answered if not r["honest"]],
+            "counted": len(counted), "answered": len(answered), "compiled": fast.compiled, "rows": rows}

@@ -1,0 +1,75 @@
+"""ctypes loader for libhoppercas_sizing.so (written by hoppercas export; no CasADi needed).
+
+    from hoppercas_loader import FastSizingLibrary
+    lib = FastSizingLibrary()            # ./libhoppercas_sizing.so (build it with make)
+    out = lib.w_over_r([delta, mu_insert, mu_hopper, theta_w, a])   # radians, coefficients
+    out["status"], out["W_over_R"]      # use the numbers only where status == 0
+
+Status codes: @STATUS_TEXT@
+"""
+
+import ctypes
+import os
+import sys
+
+STATUS = @STATUS_TABLE@
+OUTPUTS = (("status", 1), ("W_over_R", 2), ("r_star", 2), ("r_wall", 2), ("estimate", 2))
+EXAMPLE = @EXAMPLE@
+_casadi_int = ctypes.c_longlong  # CasADi's default casadi_int
+_real = ctypes.c_double
+
+
+class FastSizingLibrary:
+    """The exported fast sizing function of one shared library."""
+
+    def __init__(self, path=None):
+        path = path or os.path.join(os.path.dirname(os.path.abspath(__file__)), "libhoppercas_sizing.so")
+        self._lib = ctypes.CDLL(path)
+        name = "hoppercas_fast_w_over_r"
+        self._f = getattr(self._lib, name)
+        self._f.restype = ctypes.c_int
+        self._f.argtypes = [ctypes.POINTER(ctypes.POINTER(_real)), ctypes.POINTER(ctypes.POINTER(_real)),
+                            ctypes.POINTER(_casadi_int), ctypes.POINTER(_real), ctypes.c_int]
+        self._checkout = getattr(self._lib, name + "_checkout")
+        self._checkout.restype = ctypes.c_int
+        self._release = getattr(self._lib, name + "_release")
+        self._release.argtypes = [ctypes.c_int]
+        sizes = [_casadi_int() for _ in range(4)]
+        getattr(self._lib, name + "_work")(*[ctypes.byref(s) for s in sizes])
+        n_arg, n_res, n_iw, n_w = (max(1, s.value) for s in sizes)
+        self._arg = (ctypes.POINTER(_real) * n_arg)()
+        self._res = (ctypes.POINTER(_real) * n_res)()
+        self._iw = (_casadi_int * n_iw)()
+        self._w = (_real * n_w)()
+        self._p = (_real * 5)()
+        self._out = {key: (_real * n)() for key, n in OUTPUTS}
+        self._arg[0] = ctypes.cast(self._p, ctypes.POINTER(_real))
+        for i, (key, _) in enumerate(OUTPUTS):
+            self._res[i] = ctypes.cast(self._out[key], ctypes.POINTER(_real))
+
+    def w_over_r(self, p):
+        """dict: status (int), status_name, W_over_R, r_star, r_wall, estimate (lists of 2) for p (5,)."""
+        values = [float(v) for v in p]
+        if len(values) != 5:
+            raise ValueError(f"p must hold 5 numbers (delta, mu_insert, mu_hopper, theta_w, a), got {len(values)}")
+        for i, v in enumerate(values):
+            self._p[i] = v
+        mem = self._checkout()
+        try:
+            flag = self._f(self._arg, self._res, self._iw, self._w, mem)
+        finally:
+            self._release(mem)
+        if flag:
+            raise RuntimeError(f"hoppercas_fast_w_over_r returned {flag}")
+        out = {key: list(self._out[key]) for key, _ in OUTPUTS}
+        out["status"] = int(out["status"][0])
+        out["status_name"] = STATUS.get(out["status"], ("UNKNOWN", ""))[0]
+        return out
+
+
+if __name__ == "__main__":
+    args = [float(a) for a in sys.argv[1:]] or EXAMPLE
+    out = FastSizingLibrary().w_over_r(args)
+    print(f"status {out['status']} {out['status_name']}")
+    print(f"W/R order0 {out['W_over_R'][0]!r}")
+    print(f"W/R order1 {out['W_over_R'][1]!r}")
