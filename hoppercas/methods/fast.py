@@ -80,7 +80,7 @@ RESIDUAL_TOLERANCE = 1e-10
 #: homotopy step.  Order 1 is linear: one step solves it.
 MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10},
                   "coarse": {"order0": 3, "order1": 1, "sizing": 3},
-                  "homotopy": {"order0": 8, "order1": 1, "sizing": 8}}
+                  "homotopy": {"order0": 8, "order1": 1, "sizing": 14}}
 #: Largest Newton step (max-norm, in ln σ⁰ and ln r*) of the nonlinear blocks: a longer step is
 #: shortened to this.  Full steps far from the solution can carry a characteristic into its
 #: inadmissible range, where its slope has a pole; this keeps the iterates in the basin.
@@ -88,6 +88,8 @@ MAX_STEP = 0.5
 #: The wall-friction fractions of the homotopy, denser towards 1 where r* moves fastest
 #: (ψ_w → 45°); each step starts from the previous one's solution.
 CONTINUATION = (0.0, 0.3, 0.55, 0.75, 0.87, 0.94, 0.98, 1.0)
+#: The starts of σ⁰(θ1) the homotopy chooses from (ρ g a units), see :func:`_homotopy`.
+SIGMA0_CANDIDATES = (0.3, 1.0, 3.0, 10.0, 30.0)
 #: Steps of the homotopy's grid (coarse: it only has to lead Newton into the basin).
 HOMOTOPY_STEPS = 40
 #: How often an attempt whose estimates are too large is repeated on a regraded grid.
@@ -633,7 +635,22 @@ def _homotopy(kind: str) -> ca.Function:
     n = len(CONTINUATION)
     path = step.mapaccum(f"{kind}_homotopy_path", n, 1)
     pp = ca.MX.sym("p", N_PARAMETERS)
-    us = path(default_guess(pp), ca.DM(CONTINUATION).T, ca.repmat(pp, 1, n))
+    # σ⁰(θ1) ranges over two decades across the designs (about 10 at δ ≈ 15°, 1 at δ ≈ 40°), and
+    # order-0 Newton from a start far off can integrate into the stress singularity: the order-0
+    # residual at θ2 is evaluated at SIGMA0_CANDIDATES (frictionless, where the homotopy starts)
+    # and the best finite one starts the homotopy.
+    n_c = len(SIGMA0_CANDIDATES)
+    scan = _block_solver("order0", HOMOTOPY_STEPS, 0).map(n_c, [False, True, True, True, True, True], [False] * 7)
+    frictionless = ca.vertcat(pp[0], 0, 0, pp[3], pp[4])
+    candidates = ca.DM(np.log(SIGMA0_CANDIDATES)).T
+    residuals = scan(candidates, _uniform(HOMOTOPY_STEPS), ca.MX(0, STAGES * HOMOTOPY_STEPS), ca.MX(0, 1),
+                     ca.MX(0, 1), frictionless)[1]
+    miss = ca.fabs(residuals[-1, :])
+    score = ca.if_else(miss < math.inf, miss, math.inf)  # NaN → inf
+    best = score == ca.mmin(score)
+    ln_sigma0 = ca.if_else(ca.mmin(score) < math.inf, ca.sum2(candidates * best) / ca.fmax(ca.sum2(best), 1), 0)
+    start = default_guess(pp)
+    us = path(ca.vertcat(ln_sigma0, start[1:]), ca.DM(CONTINUATION).T, ca.repmat(pp, 1, n))
     return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
 
 
