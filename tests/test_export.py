@@ -10,8 +10,8 @@ import pytest
 import problems
 from hoppercas.codegen import export as ex
 from hoppercas.cli import main
+from hoppercas import Hopper, Material
 from hoppercas.model.parameters import parameter_vector
-from hoppercas.tasks.sizing import SizingSolver
 from hoppercas.model.stages import stage
 
 
@@ -58,31 +58,15 @@ def test_stage_residuals_and_jacobians(built):
         assert diff <= 1e-10 * max(1.0, float(np.max(np.abs(np.asarray(ca.DM(want)))))), f.name()
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("scenario", [s for s in problems.family("sizing") if s.expect == "converged"
-                                      and "size_velocity" not in s.tasks], ids=lambda s: s.name)
-def test_compiled_sizing_reproduces_python(built, scenario):
-    _, _, libs = built
-    compiled = ca.external("hoppercas_w_over_r", libs["hoppercas_sizing"])
-    m, h = scenario.build()
-    got = ex.evaluate_sizing(compiled, m, h)
-    assert got == pytest.approx(ex.evaluate_sizing(ex.sizing_function(), m, h), abs=1e-10)
-    python = SizingSolver("stress", ex.SIZING_TRANSCRIPTION, nonlinear_solver="newton", recheck_tolerance=None,
-                          fallback=None).solve(m, h)
-    assert got[0] == pytest.approx(python.W_over_R_order0, abs=1e-8)
-    assert got[1] == pytest.approx(python.W_over_R_order1, abs=1e-8)
-    ref = problems.reference(scenario, "size")
-    assert got[1] == pytest.approx(ref.W_over_R_order1, abs=1e-7)  # the discretisation's own accuracy
-
-
 def test_readme_and_headers_written(built):
     d, files, _ = built
     names = {os.path.basename(f) for f in files}
-    assert {"hoppercas_rhs.h", "hoppercas_stages.h", "hoppercas_sizing.h", "README.md"} <= names
+    assert {"hoppercas_rhs.h", "hoppercas_stages.h", "hoppercas_sizing.h", "README.md", "Makefile", "main.c",
+            "hoppercas_loader.py"} <= names
     text = open(os.path.join(d, "README.md")).read()
-    assert "cc -O2 -fPIC -shared" in text and "hoppercas_w_over_r" in text
+    assert "cc -O2 -fPIC -shared" in text and "hoppercas_fast_w_over_r" in text
     header = open(os.path.join(d, "hoppercas_sizing.h")).read()
-    assert "hoppercas_w_over_r" in header and "hoppercas_fast_w_over_r" in header and "hoppercas_fast_w_over_r" in text
+    assert "hoppercas_fast_w_over_r" in header and "hoppercas_w_over_r(" not in header  # no unchecked function
 
 
 def test_no_compiler_is_a_clear_error(monkeypatch):
@@ -103,28 +87,56 @@ def test_cli_export(tmp_path, capsys):
     assert "hoppercas_rhs.c" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("scenario", [s for s in problems.family("sizing") if "size_velocity" not in s.tasks],
-                         ids=lambda s: s.name)
-def test_compiled_fast_sizing_is_the_python_fast_path(built, scenario):
-    """hoppercas_fast_w_over_r gives the Python fast path's numbers (80 steps, from the default guess)
-    and status 0 exactly where that path accepts its answer without continuing in friction; its
-    checks are the same."""
-    from hoppercas.methods.fast import FixedStepShooting
-    from hoppercas.tasks.sizing import CONDENSED_SIZING
+PAPER = Material(40, wall_friction=23), Hopper(35)
+HARD = Material(45, mu=0.2), Hopper(40)
 
-    _, _, libs = built
-    compiled = ca.external("hoppercas_fast_w_over_r", libs["hoppercas_sizing"])
-    m, h = scenario.build()
-    if m.insert_mu != m.mu:
-        pytest.skip("the exported function takes one friction for both walls")
-    wr, r_star, estimate, status = (np.asarray(v).ravel() for v in compiled(ex._degrees_to_params(m, h)))
-    python = SizingSolver("stress", fast_shooting=FixedStepShooting(80, tolerance=1e-8), **CONDENSED_SIZING)
-    res = python.solve(m, h)
-    # Python continues in friction where the cold Newton fails; the exported function does not.
-    accepted = res.method == "fast-shooting" and "continued in friction" not in res.message
-    assert (int(status[0]) == 0) == accepted, (status, res.diagnostics.get("fast_shooting_rejected"), res.message)
-    if accepted:
-        assert wr == pytest.approx([res.W_over_R_order0, res.W_over_R_order1], abs=1e-12)
-        assert estimate[0] <= 1e-8
-        ref = problems.reference(scenario, "size")
-        assert wr[1] == pytest.approx(ref.W_over_R_order1, abs=estimate[0] + 1e-11)
+
+@pytest.mark.parametrize("design", [PAPER, HARD], ids=["paper", "hard"])
+def test_exported_function_is_the_python_fast_path(design):
+    """The exported Function (evaluated by CasADi) gives FastSizing's status and numbers, to 1e-12,
+    from the 5-entry parameter vector: the same Function, called from the boundary-value guess."""
+    from hoppercas.methods.fast import FastSizing
+
+    p = parameter_vector(*design)
+    status, wr, r_star, r_wall, estimate = (np.asarray(v).ravel() for v in ex.fast_sizing_function()(p))
+    python = FastSizing("stress").solve(p)
+    assert int(status[0]) == python.status == 0, python.reason
+    assert np.max(np.abs(wr - python.W_over_R)) <= 1e-12 and np.max(np.abs(r_star - python.r_star)) <= 1e-12
+    assert np.max(estimate) <= 1e-8
+
+
+@pytest.mark.slow
+def test_build_file_main_and_loader_answer_what_python_answers(built):
+    """make builds the library and main.c from the exported files (-O2); main.c prints the paper's
+    example (status 0, Python's W/R to 1e-12); the ctypes loader gives Python's numbers on the paper's
+    example and on the hard case (delta 45, mu 0.2, theta_W 40), status 0 on both."""
+    import subprocess
+    import sys
+    import time
+
+    from hoppercas.methods.fast import FastSizing
+
+    d, _, _ = built
+    t0 = time.perf_counter()
+    subprocess.run(["make", "-C", d, "-s"], check=True, capture_output=True, text=True)
+    build_s = time.perf_counter() - t0
+    run = subprocess.run([os.path.join(d, "hoppercas_main")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stdout + run.stderr
+    lines = dict(line.rsplit(" ", 1) for line in run.stdout.splitlines()[:3])
+    python = FastSizing("stress").solve(parameter_vector(*PAPER))
+    assert run.stdout.startswith("status 0 OK")
+    assert float(lines["W/R order0"]) == pytest.approx(python.W_over_R[0], abs=1e-12)
+    assert float(lines["W/R order1"]) == pytest.approx(python.W_over_R[1], abs=1e-12)
+    sys.path.insert(0, d)
+    try:
+        import hoppercas_loader
+    finally:
+        sys.path.remove(d)
+    lib = hoppercas_loader.FastSizingLibrary(os.path.join(d, "libhoppercas_sizing.so"))
+    for design in (PAPER, HARD):
+        p = parameter_vector(*design)
+        out, python = lib.w_over_r(p), FastSizing("stress").solve(p)
+        assert out["status"] == python.status == 0, (out, python.reason)
+        assert np.max(np.abs(np.array(out["W_over_R"]) - python.W_over_R)) <= 1e-12
+        assert np.max(np.abs(np.array(out["r_wall"]) - python.r_wall)) <= 1e-12
+    print(f"make (library + main, -O2): {build_s:.1f} s")

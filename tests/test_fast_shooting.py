@@ -1,18 +1,17 @@
-"""Block-by-block fixed-step shooting (hoppercas.methods.fast): settings, discretisation, estimate."""
+"""The fast path (hoppercas.methods.fast): settings, scheme, discretisation, estimates, status, homotopy."""
 
 import math
 
 import numpy as np
 import pytest
 
+import problems
 from hoppercas import Hopper, Material
-from hoppercas.model.equations import psi_wall
-from hoppercas.methods.fast import (MAX_ITERATIONS, RESIDUAL_TOLERANCE, FixedStepShooting,
-                                     fast_sizing_function)
-from hoppercas.codegen.cache import compiler_available
+from hoppercas.methods import fast as F
+from hoppercas.methods.fast import (FAST_STATUS, RESIDUAL_TOLERANCE, FastOutcome, FastSizing, FixedStepShooting,
+                                     fast_sizing_function, status_name)
 from hoppercas.model.parameters import parameter_vector
-from hoppercas.tasks.sizing import SizingSolver, insert_geometry, size_insert
-from hoppercas.methods.transcription import MultipleShooting
+from hoppercas.tasks.sizing import SizingSolver, size_insert
 
 TYPICAL = Material(40, mu=0.2), Hopper(30)
 
@@ -21,9 +20,8 @@ TYPICAL = Material(40, mu=0.2), Hopper(30)
     ({"steps": 63}, "steps must be an even integer >= 8, got 63"),
     ({"steps": 6}, "steps must be an even integer >= 8, got 6"),
     ({"steps": True}, "steps must be an even integer >= 8, got True"),
-    ({"refine_steps": 33}, "refine_steps must be an even integer >= 8, got 33"),
-    ({"steps": 64, "refine_steps": 64}, "refine_steps must exceed steps (64), got 64"),
-    ({"tolerance": float("nan")}, "tolerance must be a finite number > 0, got nan"),
+    ({"rtol": float("nan")}, "rtol must be a finite number >= 0, got nan"),
+    ({"atol": -1.0}, "atol must be a finite number >= 0, got -1.0"),
     ({"tolerance": 0}, "tolerance must be a finite number > 0, got 0"),
     ({"compiled": "yes"}, "compiled must be one of (True, False, 'auto'), got 'yes'"),
 ])
@@ -33,125 +31,155 @@ def test_settings_are_validated(kwargs, message):
     assert str(err.value) == message
 
 
-def test_bad_kind_and_bad_option_are_refused():
+def test_bad_kind_bad_option_and_bad_p_are_refused():
     with pytest.raises(ValueError, match="characteristics must be one of"):
-        fast_sizing_function("strain", 64, compiled=False)
+        fast_sizing_function("strain", 16, compiled=False)
     with pytest.raises(ValueError, match="fast_shooting must be a FixedStepShooting or None, got int"):
         SizingSolver("stress", fast_shooting=64)
+    with pytest.raises(ValueError, match="p must hold 5 finite numbers"):
+        FastSizing("stress").solve([1.0, 2.0])
+
+
+def test_the_scheme_has_order_six():
+    """Butcher's tableau (TABLEAU_*) integrates y'' = -sin y + 0.3 cos(3s) y' with error ~ h^6."""
+    def rk(n):
+        h, y, s = 1.0 / n, np.array([1.0, 0.5]), 0.0
+        f = lambda s, y: np.array([y[1], -np.sin(y[0]) + 0.3 * np.cos(3 * s) * y[1]])
+        for _ in range(n):
+            k = []
+            for a, c in zip(F.TABLEAU_A, F.TABLEAU_C):
+                k.append(f(s + float(c) * h, y + h * sum((float(ai) * ki for ai, ki in zip(a, k)), np.zeros(2))))
+            y = y + h * sum(float(b) * ki for b, ki in zip(F.TABLEAU_B, k))
+            s += h
+        return y
+    ref = rk(2048)
+    e = [np.max(np.abs(rk(n) - ref)) for n in (16, 32)]
+    assert 55 < e[0] / e[1] < 72  # 2^6 = 64
+
+
+def test_status_table_is_one_place():
+    assert [FAST_STATUS[c][0] for c in range(6)] == ["OK", "NOT_CONVERGED", "BREAKDOWN", "NO_INSERT", "ESTIMATE",
+                                                      "NON_FINITE"]
+    assert status_name(4) == "ESTIMATE"
+    from hoppercas.codegen.export import FAST_STATUS as exported
+
+    assert exported is FAST_STATUS
 
 
 @pytest.fixture(scope="module")
-def vm16():
-    return fast_sizing_function("stress", 16, compiled=False)
+def fast():
+    return FastSizing("stress")
 
 
-def _solve(fast, material, hopper, u0=None):
-    p = parameter_vector(material, hopper)
-    return fast.evaluate(fast.default_guess(p) if u0 is None else u0, p), p
-
-
-def test_block_by_block_rk4_is_the_multiple_shooting_discretisation(vm16):
-    """RK4 on a block-triangular system has block-triangular stages: integrating block by block
-    with the earlier blocks' stage values gives the same discrete solution as the 8-state NLP on the
-    same 16 steps (4 intervals x 4 substeps), to the solvers' tolerances."""
-    out, _ = _solve(vm16, *TYPICAL)
-    nlp = SizingSolver("stress", MultipleShooting(N=4, substeps=4), nonlinear_solver="condensed", compiled=False,
-                       recheck_tolerance=None, fallback=None).solve(*TYPICAL)
-    assert nlp.method == "nlp"
-    assert out["r_star_fine"] == pytest.approx([nlp.r_star_order0, nlp.r_star_order1], abs=1e-11, rel=0)
-    states = nlp.diagnostics["field_solution"].states  # 17 nodes, the same states in the same order
-    assert np.max(np.abs(out["nodes"] - states)) <= 1e-10
-
-
-def test_newton_converges_within_its_iteration_limits():
-    """On the fast path's 64 steps: from the default guess, within the limits; the coarse solve
-    (32 steps) from the fine solution takes one step per block."""
-    out, _ = _solve(fast_sizing_function("stress", 64, compiled=False), *TYPICAL)
-    assert max(np.max(np.abs(out["residual_fine"])), np.max(np.abs(out["residual_coarse"]))) <= RESIDUAL_TOLERANCE
-    fine, coarse = out["iterations"][:3], out["iterations"][3:]
-    limits = MAX_ITERATIONS["fine"]
-    assert all(1 <= it <= limit for it, limit in zip(fine, (limits["order0"], limits["order1"], limits["sizing"])))
-    assert list(coarse) == [1, 1, 1]  # from the fine solution, one step each (MAX_ITERATIONS)
-    assert fine[1] == 1  # order 1 is linear: one Newton step
-
-
-def test_richardson_estimates_against_the_true_error():
-    """Order 0: (fine - coarse)/15 is the fine grid's W/R error within 25 % (RK4's h^4 law), and the
-    extrapolated value is at least 10x more accurate.  Order 1: the W/R estimate alone is not
-    reliable (the two curves' errors partly cancel: on 32 steps it is 2.7x the error, and
-    docs/sizing.md has a design where it is 35x too small), so the curves' own estimate, which
-    cannot cancel, must bound the error of the value returned (the extrapolated one)."""
-    ref = size_insert(*TYPICAL, method="shooting")
-    exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
-    hopper = TYPICAL[1]
-    for steps in (32, 64, 80):
-        fast = fast_sizing_function("stress", steps, compiled=False)
-        out, _ = _solve(fast, *TYPICAL)
-        fine = insert_geometry(out["r_star_fine"], hopper.theta_w_rad, hopper.a)[2]
-        coarse = insert_geometry(out["r_star_coarse"], hopper.theta_w_rad, hopper.a)[2]
-        estimate, error = (fine - coarse) / 15, exact - fine
-        assert abs(error[0] - estimate[0]) <= 0.25 * abs(error[0]), (steps, error, estimate)
-        extrapolated = insert_geometry(out["r_star_fine"] + (out["r_star_fine"] - out["r_star_coarse"]) / 15,
-                                       hopper.theta_w_rad, hopper.a)[2]
-        assert abs(exact[0] - extrapolated[0]) <= 0.1 * abs(error[0])
-        curves = out["curve_estimate"]
-        # (for order 0 the curves' estimate is the W/R estimate, so the fine error is within 25 % of it)
-        assert np.all(np.abs(error) <= 1.25 * curves), (steps, error, curves)
-        assert np.all(np.abs(exact - extrapolated) <= curves), (steps, exact - extrapolated, curves)
-
-
-def test_margins_and_dense_output_are_those_of_the_stage(vm16):
-    from hoppercas.model.equations import mapped
+def test_block_by_block_is_the_discretisation_on_any_grid():
+    """The shooting solution on a graded grid is the RK6 solution of the whole 8-state system on
+    it: integrate the 8 states at once with the same steps from the solution's initial values and
+    land on its nodes (to round-off), and its boundary residuals vanish."""
+    attempt, layout = F._attempt("stress", 16)
+    p = parameter_vector(*TYPICAL)
+    grid = np.linspace(0, 1, 17) ** 1.3  # graded
+    out = np.asarray(attempt(F.default_guess(p), grid, p, [1e-8, 1e-12])).ravel()
+    get = {k: out[o:o + s].reshape(sh, order="F") for k, (o, s, sh) in layout.items()}
     from hoppercas.model.stages import stage
 
-    out, p = _solve(vm16, *TYPICAL)
-    st = stage(vm16.stage_names[-1])
-    s = np.linspace(0, 1, 17)[None, :]
-    assert np.max(np.abs(mapped(st.margins, 17)(s, out["nodes"], p).full() - out["margins"])) <= 1e-14
-    rates = mapped(st.rhs, 17)(s, out["nodes"], p).full() / (2 * p[3])
-    assert np.max(np.abs(rates - out["rates"])) <= 1e-12
-    assert np.all(out["min_margin"] <= out["margins"].min(axis=1) + 1e-15)  # the stages include the nodes
-    assert np.all(out["min_margin"] > 0)
+    st = stage("sizing_stress")
+    x = get["nodes"][:, 0].copy()
+    for k in range(16):
+        s, h = grid[k], grid[k + 1] - grid[k]
+        ks = []
+        for a, c in zip(F.TABLEAU_A, F.TABLEAU_C):
+            xi = x + h * sum((float(ai) * ki for ai, ki in zip(a, ks)), np.zeros(8))
+            ks.append(np.asarray(st.rhs(s + float(c) * h, xi, p)).ravel())
+        x = x + h * sum(float(b) * ki for b, ki in zip(F.TABLEAU_B, ks))
+        assert np.max(np.abs(x - get["nodes"][:, k + 1])) <= 1e-12
+    assert get["residual"][0] <= RESIDUAL_TOLERANCE
 
 
-@pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+def test_typical_answer_within_its_estimate(fast):
+    """Status 0 on 48 steps, no refinement; the error against shooting is within the estimate."""
+    out = fast.solve(parameter_vector(*TYPICAL))
+    ref = size_insert(*TYPICAL, method="shooting")
+    exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
+    assert out.status == 0 and out.steps == 48 and out.regrades == 0 and not out.homotopy, out.reason
+    assert np.all(np.abs(out.W_over_R - exact) <= np.maximum(out.estimates, 1e-10 * exact))
+    assert np.all(out.relative_estimates <= 1e-8)
+    assert out.r_wall == pytest.approx([ref.r_wall_order0, ref.r_wall_order1], rel=1e-8)
+    warm = fast.solve(parameter_vector(Material(40, mu=0.21), Hopper(30)), out)
+    assert warm.success and warm.iterations["fine order0"] < out.iterations["fine order0"]
+
+
+def test_hard_case_is_answered_after_refinement(fast):
+    """delta 45, mu 0.2, theta_W 40 (a steep order-1 curve): the uniform grid's estimate is too large;
+    regrading and then twice the steps bring it below 1e-8 |W/R|, and the error is within it."""
+    material, hopper = Material(45, mu=0.2), Hopper(40)
+    out = fast.solve(parameter_vector(material, hopper))
+    ref = size_insert(material, hopper, method="shooting")
+    exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
+    assert out.status == 0 and out.regrades >= 1, out.reason
+    assert np.all(np.abs(out.W_over_R - exact) <= np.maximum(out.estimates, 1e-10 * exact))
+    assert np.max(np.abs(out.W_over_R - exact) / exact) <= 1e-8
+    assert np.min(np.diff(out.grid)) < 0.5 / 48  # graded
+
+
+def test_homotopy_reaches_psi_w_45():
+    """delta 30, mu 0.5 (psi_w = 45 deg), theta_W 40: the cold Newton fails; the homotopy in friction
+    inside the compiled call reaches the design."""
+    fast = FastSizing("stress")
+    material, hopper = Material(30, mu=0.5), Hopper(40)
+    out = fast.solve(parameter_vector(material, hopper))
+    ref = size_insert(material, hopper, method="shooting")
+    assert out.status == 0 and out.homotopy, out.reason
+    assert out.W_over_R[1] == pytest.approx(ref.W_over_R_order1, rel=1e-8)
+
+
+def test_statuses_breakdown_and_nan(fast):
+    """The order-1 breakdown design gives BREAKDOWN; a NaN start, after the homotopy, still answers
+    (the homotopy starts from the boundary values); the numbers are NaN where status != 0."""
+    breakdown = [s for s in problems.family("sizing") if s.expect == "order1_undefined"][0]
+    out = fast.solve(parameter_vector(*breakdown.build()))
+    assert out.status_name == "BREAKDOWN" and np.all(np.isnan(out.W_over_R)), out.reason
+    out = fast.solve(parameter_vector(*TYPICAL), np.full(5, np.nan))
+    assert out.status == 0 and out.homotopy
+
+
+def test_outcome_is_frozen(fast):
+    out = fast.solve(parameter_vector(*TYPICAL))
+    assert isinstance(out, FastOutcome)
+    with pytest.raises(AttributeError):
+        out.status = 1
+
+
 def test_compiled_and_vm_agree():
-    vm = fast_sizing_function("stress", 16, compiled=False)
-    compiled = fast_sizing_function("stress", 16, compiled=True)
-    assert compiled.compiled and not vm.compiled
-    a, _ = _solve(vm, *TYPICAL)
-    b, _ = _solve(compiled, *TYPICAL)
-    for name in ("u_fine", "u_coarse", "nodes", "margins", "wall_coarse"):
-        assert np.max(np.abs(a[name] - b[name])) <= 1e-12, name
+    from hoppercas.codegen.cache import compiler_available
 
-
-def test_shooting_unknowns_and_default_guess(vm16):
-    """Newton iterates on ln sigma0, w, z and ln r_up at theta1; the theta1 conditions fix the rest
-    (psi0, ln r_down = ln r_top, r* = r_up) by construction, and hold to round-off."""
+    if not compiler_available():
+        pytest.skip("no C compiler")
+    vm = FastSizing("stress", FixedStepShooting(steps=16, compiled=False, tolerance=1.0))
+    compiled = FastSizing("stress", FixedStepShooting(steps=16, compiled=True, tolerance=1.0))
     p = parameter_vector(*TYPICAL)
-    u = vm16.default_guess(p)
-    ln_top = math.log(1 / math.sin(math.radians(30)))
-    assert vm16.unknown_names == ("ln_sigma0_theta1", "w_theta1", "z_theta1", "ln_r_up0_theta1", "ln_r_up1_theta1")
-    assert u == pytest.approx([0, 0, 0, ln_top - 1, ln_top - 1])
-    out, _ = _solve(vm16, *TYPICAL)
-    names = ("sigma0", "psi0", "w", "z", "ln_r_down0", "ln_r_up0", "ln_r_down1", "ln_r_up1")
-    xa = dict(zip(names, out["nodes"][:, 0]))
-    assert xa["psi0"] == pytest.approx(-float(psi_wall(p[0], p[1])), abs=1e-15)
-    assert xa["ln_r_down0"] == xa["ln_r_down1"] == pytest.approx(ln_top, abs=1e-15)
-    assert np.exp([xa["ln_r_up0"], xa["ln_r_up1"]]) == pytest.approx(out["r_star_fine"], rel=1e-15)
-    assert np.max(np.abs(out["residual_fine"])) <= RESIDUAL_TOLERANCE  # all ten rows, the fixed ones too
+    a, b = vm.solve(p), compiled.solve(p)
+    assert compiled.compiled and not vm.compiled
+    assert np.max(np.abs(a.nodes - b.nodes)) <= 1e-12 and np.max(np.abs(a.W_over_R - b.W_over_R)) <= 1e-12
 
 
-def test_why_the_curves_estimate_is_needed():
-    """docs/sizing.md's counterexample (delta 40, mu 0.5, theta_W 40, 128 steps): the order-1 W/R
-    estimate is 35x too small, because the two curves' errors partly cancel in W/R; the curves'
-    own estimate is not fooled, and rejects the solve."""
-    import problems
-
-    scenario = [s for s in problems.family("design_grid") if s.name == "grid_delta40_mu0.5_tw40"][0]
-    material, hopper = scenario.build()
-    exact = problems.reference(scenario, "size").W_over_R_order1
-    out, _ = _solve(fast_sizing_function("stress", 128, compiled=False), material, hopper)
-    error = abs(out["W_over_R_fine"][1] - exact)
-    assert out["estimate"][1] < 1e-9 < 3e-8 < error
-    assert out["curve_estimate"][1] > max(error, 1e-8)  # bounds the error, and exceeds the tolerance
+@pytest.mark.slow
+def test_accepted_errors_are_within_their_estimates_on_every_sizing_design(fast):
+    """Every sizing design of problems/ (sizing and design_grid): where the fast path answers, its
+    W/R is within its estimate of shooting (rtol 1e-12; below 1e-10 |W/R| is the reference's own
+    accuracy) and within 1e-8 relative; where shooting says the corrected curves break down, it does not answer."""
+    designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
+    answered = 0
+    for scenario in designs:
+        material, hopper = scenario.build()
+        ref = problems.reference(scenario, "size")
+        out = fast.solve(parameter_vector(material, hopper))
+        if not ref.success:
+            assert out.status != 0, scenario.name
+            continue
+        if out.success:
+            answered += 1
+            exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
+            error = np.abs(out.W_over_R - exact)
+            assert np.all(error <= np.maximum(out.estimates, 1e-10 * exact)), (scenario.name, error, out.estimates)
+            assert np.max(error / exact) <= 1e-8
+    assert answered == sum(1 for s in designs if problems.reference(s, "size").success)
