@@ -184,10 +184,11 @@ def _makefile() -> str:
 
 
 def _main_c() -> str:
-    ex = PAPER_EXAMPLE
+    ex, fn = PAPER_EXAMPLE, fast_sizing_function()
     return _template("main.c", P=", ".join(repr(float(v)) for v in _paper_parameters()),
                      DELTA=f"{ex['delta']:g}", PHI=f"{ex['wall_friction']:g}", THETA_W=f"{ex['half_angle']:g}",
-                     A=f"{ex['a']:g}", W_SIZE=max(1, fast_sizing_function().sz_w()),
+                     A=f"{ex['a']:g}", W_SIZE=max(1, fn.sz_w()), IW_SIZE=max(1, fn.sz_iw()),
+                     ARG_SIZE=max(1, fn.sz_arg()), RES_SIZE=max(1, fn.sz_res()),
                      STATUS_CASES="\n".join(f'    case {code}: return "{name}";'
                                             for code, (name, _) in FAST_STATUS.items()))
 

@@ -12,6 +12,9 @@ static const char* status_name(int code) {
 }
 
 static casadi_real w[@W_SIZE@];
+static casadi_int iw[@IW_SIZE@];
+static const casadi_real* arg[@ARG_SIZE@];
+static casadi_real* res[@RES_SIZE@];
 
 int main(void) {
   /* p = (delta, mu_insert, mu_hopper, theta_W, a): radians and coefficients */
@@ -19,13 +22,10 @@ int main(void) {
   casadi_real status, wr[2], r_star[2], r_wall[2], estimate[2];
   casadi_int sz_arg, sz_res, sz_iw, sz_w;
   hoppercas_fast_w_over_r_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
-  if (sz_w > @W_SIZE@ || sz_arg > 8 || sz_res > 8 || sz_iw > 4096) {
+  if (sz_w > @W_SIZE@ || sz_iw > @IW_SIZE@ || sz_arg > @ARG_SIZE@ || sz_res > @RES_SIZE@) {
     fprintf(stderr, "work arrays too small\n");
     return 2;
   }
-  const casadi_real* arg[8];
-  casadi_real* res[8];
-  casadi_int iw[4096];
   arg[0] = p;
   res[0] = &status; res[1] = wr; res[2] = r_star; res[3] = r_wall; res[4] = estimate;
   int mem = hoppercas_fast_w_over_r_checkout();
