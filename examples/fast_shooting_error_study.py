@@ -1,24 +1,22 @@
 """How well the fast path's Richardson estimate predicts the true W/R error (docs/sizing.md).
 
 For every sizing design of problems/ (the sizing and design_grid families), run the
-block-by-block fixed-step shooting (hoppercas.methods.fast) on 80 and on 160 RK4 steps (FAST_SIZING)
-(each with its half-step solve) from the default guess, and compare, per order, the estimate
-(fine - coarse)/15 of the fine value's error with the true errors of the fine and of the
-extrapolated value, against shooting at rtol 1e-12.  Rows where Newton did not converge or a
-curve left its admissible range are marked; those designs go to the condensed path.
+whole fast path (hoppercas.methods.fast: RK6 on 48 and on 96 steps, with its refinement and
+homotopy inside) from the default guess, and compare, per order, the estimate (fine - coarse)/15
+of the returned (fine) value's error with its true error against shooting at rtol 1e-12.
+"usable" = the fast path's status is 0 or 4 (estimate too large); other rows are marked.
 Takes about a minute.
 """
 
 import numpy as np
 
 import problems
-from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
-from hoppercas.methods.fast import RESIDUAL_TOLERANCE, fast_sizing_function
+from hoppercas.methods.fast import fast_sizing_function
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.tasks.sizing import insert_geometry
 
 
-def study(steps_list=(80, 160)):
+def study(steps_list=(48, 96)):
     """Rows (design, steps, order, estimate, fine error, extrapolated error, usable, largest state estimate)."""
     rows = []
     designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
@@ -29,9 +27,7 @@ def study(steps_list=(80, 160)):
         for steps in steps_list:
             fast = fast_sizing_function("stress", steps)
             out = fast.evaluate(fast.default_guess(p), p)
-            usable = bool(np.all(np.isfinite(out["u_fine"])) and np.all(np.isfinite(out["u_coarse"]))
-                          and max(np.max(np.abs(out["residual_fine"])), np.max(np.abs(out["residual_coarse"])))
-                          <= RESIDUAL_TOLERANCE and np.all(out["min_margin"] > ADMISSIBLE_MARGIN))
+            usable = int(out["status"][0]) in (0, 4)
             fine, coarse = out["W_over_R_fine"], out["W_over_R_coarse"]
             extrapolated = insert_geometry(out["r_star"], hopper.theta_w_rad, hopper.a)[2]
             for order in (0, 1):
