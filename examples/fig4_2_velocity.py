@@ -1,6 +1,6 @@
 """Fig. 4.2: velocity components for delta = 30 deg, theta_W = 40 deg, mu = i/20 (i = 0..7).
 
-v_r0 is normalised so that its integral over the gap is -1 (NOTES.md); v_r1 and v_theta1 follow.
+v_r0 is normalised so that its integral over the gap is -1 (docs/notation.md); v_r1 and v_theta1 follow.
 
 Run:  python examples/fig4_2_velocity.py [out.png]
 """

@@ -15,15 +15,17 @@ import math
 import statistics
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import casadi as ca
 import numpy as np
 
+from hoppercas.bench_fast import TARGETS as FAST_TARGETS
 from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.methods.transcription import MultipleShooting
+from hoppercas.testing import rel_error
 
 __all__ = ["BenchRow", "run_bench", "CASES", "format_table", "format_targets", "targets", "plot_pareto"]
 
@@ -33,8 +35,6 @@ CASES = {
     "hard": (dict(delta=45.0, mu=0.2), dict(half_angle=40.0)),
 }
 REFERENCE = "shooting, CVODES rtol 1e-12"
-#: Settings of the bare rows: no independent re-check, no fallback (the solver alone is timed).
-_BARE = {"recheck_tolerance": None, "fallback": None}
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,7 @@ class BenchRow:
     error_W_over_R: float | None
     error_fields: float | None
     note: str = ""
+    extra: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 def _median_time(fn, repeats, min_total_s=0.25, max_repeats=200):
@@ -62,93 +63,79 @@ def _median_time(fn, repeats, min_total_s=0.25, max_repeats=200):
 
 
 def _wr_error(res, ref):
+    """Largest relative W/R error of both orders against the reference (docs/tolerances.md)."""
     if res is None or res.W_over_R_order1 is None or res.W_over_R_order0 is None:
         return None
-    return max(abs(res.W_over_R_order0 - ref.W_over_R_order0), abs(res.W_over_R_order1 - ref.W_over_R_order1))
+    return max(rel_error(res.W_over_R_order0, ref.W_over_R_order0), rel_error(res.W_over_R_order1,
+                                                                              ref.W_over_R_order1))
 
 
 def _field_error(sol, ref, names):
+    """Largest |x − x_ref| / max(1, |x_ref|) over a 41-point grid."""
     if sol is None or not sol.success:
         return None
     th = np.linspace(-ref.hopper.half_angle, ref.hopper.half_angle, 41)
-    return float(np.max(np.abs(sol.state(th, names) - ref.state(th, names))))
+    exact = ref.state(th, names)
+    return float(np.max(np.abs(sol.state(th, names) - exact) / np.maximum(1.0, np.abs(exact))))
 
 
 # ---------------------------------------------------------------------------
 # hoppercas' own methods
 # ---------------------------------------------------------------------------
 
+def _one(method, options, continuation=False):
+    """A one-rung ladder: a single method with these options (the bench times methods, not the ladder)."""
+    from hoppercas.ladder import Ladder, Rung
+
+    return Ladder((Rung(method, options, continuation),), budget_s=math.inf)
+
+
 def _sizing_rows(case, m, h, ref, repeats, quick):
     from hoppercas.methods.fast import FixedStepShooting
-    from hoppercas.tasks.sizing import CONDENSED_SIZING, FAST_SIZING, SizingSolver
+    from hoppercas.methods.ipopt import IpoptNLP
+    from hoppercas.methods.shooting import Shooting
+    from hoppercas.tasks.sizing import SizingSolver
 
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
-        import hoppercas.tasks.sizing as sizing
-
-        t, res = _median_time(lambda: sizing._size_shooting(m, h, "stress", rtol), repeats)
+        solver = SizingSolver("stress", _one("shooting", Shooting(rtol=rtol)))
+        t, res = _median_time(lambda: solver.solve(m, h), repeats)
         rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
-    fast = FAST_SIZING["fast_shooting"]
-    condensed_tr = CONDENSED_SIZING["transcription"]
-    # (method, transcription, keyword arguments, note); "fast path" = FAST_SIZING exactly
-    settings = [("fast-shooting", None, FAST_SIZING, "fast path (FAST_SIZING): block-by-block shooting, Richardson "
-                 "estimate and extrapolation, refinement, fallback"),
-                ("fast-shooting", None, {"fast_shooting": FixedStepShooting(fast.steps, compiled=False),
-                                         **CONDENSED_SIZING}, "the same in CasADi's VM (not compiled)"),
-                ("fast-shooting", None, {"fast_shooting": FixedStepShooting(40, tolerance=1.0), **CONDENSED_SIZING},
-                 "40 steps, estimate not enforced"),
-                ("condensed", condensed_tr, CONDENSED_SIZING, "CONDENSED_SIZING: condensed Newton, error-estimate "
-                 "re-check, refinement, fallback"),
-                ("condensed", condensed_tr, {**_BARE, "compiled": False},
-                 "condensed Newton in CasADi's VM (not compiled), no re-check"),
-                ("ipopt", MultipleShooting(N=30, substeps=8), {}, "default: CVODES re-check and fallback"),
-                ("ipopt", MultipleShooting(N=15, substeps=5), _BARE, "no re-check"),
-                ("condensed", MultipleShooting(N=15, substeps=5), _BARE, "condensed Newton, no re-check"),
-                ("newton", condensed_tr, _BARE, "CasADi rootfinder, no re-check"),
-                ("newton", MultipleShooting(N=10, substeps=4), _BARE, "CasADi rootfinder, no re-check")]
+    # (method label, ladder, settings label, note); the first is the default, method="auto"
+    settings = [("auto", "auto", "the default ladder", "fast path (method='auto'): RK6 graded-step shooting "
+                 "compiled, refinement and homotopy inside; hands on to IPOPT, then shooting"),
+                ("fast", _one("fast", FixedStepShooting(compiled=False)), "RK6 48 steps, CasADi VM",
+                 "the same fast path in CasADi's VM (not compiled)"),
+                ("fast", _one("fast", FixedStepShooting(steps=24, tolerance=1.0)), "RK6 24 steps",
+                 "estimate not enforced"),
+                ("nlp", "nlp", "rk4 N=30 M=8", "method='nlp': IPOPT with the CVODES re-check"),
+                ("nlp", _one("nlp", IpoptNLP(MultipleShooting(N=15, substeps=5), recheck=False)),
+                 "rk4 N=15 M=5", "IPOPT, no re-check")]
     if not quick:
-        settings += [("fast-shooting", None, {"fast_shooting": FixedStepShooting(160, tolerance=1.0),
-                                              **CONDENSED_SIZING}, "160 steps, estimate not enforced"),
-                     ("condensed", MultipleShooting(N=30, substeps=8), _BARE, "condensed Newton, no re-check"),
-                     ("newton", MultipleShooting(N=30, substeps=8), _BARE, "CasADi rootfinder, no re-check"),
-                     ("ipopt", MultipleShooting(N=10, integrator="collocation", substeps=2), _BARE, "no re-check"),
-                     ("ipopt", MultipleShooting(N=10, integrator="cvodes", substeps=1), _BARE, "no re-check")]
-    for method, tr, options, note in settings:
-        options = {k: v for k, v in options.items() if k != "transcription"}
-        if method != "fast-shooting":
-            options.setdefault("nonlinear_solver", method)
-        tr = tr or condensed_tr  # the fast-shooting rows: the condensed path they hand on to
+        settings += [("fast", _one("fast", FixedStepShooting(steps=96, tolerance=1.0)), "RK6 96 steps",
+                      "estimate not enforced"),
+                     ("nlp", _one("nlp", IpoptNLP(MultipleShooting(N=10, integrator="collocation", substeps=2),
+                                                  recheck=False)), "collocation N=10 M=2", "IPOPT, no re-check"),
+                     ("nlp", _one("nlp", IpoptNLP(MultipleShooting(N=10, integrator="cvodes", substeps=1),
+                                                  recheck=False)), "cvodes N=10", "IPOPT, no re-check")]
+    for method, ladder, label, note in settings:
         t0 = time.perf_counter()
-        solver = SizingSolver("stress", tr, **options)
+        solver = SizingSolver("stress", ladder)
         # warm: built solver, initial guess from a neighbouring design (mu - 0.01), as in a sweep
         neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
-        build = time.perf_counter() - t0  # the fast path builds on first use: included here
+        build = time.perf_counter() - t0  # the solvers are built on first use: included here
         guess = neighbour if neighbour.r_star_order1 is not None else None
         t, res = _median_time(lambda: solver.solve(m, h, initial_guess=guess), repeats)
         t_cold, _ = _median_time(lambda: solver.solve(m, h), 1)
-        if method == "fast-shooting":
-            settings_fast = options["fast_shooting"]
-            built = solver._fast[settings_fast.steps]
-            label = f"rk4 {settings_fast.steps} + {settings_fast.steps // 2} steps"
-            answered = res.diagnostics.get("fast_shooting", {}).get("steps")
-            how = "compiled C" if built.compiled else "CasADi VM"
-            note = f"{note}; {how}; answered on {answered} steps" if answered else \
-                f"{note}; {how}; fast path rejected ({res.diagnostics.get('fast_shooting_rejected')})"
-        else:
-            label = f"{tr.integrator} N={tr.N} M={tr.substeps}"
-            if method == "condensed":
-                newton = solver.field_solver._built[solver.field_solver.chain[0]].solver
-                how = ("compiled C (library from the disk cache)" if newton.cached else "compiled C (compiled now)") \
-                    if newton.compiled else "CasADi VM"
-                note = f"{note}; {how}"
-        rows.append(BenchRow("size", f"nlp-{method}" if method != "fast-shooting" else method, label, case, build, t,
-                             _wr_error(res, ref), None, f"{note}; warm from mu-0.01 (cold: {t_cold * 1e3:.2f} ms)"))
+        answered = f"answered by {res.answered_by}" if res.answered_by else f"no answer ({res.status.name})"
+        rows.append(BenchRow("size", method, label, case, build, t, _wr_error(res, ref), None,
+                             f"{note}; {answered}; warm from mu-0.01 (cold: {t_cold * 1e3:.2f} ms)"))
     return rows
 
 
 def _stage_rows(case, m, h, repeats, quick):
+    from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
     from hoppercas.methods.shooting import solve_shooting
-    from hoppercas.methods.ipopt import FieldSolver
 
     rows = []
     for task, names in (("order0", ("sigma0", "psi0")), ("order1", ("sigma0", "psi0", "w", "z")),
@@ -160,23 +147,22 @@ def _stage_rows(case, m, h, repeats, quick):
         names = names or ref.state_names
         t, sol = _median_time(lambda: solve_shooting(m, h, task, rtol=1e-10), repeats)
         rows.append(BenchRow(task, "shooting", "rtol=1e-10", case, 0.0, t, None, _field_error(sol, ref, names)))
-        for solver_name in ("ipopt", "newton") if not quick or task == "order0" else ("ipopt",):
-            t0 = time.perf_counter()
-            solver = FieldSolver(task, nonlinear_solver=solver_name, recheck_tolerance=None, fallback=None)
-            build = time.perf_counter() - t0
-            solver.solve(m, h)
-            t, sol = _median_time(lambda: solver.solve(m, h), repeats)
-            rows.append(BenchRow(task, f"nlp-{solver_name}", "rk4 N=30 M=8", case, build, t, None,
-                                 _field_error(sol, ref, names), "cold start"))
+        t0 = time.perf_counter()
+        solver = FieldSolver(task, IpoptNLP(recheck=False))
+        build = time.perf_counter() - t0
+        solver.solve(m, h)
+        t, sol = _median_time(lambda: solver.solve(m, h), repeats)
+        rows.append(BenchRow(task, "nlp", "rk4 N=30 M=8", case, build, t, None, _field_error(sol, ref, names),
+                             "cold start, no re-check"))
     return rows
 
 
 def _sweep_row(repeats):
-    from hoppercas.tasks.sizing import FAST_SIZING, SizingSolver
+    from hoppercas.tasks.sizing import SizingSolver, size_insert
 
     h = Hopper(30)
     mus = np.linspace(0.0, 0.4, 100)
-    solver = SizingSolver("stress", **FAST_SIZING)
+    solver = SizingSolver("stress", "auto")
 
     def run():
         guess, out = None, []
@@ -185,25 +171,44 @@ def _sweep_row(repeats):
             out.append(guess)
         return out
 
-    # The first pass builds what the sweep needs (the fast path's libraries, on 80 and on 160 steps
-    # for the higher frictions): build time, reported apart; "warm" is every later pass.
+    # The first pass builds what the sweep needs: build time, reported apart; "warm" is every later pass.
     t0 = time.perf_counter()
     first = run()
     build = time.perf_counter() - t0
     t, results = _median_time(run, max(1, repeats // 2))
-    from hoppercas.tasks.sizing import size_insert
-
     errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
-    fast = FAST_SIZING["fast_shooting"]
-    answered = Counter(r.diagnostics["fast_shooting"]["steps"] if r.method == "fast-shooting" else "handed on"
-                       for r in first)
-    how = ", ".join(f"{n} on {k} steps" if k != "handed on" else f"{n} handed on" for k, n in sorted(
-        answered.items(), key=lambda kv: str(kv[0])))
-    return BenchRow("sweep100_mu", "fast-shooting", f"rk4 {fast.steps} + {fast.steps // 2} steps",
-                    "typical", build, t, max(e for e in errors if e is not None), None,
+    answered = Counter(r.answered_by or "none" for r in first)
+    how = ", ".join(f"{n} by {k}" for k, n in sorted(answered.items()))
+    return BenchRow("sweep100_mu", "auto", "the default ladder", "typical", build, t,
+                    max(e for e in errors if e is not None), None,
                     f"100 sizings warm from the neighbour, delta 40, theta_W 30, mu 0..0.4 ({how}); build_s: the "
-                    f"first pass, compiling included")
+                    f"first pass")
+
+
+def _distribution(quick, repeats):
+    """Issue 14's distribution over problems/ and seeded random designs (hoppercas.bench_fast)."""
+    from hoppercas.bench_fast import bench_rows
+
+    return bench_rows(n_random=12 if quick else 60, repeats=3 if quick else 20)
+
+
+def _failure_rows(repeats):
+    """The time to report a failing design on the default method, over the hard family (issue 18)."""
+    from hoppercas.tasks.sizing import SizingSolver
+    from hoppercas.testing import family
+
+    solver = SizingSolver("stress", "auto")
+    rows = []
+    for scenario in family("hard"):
+        if scenario.expect["size"] == "OK":
+            continue
+        m, h = scenario.build()
+        solver.solve(m, h)  # builds what the ladder needs for this design
+        t, res = _median_time(lambda: solver.solve(m, h), max(1, repeats // 3), min_total_s=0.0)
+        rows.append(BenchRow("size_failure", "auto", scenario.name, "hard", 0.0, t, None, None,
+                             f"{res.status.name} by {res.answered_by or 'none'}; declared {scenario.expect['size']}"))
+    return rows
 
 
 # ---------------------------------------------------------------------------
@@ -414,8 +419,9 @@ def _peer_rows(case, m, h, ref, repeats, quick):
 # Driver and output
 # ---------------------------------------------------------------------------
 
-def run_bench(quick: bool = False, repeats: int | None = None, include_stages: bool = True) -> list:
-    """All rows; ``quick`` keeps it under a minute on 2 cores (fewer settings, no hard-case peers)."""
+def run_bench(quick: bool = False, repeats: int | None = None, include_stages: bool = True,
+              distribution: bool = True) -> list:
+    """All rows; ``quick`` keeps it to about a minute (fewer settings and designs, no hard-case peers)."""
     from hoppercas.tasks.sizing import size_insert
 
     repeats = repeats or (3 if quick else 7)
@@ -430,47 +436,42 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
         if include_stages and case == "typical":
             rows += _stage_rows(case, m, h, repeats, quick)
     rows.append(_sweep_row(repeats))
-    rows += _compiled_rows(repeats, quick)
+    rows += _compiled_rows(repeats)
+    if not quick:
+        rows += _failure_rows(repeats)
+    if distribution:
+        d = _distribution(quick, repeats)
+        rows.append(BenchRow("distribution", "fast", f"{d['counted']} designs", "set", 0.0, d["median_s"],
+                             d["worst_error"], None,
+                             f"share {d['share']:.3f} ({d['answered']}/{d['counted']}), median {d['median_s'] * 1e3:.3f}"
+                             f" ms, p95 {d['p95_s'] * 1e3:.3f} ms, worst {d['worst_s'] * 1e3:.3f} ms, worst relative "
+                             f"error {d['worst_error']:.2g}; error above estimate: {d['dishonest'] or 'none'}",
+                             extra=d))
     return rows
 
 
-def _compiled_rows(repeats, quick):
-    """Row for the C-compiled sizing function, when the export module and a C compiler are available."""
-    try:
-        from hoppercas.codegen.export import compiled_sizing_function
-    except ImportError:
-        return []
-    try:
-        fn, build = compiled_sizing_function()
-    except (OSError, RuntimeError) as exc:  # no compiler, or compilation failed: a note in the table
-        return [BenchRow("size", "compiled C", "-", "typical", 0.0, math.nan, None, None, f"unavailable: {exc}")]
+def _compiled_rows(repeats):
+    """Row for the exported fast function compiled to C, when a C compiler is available."""
+    from hoppercas.codegen.export import compiled_fast_sizing_function, evaluate_sizing
     from hoppercas.tasks.sizing import size_insert
 
+    try:
+        fn, build = compiled_fast_sizing_function()
+    except (OSError, RuntimeError) as exc:  # no compiler, or compilation failed: a note in the table
+        return [BenchRow("size", "compiled C", "-", "typical", 0.0, math.nan, None, None, f"unavailable: {exc}")]
     m, h = Material(**CASES["typical"][0]), Hopper(**CASES["typical"][1])
     ref = size_insert(m, h, method="shooting")
-    from hoppercas.codegen.export import evaluate_sizing
-
-    t, (wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
-    err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1))
-    from hoppercas.codegen.export import SIZING_TRANSCRIPTION as tr
-
-    rows = [BenchRow("size", "compiled C", f"fast_newton, rk4 N={tr.N} M={tr.substeps}", "typical", build, t, err, None,
-                     "hoppercas_w_over_r: (delta, mu, theta_W, a) -> W/R without Python")]
-    from hoppercas.codegen.export import _degrees_to_params, compiled_fast_sizing_function
-
-    fast, build = compiled_fast_sizing_function()
-    t, out = _median_time(lambda: fast(_degrees_to_params(m, h)), repeats * 5)
-    status = int(out[3])
-    err = max(abs(float(out[0][0]) - ref.W_over_R_order0), abs(float(out[0][1]) - ref.W_over_R_order1)) \
-        if status == 0 else None
-    rows.append(BenchRow("size", "compiled C", "rk4 80 + 40 steps", "typical", build, t, err, None,
-                         f"hoppercas_fast_w_over_r: the fast path with its checks, cold (status {status}), "
-                         f"called from Python"))
-    return rows
+    t, (status, wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
+    err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1)) if status == 0 else None
+    return [BenchRow("size", "compiled C", "RK6 48 steps, refinement inside", "typical", build, t, err, None,
+                     f"hoppercas_fast_w_over_r: the fast path with its checks, cold (status {status}), called from "
+                     f"Python")]
 
 
 #: Issue 6's performance targets (checked by the bench, never by a timed unit test).
 TARGET_SOLVE_S, TARGET_ERROR, TARGET_SPEEDUP, TARGET_SWEEP_S = 10e-3, 1e-8, 50.0, 1.0
+#: Issue 18's target: the default method reports a failing design within this, warm.
+TARGET_FAILURE_S = 2.0
 
 
 def targets(rows) -> list:
@@ -485,7 +486,7 @@ def targets(rows) -> list:
     if not fast or fast[0].error_W_over_R is None:
         return [{"target": "fast path", "measured": "no fast-path row", "met": False}]
     f = fast[0]
-    out.append({"target": f"one sizing to <= {TARGET_ERROR:g} in W/R in <= {TARGET_SOLVE_S * 1e3:g} ms warm",
+    out.append({"target": f"one sizing to <= {TARGET_ERROR:g} (relative) in W/R in <= {TARGET_SOLVE_S * 1e3:g} ms warm",
                 "measured": f"{f.solve_s * 1e3:.2f} ms at {f.error_W_over_R:.2e} ({f.settings}, {f.method})",
                 "met": f.solve_s <= TARGET_SOLVE_S and f.error_W_over_R <= TARGET_ERROR})
     peers = [r for r in rows if r.task == "size" and r.case == "typical" and r.method == "scipy solve_ivp+brentq"
@@ -508,11 +509,29 @@ def targets(rows) -> list:
                     "measured": f"{s.solve_s:.3f} s, worst error {s.error_W_over_R:.2e}",
                     "met": s.solve_s <= TARGET_SWEEP_S and s.error_W_over_R is not None
                     and s.error_W_over_R <= TARGET_ERROR})
+    dist = [r for r in rows if r.task == "distribution"]
+    if dist:
+        d = dist[0].extra
+        for key, name, fmt in (("share", "share answered by the fast path alone", "{:.3f}"),
+                               ("median_s", "median warm sizing", "{:.3g} s"), ("p95_s", "p95 warm sizing", "{:.3g} s"),
+                               ("worst_s", "worst warm sizing", "{:.3g} s"),
+                               ("worst_error", "worst relative error of an accepted answer", "{:.2g}")):
+            goal = FAST_TARGETS[key]
+            value = d[key]
+            met = value >= goal if key == "share" else value <= goal
+            out.append({"target": f"{name} {'>=' if key == 'share' else '<='} {goal:g} (issue 14, "
+                                  f"{d['counted']} designs)", "measured": fmt.format(value), "met": bool(met)})
+    failures = [r for r in rows if r.task == "size_failure"]
+    if failures:
+        worst = max(failures, key=lambda r: r.solve_s)
+        out.append({"target": f"a failing design reported in <= {TARGET_FAILURE_S:g} s warm (issue 18, hard family)",
+                    "measured": f"worst {worst.solve_s:.3g} s ({worst.settings}: {worst.note})",
+                    "met": worst.solve_s <= TARGET_FAILURE_S})
     return out
 
 
 def format_targets(rows) -> str:
-    lines = ["targets (issue 6):"]
+    lines = ["targets (issues 6, 14, 18):"]
     for t in targets(rows):
         lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
     return "\n".join(lines)
@@ -552,7 +571,7 @@ def plot_pareto(rows, out):
         if pts:
             ax.loglog(*zip(*pts), marker, ls="none", label=method)
     ax.set_xlabel("solve time per sizing (s, median)")
-    ax.set_ylabel("max |error in W/R| (orders 0 and 1)")
+    ax.set_ylabel("max relative error in W/R (orders 0 and 1)")
     ax.set_title(f"Sizing: speed against error (reference: {REFERENCE})", fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)

@@ -183,7 +183,7 @@ def _continue_in_friction(solve, rung, material, hopper, failed):
 
 
 def _default_ladders():
-    fast = Rung("fast", FixedStepShooting(steps=80, refine_steps=160))
+    fast = Rung("fast", FixedStepShooting())
     nlp = Rung("nlp", IpoptNLP(max_wall_time_s=1.0), continuation=True)
     nlp_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())

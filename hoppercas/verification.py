@@ -2,7 +2,7 @@
 
 The truncated expansion T = r T⁰ + r² T¹, v = v⁰/r + v¹ is put into the full
 equations at a fixed θ and shrinking r; each equation's relative residual
-|Σ terms| / max |term| must fall off at the order NOTES.md gives.  This is the
+|Σ terms| / max |term| must fall off at the order docs/notation.md gives.  This is the
 arbiter of every derived equation in :mod:`hoppercas.model.equations`.
 """
 

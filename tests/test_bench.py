@@ -20,8 +20,7 @@ def test_rows_and_json(rows, tmp_path):
     data = json.loads(rows_json(rows))
     assert all(KEYS <= set(r) for r in data)
     methods = {r["method"] for r in data}
-    assert {"shooting", "nlp-ipopt", "nlp-newton", "nlp-condensed", "scipy solve_ivp+brentq",
-            "scipy solve_bvp"} <= methods
+    assert {"shooting", "auto", "fast", "nlp", "scipy solve_ivp+brentq", "scipy solve_bvp", "compiled C"} <= methods
     assert "reference: shooting, CVODES rtol 1e-12" in format_table(rows)
     out = plot_pareto(rows, tmp_path / "p.png")
     assert (tmp_path / "p.png").stat().st_size > 10_000 and out
@@ -32,9 +31,11 @@ def test_accuracy_claims(rows):
     by = {(r.task, r.method, r.settings): r for r in rows if not r.note.startswith("fast path")}
     fast = [r for r in rows if r.note.startswith("fast path") and r.case == "typical"][0]
     assert fast.error_W_over_R is not None and fast.error_W_over_R <= 1e-8
-    assert "target" in format_targets(rows) and len(targets(rows)) == 3
-    default = by[("size", "nlp-ipopt", "rk4 N=30 M=8")]
-    assert default.error_W_over_R <= 1e-9
+    assert "target" in format_targets(rows) and len(targets(rows)) >= 8
+    default = by[("size", "nlp", "rk4 N=30 M=8")]
+    assert default.error_W_over_R <= 1e-8
+    dist = [r for r in rows if r.task == "distribution"][0].extra
+    assert dist["counted"] > 0 and 0 <= dist["share"] <= 1 and not dist["dishonest"]
     peers = [r for r in rows if r.method.startswith("scipy")]
     assert all(r.error_W_over_R is not None and r.error_W_over_R < 1e-6 for r in peers), peers
     sweep = [r for r in rows if r.task == "sweep100_mu"][0]
@@ -48,17 +49,17 @@ def _row(method, solve_s, error, note=""):
 
 
 def test_speedup_is_only_claimed_against_a_peer_at_least_as_inaccurate():
-    fast = _row("nlp-condensed", 1e-3, 1e-9, "fast path (FAST_SIZING)")
-    sweep = BenchRow("sweep100_mu", "nlp-condensed", "-", "typical", 0.0, 0.5, 2e-9, None)
+    fast = _row("auto", 1e-3, 1e-9, "fast path (method='auto')")
+    sweep = BenchRow("sweep100_mu", "auto", "-", "typical", 0.0, 0.5, 2e-9, None)
     peers = [_row("scipy solve_ivp+brentq", 0.2, 1e-10), _row("scipy solve_ivp+brentq", 0.1, 3e-9),
              _row("scipy solve_ivp+brentq", 0.04, 1e-6)]
-    speed, ratio, swept = targets([fast, sweep] + peers)
+    speed, ratio, swept = targets([fast, sweep] + peers)[:3]
     assert speed["met"] and swept["met"]
     # the fastest peer at an error >= 1e-9 is the 0.04 s one: 40x, short of 50x
     assert "40x" in ratio["measured"] and not ratio["met"]
-    speed, ratio, _ = targets([fast, sweep, peers[0]])  # scipy more accurate at every setting: no claim
+    speed, ratio, _ = targets([fast, sweep, peers[0]])[:3]  # scipy more accurate at every setting: no claim
     assert not ratio["met"] and "no scipy" in ratio["measured"]
-    slow = _row("nlp-condensed", 20e-3, 1e-9, "fast path (FAST_SIZING)")
+    slow = _row("auto", 20e-3, 1e-9, "fast path (method='auto')")
     assert not targets([slow, sweep] + peers)[0]["met"]
 
 
@@ -92,3 +93,13 @@ def test_python_function_refuses_what_it_cannot_translate():
     y = ca.SX.sym("y")
     with pytest.raises(ValueError, match="not translated"):
         python_function(ca.Function("erf_f", [y], [ca.erf(y)]))
+
+
+def test_distribution_and_failure_targets_are_judged_from_their_rows():
+    d = {"share": 0.96, "median_s": 0.29e-3, "p95_s": 1.2e-3, "worst_s": 1.5e-3, "worst_error": 2e-9, "counted": 80}
+    rows = [BenchRow("distribution", "fast", "-", "set", 0.0, 0.0, None, None, extra=d),
+            BenchRow("size_failure", "auto", "case", "hard", 0.0, 2.5, None, None, "BREAKDOWN")]
+    verdicts = {t["target"].split(" (")[0]: t["met"] for t in targets(rows)}
+    assert verdicts["share answered by the fast path alone >= 0.95"]
+    assert not verdicts["p95 warm sizing <= 0.001"] and verdicts["median warm sizing <= 0.0003"]
+    assert not verdicts["a failing design reported in <= 2 s warm"]

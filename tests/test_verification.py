@@ -1,8 +1,8 @@
-"""The residual-order test of NOTES.md: the arbiter of every derived equation.
+"""The residual-order test of docs/notation.md: the arbiter of every derived equation.
 
 The truncated fields are put into the full equations (2.6)–(2.11) at fixed θ
 and r from 1e-1 to 1e-3; each relative residual's log-log slope must match the
-table in NOTES.md within ±0.2, or be at round-off where the equation holds exactly.
+table in docs/notation.md within ±0.2, or be at round-off where the equation holds exactly.
 """
 
 import numpy as np
@@ -14,7 +14,7 @@ from hoppercas.verification import expansion_residuals, fitted_slopes
 R = np.logspace(-1, -3, 9)
 SLOPE_TOLERANCE = 0.2
 ROUND_OFF = 1e-13
-# NOTES.md table: None means "satisfied exactly" (round-off).
+# docs/notation.md table: None means "satisfied exactly" (round-off).
 EXPECTED = {
     False: {"2.6": 1, "2.7": 1, "2.8": None, "2.9": 0, "2.10": None, "2.11": 1},
     True: {"2.6": 2, "2.7": 2, "2.8": 2, "2.9": 1, "2.10": 2, "2.11": 2},

@@ -235,7 +235,7 @@ def order1_bc(x0a, x1a, x0b, x1b, p):
 
 
 def velocity_bc(xva, xvb):
-    """(3.18) v_θ¹ = 0 on both walls, plus flux⁰(θ1) = 0 and flux⁰(θ2) = −1 (NOTES normalisation)."""
+    """(3.18) v_θ¹ = 0 on both walls, plus flux⁰(θ1) = 0 and flux⁰(θ2) = −1 (the normalisation of docs/notation.md)."""
     return ca.vertcat(xva[2], xvb[2], xva[3], xvb[3] + 1)
 
 
@@ -289,7 +289,7 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True):
 
 
 # ---------------------------------------------------------------------------
-# Characteristics (Section 4.3, NOTES.md)
+# Characteristics (Section 4.3, docs/notation.md)
 # ---------------------------------------------------------------------------
 
 CHARACTERISTIC_KINDS = ("stress", "velocity")

@@ -1,7 +1,7 @@
 """Stress and velocity characteristics traced from the insert wall to the hopper wall.
 
 The slopes d ln r/dθ are those of :func:`hoppercas.model.equations.characteristic_slopes`
-(NOTES.md, Johanson's criterion): at order 0 they depend on θ through ψ⁰ only; with
+(docs/notation.md, Johanson's criterion): at order 0 they depend on θ through ψ⁰ only; with
 the first-order correction, ψ (or T_rθ/(T_θθ − p)) is that of the truncated stress
 ``r T⁰ + r² T¹`` at the point (r, θ) of the curve, so the curve depends on r/a.
 

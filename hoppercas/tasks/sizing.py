@@ -32,7 +32,7 @@ import numpy as np
 from hoppercas.errors import SolverError
 from hoppercas.ladder import Ladder, ladder_for
 from hoppercas.methods import shooting
-from hoppercas.methods.fast import CURVE_KEYS, FixedStepShooting, fast_sizing_function
+from hoppercas.methods.fast import AS_STATUS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
 from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
 from hoppercas.model import equations
@@ -42,16 +42,15 @@ from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.results import FieldSolution
 from hoppercas.status import Status
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
-from hoppercas.tolerances import ATOL, TOLERANCES
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
 
 @dataclass(frozen=True)
 class FastWarmStart:
-    """The fast path's shooting unknowns (``methods.fast.SHOOTING_UNKNOWNS``), for a warm start."""
+    """The fast path's outcome (its shooting unknowns and graded grid), for a warm start."""
 
-    unknowns: np.ndarray
+    outcome: FastOutcome
 
 
 @dataclass(frozen=True)
@@ -251,116 +250,48 @@ def _velocity_characteristics_undefined(kind, stress: FieldSolution):
 # ---------------------------------------------------------------------------
 
 class _FastRung:
-    """The fast path for one characteristics kind: the compiled functions of each grid, built on first use."""
+    """The fast path for one characteristics kind (:class:`~hoppercas.methods.fast.FastSizing`), one per
+    settings, built on first use: one compiled call with refinement and homotopy inside."""
 
     def __init__(self, kind):
         self.kind = kind
         self.name = sizing_stage_name(kind, 1, monolithic=False)
-        self._functions = {}
-        self.build_time_s = 0.0  # total spent building (loading compiled) functions, excluded from solve times
+        self._solvers = {}
+        self.build_time_s = 0.0  # spent loading compiled functions, excluded from solve times
 
     def solve(self, options: FixedStepShooting, material, hopper, guess):
-        p = parameter_vector(material, hopper)
-        u0 = _fast_guess(guess)
-        cold = u0 is None
-        reasons = []
-        steps_list = (options.steps,) + ((options.refine_steps,) if options.refine_steps else ())
-        for steps in steps_list:
-            key = (steps, options.compiled)
-            if key not in self._functions:
-                t0 = time.perf_counter()
-                self._functions[key] = fast_sizing_function(self.kind, steps, options.compiled)
-                self.build_time_s += time.perf_counter() - t0
-            fast = self._functions[key]
-            attempt = self._attempt(fast, options, material, hopper, p, fast.default_guess(p) if u0 is None else u0)
-            if attempt[3] is Status.NOT_CONVERGED and cold and not reasons:
-                # Newton did not converge from the boundary-value guess: continue in wall friction.
-                start = _fast_friction_continuation(fast, p)
-                if start is not None:
-                    reasons.append(f"{attempt[1]} (from the boundary-value guess; then continued in friction)")
-                    attempt = self._attempt(fast, options, material, hopper, p, start)
-            result, why, u0, status = attempt
-            if result is not None:
-                if reasons:
-                    result = replace(result, message=f"{result.message} (before: {'; '.join(reasons)})")
-                return result
-            reasons.append(why)
-            if status is not Status.RECHECK_FAILED:
-                break  # a finer grid does not help a solve that failed for another reason
-        return _failed("fast", self.kind, material, hopper, status, "; then ".join(reasons))
-
-    def _attempt(self, fast, options, material, hopper, p, u0):
-        """(SizingResult or None, why not, fine unknowns or None, status)."""
-        out = fast.evaluate(u0, p)
-        residual_fine, residual_coarse, min_margin, total, smallest, estimate, curves_estimate = out["summary"]
-        if not math.isfinite(total):
-            return None, "not finite (an integration ran into a singularity)", None, Status.NOT_CONVERGED
-        worst = max(residual_fine, residual_coarse)
-        if not worst <= TOLERANCES["fast_residual"]:
-            return (None, f"Newton did not converge: boundary residual {worst:.3g} > {TOLERANCES['fast_residual']:g}",
-                    None, Status.NOT_CONVERGED)
-        if not min_margin > ADMISSIBLE_MARGIN:
-            return (None, f"a characteristic leaves its admissible range (margin {min_margin:.3g})", None,
-                    Status.BREAKDOWN)
-        if not smallest > 0:
-            return (None, f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}", None,
-                    Status.BREAKDOWN)
-        # RK4: the fine grid's error is about (fine − coarse) / 15; the curves' own estimate guards
-        # against the two curves' errors cancelling in W/R.  Both are judged relative to W/R.
-        ratio = float(np.min(np.abs(out["W_over_R_fine"])))
-        allowed = options.tolerance * ratio + ATOL
-        for what, value in (("W/R", estimate), ("the curves (in W/R)", curves_estimate)):
-            if not value <= allowed:
-                return None, (f"error estimate of {what} {value:.3g} > {options.tolerance:g} x W/R on {fast.steps} "
-                              f"RK4 steps"), out["u_fine"], Status.RECHECK_FAILED
-        st = stage(fast.stage_names[-1])
-        theta = fast.s_nodes * (2 * hopper.theta_w_rad) - hopper.theta_w_rad
-        theta_deg = np.degrees(theta)
-        # min_margin > ADMISSIBLE_MARGIN above covers every node and RK4 stage of every curve.
-        curves = {key: (theta_deg, out["curves_r"][i]) for i, key in enumerate(CURVE_KEYS)}
+        if options not in self._solvers:
+            t0 = time.perf_counter()
+            fast = FastSizing(self.kind, options)
+            # One warm-up call, counted as building: the first call of a freshly loaded library pays
+            # its page faults and allocations (measured: 7 ms, against 0.6 ms for every later call).
+            fast.solve(parameter_vector(Material(40.0, mu=0.2), Hopper(30.0)))
+            self._solvers[options] = fast
+            self.build_time_s += time.perf_counter() - t0
+        fast = self._solvers[options]
+        out = fast.solve(parameter_vector(material, hopper), _fast_guess(guess))
+        status = AS_STATUS[out.status]
+        if status is not Status.OK:
+            return _failed("fast", self.kind, material, hopper, status, out.reason)
         fields = FieldSolution(method="fast", status=Status.OK, message="converged", material=material,
-                               hopper=hopper, stages=fast.stage_names, theta=theta, states=out["nodes"],
-                               rates=out["rates"], state_names=st.states, bc_residuals={"all": out["residual_fine"]},
-                               free={self.name: out["r_star_fine"]})
-        diag = {"steps": fast.steps, "error_estimate_W_over_R": out["estimate"],
-                "curve_error_estimate": out["curve_estimate"], "W_over_R_fine": out["W_over_R_fine"],
-                "W_over_R_coarse": out["W_over_R_coarse"], "residual": worst, "compiled": fast.compiled,
-                "iterations": dict(zip(fast.iteration_names, out["iterations"].astype(int).tolist()))}
-        r_star, r_wall = out["r_star"], out["r_wall"]
-        message = (f"converged; curves admissible; fast path: {fast.steps} RK4 steps, Richardson-extrapolated, "
-                   f"estimated W/R error {max(estimate, curves_estimate) / ratio:.2g} (relative)")
-        result = SizingResult(method="fast", characteristics=fast.kind, status=Status.OK, message=message,
-                              material=material, hopper=hopper, r_star_order0=float(r_star[0]),
-                              r_star_order1=float(r_star[1]), r_wall_order0=float(r_wall[0]),
-                              r_wall_order1=float(r_wall[1]), curves=curves, fields=fields,
-                              warm_start=FastWarmStart(out["u_fine"]), diagnostics=diag)
-        return result, None, out["u_fine"], Status.OK
-
-
-#: Fractions of the wall friction through which a cold fast solve that did not converge is
-#: continued inside the fast rung (the compiled path has no Python ladder around its steps).
-_FAST_FRICTION = (0.0, 0.25, 0.5, 0.75)
-
-
-def _fast_friction_continuation(fast, p):
-    """Newton's start for ``p`` from the solutions at the friction fractions (each from the previous), or None."""
-    u = fast.default_guess(p)
-    for t in _FAST_FRICTION:
-        q = np.array(p, dtype=float).ravel()
-        q[1:3] *= t  # the insert's and the hopper's wall friction
-        out = fast.evaluate(u, q)
-        if not (math.isfinite(out["summary"][3]) and max(out["summary"][:2]) <= TOLERANCES["fast_residual"]):
-            return None
-        u = out["u_fine"]
-    return u
+                               hopper=hopper, stages=out.stage_names, theta=out.theta, states=out.nodes,
+                               rates=out.rates, state_names=out.state_names,
+                               bc_residuals={"all": out.boundary_residuals}, free={self.name: out.r_star})
+        diag = {"steps": out.steps, "relative_estimates": out.relative_estimates, "homotopy": out.homotopy,
+                "regrades": out.regrades, "iterations": out.iterations, "compiled": fast.compiled}
+        return SizingResult(method="fast", characteristics=self.kind, status=Status.OK, message=out.reason,
+                            material=material, hopper=hopper, r_star_order0=float(out.r_star[0]),
+                            r_star_order1=float(out.r_star[1]), r_wall_order0=float(out.r_wall[0]),
+                            r_wall_order1=float(out.r_wall[1]), curves=out.curves(), fields=fields,
+                            warm_start=FastWarmStart(out), diagnostics=diag)
 
 
 def _fast_guess(guess):
-    """Newton's start for the fast path from a neighbouring SizingResult (any method), or None."""
+    """The fast path's start from a neighbouring SizingResult (any method): its outcome, its unknowns, or None."""
     if not isinstance(guess, SizingResult) or guess.r_star_order1 is None or guess.r_star_order0 is None:
         return None
     if guess.warm_start is not None:
-        return guess.warm_start.unknowns
+        return guess.warm_start.outcome
     fields = guess.fields
     names = ("sigma0", "w", "z")
     if fields is None or not all(fields.has(n) for n in names):
@@ -410,8 +341,17 @@ class _NlpRung:
             # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
             # order-0 size is given and the ladder's next rung decides about order 1.
             name0 = sizing_stage_name(self.kind, 0, monolithic=True)
-            sol0 = self._solver(name0, options).solve(material, hopper)
-            order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=(result.status, result.message))
+            start = _fields_or_none(fields_guess)
+            sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
+            failure = (result.status, result.message)
+            stress = self._solver("order1", options).solve(material, hopper, initial_guess=start)
+            order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=failure)
+            if order0.r_star_order0 is not None and stress.success:
+                # Do the corrected curves break down?  Traced through this method's own stress fields,
+                # as the reference traces through its own.
+                why = _explain(stress, self.kind, 1, order0.r_star_order0)
+                if why:
+                    order0 = replace(order0, status=Status.BREAKDOWN, message=f"order 0 found; with correction: {why}")
             if order0.r_star_order0 is not None:
                 return replace(order0, last_iterate=sol.last_iterate)
         return result
@@ -434,7 +374,18 @@ def _fields_or_none(guess):
 # ---------------------------------------------------------------------------
 
 def _size_shooting(material, hopper, kind, options: shooting.Shooting):
+    """The reference sizing; where Newton stalls at CVODES' noise floor (steep fields near Φ = δ), the
+    integration is tightened (twice at most, to rtol 1e-14) rather than the check loosened."""
     rtol = options.rtol
+    while True:
+        result = _size_shooting_at(material, hopper, kind, rtol)
+        stalled = result.status is Status.NOT_CONVERGED and "Newton did not converge" in result.message
+        if not stalled or rtol <= 1.5e-14:
+            return result
+        rtol /= 10
+
+
+def _size_shooting_at(material, hopper, kind, rtol):
     stress = shooting.solve_shooting(material, hopper, "order1", rtol=rtol)
     if not stress.success:
         return _failed("shooting", kind, material, hopper, stress.status, stress.message, stress)
