@@ -129,7 +129,8 @@ class FieldSolver:
                  tolerance: float = DEFAULT_TOLERANCE, recheck_tolerance: float | None = DEFAULT_RECHECK_TOLERANCE,
                  fallback: MultipleShooting | None = DEFAULT_FALLBACK, nonlinear_solver: str = "ipopt",
                  recheck_method: str = "cvodes", compiled="auto", refine: MultipleShooting | None = None):
-        if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
+        # also the expansion's stages of any order ("order{k}", "velocity{k}", hoppercas.model.expansion)
+        if task not in TASKS and not (task in STAGE_NAMES and task.startswith(("sizing", "order", "velocity"))):
             raise ValueError(f"task must be one of {TASKS}, got {task!r}")
         if monolithic and task != "velocity":
             raise ValueError("monolithic=True solves all seven fields: task must be 'velocity'")
@@ -441,7 +442,7 @@ class FieldSolver:
         for name in self.chain:
             built = self._built[name]
             tr = built.transcription
-            if name == "velocity":
+            if name.startswith("velocity"):  # also "velocity{k}" of the expansion to any order
                 failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_dense)
                 if failure is not None:
                     break

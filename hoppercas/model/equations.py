@@ -42,6 +42,7 @@ __all__ = [
     "full_equation_terms",
     "truncated_stress",
     "characteristic_slopes",
+    "characteristic_slopes_of",
     "FULL_EQUATIONS",
     "functions",
 ]
@@ -334,12 +335,24 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
     if order not in (0, 1):
         raise ValueError(f"order must be 0 or 1, got {order!r}")
     if kind == "stress":
-        eps = ca.pi / 4 - p[0] / 2
         # ψ depends on T only up to a positive factor: use T/r = T⁰ + r T¹ (r > 0), so the
         # order-0 slopes do not depend on r at all.
         S = stress_order0(x0, p[0])
         if order == 1:
             S = S + r * stress_order1(theta, x0, x1, p[0], p[4])
+        return characteristic_slopes_of(S, p[0], kind)
+    return characteristic_slopes_of(truncated_stress(r, theta, x0, x1, p, order), p[0], kind)
+
+
+def characteristic_slopes_of(S, delta, kind):
+    """The slopes and margins of :func:`characteristic_slopes` from a stress S at the point.
+
+    S (components rr, rθ, θθ, φφ) may be the stress or any positive multiple of it (T/r, say):
+    both kinds of slope and margin are invariant under that scaling.  Used for the truncated
+    stress of any order (:mod:`hoppercas.model.expansion`).
+    """
+    if kind == "stress":
+        eps = ca.pi / 4 - delta / 2
         X, Y = -(S[0] - S[2]) / 2, -S[1]  # τ cos 2ψ, τ sin 2ψ
         # tan ψ = Y / (τ + X) (|ψ| < π/2), so tan(ε ± ψ) is algebraic in T: the integrators'
         # inner loop then needs one square root per curve instead of atan2 and tan.
@@ -351,7 +364,7 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
         cos_e, sin_e = ca.cos(eps), ca.sin(eps)
         return (-(t_eps * c + Y) / (c - t_eps * Y), (t_eps * c - Y) / (c + t_eps * Y),
                 (cos_e * c - sin_e * Y) / q, (cos_e * c + sin_e * Y) / q)
-    T = truncated_stress(r, theta, x0, x1, p, order)
+    T = S
     D = T[2] - _mean(T)
     root = ca.sqrt(T[1] ** 2 + D**2)
     margin = D / (ca.fabs(T[1]) + ca.fabs(D) + ca.fabs(_mean(T)))

@@ -21,9 +21,10 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from hoppercas.model import equations
+from hoppercas.model import equations, expansion
 
-__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name"]
+__all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "order_stage_name",
+           "sizing_order_stage_name", "sizing_upto_stage_name"]
 
 N_PARAMETERS = len(equations.PARAMETER_NAMES)
 
@@ -118,6 +119,63 @@ def _blocks():
     return blocks
 
 
+def _expansion_block(name):
+    """A block of the generic expansion: "exp_stress{k}", "exp_velocity{k}" or "exp_char_{kind}{k}"."""
+    body = name[len("exp_"):]
+    if body.startswith("char_"):
+        kind = "stress" if body.startswith("char_stress") else "velocity"
+        return _expansion_characteristic_block(kind, int(body[len("char_") + len(kind):]))
+    kind = "stress" if body.startswith("stress") else "velocity"
+    k = int(body[len(kind):])
+    deps = expansion.dependencies(kind, k)
+    names = [_exp_name(b) for b in deps]
+    rhs_fn = expansion.functions(kind, k)["rhs"]
+    states = expansion.stress_state_names(k) if kind == "stress" else expansion.velocity_state_names(k)
+
+    def rhs(th, x, p):
+        return rhs_fn(th, *[x[n] for n in names], p)
+
+    def bc(xa, xb, p, v):
+        return expansion.order_bc(kind, k, {b: xa[n] for b, n in zip(deps, names)},
+                                  {b: xb[n] for b, n in zip(deps, names)}, p)
+
+    return {"states": states, "free": (), "rhs": rhs, "bc": bc}
+
+
+def _expansion_characteristic_block(kind, k):
+    """ln r of the order-k downstream curve from the insert top and upstream curve from r*_k.
+
+    The slopes are those of the stress truncated at order k, S = Σ_{j≤k} r^j T^j
+    (:func:`hoppercas.model.expansion.truncated_scaled_stress`); conditions as in
+    :func:`_characteristic_block`.
+    """
+    name = f"exp_char_{kind}{k}"
+    deps = expansion.dependencies("stress", k)
+    names = [_exp_name(b) for b in deps]
+
+    def slopes(ln_r, th, x, p):
+        S = expansion.truncated_scaled_stress(k, ca.exp(ln_r), th, {b: x[n] for b, n in zip(deps, names)}, p)
+        return equations.characteristic_slopes_of(S, p[0], kind)
+
+    def rhs(th, x, p):
+        return ca.vertcat(slopes(x[name][0], th, x, p)[0], slopes(x[name][1], th, x, p)[1])
+
+    def bc(xa, xb, p, v):
+        ln_r_top = ca.log(p[4] / ca.sin(p[3]))  # the insert's vertex: r_top = a / sin θW on θ1
+        return ca.vertcat(xa[name][0] - ln_r_top, ca.exp(xa[name][1]) - v[0], xb[name][1] - xb[name][0])
+
+    def margins(th, x, p):
+        return ca.vertcat(slopes(x[name][0], th, x, p)[2], slopes(x[name][1], th, x, p)[3])
+
+    def free_weights(p, v):
+        r_star = ca.SX.sym("r_star")
+        w_over_r = equations.insert_geometry(r_star, p[3], p[4])[2]
+        return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
+
+    return {"states": (f"ln_r_down{k}", f"ln_r_up{k}"), "free": (f"r_star{k}",), "rhs": rhs, "bc": bc,
+            "margins": margins, "free_weights": free_weights}
+
+
 def _single_curve_block(fn, kind, order, short, zero2):
     """One characteristic's ln r, no boundary conditions: for tracing a curve from any start."""
     slope = fn[f"characteristic_{kind}_order{order}"]
@@ -178,6 +236,65 @@ for _kind in equations.CHARACTERISTIC_KINDS:
             # Integration only (no boundary conditions): one curve with the stresses it needs.
             _LAYOUT[f"trace_{_kind}{_order}_{_short}"] = (_stress + (f"curve_{_kind}{_order}{_short}",), 1,
                                                            _stress[-1])
+
+# ---------------------------------------------------------------------------
+# The expansion to any order (hoppercas.model.expansion): generic layouts, one function of k
+# ---------------------------------------------------------------------------
+# Blocks "exp_stress{k}", "exp_velocity{k}", "exp_char_{kind}{k}" come from the generic derivation.
+# The chain is order0 → order1 (the stages above) → velocity1 → order2 → velocity2 → …: from order 2
+# on the stress needs the velocities of the order below (docs/expansion.md).
+
+def _exp_name(block):
+    kind, k = block
+    return f"exp_{kind}{k}"
+
+
+def _exp_stress_prefix(k):
+    """Blocks the order-k stress needs (itself last), in the expansion's block order."""
+    return tuple(_exp_name(b) for b in expansion.dependencies("stress", k))
+
+
+def order_stage_name(kind: str, k: int) -> str:
+    """Name of the order-k field stage: ``kind`` "stress" → "order{k}", "velocity" → "velocity{k}".
+
+    (The velocities of order 0 and 1 together are "velocity1"; "velocity" is today's stage with
+    the same fields.)
+    """
+    if kind not in ("stress", "velocity"):
+        raise ValueError(f"kind must be 'stress' or 'velocity', got {kind!r}")
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= expansion.MAX_ORDER:
+        raise ValueError(f"order must be an integer in [0, {expansion.MAX_ORDER}], got {k!r}")
+    return f"order{k}" if kind == "stress" else f"velocity{k}"
+
+
+def sizing_order_stage_name(kind: str, k: int) -> str:
+    """The characteristics of order k alone (r*_k free), the fields of order ≤ k known."""
+    order_stage_name("stress", k)
+    if kind not in equations.CHARACTERISTIC_KINDS:
+        raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {kind!r}")
+    return f"sizing_order{k}_{kind}"
+
+
+def sizing_upto_stage_name(kind: str, K: int) -> str:
+    """The characteristics of orders 0..K with r*_0 … r*_K free, in one stage (one NLP); the
+    fields are known from the chain up to "order{K}"."""
+    sizing_order_stage_name(kind, K)
+    return f"sizing_upto{K}_{kind}"
+
+
+for _k in range(expansion.MAX_ORDER + 1):
+    _vel = tuple(_exp_name(b) for b in expansion.dependencies("velocity", _k))
+    if _k == 0:
+        _LAYOUT["velocity0"] = (_vel, 1, "order0")
+    elif _k == 1:
+        _LAYOUT["velocity1"] = (_vel, 2, "order1")  # v⁰ and v¹ together (order 1 does not need v⁰)
+    else:
+        _LAYOUT[f"order{_k}"] = (_exp_stress_prefix(_k), 1, f"velocity{_k - 1}")
+        _LAYOUT[f"velocity{_k}"] = (_vel, 1, f"order{_k}")
+    for _kind in equations.CHARACTERISTIC_KINDS:
+        _LAYOUT[f"sizing_order{_k}_{_kind}"] = (_exp_stress_prefix(_k) + (f"exp_char_{_kind}{_k}",), 1, f"order{_k}")
+        _chars = tuple(f"exp_char_{_kind}{j}" for j in range(_k + 1))
+        _LAYOUT[f"sizing_upto{_k}_{_kind}"] = (_exp_stress_prefix(_k) + _chars, len(_chars), f"order{_k}")
 STAGE_NAMES = tuple(_LAYOUT)
 
 
@@ -192,6 +309,7 @@ def sizing_stage_name(kind: str, orders: int = 1, monolithic: bool = True) -> st
 def _build(name: str) -> Stage:
     block_names, n_unknown_blocks, requires = _LAYOUT[name]
     blocks = _blocks()
+    blocks.update({b: _expansion_block(b) for b in block_names if b.startswith("exp_")})
     states, slices, start = [], {}, 0
     for b in block_names:
         k = len(blocks[b]["states"])
