@@ -135,18 +135,18 @@ def solutions():
     return out
 
 
-def _gap_residuals(sol, k):
+def _gap_residuals(sol, k, K_sol=K, r_values=R):
     """Relative residual on the gap: max over θ of |Σ terms| / max over θ of max |term|, per r."""
     p = parameter_vector(sol.material, sol.hopper)
-    fn = expansion.coefficients_function(K)
-    blocks = expansion.block_sequence(K)
+    fn = expansion.coefficients_function(K_sol)
+    blocks = expansion.block_sequence(K_sol)
     num, den = {}, {}
     for f in THETA_FRACTIONS:
         theta_deg = f * sol.hopper.half_angle
         x = sol.state([theta_deg])[:, 0]
         T, dT, v, dv = (o.full()[:, :k + 1] for o in fn(math.radians(theta_deg), *[x[2 * i:2 * i + 2]
                                                                                    for i in range(len(blocks))], p))
-        for eq, vals in _full_residuals(T, dT, v, dv, math.radians(theta_deg), p, R).items():
+        for eq, vals in _full_residuals(T, dT, v, dv, math.radians(theta_deg), p, r_values).items():
             num[eq] = np.maximum(num.get(eq, 0), vals[:, 0])
             den[eq] = np.maximum(den.get(eq, 0), vals[:, 1])
     return {eq: num[eq] / den[eq] for eq in num}
@@ -169,6 +169,16 @@ def test_residual_slopes_rise_by_one_per_order(solutions, scenario, k):
             assert np.max(values) > 1e3 * ROUND_OFF, (eq, values)
             tail = float(np.polyfit(logr[-3:], np.log(values[-3:]), 1)[0])
             assert abs(tail - expected) <= SLOPE_TOLERANCE, (eq, k, tail, values)
+
+
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=lambda s: s.name)
+def test_residual_slopes_at_order_4(scenario):
+    """Order 4 too, on r from 1e-1 to 10^-2.5: below that its residual (~r^5) reaches round-off."""
+    sol = tasks.solve_fields(*scenario.build(), 4)
+    r_values = np.logspace(-1, -2.5, 9)
+    for eq, values in _gap_residuals(sol, 4, 4, r_values).items():
+        slope = float(np.polyfit(np.log(r_values), np.log(values), 1)[0])
+        assert abs(slope - expected_slope(eq, 4)) <= SLOPE_TOLERANCE, (eq, slope, values)
 
 
 def test_residual_test_catches_a_wrong_order2_closure(solutions):

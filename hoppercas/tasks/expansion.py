@@ -384,25 +384,29 @@ def _check_order(st, states, theta, p, kind, k, r_star, hopper):
 
 
 @functools.lru_cache(maxsize=None)
-def _tracer(stage_name: str):
-    """CVODES on one chunk s0 → s0 + ds of a stage, loose and with few steps: only to find quickly
-    where a curve breaks down (its slope becomes unbounded there, which CVODES at the reference
-    tolerance would spend its whole step budget approaching)."""
+def _tracer(stage_name: str, frozen: str):
+    """CVODES on one chunk s0 → s0 + ds of a stage with the state ``frozen`` held fixed; loose and
+    with few steps: only to find quickly where a curve breaks down (its slope grows without bound
+    there, which CVODES at the reference tolerance would spend its whole step budget approaching)."""
     st = stage(stage_name)
     tau, x = ca.SX.sym("tau"), ca.SX.sym("x", st.n_states)
     p = ca.SX.sym("p", len(equations.PARAMETER_NAMES))
     s0, ds = ca.SX.sym("s0"), ca.SX.sym("ds")
-    dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0, ds), "ode": ds * st.rhs(s0 + tau * ds, x, p)}
-    opts = {"abstol": 1e-9, "reltol": 1e-8, "max_num_steps": 500, "disable_internal_warnings": True,
-            "show_eval_warnings": False}
+    mask = np.ones(st.n_states)
+    mask[st.states.index(frozen)] = 0.0
+    dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0, ds), "ode": ds * mask * st.rhs(s0 + tau * ds, x, p)}
+    opts = {"abstol": 1e-9, "reltol": 1e-8, "max_num_steps": 2000, "linear_multistep_method": "adams",
+            "disable_internal_warnings": True, "show_eval_warnings": False}
     return ca.integrator(f"{stage_name}_tracer", "cvodes", dae, 0.0, 1.0, opts)
 
 
-def _downstream_breakdown(name, known, p, kind, k, pieces=64):
-    """Why the order-k downstream curve from the insert top is inadmissible (None if it is not).
+def _trace_downstream(name, known, p, kind, k, pieces=64):
+    """Trace the order-k downstream curve from the insert top (it does not depend on r*).
 
-    That curve does not depend on r*: tracing it first saves a Newton iteration on r* that could
-    never succeed.
+    Returns ``(verdict, message)``: ("breakdown", why) where its margin was measured at or below
+    :data:`ADMISSIBLE_MARGIN` (the order is undefined: no Newton on r* can help); ("stuck", where)
+    where the loose tracer could not continue (inconclusive: the reference decides); (None, None)
+    where it reached the hopper wall admissibly.
     """
     from hoppercas._quiet import quiet_stderr
 
@@ -411,26 +415,28 @@ def _downstream_breakdown(name, known, p, kind, k, pieces=64):
     margin_row = st.margin_states.index(f"ln_r_down{k}")
     ln_top = math.log(float(p[4]) / math.sin(float(p[3])))
     x = np.concatenate([known, [ln_top, ln_top]])
-    F = _tracer(name)
+    F = _tracer(name, f"ln_r_up{k}")
     theta_w = float(p[3])
     for j in range(pieces + 1):
         s = j / pieces
+        theta_deg = math.degrees(-theta_w + 2 * theta_w * s)
         margin = float(st.margins(s, x, p)[margin_row])
         if not margin > ADMISSIBLE_MARGIN:
-            return describe_breakdown(kind, "downstream", k, math.degrees(-theta_w + 2 * theta_w * s),
-                                      math.exp(x[row]))
+            return "breakdown", describe_breakdown(kind, "downstream", k, theta_deg, math.exp(x[row]))
         if j == pieces:
-            return None
+            return None, None
         try:
             with quiet_stderr():
                 x_new = F(x0=x, p=np.concatenate([p, [s, 1.0 / pieces]]))["xf"].full().ravel()
         except RuntimeError:
             x_new = np.full_like(x, np.nan)
         if not np.all(np.isfinite(x_new)):
-            return describe_breakdown(kind, "downstream", k, math.degrees(-theta_w + 2 * theta_w * s),
-                                      math.exp(x[row]))
+            return "stuck", (f"the order-{k} downstream {kind} characteristic from the insert top cannot be "
+                             f"integrated beyond theta = {theta_deg:.4g} deg (r = {math.exp(x[row]):.4g}, margin "
+                             f"{margin:.3g}): its slope grows without bound, the curve turns radial; the criterion "
+                             f"is undefined there")
         x = x_new
-    return None
+    return None, None
 
 
 def _stress_term_ratios(fields, hopper, orders, K):
@@ -471,8 +477,8 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
         name = sizing_order_stage_name(kind, k)
         st = stage(name)
         known = fields.states[:st.unknown.start, 0]
-        why = _downstream_breakdown(name, known, p, kind, k)
-        if why is not None:
+        verdict, why = _trace_downstream(name, known, p, kind, k)
+        if verdict == "breakdown":
             per_order.append((None, None, None, why))
             continue
         try:
@@ -480,11 +486,12 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
                                                                guess=[ln_top, math.log(guess_r), guess_r],
                                                                max_iter=NEWTON_MAX_ITER)
         except shooting.IntegrationFailure as exc:
-            per_order.append((None, None, None, f"order-{k} characteristics: the initial-value problem failed: {exc}"))
+            per_order.append((None, None, None, why or f"order-{k} characteristics: the initial-value problem "
+                                                       f"failed: {exc}"))
             continue
         diag.setdefault("iterations", {})[name] = its
         if failure is not None:
-            per_order.append((None, None, None, f"order-{k} characteristics: {failure[1]}"))
+            per_order.append((None, None, None, why or f"order-{k} characteristics: {failure[1]}"))
             continue
         r_star = float(free[0])
         theta = np.linspace(-hopper.theta_w_rad, hopper.theta_w_rad, states.shape[1])
