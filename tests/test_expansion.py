@@ -98,7 +98,10 @@ def expected_slope(eq, k):
 
 
 def _full_residuals(T, dT, v, dv, theta, p, r_values):
-    """|Σ terms| and max |term| of (2.6)–(2.11) for T = Σ r^(j+1) T^j, v = Σ r^(j−1) v^j (numpy, from the paper)."""
+    """|Σ terms| and max |term| of (2.6)–(2.11) for T = Σ r^(j+1) T^j, v = Σ r^(j−1) v^j.
+
+    Written out from the paper's equations in numpy, independently of hoppercas.model.expansion.
+    """
     delta, a = p[0], p[4]
     s, c = math.sin(theta), math.cos(theta)
     n = np.arange(T.shape[1])
@@ -113,7 +116,8 @@ def _full_residuals(T, dT, v, dv, theta, p, r_values):
             "2.6": [Tr[0], Tt[1] / r, Trr / r, s / h * Trr, c / h * Trt, -Ttt / r, -s / h * Tpp, c],
             "2.7": [Tr[1], Tt[2] / r, 2 * Trt / r, s / h * Trt, c / h * Ttt, -c / h * Tpp, -s],
             "2.8": [(Trr - P) ** 2, (Ttt - P) ** 2, (Tpp - P) ** 2, 2 * Trt ** 2, -2 * math.sin(delta) ** 2 * P ** 2],
-            "2.9": [s / h * vf[0] * (Ttt - P), c / h * vf[1] * (Ttt - P), -vt[1] / r * (Tpp - P), -vf[0] / r * (Tpp - P)],
+            "2.9": [s / h * vf[0] * (Ttt - P), c / h * vf[1] * (Ttt - P), -vt[1] / r * (Tpp - P),
+                    -vf[0] / r * (Tpp - P)],
             "2.10": [0.5 * vr[1] * (Ttt - P), 0.5 * vt[0] / r * (Ttt - P), -0.5 * vf[1] / r * (Ttt - P),
                      -vt[1] / r * Trt, -vf[0] / r * Trt],
             "2.11": [vr[0], vt[1] / r, vf[0] / r, s / h * vf[0], c / h * vf[1]],
@@ -346,3 +350,11 @@ def test_invalid_arguments_name_the_parameter(kwargs, name):
 def test_invalid_points_name_the_parameter():
     with pytest.raises(ValueError, match="points"):
         tasks.fields_by_order(Material(30, mu=0.2), Hopper(30), points=1)
+
+
+def test_velocity_characteristics_orders_0_and_1_are_size_insert_s():
+    material, hopper = Material(35.0, mu=0.2), Hopper(20.0)
+    got = tasks.size_by_order(material, hopper, order=1, characteristics="velocity")
+    ref = size_insert(material, hopper, characteristics="velocity", method="shooting")
+    for k, value in enumerate((ref.W_over_R_order0, ref.W_over_R_order1)):
+        assert abs(got.W_over_R_by_order[k] - value) <= 1e-9 * abs(value)
