@@ -10,7 +10,7 @@ Takes about a minute.
 
 import numpy as np
 
-import problems
+from hoppercas import testing as problems
 from hoppercas.methods.fast import fast_sizing_function
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.tasks.sizing import insert_geometry

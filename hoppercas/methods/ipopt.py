@@ -131,8 +131,9 @@ class FieldSolver:
     """
 
     def __init__(self, task: str = "velocity", options: IpoptNLP | None = None, *, monolithic: bool = False):
-        if task not in TASKS and not (task in STAGE_NAMES and task.startswith("sizing")):
-            raise ValueError(f"task must be one of {TASKS} or a sizing stage, got {task!r}")
+        # also the expansion's stages of any order ("order{k}", "velocity{k}", hoppercas.model.expansion)
+        if task not in TASKS and not (task in STAGE_NAMES and task.startswith(("sizing", "order", "velocity"))):
+            raise ValueError(f"task must be one of {TASKS} or a stage name, got {task!r}")
         if monolithic and task != "velocity":
             raise ValueError("monolithic=True solves all seven fields: task must be 'velocity'")
         options = IpoptNLP() if options is None else options
@@ -230,7 +231,7 @@ class FieldSolver:
         failure, solved, good, last_iterate = None, [], None, None
         for name in self.chain:
             tr = self._built[name][0]
-            if name == "velocity":
+            if name.startswith("velocity"):  # also "velocity{k}" of the expansion to any order
                 failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_dense)
                 if failure is not None:
                     break
