@@ -87,25 +87,27 @@ def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: floa
     return ok, worst, f"max interval defect {defect:.3g}, max BC residual {bc:.3g} (tolerance {tolerance:g})"
 
 
-def _trace_piecewise(fields: FieldSolution, r0, family, order, kind, pieces=32):
+def _trace_piecewise(fields: FieldSolution, r0, family, order, kind):
     """ln r(θ2) of a characteristic from (r0, θ1), re-integrated by CVODES piece by piece.
 
-    On each of ``pieces`` intervals the stresses restart from the solution's own values, so the
-    trace is as well conditioned as a multiple-shooting solve (a single shot across the gap is
-    not, near Φ = δ).
+    The pieces are the solution's own node intervals: on each, the stresses restart from the
+    solution's node values (no interpolation, which near Φ = δ is less accurate than the nodes),
+    so the trace is as well conditioned as a multiple-shooting solve (a single shot across the gap
+    is not, near Φ = δ).
     """
     from hoppercas.methods.integrate import call_integrator, chunk_integrator
 
     short = "down" if family == "downstream" else "up"
     name = f"trace_{kind}{order}_{short}"
-    n_stress = 4 if order == 1 else 2
-    theta = np.linspace(-fields.hopper.half_angle, fields.hopper.half_angle, pieces + 1)
-    stress = fields.state(theta, ("sigma0", "psi0", "w", "z")[:n_stress])
+    names = ("sigma0", "psi0", "w", "z")[:4 if order == 1 else 2]
+    stress = fields.states[[fields.state_names.index(n) for n in names]]
+    theta_w = fields.hopper.theta_w_rad
+    s_nodes = (np.asarray(fields.theta) + theta_w) / (2 * theta_w)
     F = chunk_integrator(name, 1e-12)
     p = parameter_vector(fields.material, fields.hopper)
     ln_r = float(np.log(r0))
-    for j in range(pieces):
-        pj = np.concatenate([p, [j / pieces, 1.0 / pieces]])
+    for j in range(s_nodes.size - 1):
+        pj = np.concatenate([p, [s_nodes[j], s_nodes[j + 1] - s_nodes[j]]])
         x0 = np.concatenate([stress[:, j], [ln_r]])
         ln_r = float(call_integrator(lambda: F(x0=x0, p=pj)["xf"])[0][-1, 0])
     return ln_r
