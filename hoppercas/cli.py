@@ -82,6 +82,17 @@ def _build_parser():
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
 
+    # --- massflow (Jenike's mass-flow limit of a bare cone) -------------------------------------
+    mf = subs.add_parser("massflow", help="Jenike's mass-flow limit theta_max of a bare conical hopper")
+    mf.add_argument("--delta", type=float, help="angle of internal friction, degrees")
+    mf.add_argument("--wall-friction", type=float, help="wall friction angle, degrees")
+    mf.add_argument("--mu", type=float, help="wall friction coefficient (instead of --wall-friction)")
+    mf.add_argument("--half-angle", type=float, help="hopper half angle, degrees: prints the mass-flow verdict")
+    mf.add_argument("--method", choices=("auto", "nlp", "shooting"), default="auto")
+    mf.add_argument("--chart", help="draw the design chart (theta_max against wall friction) to this PNG")
+    mf.add_argument("--json", action="store_true", help="print one JSON object")
+    # --- end massflow ----------------------------------------------------------------------------
+
     exp = subs.add_parser("export", help="write C sources (CasADi code generation) and a README")
     exp.add_argument("--out", required=True, help="output directory")
     exp.add_argument("--what", choices=("rhs", "stages", "sizing"), action="append",
@@ -270,11 +281,59 @@ def _export(args):
     return EXIT_OK
 
 
+# --- massflow ------------------------------------------------------------------------------------
+def _massflow(args):
+    import os
+    import tempfile
+
+    from hoppercas.tasks.massflow import mass_flow_limit
+
+    if args.chart:
+        if args.delta is not None or args.wall_friction is not None or args.mu is not None:
+            raise ValueError("--chart draws the whole chart: give it without --delta, --wall-friction, --mu")
+        from hoppercas.plotting import plot_mass_flow_chart
+
+        out = os.path.abspath(args.chart)
+        directory = os.path.dirname(out)
+        if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
+            raise ValueError(f"--chart: cannot write to directory {directory!r}")
+        fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory, prefix=".massflow-")
+        os.close(fd)
+        try:
+            plot_mass_flow_chart(tmp, method=args.method)
+            os.replace(tmp, out)  # atomic: a reader never sees a half-written chart
+        finally:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+        print(f"wrote {args.chart}")
+        return EXIT_OK
+    if args.delta is None:
+        raise ValueError("--delta is required (or --chart)")
+    result = mass_flow_limit(args.delta, args.wall_friction, mu=args.mu, method=args.method,
+                             half_angle=args.half_angle)
+    if args.json:
+        print(json.dumps(_json_safe(result.as_dict())))
+    else:
+        print(f"hoppercas massflow: delta = {result.delta:g} deg, wall friction = {result.wall_friction:g} deg")
+        print(f"method {result.method}; status {result.status}: {result.message}")
+        if result.success:
+            closed = "undefined" if result.closed_form_deg is None else f"{result.closed_form_deg:.6f} deg"
+            print(f"theta_max = {result.theta_max_deg:.6f} deg ({result.limit}); closed form theta_c = {closed}")
+            if result.mass_flow is not None:
+                print(f"half angle {result.half_angle:g} deg: {'mass flow' if result.mass_flow else 'no mass flow'} "
+                      f"(radial stress field {'exists' if result.mass_flow else 'does not exist'})")
+    if not result.success:
+        print(f"hoppercas: {result.message}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+# --- end massflow --------------------------------------------------------------------------------
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
     handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench,
-                "export": _export}
+                "export": _export, "massflow": _massflow}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

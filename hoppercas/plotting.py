@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure", "finish_line_plot"]
+__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure", "finish_line_plot", "plot_mass_flow_chart"]
 
 
 def meridian_xy(r, theta_rad, a):
@@ -131,3 +131,37 @@ def plot_sweep(result, columns, out):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, out)
+
+
+def plot_mass_flow_chart(out, deltas=(30, 40, 50, 60, 70), step: float = 2.5, method: str = "auto",
+                         closed_form: bool = True):
+    """Jenike-style design chart of a conical hopper: θ_max against wall friction Φ_w for each δ.
+
+    Every point is a computed :func:`hoppercas.tasks.massflow.mass_flow_limit` (Φ_w = 0, step, …
+    below δ; points without a limit are left out).  Below a curve a radial stress field exists
+    (mass flow); above it, none.  Dashed: the closed form θ_c.  Returns ``out``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hoppercas.tasks.massflow import closed_form_deg, mass_flow_limit
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.8))
+    for delta in deltas:
+        phis = np.arange(0.0, delta - 1e-9, step)
+        limits = [mass_flow_limit(delta, phi, method=method) for phi in phis]
+        pts = [(phi, r.theta_max_deg) for phi, r in zip(phis, limits) if r.success]
+        if not pts:
+            continue
+        line, = ax.plot(*zip(*pts), "-", marker=".", label=f"δ = {delta:g}°")
+        if closed_form:
+            approx = [(phi, closed_form_deg(delta, phi)) for phi, _ in pts]
+            approx = [(phi, t) for phi, t in approx if t is not None]
+            if approx:
+                ax.plot(*zip(*approx), "--", color=line.get_color(), lw=0.8)
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    return finish_line_plot(fig, ax, out, "wall friction angle Φ_w (deg)", "θ_max: hopper half angle (deg)",
+                            "Mass-flow limit of a conical hopper (dashed: closed form θ_c)")

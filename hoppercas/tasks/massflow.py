@@ -315,7 +315,7 @@ def _fold_checks(r, J):
     return -r[1] / dpsi_dtheta, -J[1, 1] / dpsi_dtheta, dpsi_dtheta
 
 
-def _shooting(material: Material, bracket, max_iter: int = 40):
+def _shooting(material: Material, bracket, max_iter: int = 25):
     """Newton on (θW, ln σ0) from the bracket; returns a dict (status name, message, values, field)."""
     sigma0, theta_w, theta0 = bracket
     delta, mu = material.delta_rad, material.mu
@@ -495,7 +495,10 @@ def _branch_end(material: Material):
     or None when θ_c is undefined (sin δ < 1/3) or not positive.
     """
     theta_c = closed_form_deg(material.delta, material.wall_friction)
-    if theta_c is None or theta_c <= 0:
+    S = math.sin(material.delta_rad)
+    # The uniform-direction field has cos 2χ = −(1 − S)/(2S): off the singularity cos 2ψ = −S only for
+    # S > 1/2 (δ > 30°); at and below δ = 30° the σ(0) → 0 end is not this field.
+    if theta_c is None or theta_c <= 0 or -(1 - S) / (2 * S) + S <= 0.05:
         return None
     theta_c = math.radians(theta_c)
     sigma = BRANCH_END_SIGMA * _sigma_upper(math.sin(material.delta_rad))
