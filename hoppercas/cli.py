@@ -301,6 +301,9 @@ def _massflow(args):
         os.close(fd)
         try:
             plot_mass_flow_chart(tmp, method=args.method)
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a user expects of a chart
             os.replace(tmp, out)  # atomic: a reader never sees a half-written chart
         finally:
             if os.path.exists(tmp):
