@@ -52,11 +52,17 @@ def _build_parser():
     solve.add_argument("--points", type=int, default=41,
                        help=f"grid points from theta1 to theta2 (default 41, at most {MAX_GRID_POINTS})")
     solve.add_argument("--method", choices=("auto", "nlp", "shooting"), default="auto", help=_METHOD_HELP)
+    solve.add_argument("--order", type=int, help="also the coefficients of every expansion order 0..K (JSON keys "
+                                                 "T_rr, T_rtheta, T_thetatheta, T_phiphi, v_r, v_theta, each a "
+                                                 "list over k of lists over the grid; docs/expansion.md)")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
 
     size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R)")
     _add_material_arguments(size)
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
+    size.add_argument("--order", type=int, default=1,
+                      help="expansion order K (default 1; 2..6 add W/R of every order, the error bar of the "
+                           "corrected W/R and a verdict: docs/expansion.md)")
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")
@@ -143,6 +149,12 @@ def _solve(args):
     if not 2 <= args.points <= MAX_GRID_POINTS:
         raise ValueError(f"--points must lie in [2, {MAX_GRID_POINTS}], got {args.points}")
     material, hopper = _inputs(args)
+    by_order = None
+    if args.order is not None:
+        from hoppercas.tasks.expansion import fields_by_order
+
+        by_order = fields_by_order(material, hopper, order=args.order, points=args.points,
+                                   method="nlp" if args.method == "nlp" else "shooting")
     t0 = time.perf_counter()
     result = solve(material, hopper, "velocity", method=args.method)
     solve_time = time.perf_counter() - t0
@@ -156,6 +168,9 @@ def _solve(args):
                    message=result.message, method=result.method, answered_by=result.answered_by,
                    attempts=[a.as_dict() for a in result.attempts], ipopt_status=d.get("ipopt_status"),
                    iterations=d.get("iterations"), solve_time_s=solve_time)
+        if by_order is not None:
+            out.update({k: by_order[k] for k in ("T_rr", "T_rtheta", "T_thetatheta", "T_phiphi", "v_r", "v_theta")},
+                       order=by_order["order"], reasons_by_order=by_order["reasons"])
         print(json.dumps(_json_safe(out)))
     else:
         print(_describe("solve", material, hopper))
@@ -175,7 +190,8 @@ def _size(args):
     from hoppercas.tasks.sizing import size_insert
 
     material, hopper = _inputs(args)
-    result = size_insert(material, hopper, characteristics=args.characteristics, method=args.method)
+    result = size_insert(material, hopper, characteristics=args.characteristics, method=args.method,
+                         order=args.order)
     out = result.as_dict()
     if args.json:
         print(json.dumps(_json_safe(out)))
@@ -187,8 +203,24 @@ def _size(args):
         for order, label in ((0, "without correction"), (1, "with correction")):
             row = [out[f"{k}_order{order}"] for k in ("r_star", "R", "W", "W_over_R", "r_wall")]
             print(f"{label:22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}" for v in row))
-        if out["solve_time_s"] is not None:
-            print(f"solve time: {out['solve_time_s']:.3g} s")
+        e = result.expansion
+        if e is not None:
+            for k in range(2, e.order + 1):
+                r_star = e.r_star_by_order[k]
+                R, W = e.R_by_order[k], e.W_by_order[k]
+                cells = [r_star, R, W, e.W_over_R_by_order[k], e.r_wall_by_order[k]]
+                print(f"{f'order {k}':22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}"
+                                                     for v in cells))
+            error = result.expansion_error_W_over_R
+            print(f"expansion error of the corrected W/R: {'undefined' if error is None else f'{error:.3g}'}; "
+                  f"verdict: {result.expansion_verdict} (orders 0..{e.order} by {e.method})")
+            for k, why in enumerate(e.reasons_by_order):
+                if why:
+                    print(f"  order {k} undefined: {why}")
+        else:
+            print("expansion error: not computed (--order 2 or more adds it, docs/expansion.md)")
+        print(f"solve time: {out['solve_time_s']:.3g} s" + (f" (+ {out['expansion_solve_time_s']:.3g} s for the "
+                                                            f"expansion)" if e is not None else ""))
     return _exit_code(result)
 
 

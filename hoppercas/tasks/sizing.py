@@ -41,7 +41,9 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.results import FieldSolution
 from hoppercas.status import Status
+from hoppercas.model.expansion import MAX_ORDER
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
+from hoppercas.tasks.expansion import ExpansionSizing, size_by_order
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
@@ -75,6 +77,10 @@ class SizingResult:
         ``(order, "downstream"|"upstream") → (theta_deg, r)`` arrays for plotting.
     fields : FieldSolution or None
         The stress fields the answer was computed with.
+    expansion : ExpansionSizing or None
+        Orders 2 … K of the expansion (``size_insert(..., order=K)``, K >= 2): W/R by order, the error
+        bar of the corrected W/R and the verdict (properties ``W_over_R_by_order``,
+        ``expansion_error_W_over_R``, ``expansion_verdict``).
     answered_by : str
         The ladder's rung that answered ("" if none did).
     attempts : tuple of Attempt
@@ -105,10 +111,28 @@ class SizingResult:
     build_time_s: float = 0.0
     warm_start: FastWarmStart | None = field(default=None, repr=False)
     last_iterate: FieldSolution | None = field(default=None, repr=False)
+    expansion: ExpansionSizing | None = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         object.__setattr__(self, "status", Status(self.status))
+
+    @property
+    def W_over_R_by_order(self) -> tuple:
+        """W/R for orders 0, 1 (this answer), then 2 … K of ``expansion`` (None where undefined)."""
+        higher = self.expansion.W_over_R_by_order[2:] if self.expansion is not None else ()
+        return (self.W_over_R_order0, self.W_over_R_order1) + tuple(higher)
+
+    @property
+    def expansion_error_W_over_R(self) -> float | None:
+        """The error bar of the corrected W/R: the last correction |W/R_m − W/R_(m−1)| of the expansion
+        (docs/expansion.md); None without ``expansion`` (``size_insert(..., order=2)`` or more)."""
+        return self.expansion.expansion_error_W_over_R if self.expansion is not None else None
+
+    @property
+    def expansion_verdict(self) -> str | None:
+        """"converging", "not converging" or "undefined" (docs/expansion.md), None without ``expansion``."""
+        return self.expansion.verdict if self.expansion is not None else None
 
     @property
     def success(self) -> bool:
@@ -161,6 +185,15 @@ class SizingResult:
                    message=self.message, method=self.method, answered_by=self.answered_by,
                    attempts=[a.as_dict() for a in self.attempts], characteristics=self.characteristics,
                    solve_time_s=self.solve_time_s, build_time_s=self.build_time_s)
+        if self.expansion is not None:
+            e = self.expansion
+            out.update(order=e.order, W_over_R_by_order=list(self.W_over_R_by_order),
+                       r_star_by_order=[self.r_star_order0, self.r_star_order1, *e.r_star_by_order[2:]],
+                       reasons_by_order=list(e.reasons_by_order),
+                       stress_term_ratio_by_order=list(e.stress_term_ratio_by_order),
+                       expansion_error_W_over_R=e.expansion_error_W_over_R,
+                       correction_ratios=list(e.correction_ratios), expansion_verdict=e.verdict,
+                       expansion_method=e.method, expansion_solve_time_s=e.diagnostics.get("solve_time_s"))
         return out
 
 
@@ -522,7 +555,7 @@ def sizing_solver(characteristics: str = "stress", method="auto") -> SizingSolve
 
 
 def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "stress", method="auto",
-                initial_guess: SizingResult | None = None, check: bool = False) -> SizingResult:
+                order: int = 1, initial_guess: SizingResult | None = None, check: bool = False) -> SizingResult:
     """Size the insert by the characteristics criterion, with and without the first-order correction.
 
     Parameters
@@ -533,6 +566,10 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         paper reports as asking for much larger inserts.
     method : {"auto", "fast", "nlp", "shooting"} or Ladder
         See :class:`SizingSolver`; a cached solver per setting is reused.
+    order : int
+        1 (default): without and with the first-order correction.  K >= 2 adds the expansion to
+        order K (:func:`hoppercas.tasks.expansion.size_by_order`: by IPOPT for ``method="nlp"``, by
+        the shooting reference otherwise) and with it the error bar of the corrected W/R.
     initial_guess : SizingResult, optional
     check : bool
         Raise :class:`SolverError` unless both orders were found.
@@ -544,5 +581,11 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     _validate_inputs(material, hopper)
     if characteristics not in equations.CHARACTERISTIC_KINDS:
         raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {characteristics!r}")
-    return sizing_solver(characteristics, method).solve(material, hopper, initial_guess=initial_guess, check=check)
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:
+        raise ValueError(f"order must be an integer in [1, {MAX_ORDER}], got {order!r}")
+    result = sizing_solver(characteristics, method).solve(material, hopper, initial_guess=initial_guess, check=check)
+    if order >= 2:
+        how = "nlp" if method == "nlp" else "shooting"
+        result = replace(result, expansion=size_by_order(material, hopper, order, characteristics, method=how))
+    return result
 
