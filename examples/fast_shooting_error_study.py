@@ -8,7 +8,6 @@ of the returned (fine) value's error with its true error against shooting at rto
 Takes about a minute.
 """
 
-import numpy as np
 
 from hoppercas import testing as problems
 from hoppercas.methods.fast import fast_sizing_function

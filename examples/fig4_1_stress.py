@@ -14,18 +14,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.methods.ipopt import FieldSolver  # noqa: E402
+from hoppercas import Hopper, Material, solve  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 NAMES = ("rr", "r theta", "theta theta", "phi phi")
 
 
 def solutions(task="order1"):
-    solver = FieldSolver(task)
     out, guess = [], None
     for i in range(8):
-        sol = solver.solve(Material(30, mu=i / 20), Hopper(40), initial_guess=guess, check=True)
+        sol = solve(Material(30, mu=i / 20), Hopper(40), task, initial_guess=guess, check=True)
         out.append((i / 20, sol))
         guess = sol
     return out

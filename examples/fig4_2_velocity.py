@@ -13,18 +13,16 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.methods.ipopt import FieldSolver  # noqa: E402
+from hoppercas import Hopper, Material, solve  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 
 def main(out="fig4_2_velocity.png"):
-    solver = FieldSolver("velocity")
     theta = np.linspace(-40, 40, 161)
     fig, axes = plt.subplots(1, 3, figsize=(13, 4.2), sharex=True)
     guess = None
     for i, colour in zip(range(8), plt.cm.viridis(np.linspace(0, 0.9, 8))):
-        sol = solver.solve(Material(30, mu=i / 20), Hopper(40), initial_guess=guess, check=True)
+        sol = solve(Material(30, mu=i / 20), Hopper(40), initial_guess=guess, check=True)
         guess = sol
         for ax, f in zip(axes, (sol.v_r0, sol.v_r1, sol.v_theta1)):
             ax.plot(theta, f(theta), color=colour, label=f"mu = {i / 20:.2f}")

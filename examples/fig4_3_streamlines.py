@@ -13,8 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas import Hopper, Material  # noqa: E402
-from hoppercas.methods.ipopt import solve_nlp  # noqa: E402
+from hoppercas import Hopper, Material, solve  # noqa: E402
 from hoppercas.plotting import save_figure  # noqa: E402
 
 R_MAX = 0.6
@@ -22,7 +21,7 @@ R_MAX = 0.6
 
 def main(out="fig4_3_streamlines.png"):
     hopper = Hopper(40)
-    sol = solve_nlp(Material(30, mu=0.2), hopper, "velocity", check=True)
+    sol = solve(Material(30, mu=0.2), hopper, "velocity", check=True)
     a, tw = hopper.a, hopper.theta_w_rad
     # Cartesian grid around O: X = distance from the axis − a, Y = height above O
     X, Y = np.meshgrid(np.linspace(-R_MAX, R_MAX, 121), np.linspace(0.0, R_MAX, 81))

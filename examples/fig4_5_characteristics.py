@@ -15,10 +15,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from hoppercas import Hopper, Material  # noqa: E402
+from hoppercas import Hopper, Material, solve  # noqa: E402
 from hoppercas.tasks.characteristics import trace_characteristic  # noqa: E402
 from hoppercas.plotting import meridian_xy, save_figure  # noqa: E402
-from hoppercas.methods.ipopt import solve_nlp  # noqa: E402
 
 
 def main(out="fig4_5_characteristics.png"):
@@ -27,7 +26,7 @@ def main(out="fig4_5_characteristics.png"):
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, kind in zip(axes, ("velocity", "stress")):
         for mu, colour in zip((0.0, 0.2, 0.4), ("tab:blue", "tab:orange", "tab:green")):
-            fields = solve_nlp(Material(30, mu=mu), hopper, "order1", check=True)
+            fields = solve(Material(30, mu=mu), hopper, "order1", check=True)
             for order, style in ((0, "-."), (1, "-")):
                 c = trace_characteristic(fields, r_top, "downstream", order, kind)
                 x, y = meridian_xy(c.r, np.radians(c.theta_deg), hopper.a)

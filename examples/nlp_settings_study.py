@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from hoppercas import testing as problems
-from hoppercas.methods.ipopt import FieldSolver
+from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
 from hoppercas.methods.transcription import MultipleShooting
 
 SETTINGS = [
@@ -34,7 +34,7 @@ def main():
     for tr in SETTINGS:
         t0 = time.perf_counter()
         # the discretisation itself is measured: no re-check, no fallback
-        solver = FieldSolver("velocity", tr, recheck_tolerance=None, fallback=None)
+        solver = FieldSolver("velocity", IpoptNLP(tr, recheck=False))
         build = time.perf_counter() - t0
         errors, times, failed = [], [], 0
         for s, ref in zip(scenarios, refs):

@@ -474,18 +474,9 @@ TARGET_SOLVE_S, TARGET_ERROR, TARGET_SPEEDUP, TARGET_SWEEP_S = 10e-3, 1e-8, 50.0
 TARGET_FAILURE_S = 2.0
 
 
-def targets(rows) -> list:
-    """The performance targets as measured in ``rows``: dicts with ``target``, ``measured``, ``met``.
-
-    Speed-up "at equal error": the fast path against the fastest scipy shooting row (same case)
-    whose W/R error is at least the fast path's (scipy is allowed to be less accurate, never
-    more), so the ratio is a lower bound on the speed-up at equal error.
-    """
-    fast = [r for r in rows if r.task == "size" and r.case == "typical" and r.note.startswith("fast path")]
+def _single_design_targets(f, rows) -> list:
+    """Issue 6's targets on the typical design: time and error, and the speed-up over scipy."""
     out = []
-    if not fast or fast[0].error_W_over_R is None:
-        return [{"target": "fast path", "measured": "no fast-path row", "met": False}]
-    f = fast[0]
     out.append({"target": f"one sizing to <= {TARGET_ERROR:g} (relative) in W/R in <= {TARGET_SOLVE_S * 1e3:g} ms warm",
                 "measured": f"{f.solve_s * 1e3:.2f} ms at {f.error_W_over_R:.2e} ({f.settings}, {f.method})",
                 "met": f.solve_s <= TARGET_SOLVE_S and f.error_W_over_R <= TARGET_ERROR})
@@ -502,6 +493,22 @@ def targets(rows) -> list:
                     "met": ratio >= TARGET_SPEEDUP})
     else:
         out.append({"target": name, "measured": "no scipy shooting row at an error >= the fast path's", "met": False})
+    return out
+
+
+def targets(rows) -> list:
+    """The performance targets as measured in ``rows``: dicts with ``target``, ``measured``, ``met``.
+
+    Speed-up "at equal error": the fast path against the fastest scipy shooting row (same case)
+    whose W/R error is at least the fast path's (scipy is allowed to be less accurate, never
+    more), so the ratio is a lower bound on the speed-up at equal error.
+    """
+    fast = [r for r in rows if r.task == "size" and r.case == "typical" and r.note.startswith("fast path")]
+    out = []
+    if fast and fast[0].error_W_over_R is not None:
+        out += _single_design_targets(fast[0], rows)
+    elif any(r.task == "size" for r in rows):
+        out.append({"target": "fast path", "measured": "no fast-path row", "met": False})
     sweep = [r for r in rows if r.task == "sweep100_mu"]
     if sweep:
         s = sweep[0]

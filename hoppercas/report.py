@@ -102,7 +102,6 @@ def _order_label(order):
 
 def markdown_report(check) -> str:
     """The report: verdicts, the insert in millimetres, wall stresses, assumptions and method."""
-    from hoppercas.tasks.design_check import CLOSED_FORM_LABEL
 
     d, m, h = check.design, check.design.material, check.design.hopper
     lines = [f"# Hopper design check{': ' + d.name if d.name else ''}", ""]
@@ -125,12 +124,8 @@ def markdown_report(check) -> str:
 
     mf = check.mass_flow
     lines += ["## 1. Mass flow of the bare hopper", "", f"{mf.verdict}.", ""]
-    if mf.source == CLOSED_FORM_LABEL:
-        lines += [f"θ_max here is the **{CLOSED_FORM_LABEL}** θ_c = 90° − ½ arccos((1 − sin δ)/(2 sin δ)) − ψ_w, "
-                  "ψ_w = ½(Φ + arcsin(sin Φ / sin δ)): the library's own mass-flow module was not available.", ""]
-    else:
-        lines += [f"θ_max = {_deg(mf.theta_max_deg)} ({mf.source}; closed form {_deg(mf.closed_form_deg)}): "
-                  f"{mf.message}", ""]
+    lines += [f"θ_max = {_deg(mf.theta_max_deg)} (Jenike's radial stress field, {mf.source}; the closed form "
+              f"θ_c = {_deg(mf.closed_form_deg)} is its lower bound, docs/massflow.md): {mf.message}", ""]
 
     lines += ["## 2. Insert size (Johanson's criterion on stress characteristics)", ""]
     dims = dimensions(check)

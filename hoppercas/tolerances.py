@@ -26,7 +26,8 @@ _TABLE = {
     "recheck": (1e-8, "CVODES from each node of a multiple-shooting solution to the next, |defect| / max(1, |x|)"),
     "shooting_bc": (1e-9, "boundary residuals of a shooting solution (scaled, order-one rows)"),
     "margin": (1e-6, "a characteristic is admissible while its margin cos(eps +- psi) (or D/|T|) exceeds this"),
-    "design_constraint": (1e-7, "bounds and constraints of a DesignProblem answer, relative to max(1, |bound|)"),
+    "design_constraint": (1e-7, "a DesignProblem answer: its user constraints, and r* against the shooting reference "
+                                "re-solved at the optimum"),
 }
 
 TOLERANCES = {name: value for name, (value, _) in _TABLE.items()}

@@ -9,8 +9,6 @@ import json
 import math
 import os
 import re
-import sys
-import types
 import xml.etree.ElementTree as ET
 
 import pytest
@@ -21,7 +19,7 @@ from hoppercas.model.si import (ALTERNATIVES, G_STANDARD, Design, DesignHopper, 
                                 design_from_dict, insert_position, load_design, to_paper)
 from hoppercas.report import OUTPUT_FILES, dimensions, markdown_report, mm, output_paths, write_outputs
 from hoppercas.tasks import design_check
-from hoppercas.tasks.design_check import CLOSED_FORM_LABEL, check_design, closed_form_mass_flow_limit
+from hoppercas.tasks.design_check import check_design
 
 SAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples",
                       "design_sample.toml")
@@ -197,38 +195,14 @@ def test_wall_stress_is_rho_g_times_the_library_stress(sample_check):
 
 # --- Mass flow ---------------------------------------------------------------------------------
 
-def test_closed_form_mass_flow_limit():
-    d, phi = math.radians(40), math.radians(20)
-    by_hand = 90 - 0.5 * math.degrees(math.acos((1 - math.sin(d)) / (2 * math.sin(d)))) \
-        - 0.5 * math.degrees(phi + math.asin(math.sin(phi) / math.sin(d)))
-    value, message = closed_form_mass_flow_limit(40, 20)
-    assert value == pytest.approx(by_hand, rel=1e-14) and CLOSED_FORM_LABEL in message
-    assert closed_form_mass_flow_limit(19, 5)[0] is None  # needs sin δ >= 1/3
+def test_mass_flow_verdict_comes_from_jenikes_limit():
+    """The sample (δ 40°, Φ 20°, θW 30°): θ_max of the cone (27.15°, docs/massflow.md) < 30°: funnel flow."""
+    from hoppercas.tasks.massflow import mass_flow_limit
 
-
-def test_mass_flow_uses_the_module_when_present_and_labels_the_fallback(monkeypatch):
-    d = _design()
-    monkeypatch.setitem(sys.modules, "hoppercas.tasks.massflow", None)  # import fails: the fallback
-    with pytest.raises(ModuleNotFoundError):
-        import hoppercas.tasks.massflow  # noqa: F401
-    # a None entry raises ModuleNotFoundError with name set: exactly the absent-module case
-    fallback = design_check.mass_flow_check(d)
-    assert fallback.source == CLOSED_FORM_LABEL and CLOSED_FORM_LABEL in fallback.verdict
-    assert fallback.mass_flow is False  # 30 deg > 26.99 deg
-
-    calls = []
-
-    def mass_flow_limit(delta, wall_friction=None, *, mu=None, method="auto"):
-        calls.append((delta, wall_friction))
-        return types.SimpleNamespace(theta_max_deg=31.5, closed_form_deg=27.0, status=0, message="solved")
-
-    fake = types.ModuleType("hoppercas.tasks.massflow")
-    fake.mass_flow_limit = mass_flow_limit
-    monkeypatch.setitem(sys.modules, "hoppercas.tasks.massflow", fake)
-    found = design_check.mass_flow_check(d)
-    assert calls == [(40.0, 20.0)]
-    assert found.source == "hoppercas.tasks.massflow" and found.mass_flow is True
-    assert found.theta_max_deg == 31.5 and CLOSED_FORM_LABEL not in found.verdict
+    check = design_check.mass_flow_check(_design())
+    limit = mass_flow_limit(40.0, 20.0)
+    assert check.theta_max_deg == limit.theta_max_deg and check.mass_flow is False
+    assert check.closed_form_deg == limit.closed_form_deg < check.theta_max_deg
 
 
 # --- Report, drawing and files -----------------------------------------------------------------
@@ -257,7 +231,7 @@ def test_sample_end_to_end(tmp_path, capsys):
     assert files["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     data = json.loads(files["json"].read_text())
     assert data["status"] == 0 and data["recommended_order"] == 1
-    assert data["mass_flow"]["source"] == CLOSED_FORM_LABEL or data["mass_flow"]["source"].startswith("hoppercas")
+    assert data["mass_flow"]["source"] == "hoppercas.tasks.massflow"
     report = files["report"].read_text()
     for heading in ("Mass flow of the bare hopper", "Insert size", "Stagnant zone", "Wall stresses",
                     "Assumptions and method"):
@@ -405,7 +379,7 @@ def test_sample_numbers_as_documented(sample_check):
     }
     for value, doc in documented:
         assert value == pytest.approx(doc, abs=0.6e-4)
-    assert closed_form_mass_flow_limit(40, 20)[0] == pytest.approx(26.99, abs=0.006)
+    assert c.mass_flow.theta_max_deg == pytest.approx(27.15, abs=0.006)
     ins = [w for w in c.wall_stresses if w.wall == "insert"]
     hop = [w for w in c.wall_stresses if w.wall == "hopper"]
     assert ins[0].normal_kPa == pytest.approx(1.355, abs=6e-4) and ins[0].shear_kPa == pytest.approx(0.4933, abs=6e-5)

@@ -335,7 +335,7 @@ def test_nlp_sizing_agrees_with_shooting(sized):
     ((1.0, 0.8, None, None), "undefined", (None, None)),
 ])
 def test_verdict_rule(W_over_R, verdict, ratios):
-    error, got_ratios, got_verdict = tasks._judge(W_over_R, 3)
+    error, got_ratios, got_verdict = tasks.judge_series(W_over_R, 3)
     assert got_verdict == verdict
     np.testing.assert_allclose([r if r is not None else np.nan for r in got_ratios],
                                [r if r is not None else np.nan for r in ratios], rtol=1e-12)

@@ -1,6 +1,5 @@
 """The fast path (hoppercas.methods.fast): settings, scheme, discretisation, estimates, status, homotopy."""
 
-import math
 
 import numpy as np
 import pytest
@@ -76,7 +75,7 @@ def test_block_by_block_is_the_discretisation_on_any_grid():
     """The shooting solution on a graded grid is the RK6 solution of the whole 8-state system on
     it: integrate the 8 states at once with the same steps from the solution's initial values and
     land on its nodes (to round-off), and its boundary residuals vanish."""
-    attempt, layout = F._attempt("stress", 16)
+    attempt, layout = F.attempt_function("stress", 16)
     p = parameter_vector(*TYPICAL)
     grid = np.linspace(0, 1, 17) ** 1.3  # graded
     out = np.asarray(attempt(F.default_guess(p), grid, p, [1e-8, 1e-12])).ravel()

@@ -118,7 +118,7 @@ def test_two_fields_below_the_limit_none_above(limit_40_20):
 
     def root(theta_w, z):
         for _ in range(40):
-            r, J, _ = mf._fold_eval(theta_w, z, q)
+            r, J, _ = mf.fold_residual(theta_w, z, q)
             z -= r[0] / J[0, 1]
         return z, abs(r[0])
 
@@ -126,7 +126,7 @@ def test_two_fields_below_the_limit_none_above(limit_40_20):
     (z1, r1), (z2, r2) = root(below, z_star - 0.4), root(below, z_star + 0.4)
     assert r1 < 1e-12 and r2 < 1e-12 and z1 < z_star < z2
     above = math.radians(limit_40_20.theta_max_deg + 0.05)
-    gaps = [mf._fold_eval(above, z, q)[0][0] for z in z_star + np.linspace(-1.5, 1.5, 31)]
+    gaps = [mf.fold_residual(above, z, q)[0][0] for z in z_star + np.linspace(-1.5, 1.5, 31)]
     assert max(gaps) < 0  # ψ(θW) < ψ_w for every start value: no field reaches the wall condition
 
 
@@ -170,7 +170,7 @@ def test_branch_end_is_the_closed_form():
     assert r.theta_max_deg == pytest.approx(r.closed_form_deg, rel=1e-14)
     assert r.diagnostics["branch_end_deg"] == pytest.approx(r.closed_form_deg, rel=1e-8)
     m = Material(40, wall_friction=20)
-    theta, _ = mf.branch_angle(m, 1e-6 * mf._sigma_upper(math.sin(m.delta_rad)), math.radians(27.0))
+    theta, _ = mf.branch_angle(m, 1e-6 * mf.sigma_upper(math.sin(m.delta_rad)), math.radians(27.0))
     assert math.degrees(theta) == pytest.approx(closed_form_deg(40, 20), rel=1e-8)
 
 
@@ -239,8 +239,14 @@ def test_chart_function(tmp_path):
     assert os.path.getsize(out) > 1000
 
 
-@pytest.mark.slow
-def test_cli_chart(tmp_path):
+def test_cli_chart(tmp_path, monkeypatch):
+    """The command draws the chart atomically (here on a coarse grid: the full chart takes a minute)."""
+    import functools
+
+    import hoppercas.plotting as plotting
+
+    monkeypatch.setattr(plotting, "plot_mass_flow_chart",
+                        functools.partial(plotting.plot_mass_flow_chart, deltas=(40,), step=10.0))
     out = tmp_path / "chart.png"
     assert main(["massflow", "--chart", str(out)]) == 0
     assert out.stat().st_size > 1000

@@ -3,9 +3,11 @@
 Each design must give, from every method of the ladder, an answer equal to shooting's within the
 relative tolerance, or the same physical status (a property of the equations); ``auto`` may never
 report "not converged" where the reference answers.  Every disagreement is printed with its
-parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60; the quick subset runs 6).
+parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60, marked slow; the quick subset
+runs the first 6).
 """
 
+import functools
 import math
 import os
 
@@ -22,11 +24,17 @@ DESIGNS = [(float(d), float(f * d), float(t)) for d, f, t in
 RTOL = 1e-8
 
 
+@functools.lru_cache(maxsize=None)
+def _reference(design):
+    delta, phi, theta_w = design
+    return size_insert(Material(delta, wall_friction=phi), Hopper(theta_w), method="shooting")
+
+
 def _compare(design, method):
     """Disagreements of ``method`` with shooting on one design, as strings (empty: agree)."""
     delta, phi, theta_w = design
     m, h = Material(delta, wall_friction=phi), Hopper(theta_w)
-    ref = size_insert(m, h, method="shooting")
+    ref = _reference(design)
     res = size_insert(m, h, method=method)
     where = f"delta={delta:.4f}, wall_friction={phi:.4f}, half_angle={theta_w:.4f}, method={method}"
     problems = []
@@ -44,12 +52,22 @@ def _compare(design, method):
     return problems
 
 
-@pytest.mark.parametrize("method", ["auto", "fast"])
-def test_random_designs_agree_with_shooting(method):
-    problems = [p for d in DESIGNS for p in _compare(d, method)]
+def _check(designs):
+    problems = [p for d in designs for method in ("auto", "fast") for p in _compare(d, method)]
     for p in problems:
         print(p)
     assert not problems, "\n".join(problems)
+
+
+@pytest.mark.slow
+def test_random_designs_agree_with_shooting():
+    """All the designs (60 by default), every method: the full suite's randomised check."""
+    _check(DESIGNS)
+
+
+def test_a_handful_of_random_designs_agree_with_shooting():
+    """The quick subset's share of the randomised check."""
+    _check(DESIGNS[:6])
 
 
 def test_the_comparison_catches_a_wrong_answer(monkeypatch):

@@ -37,12 +37,14 @@ def test_stagnant_zone_exactly_when_psi_w_exceeds_45():
 
 def test_paper_trends():
     """Width of the stagnant part grows with wall friction; the critical friction grows with δ."""
-    thetas = [stagnant_zone(Material(40, wall_friction=phi), HOPPER).theta_star_deg for phi in (34, 36, 38, 39.5)]
+    thetas = [stagnant_zone(Material(40, wall_friction=phi), HOPPER, method="shooting").theta_star_deg
+              for phi in (34, 36, 38, 39.5)]
     assert np.all(np.diff(thetas) < 0)
     critical = []
     for delta in (22.5, 30, 40):
         grid = np.linspace(0.5 * delta, delta - 0.01, 60)
-        has = [stagnant_zone(Material(delta, wall_friction=float(phi)), HOPPER).has_stagnant_zone for phi in grid]
+        has = [stagnant_zone(Material(delta, wall_friction=float(phi)), HOPPER, method="shooting").has_stagnant_zone
+               for phi in grid]
         critical.append(grid[int(np.argmax(has))])
     assert np.all(np.diff(critical) > 0)
 

@@ -51,7 +51,7 @@ def test_residual_test_catches_the_misprinted_T1phiphi(monkeypatch):
     def misprinted(theta, x0, x1, delta, a):
         T1 = original(theta, x0, x1, delta, a)
         s1 = eq.sigma1(theta, x0, x1, delta, a)
-        excess = eq._excess_phiphi1(theta, x0, delta, a)
+        excess = eq.excess_phiphi1(theta, x0, delta, a)
         return eq.ca.vertcat(T1[0], T1[1], T1[2], s1 + excess / 3)
 
     monkeypatch.setattr(eq, "stress_order1", misprinted)

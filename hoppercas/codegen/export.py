@@ -99,9 +99,9 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     steps = fast.DEFAULT_STEPS if steps is None else steps
     rtol = fast.DEFAULT_RTOL if rtol is None else rtol
     atol = fast.DEFAULT_ATOL if atol is None else atol
-    fn, layout = fast._fast_path(kind, steps)
+    fn, layout = fast.fast_path_function(kind, steps)
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
-    packed = fn(fast.default_guess(p), fast._uniform(steps), p, ca.DM([rtol, atol]))
+    packed = fn(fast.default_guess(p), fast.uniform_grid(steps), p, ca.DM([rtol, atol]))
 
     def out(name):
         offset, size, _ = layout[name]

@@ -46,11 +46,12 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 from hoppercas.status import Status
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "FAST_STATUS", "status_name", "fast_sizing_function", "FastSizingFunction",
            "default_guess", "SHOOTING_UNKNOWNS", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
            "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "DEFAULT_ATOL",
-           "bench_rows"]
+           "uniform_grid"]
 
 #: Status codes of the fast path (the compiled Function's ``status`` output), in one place:
 #: code → (name, what it means).  :func:`status_name` maps a code to its name.
@@ -508,18 +509,18 @@ def _finite(*values):
     return ca.fabs(total) < math.inf
 
 
-def _uniform(steps):
+def uniform_grid(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
 @functools.lru_cache(maxsize=None)
-def _attempt(kind: str, steps: int):
+def attempt_function(kind: str, steps: int):
     """One attempt: the fine solve on ``grid``, the coarse one on every other node, estimates, checks.
 
     (u0, grid, p, tol = (rtol, atol)) → (packed column, layout); the layout is the
     :class:`FastSizingFunction` one (its Notes list the entries).
     """
-    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN  # the library's one threshold
+    ADMISSIBLE_MARGIN = TOLERANCES["margin"]  # the library's one threshold (tasks.characteristics uses it too)
 
     chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     st = stage(chain[-1])
@@ -641,7 +642,7 @@ def _homotopy(kind: str) -> ca.Function:
     solve = _chain_solve(kind, HOMOTOPY_STEPS, "homotopy")
     u, t, p = ca.MX.sym("u", n_u), ca.MX.sym("t"), ca.MX.sym("p", N_PARAMETERS)
     q = ca.vertcat(p[0], t * p[1], t * p[2], p[3], p[4])
-    u_new, res, _, nodes, _, _, _ = solve(u, _uniform(HOMOTOPY_STEPS), q)
+    u_new, res, _, nodes, _, _, _ = solve(u, uniform_grid(HOMOTOPY_STEPS), q)
     ok = ca.logic_and(_finite(u_new, nodes), ca.mmax(ca.fabs(res)) <= 1e3 * RESIDUAL_TOLERANCE)
     step = ca.Function(f"{kind}_homotopy_step", [u, t, p], [ca.if_else(ok, u_new, u)])
     n = len(CONTINUATION)
@@ -655,7 +656,7 @@ def _homotopy(kind: str) -> ca.Function:
     scan = _block_solver("order0", HOMOTOPY_STEPS, 0).map(n_c, [False, True, True, True, True, True], [False] * 7)
     frictionless = ca.vertcat(pp[0], 0, 0, pp[3], pp[4])
     candidates = ca.DM(np.log(SIGMA0_CANDIDATES)).T
-    residuals = scan(candidates, _uniform(HOMOTOPY_STEPS), ca.MX(0, STAGES * HOMOTOPY_STEPS), ca.MX(0, 1),
+    residuals = scan(candidates, uniform_grid(HOMOTOPY_STEPS), ca.MX(0, STAGES * HOMOTOPY_STEPS), ca.MX(0, 1),
                      ca.MX(0, 1), frictionless)[1]
     miss = ca.fabs(residuals[-1, :])
     score = ca.if_else(miss < math.inf, miss, math.inf)  # NaN → inf
@@ -670,8 +671,8 @@ def _repacked_double(kind: str, steps: int) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
     of pairs of its coarse intervals merged (the larger)."""
-    small, layout = _attempt(kind, steps)
-    big, big_layout = _attempt(kind, 2 * steps)
+    small, layout = attempt_function(kind, steps)
+    big, big_layout = attempt_function(kind, 2 * steps)
     u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     packed = big(u0, grid, p, tol)
@@ -690,21 +691,21 @@ def _repacked_double(kind: str, steps: int) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=None)
-def _fast_path(kind: str, steps: int):
+def fast_path_function(kind: str, steps: int):
     """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
 
     An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
     range), the homotopy and an attempt on the uniform grid; where the estimates are too large,
     up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
-    grid, each step halved).  The outputs are the last attempt's (:func:`_attempt`), then
+    grid, each step halved).  The outputs are the last attempt's (:func:`attempt_function`), then
     ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
     answering attempt) and ``attempts``.
     """
-    attempt, layout = _attempt(kind, steps)
+    attempt, layout = attempt_function(kind, steps)
     n_u, n_out = attempt.size1_in(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", n_u), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    uniform = _uniform(steps)
+    uniform = uniform_grid(steps)
 
     def field_of(packed, name):
         offset, size, _ = layout[name]
@@ -840,7 +841,7 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
-    fn, layout = _fast_path(kind, steps)
+    fn, layout = fast_path_function(kind, steps)
     chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     is_compiled, error = False, None
     if compiled:
@@ -1054,10 +1055,3 @@ class FastSizing:
             attempts=int(out["attempts"][0]), residual=float(out["residual"][0]), min_margin=out["min_margin"],
             boundary_residuals=out["residual_fine"], kind=self.kind, state_names=self.state_names,
             stage_names=self.function.stage_names, unknown_names=self.function.unknown_names)
-
-
-def bench_rows(**kwargs):
-    """The fast path's distribution over the sizing designs (see :func:`hoppercas.bench_fast.bench_rows`)."""
-    from hoppercas.bench_fast import bench_rows as rows
-
-    return rows(**kwargs)

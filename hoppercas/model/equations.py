@@ -94,7 +94,7 @@ def stress_order0(x0, delta):
     )
 
 
-def _excess_phiphi1(theta, x0, delta, a):
+def excess_phiphi1(theta, x0, delta, a):
     """T¹φφ − p¹ from (2.9) at order r²: (sin θ / a)(T⁰θθ − p⁰)."""
     sigma0, psi0 = x0[0], x0[1]
     return ca.sin(theta) / a * sigma0 * ca.sin(delta) * ca.cos(2 * psi0)
@@ -108,7 +108,7 @@ def sigma1(theta, x0, x1, delta, a):
     """
     psi0 = x0[1]
     w, z = x1[0], x1[1]
-    p1_minus_sigma1 = 0.5 * _excess_phiphi1(theta, x0, delta, a)
+    p1_minus_sigma1 = 0.5 * excess_phiphi1(theta, x0, delta, a)
     return (w * ca.cos(2 * psi0) + z * ca.sin(2 * psi0)) / ca.sin(delta) - p1_minus_sigma1
 
 
@@ -121,7 +121,7 @@ def stress_order1(theta, x0, x1, delta, a):
     """
     w, z = x1[0], x1[1]
     s1 = sigma1(theta, x0, x1, delta, a)
-    return ca.vertcat(s1 - w, -z, s1 + w, s1 + 1.5 * _excess_phiphi1(theta, x0, delta, a))
+    return ca.vertcat(s1 - w, -z, s1 + w, s1 + 1.5 * excess_phiphi1(theta, x0, delta, a))
 
 
 def _mean(T):
@@ -149,7 +149,7 @@ def _equilibrium_order1(theta, T0, T1, dT1, a):
     )
 
 
-def _total_derivative(expr, theta, states_and_rates):
+def total_derivative(expr, theta, states_and_rates):
     """d(expr)/dθ by the chain rule; states_and_rates = [(x, dx/dθ), ...]."""
     d = ca.jacobian(expr, theta)
     for x, dx in states_and_rates:
@@ -157,7 +157,7 @@ def _total_derivative(expr, theta, states_and_rates):
     return d
 
 
-def _solve_affine2(residual, unknown):
+def solve_affine2(residual, unknown):
     """Solve residual(unknown) = 0 for a 2-vector on which it depends affinely (Cramer)."""
     A = ca.jacobian(residual, unknown)
     b = ca.substitute(residual, unknown, ca.DM.zeros(2))
@@ -170,8 +170,8 @@ def order0_rhs(theta, x0, p):
     delta = p[0]
     dx0 = ca.SX.sym("dx0", 2)
     T0 = stress_order0(x0, delta)
-    residual = _equilibrium_order0(theta, T0, _total_derivative(T0, theta, [(x0, dx0)]))
-    return _solve_affine2(residual, dx0)
+    residual = _equilibrium_order0(theta, T0, total_derivative(T0, theta, [(x0, dx0)]))
+    return solve_affine2(residual, dx0)
 
 
 def order1_rhs(theta, x0, x1, p):
@@ -181,8 +181,8 @@ def order1_rhs(theta, x0, x1, p):
     dx1 = ca.SX.sym("dx1", 2)
     T0 = stress_order0(x0, delta)
     T1 = stress_order1(theta, x0, x1, delta, a)
-    dT1 = _total_derivative(T1, theta, [(x0, dx0), (x1, dx1)])
-    return _solve_affine2(_equilibrium_order1(theta, T0, T1, dT1, a), dx1)
+    dT1 = total_derivative(T1, theta, [(x0, dx0), (x1, dx1)])
+    return solve_affine2(_equilibrium_order1(theta, T0, T1, dT1, a), dx1)
 
 
 def flow_rule_ratio(theta, x0, x1, p):
@@ -269,7 +269,7 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True):
     mean = _mean(T)
 
     def d_theta(e):
-        return _total_derivative(e, theta, rates)
+        return total_derivative(e, theta, rates)
 
     def d_r(e):
         return ca.jacobian(e, r)

@@ -20,15 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas.model import equations
 from hoppercas.model.si import Design, InsertPosition, PaperProblem, insert_position, to_paper, unit_scale_problem
 from hoppercas.status import Status
 
 __all__ = ["DesignCheck", "MassFlowCheck", "WallStress", "check_design", "mass_flow_check",
-           "closed_form_mass_flow_limit", "CLOSED_FORM_LABEL", "WALL_POINTS", "PLACEMENT_RTOL"]
+           "WALL_POINTS", "PLACEMENT_RTOL"]
 
-#: How the fallback mass-flow limit is labelled wherever it is shown.
-CLOSED_FORM_LABEL = "closed-form approximation"
 #: Wall stresses are reported at this many equally spaced r from the insert's bottom edge to its apex.
 WALL_POINTS = 5
 #: r*/a of the sizing at the design's scale must reproduce the unit-scale r*/a that placed the insert.
@@ -80,43 +77,19 @@ class MassFlowCheck:
                                                "half_angle_deg", "mass_flow", "verdict")}
 
 
-def closed_form_mass_flow_limit(delta_deg: float, wall_friction_deg: float) -> tuple[float | None, str]:
-    """θ_c = 90° − ½ arccos((1 − sin δ)/(2 sin δ)) − ψ_w, degrees, and a message.
-
-    ψ_w = ½ (Φ + arcsin(sin Φ / sin δ)) is the wall value of ψ of (3.6). The arccos needs
-    sin δ ≥ 1/3 (δ ≥ 19.47°); below that (None, why).
-    """
-    s = math.sin(math.radians(delta_deg))
-    arg = (1 - s) / (2 * s)
-    if arg > 1:
-        return None, (f"the closed form needs sin(delta) >= 1/3 (delta >= 19.47 deg), got delta = {delta_deg:g} deg")
-    psi_w = equations.psi_wall(math.radians(delta_deg), math.tan(math.radians(wall_friction_deg)))
-    theta_c = 90.0 - 0.5 * math.degrees(math.acos(arg)) - math.degrees(float(psi_w))
-    return theta_c, f"{CLOSED_FORM_LABEL}: theta_c = 90 - 1/2 arccos((1 - sin delta)/(2 sin delta)) - psi_w"
-
-
 def _mass_flow_limit(delta_deg: float, wall_friction_deg: float):
-    """(theta_max_deg, closed_form_deg, status, message, source): the one adapter to the mass-flow module.
+    """(theta_max_deg, closed_form_deg, status, message, source) from Jenike's limit of the bare cone."""
+    from hoppercas.tasks.massflow import mass_flow_limit
 
-    Uses ``hoppercas.tasks.massflow.mass_flow_limit`` when it is installed; otherwise, and
-    labelled so, the closed form.
-    """
-    try:
-        from hoppercas.tasks.massflow import mass_flow_limit
-    except ModuleNotFoundError as exc:
-        if exc.name != "hoppercas.tasks.massflow":
-            raise
-        theta_c, message = closed_form_mass_flow_limit(delta_deg, wall_friction_deg)
-        return theta_c, theta_c, 0 if theta_c is not None else 2, message, CLOSED_FORM_LABEL
     r = mass_flow_limit(delta_deg, wall_friction_deg)
-    return (r.theta_max_deg, r.closed_form_deg, int(r.status), r.message, "hoppercas.tasks.massflow")
+    return r.theta_max_deg, r.closed_form_deg, r.status, r.message, "hoppercas.tasks.massflow"
 
 
 def mass_flow_check(design: Design) -> MassFlowCheck:
     """θW of ``design`` against the mass-flow limit of its material and hopper wall."""
     m, theta_w = design.material, design.hopper.half_angle
     theta_max, closed, status, message, source = _mass_flow_limit(m.delta, m.wall_friction)
-    if status != 0 or theta_max is None:
+    if status is not Status.OK or theta_max is None:
         mass_flow, verdict = None, f"undetermined: {message}"
     elif theta_w < theta_max:
         mass_flow = True
@@ -126,8 +99,6 @@ def mass_flow_check(design: Design) -> MassFlowCheck:
         mass_flow = False
         verdict = (f"funnel flow expected for the bare hopper: half angle {theta_w:g} deg >= theta_max = "
                    f"{theta_max:.2f} deg; an insert is needed for mass flow")
-    if source == CLOSED_FORM_LABEL:
-        verdict += f" [theta_max from the {CLOSED_FORM_LABEL}]"
     return MassFlowCheck(theta_max, closed, status, message, source, theta_w, mass_flow, verdict)
 
 

@@ -165,7 +165,7 @@ def _defined_prefix(values) -> int:
     return m
 
 
-def _judge(W_over_R, K):
+def judge_series(W_over_R, K):
     """(error bar, correction ratios, verdict) from W/R by order (the rule of :class:`ExpansionSizing`)."""
     m = _defined_prefix(W_over_R)
     error = abs(W_over_R[m] - W_over_R[m - 1]) if m >= 1 else None
@@ -610,7 +610,7 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
     W_over_R = tuple(None if r is None else float(equations.insert_geometry(r, hopper.theta_w_rad, hopper.a)[2])
                      for r in r_star)
     reasons = tuple(o[3] for o in per_order)
-    error, ratios, verdict = _judge(W_over_R, K)
+    error, ratios, verdict = judge_series(W_over_R, K)
     stress_orders, _ = _blocks_available(fields, K)
     term_ratios = _stress_term_ratios(fields, hopper, stress_orders, K)
     undefined = [k for k in range(K + 1) if W_over_R[k] is None]

@@ -162,7 +162,7 @@ THETA_SCAN_END = math.radians(89.0)
 SINGULAR_MARGIN = 1e-3
 
 
-def _sigma_upper(S: float) -> float:
+def sigma_upper(S: float) -> float:
     """Largest useful σ(0): above 1/(5S − 1) the series slope ψ1 is ≤ 0 and ψ never rises to ψ_w."""
     return 1.0 / (5 * S - 1) if 5 * S > 1 + 1e-9 else 1e3
 
@@ -221,7 +221,7 @@ def _scan(delta_rad: float, psi_w: float, sigmas: np.ndarray):
 def _bracket(material: Material):
     """(σ(0), θW, θ0) near the maximum of the scanned crossing angle, or None if no candidate crosses."""
     delta, psi_w = material.delta_rad, material.psi_w_hopper
-    hi = _sigma_upper(math.sin(delta))
+    hi = sigma_upper(math.sin(delta))
     sigmas = hi * np.geomspace(1e-6, 0.98, SCAN_CANDIDATES)
     crossing, theta0 = _scan(delta, psi_w, sigmas)
     if not np.any(np.isfinite(crossing)):
@@ -282,7 +282,7 @@ class _IntegrationError(RuntimeError):
     pass
 
 
-def _fold_eval(theta_w, zeta, q):
+def fold_residual(theta_w, zeta, q):
     """``_fold_function`` as numpy arrays; CVODES failures become _IntegrationError."""
     try:
         with quiet_stderr():
@@ -302,7 +302,7 @@ def _damped_step(u, du, r, q, theta0, halvings: int = 12):
         cand = u + t * du
         if theta0 < cand[0] < math.pi / 2:
             try:
-                rc, Jc, Xc = _fold_eval(cand[0], cand[1], q)
+                rc, Jc, Xc = fold_residual(cand[0], cand[1], q)
             except _IntegrationError:
                 rc = None
             if rc is not None and (np.linalg.norm(rc) < (1 - 1e-4 * t) * np.linalg.norm(r)
@@ -327,7 +327,7 @@ def _shooting(material: Material, bracket, max_iter: int = 25):
     for _ in range(2):  # a second pass if σ0 moved so far that θ0 is no longer small against 1/ψ1
         q = np.array([delta, mu, theta0])
         try:
-            r, J, X = _fold_eval(u[0], u[1], q)
+            r, J, X = fold_residual(u[0], u[1], q)
             for iterations in range(iterations + 1, iterations + max_iter + 1):
                 du = -np.linalg.solve(J, r)
                 step = _damped_step(u, du, r, q, theta0)
@@ -376,11 +376,11 @@ def branch_angle(material: Material, sigma_axis: float, theta_guess: float, max_
     q = np.array([material.delta_rad, material.mu, cone.start_angle(sigma_axis, material.delta_rad)])
     theta, zeta = float(theta_guess), math.log(sigma_axis)
     for _ in range(max_iter):
-        r, J, _ = _fold_eval(theta, zeta, q)
+        r, J, _ = fold_residual(theta, zeta, q)
         step = -r[0] / J[0, 0]
         theta += step
         if abs(step) <= 1e-13 + 1e-10 * abs(theta):  # CVODES noise in θW is ~1e-11 relative at tiny σ(0)
-            r, J, _ = _fold_eval(theta, zeta, q)
+            r, J, _ = fold_residual(theta, zeta, q)
             return theta, float(J[0, 0])
     raise RuntimeError(f"Newton in thetaW did not converge for sigma(0) = {sigma_axis:g}")
 
@@ -450,7 +450,7 @@ def _nlp(material: Material, bracket):
     Y = w[2:].reshape(-1, 2).T
     out.update(theta_w=tw, sigma0=sig0, nodes=np.vstack([sigma0 * Y[0], Y[1]]))
     try:  # independent re-check: CVODES from the NLP's σ0 to its θW, and the fold quantities there
-        r, J, X = _fold_eval(tw, math.log(sig0), np.array([delta, mu, theta0]))
+        r, J, X = fold_residual(tw, math.log(sig0), np.array([delta, mu, theta0]))
     except _IntegrationError as exc:
         out.update(status="recheck_failed", message=f"re-check integration failed: {exc}")
         return out
@@ -504,7 +504,7 @@ def _branch_end(material: Material):
     if theta_c is None or theta_c <= 0 or -(1 - S) / (2 * S) + S <= 0.05:
         return None
     theta_c = math.radians(theta_c)
-    sigma = BRANCH_END_SIGMA * _sigma_upper(math.sin(material.delta_rad))
+    sigma = BRANCH_END_SIGMA * sigma_upper(math.sin(material.delta_rad))
     try:
         theta, dpsi = branch_angle(material, sigma, theta_c)
     except (RuntimeError, np.linalg.LinAlgError):
@@ -512,7 +512,7 @@ def _branch_end(material: Material):
     if not abs(theta - theta_c) <= BRANCH_END_RTOL * theta_c or not dpsi < 0:
         return None
     theta0 = cone.start_angle(sigma, material.delta_rad)
-    _, _, X = _fold_eval(theta_c, math.log(sigma), np.array([material.delta_rad, material.mu, theta0]))
+    _, _, X = fold_residual(theta_c, math.log(sigma), np.array([material.delta_rad, material.mu, theta0]))
     return {"status": "ok", "theta_w": theta_c, "sigma0": sigma, "theta0": theta0, "states": X,
             "branch_end_deg": math.degrees(theta), "wall_psi_slope": dpsi,
             "message": "no fold above the branch end: theta_max = theta_c, the supremum approached as "
