@@ -70,11 +70,13 @@ def _build_parser():
     sw.add_argument("--from", dest="start", type=float, required=True)
     sw.add_argument("--to", dest="stop", type=float, required=True)
     sw.add_argument("--steps", type=int, default=21, help="number of values, end points included (default 21)")
-    sw.add_argument("--method", choices=("nlp", "shooting"), default="nlp")
+    sw.add_argument("--method", choices=("nlp", "shooting", "auto", "fast"), default="nlp",
+                    help="nlp (default), shooting; auto/fast: the sizing fast path")
     sw.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     sw.add_argument("--out", help="write the rows to this .csv or .json file")
     sw.add_argument("--plot", help="write a plot of the main outputs to this PNG")
-    sw.add_argument("--progress", action="store_true", help="progress bar on stderr")
+    sw.add_argument("--progress", action="store_true", help="progress bar on stderr (tqdm; on a terminal only)")
+    _add_atlas_parser(subs)  # the atlas block below
 
     bench = subs.add_parser("bench", help="speed against error: hoppercas' methods and scipy peers")
     bench.add_argument("--quick", action="store_true", help="fewer rows; under a minute on 2 cores")
@@ -212,6 +214,10 @@ def _sweep(args):
             raise ValueError(f"--{needed.replace('_', '-')} is required (it is not the swept parameter)")
     if args.param not in ("mu", "wall_friction") and "mu" not in base and "wall_friction" not in base:
         raise ValueError("--wall-friction or --mu is required (it is not the swept parameter)")
+    if args.out:
+        from hoppercas.tasks.sweep import check_output_path
+
+        check_output_path(args.out, (".csv", ".json"))
     values = np.linspace(args.start, args.stop, args.steps)
     result = sweep(args.task, args.param, values, base, method=args.method, workers=args.workers,
                    progress=args.progress)
@@ -270,11 +276,126 @@ def _export(args):
     return EXIT_OK
 
 
+# ---------------------------------------------------------------------------
+# atlas: a task on a grid of parameters (hoppercas.tasks.atlas); a self-contained block
+# ---------------------------------------------------------------------------
+
+#: Values per --grid axis at most; the whole grid is bounded by hoppercas.tasks.atlas.MAX_POINTS.
+ATLAS_MAX_COUNT = 100_000
+_ATLAS_AXES = ("delta", "wall_friction", "mu", "insert_wall_friction", "half_angle", "a")
+
+
+def _add_atlas_parser(subs):
+    at = subs.add_parser("atlas", help="a task on a grid of parameters: a design atlas (.nc or .csv)")
+    _add_material_arguments(at, required=False)
+    at.add_argument("--task", choices=("size", "stagnant", "solve"), required=True)
+    at.add_argument("--grid", action="append", required=True, metavar="AXIS=START:STOP:COUNT",
+                    help=f"a grid axis, end points included (repeatable; axes: {', '.join(_ATLAS_AXES)}; "
+                         f"angles in degrees); the last one is the continuation axis")
+    at.add_argument("--order", type=int, default=1, help="highest order stored for size (default 1)")
+    at.add_argument("--method", choices=("auto", "fast", "nlp", "shooting"), default="auto")
+    at.add_argument("--out", required=True, help="output file: .nc (netCDF) or .csv (one row per point)")
+    at.add_argument("--plot", metavar="DIR", help="write contour maps (PNG) into this directory")
+    where = at.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="local processes (default 1: in process)")
+    where.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786), or 'local' for a "
+                                           "LocalCluster of --workers processes")
+    at.add_argument("--resume", action="store_true", help="reuse the chunks finished by an interrupted run "
+                                                          "(kept in OUT.parts/ until the output is written)")
+    at.add_argument("--progress", action="store_true", help="progress bar on stderr (tqdm; on a terminal only)")
+
+
+def _parse_grid(specs):
+    """``AXIS=START:STOP:COUNT`` strings → ordered dict axis → values (ValueError naming the problem)."""
+    import numpy as np
+
+    grid = {}
+    for spec in specs:
+        name, sep, rng = spec.partition("=")
+        name = name.strip().replace("-", "_")
+        parts = rng.split(":")
+        if not sep or len(parts) != 3:
+            raise ValueError(f"--grid {spec!r}: expected AXIS=START:STOP:COUNT, e.g. delta=30:50:21")
+        if name not in _ATLAS_AXES:
+            raise ValueError(f"--grid {spec!r}: unknown axis {name!r}; allowed: {', '.join(_ATLAS_AXES)}")
+        if name in grid or (name in ("mu", "wall_friction") and ({"mu", "wall_friction"} & set(grid))):
+            raise ValueError(f"--grid {spec!r}: axis {name!r} given twice (wall_friction and mu are one axis)")
+        try:
+            start, stop, count = float(parts[0]), float(parts[1]), int(parts[2])
+        except ValueError:
+            raise ValueError(f"--grid {spec!r}: START and STOP must be numbers and COUNT an integer") from None
+        if not (1 <= count <= ATLAS_MAX_COUNT):
+            raise ValueError(f"--grid {spec!r}: COUNT must lie in [1, {ATLAS_MAX_COUNT}], got {count}")
+        if count == 1 and start != stop:
+            raise ValueError(f"--grid {spec!r}: COUNT 1 needs START == STOP (or use --{name.replace('_', '-')})")
+        if count > 1 and start == stop:
+            raise ValueError(f"--grid {spec!r}: START == STOP needs COUNT 1")
+        grid[name] = np.linspace(start, stop, count)
+    return grid
+
+
+def _atlas(args):
+    import collections
+    import os
+    import shutil
+
+    from hoppercas.tasks.atlas import MAX_POINTS, atlas, check_atlas_output, status_meanings, write_atlas
+
+    grid = _parse_grid(args.grid)
+    total = 1
+    for v in grid.values():
+        total *= v.size
+    if total > MAX_POINTS:
+        raise ValueError(f"--grid: {total} points, more than the maximum {MAX_POINTS}")
+    names = {"delta": args.delta, "wall_friction": args.wall_friction, "mu": args.mu,
+             "insert_wall_friction": args.insert_wall_friction, "insert_mu": args.insert_mu,
+             "half_angle": args.half_angle}
+    base = {k: v for k, v in names.items() if v is not None}
+    if "a" not in grid:
+        base["a"] = args.a
+    for k in list(base):
+        if k in grid:
+            raise ValueError(f"--{k.replace('_', '-')} and --grid {k}=... both given")
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    out = check_atlas_output(args.out)
+    if args.plot:
+        if os.path.exists(args.plot) and not os.path.isdir(args.plot):
+            raise ValueError(f"--plot must be a directory, got the file {args.plot!r}")
+        os.makedirs(args.plot, exist_ok=True)
+    parts = out + ".parts"
+    if not args.resume and os.path.isdir(parts):
+        shutil.rmtree(parts)  # a stale store of an earlier run: start afresh (--resume reuses it)
+    try:
+        ds = atlas(args.task, grid, base=base, order=args.order, method=args.method,
+                   scheduler=args.scheduler, workers=args.workers, progress=args.progress, resume=parts)
+    except KeyboardInterrupt:
+        print(f"hoppercas: interrupted; finished chunks are kept in {parts}: rerun with --resume", file=sys.stderr)
+        return 130
+    write_atlas(ds, out)
+    shutil.rmtree(parts, ignore_errors=True)
+    counts = collections.Counter(int(s) for s in ds["status"].values.ravel())
+    meanings = status_meanings(args.task)
+    wall = ds.attrs["wall_time_s"]
+    print(f"hoppercas atlas: task {args.task}, {total} points ({' x '.join(f'{k} {v.size}' for k, v in grid.items())}),"
+          f" method {args.method}, {wall:.3g} s ({total / wall:.4g} points/s); resumed lines: "
+          f"{ds.attrs['lines_resumed']}")
+    for code, n in sorted(counts.items()):
+        print(f"  status {code:>2}: {n:>8d}  {meanings.get(code, '')}")
+    print(f"wrote {out}")
+    if args.plot:
+        from hoppercas.plotting import plot_atlas
+
+        for f in plot_atlas(ds, args.plot):
+            print(f"wrote {f}")
+    return EXIT_OK if counts.get(0) else EXIT_FAILED
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
     handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench,
-                "export": _export}
+                "export": _export, "atlas": _atlas}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
 
-__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "save_figure", "finish_line_plot"]
+__all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "plot_atlas", "save_figure", "finish_line_plot"]
 
 
 def meridian_xy(r, theta_rad, a):
@@ -131,3 +132,132 @@ def plot_sweep(result, columns, out):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, out)
+
+
+# ---------------------------------------------------------------------------
+# Design atlases (hoppercas.tasks.atlas): contour maps over (wall friction, half angle)
+# ---------------------------------------------------------------------------
+
+_ATLAS_PANELS = {"stagnant": (("theta_star_deg", "theta* (deg)"), ("psi_w_deg", "psi_w (deg)")),
+                 "solve": (("sigma0_insert", "sigma0 on the insert wall"), ("psi0_hopper_deg", "psi0 on the hopper "
+                                                                                             "wall (deg)"))}
+
+
+def plot_atlas(ds, out_dir, max_deltas: int = 3) -> list:
+    """Contour maps of an atlas over (wall friction, θW), one PNG per δ (at most ``max_deltas``: ends and middle).
+
+    Size atlases: W/R without correction, W/R at the highest order K, and the size of the last
+    term |W/R_K − W/R_(K−1)| (what the last correction changed: an error estimate of order K−1,
+    not of order K). Drawn on every panel: where a solution was found (status 0, solid black),
+    where the order-0 size exists (dashed), and the stagnant-zone boundary — the contour
+    ``has_stagnant_zone`` of a stagnant atlas, else ψ_w = 45° (from δ and Φ_w; ψ⁰ runs
+    continuously from −ψ_w at the insert to +ψ_w at the hopper wall, so ψ_w > 45° means it
+    crosses 45° inside the gap: a stagnant zone). Other grid axes are taken at their first value.
+
+    Returns the paths written.
+    """
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    dims = list(ds["status"].dims)
+    x_name = "wall_friction" if "wall_friction" in dims else "mu" if "mu" in dims else None
+    if x_name is None or "half_angle" not in dims:
+        raise ValueError(f"plot_atlas needs wall_friction (or mu) and half_angle on the grid, got axes {dims}")
+    if ds.sizes[x_name] < 2 or ds.sizes["half_angle"] < 2:
+        raise ValueError("plot_atlas needs at least 2 values of the wall friction and of half_angle")
+    task = ds.attrs.get("task", "size")
+    base = json.loads(ds.attrs.get("base", "{}"))
+    fixed = {d: 0 for d in dims if d not in (x_name, "half_angle", "delta")}
+    if "delta" in dims:
+        n = ds.sizes["delta"]
+        picks = sorted({0, n // 2, n - 1})[:max_deltas] if n > 1 else [0]
+    else:
+        picks = [None]
+    os.makedirs(out_dir, exist_ok=True)
+    written = []
+    for pick in picks:
+        sel = dict(fixed)
+        if pick is not None:
+            sel["delta"] = pick
+        sub = ds.isel(sel)
+        delta = float(sub["delta"].values) if pick is not None else float(base["delta"])
+        panels = _atlas_panels(sub, task)
+        x = sub[x_name].values
+        y = sub["half_angle"].values
+        fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 4.2), squeeze=False)
+        for ax, (field, label) in zip(axes[0], panels):
+            z = np.ma.masked_invalid(field.transpose("half_angle", x_name).values)
+            if z.count() >= 2 and np.ptp(z.compressed()) > 0:
+                cs = ax.contourf(x, y, z, levels=12, cmap="viridis")
+                fig.colorbar(cs, ax=ax, shrink=0.85)
+            ax.set_title(label, fontsize=9)
+            ax.set_xlabel("wall friction angle Phi_w (deg)" if x_name == "wall_friction" else "mu = tan Phi_w")
+            ax.set_ylabel("half angle theta_W (deg)")
+            handles = _atlas_boundaries(ax, sub, task, x_name, x, y, delta)
+            if handles:
+                ax.legend(handles=handles, fontsize=6, loc="upper right")
+        others = ", ".join(f"{d} = {float(ds[d].values[i]):g}" for d, i in fixed.items())
+        fig.suptitle(f"atlas ({task}): delta = {delta:g} deg" + (f"; {others}" if others else ""), fontsize=10)
+        name = f"atlas_{task}_delta_{delta:g}.png"
+        written.append(save_figure(fig, os.path.join(out_dir, name)))
+    return written
+
+
+def _atlas_panels(sub, task):
+    if task != "size":
+        return [(sub[name], label) for name, label in _ATLAS_PANELS[task] if name in sub]
+    wr = sub["W_over_R"]
+    orders = [int(k) for k in sub["order"].values]
+    top = max(orders)
+    panels = [(wr.sel(order=0), "W/R without correction (order 0)")]
+    if top >= 1:
+        panels.append((wr.sel(order=top), f"W/R with correction (order {top})"))
+        panels.append((abs(wr.sel(order=top) - wr.sel(order=top - 1)),
+                       f"|W/R order {top} - order {top - 1}| (last term)"))
+    return panels
+
+
+def _atlas_boundaries(ax, sub, task, x_name, x, y, delta):
+    """Status contours on ``ax``; returns legend handles for what was drawn."""
+    from matplotlib.lines import Line2D
+
+    from hoppercas.model.parameters import Material
+
+    handles = []
+
+    def contour(field, level, **style):
+        f = np.asarray(field, dtype=float)
+        if np.nanmin(f) < level < np.nanmax(f):
+            ax.contour(x, y, f, levels=[level], **style)
+            return True
+        return False
+
+    ok = (sub["status"] == 0).transpose("half_angle", x_name).values.astype(float)
+    if contour(ok, 0.5, colors="k", linewidths=1.4):
+        handles.append(Line2D([], [], color="k", lw=1.4, label="solved (status 0) | not"))
+    if task == "size":
+        exists = np.isfinite(sub["W_over_R"].sel(order=0).transpose("half_angle", x_name).values).astype(float)
+        if contour(exists, 0.5, colors="k", linewidths=1.0, linestyles="--"):
+            handles.append(Line2D([], [], color="k", lw=1.0, ls="--", label="order-0 size exists | not"))
+    if "has_stagnant_zone" in sub:
+        has = sub["has_stagnant_zone"].transpose("half_angle", x_name).values.astype(float)
+        has[has < 0] = np.nan
+        if contour(np.nan_to_num(has, nan=0.0), 0.5, colors="tab:red", linewidths=1.4):
+            handles.append(Line2D([], [], color="tab:red", lw=1.4, label="stagnant zone boundary"))
+    else:
+        psi = np.full(x.size, np.nan)
+        for i, v in enumerate(x):
+            try:
+                m = Material(delta, **{x_name: float(v)})
+            except ValueError:
+                continue  # wall friction above delta: no psi_w
+            psi[i] = math.degrees(m.psi_w_hopper)
+        psi_grid = np.broadcast_to(psi, (y.size, x.size))
+        if np.any(np.isfinite(psi)) and contour(np.where(np.isfinite(psi_grid), psi_grid, np.nanmax(psi) + 1),
+                                                45.0, colors="tab:red", linewidths=1.4, linestyles=":"):
+            handles.append(Line2D([], [], color="tab:red", lw=1.4, ls=":", label="psi_w = 45 deg (stagnant beyond)"))
+    return handles

@@ -40,7 +40,7 @@ def test_existence_limit_is_located():
 
 def test_process_pool_matches_sequential(size_sweep):
     with ProcessPoolExecutor(max_workers=2) as ex:
-        par = sweep("size", "mu", MUS, BASE, executor=ex)
+        par = sweep("size", "mu", MUS, BASE, executor=ex, workers=2)
     np.testing.assert_allclose(par.column("W_over_R_order1"), size_sweep.column("W_over_R_order1"), atol=1e-10)
     assert [p.value for p in par.points] == list(MUS)
 

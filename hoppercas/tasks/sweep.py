@@ -1,14 +1,20 @@
 """Parameter sweeps with continuation, for any task (fields, sizing, stagnant zone).
 
-One built solver serves the whole sweep (material and geometry are NLP parameters);
-each point is warm-started from its neighbour.  When a point fails, the step towards
-it is shortened (bisected) from the last good point; if even short steps fail, the
-sweep records an *existence limit* — the last value with a solution and the first
-without — and carries on (later points are tried from a cold start).
+One built solver per process serves the whole sweep (material and geometry are parameters);
+each point is warm-started from its neighbour.  When a point fails, the step towards it is
+shortened (bisected) from the last good point; if even short steps fail, the sweep records an
+*existence limit* — the last value with a solution and the first without — and carries on
+(later points are tried from a cold start).
 
-Parallel sweeps split the values into contiguous chunks, one continuation per chunk, run
-through any :class:`concurrent.futures.Executor` (e.g. ``ProcessPoolExecutor``, or
-``dask.distributed.Client(...).get_executor()`` for a cluster).
+This module also holds the machinery that :mod:`hoppercas.tasks.atlas` shares:
+
+* :func:`_run_chunk` — continuation along one line of values (the one chunk runner);
+* :func:`run_chunks` — chunks run in process, on any :class:`concurrent.futures.Executor`, or on a
+  ``dask.distributed.Client`` (results in completion order);
+* :func:`progress_bar` (tqdm on stderr) and the atomic writers :func:`write_csv` /
+  :func:`write_text` with :func:`check_output_path`.
+
+The solver calls themselves are in one adapter, ``hoppercas.tasks.atlas._solve_point``.
 """
 
 from __future__ import annotations
@@ -16,19 +22,27 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 import sys
+import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from hoppercas.model.parameters import Hopper, Material
 
-__all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASKS"]
+__all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASKS", "METHODS", "run_chunks",
+           "progress_bar", "write_csv", "write_text", "check_output_path"]
 
 SWEEP_PARAMETERS = ("mu", "wall_friction", "delta", "half_angle", "a")
 SWEEP_TASKS = ("solve", "size", "stagnant")
-METHODS = ("nlp", "shooting")
+#: "auto": the task's default answer path (size: the fast path with its fallbacks; stagnant:
+#: shooting; solve: the NLP); "fast": size only; "nlp"/"shooting" as in ``size_insert``.
+METHODS = ("auto", "fast", "nlp", "shooting")
+#: The status of a point whose parameters are invalid (a sweep's historical code: "no solution").
+INVALID_INPUT_STATUS = 2
 
 
 @dataclass(frozen=True)
@@ -75,7 +89,7 @@ class SweepResult:
         return np.array([p.value for p in self.points])
 
     def column(self, name: str) -> np.ndarray:
-        """One output across the sweep (NaN where a point failed or the output is undefined)."""
+        """One numeric output across the sweep (NaN where a point failed or the output is undefined)."""
         return np.array([_num(p.outputs.get(name)) for p in self.points])
 
     def rows(self) -> list:
@@ -84,19 +98,16 @@ class SweepResult:
                  "solve_time_s": p.solve_time_s, "message": p.message} for p in self.points]
 
     def to_csv(self, path) -> None:
+        """One row per point: the parameter, ``status``, the outputs (sorted), ``solve_time_s``, ``message``."""
         rows = self.rows()
-        with open(path, "w", newline="") as fh:
-            writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(path, list(rows[0]), rows)
 
     def to_json(self, path=None) -> str:
         text = json.dumps({"task": self.task, "parameter": self.parameter, "method": self.method, "base": self.base,
                            "limits": list(self.limits), "wall_time_s": self.wall_time_s,
                            "points": [asdict(p) for p in self.points]}, default=_json_default)
         if path is not None:
-            with open(path, "w") as fh:
-                fh.write(text)
+            write_text(path, text)
         return text
 
 
@@ -105,9 +116,84 @@ def _num(v):
 
 
 def _json_default(obj):
-    if isinstance(obj, (np.floating, np.integer)):
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
         return obj.item()
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+# ---------------------------------------------------------------------------
+# Output files: checked before any work, written atomically
+# ---------------------------------------------------------------------------
+
+def check_output_path(path, extensions, name: str = "out") -> str:
+    """``path`` as a string if a file with one of ``extensions`` can be written there, else ValueError.
+
+    Checked before any work so that a long run never ends in an unwritable path.
+    """
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in extensions:
+        raise ValueError(f"{name} must end in one of {', '.join(extensions)}, got {path!r}")
+    if os.path.isdir(path):
+        raise ValueError(f"{name} is a directory: {path!r}")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise ValueError(f"{name}: directory {parent!r} does not exist")
+    if not os.access(parent, os.W_OK):
+        raise ValueError(f"{name}: directory {parent!r} is not writable")
+    return path
+
+
+@contextmanager
+def atomic_path(path):
+    """Yield a temporary path beside ``path``; on success it replaces ``path`` (``os.replace``), else it is removed.
+
+    Readers never see a half-written file, and an interrupted write leaves the old file intact.
+    """
+    path = os.fspath(path)
+    directory, base = os.path.split(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp", dir=directory)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def write_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically."""
+    with atomic_path(path) as tmp, open(tmp, "w") as fh:
+        fh.write(text)
+
+
+def write_csv(path, fieldnames, rows) -> None:
+    """Write dict ``rows`` with columns ``fieldnames`` to ``path`` atomically (stdlib csv; None → empty cell)."""
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(fieldnames))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+# ---------------------------------------------------------------------------
+# Progress: tqdm on stderr
+# ---------------------------------------------------------------------------
+
+def progress_bar(total: int, progress, desc: str):
+    """A tqdm bar on stderr counting points, or None.
+
+    ``progress``: False (none), True (only when stderr is a terminal, so logs are not garbled by
+    carriage returns) or ``"always"`` (also when stderr is redirected).
+    """
+    if progress not in (False, True, "always"):
+        raise ValueError(f"progress must be False, True or 'always', got {progress!r}")
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="pt", file=sys.stderr, disable=None if progress is True else False,
+                mininterval=0.5, dynamic_ncols=True)
 
 
 # ---------------------------------------------------------------------------
@@ -130,69 +216,29 @@ def _inputs(base: dict, parameter: str, value: float):
     return material, hopper
 
 
-class _Task:
-    """A task's solver (built once per process) and its scalar outputs."""
+def _point_solver():
+    from hoppercas.tasks.atlas import _solve_point  # the one adapter to the solvers (atlas imports this module)
 
-    def __init__(self, task: str, method: str):
-        self.task, self.method = task, method
-        self._solver = None
-
-    def solver(self):
-        if self._solver is None and self.method == "nlp":
-            if self.task == "size":
-                from hoppercas.tasks.sizing import sizing_solver
-
-                self._solver = sizing_solver("stress")
-            else:
-                from hoppercas.methods.ipopt import FieldSolver
-
-                self._solver = FieldSolver("velocity" if self.task == "solve" else "order0")
-        return self._solver
-
-    def run(self, material, hopper, guess):
-        """(status, message, outputs, warm-start object) for one point."""
-        if self.task == "size":
-            from hoppercas.tasks.sizing import size_insert
-
-            res = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
-                   else size_insert(material, hopper, method="shooting"))
-            out = {k: v for k, v in res.as_dict().items()
-                   if k not in ("status", "success", "message", "method", "characteristics", "solve_time_s")}
-            # a broken-down corrected criterion still yields the order-0 size: keep it as a solution
-            ok = res.r_star_order0 is not None
-            return res.status, res.message, out, (res if ok else None)
-        from hoppercas.methods.shooting import solve_shooting
-
-        fields_task = "velocity" if self.task == "solve" else "order0"
-        sol = (self.solver().solve(material, hopper, initial_guess=guess) if self.method == "nlp"
-               else solve_shooting(material, hopper, fields_task))
-        if self.task == "stagnant":
-            from hoppercas.tasks.stagnant import stagnant_from_fields
-
-            res = stagnant_from_fields(sol, self.method)
-            out = {"theta_star_deg": res.theta_star_deg, "has_stagnant_zone": res.has_stagnant_zone,
-                   "psi_w_deg": res.psi_w_deg}
-            return res.status, res.message, out, (sol if sol.success else None)
-        out = {}
-        if sol.stages:
-            th = hopper.half_angle
-            out = {"sigma0_insert": sol.sigma0(-th), "sigma0_mid": sol.sigma0(0.0), "psi0_mid_deg":
-                   math.degrees(sol.psi0(0.0)), "max_bc_residual": sol.max_bc_residual}
-            if sol.has("w"):
-                out.update(w_insert=sol.w(-th), z_insert=sol.z(-th), sigma1_insert=sol.sigma1(-th))
-            if sol.has("v_r0"):
-                out.update(v_r0_mid=sol.v_r0(0.0), v_r1_insert=sol.v_r1(-th), v_theta1_mid=sol.v_theta1(0.0))
-        return sol.status, sol.message, out, (sol if sol.success else None)
+    return _solve_point
 
 
 # ---------------------------------------------------------------------------
-# Continuation along one chunk of values
+# The chunk runner: continuation along one line of values
 # ---------------------------------------------------------------------------
 
 def _run_chunk(task: str, method: str, parameter: str, base: dict, values, max_halvings: int = 4,
-               progress=None):
-    """Continuation along ``values``; returns (points, limits). Runs in a worker process too."""
-    runner = _Task(task, method)
+               on_point=None, order: int = 1, invalid_status: int = INVALID_INPUT_STATUS):
+    """Continuation along ``values`` of ``parameter`` (the rest fixed by ``base``); returns (points, limits).
+
+    The one chunk runner of sweeps and atlases; runs in worker processes too, so its arguments
+    are plain parameters (each process builds its own solver). ``on_point`` is called after each
+    point (progress); ``invalid_status`` is the status of a point with invalid parameters.
+    """
+    solve_point = _point_solver()
+
+    def run(material, hopper, guess):
+        return solve_point(task, material, hopper, guess, method, order=order)
+
     points, limits = [], []
     last_value, last_guess = None, None
     for value in values:
@@ -200,38 +246,44 @@ def _run_chunk(task: str, method: str, parameter: str, base: dict, values, max_h
         try:
             material, hopper = _inputs(base, parameter, value)
         except ValueError as exc:
-            points.append(SweepPoint(float(value), 2, f"invalid parameters: {exc}", {}, 0.0))
+            points.append(SweepPoint(float(value), invalid_status, f"invalid parameters: {exc}", {}, 0.0))
             last_value, last_guess = None, None
-            _tick(progress)
+            if on_point is not None:
+                on_point()
             continue
-        status, message, outputs, guess = runner.run(material, hopper, last_guess)
+        status, message, outputs, guess = run(material, hopper, last_guess)
         if guess is None and last_guess is not None:
             # Shorten the step: walk from the last good value towards this one by halves.
-            status, message, outputs, guess, limit = _shortened(runner, base, parameter, last_value, last_guess,
+            status, message, outputs, guess, limit = _shortened(run, base, parameter, last_value, last_guess,
                                                                 float(value), max_halvings, (status, message,
                                                                                              outputs))
             if limit is not None:
                 limits.append(limit)
         points.append(SweepPoint(float(value), int(status), message, outputs, time.perf_counter() - t0))
         last_value, last_guess = (float(value), guess) if guess is not None else (None, None)
-        _tick(progress)
+        if on_point is not None:
+            on_point()
     return points, limits
 
 
-def _shortened(runner, base, parameter, good_value, good_guess, target, max_halvings, failed):
+def _shortened(run, base, parameter, good_value, good_guess, target, max_halvings, failed):
     """Approach ``target`` from ``good_value`` in shorter steps; locate the existence limit if it fails."""
     lo, guess = good_value, good_guess
     hi = target
     for _ in range(max_halvings):
         mid = 0.5 * (lo + hi)
-        material, hopper = _inputs(base, parameter, mid)
-        status, message, outputs, g = runner.run(material, hopper, guess)
+        try:
+            material, hopper = _inputs(base, parameter, mid)
+        except ValueError:
+            hi = mid  # not reached between two valid values (ranges are intervals); kept for safety
+            continue
+        status, message, outputs, g = run(material, hopper, guess)
         if g is None:
             hi = mid  # the limit lies before mid
             continue
         lo, guess = mid, g
         material, hopper = _inputs(base, parameter, target)
-        status, message, outputs, g = runner.run(material, hopper, guess)
+        status, message, outputs, g = run(material, hopper, guess)
         if g is not None:
             return status, message, outputs, g, None
     status, message, outputs = failed
@@ -241,36 +293,126 @@ def _shortened(runner, base, parameter, good_value, good_guess, target, max_halv
     return status, message, outputs, None, limit
 
 
-def _tick(progress):
-    if progress is not None:
-        progress.step()
+# ---------------------------------------------------------------------------
+# Running chunks: in process, on an Executor, or on a dask Client
+# ---------------------------------------------------------------------------
+
+def _warm_worker(task: str, method: str) -> None:
+    """Process-pool initializer: build this process' solver before the first chunk arrives."""
+    from hoppercas.tasks.atlas import _solver
+
+    _solver(task, method)
 
 
-class _Progress:
-    """A one-line text progress bar on stderr."""
+def process_pool(workers: int, task: str, method: str):
+    """A ``ProcessPoolExecutor`` of ``workers`` fresh (spawned) processes, each building its solver at start.
 
-    def __init__(self, total, stream=None, width=30):
-        self.total, self.done, self.width = total, 0, width
-        self.stream = stream or sys.stderr
-        self.t0 = time.perf_counter()
+    Spawned, not forked: the parent may hold threads (tqdm's monitor, a dask client) and CasADi
+    state that a fork would copy half-way.
+    """
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
 
-    def step(self, n=1):
-        self.done += n
-        filled = int(self.width * self.done / max(self.total, 1))
-        elapsed = time.perf_counter() - self.t0
-        self.stream.write(f"\r[{'#' * filled}{'.' * (self.width - filled)}] {self.done}/{self.total} "
-                          f"{elapsed:.1f} s")
-        if self.done >= self.total:
-            self.stream.write("\n")
-        self.stream.flush()
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_warm_worker, initargs=(task, method))
+
+
+def dask_client(scheduler, workers: int | None):
+    """(client, owned) for ``scheduler``: a ``distributed.Client``, an address, or ``"local"``.
+
+    ``"local"`` starts a ``distributed.LocalCluster`` of ``workers`` processes, one thread each
+    (closed with the client). An address connects to a running scheduler.
+    """
+    try:
+        import distributed
+    except ImportError as exc:
+        from hoppercas.tasks.atlas import MissingDependency
+
+        raise MissingDependency("dask.distributed") from exc
+    if isinstance(scheduler, distributed.Client):
+        return scheduler, False
+    if not isinstance(scheduler, str) or not scheduler:
+        raise ValueError(f"scheduler must be a dask Client, an address such as 'tcp://host:8786', or 'local', "
+                         f"got {scheduler!r}")
+    if scheduler == "local":
+        cluster = distributed.LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
+                                           dashboard_address=None, host="127.0.0.1")
+        client = distributed.Client(cluster)
+        # close the cluster with the client
+        client._hoppercas_cluster = cluster  # noqa: SLF001 - our own attribute on our own client
+        return client, True
+    try:
+        return distributed.Client(scheduler, timeout="10s"), True
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"scheduler: cannot connect to {scheduler!r}: {exc}") from exc
+
+
+def close_client(client) -> None:
+    cluster = getattr(client, "_hoppercas_cluster", None)
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def client_threads(client) -> int:
+    """Total worker threads of a dask client (its parallelism), at least 1."""
+    return max(1, sum(client.nthreads().values()))
+
+
+def run_chunks(fn, chunks, *, executor=None, client=None, local_kwargs=None):
+    """``fn(*args)`` for each ``args`` in ``chunks``; yields ``(index, result)`` in completion order.
+
+    In process when neither ``executor`` nor ``client`` is given (then with ``local_kwargs``, e.g.
+    a per-point progress callback that cannot travel to another process). On a dask ``client`` a chunk
+    lost with its worker is rerun elsewhere by the scheduler (``distributed.scheduler.allowed-failures``);
+    a ``ProcessPoolExecutor`` whose process dies raises ``BrokenProcessPool`` instead. On an
+    exception (or KeyboardInterrupt) the chunks not yet started are cancelled.
+    """
+    chunks = list(chunks)
+    if executor is None and client is None:
+        for i, args in enumerate(chunks):
+            yield i, fn(*args, **(local_kwargs or {}))
+        return
+    if client is not None:
+        import distributed
+
+        futures = {client.submit(fn, *args, pure=False): i for i, args in enumerate(chunks)}
+        done_iter = distributed.as_completed(futures)
+    else:
+        from concurrent.futures import as_completed
+
+        futures = {executor.submit(fn, *args): i for i, args in enumerate(chunks)}
+        done_iter = as_completed(futures)
+    try:
+        for fut in done_iter:
+            yield futures[fut], fut.result()
+    finally:
+        for fut in futures:
+            if not fut.done():
+                fut.cancel()
 
 
 # ---------------------------------------------------------------------------
 # The public function
 # ---------------------------------------------------------------------------
 
+def _validate_method(task: str, method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if method == "fast" and task != "size":
+        raise ValueError(f"method 'fast' exists for task 'size' only (task {task!r}: use 'auto', 'nlp' or 'shooting')")
+
+
+def _positive_int(name, value, allow_none=True):
+    if value is None and allow_none:
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
 def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp", executor=None,
-          workers: int | None = None, progress: bool = False, max_halvings: int = 4) -> SweepResult:
+          scheduler=None, workers: int | None = None, chunk_size: int | None = None, progress=False,
+          max_halvings: int = 4) -> SweepResult:
     """Sweep ``parameter`` over ``values`` for ``task`` with continuation.
 
     Parameters
@@ -283,14 +425,21 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     base : dict
         The fixed parameters as Material/Hopper keyword arguments, e.g.
         ``{"delta": 40, "wall_friction": 23, "half_angle": 35}``.
-    method : {"nlp", "shooting"}
-        ``nlp`` reuses one built solver and warm-starts; ``shooting`` solves each point anew.
+    method : {"nlp", "shooting", "auto", "fast"}
+        ``nlp`` reuses one built solver and warm-starts; ``shooting`` solves each point anew;
+        ``auto``/``fast`` (size): the fast path with its fallbacks, warm-started.
     executor : concurrent.futures.Executor, optional
-        Runs contiguous chunks in parallel (one continuation each).
+        Runs contiguous chunks in parallel (one continuation each); give ``workers`` (its
+        parallelism) or ``chunk_size`` with it.
+    scheduler : distributed.Client, str, optional
+        A dask client, a scheduler address, or ``"local"`` (a LocalCluster of ``workers`` processes).
     workers : int, optional
-        With no executor: a ``ProcessPoolExecutor`` of this many processes (1 = in process).
-    progress : bool
-        A progress bar on stderr.
+        The number of chunks run in parallel; with no executor or scheduler, a process pool of
+        this many processes (1 = in process).
+    chunk_size : int, optional
+        Values per chunk (instead of ``workers`` chunks).
+    progress : bool or "always"
+        A tqdm progress bar on stderr (True: only on a terminal).
     max_halvings : int
         Step shortenings tried before declaring an existence limit.
     """
@@ -298,8 +447,7 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
         raise ValueError(f"task must be one of {SWEEP_TASKS}, got {task!r}")
     if parameter not in SWEEP_PARAMETERS:
         raise ValueError(f"parameter must be one of {SWEEP_PARAMETERS}, got {parameter!r}")
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    _validate_method(task, method)
     values = np.asarray(values, dtype=float).ravel()
     if values.size == 0 or not np.all(np.isfinite(values)):
         raise ValueError(f"values must be a non-empty sequence of finite numbers, got {values!r}")
@@ -308,37 +456,62 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     unknown = set(base) - set(_MATERIAL_KEYS) - set(_HOPPER_KEYS)
     if unknown:
         raise ValueError(f"base has unknown keys {sorted(unknown)}; allowed: {_MATERIAL_KEYS + _HOPPER_KEYS}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    _positive_int("workers", workers)
+    _positive_int("chunk_size", chunk_size)
+    if executor is not None and scheduler is not None:
+        raise ValueError("give executor or scheduler, not both")
+    if executor is not None and workers is None and chunk_size is None:
+        # An Executor does not say how parallel it is (no public attribute): the caller does.
+        raise ValueError("with an executor, give workers= (its parallelism) or chunk_size=")
     _inputs(base, parameter, values[0])  # fail fast on a bad base (the message names the parameter)
 
     t0 = time.perf_counter()
-    bar = _Progress(values.size) if progress else None
-    if executor is None and (workers is None or workers == 1):
-        points, limits = _run_chunk(task, method, parameter, base, values, max_halvings, bar)
-    else:
-        own = executor is None
-        if own:
-            from concurrent.futures import ProcessPoolExecutor
-
-            executor = ProcessPoolExecutor(max_workers=workers)
-        n_chunks = workers or getattr(executor, "_max_workers", None) or 2
-        chunks = [c for c in np.array_split(values, min(n_chunks, values.size)) if c.size]
-        try:
-            futures = [executor.submit(_run_chunk, task, method, parameter, base, c, max_halvings) for c in chunks]
-            points, limits = [], []
-            for fut, chunk in zip(futures, chunks):
-                pts, lims = fut.result()
-                points.extend(pts)
-                limits.extend(lims)
-                if bar is not None:
-                    bar.step(chunk.size)
-        finally:
-            if own:
-                executor.shutdown()
-        limits.extend(_chunk_boundary_limits(points, parameter, limits))
+    parallel = executor is not None or scheduler is not None or (workers or 1) > 1 or chunk_size is not None
+    bar = progress_bar(values.size, progress, f"sweep {task}")
+    try:
+        if not parallel:
+            points, limits = _run_chunk(task, method, parameter, base, values, max_halvings,
+                                        bar.update if bar is not None else None)
+        else:
+            points, limits = _run_parallel(task, method, parameter, base, values, max_halvings, executor,
+                                           scheduler, workers, chunk_size, bar)
+    finally:
+        if bar is not None:
+            bar.close()
     return SweepResult(task=task, parameter=parameter, method=method, base=dict(base), points=tuple(points),
                        limits=tuple(limits), wall_time_s=time.perf_counter() - t0)
+
+
+def _run_parallel(task, method, parameter, base, values, max_halvings, executor, scheduler, workers, chunk_size,
+                  bar):
+    client, own_client, own_executor = None, False, False
+    if scheduler is not None:
+        client, own_client = dask_client(scheduler, workers)
+    elif executor is None:
+        executor, own_executor = process_pool(workers or 1, task, method), True
+    try:
+        if chunk_size is not None:
+            n_chunks = math.ceil(values.size / chunk_size)
+        else:
+            n_chunks = workers if workers is not None else client_threads(client)
+        chunks = [c for c in np.array_split(values, min(n_chunks, values.size)) if c.size]
+        results = [None] * len(chunks)
+        for i, res in run_chunks(_run_chunk, [(task, method, parameter, base, c, max_halvings) for c in chunks],
+                                 executor=executor, client=client):
+            results[i] = res
+            if bar is not None:
+                bar.update(chunks[i].size)
+    finally:
+        if own_executor:
+            executor.shutdown(cancel_futures=True)
+        if own_client:
+            close_client(client)
+    points, limits = [], []
+    for pts, lims in results:
+        points.extend(pts)
+        limits.extend(lims)
+    limits.extend(_chunk_boundary_limits(points, parameter, limits))
+    return points, limits
 
 
 def _chunk_boundary_limits(points, parameter, known):
