@@ -32,7 +32,7 @@ from hoppercas.tasks.sweep import (METHODS, SWEEP_TASKS, _HOPPER_KEYS, _MATERIAL
                                    _run_chunk, _validate_method, atomic_path, check_output_path, client_threads,
                                    close_client, dask_client, process_pool, progress_bar, run_chunks, write_csv)
 
-__all__ = ["atlas", "write_atlas", "atlas_rows", "failures", "AXES", "TASKS", "INVALID_INPUT", "MAX_POINTS",
+__all__ = ["atlas", "write_atlas", "atlas_rows", "failures", "worker_info", "AXES", "TASKS", "INVALID_INPUT", "MAX_POINTS",
            "MissingDependency", "status_meanings"]
 
 TASKS = SWEEP_TASKS
@@ -146,6 +146,20 @@ def _solver(task: str, method: str):
 
             _SOLVERS[key] = FieldSolver("velocity" if task == "solve" else "order0")
     return _SOLVERS[key]
+
+
+def worker_info() -> dict:
+    """What this process has built: pid, the solvers in its cache and whether their fast paths are compiled.
+
+    For checking a cluster: ``client.run(worker_info)`` (each worker builds its own solvers; the
+    compiled libraries come from the disk cache ``hoppercas.codegen.cache.cache_directory()``).
+    """
+    from hoppercas.codegen.cache import cache_directory
+
+    fast = {f"{task}/{method}": {steps: fn.compiled for steps, fn in getattr(solver, "_fast", {}).items()}
+            for (task, method), solver in _SOLVERS.items() if solver is not None}
+    return {"pid": os.getpid(), "solvers": sorted(f"{t}/{m}" for t, m in _SOLVERS), "fast_compiled": fast,
+            "cache_directory": cache_directory()}
 
 
 def _fast_only(solver, material, hopper, guess):
