@@ -296,10 +296,9 @@ def _add_atlas_parser(subs):
     at.add_argument("--method", choices=("auto", "fast", "nlp", "shooting"), default="auto")
     at.add_argument("--out", required=True, help="output file: .nc (netCDF) or .csv (one row per point)")
     at.add_argument("--plot", metavar="DIR", help="write contour maps (PNG) into this directory")
-    where = at.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, default=1, help="local processes (default 1: in process)")
-    where.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786), or 'local' for a "
-                                           "LocalCluster of --workers processes")
+    at.add_argument("--workers", type=int, default=1, help="local processes (default 1: in process)")
+    at.add_argument("--scheduler", help="dask scheduler address (tcp://host:8786), or 'local' for a dask "
+                                        "LocalCluster of --workers processes")
     at.add_argument("--resume", action="store_true", help="reuse the chunks finished by an interrupted run "
                                                           "(kept in OUT.parts/ until the output is written)")
     at.add_argument("--progress", action="store_true", help="progress bar on stderr (tqdm; on a terminal only)")
@@ -335,11 +334,7 @@ def _parse_grid(specs):
 
 
 def _atlas(args):
-    import collections
-    import os
-    import shutil
-
-    from hoppercas.tasks.atlas import MAX_POINTS, atlas, check_atlas_output, status_meanings, write_atlas
+    from hoppercas.tasks.atlas import MAX_POINTS
 
     grid = _parse_grid(args.grid)
     total = 1
@@ -358,14 +353,29 @@ def _atlas(args):
             raise ValueError(f"--{k.replace('_', '-')} and --grid {k}=... both given")
     if args.workers < 1:
         raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    if args.scheduler not in (None, "local") and args.workers != 1:
+        raise ValueError("--workers is for local processes (or --scheduler local); a remote scheduler has its own")
+    try:
+        return _run_atlas(args, grid, base, total)
+    except ImportError as exc:  # hoppercas.tasks.atlas.MissingDependency: names the extra to install
+        print(f"hoppercas: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+
+
+def _run_atlas(args, grid, base, total):
+    import collections
+    import os
+
+    from hoppercas.tasks.atlas import atlas, check_atlas_output, remove_resume_store, status_meanings, write_atlas
+
     out = check_atlas_output(args.out)
     if args.plot:
         if os.path.exists(args.plot) and not os.path.isdir(args.plot):
             raise ValueError(f"--plot must be a directory, got the file {args.plot!r}")
         os.makedirs(args.plot, exist_ok=True)
     parts = out + ".parts"
-    if not args.resume and os.path.isdir(parts):
-        shutil.rmtree(parts)  # a stale store of an earlier run: start afresh (--resume reuses it)
+    if not args.resume:
+        remove_resume_store(parts)  # a stale store of an earlier run: start afresh (--resume reuses it)
     try:
         ds = atlas(args.task, grid, base=base, order=args.order, method=args.method,
                    scheduler=args.scheduler, workers=args.workers, progress=args.progress, resume=parts)
@@ -373,7 +383,7 @@ def _atlas(args):
         print(f"hoppercas: interrupted; finished chunks are kept in {parts}: rerun with --resume", file=sys.stderr)
         return 130
     write_atlas(ds, out)
-    shutil.rmtree(parts, ignore_errors=True)
+    remove_resume_store(parts)
     counts = collections.Counter(int(s) for s in ds["status"].values.ravel())
     meanings = status_meanings(args.task)
     wall = ds.attrs["wall_time_s"]

@@ -233,7 +233,8 @@ def test_resume_skips_finished_chunks(tmp_path, monkeypatch, size_atlas):
 def test_progress_bar(capsys):
     grid, base = {"half_angle": [25.0, 30.0]}, {"delta": 40.0, "wall_friction": 10.0}
     atlas("size", grid, base=base, method="fast", progress=True)  # stderr is not a terminal: silent
-    assert capsys.readouterr().err == ""
+    err = capsys.readouterr().err
+    assert "atlas size" not in err and "\r" not in err
     atlas("size", grid, base=base, method="fast", progress="always")
     err = capsys.readouterr().err
     assert "2/2" in err and "atlas size" in err

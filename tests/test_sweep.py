@@ -2,7 +2,7 @@
 
 import csv
 import json
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -84,3 +84,45 @@ def test_cli_sweep(tmp_path, capsys):
     assert main(["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3",
                  "--delta", "40"]) == 2
     assert "--half-angle is required" in capsys.readouterr().err
+
+
+class _InlineExecutor(Executor):
+    """Runs each submitted call at once, recording how many chunks it was given."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def submit(self, fn, *args, **kwargs):
+        self.calls += 1
+        fut = Future()
+        fut.set_result(fn(*args, **kwargs))
+        return fut
+
+
+def test_chunk_count_is_explicit(size_sweep):
+    ex = _InlineExecutor()
+    res = sweep("size", "mu", MUS, BASE, executor=ex, workers=3)
+    assert ex.calls == 3  # chunks from workers=, never from a private attribute of the executor
+    np.testing.assert_allclose(res.column("W_over_R_order1"), size_sweep.column("W_over_R_order1"), rtol=1e-9)
+    ex = _InlineExecutor()
+    sweep("size", "mu", MUS, BASE, executor=ex, chunk_size=2)
+    assert ex.calls == 4
+    with pytest.raises(ValueError, match="give workers="):
+        sweep("size", "mu", MUS, BASE, executor=_InlineExecutor())
+
+
+def test_progress_is_tqdm_on_stderr(capsys):
+    sweep("stagnant", "wall_friction", [20.0, 30.0], {"delta": 40.0, "half_angle": 30.0}, method="shooting",
+          progress=True)
+    err = capsys.readouterr().err  # (CasADi may print its own build notes there)
+    assert "sweep stagnant" not in err and "\r" not in err  # not a terminal: no bar, no carriage returns
+    sweep("stagnant", "wall_friction", [20.0, 30.0], {"delta": 40.0, "half_angle": 30.0}, method="shooting",
+          progress="always")
+    err = capsys.readouterr().err
+    assert "sweep stagnant" in err and "2/2" in err
+
+
+def test_cli_sweep_checks_out_before_work(tmp_path, capsys):
+    code = main(["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--steps", "2",
+                 "--delta", "40", "--half-angle", "35", "--out", str(tmp_path / "nowhere" / "r.csv")])
+    assert code == 2 and "does not exist" in capsys.readouterr().err

@@ -33,7 +33,7 @@ from hoppercas.tasks.sweep import (METHODS, SWEEP_TASKS, _HOPPER_KEYS, _MATERIAL
                                    close_client, dask_client, process_pool, progress_bar, run_chunks, write_csv)
 
 __all__ = ["atlas", "write_atlas", "atlas_rows", "failures", "worker_info", "AXES", "TASKS", "INVALID_INPUT", "MAX_POINTS",
-           "MissingDependency", "status_meanings"]
+           "MissingDependency", "status_meanings", "remove_resume_store", "check_atlas_output"]
 
 TASKS = SWEEP_TASKS
 #: Grid axes (angles in degrees); ``wall_friction`` and ``mu`` are two spellings of one axis.
@@ -402,13 +402,18 @@ class _ResumeStore:
         with atomic_path(os.path.join(self.directory, f"lines-{first:09d}.json")) as tmp, open(tmp, "w") as fh:
             json.dump(data, fh)
 
-    def remove(self) -> None:
-        """Delete the store's own files (and the directory if it is then empty)."""
-        for name in os.listdir(self.directory):
-            if name == "manifest.json" or (name.startswith("lines-") and name.endswith(".json")):
-                os.remove(os.path.join(self.directory, name))
-        if not os.listdir(self.directory):
-            os.rmdir(self.directory)
+
+
+def remove_resume_store(directory) -> None:
+    """Delete a resume directory's own files (manifest, stored chunks), and the directory if it is then empty."""
+    directory = os.fspath(directory)
+    if not os.path.isdir(directory):
+        return
+    for name in os.listdir(directory):
+        if name == "manifest.json" or (name.startswith("lines-") and name.endswith(".json")):
+            os.remove(os.path.join(directory, name))
+    if not os.listdir(directory):
+        os.rmdir(directory)
 
 
 # ---------------------------------------------------------------------------
