@@ -2,6 +2,7 @@
 
 import csv
 import json
+from concurrent.futures import Executor, Future
 import math
 import os
 import sys
@@ -108,6 +109,15 @@ def test_stagnant_and_solve_atlases():
         for name, var in ds_.data_vars.items():
             if var.dims == ds_["status"].dims and var.dtype.kind == "f" and name != "solve_time_s":
                 assert not np.any(np.isnan(var.values) & ~bad), name
+
+
+def test_stagnant_boundary_is_tan_phi_equals_sin_delta():
+    # psi_w = 45 deg <=> tan(Phi_w) = sin(delta) (docs/atlas.md): 32.732 deg at delta = 40; the plot draws this line
+    phi_star = math.degrees(math.atan(math.sin(math.radians(40.0))))
+    ds = atlas("stagnant", {"wall_friction": [phi_star - 0.1, phi_star + 0.1], "half_angle": [20.0, 35.0]},
+               base={"delta": 40.0})
+    assert ds["has_stagnant_zone"].values.tolist() == [[0, 0], [1, 1]]
+    assert ds["psi_w_deg"].values[0, 0] < 45.0 < ds["psi_w_deg"].values[1, 0]
 
 
 def test_bad_arguments():
@@ -294,6 +304,29 @@ def test_cli_atlas_with_plots(tmp_path, capsys):
 # ---------------------------------------------------------------------------
 # Parallel: process pool and a real dask LocalCluster
 # ---------------------------------------------------------------------------
+
+class _InlineExecutor(Executor):
+    """Runs each submitted call at once; keeps the calls (what would travel to a worker)."""
+
+    def __init__(self):
+        self.calls = []
+
+    def submit(self, fn, *args, **kwargs):
+        self.calls.append(args)
+        fut = Future()
+        fut.set_result(fn(*args, **kwargs))
+        return fut
+
+
+def test_any_executor_gets_plain_parameters_only(size_atlas):
+    ex = _InlineExecutor()
+    ds = atlas("size", GRID, method="fast", executor=ex, workers=2)
+    _same(ds, size_atlas)
+    assert len(ex.calls) == 6  # one line per chunk here (3 points a line, 6 lines, 2 workers)
+    for args in ex.calls:  # no CasADi object, no solver: workers build their own from these
+        text = json.dumps(args, default=lambda a: a.tolist())
+        assert "casadi" not in text.lower() and json.loads(text)[0] == "size"
+
 
 @pytest.mark.slow
 def test_process_pool_equals_in_process(size_atlas):

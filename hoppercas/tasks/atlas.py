@@ -28,11 +28,12 @@ from itertools import product
 
 import numpy as np
 
-from hoppercas.tasks.sweep import (METHODS, SWEEP_TASKS, _HOPPER_KEYS, _MATERIAL_KEYS, _inputs, _positive_int,
-                                   _run_chunk, _validate_method, atomic_path, check_output_path, client_threads,
-                                   close_client, dask_client, process_pool, progress_bar, run_chunks, write_csv)
+from hoppercas.tasks.sweep import (METHODS, SWEEP_TASKS, _HOPPER_KEYS, _MATERIAL_KEYS, _positive_int, _run_chunk,
+                                   _validate_method, atomic_path, check_output_path, client_threads, close_client,
+                                   dask_client, process_pool, progress_bar, run_chunks, write_csv)
 
-__all__ = ["atlas", "write_atlas", "atlas_rows", "failures", "worker_info", "AXES", "TASKS", "INVALID_INPUT", "MAX_POINTS",
+__all__ = ["atlas", "write_atlas", "atlas_rows", "failures", "worker_info", "AXES", "TASKS", "METHODS",
+           "INVALID_INPUT", "MAX_POINTS",
            "MissingDependency", "status_meanings", "remove_resume_store", "check_atlas_output"]
 
 TASKS = SWEEP_TASKS
@@ -488,7 +489,6 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
         raise ValueError(f"no point of the grid is valid: {first_invalid}")
 
     names = list(axes)
-    c = names.index(axis)
     others = [n for n in names if n != axis]
     other_shape = tuple(axes[n].size for n in others)
     n_lines = math.prod(other_shape)
