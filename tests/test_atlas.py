@@ -357,6 +357,24 @@ def test_local_cluster_equals_in_process(dask_client, size_atlas):
         assert info["solvers"] == ["size/fast"] and info["fast_compiled"]["size/fast"][80] is True
 
 
+@pytest.mark.slow
+def test_sweep_on_the_cluster(dask_client):
+    from hoppercas.tasks.sweep import sweep
+
+    values, base = [5.0, 10.0, 15.0, 20.0], {"delta": 40.0, "half_angle": 30.0}
+    local = sweep("size", "wall_friction", values, base, method="fast")
+    remote = sweep("size", "wall_friction", values, base, method="fast", scheduler=dask_client)  # 2 chunks: 2 threads
+    np.testing.assert_allclose(remote.column("W_over_R_order1"), local.column("W_over_R_order1"), rtol=1e-12)
+
+
+@pytest.mark.slow
+def test_cli_local_cluster(tmp_path, capsys):
+    out = tmp_path / "a.csv"
+    code = main(["atlas", "--task", "size", "--grid", "wall_friction=5:15:2", "--grid", "half_angle=20:26:2",
+                 "--delta", "40", "--method", "fast", "--scheduler", "local", "--workers", "2", "--out", str(out)])
+    assert code == 0 and len(list(csv.DictReader(open(out)))) == 4
+
+
 def _install_killer(after_calls, marker):
     """On a dask worker: exit the process hard at its ``after_calls``-th point (a crashed worker)."""
     import os as _os

@@ -335,8 +335,13 @@ def dask_client(scheduler, workers: int | None):
         raise ValueError(f"scheduler must be a dask Client, an address such as 'tcp://host:8786', or 'local', "
                          f"got {scheduler!r}")
     if scheduler == "local":
-        cluster = distributed.LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, host="127.0.0.1")
+        import warnings
+
+        with warnings.catch_warnings():
+            # its HTTP server moves to a free port when 8787 is taken: nothing the user must act on
+            warnings.filterwarnings("ignore", message="Port .* is already in use", category=UserWarning)
+            cluster = distributed.LocalCluster(n_workers=workers or 1, threads_per_worker=1, processes=True,
+                                               dashboard_address=None, host="127.0.0.1")
         client = distributed.Client(cluster)
         # close the cluster with the client
         client._hoppercas_cluster = cluster  # noqa: SLF001 - our own attribute on our own client
