@@ -480,7 +480,8 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
         raise ValueError(f"axis must be one of the grid's axes {list(axes)}, got {axis!r}")
     _positive_int("workers", workers, allow_none=False)
     _positive_int("lines_per_chunk", lines_per_chunk)
-    _positive_int("max_halvings", max_halvings, allow_none=False)
+    if isinstance(max_halvings, bool) or not isinstance(max_halvings, (int, np.integer)) or max_halvings < 0:
+        raise ValueError(f"max_halvings must be a non-negative integer, got {max_halvings!r}")
     if executor is not None and scheduler is not None:
         raise ValueError("give executor or scheduler, not both")
     xr = _require_xarray()
