@@ -292,6 +292,10 @@ class _FastRung:
         self._solvers = {}
         self.build_time_s = 0.0  # spent loading compiled functions, excluded from solve times
 
+    @property
+    def compiled(self) -> bool:
+        return any(fast.compiled for fast in self._solvers.values())
+
     def solve(self, options: FixedStepShooting, material, hopper, guess):
         if options not in self._solvers:
             t0 = time.perf_counter()
@@ -497,6 +501,11 @@ class SizingSolver:
         self._fast = _FastRung(characteristics)
         self._nlp = _NlpRung(characteristics)
         self._lock = threading.Lock()
+
+    @property
+    def fast_compiled(self) -> bool:
+        """True if this solver's fast path has been built and runs compiled C (False: not built, or CasADi's VM)."""
+        return self._fast.compiled
 
     @property
     def build_time_s(self) -> float:
