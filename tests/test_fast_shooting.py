@@ -184,3 +184,178 @@ def test_accepted_errors_are_within_their_estimates_on_every_sizing_design(fast)
             assert np.all(error <= np.maximum(out.estimates, 1e-10 * exact)), (scenario.name, error, out.estimates)
             assert np.max(error / exact) <= 1e-8
     assert answered == sum(1 for s in designs if problems.reference(s, "size").success)
+
+
+# ---------------------------------------------------------------------------
+# Order 2 (docs/expansion.md, "The fast path at order 2")
+# ---------------------------------------------------------------------------
+
+#: Below this, a difference from size_by_order(order=2, method="shooting") is the reference's own
+#: error (its CVODES at rtol 1e-12 through five stages: measured 1.4e-10 relative at delta 50,
+#: theta_W 15 against the same reference at rtol 1e-14, which agrees with 384 RK6 steps to 9e-13).
+ORDER2_REFERENCE_FLOOR = 2e-10
+
+
+def _design(name):
+    return next(s for family in ("sizing", "design_grid") for s in problems.family(family) if s.name == name)
+
+
+@pytest.fixture(scope="module")
+def fast2():
+    return FastSizing("stress", order=2)
+
+
+def test_order_is_validated():
+    for bad in (0, 3, 2.0, True):
+        with pytest.raises(ValueError, match=r"order must be one of \(1, 2\), got"):
+            FastSizing("stress", order=bad)
+    assert FAST_STATUS[F.VELOCITY_SINGULAR][0] == "VELOCITY_SINGULAR"
+    from hoppercas.status import Status
+
+    assert F.AS_STATUS[F.VELOCITY_SINGULAR] is Status.VELOCITY_SINGULAR
+
+
+def test_order2_blocks_are_the_discretisation_of_the_12_state_system():
+    """The order-2 chain (order0, order1, velocity1, order2, order-2 curves) solved block by block on
+    a graded grid is the RK6 solution of all 12 states at once, and its boundary residuals vanish."""
+    attempt, layout = F._attempt_order2("stress", 16)
+    p = parameter_vector(*TYPICAL)
+    grid = np.linspace(0, 1, 17) ** 1.3
+    u0 = np.concatenate([np.asarray(F.default_guess(p)).ravel()[:3], np.zeros(4), [math.log(p[4] / math.sin(p[3])) - 1]])
+    out = np.asarray(attempt(u0, grid, p, [1e-8, 1e-12])).ravel()
+    get = {k: out[o:o + s].reshape(sh, order="F") for k, (o, s, sh) in layout.items()}
+    from hoppercas.model.stages import stage
+
+    st = stage("sizing_order2_stress")
+    assert st.n_states == 12
+    x = get["nodes"][:, 0].copy()
+    for k in range(16):
+        s, h = grid[k], grid[k + 1] - grid[k]
+        ks = []
+        for a, c in zip(F.TABLEAU_A, F.TABLEAU_C):
+            xi = x + h * sum((float(ai) * ki for ai, ki in zip(a, ks)), np.zeros(12))
+            ks.append(np.asarray(st.rhs(s + float(c) * h, xi, p)).ravel())
+        x = x + h * sum(float(b) * ki for b, ki in zip(F.TABLEAU_B, ks))
+        assert np.max(np.abs(x - get["nodes"][:, k + 1]) / np.maximum(1, np.abs(x))) <= 1e-12
+    assert get["residual"][0] <= RESIDUAL_TOLERANCE
+    assert get["iterations"][2] == 1 and get["iterations"][3] == 1  # the linear blocks: one step
+
+
+@pytest.mark.parametrize("material, hopper", [TYPICAL, (Material(45, mu=0.2), Hopper(40)),
+                                              (Material(30, mu=0.5), Hopper(40))])
+def test_order2_function_keeps_the_order1_numbers(fast, fast2, material, hopper):
+    """Orders 0 and 1 of the order-2 Function are the order-1 Function's (typical; refined; homotopy)."""
+    p = parameter_vector(material, hopper)
+    one, two = fast.solve(p), fast2.solve(p)
+    assert two.status == one.status == 0 and two.order == 2 and two.order2 is not None
+    for name in ("W_over_R", "r_star", "r_wall", "estimates", "relative_estimates"):
+        a, b = getattr(one, name), getattr(two, name)[:2]
+        assert np.all(np.abs(a - b) <= 1e-12 * np.abs(a)), name
+    assert np.array_equal(one.grid, two.grid) and np.max(np.abs(one.nodes - two.nodes)) <= 1e-12
+    assert (one.steps, one.regrades, one.homotopy) == (two.steps, two.regrades, two.homotopy)
+
+
+@pytest.mark.parametrize("name", ["fig47_delta40_tw30", "fig47_delta40_tw40", "grid_delta50_mu0.1_tw30"])
+def test_order2_agrees_with_size_by_order_within_its_estimate(fast2, name):
+    from hoppercas.tasks.expansion import size_by_order
+
+    material, hopper = _design(name).build()
+    out = fast2.solve(parameter_vector(material, hopper))
+    ref = size_by_order(material, hopper, order=2, method="shooting")
+    exact = ref.W_over_R_by_order[2]
+    assert out.order2.success and out.status_by_order == (0, 0, 0), out.order2.reason
+    assert out.W_over_R.shape == out.r_star.shape == out.r_wall.shape == out.estimates.shape == (3,)
+    error = abs(out.W_over_R[2] - exact)
+    assert error <= max(out.estimates[2], ORDER2_REFERENCE_FLOOR * exact) and error <= 1e-8 * exact
+    assert out.r_star[2] == pytest.approx(ref.r_star_by_order[2], rel=1e-8)
+    assert out.r_wall[2] == pytest.approx(ref.r_wall_by_order[2], rel=1e-8)
+    assert out.relative_estimates[2] <= 1e-8
+
+
+def test_order2_reference_floor_is_the_references_own_error(fast2):
+    """Where fast and size_by_order differ by more than the fast estimate (delta 50, theta_W 15), the
+    reference at rtol 1e-14 agrees with the fast path within its estimate: the difference was the
+    reference's."""
+    from hoppercas.tasks import expansion as E
+
+    material, hopper = _design("grid_delta50_mu0.1_tw15").build()
+    out = fast2.solve(parameter_vector(material, hopper))
+    per_order, _, _ = E._size_shooting(material, hopper, 2, "stress", rtol=1e-14)
+    from hoppercas.model import equations
+
+    tight = float(equations.insert_geometry(per_order[2][0], hopper.theta_w_rad, hopper.a)[2])
+    assert out.order2.success
+    assert abs(out.W_over_R[2] - tight) <= max(out.estimates[2], 1e-12 * tight)
+
+
+def test_order2_undefined_where_velocities_are_singular(fast2):
+    """delta 30, mu 0.5 (psi_w = 45 deg): orders 0 and 1 are answered, order 2 is undefined and says why."""
+    material, hopper = _design("grid_delta30_mu0.5_tw15").build()
+    out = fast2.solve(parameter_vector(material, hopper))
+    assert out.success and np.all(np.isfinite(out.W_over_R[:2])), out.reason
+    assert out.order2.status_name == "VELOCITY_SINGULAR" and math.isnan(out.W_over_R[2])
+    assert out.order2.max_abs_psi0 >= math.pi / 4 and "45 deg" in out.order2.reason
+    assert out.status_by_order == (0, 0, F.VELOCITY_SINGULAR)
+
+
+def test_order2_undefined_where_its_downstream_curve_breaks_down(fast2):
+    """Where the reference finds the order-2 downstream curve inadmissible, the fast path says BREAKDOWN
+    for order 2 and still answers orders 0 and 1."""
+    material, hopper = _design("grid_delta30_mu0.1_tw15").build()
+    out = fast2.solve(parameter_vector(material, hopper))
+    assert out.success and out.order2.status_name == "BREAKDOWN", out.order2.reason
+    assert out.order2.min_margin[0] <= 1e-6 and math.isnan(out.W_over_R[2])
+    assert "order 2" in out.reason_by_order[2]
+
+
+def test_order2_warm_start(fast2):
+    out = fast2.solve(parameter_vector(*TYPICAL))
+    warm = fast2.solve(parameter_vector(Material(40, mu=0.21), Hopper(30)), out)
+    assert warm.order2.success and warm.order2.iterations["fine sizing_order2_stress"] <= \
+        out.order2.iterations["fine sizing_order2_stress"]
+    with pytest.raises(ValueError, match="guess must be a FastOutcome or 6 unknowns"):
+        fast2.solve(parameter_vector(*TYPICAL), np.zeros(4))
+
+
+@pytest.mark.slow
+def test_order2_compiled_and_vm_agree():
+    from hoppercas.codegen.cache import compiler_available
+
+    if not compiler_available():
+        pytest.skip("no C compiler")
+    vm = FastSizing("stress", FixedStepShooting(steps=16, compiled=False, tolerance=1.0), order=2)
+    compiled = FastSizing("stress", FixedStepShooting(steps=16, compiled=True, tolerance=1.0), order=2)
+    p = parameter_vector(*TYPICAL)
+    a, b = vm.solve(p), compiled.solve(p)
+    assert compiled.compiled and not vm.compiled
+    assert np.max(np.abs(a.order2.nodes - b.order2.nodes)) <= 1e-12
+    assert np.max(np.abs(a.W_over_R - b.W_over_R)) <= 1e-12
+
+
+@pytest.mark.slow
+def test_order2_errors_are_within_their_estimates_on_every_sizing_design(fast2):
+    """Every sizing design of problems/ (sizing and design_grid), against size_by_order(order=2,
+    method="shooting"): where the reference has W/R_2, the fast path answers within its estimate
+    (floor: the reference's own error) and within 1e-8 relative, or says its estimate is above the
+    tolerance; where the reference has none, the fast path does not answer order 2."""
+    from hoppercas.tasks.expansion import size_by_order
+
+    designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
+    answered = defined = 0
+    for scenario in designs:
+        material, hopper = scenario.build()
+        ref = size_by_order(material, hopper, order=2, method="shooting")
+        out = fast2.solve(parameter_vector(material, hopper))
+        exact = ref.W_over_R_by_order[2]
+        if exact is None:
+            assert out.order2.status != 0, scenario.name
+            continue
+        defined += 1
+        if out.order2.status == F.ESTIMATE:
+            continue
+        assert out.order2.success, (scenario.name, out.order2.reason)
+        answered += 1
+        error = abs(out.W_over_R[2] - exact)
+        assert error <= max(out.estimates[2], ORDER2_REFERENCE_FLOOR * exact), (scenario.name, error, out.estimates)
+        assert error <= 1e-8 * exact
+    assert answered >= defined - 1  # measured: one design (delta 50, mu 0.5, theta_W 40) says ESTIMATE

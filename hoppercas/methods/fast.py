@@ -44,10 +44,11 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations
-from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
+from hoppercas.model.stages import N_PARAMETERS, sizing_order_stage_name, sizing_stage_name, stage, stages_for
 from hoppercas.status import Status
 
-__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "FAST_STATUS", "status_name", "fast_sizing_function", "FastSizingFunction",
+__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderTwoOutcome", "FAST_STATUS", "AS_STATUS", "ORDERS",
+           "status_name", "fast_sizing_function", "FastSizingFunction",
            "default_guess", "SHOOTING_UNKNOWNS", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
            "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "DEFAULT_ATOL",
            "bench_rows"]
@@ -61,14 +62,17 @@ FAST_STATUS = {
     3: ("NO_INSERT", "no admissible insert: r* <= 0 or W/R <= 0"),
     4: ("ESTIMATE", "an error estimate stays above rtol*|W/R| + atol after the refinement"),
     5: ("NON_FINITE", "not finite (an integration ran into a singularity)"),
+    6: ("VELOCITY_SINGULAR", "|psi0| >= 45 deg at a node or RK stage: the velocities, hence every order >= 2, "
+                             "are undefined (order 2 only)"),
 }
-OK, NOT_CONVERGED, BREAKDOWN, NO_INSERT, ESTIMATE, NON_FINITE = range(6)
+OK, NOT_CONVERGED, BREAKDOWN, NO_INSERT, ESTIMATE, NON_FINITE, VELOCITY_SINGULAR = range(7)
 
 
 #: The fast path's codes as the library's one :class:`~hoppercas.status.Status` (the ladder reads
 #: only this; "no admissible insert" is a property of the equations, like a breakdown).
 AS_STATUS = {OK: Status.OK, NOT_CONVERGED: Status.NOT_CONVERGED, BREAKDOWN: Status.BREAKDOWN,
-             NO_INSERT: Status.BREAKDOWN, ESTIMATE: Status.RECHECK_FAILED, NON_FINITE: Status.NOT_CONVERGED}
+             NO_INSERT: Status.BREAKDOWN, ESTIMATE: Status.RECHECK_FAILED, NON_FINITE: Status.NOT_CONVERGED,
+             VELOCITY_SINGULAR: Status.VELOCITY_SINGULAR}
 
 
 def status_name(code: int) -> str:
@@ -85,9 +89,15 @@ RESIDUAL_TOLERANCE = 1e-10
 #: Newton iterations allowed per block: on the fine grid of an attempt, on its coarse grid (from
 #: the fine solution, which is within the discretisation error of its own: one step), and in each
 #: homotopy step.  Order 1 is linear: one step solves it.
-MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10},
-                  "coarse": {"order0": 3, "order1": 1, "sizing": 3},
+MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10,
+                           "velocity1": 1, "order2": 1, "sizing_order2": 12},
+                  "coarse": {"order0": 3, "order1": 1, "sizing": 3,
+                             "velocity1": 1, "order2": 1, "sizing_order2": 3},
                   "homotopy": {"order0": 8, "order1": 1, "sizing": 14}}
+#: The blocks that are linear in their shooting unknowns: one full Newton step solves them.
+LINEAR_BLOCKS = ("order1", "velocity1", "order2")
+#: Expansion orders the fast path answers: 1 (orders 0 and 1) or 2 (orders 0, 1 and 2).
+ORDERS = (1, 2)
 #: Largest Newton step (max-norm, in ln σ⁰ and ln r*) of the nonlinear blocks: a longer step is
 #: shortened to this.  Full steps far from the solution can carry a characteristic into its
 #: inadmissible range, where its slope has a pole; this keeps the iterates in the basin.
@@ -256,12 +266,33 @@ def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> 
 #: so Newton solves only the conditions at θ2 — the paper's shooting formulation.  σ⁰(θ1) > 0 is
 #: iterated on as its logarithm.  Order 1 keeps both initial values unknown: solving its θ1
 #: condition for z(θ1) divides by 1 + μ sin 2ψ⁰(θ1)/sin δ, which vanishes where ψ_w = 45°.
-SHOOTING_UNKNOWNS = {"order0": ("sigma0",), "order1": ("w", "z"), "sizing": ("ln_r_up0", "ln_r_up1")}
+#: At order 2 (docs/expansion.md, "The fast path at order 2"): the velocities of orders 0 and 1
+#: start from v_r⁰(θ1), v_r¹(θ1) (flux⁰(θ1) = 0 and v_θ¹(θ1) = 0 fix the others), the order-2 stress
+#: keeps both (w₂, z₂)(θ1) for the reason order 1 does, and the order-2 curves iterate on
+#: ln r_up2(θ1) = ln r*₂ (the downstream curve from the top is an initial-value problem).
+SHOOTING_UNKNOWNS = {"order0": ("sigma0",), "order1": ("w", "z"), "sizing": ("ln_r_up0", "ln_r_up1"),
+                     "velocity1": ("v_r0", "v_r1"), "order2": ("w2", "z2"), "sizing_order2": ("ln_r_up2",)}
 _LOGARITHMIC = ("sigma0",)
 
 
+def _block_key(name):
+    """The key of a stage in SHOOTING_UNKNOWNS and MAX_ITERATIONS: the order-0/1 curves are "sizing",
+    the order-2 curves "sizing_order2" (either kind), every other stage its own name."""
+    if name.startswith("sizing_order"):
+        return name[:len("sizing_order") + 1]
+    return "sizing" if name.startswith("sizing") else name
+
+
 def _shooting_unknowns(name):
-    return SHOOTING_UNKNOWNS["sizing" if name.startswith("sizing") else name]
+    return SHOOTING_UNKNOWNS[_block_key(name)]
+
+
+def _chain(kind: str, order: int = 1) -> tuple:
+    """The stages solved block by block: order0, order1, sizing_<kind> (order 1); order0, order1,
+    velocity1, order2, sizing_order2_<kind> (order 2: the order-2 curves alone)."""
+    if order == 1:
+        return stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    return stages_for(sizing_order_stage_name(kind, order))
 
 
 def _parametrisation(name: str) -> tuple:
@@ -347,7 +378,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
     m, nk, nf = len(rows), st.unknown.start, st.n_free
-    linear = name == "order1"  # one full Newton step solves it: no step limit
+    linear = name in LINEAR_BLOCKS  # one full Newton step solves it: no step limit
     u = ca.MX.sym("u", m)
     grid = ca.MX.sym("grid", 1, steps + 1)
     s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
@@ -408,7 +439,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     du = ca.solve(jac, res)
     size = ca.mmax(ca.fabs(du))
     scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
-    # A step longer than MAX_STEP is shortened (not for the linear order-1 block: one full step solves it).
+    # A step longer than MAX_STEP is shortened (not for the linear blocks: one full step solves them).
     shorten = 1 if linear else ca.fmin(1, MAX_STEP / size)
     step = ca.Function(f"{name}_newton_step_N{steps}", newton_in, [u_s - shorten * du, size / scale])
     stay = ca.Function(f"{name}_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
@@ -474,12 +505,12 @@ def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=None)
-def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
-    """One block-by-block solve on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
+def _chain_solve(kind: str, steps: int, limits: str, order: int = 1) -> ca.Function:
+    """One block-by-block solve of :func:`_chain` on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
     (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
-    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    chain = _chain(kind, order)
     limit = MAX_ITERATIONS[limits]
-    solvers = [_block_solver(name, steps, limit["sizing" if name.startswith("sizing") else name]) for name in chain]
+    solvers = [_block_solver(name, steps, limit[_block_key(name)]) for name in chain]
     u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
     grid = ca.MX.sym("grid", 1, steps + 1)
     K = ca.MX(0, STAGES * steps)
@@ -496,7 +527,8 @@ def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
         rate_rows.append(rates)
         K = ca.vertcat(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return ca.Function(f"{kind}_chain_N{steps}_{limits}", [u0, grid, p],
+    tag = "" if order == 1 else f"_order{order}"
+    return ca.Function(f"{kind}_chain{tag}_N{steps}_{limits}", [u0, grid, p],
                        [ca.vertcat(*us), ca.vertcat(*residuals), ca.vertcat(*iterations), ca.vertcat(*node_rows),
                         K, ca.vertcat(*rate_rows), free],
                        ["u0", "grid", "p"], ["u", "residual", "iterations", "nodes", "stages", "rates_ds", "free"])
@@ -666,12 +698,13 @@ def _homotopy(kind: str) -> ca.Function:
     return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
 
 
-def _repacked_double(kind: str, steps: int) -> ca.Function:
+def _repacked_double(kind: str, steps: int, order: int = 1) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
     of pairs of its coarse intervals merged (the larger)."""
-    small, layout = _attempt(kind, steps)
-    big, big_layout = _attempt(kind, 2 * steps)
+    build = _attempt if order == 1 else _attempt_order2
+    small, layout = build(kind, steps)
+    big, big_layout = build(kind, 2 * steps)
     u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     packed = big(u0, grid, p, tol)
@@ -686,7 +719,8 @@ def _repacked_double(kind: str, steps: int) -> ca.Function:
                 rows = b_shape[0] if len(b_shape) == 2 else 1
                 value = ca.vec(ca.reshape(value, rows, b_size // rows)[:, ::2]) if rows > 1 else value[::2]
         parts.append(value)
-    return ca.Function(f"{kind}_double_attempt_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
+    tag = "" if order == 1 else f"_order{order}"
+    return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
 
 
 @functools.lru_cache(maxsize=None)
@@ -747,6 +781,166 @@ def _fast_path(kind: str, steps: int):
     return fn, layout
 
 
+# ---------------------------------------------------------------------------
+# Order 2: three more blocks on top of the order-0/1 answer (docs/expansion.md, "The fast path at order 2")
+# ---------------------------------------------------------------------------
+
+#: The outputs of an order-2 attempt, prefixed in the packed column of the order-2 Function.
+ORDER2_PREFIX = "order2_"
+
+
+@functools.lru_cache(maxsize=None)
+def _attempt_order2(kind: str, steps: int):
+    """One order-2 attempt: the chain order0 → order1 → velocity1 → order2 → sizing_order2_<kind> on
+    ``grid`` and on every other node of it, the estimates of W/R₂ and its curves, and the checks.
+
+    (u0 [8], grid, p, tol) → (packed column, layout).  The status (:data:`FAST_STATUS`) is checked
+    in this order: the order-0/1 stress not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
+    stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and
+    with them the order-2 stress); the downstream curve (from the top, independent of r*₂) not
+    admissible at a node or RK stage (BREAKDOWN); anything else not finite; a boundary residual of the order-2
+    blocks above :data:`RESIDUAL_TOLERANCE`; an order-2 curve not admissible at a node or RK stage;
+    r*₂ ≤ 0 or W/R₂ ≤ 0; the estimate above ``rtol·|W/R₂| + atol``.
+    """
+    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
+
+    chain = _chain(kind, 2)
+    st = stage(chain[-1])
+    n_u = sum(len(_shooting_unknowns(n)) for n in chain)
+    u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine", 2)(u0, grid, p)
+    coarse_grid = grid[:, ::2]
+    u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(kind, steps // 2, "coarse", 2)(
+        u_fine, coarse_grid, p)
+    wall = st.states.index("ln_r_down2")
+    rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
+    difference = nodes[:, ::2] - nodes_coarse
+    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
+    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
+    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
+    h = grid[:, 1:] - grid[:, :steps]
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
+    margins = _hoisted_map(st.margins, steps + 1)(grid, nodes, p)
+    stage_s = ca.vec(ca.vertcat(*[grid[:, :steps] + float(c) * h for c in TABLEAU_C])).T
+    stage_margins = _hoisted_map(st.margins, STAGES * steps)(stage_s, all_stages, p)
+    every = ca.horzcat(stage_margins, margins)
+    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+    # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
+    # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
+    psi = st.states.index("psi0")
+    max_abs_psi0 = ca.fmax(ca.mmax(ca.fabs(nodes[psi, :])), ca.mmax(ca.fabs(all_stages[psi, :])))
+    theta_w, a = p[3], p[4]
+    R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
+    ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
+    estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
+    curve_estimate = ca.fmax(node_estimate[rows["downstream"]], node_estimate[rows["upstream"]])
+    curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
+    # The downstream curve starts at the insert's top and does not depend on r*₂ (an initial-value
+    # problem, integrated once): where it leaves its admissible range, order 2 is undefined
+    # whatever Newton on r*₂ did, so this is checked before that Newton's convergence.
+    downstream_margin = min_margin[st.margin_states.index("ln_r_down2")]
+    # The order-0/1 stress (the first two blocks' rows), then the rest.
+    n_stress = sum(stage(name).n_unknown for name in chain[:2])
+    stress_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_stress])), ca.mmax(ca.fabs(res_coarse[:n_stress])))
+    stress_finite = _finite(u_fine[:3], u_coarse[:3], nodes[:4, :], nodes_coarse[:4, :], all_stages[:4, :])
+    finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_fine)
+    residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
+    bound = tol[0] * ca.fabs(ratio_fine) + tol[1]
+    worst = ca.fmax(estimate, curve_estimate)
+    status = ca.if_else(ca.logic_not(stress_finite), NON_FINITE,
+             ca.if_else(ca.logic_not(stress_residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+             ca.if_else(ca.logic_not(max_abs_psi0 < math.pi / 4), VELOCITY_SINGULAR,
+             ca.if_else(downstream_margin <= ADMISSIBLE_MARGIN, BREAKDOWN,
+             ca.if_else(ca.logic_not(finite), NON_FINITE,
+             ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+             ca.if_else(ca.logic_not(ca.mmin(min_margin) > ADMISSIBLE_MARGIN), BREAKDOWN,
+             ca.if_else(ca.logic_not(ca.fmin(r_fine, ratio_fine) > 0), NO_INSERT,
+             ca.if_else(ca.logic_not(worst - bound <= 0), ESTIMATE, OK)))))))))
+    outputs = {"status": status, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
+               "r_star_coarse": r_coarse, "residual_fine": res_fine, "residual_coarse": res_coarse,
+               "iterations": ca.vertcat(it_fine, it_coarse), "grid": grid.T, "nodes": nodes, "rates": rates,
+               "margins": margins, "min_margin": min_margin, "max_abs_psi0": max_abs_psi0,
+               "wall_coarse": nodes_coarse[wall, -1], "node_estimate": node_estimate, "local_error": local_error.T,
+               "W_over_R_fine": ratio_fine, "W_over_R_coarse": ratio_coarse, "estimate": estimate,
+               "curve_estimate": curve_estimate, "relative_estimate": worst / ca.fabs(ratio_fine),
+               "r_star": r_fine, "r_wall": ca.exp(nodes[wall, -1]), "W_over_R": ratio_fine,
+               "curves_r": ca.exp(nodes[[rows["downstream"], rows["upstream"]], :]), "residual": residual}
+    layout, offset = {}, 0
+    for name, value in outputs.items():
+        layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
+        offset += value.numel()
+    packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
+    fn = ca.Function(f"{kind}_attempt_order2_N{steps}", [u0, grid, p, tol], [packed], ["u0", "grid", "p", "tol"],
+                     ["packed"])
+    return fn, layout
+
+
+@functools.lru_cache(maxsize=None)
+def _fast_path_order2(kind: str, steps: int):
+    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
+
+    The order-1 fast path (:func:`_fast_path`) runs first, unchanged, on ``u0[:5]`` and ``grid0``:
+    its outputs are the first entries of the packed column, in its layout, and equal the order-1
+    Function's.  Then the order-2 attempt (:func:`_attempt_order2`) on the grid of the order-1
+    answer, from its σ⁰(θ1), (w, z)(θ1) and ln r*₂ = ``u0[5]`` (if finite; else ln r*₁ of the
+    order-1 answer; else one e-fold below the insert's top); where its estimate is too large, up to
+    REGRADES attempts on regraded grids and then one on twice the steps, as at order 1.  The
+    order-2 outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``,
+    ``order2_steps``, ``order2_attempts``.  There is no homotopy at order 2: its stress and
+    velocity blocks are linear, and the curves start from the order-1 solution.
+    """
+    first, first_layout = _fast_path(kind, steps)
+    attempt, layout = _attempt_order2(kind, steps)
+    n_first, n_out = first.size1_out(0), attempt.size1_out(0)
+    u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+
+    def field_of(packed, name, table=layout):
+        offset, size, _ = table[name]
+        return packed[offset:offset + size]
+
+    A1 = first(u0[:5], grid0, p, tol)
+    u1 = field_of(A1, "u_fine", first_layout)
+    u1 = ca.if_else(_finite(u1), u1, default_guess(p))
+    ln_top = ca.log(p[4] / ca.sin(p[3]))
+    ln_r2 = ca.if_else(_finite(u0[5]), u0[5], ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
+    # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
+    start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
+    grid1 = field_of(A1, "grid", first_layout).T
+
+    A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, p_in, tol_in], [A_in])
+    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
+    regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+                           [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
+    halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
+    doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+                          [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"),
+                                                             ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
+
+    A = attempt(start, grid1, p, tol)
+    regrades = ca.MX(0)
+    for _ in range(REGRADES):
+        needed = field_of(A, "status") == ESTIMATE
+        A = after_regrade(needed, A, p, tol)
+        regrades = regrades + needed
+    double = field_of(A, "status") == ESTIMATE
+    A = after_double(double, A, p, tol)
+    combined = dict(first_layout)
+    for name, (offset, size, shape) in layout.items():
+        combined[ORDER2_PREFIX + name] = (n_first + offset, size, shape)
+    extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double}
+    for i, name in enumerate(extra):
+        combined[ORDER2_PREFIX + name] = (n_first + n_out + i, 1, (1,))
+    packed = ca.vertcat(A1, A, *extra.values())
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
+                     ["u0", "grid0", "p", "tol"], ["packed"])
+    return fn, combined
+
+
 class FastSizingFunction:
     """The fast path of one setting as a compiled (or VM) Function, called without Python-side conversions.
 
@@ -784,10 +978,15 @@ class FastSizingFunction:
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
-                 build_time_s):
+                 build_time_s, order=1):
         self.function, self.layout, self.kind = function, layout, kind
         self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
         self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
+        self.order = order
+        #: At order 2: the order-2 chain (order0, order1, velocity1, order2, sizing_order2_<kind>) and
+        #: its shooting unknowns; empty at order 1.
+        self.order2_stage_names = _chain(kind, 2) if order == 2 else ()
+        self.order2_unknown_names = _unknown_names(self.order2_stage_names)
         self._u0 = np.zeros(function.size1_in(0))
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
@@ -803,6 +1002,8 @@ class FastSizingFunction:
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
+        self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
+                                            for name in self.order2_stage_names)
 
     def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
@@ -823,24 +1024,30 @@ class FastSizingFunction:
                 for name, (offset, size, shape) in self.layout.items()}
 
     def default_guess(self, p) -> np.ndarray:
-        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,)."""
-        return np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
+
+        At order 2 the sixth entry, ln r*₂'s start, is NaN: "start from the order-1 answer's ln r*₁"."""
+        u = np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+        return u if self.order == 1 else np.append(u, math.nan)
 
 
 _CACHE: dict = {}
 
 
-def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto") -> FastSizingFunction:
-    """The fast path for ``kind`` characteristics on ``steps`` RK4 steps (built once per setting)."""
+def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto",
+                         order: int = 1) -> FastSizingFunction:
+    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 or 2),
+    built once per setting."""
     _validate_steps(steps)
     if compiled not in (True, False, "auto"):
         raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
+    _validate_order(order)
     sizing_stage_name(kind)
-    key = (kind, steps, compiled)
+    key = (kind, steps, compiled, order)
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
-    fn, layout = _fast_path(kind, steps)
+    fn, layout = _fast_path(kind, steps) if order == 1 else _fast_path_order2(kind, steps)
     chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     is_compiled, error = False, None
     if compiled:
@@ -854,10 +1061,16 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
             error = str(exc).splitlines()[0]
         else:
             fn, is_compiled = lib.functions[fn.name()], True
-    result = FastSizingFunction(fn, layout, kind, chain, _unknown_names(chain), steps, is_compiled, error,
-                                time.perf_counter() - t0)
+    names = _unknown_names(chain) + (("ln_r_up2_theta1",) if order == 2 else ())
+    result = FastSizingFunction(fn, layout, kind, chain, names, steps, is_compiled, error,
+                                time.perf_counter() - t0, order)
     _CACHE[key] = result
     return result
+
+
+def _validate_order(order):
+    if isinstance(order, bool) or not isinstance(order, int) or order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
 
 
 def _validate_steps(steps):
@@ -870,23 +1083,95 @@ def _validate_steps(steps):
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
+class OrderTwoOutcome:
+    """The order-2 part of a :class:`FastOutcome` (``FastSizing(..., order=2)``): its own status.
+
+    Order 2 can be undefined where orders 0 and 1 are answered (its curves break down, or |ψ⁰|
+    reaches 45° and the velocities it needs are singular); it is then reported here, and the
+    outcome's ``status`` (orders 0 and 1) is not affected.
+
+    Attributes
+    ----------
+    status : int
+        :data:`FAST_STATUS` code of order 2; 0 = W/R₂ accepted; VELOCITY_SINGULAR (6) = undefined
+        because |ψ⁰| ≥ 45° somewhere; BREAKDOWN / NO_INSERT = undefined by its curves.
+    reason : str
+    r_star, r_wall, W_over_R : float
+        NaN unless ``status == 0``.
+    estimate, relative_estimate : float
+        Error estimate of W/R₂ (the larger of the W/R₂ and the curves' estimates, in W/R) and over |W/R₂|.
+    unknowns : (8,) ndarray
+        The order-2 chain's shooting unknowns (``unknown_names``) of the answering attempt.
+    grid, theta : (steps + 1,) ndarray
+        s and θ (radians) of its nodes (the order-1 answer's grid unless order 2 refined it).
+    nodes, rates : (12, steps + 1) ndarray
+        States (``state_names``: stress of orders 0..2, velocities of orders 0, 1, the order-2 curves)
+        and d/dθ at the nodes.
+    curves_r : (2, steps + 1) ndarray
+        r of the order-2 downstream and upstream curves.
+    iterations : dict
+    steps, regrades, attempts : int
+        RK6 steps of the answering order-2 attempt, refinements and attempts at order 2.
+    residual : float
+        The largest boundary residual of the order-2 chain.
+    min_margin : (2,) ndarray
+        Smallest admissibility margin of each order-2 curve over every node and RK stage.
+    max_abs_psi0 : float
+        max |ψ⁰| (radians) over the nodes and RK stages: < π/4 is required.
+    """
+
+    status: int
+    reason: str
+    r_star: float
+    r_wall: float
+    W_over_R: float
+    estimate: float
+    relative_estimate: float
+    unknowns: np.ndarray = field(repr=False)
+    grid: np.ndarray = field(repr=False)
+    theta: np.ndarray = field(repr=False)
+    nodes: np.ndarray = field(repr=False)
+    rates: np.ndarray = field(repr=False)
+    curves_r: np.ndarray = field(repr=False)
+    iterations: dict = field(repr=False)
+    steps: int = 0
+    regrades: int = 0
+    attempts: int = 1
+    residual: float = math.nan
+    min_margin: np.ndarray = field(default=None, repr=False)
+    max_abs_psi0: float = math.nan
+    state_names: tuple = field(default=(), repr=False)
+    stage_names: tuple = field(default=(), repr=False)
+    unknown_names: tuple = field(default=(), repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == OK
+
+    @property
+    def status_name(self) -> str:
+        return status_name(self.status)
+
+
+@dataclass(frozen=True)
 class FastOutcome:
     """What one call of the fast path gives: a status and, where it is 0, the numbers.
 
     Attributes
     ----------
     status : int
-        :data:`FAST_STATUS` code; 0 = answer accepted.
+        :data:`FAST_STATUS` code of orders 0 and 1; 0 = answer accepted.
     reason : str
         In words: what was accepted, or why not.
-    r_star, r_wall, W_over_R : (2,) ndarray
-        Order 0 (without) and 1 (with the correction); NaN unless ``status == 0``.
-    estimates : (2,) ndarray
+    r_star, r_wall, W_over_R : (order + 1,) ndarray
+        Per order: 0 (without) and 1 (with the correction), and 2 at ``order=2``; orders 0 and 1 NaN
+        unless ``status == 0``, order 2 NaN unless ``order2.status == 0``.
+    estimates : (order + 1,) ndarray
         Error estimate of W/R per order (the larger of the W/R and the curves' estimates, in W/R).
-    relative_estimates : (2,) ndarray
+    relative_estimates : (order + 1,) ndarray
         ``estimates / |W/R|``, what ``rtol`` is compared with.
     unknowns : (5,) ndarray
-        The shooting unknowns of the answering attempt (``unknown_names``): a warm start.
+        The shooting unknowns of orders 0/1 of the answering attempt (``unknown_names[:5]``): a warm start.
     grid : (steps + 1,) ndarray
         s of the nodes of the answering attempt (θ = −θW + 2θW s); with ``unknowns`` a warm start.
     theta : (steps + 1,) ndarray
@@ -909,6 +1194,10 @@ class FastOutcome:
     min_margin : (4,) ndarray
         The smallest admissibility margin of each curve over every node and RK stage.
     boundary_residuals : (10,) ndarray
+    order : int
+        1 or 2: the highest order asked for.
+    order2 : OrderTwoOutcome or None
+        At ``order=2``, the order-2 part with its own status and reason; None at order 1.
     """
 
     status: int
@@ -936,19 +1225,36 @@ class FastOutcome:
     state_names: tuple = field(default=(), repr=False)
     stage_names: tuple = field(default=(), repr=False)
     unknown_names: tuple = field(default=(), repr=False)
+    order: int = 1
+    order2: OrderTwoOutcome | None = None
 
     @property
     def success(self) -> bool:
+        """Orders 0 and 1 answered (order 2 has its own: ``order2.success``)."""
         return self.status == OK
 
     @property
     def status_name(self) -> str:
         return status_name(self.status)
 
+    @property
+    def status_by_order(self) -> tuple:
+        """:data:`FAST_STATUS` code per order 0 … ``order`` (orders 0 and 1 share one)."""
+        return (self.status, self.status) + ((self.order2.status,) if self.order2 is not None else ())
+
+    @property
+    def reason_by_order(self) -> tuple:
+        return (self.reason, self.reason) + ((self.order2.reason,) if self.order2 is not None else ())
+
     def curves(self) -> dict:
-        """(order, "downstream"|"upstream") → (θ in degrees, r) of the four curves."""
+        """(order, "downstream"|"upstream") → (θ in degrees, r) of the curves (four; six at order 2)."""
         theta_deg = np.degrees(self.theta)
-        return {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
+        curves = {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
+        if self.order2 is not None:
+            theta2 = np.degrees(self.order2.theta)
+            curves.update({(2, family): (theta2, self.order2.curves_r[i])
+                           for i, family in enumerate(("downstream", "upstream"))})
+        return curves
 
 
 class FastSizing:
@@ -961,6 +1267,10 @@ class FastSizing:
     settings : FixedStepShooting, optional
         Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol 1e-8,
         atol 1e-12).
+    order : {1, 2}
+        The highest order of the expansion sized: 1 (orders 0 and 1, the default) or 2 (also the
+        order-2 size, with its own status in ``FastOutcome.order2``; docs/expansion.md, "The fast
+        path at order 2").  Orders 0 and 1 are the same numbers either way.
 
     Examples
     --------
@@ -972,13 +1282,14 @@ class FastSizing:
     (0, 'OK')
     """
 
-    def __init__(self, kind: str = "stress", settings: FixedStepShooting | None = None):
+    def __init__(self, kind: str = "stress", settings: FixedStepShooting | None = None, order: int = 1):
         if settings is None:
             settings = FixedStepShooting()
         if not isinstance(settings, FixedStepShooting):
             raise ValueError(f"settings must be a FixedStepShooting or None, got {type(settings).__name__}")
-        self.kind, self.settings = kind, settings
-        self.function = fast_sizing_function(kind, settings.steps, settings.compiled)
+        _validate_order(order)
+        self.kind, self.settings, self.order = kind, settings, order
+        self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
         self.state_names = stage(self.function.stage_names[-1]).states
 
     @property
@@ -997,24 +1308,31 @@ class FastSizing:
         p : array_like (5,)
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
-        guess : FastOutcome or array_like (5,) or None
-            A neighbouring outcome (its unknowns and grid), the shooting unknowns alone, or None
-            (the boundary-value guess).
+        guess : FastOutcome or array_like or None
+            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂), the shooting
+            unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth ln r*₂'s start), or None (the
+            boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
         """
         p = np.asarray(p, dtype=float).ravel()
         if p.size != N_PARAMETERS or not np.all(np.isfinite(p)):
             raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
         grid = None
+        n_u = len(self.function.unknown_names)
         if guess is None:
             u0 = self.function.default_guess(p)
         elif isinstance(guess, FastOutcome):
             u0 = guess.unknowns
             if guess.grid.size == self.steps + 1 and np.all(np.isfinite(guess.grid)):
                 grid = guess.grid
+            if self.order == 2:
+                ln_r2 = guess.order2.unknowns[-1] if guess.order2 is not None and guess.order2.success else math.nan
+                u0 = np.append(u0, ln_r2)
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
-            if u0.size != len(self.function.unknown_names):
-                raise ValueError(f"guess must be a FastOutcome or {len(self.function.unknown_names)} unknowns "
+            if self.order == 2 and u0.size == 5:
+                u0 = np.append(u0, math.nan)
+            if u0.size != n_u:
+                raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
         out = self.function.evaluate(u0, p, rtol, atol, grid)
@@ -1025,35 +1343,82 @@ class FastSizing:
         estimates = np.maximum(out["estimate"], out["curve_estimate"])
         relative = out["relative_estimate"]
         steps = int(out["steps"][0])
-        if status == OK:
-            reason = (f"converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
-                      f"{np.max(relative):.2g} relative")
-        elif status == ESTIMATE:
-            reason = (f"error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
-                      f"{steps} RK6 steps, after {int(out['regrades'][0])} refinements")
-        elif status == NOT_CONVERGED:
-            reason = f"Newton did not converge: boundary residual {float(out['residual'][0]):.3g} > {RESIDUAL_TOLERANCE:g}"
-        elif status == BREAKDOWN:
-            reason = f"a characteristic leaves its admissible range (margin {float(np.min(out['min_margin'])):.3g})"
-        elif status == NO_INSERT:
-            reason = f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}"
-        else:
-            reason = FAST_STATUS[NON_FINITE][1]
+        reason = _reason(status, out, "", rtol, atol, steps, int(out["regrades"][0]))
         if out["homotopy"][0]:
             reason += " (after the homotopy in wall friction)"
         nan2 = np.full(2, math.nan)
         ok = status == OK
         theta = -p[3] + 2 * p[3] * out["grid"]
+        r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (nan2, nan2)
+        W_over_R = out["W_over_R"] if ok else nan2
+        order2 = None
+        if self.order == 2:
+            order2 = self._order2(out, p, rtol, atol)
+            r_star, r_wall = np.append(r_star, order2.r_star), np.append(r_wall, order2.r_wall)
+            W_over_R = np.append(W_over_R, order2.W_over_R)
+            estimates = np.append(estimates, order2.estimate)
+            relative = np.append(relative, order2.relative_estimate)
         return FastOutcome(
-            status=status, reason=reason, r_star=out["r_star"] if ok else nan2, r_wall=out["r_wall"] if ok else nan2,
-            W_over_R=out["W_over_R"] if ok else nan2, estimates=estimates, relative_estimates=relative,
+            status=status, reason=reason, r_star=r_star, r_wall=r_wall,
+            W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
             unknowns=out["u_fine"], grid=out["grid"], theta=theta, nodes=out["nodes"], rates=out["rates"],
             curves_r=out["curves_r"],
             iterations=dict(zip(self.function.iteration_names, out["iterations"].astype(int).tolist())),
             steps=steps, homotopy=bool(out["homotopy"][0]), regrades=int(out["regrades"][0]),
             attempts=int(out["attempts"][0]), residual=float(out["residual"][0]), min_margin=out["min_margin"],
             boundary_residuals=out["residual_fine"], kind=self.kind, state_names=self.state_names,
-            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names)
+            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names, order=self.order,
+            order2=order2)
+
+    def _order2(self, out, p, rtol, atol) -> OrderTwoOutcome:
+        pre = ORDER2_PREFIX
+        status = int(out[pre + "status"][0])
+        steps = int(out[pre + "steps"][0])
+        reason = _reason(status, out, pre, rtol, atol, steps, int(out[pre + "regrades"][0]), order=2)
+        ok = status == OK
+
+        def scalar(name):
+            return float(out[pre + name][0]) if ok else math.nan
+
+        fn = self.function
+        return OrderTwoOutcome(
+            status=status, reason=reason, r_star=scalar("r_star"), r_wall=scalar("r_wall"),
+            W_over_R=scalar("W_over_R"),
+            estimate=float(max(out[pre + "estimate"][0], out[pre + "curve_estimate"][0])),
+            relative_estimate=float(out[pre + "relative_estimate"][0]), unknowns=out[pre + "u_fine"],
+            grid=out[pre + "grid"], theta=-p[3] + 2 * p[3] * out[pre + "grid"], nodes=out[pre + "nodes"],
+            rates=out[pre + "rates"], curves_r=out[pre + "curves_r"],
+            iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
+            steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),
+            residual=float(out[pre + "residual"][0]), min_margin=out[pre + "min_margin"],
+            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=stage(fn.order2_stage_names[-1]).states,
+            stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
+
+
+def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
+    """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt."""
+    def get(name):
+        return out[prefix + name]
+
+    relative = get("relative_estimate")
+    where = "" if order is None else f"order {order}: "
+    if status == OK:
+        return (f"{where}converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
+                f"{np.max(relative):.2g} relative")
+    if status == ESTIMATE:
+        return (f"{where}error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
+                f"{steps} RK6 steps, after {regrades} refinements")
+    if status == NOT_CONVERGED:
+        return f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > {RESIDUAL_TOLERANCE:g}"
+    if status == BREAKDOWN:
+        return f"{where}a characteristic leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
+    if status == NO_INSERT:
+        return f"{where}no admissible insert: r* = {get('r_star_fine')}, W/R = {get('W_over_R_fine')}"
+    if status == VELOCITY_SINGULAR:
+        return (f"{where}undefined: |psi0| reaches {math.degrees(float(get('max_abs_psi0')[0])):.4g} deg >= 45 deg "
+                f"in the gap, where the velocity equations (3.12)-(3.14) are singular (a stagnant zone); the "
+                f"order-2 stress needs the velocities of orders 0 and 1")
+    return where + FAST_STATUS[NON_FINITE][1]
 
 
 def bench_rows(**kwargs):
