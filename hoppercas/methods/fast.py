@@ -467,6 +467,109 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
+#: The linear blocks of order 2 (velocities 0 and 1, order-2 stress): their RK6 map is affine in the
+#: initial values, so one sweep with the sensitivities — of the nodes, the stage values and the
+#: rates — gives the solution for every u (:func:`_affine_block_solver`); no Newton loop, no second sweep.
+AFFINE_BLOCKS = ("velocity1", "order2")
+
+
+@functools.lru_cache(maxsize=None)
+def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
+    """One RK6 step of a linear block and its tangents: (parametric, step) with step
+    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n], its tangent [n, m])."""
+    st = stage(name)
+    n = len(own)
+    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)
+    S = ca.SX.sym("S", n, n_unknowns)
+
+    def f(i, y):
+        full = [ca.SX(0)] * st.n_states
+        for row, j in enumerate(known):
+            full[j] = K[row, i]
+        for row, j in enumerate(own):
+            full[j] = y[row]
+        return st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
+
+    values, rates = [], []
+    for i in range(STAGES):
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+        values.append(X)
+        rates.append(f(i, X))
+    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    V = ca.horzcat(*values)
+    tangents = ca.jtimes(ca.vertcat(x_next, ca.vec(V), rates[0]), x, S)
+    outputs = [x_next, tangents[:n, :], V, tangents[n:n + STAGES * n, :], rates[0], tangents[n + STAGES * n:, :]]
+    flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
+                                             ca.vertcat(s, h, ca.vec(K), p))
+    q = ca.vertcat(*q) if q else ca.SX(0, 1)
+    parts, offset = [], 0
+    for o in outputs:
+        parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
+        offset += o.numel()
+    tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
+    parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p],
+                             [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
+    step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p], parts)
+    return parametric, step
+
+
+@functools.lru_cache(maxsize=None)
+def _affine_block_solver(name: str, steps: int):
+    """:func:`_block_solver` for a block whose equations are linear in its own states (AFFINE_BLOCKS):
+    one sweep from u0 with the sensitivities, one linear solve, and the nodes, stage values and rates
+    at the solution as u0's plus their sensitivities times the step — exact, as the RK6 map is affine."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    own = tuple(range(nk, st.n_states))
+    known = tuple(range(nk))
+    n = len(own)
+    parametric, step = _affine_step(name, own, known, m)
+    sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 2)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    sa, sb = ca.SX.sym("xa", n), ca.SX.sym("xb", n)
+    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
+    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
+    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
+    r = r_all[list(rows)]
+    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
+                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
+    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+    x0, v, dx0, dv = initial_values(u, xa_known, p)
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    X, S, V, dV, R, dR = sweep(x0, dx0, q, s_grid, h_grid, K, P)
+    res, ja, jb, jv = bc(x0, X[:, -1], v, xa_known, xb_known, p)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, S[:, -m:]) + ca.mtimes(jv, dv)
+    du = -ca.solve(jac, res)  # the step to the solution (exact: the residual is affine in u)
+    u_new = u + du
+    for i in range(m):  # columns of S, dV, dR: the m directions of each step, step after step
+        X = X + S[:, i::m] * du[i]
+        V = V + ca.reshape(dV[:, i::m] * du[i], n, STAGES * steps)
+        R = R + dR[:, i::m] * du[i]
+    x0_new = x0 + ca.mtimes(dx0, du)
+    v_new = v + ca.mtimes(dv, du) if nf else v
+    nodes = ca.horzcat(x0_new, X)
+    res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
+    return ca.Function(f"{name}_affine_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
+                       [u_new, res, nodes, V, ca.MX(1), R, v_new],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+
+
+def _solver_of(name: str, steps: int, max_iterations: int):
+    """The block solve of one stage (affine for the order-2 linear blocks)."""
+    if name in AFFINE_BLOCKS:
+        return _affine_block_solver(name, steps)
+    return _block_solver(name, steps, max_iterations)
+
+
 def _restack(ivp: _Block, K, V_fixed):
     """K for the shot states: the stage values of every state but them, in stage order."""
     st = stage(ivp.name)
@@ -510,7 +613,7 @@ def _chain_solve(kind: str, steps: int, limits: str, order: int = 1) -> ca.Funct
     (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
     chain = _chain(kind, order)
     limit = MAX_ITERATIONS[limits]
-    solvers = [_block_solver(name, steps, limit[_block_key(name)]) for name in chain]
+    solvers = [_solver_of(name, steps, limit[_block_key(name)]) for name in chain]
     u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
     grid = ca.MX.sym("grid", 1, steps + 1)
     K = ca.MX(0, STAGES * steps)
@@ -544,12 +647,19 @@ def _uniform(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
+#: What an order-1 attempt hands to order 2 (``export=True``): the order-0/1 stress at the RK
+#: stages of the fine and the coarse solve, and at the coarse nodes (the fine nodes are ``nodes``).
+STRESS_EXPORTS = ("stress_stages", "stress_nodes_coarse", "stress_stages_coarse")
+
+
 @functools.lru_cache(maxsize=None)
-def _attempt(kind: str, steps: int):
+def _attempt(kind: str, steps: int, export: bool = False):
     """One attempt: the fine solve on ``grid``, the coarse one on every other node, estimates, checks.
 
     (u0, grid, p, tol = (rtol, atol)) → (packed column, layout); the layout is the
-    :class:`FastSizingFunction` one (its Notes list the entries).
+    :class:`FastSizingFunction` one (its Notes list the entries).  With ``export`` the packed column
+    ends with :data:`STRESS_EXPORTS` (the order-2 path reuses the order-0/1 stress instead of
+    solving it again); the entries before them, and their values, are those without.
     """
     from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN  # the library's one threshold
 
@@ -560,8 +670,8 @@ def _attempt(kind: str, steps: int):
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine")(u0, grid, p)
     coarse_grid = grid[:, ::2]
-    u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(kind, steps // 2, "coarse")(
-        u_fine, coarse_grid, p)
+    u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve(
+        kind, steps // 2, "coarse")(u_fine, coarse_grid, p)
     walls = [st.states.index(f"ln_r_down{order}") for order in (0, 1)]
     wall_coarse = nodes_coarse[walls, -1]
     # Richardson: (fine − coarse) at the coarse nodes is 15× the fine error (RK4, C h⁴).
@@ -614,12 +724,17 @@ def _attempt(kind: str, steps: int):
                "relative_estimate": worst / ca.fabs(ratio), "r_star": r_star,
                "r_wall": ca.exp(wall_fine), "W_over_R": ratio,
                "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]), "residual": residual}
+    n_stress = 4  # σ⁰, ψ⁰, w, z: the first rows of every order-1 state vector
+    if export:
+        outputs.update({"stress_stages": all_stages[:n_stress, :], "stress_nodes_coarse": nodes_coarse[:n_stress, :],
+                        "stress_stages_coarse": stages_coarse[:n_stress, :]})
     layout, offset = {}, 0
     for name, value in outputs.items():
         layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
         offset += value.numel()
     packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
-    fn = ca.Function(f"{kind}_attempt_N{steps}", [u0, grid, p, tol], [packed], ["u0", "grid", "p", "tol"], ["packed"])
+    fn = ca.Function(f"{kind}_attempt_N{steps}{'_x' if export else ''}", [u0, grid, p, tol], [packed],
+                     ["u0", "grid", "p", "tol"], ["packed"])
     return fn, layout
 
 
@@ -698,13 +813,17 @@ def _homotopy(kind: str) -> ca.Function:
     return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
 
 
-def _repacked_double(kind: str, steps: int, order: int = 1) -> ca.Function:
+def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
-    of pairs of its coarse intervals merged (the larger)."""
-    build = _attempt if order == 1 else _attempt_order2
-    small, layout = build(kind, steps)
-    big, big_layout = build(kind, 2 * steps)
+    of pairs of its coarse intervals merged (the larger); :data:`STRESS_EXPORTS` NaN (the RK stages
+    of 2·steps steps are not those of ``steps``: order 2 then solves the stress again)."""
+    if order == 1:
+        small, layout = _attempt(kind, steps, export)
+        big, big_layout = _attempt(kind, 2 * steps, export)
+    else:
+        small, layout = _attempt_order2(kind, steps)
+        big, big_layout = _attempt_order2(kind, 2 * steps)
     u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     packed = big(u0, grid, p, tol)
@@ -712,19 +831,21 @@ def _repacked_double(kind: str, steps: int, order: int = 1) -> ca.Function:
     for name, (offset, size, shape) in layout.items():
         b_offset, b_size, b_shape = big_layout[name]
         value = packed[b_offset:b_offset + b_size]
-        if b_size != size:
+        if name in STRESS_EXPORTS:
+            value = ca.DM(np.full(size, np.nan))
+        elif b_size != size:
             if name == "local_error":
                 value = ca.fmax(value[0::2], value[1::2])
             else:  # a dense output: rows × nodes, column-major
                 rows = b_shape[0] if len(b_shape) == 2 else 1
                 value = ca.vec(ca.reshape(value, rows, b_size // rows)[:, ::2]) if rows > 1 else value[::2]
         parts.append(value)
-    tag = "" if order == 1 else f"_order{order}"
+    tag = ("" if order == 1 else f"_order{order}") + ("_x" if export else "")
     return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
 
 
 @functools.lru_cache(maxsize=None)
-def _fast_path(kind: str, steps: int):
+def _fast_path(kind: str, steps: int, export: bool = False):
     """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
 
     An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
@@ -732,9 +853,11 @@ def _fast_path(kind: str, steps: int):
     up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
     grid, each step halved).  The outputs are the last attempt's (:func:`_attempt`), then
     ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
-    answering attempt) and ``attempts``.
+    answering attempt) and ``attempts``.  ``export``: the attempts' :data:`STRESS_EXPORTS` are kept
+    (just before those four), for :func:`_fast_path_order2`.
     """
-    attempt, layout = _attempt(kind, steps)
+    attempt, layout = _attempt(kind, steps, export)
+    x = "_x" if export else ""
     n_u, n_out = attempt.size1_in(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", n_u), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
@@ -745,19 +868,19 @@ def _fast_path(kind: str, steps: int):
         return packed[offset:offset + size]
 
     A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    keep = ca.Function(f"{kind}_keep_N{steps}", [A_in, p_in, tol_in], [A_in])
-    again = ca.Function(f"{kind}_homotopy_attempt_N{steps}", [A_in, p_in, tol_in],
+    keep = ca.Function(f"{kind}_keep_N{steps}{x}", [A_in, p_in, tol_in], [A_in])
+    again = ca.Function(f"{kind}_homotopy_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                         [attempt(_homotopy(kind)(p_in), uniform, p_in, tol_in)])
-    after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}", [keep], again)
+    after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}{x}", [keep], again)
     regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
-    regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}", [A_in, p_in, tol_in],
+    regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
-    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}", [keep], regraded)
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
     halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
-    doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}", [A_in, p_in, tol_in],
-                          [_repacked_double(kind, steps)(field_of(A_in, "u_fine"),
-                                                          ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
-    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}", [keep], doubled)
+    doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
+                          [_repacked_double(kind, steps, 1, export)(
+                              field_of(A_in, "u_fine"), ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}{x}", [keep], doubled)
 
     A = attempt(u0, grid0, p, tol)
     status = field_of(A, "status")
@@ -776,7 +899,7 @@ def _fast_path(kind: str, steps: int):
     for i, name in enumerate(extra):
         layout[name] = (n_out + i, 1, (1,))
     packed = ca.vertcat(A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}", [u0, grid0, p, tol], [packed],
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}{x}", [u0, grid0, p, tol], [packed],
                      ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, layout
 
@@ -790,11 +913,43 @@ ORDER2_PREFIX = "order2_"
 
 
 @functools.lru_cache(maxsize=None)
-def _attempt_order2(kind: str, steps: int):
+def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int) -> ca.Function:
+    """The blocks ``_chain(kind, order)[first:]`` on a grid of ``steps`` steps, the blocks before them
+    given: (u0 (those blocks), grid, K (the given blocks' RK stage values), xa_known, xb_known, p) →
+    (u, residual, iterations, nodes, stage values, dx/ds, r*) of those blocks."""
+    chain = _chain(kind, order)
+    limit = MAX_ITERATIONS[limits]
+    nk = stage(chain[first]).unknown.start
+    solvers = [_solver_of(name, steps, limit[_block_key(name)]) for name in chain[first:]]
+    u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
+    p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
+    K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    K, xa_known, xb_known = K0, xa0, xb0
+    offset, outs = 0, {key: [] for key in ("u", "residual", "iterations", "nodes", "stages", "rates_ds")}
+    for name, solver in zip(chain[first:], solvers):
+        m = len(_shooting_unknowns(name))
+        u, res, nodes, values, count, rates, free = solver(u0[offset:offset + m], grid, K, xa_known, xb_known, p)
+        offset += m
+        for key, value in zip(("u", "residual", "iterations", "nodes", "stages", "rates_ds"),
+                              (u, res, count, nodes, values, rates)):
+            outs[key].append(value)
+        K = ca.vertcat(K, values)
+        xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
+    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}", [u0, grid, K0, xa0, xb0, p],
+                       [ca.vertcat(*outs[key]) for key in outs] + [free],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"], list(outs) + ["free"])
+
+
+@functools.lru_cache(maxsize=None)
+def _attempt_order2(kind: str, steps: int, reuse: bool = False):
     """One order-2 attempt: the chain order0 → order1 → velocity1 → order2 → sizing_order2_<kind> on
     ``grid`` and on every other node of it, the estimates of W/R₂ and its curves, and the checks.
 
-    (u0 [8], grid, p, tol) → (packed column, layout).  The status (:data:`FAST_STATUS`) is checked
+    (u0 [8], grid, p, tol) → (packed column, layout); with ``reuse``, (u0, grid, p, tol, A1) where
+    A1 is the packed column of ``_fast_path(kind, steps, export=True)`` answered on ``grid`` with
+    ``steps`` steps: its order-0/1 stress (nodes and RK stages, fine and coarse) is used instead of
+    being solved again (the same numbers: the same RK6 solution on the same grid), so only the
+    velocity, order-2 stress and order-2 curve blocks are solved.  The status (:data:`FAST_STATUS`) is checked
     in this order: the order-0/1 stress not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
     stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and
     with them the order-2 stress); the downstream curve (from the top, independent of r*₂) not
@@ -809,10 +964,41 @@ def _attempt_order2(kind: str, steps: int):
     n_u = sum(len(_shooting_unknowns(n)) for n in chain)
     u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine", 2)(u0, grid, p)
     coarse_grid = grid[:, ::2]
-    u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(kind, steps // 2, "coarse", 2)(
-        u_fine, coarse_grid, p)
+    inputs = [u0, grid, p, tol]
+    if not reuse:
+        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine", 2)(
+            u0, grid, p)
+        u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(
+            kind, steps // 2, "coarse", 2)(u_fine, coarse_grid, p)
+    else:
+        _, first_layout = _fast_path(kind, steps, True)
+        A1 = ca.MX.sym("A1", first_layout["attempts"][0] + 1)
+        inputs.append(A1)
+
+        def one(name):
+            offset, size, shape = first_layout[name]
+            value = A1[offset:offset + size]
+            return ca.reshape(value, shape[0], shape[1]) if len(shape) == 2 else value
+
+        n_s = 4  # the order-0/1 stress states, the first rows of both chains
+        n_us = len(_shooting_unknowns("order0")) + len(_shooting_unknowns("order1"))
+        nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
+        nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
+        iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
+        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine = _chain_solve_from(
+            kind, steps, "fine", 2, 2)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+        u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
+        res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
+        it_fine = ca.vertcat(iterations1[:2], it_rest)
+        nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
+        rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[3]), rates_rest)
+        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = _chain_solve_from(
+            kind, steps // 2, "coarse", 2, 2)(u_rest, coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p)
+        u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
+        res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
+        it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
+        nodes_coarse = ca.vertcat(nodes1c, nodesc_rest)
     wall = st.states.index("ln_r_down2")
     rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
     difference = nodes[:, ::2] - nodes_coarse
@@ -871,8 +1057,8 @@ def _attempt_order2(kind: str, steps: int):
         layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
         offset += value.numel()
     packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
-    fn = ca.Function(f"{kind}_attempt_order2_N{steps}", [u0, grid, p, tol], [packed], ["u0", "grid", "p", "tol"],
-                     ["packed"])
+    fn = ca.Function(f"{kind}_attempt_order2_N{steps}{'_reuse' if reuse else ''}", inputs, [packed],
+                     ["u0", "grid", "p", "tol"] + (["A1"] if reuse else []), ["packed"])
     return fn, layout
 
 
@@ -880,18 +1066,22 @@ def _attempt_order2(kind: str, steps: int):
 def _fast_path_order2(kind: str, steps: int):
     """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
 
-    The order-1 fast path (:func:`_fast_path`) runs first, unchanged, on ``u0[:5]`` and ``grid0``:
-    its outputs are the first entries of the packed column, in its layout, and equal the order-1
-    Function's.  Then the order-2 attempt (:func:`_attempt_order2`) on the grid of the order-1
-    answer, from its σ⁰(θ1), (w, z)(θ1) and ln r*₂ = ``u0[5]`` (if finite; else ln r*₁ of the
-    order-1 answer; else one e-fold below the insert's top); where its estimate is too large, up to
+    The order-1 fast path (:func:`_fast_path`, with its stress exported) runs first, unchanged, on
+    ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column, in the
+    order-1 layout, and equal the order-1 Function's.  Then the order-2 attempt
+    (:func:`_attempt_order2`) on the grid of the order-1 answer — reusing its order-0/1 stress
+    where that answer was found on ``steps`` steps with the stress converged, else solving it
+    again from its unknowns — with ln r*₂ from ``u0[5]`` (if finite; else ln r*₁ of the order-1
+    answer; else one e-fold below the insert's top).  Where its estimate is too large, up to
     REGRADES attempts on regraded grids and then one on twice the steps, as at order 1.  The
     order-2 outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``,
     ``order2_steps``, ``order2_attempts``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
     """
-    first, first_layout = _fast_path(kind, steps)
+    first, first_layout = _fast_path(kind, steps, True)
+    public_layout = _fast_path(kind, steps)[1]
     attempt, layout = _attempt_order2(kind, steps)
+    reused_attempt = _attempt_order2(kind, steps, True)[0]
     n_first, n_out = first.size1_out(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
@@ -908,8 +1098,22 @@ def _fast_path_order2(kind: str, steps: int):
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
     grid1 = field_of(A1, "grid", first_layout).T
+    # The order-1 answer's stress can be reused where it was found on `steps` steps (a doubled attempt
+    # exports NaN) and converged (its residual rows of order 0 and 1).
+    n_s = 4
+    stress_residual = ca.fmax(ca.mmax(ca.fabs(field_of(A1, "residual_fine", first_layout)[:n_s])),
+                              ca.mmax(ca.fabs(field_of(A1, "residual_coarse", first_layout)[:n_s])))
+    reusable = ca.logic_and(ca.logic_and(field_of(A1, "steps", first_layout) == steps,
+                                         _finite(*[field_of(A1, name, first_layout) for name in STRESS_EXPORTS])),
+                            stress_residual <= RESIDUAL_TOLERANCE)
+    s_in, g_in, A1_in = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", n_first)
+    p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    solve_all = ca.Function(f"{kind}_first_attempt_order2_N{steps}", [s_in, g_in, p_in, tol_in, A1_in],
+                            [attempt(s_in, g_in, p_in, tol_in)])
+    first_attempt = ca.Function.conditional(f"{kind}_first_attempt_order2_or_reuse_N{steps}", [solve_all],
+                                            reused_attempt)
 
-    A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    A_in = ca.MX.sym("A", n_out)
     keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, p_in, tol_in], [A_in])
     regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
     regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, p_in, tol_in],
@@ -921,7 +1125,7 @@ def _fast_path_order2(kind: str, steps: int):
                                                              ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
 
-    A = attempt(start, grid1, p, tol)
+    A = first_attempt(reusable, start, grid1, p, tol, A1)
     regrades = ca.MX(0)
     for _ in range(REGRADES):
         needed = field_of(A, "status") == ESTIMATE
@@ -929,13 +1133,18 @@ def _fast_path_order2(kind: str, steps: int):
         regrades = regrades + needed
     double = field_of(A, "status") == ESTIMATE
     A = after_double(double, A, p, tol)
-    combined = dict(first_layout)
+    # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
+    n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
+    n_public = public_layout["attempts"][0] + 1
+    A1_public = ca.vertcat(A1[:n_attempt1], A1[first_layout["homotopy"][0]:])
+    combined = dict(public_layout)
     for name, (offset, size, shape) in layout.items():
-        combined[ORDER2_PREFIX + name] = (n_first + offset, size, shape)
-    extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double}
+        combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
+    extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double,
+             "reused_stress": reusable}
     for i, name in enumerate(extra):
-        combined[ORDER2_PREFIX + name] = (n_first + n_out + i, 1, (1,))
-    packed = ca.vertcat(A1, A, *extra.values())
+        combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
+    packed = ca.vertcat(A1_public, A, *extra.values())
     fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
                      ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, combined
@@ -999,6 +1208,9 @@ class FastSizingFunction:
         self._buffer.set_arg(3, memoryview(self._tol))
         self._buffer.set_res(0, memoryview(self._out))
         self._lock = threading.Lock()
+        # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
+        self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
+                             for name, (offset, size, shape) in layout.items())
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
@@ -1020,8 +1232,8 @@ class FastSizingFunction:
             self._tol[:] = (rtol, atol)
             self._call()
             out = self._out.copy()
-        return {name: out[offset:offset + size].reshape(shape, order="F")
-                for name, (offset, size, shape) in self.layout.items()}
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._fields}
 
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
@@ -1354,10 +1566,10 @@ class FastSizing:
         order2 = None
         if self.order == 2:
             order2 = self._order2(out, p, rtol, atol)
-            r_star, r_wall = np.append(r_star, order2.r_star), np.append(r_wall, order2.r_wall)
-            W_over_R = np.append(W_over_R, order2.W_over_R)
-            estimates = np.append(estimates, order2.estimate)
-            relative = np.append(relative, order2.relative_estimate)
+            r_star, r_wall, W_over_R, estimates, relative = (
+                np.array((a[0], a[1], b)) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
+                                                       (W_over_R, order2.W_over_R), (estimates, order2.estimate),
+                                                       (relative, order2.relative_estimate)))
         return FastOutcome(
             status=status, reason=reason, r_star=r_star, r_wall=r_wall,
             W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
