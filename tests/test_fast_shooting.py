@@ -317,6 +317,18 @@ def test_order2_warm_start(fast2):
         fast2.solve(parameter_vector(*TYPICAL), np.zeros(4))
 
 
+def test_order2_velocity_characteristics():
+    """The velocity characteristics at order 2 (VM, 48 steps) agree with size_by_order within the estimate."""
+    from hoppercas.tasks.expansion import size_by_order
+
+    fast = FastSizing("velocity", FixedStepShooting(compiled=False), order=2)
+    out = fast.solve(parameter_vector(*TYPICAL))
+    ref = size_by_order(*TYPICAL, order=2, characteristics="velocity")
+    exact = np.array(ref.W_over_R_by_order)
+    assert out.status_by_order == (0, 0, 0), out.order2.reason
+    assert np.all(np.abs(out.W_over_R - exact) <= np.maximum(out.estimates, ORDER2_REFERENCE_FLOOR * exact))
+
+
 @pytest.mark.slow
 def test_order2_compiled_and_vm_agree():
     from hoppercas.codegen.cache import compiler_available

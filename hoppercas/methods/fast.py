@@ -467,10 +467,11 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
-#: The linear blocks of order 2 (velocities 0 and 1, order-2 stress): their RK6 map is affine in the
-#: initial values, so one sweep with the sensitivities — of the nodes, the stage values and the
-#: rates — gives the solution for every u (:func:`_affine_block_solver`); no Newton loop, no second sweep.
-AFFINE_BLOCKS = ("velocity1", "order2")
+#: The order-2 stress block is linear: its RK6 map is affine in the initial values, so one sweep with
+#: the sensitivities — of the nodes, the stage values and the rates — gives the solution for every u
+#: (:func:`_affine_block_solver`); no second sweep.  (For velocity 0+1 the sweep with the stage
+#: values' sensitivities measured slower than a Newton step and a plain sweep: 27 against 22 µs.)
+AFFINE_BLOCKS = ("order2",)
 
 
 @functools.lru_cache(maxsize=None)
@@ -563,10 +564,160 @@ def _affine_block_solver(name: str, steps: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
-def _solver_of(name: str, steps: int, max_iterations: int):
-    """The block solve of one stage (affine for the order-2 linear blocks)."""
+@functools.lru_cache(maxsize=None)
+def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins: bool):
+    """The RK6 steps of a curves stage split into the downstream curve (``fixed``, an initial-value
+    problem) and the upstream one (``shot``), with ONE parametric part for both: what depends on the
+    fields alone (the truncated stress T⁰ + r T¹ + r² T² needs T^k at every stage) is computed once,
+    not once per curve.  With ``margins`` the nominal steps also return the curves' admissibility
+    margins at their RK stages (the slopes and the margins share nearly everything).
+
+    Returns (parametric (s, h, K, p) → q, ivp (x, q, s, h, K, p) → (x⁺, stage values, dx/ds[, margins]),
+    nominal (the same for ``shot``), sensitivity (x, S, q, s, h, K, p) → (x⁺, S⁺)).
+    """
+    st = stage(name)
+    nk = st.unknown.start
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", nk, STAGES)  # the fields at the RK stages: the curves do not couple
+    m_rows = {j: st.margin_states.index(st.states[j]) for j in fixed + shot}
+
+    def full(i, y, rows):
+        states = [K[j, i] for j in range(nk)] + [ca.SX(0)] * (st.n_states - nk)
+        for row, j in enumerate(rows):
+            states[j] = y[row]
+        return ca.vertcat(*states)
+
+    def rk(x, rows):
+        n = len(rows)
+        values, rates, margin_values = [], [], []
+        for i in range(STAGES):
+            X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+            values.append(X)
+            state = full(i, X, rows)
+            rates.append(st.rhs(s + float(TABLEAU_C[i]) * h, state, p)[list(rows)])
+            if margins:
+                margin_values.append(st.margins(s + float(TABLEAU_C[i]) * h, state, p)[[m_rows[j] for j in rows]])
+        x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+        return x_next, ca.horzcat(*values), rates[0], (ca.horzcat(*margin_values) if margins else None)
+
+    xd, xu = ca.SX.sym("x", len(fixed)), ca.SX.sym("x", len(shot))
+    S = ca.SX.sym("S", len(shot), n_unknowns)
+    ivp_out = [o for o in rk(xd, fixed) if o is not None]
+    nominal_out = [o for o in rk(xu, shot) if o is not None]
+    sens_out = [nominal_out[0], ca.jtimes(nominal_out[0], xu, S)]
+    groups = (ivp_out, nominal_out, sens_out)
+    everything = ca.cse(ca.vertcat(*[ca.vec(o) for group in groups for o in group]))
+    flat, q, q_exprs = ca.extract_parametric(everything, ca.vertcat(s, h, ca.vec(K), p))
+    q = ca.vertcat(*q) if q else ca.SX(0, 1)
+    split, offset = [], 0
+    for group in groups:
+        parts = []
+        for o in group:
+            parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
+            offset += o.numel()
+        split.append(parts)
+    tag = f"{name}_curves{'_m' if margins else ''}"
+    parametric = ca.Function(f"{tag}_parametric", [s, h, K, p], [ca.cse(ca.vertcat(*q_exprs))])
+    ivp = ca.Function(f"{tag}_rk_ivp", [xd, q, s, h, K, p], split[0])
+    nominal = ca.Function(f"{tag}_rk", [xu, q, s, h, K, p], split[1])
+    sensitivity = ca.Function(f"{tag}_rk_sens", [xu, S, q, s, h, K, p], split[2])
+    return parametric, ivp, nominal, sensitivity
+
+
+@functools.lru_cache(maxsize=None)
+def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool):
+    """:func:`_block_solver` for the order-2 curves (one shared parametric part, :func:`_curve_steps`);
+    with ``margins`` an eighth output, the curves' margins at every RK stage [2, 7 steps] (margin_states order)."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    fixed, shot = _split(name, initial_values)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    parametric, ivp, nominal, sensitivity = _curve_steps(name, fixed, shot, m, margins)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    block = tuple(range(nk, st.n_states))
+    local = {j: i for i, j in enumerate(block)}
+
+    def rows_of(matrix, indices):
+        return matrix[[local[j] for j in indices], :]
+
+    def assemble(fixed_part, shot_part):
+        parts = {j: fixed_part[i, :] for i, j in enumerate(fixed)} | {j: shot_part[i, :] for i, j in enumerate(shot)}
+        return ca.vertcat(*[parts[j] for j in block])
+
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    x0_all = initial_values(u, xa_known, p)[0]
+    ivp_out = ivp.mapaccum(f"{ivp.name()}_N{steps}", steps, 1)(rows_of(x0_all, fixed), q, s_grid, h_grid, K, P)
+    X_fixed, V_fixed, R_fixed = ivp_out[:3]
+    nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
+    xb_fixed = nodes_fixed[:, -1]
+    sweep = sensitivity.mapaccum(f"{sensitivity.name()}_N{steps}", steps, 2)
+
+    sa, sb = ca.SX.sym("xa", len(block)), ca.SX.sym("xb", len(block))
+    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
+    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
+    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
+    r = r_all[list(rows)]
+    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
+                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
+    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+
+    u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", q.shape[0], q.shape[1]), ca.MX.sym("grid", 1, steps + 1),
+                          ca.MX.sym("K", nk, STAGES * steps))
+    xa_s, xb_s, xbf_s, p_s = (ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk),
+                              ca.MX.sym("xb_fixed", len(fixed)), ca.MX.sym("p", N_PARAMETERS))
+    newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s]
+    x0, v, dx0, dv = initial_values(u_s, xa_s, p_s)
+    X, S = sweep(rows_of(x0, shot), rows_of(dx0, shot), q_s, g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], K_s,
+                 ca.repmat(p_s, 1, steps))
+    res, ja, jb, jv = bc(x0, assemble(xbf_s, X[:, -1]), v, xa_s, xb_s, p_s)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, assemble(ca.MX(len(fixed), m), S[:, -m:])) + ca.mtimes(jv, dv)
+    du = ca.solve(jac, res)
+    size = ca.mmax(ca.fabs(du))
+    scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
+    step = ca.Function(f"{name}_curves_newton_step_N{steps}", newton_in,
+                       [u_s - ca.fmin(1, MAX_STEP / size) * du, size / scale])
+    stay = ca.Function(f"{name}_curves_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
+    iterate = ca.Function.conditional(f"{name}_curves_newton_iteration_N{steps}", [stay], step)
+    it_u, last, count = u, ca.MX(math.inf), ca.MX(0)
+    # Where the downstream curve (from the top, independent of u) is already inadmissible, order 2 is
+    # undefined whatever u: Newton on the upstream curve is not run (the attempt reports BREAKDOWN).
+    from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN
+
+    admissible = ca.mmin(ivp_out[3]) > ADMISSIBLE_MARGIN if margins else ca.MX(1)
+    for _ in range(max_iterations):
+        go = ca.logic_and(last > STEP_TOLERANCE, admissible)
+        it_u, last = iterate(go, it_u, q, grid, K, xa_known, xb_known, xb_fixed, p)
+        count = count + go
+    x0, v, _, _ = initial_values(it_u, xa_known, p)
+    shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid, K, P)
+    X, values, rates = shot_out[:3]
+    nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
+    res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
+    outputs = [it_u, res, nodes, assemble(V_fixed, values), count, assemble(R_fixed, rates), v]
+    names = ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"]
+    if margins:
+        order = {j: row for j, row in zip(fixed + shot, [ivp_out[3][i, :] for i in range(len(fixed))]
+                                           + [shot_out[3][i, :] for i in range(len(shot))])}
+        outputs.append(ca.vertcat(*[order[st.states.index(state)] for state in st.margin_states]))
+        names.append("margins")
+    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}",
+                       [u, grid, K, xa_known, xb_known, p], outputs,
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"], names)
+
+
+def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False):
+    """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
+    for the order-2 curves, with their stage margins if ``margins``)."""
     if name in AFFINE_BLOCKS:
         return _affine_block_solver(name, steps)
+    if name.startswith("sizing_order"):
+        return _curves_block_solver(name, steps, max_iterations, margins)
     return _block_solver(name, steps, max_iterations)
 
 
@@ -608,12 +759,12 @@ def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
 
 
 @functools.lru_cache(maxsize=None)
-def _chain_solve(kind: str, steps: int, limits: str, order: int = 1) -> ca.Function:
-    """One block-by-block solve of :func:`_chain` on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
+def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
+    """One block-by-block solve of the order-1 chain on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
     (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
-    chain = _chain(kind, order)
+    chain = _chain(kind, 1)
     limit = MAX_ITERATIONS[limits]
-    solvers = [_solver_of(name, steps, limit[_block_key(name)]) for name in chain]
+    solvers = [_block_solver(name, steps, limit[_block_key(name)]) for name in chain]
     u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
     grid = ca.MX.sym("grid", 1, steps + 1)
     K = ca.MX(0, STAGES * steps)
@@ -630,8 +781,7 @@ def _chain_solve(kind: str, steps: int, limits: str, order: int = 1) -> ca.Funct
         rate_rows.append(rates)
         K = ca.vertcat(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    tag = "" if order == 1 else f"_order{order}"
-    return ca.Function(f"{kind}_chain{tag}_N{steps}_{limits}", [u0, grid, p],
+    return ca.Function(f"{kind}_chain_N{steps}_{limits}", [u0, grid, p],
                        [ca.vertcat(*us), ca.vertcat(*residuals), ca.vertcat(*iterations), ca.vertcat(*node_rows),
                         K, ca.vertcat(*rate_rows), free],
                        ["u0", "grid", "p"], ["u", "residual", "iterations", "nodes", "stages", "rates_ds", "free"])
@@ -913,14 +1063,15 @@ ORDER2_PREFIX = "order2_"
 
 
 @functools.lru_cache(maxsize=None)
-def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int) -> ca.Function:
+def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False) -> ca.Function:
     """The blocks ``_chain(kind, order)[first:]`` on a grid of ``steps`` steps, the blocks before them
     given: (u0 (those blocks), grid, K (the given blocks' RK stage values), xa_known, xb_known, p) →
-    (u, residual, iterations, nodes, stage values, dx/ds, r*) of those blocks."""
+    (u, residual, iterations, nodes, stage values, dx/ds, r*[, margins of the last block's curves at
+    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty)."""
     chain = _chain(kind, order)
     limit = MAX_ITERATIONS[limits]
     nk = stage(chain[first]).unknown.start
-    solvers = [_solver_of(name, steps, limit[_block_key(name)]) for name in chain[first:]]
+    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins) for name in chain[first:]]
     u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
     p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
     K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
@@ -928,16 +1079,19 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
     offset, outs = 0, {key: [] for key in ("u", "residual", "iterations", "nodes", "stages", "rates_ds")}
     for name, solver in zip(chain[first:], solvers):
         m = len(_shooting_unknowns(name))
-        u, res, nodes, values, count, rates, free = solver(u0[offset:offset + m], grid, K, xa_known, xb_known, p)
+        u, res, nodes, values, count, rates, free, *stage_margins = solver(u0[offset:offset + m], grid, K, xa_known,
+                                                                           xb_known, p)
         offset += m
         for key, value in zip(("u", "residual", "iterations", "nodes", "stages", "rates_ds"),
                               (u, res, count, nodes, values, rates)):
             outs[key].append(value)
         K = ca.vertcat(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}", [u0, grid, K0, xa0, xb0, p],
-                       [ca.vertcat(*outs[key]) for key in outs] + [free],
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"], list(outs) + ["free"])
+    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}",
+                       [u0, grid, K0, xa0, xb0, p],
+                       [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       list(outs) + ["free"] + (["margins"] if margins else []))
 
 
 @functools.lru_cache(maxsize=None)
@@ -967,10 +1121,11 @@ def _attempt_order2(kind: str, steps: int, reuse: bool = False):
     coarse_grid = grid[:, ::2]
     inputs = [u0, grid, p, tol]
     if not reuse:
-        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine", 2)(
-            u0, grid, p)
-        u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(
-            kind, steps // 2, "coarse", 2)(u_fine, coarse_grid, p)
+        empty, nothing = ca.MX(0, STAGES * steps), ca.MX(0, 1)
+        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve_from(
+            kind, steps, "fine", 2, 0, True)(u0, grid, empty, nothing, nothing, p)
+        u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve_from(
+            kind, steps // 2, "coarse", 2, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
     else:
         _, first_layout = _fast_path(kind, steps, True)
         A1 = ca.MX.sym("A1", first_layout["attempts"][0] + 1)
@@ -986,8 +1141,8 @@ def _attempt_order2(kind: str, steps: int, reuse: bool = False):
         nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
         nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
         iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
-        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine = _chain_solve_from(
-            kind, steps, "fine", 2, 2)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
+            kind, steps, "fine", 2, 2, True)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
         u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
@@ -1005,12 +1160,11 @@ def _attempt_order2(kind: str, steps: int, reuse: bool = False):
     node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
     growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
-    h = grid[:, 1:] - grid[:, :steps]
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
-    margins = _hoisted_map(st.margins, steps + 1)(grid, nodes, p)
-    stage_s = ca.vec(ca.vertcat(*[grid[:, :steps] + float(c) * h for c in TABLEAU_C])).T
-    stage_margins = _hoisted_map(st.margins, STAGES * steps)(stage_s, all_stages, p)
-    every = ca.horzcat(stage_margins, margins)
+    # The margins at every RK stage come with the curves' last sweep; the nodes are the first stages of
+    # the steps, and θ2.
+    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
+    every = ca.horzcat(stage_margins, margins[:, -1])
     min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
     # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
     # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
