@@ -221,7 +221,8 @@ def test_order2_blocks_are_the_discretisation_of_the_12_state_system():
     attempt, layout = F._attempt_order2("stress", 16)
     p = parameter_vector(*TYPICAL)
     grid = np.linspace(0, 1, 17) ** 1.3
-    u0 = np.concatenate([np.asarray(F.default_guess(p)).ravel()[:3], np.zeros(4), [math.log(p[4] / math.sin(p[3])) - 1]])
+    ln_top = math.log(p[4] / math.sin(p[3]))
+    u0 = np.concatenate([np.asarray(F.default_guess(p)).ravel()[:3], np.zeros(4), [ln_top - 1]])
     out = np.asarray(attempt(u0, grid, p, [1e-8, 1e-12])).ravel()
     get = {k: out[o:o + s].reshape(sh, order="F") for k, (o, s, sh) in layout.items()}
     from hoppercas.model.stages import stage

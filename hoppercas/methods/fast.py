@@ -24,6 +24,13 @@ Inside it (docs/sizing.md, "The fast path", derives and measures each part):
   admissible at some node or RK4 stage, no admissible insert (r* ≤ 0 or R ≤ 0), an estimate
   above ``rtol·|W/R| + atol``.
 
+**Order 2** (``FastSizing(kind, settings, order=2)``, docs/expansion.md §10): the same Function
+first, unchanged, then three more blocks on the grid of its answer — velocities 0 and 1, the
+order-2 stress (both linear), the order-2 curves (Newton on ln r*₂) — reusing its order-0/1 stress,
+with their own checks (|ψ⁰| < 45° at every node and RK stage, else VELOCITY_SINGULAR), Richardson
+estimate and refinement, and their own status (:class:`OrderTwoOutcome`): order 2 may be undefined
+while orders 0 and 1 are answered.
+
 The steps are ``mapaccum`` loops, the branches ``Function.conditional`` and the homotopy a
 ``mapaccum`` over its friction values, so the generated C stays small; it is compiled once
 through :mod:`hoppercas.codegen.cache` (or evaluated in CasADi's VM without a compiler) and
@@ -477,7 +484,8 @@ AFFINE_BLOCKS = ("order2",)
 @functools.lru_cache(maxsize=None)
 def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     """One RK6 step of a linear block and its tangents: (parametric, step) with step
-    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n], its tangent [n, m])."""
+    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n],
+    its tangent [n, m])."""
     st = stage(name)
     n = len(own)
     x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
@@ -1337,7 +1345,11 @@ class FastSizingFunction:
     ``relative_estimate`` (the larger of the two over |W/R|), ``r_star``, ``r_wall``,
     ``W_over_R`` (extrapolated) [2, one per order]; ``curves_r`` [4, steps + 1]
     (:data:`CURVE_KEYS` order); ``residual`` (the largest boundary residual); ``homotopy``,
-    ``regrades``, ``attempts``.
+    ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6], the sixth ln r*₂'s start or NaN) also
+    the order-2 attempt's outputs prefixed ``order2_`` (as above for the 12-state chain of
+    ``order2_stage_names``, one order; plus ``order2_max_abs_psi0``), ``order2_regrades``,
+    ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the order-0/1 stress
+    of the order-1 answer was reused).
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
@@ -1775,7 +1787,8 @@ def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str
         return (f"{where}error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
                 f"{steps} RK6 steps, after {regrades} refinements")
     if status == NOT_CONVERGED:
-        return f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > {RESIDUAL_TOLERANCE:g}"
+        return (f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > "
+                f"{RESIDUAL_TOLERANCE:g}")
     if status == BREAKDOWN:
         return f"{where}a characteristic leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
     if status == NO_INSERT:
