@@ -24,6 +24,13 @@ Inside it (docs/sizing.md, "The fast path", derives and measures each part):
   admissible at some node or RK4 stage, no admissible insert (r* ≤ 0 or R ≤ 0), an estimate
   above ``rtol·|W/R| + atol``.
 
+**Order 2** (``FastSizing(kind, settings, order=2)``, docs/expansion.md §10): the same Function
+first, unchanged, then three more blocks on the grid of its answer — velocities 0 and 1, the
+order-2 stress (both linear), the order-2 curves (Newton on ln r*₂) — reusing its order-0/1 stress,
+with their own checks (|ψ⁰| < 45° at every node and RK stage, else VELOCITY_SINGULAR), Richardson
+estimate and refinement, and their own status (:class:`OrderTwoOutcome`): order 2 may be undefined
+while orders 0 and 1 are answered.
+
 The steps are ``mapaccum`` loops, the branches ``Function.conditional`` and the homotopy a
 ``mapaccum`` over its friction values, so the generated C stays small; it is compiled once
 through :mod:`hoppercas.codegen.cache` (or evaluated in CasADi's VM without a compiler) and
@@ -44,14 +51,15 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations
-from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
+from hoppercas.model.stages import N_PARAMETERS, sizing_order_stage_name, sizing_stage_name, stage, stages_for
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
 
-__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "FAST_STATUS", "status_name", "fast_sizing_function", "FastSizingFunction",
+__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderTwoOutcome", "FAST_STATUS", "AS_STATUS", "ORDERS",
+           "status_name", "fast_sizing_function", "FastSizingFunction",
            "default_guess", "SHOOTING_UNKNOWNS", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
            "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "DEFAULT_ATOL",
-           "uniform_grid"]
+           "uniform_grid", "attempt_function", "attempt_function_order2", "fast_path_function"]
 
 #: Status codes of the fast path (the compiled Function's ``status`` output), in one place:
 #: code → (name, what it means).  :func:`status_name` maps a code to its name.
@@ -62,14 +70,17 @@ FAST_STATUS = {
     3: ("NO_INSERT", "no admissible insert: r* <= 0 or W/R <= 0"),
     4: ("ESTIMATE", "an error estimate stays above rtol*|W/R| + atol after the refinement"),
     5: ("NON_FINITE", "not finite (an integration ran into a singularity)"),
+    6: ("VELOCITY_SINGULAR", "|psi0| >= 45 deg at a node or RK stage: the velocities, hence every order >= 2, "
+                             "are undefined (order 2 only)"),
 }
-OK, NOT_CONVERGED, BREAKDOWN, NO_INSERT, ESTIMATE, NON_FINITE = range(6)
+OK, NOT_CONVERGED, BREAKDOWN, NO_INSERT, ESTIMATE, NON_FINITE, VELOCITY_SINGULAR = range(7)
 
 
 #: The fast path's codes as the library's one :class:`~hoppercas.status.Status` (the ladder reads
 #: only this; "no admissible insert" is a property of the equations, like a breakdown).
 AS_STATUS = {OK: Status.OK, NOT_CONVERGED: Status.NOT_CONVERGED, BREAKDOWN: Status.BREAKDOWN,
-             NO_INSERT: Status.BREAKDOWN, ESTIMATE: Status.RECHECK_FAILED, NON_FINITE: Status.NOT_CONVERGED}
+             NO_INSERT: Status.BREAKDOWN, ESTIMATE: Status.RECHECK_FAILED, NON_FINITE: Status.NOT_CONVERGED,
+             VELOCITY_SINGULAR: Status.VELOCITY_SINGULAR}
 
 
 def status_name(code: int) -> str:
@@ -86,9 +97,15 @@ RESIDUAL_TOLERANCE = 1e-10
 #: Newton iterations allowed per block: on the fine grid of an attempt, on its coarse grid (from
 #: the fine solution, which is within the discretisation error of its own: one step), and in each
 #: homotopy step.  Order 1 is linear: one step solves it.
-MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10},
-                  "coarse": {"order0": 3, "order1": 1, "sizing": 3},
+MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10,
+                           "velocity1": 1, "order2": 1, "sizing_order2": 12},
+                  "coarse": {"order0": 3, "order1": 1, "sizing": 3,
+                             "velocity1": 1, "order2": 1, "sizing_order2": 3},
                   "homotopy": {"order0": 8, "order1": 1, "sizing": 14}}
+#: The blocks that are linear in their shooting unknowns: one full Newton step solves them.
+LINEAR_BLOCKS = ("order1", "velocity1", "order2")
+#: Expansion orders the fast path answers: 1 (orders 0 and 1) or 2 (orders 0, 1 and 2).
+ORDERS = (1, 2)
 #: Largest Newton step (max-norm, in ln σ⁰ and ln r*) of the nonlinear blocks: a longer step is
 #: shortened to this.  Full steps far from the solution can carry a characteristic into its
 #: inadmissible range, where its slope has a pole; this keeps the iterates in the basin.
@@ -257,12 +274,33 @@ def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> 
 #: so Newton solves only the conditions at θ2 — the paper's shooting formulation.  σ⁰(θ1) > 0 is
 #: iterated on as its logarithm.  Order 1 keeps both initial values unknown: solving its θ1
 #: condition for z(θ1) divides by 1 + μ sin 2ψ⁰(θ1)/sin δ, which vanishes where ψ_w = 45°.
-SHOOTING_UNKNOWNS = {"order0": ("sigma0",), "order1": ("w", "z"), "sizing": ("ln_r_up0", "ln_r_up1")}
+#: At order 2 (docs/expansion.md, "The fast path at order 2"): the velocities of orders 0 and 1
+#: start from v_r⁰(θ1), v_r¹(θ1) (flux⁰(θ1) = 0 and v_θ¹(θ1) = 0 fix the others), the order-2 stress
+#: keeps both (w₂, z₂)(θ1) for the reason order 1 does, and the order-2 curves iterate on
+#: ln r_up2(θ1) = ln r*₂ (the downstream curve from the top is an initial-value problem).
+SHOOTING_UNKNOWNS = {"order0": ("sigma0",), "order1": ("w", "z"), "sizing": ("ln_r_up0", "ln_r_up1"),
+                     "velocity1": ("v_r0", "v_r1"), "order2": ("w2", "z2"), "sizing_order2": ("ln_r_up2",)}
 _LOGARITHMIC = ("sigma0",)
 
 
+def _block_key(name):
+    """The key of a stage in SHOOTING_UNKNOWNS and MAX_ITERATIONS: the order-0/1 curves are "sizing",
+    the order-2 curves "sizing_order2" (either kind), every other stage its own name."""
+    if name.startswith("sizing_order"):
+        return name[:len("sizing_order") + 1]
+    return "sizing" if name.startswith("sizing") else name
+
+
 def _shooting_unknowns(name):
-    return SHOOTING_UNKNOWNS["sizing" if name.startswith("sizing") else name]
+    return SHOOTING_UNKNOWNS[_block_key(name)]
+
+
+def _chain(kind: str, order: int = 1) -> tuple:
+    """The stages solved block by block: order0, order1, sizing_<kind> (order 1); order0, order1,
+    velocity1, order2, sizing_order2_<kind> (order 2: the order-2 curves alone)."""
+    if order == 1:
+        return stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    return stages_for(sizing_order_stage_name(kind, order))
 
 
 def _parametrisation(name: str) -> tuple:
@@ -348,7 +386,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
     m, nk, nf = len(rows), st.unknown.start, st.n_free
-    linear = name == "order1"  # one full Newton step solves it: no step limit
+    linear = name in LINEAR_BLOCKS  # one full Newton step solves it: no step limit
     u = ca.MX.sym("u", m)
     grid = ca.MX.sym("grid", 1, steps + 1)
     s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
@@ -409,7 +447,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     du = ca.solve(jac, res)
     size = ca.mmax(ca.fabs(du))
     scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
-    # A step longer than MAX_STEP is shortened (not for the linear order-1 block: one full step solves it).
+    # A step longer than MAX_STEP is shortened (not for the linear blocks: one full step solves them).
     shorten = 1 if linear else ca.fmin(1, MAX_STEP / size)
     step = ca.Function(f"{name}_newton_step_N{steps}", newton_in, [u_s - shorten * du, size / scale])
     stay = ca.Function(f"{name}_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
@@ -435,6 +473,261 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        [it_u, res, nodes, values, count, rates, v],
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"],
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+
+
+#: The order-2 stress block is linear: its RK6 map is affine in the initial values, so one sweep with
+#: the sensitivities — of the nodes, the stage values and the rates — gives the solution for every u
+#: (:func:`_affine_block_solver`); no second sweep.  (For velocity 0+1 the sweep with the stage
+#: values' sensitivities measured slower than a Newton step and a plain sweep: 27 against 22 µs.)
+AFFINE_BLOCKS = ("order2",)
+
+
+@functools.lru_cache(maxsize=None)
+def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
+    """One RK6 step of a linear block and its tangents: (parametric, step) with step
+    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n],
+    its tangent [n, m])."""
+    st = stage(name)
+    n = len(own)
+    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)
+    S = ca.SX.sym("S", n, n_unknowns)
+
+    def f(i, y):
+        full = [ca.SX(0)] * st.n_states
+        for row, j in enumerate(known):
+            full[j] = K[row, i]
+        for row, j in enumerate(own):
+            full[j] = y[row]
+        return st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
+
+    values, rates = [], []
+    for i in range(STAGES):
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+        values.append(X)
+        rates.append(f(i, X))
+    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    V = ca.horzcat(*values)
+    tangents = ca.jtimes(ca.vertcat(x_next, ca.vec(V), rates[0]), x, S)
+    outputs = [x_next, tangents[:n, :], V, tangents[n:n + STAGES * n, :], rates[0], tangents[n + STAGES * n:, :]]
+    flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
+                                             ca.vertcat(s, h, ca.vec(K), p))
+    q = ca.vertcat(*q) if q else ca.SX(0, 1)
+    parts, offset = [], 0
+    for o in outputs:
+        parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
+        offset += o.numel()
+    tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
+    parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p],
+                             [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
+    step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p], parts)
+    return parametric, step
+
+
+@functools.lru_cache(maxsize=None)
+def _affine_block_solver(name: str, steps: int):
+    """:func:`_block_solver` for a block whose equations are linear in its own states (AFFINE_BLOCKS):
+    one sweep from u0 with the sensitivities, one linear solve, and the nodes, stage values and rates
+    at the solution as u0's plus their sensitivities times the step — exact, as the RK6 map is affine."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    own = tuple(range(nk, st.n_states))
+    known = tuple(range(nk))
+    n = len(own)
+    parametric, step = _affine_step(name, own, known, m)
+    sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 2)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    sa, sb = ca.SX.sym("xa", n), ca.SX.sym("xb", n)
+    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
+    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
+    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
+    r = r_all[list(rows)]
+    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
+                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
+    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+    x0, v, dx0, dv = initial_values(u, xa_known, p)
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    X, S, V, dV, R, dR = sweep(x0, dx0, q, s_grid, h_grid, K, P)
+    res, ja, jb, jv = bc(x0, X[:, -1], v, xa_known, xb_known, p)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, S[:, -m:]) + ca.mtimes(jv, dv)
+    du = -ca.solve(jac, res)  # the step to the solution (exact: the residual is affine in u)
+    u_new = u + du
+    for i in range(m):  # columns of S, dV, dR: the m directions of each step, step after step
+        X = X + S[:, i::m] * du[i]
+        V = V + ca.reshape(dV[:, i::m] * du[i], n, STAGES * steps)
+        R = R + dR[:, i::m] * du[i]
+    x0_new = x0 + ca.mtimes(dx0, du)
+    v_new = v + ca.mtimes(dv, du) if nf else v
+    nodes = ca.horzcat(x0_new, X)
+    res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
+    return ca.Function(f"{name}_affine_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
+                       [u_new, res, nodes, V, ca.MX(1), R, v_new],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+
+
+@functools.lru_cache(maxsize=None)
+def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins: bool):
+    """The RK6 steps of a curves stage split into the downstream curve (``fixed``, an initial-value
+    problem) and the upstream one (``shot``), with ONE parametric part for both: what depends on the
+    fields alone (the truncated stress T⁰ + r T¹ + r² T² needs T^k at every stage) is computed once,
+    not once per curve.  With ``margins`` the nominal steps also return the curves' admissibility
+    margins at their RK stages (the slopes and the margins share nearly everything).
+
+    Returns (parametric (s, h, K, p) → q, ivp (x, q, s, h, K, p) → (x⁺, stage values, dx/ds[, margins]),
+    nominal (the same for ``shot``), sensitivity (x, S, q, s, h, K, p) → (x⁺, S⁺)).
+    """
+    st = stage(name)
+    nk = st.unknown.start
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", nk, STAGES)  # the fields at the RK stages: the curves do not couple
+    m_rows = {j: st.margin_states.index(st.states[j]) for j in fixed + shot}
+
+    def full(i, y, rows):
+        states = [K[j, i] for j in range(nk)] + [ca.SX(0)] * (st.n_states - nk)
+        for row, j in enumerate(rows):
+            states[j] = y[row]
+        return ca.vertcat(*states)
+
+    def rk(x, rows):
+        n = len(rows)
+        values, rates, margin_values = [], [], []
+        for i in range(STAGES):
+            X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+            values.append(X)
+            state = full(i, X, rows)
+            rates.append(st.rhs(s + float(TABLEAU_C[i]) * h, state, p)[list(rows)])
+            if margins:
+                margin_values.append(st.margins(s + float(TABLEAU_C[i]) * h, state, p)[[m_rows[j] for j in rows]])
+        x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+        return x_next, ca.horzcat(*values), rates[0], (ca.horzcat(*margin_values) if margins else None)
+
+    xd, xu = ca.SX.sym("x", len(fixed)), ca.SX.sym("x", len(shot))
+    S = ca.SX.sym("S", len(shot), n_unknowns)
+    ivp_out = [o for o in rk(xd, fixed) if o is not None]
+    nominal_out = [o for o in rk(xu, shot) if o is not None]
+    sens_out = [nominal_out[0], ca.jtimes(nominal_out[0], xu, S)]
+    groups = (ivp_out, nominal_out, sens_out)
+    everything = ca.cse(ca.vertcat(*[ca.vec(o) for group in groups for o in group]))
+    flat, q, q_exprs = ca.extract_parametric(everything, ca.vertcat(s, h, ca.vec(K), p))
+    q = ca.vertcat(*q) if q else ca.SX(0, 1)
+    split, offset = [], 0
+    for group in groups:
+        parts = []
+        for o in group:
+            parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
+            offset += o.numel()
+        split.append(parts)
+    tag = f"{name}_curves{'_m' if margins else ''}"
+    parametric = ca.Function(f"{tag}_parametric", [s, h, K, p], [ca.cse(ca.vertcat(*q_exprs))])
+    ivp = ca.Function(f"{tag}_rk_ivp", [xd, q, s, h, K, p], split[0])
+    nominal = ca.Function(f"{tag}_rk", [xu, q, s, h, K, p], split[1])
+    sensitivity = ca.Function(f"{tag}_rk_sens", [xu, S, q, s, h, K, p], split[2])
+    return parametric, ivp, nominal, sensitivity
+
+
+@functools.lru_cache(maxsize=None)
+def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool):
+    """:func:`_block_solver` for the order-2 curves (one shared parametric part, :func:`_curve_steps`);
+    with ``margins`` an eighth output, the curves' margins at every RK stage [2, 7 steps] (margin_states order)."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    fixed, shot = _split(name, initial_values)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    parametric, ivp, nominal, sensitivity = _curve_steps(name, fixed, shot, m, margins)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    block = tuple(range(nk, st.n_states))
+    local = {j: i for i, j in enumerate(block)}
+
+    def rows_of(matrix, indices):
+        return matrix[[local[j] for j in indices], :]
+
+    def assemble(fixed_part, shot_part):
+        parts = {j: fixed_part[i, :] for i, j in enumerate(fixed)} | {j: shot_part[i, :] for i, j in enumerate(shot)}
+        return ca.vertcat(*[parts[j] for j in block])
+
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    x0_all = initial_values(u, xa_known, p)[0]
+    ivp_out = ivp.mapaccum(f"{ivp.name()}_N{steps}", steps, 1)(rows_of(x0_all, fixed), q, s_grid, h_grid, K, P)
+    X_fixed, V_fixed, R_fixed = ivp_out[:3]
+    nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
+    xb_fixed = nodes_fixed[:, -1]
+    sweep = sensitivity.mapaccum(f"{sensitivity.name()}_N{steps}", steps, 2)
+
+    sa, sb = ca.SX.sym("xa", len(block)), ca.SX.sym("xb", len(block))
+    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
+    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
+    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
+    r = r_all[list(rows)]
+    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
+                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
+    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+
+    u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", q.shape[0], q.shape[1]), ca.MX.sym("grid", 1, steps + 1),
+                          ca.MX.sym("K", nk, STAGES * steps))
+    xa_s, xb_s, xbf_s, p_s = (ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk),
+                              ca.MX.sym("xb_fixed", len(fixed)), ca.MX.sym("p", N_PARAMETERS))
+    newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s]
+    x0, v, dx0, dv = initial_values(u_s, xa_s, p_s)
+    X, S = sweep(rows_of(x0, shot), rows_of(dx0, shot), q_s, g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], K_s,
+                 ca.repmat(p_s, 1, steps))
+    res, ja, jb, jv = bc(x0, assemble(xbf_s, X[:, -1]), v, xa_s, xb_s, p_s)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, assemble(ca.MX(len(fixed), m), S[:, -m:])) + ca.mtimes(jv, dv)
+    du = ca.solve(jac, res)
+    size = ca.mmax(ca.fabs(du))
+    scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
+    step = ca.Function(f"{name}_curves_newton_step_N{steps}", newton_in,
+                       [u_s - ca.fmin(1, MAX_STEP / size) * du, size / scale])
+    stay = ca.Function(f"{name}_curves_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
+    iterate = ca.Function.conditional(f"{name}_curves_newton_iteration_N{steps}", [stay], step)
+    it_u, last, count = u, ca.MX(math.inf), ca.MX(0)
+    # Where the downstream curve (from the top, independent of u) is already inadmissible, order 2 is
+    # undefined whatever u: Newton on the upstream curve is not run (the attempt reports BREAKDOWN).
+    ADMISSIBLE_MARGIN = TOLERANCES["margin"]
+
+    admissible = ca.mmin(ivp_out[3]) > ADMISSIBLE_MARGIN if margins else ca.MX(1)
+    for _ in range(max_iterations):
+        go = ca.logic_and(last > STEP_TOLERANCE, admissible)
+        it_u, last = iterate(go, it_u, q, grid, K, xa_known, xb_known, xb_fixed, p)
+        count = count + go
+    x0, v, _, _ = initial_values(it_u, xa_known, p)
+    shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid, K, P)
+    X, values, rates = shot_out[:3]
+    nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
+    res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
+    outputs = [it_u, res, nodes, assemble(V_fixed, values), count, assemble(R_fixed, rates), v]
+    names = ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"]
+    if margins:
+        order = {j: row for j, row in zip(fixed + shot, [ivp_out[3][i, :] for i in range(len(fixed))]
+                                           + [shot_out[3][i, :] for i in range(len(shot))])}
+        outputs.append(ca.vertcat(*[order[st.states.index(state)] for state in st.margin_states]))
+        names.append("margins")
+    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}",
+                       [u, grid, K, xa_known, xb_known, p], outputs,
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"], names)
+
+
+def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False):
+    """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
+    for the order-2 curves, with their stage margins if ``margins``)."""
+    if name in AFFINE_BLOCKS:
+        return _affine_block_solver(name, steps)
+    if name.startswith("sizing_order"):
+        return _curves_block_solver(name, steps, max_iterations, margins)
+    return _block_solver(name, steps, max_iterations)
 
 
 def _restack(ivp: _Block, K, V_fixed):
@@ -476,11 +769,11 @@ def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
 
 @functools.lru_cache(maxsize=None)
 def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
-    """One block-by-block solve on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
+    """One block-by-block solve of the order-1 chain on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
     (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
-    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
+    chain = _chain(kind, 1)
     limit = MAX_ITERATIONS[limits]
-    solvers = [_block_solver(name, steps, limit["sizing" if name.startswith("sizing") else name]) for name in chain]
+    solvers = [_block_solver(name, steps, limit[_block_key(name)]) for name in chain]
     u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
     grid = ca.MX.sym("grid", 1, steps + 1)
     K = ca.MX(0, STAGES * steps)
@@ -513,12 +806,19 @@ def uniform_grid(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
+#: What an order-1 attempt hands to order 2 (``export=True``): the order-0/1 stress at the RK
+#: stages of the fine and the coarse solve, and at the coarse nodes (the fine nodes are ``nodes``).
+STRESS_EXPORTS = ("stress_stages", "stress_nodes_coarse", "stress_stages_coarse")
+
+
 @functools.lru_cache(maxsize=None)
-def attempt_function(kind: str, steps: int):
+def attempt_function(kind: str, steps: int, export: bool = False):
     """One attempt: the fine solve on ``grid``, the coarse one on every other node, estimates, checks.
 
     (u0, grid, p, tol = (rtol, atol)) → (packed column, layout); the layout is the
-    :class:`FastSizingFunction` one (its Notes list the entries).
+    :class:`FastSizingFunction` one (its Notes list the entries).  With ``export`` the packed column
+    ends with :data:`STRESS_EXPORTS` (the order-2 path reuses the order-0/1 stress instead of
+    solving it again); the entries before them, and their values, are those without.
     """
     ADMISSIBLE_MARGIN = TOLERANCES["margin"]  # the library's one threshold (tasks.characteristics uses it too)
 
@@ -529,8 +829,8 @@ def attempt_function(kind: str, steps: int):
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine")(u0, grid, p)
     coarse_grid = grid[:, ::2]
-    u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve(kind, steps // 2, "coarse")(
-        u_fine, coarse_grid, p)
+    u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve(
+        kind, steps // 2, "coarse")(u_fine, coarse_grid, p)
     walls = [st.states.index(f"ln_r_down{order}") for order in (0, 1)]
     wall_coarse = nodes_coarse[walls, -1]
     # Richardson: (fine − coarse) at the coarse nodes is 15× the fine error (RK4, C h⁴).
@@ -583,12 +883,17 @@ def attempt_function(kind: str, steps: int):
                "relative_estimate": worst / ca.fabs(ratio), "r_star": r_star,
                "r_wall": ca.exp(wall_fine), "W_over_R": ratio,
                "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]), "residual": residual}
+    n_stress = 4  # σ⁰, ψ⁰, w, z: the first rows of every order-1 state vector
+    if export:
+        outputs.update({"stress_stages": all_stages[:n_stress, :], "stress_nodes_coarse": nodes_coarse[:n_stress, :],
+                        "stress_stages_coarse": stages_coarse[:n_stress, :]})
     layout, offset = {}, 0
     for name, value in outputs.items():
         layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
         offset += value.numel()
     packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
-    fn = ca.Function(f"{kind}_attempt_N{steps}", [u0, grid, p, tol], [packed], ["u0", "grid", "p", "tol"], ["packed"])
+    fn = ca.Function(f"{kind}_attempt_N{steps}{'_x' if export else ''}", [u0, grid, p, tol], [packed],
+                     ["u0", "grid", "p", "tol"], ["packed"])
     return fn, layout
 
 
@@ -667,12 +972,17 @@ def _homotopy(kind: str) -> ca.Function:
     return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
 
 
-def _repacked_double(kind: str, steps: int) -> ca.Function:
+def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
-    of pairs of its coarse intervals merged (the larger)."""
-    small, layout = attempt_function(kind, steps)
-    big, big_layout = attempt_function(kind, 2 * steps)
+    of pairs of its coarse intervals merged (the larger); :data:`STRESS_EXPORTS` NaN (the RK stages
+    of 2·steps steps are not those of ``steps``: order 2 then solves the stress again)."""
+    if order == 1:
+        small, layout = attempt_function(kind, steps, export)
+        big, big_layout = attempt_function(kind, 2 * steps, export)
+    else:
+        small, layout = attempt_function_order2(kind, steps)
+        big, big_layout = attempt_function_order2(kind, 2 * steps)
     u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     packed = big(u0, grid, p, tol)
@@ -680,18 +990,21 @@ def _repacked_double(kind: str, steps: int) -> ca.Function:
     for name, (offset, size, shape) in layout.items():
         b_offset, b_size, b_shape = big_layout[name]
         value = packed[b_offset:b_offset + b_size]
-        if b_size != size:
+        if name in STRESS_EXPORTS:
+            value = ca.DM(np.full(size, np.nan))
+        elif b_size != size:
             if name == "local_error":
                 value = ca.fmax(value[0::2], value[1::2])
             else:  # a dense output: rows × nodes, column-major
                 rows = b_shape[0] if len(b_shape) == 2 else 1
                 value = ca.vec(ca.reshape(value, rows, b_size // rows)[:, ::2]) if rows > 1 else value[::2]
         parts.append(value)
-    return ca.Function(f"{kind}_double_attempt_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
+    tag = ("" if order == 1 else f"_order{order}") + ("_x" if export else "")
+    return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
 
 
 @functools.lru_cache(maxsize=None)
-def fast_path_function(kind: str, steps: int):
+def fast_path_function(kind: str, steps: int, export: bool = False):
     """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
 
     An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
@@ -699,9 +1012,11 @@ def fast_path_function(kind: str, steps: int):
     up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
     grid, each step halved).  The outputs are the last attempt's (:func:`attempt_function`), then
     ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
-    answering attempt) and ``attempts``.
+    answering attempt) and ``attempts``.  ``export``: the attempts' :data:`STRESS_EXPORTS` are kept
+    (just before those four), for :func:`_fast_path_order2`.
     """
-    attempt, layout = attempt_function(kind, steps)
+    attempt, layout = attempt_function(kind, steps, export)
+    x = "_x" if export else ""
     n_u, n_out = attempt.size1_in(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", n_u), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
@@ -712,19 +1027,19 @@ def fast_path_function(kind: str, steps: int):
         return packed[offset:offset + size]
 
     A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    keep = ca.Function(f"{kind}_keep_N{steps}", [A_in, p_in, tol_in], [A_in])
-    again = ca.Function(f"{kind}_homotopy_attempt_N{steps}", [A_in, p_in, tol_in],
+    keep = ca.Function(f"{kind}_keep_N{steps}{x}", [A_in, p_in, tol_in], [A_in])
+    again = ca.Function(f"{kind}_homotopy_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                         [attempt(_homotopy(kind)(p_in), uniform, p_in, tol_in)])
-    after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}", [keep], again)
+    after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}{x}", [keep], again)
     regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
-    regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}", [A_in, p_in, tol_in],
+    regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
-    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}", [keep], regraded)
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
     halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
-    doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}", [A_in, p_in, tol_in],
-                          [_repacked_double(kind, steps)(field_of(A_in, "u_fine"),
-                                                          ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
-    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}", [keep], doubled)
+    doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
+                          [_repacked_double(kind, steps, 1, export)(
+                              field_of(A_in, "u_fine"), ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}{x}", [keep], doubled)
 
     A = attempt(u0, grid0, p, tol)
     status = field_of(A, "status")
@@ -743,9 +1058,259 @@ def fast_path_function(kind: str, steps: int):
     for i, name in enumerate(extra):
         layout[name] = (n_out + i, 1, (1,))
     packed = ca.vertcat(A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}", [u0, grid0, p, tol], [packed],
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}{x}", [u0, grid0, p, tol], [packed],
                      ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, layout
+
+
+# ---------------------------------------------------------------------------
+# Order 2: three more blocks on top of the order-0/1 answer (docs/expansion.md, "The fast path at order 2")
+# ---------------------------------------------------------------------------
+
+#: The outputs of an order-2 attempt, prefixed in the packed column of the order-2 Function.
+ORDER2_PREFIX = "order2_"
+
+
+@functools.lru_cache(maxsize=None)
+def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False) -> ca.Function:
+    """The blocks ``_chain(kind, order)[first:]`` on a grid of ``steps`` steps, the blocks before them
+    given: (u0 (those blocks), grid, K (the given blocks' RK stage values), xa_known, xb_known, p) →
+    (u, residual, iterations, nodes, stage values, dx/ds, r*[, margins of the last block's curves at
+    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty)."""
+    chain = _chain(kind, order)
+    limit = MAX_ITERATIONS[limits]
+    nk = stage(chain[first]).unknown.start
+    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins) for name in chain[first:]]
+    u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
+    p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
+    K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    K, xa_known, xb_known = K0, xa0, xb0
+    offset, outs = 0, {key: [] for key in ("u", "residual", "iterations", "nodes", "stages", "rates_ds")}
+    for name, solver in zip(chain[first:], solvers):
+        m = len(_shooting_unknowns(name))
+        u, res, nodes, values, count, rates, free, *stage_margins = solver(u0[offset:offset + m], grid, K, xa_known,
+                                                                           xb_known, p)
+        offset += m
+        for key, value in zip(("u", "residual", "iterations", "nodes", "stages", "rates_ds"),
+                              (u, res, count, nodes, values, rates)):
+            outs[key].append(value)
+        K = ca.vertcat(K, values)
+        xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
+    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}",
+                       [u0, grid, K0, xa0, xb0, p],
+                       [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       list(outs) + ["free"] + (["margins"] if margins else []))
+
+
+@functools.lru_cache(maxsize=None)
+def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
+    """One order-2 attempt: the chain order0 → order1 → velocity1 → order2 → sizing_order2_<kind> on
+    ``grid`` and on every other node of it, the estimates of W/R₂ and its curves, and the checks.
+
+    (u0 [8], grid, p, tol) → (packed column, layout); with ``reuse``, (u0, grid, p, tol, A1) where
+    A1 is the packed column of ``fast_path_function(kind, steps, export=True)`` answered on ``grid`` with
+    ``steps`` steps: its order-0/1 stress (nodes and RK stages, fine and coarse) is used instead of
+    being solved again (the same numbers: the same RK6 solution on the same grid), so only the
+    velocity, order-2 stress and order-2 curve blocks are solved.  The status (:data:`FAST_STATUS`) is checked
+    in this order: the order-0/1 stress not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
+    stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and
+    with them the order-2 stress); the downstream curve (from the top, independent of r*₂) not
+    admissible at a node or RK stage (BREAKDOWN); anything else not finite; a boundary residual of the order-2
+    blocks above :data:`RESIDUAL_TOLERANCE`; an order-2 curve not admissible at a node or RK stage;
+    r*₂ ≤ 0 or W/R₂ ≤ 0; the estimate above ``rtol·|W/R₂| + atol``.
+    """
+    ADMISSIBLE_MARGIN = TOLERANCES["margin"]
+
+    chain = _chain(kind, 2)
+    st = stage(chain[-1])
+    n_u = sum(len(_shooting_unknowns(n)) for n in chain)
+    u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    coarse_grid = grid[:, ::2]
+    inputs = [u0, grid, p, tol]
+    if not reuse:
+        empty, nothing = ca.MX(0, STAGES * steps), ca.MX(0, 1)
+        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve_from(
+            kind, steps, "fine", 2, 0, True)(u0, grid, empty, nothing, nothing, p)
+        u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve_from(
+            kind, steps // 2, "coarse", 2, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
+    else:
+        _, first_layout = fast_path_function(kind, steps, True)
+        A1 = ca.MX.sym("A1", first_layout["attempts"][0] + 1)
+        inputs.append(A1)
+
+        def one(name):
+            offset, size, shape = first_layout[name]
+            value = A1[offset:offset + size]
+            return ca.reshape(value, shape[0], shape[1]) if len(shape) == 2 else value
+
+        n_s = 4  # the order-0/1 stress states, the first rows of both chains
+        n_us = len(_shooting_unknowns("order0")) + len(_shooting_unknowns("order1"))
+        nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
+        nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
+        iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
+        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
+            kind, steps, "fine", 2, 2, True)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+        u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
+        res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
+        it_fine = ca.vertcat(iterations1[:2], it_rest)
+        nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
+        rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[3]), rates_rest)
+        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = _chain_solve_from(
+            kind, steps // 2, "coarse", 2, 2)(u_rest, coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p)
+        u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
+        res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
+        it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
+        nodes_coarse = ca.vertcat(nodes1c, nodesc_rest)
+    wall = st.states.index("ln_r_down2")
+    rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
+    difference = nodes[:, ::2] - nodes_coarse
+    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
+    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
+    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
+    # The margins at every RK stage come with the curves' last sweep; the nodes are the first stages of
+    # the steps, and θ2.
+    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
+    every = ca.horzcat(stage_margins, margins[:, -1])
+    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+    # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
+    # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
+    psi = st.states.index("psi0")
+    max_abs_psi0 = ca.fmax(ca.mmax(ca.fabs(nodes[psi, :])), ca.mmax(ca.fabs(all_stages[psi, :])))
+    theta_w, a = p[3], p[4]
+    R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
+    ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
+    estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
+    curve_estimate = ca.fmax(node_estimate[rows["downstream"]], node_estimate[rows["upstream"]])
+    curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
+    # The downstream curve starts at the insert's top and does not depend on r*₂ (an initial-value
+    # problem, integrated once): where it leaves its admissible range, order 2 is undefined
+    # whatever Newton on r*₂ did, so this is checked before that Newton's convergence.
+    downstream_margin = min_margin[st.margin_states.index("ln_r_down2")]
+    # The order-0/1 stress (the first two blocks' rows), then the rest.
+    n_stress = sum(stage(name).n_unknown for name in chain[:2])
+    stress_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_stress])), ca.mmax(ca.fabs(res_coarse[:n_stress])))
+    stress_finite = _finite(u_fine[:3], u_coarse[:3], nodes[:4, :], nodes_coarse[:4, :], all_stages[:4, :])
+    finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_fine)
+    residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
+    bound = tol[0] * ca.fabs(ratio_fine) + tol[1]
+    worst = ca.fmax(estimate, curve_estimate)
+    status = ca.if_else(ca.logic_not(stress_finite), NON_FINITE,
+             ca.if_else(ca.logic_not(stress_residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+             ca.if_else(ca.logic_not(max_abs_psi0 < math.pi / 4), VELOCITY_SINGULAR,
+             ca.if_else(downstream_margin <= ADMISSIBLE_MARGIN, BREAKDOWN,
+             ca.if_else(ca.logic_not(finite), NON_FINITE,
+             ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+             ca.if_else(ca.logic_not(ca.mmin(min_margin) > ADMISSIBLE_MARGIN), BREAKDOWN,
+             ca.if_else(ca.logic_not(ca.fmin(r_fine, ratio_fine) > 0), NO_INSERT,
+             ca.if_else(ca.logic_not(worst - bound <= 0), ESTIMATE, OK)))))))))
+    outputs = {"status": status, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
+               "r_star_coarse": r_coarse, "residual_fine": res_fine, "residual_coarse": res_coarse,
+               "iterations": ca.vertcat(it_fine, it_coarse), "grid": grid.T, "nodes": nodes, "rates": rates,
+               "margins": margins, "min_margin": min_margin, "max_abs_psi0": max_abs_psi0,
+               "wall_coarse": nodes_coarse[wall, -1], "node_estimate": node_estimate, "local_error": local_error.T,
+               "W_over_R_fine": ratio_fine, "W_over_R_coarse": ratio_coarse, "estimate": estimate,
+               "curve_estimate": curve_estimate, "relative_estimate": worst / ca.fabs(ratio_fine),
+               "r_star": r_fine, "r_wall": ca.exp(nodes[wall, -1]), "W_over_R": ratio_fine,
+               "curves_r": ca.exp(nodes[[rows["downstream"], rows["upstream"]], :]), "residual": residual}
+    layout, offset = {}, 0
+    for name, value in outputs.items():
+        layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
+        offset += value.numel()
+    packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
+    fn = ca.Function(f"{kind}_attempt_order2_N{steps}{'_reuse' if reuse else ''}", inputs, [packed],
+                     ["u0", "grid", "p", "tol"] + (["A1"] if reuse else []), ["packed"])
+    return fn, layout
+
+
+@functools.lru_cache(maxsize=None)
+def _fast_path_order2(kind: str, steps: int):
+    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
+
+    The order-1 fast path (:func:`fast_path_function`, with its stress exported) runs first, unchanged, on
+    ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column, in the
+    order-1 layout, and equal the order-1 Function's.  Then the order-2 attempt
+    (:func:`attempt_function_order2`) on the grid of the order-1 answer — reusing its order-0/1 stress
+    where that answer was found on ``steps`` steps with the stress converged, else solving it
+    again from its unknowns — with ln r*₂ from ``u0[5]`` (if finite; else ln r*₁ of the order-1
+    answer; else one e-fold below the insert's top).  Where its estimate is too large, up to
+    REGRADES attempts on regraded grids and then one on twice the steps, as at order 1.  The
+    order-2 outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``,
+    ``order2_steps``, ``order2_attempts``.  There is no homotopy at order 2: its stress and
+    velocity blocks are linear, and the curves start from the order-1 solution.
+    """
+    first, first_layout = fast_path_function(kind, steps, True)
+    public_layout = fast_path_function(kind, steps)[1]
+    attempt, layout = attempt_function_order2(kind, steps)
+    reused_attempt = attempt_function_order2(kind, steps, True)[0]
+    n_first, n_out = first.size1_out(0), attempt.size1_out(0)
+    u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+
+    def field_of(packed, name, table=layout):
+        offset, size, _ = table[name]
+        return packed[offset:offset + size]
+
+    A1 = first(u0[:5], grid0, p, tol)
+    u1 = field_of(A1, "u_fine", first_layout)
+    u1 = ca.if_else(_finite(u1), u1, default_guess(p))
+    ln_top = ca.log(p[4] / ca.sin(p[3]))
+    ln_r2 = ca.if_else(_finite(u0[5]), u0[5], ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
+    # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
+    start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
+    grid1 = field_of(A1, "grid", first_layout).T
+    # The order-1 answer's stress can be reused where it was found on `steps` steps (a doubled attempt
+    # exports NaN) and converged (its residual rows of order 0 and 1).
+    n_s = 4
+    stress_residual = ca.fmax(ca.mmax(ca.fabs(field_of(A1, "residual_fine", first_layout)[:n_s])),
+                              ca.mmax(ca.fabs(field_of(A1, "residual_coarse", first_layout)[:n_s])))
+    reusable = ca.logic_and(ca.logic_and(field_of(A1, "steps", first_layout) == steps,
+                                         _finite(*[field_of(A1, name, first_layout) for name in STRESS_EXPORTS])),
+                            stress_residual <= RESIDUAL_TOLERANCE)
+    s_in, g_in, A1_in = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", n_first)
+    p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    solve_all = ca.Function(f"{kind}_first_attempt_order2_N{steps}", [s_in, g_in, p_in, tol_in, A1_in],
+                            [attempt(s_in, g_in, p_in, tol_in)])
+    first_attempt = ca.Function.conditional(f"{kind}_first_attempt_order2_or_reuse_N{steps}", [solve_all],
+                                            reused_attempt)
+
+    A_in = ca.MX.sym("A", n_out)
+    keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, p_in, tol_in], [A_in])
+    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
+    regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+                           [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
+    halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
+    doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+                          [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"),
+                                                             ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
+
+    A = first_attempt(reusable, start, grid1, p, tol, A1)
+    regrades = ca.MX(0)
+    for _ in range(REGRADES):
+        needed = field_of(A, "status") == ESTIMATE
+        A = after_regrade(needed, A, p, tol)
+        regrades = regrades + needed
+    double = field_of(A, "status") == ESTIMATE
+    A = after_double(double, A, p, tol)
+    # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
+    n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
+    n_public = public_layout["attempts"][0] + 1
+    A1_public = ca.vertcat(A1[:n_attempt1], A1[first_layout["homotopy"][0]:])
+    combined = dict(public_layout)
+    for name, (offset, size, shape) in layout.items():
+        combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
+    extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double,
+             "reused_stress": reusable}
+    for i, name in enumerate(extra):
+        combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
+    packed = ca.vertcat(A1_public, A, *extra.values())
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
+                     ["u0", "grid0", "p", "tol"], ["packed"])
+    return fn, combined
 
 
 class FastSizingFunction:
@@ -781,14 +1346,23 @@ class FastSizingFunction:
     ``relative_estimate`` (the larger of the two over |W/R|), ``r_star``, ``r_wall``,
     ``W_over_R`` (extrapolated) [2, one per order]; ``curves_r`` [4, steps + 1]
     (:data:`CURVE_KEYS` order); ``residual`` (the largest boundary residual); ``homotopy``,
-    ``regrades``, ``attempts``.
+    ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6], the sixth ln r*₂'s start or NaN) also
+    the order-2 attempt's outputs prefixed ``order2_`` (as above for the 12-state chain of
+    ``order2_stage_names``, one order; plus ``order2_max_abs_psi0``), ``order2_regrades``,
+    ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the order-0/1 stress
+    of the order-1 answer was reused).
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
-                 build_time_s):
+                 build_time_s, order=1):
         self.function, self.layout, self.kind = function, layout, kind
         self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
         self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
+        self.order = order
+        #: At order 2: the order-2 chain (order0, order1, velocity1, order2, sizing_order2_<kind>) and
+        #: its shooting unknowns; empty at order 1.
+        self.order2_stage_names = _chain(kind, 2) if order == 2 else ()
+        self.order2_unknown_names = _unknown_names(self.order2_stage_names)
         self._u0 = np.zeros(function.size1_in(0))
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
@@ -801,9 +1375,14 @@ class FastSizingFunction:
         self._buffer.set_arg(3, memoryview(self._tol))
         self._buffer.set_res(0, memoryview(self._out))
         self._lock = threading.Lock()
+        # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
+        self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
+                             for name, (offset, size, shape) in layout.items())
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
+        self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
+                                            for name in self.order2_stage_names)
 
     def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
@@ -820,28 +1399,34 @@ class FastSizingFunction:
             self._tol[:] = (rtol, atol)
             self._call()
             out = self._out.copy()
-        return {name: out[offset:offset + size].reshape(shape, order="F")
-                for name, (offset, size, shape) in self.layout.items()}
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._fields}
 
     def default_guess(self, p) -> np.ndarray:
-        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,)."""
-        return np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+        """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
+
+        At order 2 the sixth entry, ln r*₂'s start, is NaN: "start from the order-1 answer's ln r*₁"."""
+        u = np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
+        return u if self.order == 1 else np.append(u, math.nan)
 
 
 _CACHE: dict = {}
 
 
-def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto") -> FastSizingFunction:
-    """The fast path for ``kind`` characteristics on ``steps`` RK4 steps (built once per setting)."""
+def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto",
+                         order: int = 1) -> FastSizingFunction:
+    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 or 2),
+    built once per setting."""
     _validate_steps(steps)
     if compiled not in (True, False, "auto"):
         raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
+    _validate_order(order)
     sizing_stage_name(kind)
-    key = (kind, steps, compiled)
+    key = (kind, steps, compiled, order)
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
-    fn, layout = fast_path_function(kind, steps)
+    fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_order2(kind, steps)
     chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     is_compiled, error = False, None
     if compiled:
@@ -855,10 +1440,16 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
             error = str(exc).splitlines()[0]
         else:
             fn, is_compiled = lib.functions[fn.name()], True
-    result = FastSizingFunction(fn, layout, kind, chain, _unknown_names(chain), steps, is_compiled, error,
-                                time.perf_counter() - t0)
+    names = _unknown_names(chain) + (("ln_r_up2_theta1",) if order == 2 else ())
+    result = FastSizingFunction(fn, layout, kind, chain, names, steps, is_compiled, error,
+                                time.perf_counter() - t0, order)
     _CACHE[key] = result
     return result
+
+
+def _validate_order(order):
+    if isinstance(order, bool) or not isinstance(order, int) or order not in ORDERS:
+        raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
 
 
 def _validate_steps(steps):
@@ -871,23 +1462,95 @@ def _validate_steps(steps):
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
+class OrderTwoOutcome:
+    """The order-2 part of a :class:`FastOutcome` (``FastSizing(..., order=2)``): its own status.
+
+    Order 2 can be undefined where orders 0 and 1 are answered (its curves break down, or |ψ⁰|
+    reaches 45° and the velocities it needs are singular); it is then reported here, and the
+    outcome's ``status`` (orders 0 and 1) is not affected.
+
+    Attributes
+    ----------
+    status : int
+        :data:`FAST_STATUS` code of order 2; 0 = W/R₂ accepted; VELOCITY_SINGULAR (6) = undefined
+        because |ψ⁰| ≥ 45° somewhere; BREAKDOWN / NO_INSERT = undefined by its curves.
+    reason : str
+    r_star, r_wall, W_over_R : float
+        NaN unless ``status == 0``.
+    estimate, relative_estimate : float
+        Error estimate of W/R₂ (the larger of the W/R₂ and the curves' estimates, in W/R) and over |W/R₂|.
+    unknowns : (8,) ndarray
+        The order-2 chain's shooting unknowns (``unknown_names``) of the answering attempt.
+    grid, theta : (steps + 1,) ndarray
+        s and θ (radians) of its nodes (the order-1 answer's grid unless order 2 refined it).
+    nodes, rates : (12, steps + 1) ndarray
+        States (``state_names``: stress of orders 0..2, velocities of orders 0, 1, the order-2 curves)
+        and d/dθ at the nodes.
+    curves_r : (2, steps + 1) ndarray
+        r of the order-2 downstream and upstream curves.
+    iterations : dict
+    steps, regrades, attempts : int
+        RK6 steps of the answering order-2 attempt, refinements and attempts at order 2.
+    residual : float
+        The largest boundary residual of the order-2 chain.
+    min_margin : (2,) ndarray
+        Smallest admissibility margin of each order-2 curve over every node and RK stage.
+    max_abs_psi0 : float
+        max |ψ⁰| (radians) over the nodes and RK stages: < π/4 is required.
+    """
+
+    status: int
+    reason: str
+    r_star: float
+    r_wall: float
+    W_over_R: float
+    estimate: float
+    relative_estimate: float
+    unknowns: np.ndarray = field(repr=False)
+    grid: np.ndarray = field(repr=False)
+    theta: np.ndarray = field(repr=False)
+    nodes: np.ndarray = field(repr=False)
+    rates: np.ndarray = field(repr=False)
+    curves_r: np.ndarray = field(repr=False)
+    iterations: dict = field(repr=False)
+    steps: int = 0
+    regrades: int = 0
+    attempts: int = 1
+    residual: float = math.nan
+    min_margin: np.ndarray = field(default=None, repr=False)
+    max_abs_psi0: float = math.nan
+    state_names: tuple = field(default=(), repr=False)
+    stage_names: tuple = field(default=(), repr=False)
+    unknown_names: tuple = field(default=(), repr=False)
+
+    @property
+    def success(self) -> bool:
+        return self.status == OK
+
+    @property
+    def status_name(self) -> str:
+        return status_name(self.status)
+
+
+@dataclass(frozen=True)
 class FastOutcome:
     """What one call of the fast path gives: a status and, where it is 0, the numbers.
 
     Attributes
     ----------
     status : int
-        :data:`FAST_STATUS` code; 0 = answer accepted.
+        :data:`FAST_STATUS` code of orders 0 and 1; 0 = answer accepted.
     reason : str
         In words: what was accepted, or why not.
-    r_star, r_wall, W_over_R : (2,) ndarray
-        Order 0 (without) and 1 (with the correction); NaN unless ``status == 0``.
-    estimates : (2,) ndarray
+    r_star, r_wall, W_over_R : (order + 1,) ndarray
+        Per order: 0 (without) and 1 (with the correction), and 2 at ``order=2``; orders 0 and 1 NaN
+        unless ``status == 0``, order 2 NaN unless ``order2.status == 0``.
+    estimates : (order + 1,) ndarray
         Error estimate of W/R per order (the larger of the W/R and the curves' estimates, in W/R).
-    relative_estimates : (2,) ndarray
+    relative_estimates : (order + 1,) ndarray
         ``estimates / |W/R|``, what ``rtol`` is compared with.
     unknowns : (5,) ndarray
-        The shooting unknowns of the answering attempt (``unknown_names``): a warm start.
+        The shooting unknowns of orders 0/1 of the answering attempt (``unknown_names[:5]``): a warm start.
     grid : (steps + 1,) ndarray
         s of the nodes of the answering attempt (θ = −θW + 2θW s); with ``unknowns`` a warm start.
     theta : (steps + 1,) ndarray
@@ -910,6 +1573,10 @@ class FastOutcome:
     min_margin : (4,) ndarray
         The smallest admissibility margin of each curve over every node and RK stage.
     boundary_residuals : (10,) ndarray
+    order : int
+        1 or 2: the highest order asked for.
+    order2 : OrderTwoOutcome or None
+        At ``order=2``, the order-2 part with its own status and reason; None at order 1.
     """
 
     status: int
@@ -937,19 +1604,36 @@ class FastOutcome:
     state_names: tuple = field(default=(), repr=False)
     stage_names: tuple = field(default=(), repr=False)
     unknown_names: tuple = field(default=(), repr=False)
+    order: int = 1
+    order2: OrderTwoOutcome | None = None
 
     @property
     def success(self) -> bool:
+        """Orders 0 and 1 answered (order 2 has its own: ``order2.success``)."""
         return self.status == OK
 
     @property
     def status_name(self) -> str:
         return status_name(self.status)
 
+    @property
+    def status_by_order(self) -> tuple:
+        """:data:`FAST_STATUS` code per order 0 … ``order`` (orders 0 and 1 share one)."""
+        return (self.status, self.status) + ((self.order2.status,) if self.order2 is not None else ())
+
+    @property
+    def reason_by_order(self) -> tuple:
+        return (self.reason, self.reason) + ((self.order2.reason,) if self.order2 is not None else ())
+
     def curves(self) -> dict:
-        """(order, "downstream"|"upstream") → (θ in degrees, r) of the four curves."""
+        """(order, "downstream"|"upstream") → (θ in degrees, r) of the curves (four; six at order 2)."""
         theta_deg = np.degrees(self.theta)
-        return {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
+        curves = {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
+        if self.order2 is not None:
+            theta2 = np.degrees(self.order2.theta)
+            curves.update({(2, family): (theta2, self.order2.curves_r[i])
+                           for i, family in enumerate(("downstream", "upstream"))})
+        return curves
 
 
 class FastSizing:
@@ -962,6 +1646,10 @@ class FastSizing:
     settings : FixedStepShooting, optional
         Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol 1e-8,
         atol 1e-12).
+    order : {1, 2}
+        The highest order of the expansion sized: 1 (orders 0 and 1, the default) or 2 (also the
+        order-2 size, with its own status in ``FastOutcome.order2``; docs/expansion.md, "The fast
+        path at order 2").  Orders 0 and 1 are the same numbers either way.
 
     Examples
     --------
@@ -973,13 +1661,14 @@ class FastSizing:
     (0, 'OK')
     """
 
-    def __init__(self, kind: str = "stress", settings: FixedStepShooting | None = None):
+    def __init__(self, kind: str = "stress", settings: FixedStepShooting | None = None, order: int = 1):
         if settings is None:
             settings = FixedStepShooting()
         if not isinstance(settings, FixedStepShooting):
             raise ValueError(f"settings must be a FixedStepShooting or None, got {type(settings).__name__}")
-        self.kind, self.settings = kind, settings
-        self.function = fast_sizing_function(kind, settings.steps, settings.compiled)
+        _validate_order(order)
+        self.kind, self.settings, self.order = kind, settings, order
+        self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
         self.state_names = stage(self.function.stage_names[-1]).states
 
     @property
@@ -998,24 +1687,31 @@ class FastSizing:
         p : array_like (5,)
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
-        guess : FastOutcome or array_like (5,) or None
-            A neighbouring outcome (its unknowns and grid), the shooting unknowns alone, or None
-            (the boundary-value guess).
+        guess : FastOutcome or array_like or None
+            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂), the shooting
+            unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth ln r*₂'s start), or None (the
+            boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
         """
         p = np.asarray(p, dtype=float).ravel()
         if p.size != N_PARAMETERS or not np.all(np.isfinite(p)):
             raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
         grid = None
+        n_u = len(self.function.unknown_names)
         if guess is None:
             u0 = self.function.default_guess(p)
         elif isinstance(guess, FastOutcome):
             u0 = guess.unknowns
             if guess.grid.size == self.steps + 1 and np.all(np.isfinite(guess.grid)):
                 grid = guess.grid
+            if self.order == 2:
+                ln_r2 = guess.order2.unknowns[-1] if guess.order2 is not None and guess.order2.success else math.nan
+                u0 = np.append(u0, ln_r2)
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
-            if u0.size != len(self.function.unknown_names):
-                raise ValueError(f"guess must be a FastOutcome or {len(self.function.unknown_names)} unknowns "
+            if self.order == 2 and u0.size == 5:
+                u0 = np.append(u0, math.nan)
+            if u0.size != n_u:
+                raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
         out = self.function.evaluate(u0, p, rtol, atol, grid)
@@ -1026,32 +1722,82 @@ class FastSizing:
         estimates = np.maximum(out["estimate"], out["curve_estimate"])
         relative = out["relative_estimate"]
         steps = int(out["steps"][0])
-        if status == OK:
-            reason = (f"converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
-                      f"{np.max(relative):.2g} relative")
-        elif status == ESTIMATE:
-            reason = (f"error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
-                      f"{steps} RK6 steps, after {int(out['regrades'][0])} refinements")
-        elif status == NOT_CONVERGED:
-            reason = f"Newton did not converge: boundary residual {float(out['residual'][0]):.3g} > {RESIDUAL_TOLERANCE:g}"
-        elif status == BREAKDOWN:
-            reason = f"a characteristic leaves its admissible range (margin {float(np.min(out['min_margin'])):.3g})"
-        elif status == NO_INSERT:
-            reason = f"no admissible insert: r* = {out['r_star_fine']}, W/R = {out['W_over_R_fine']}"
-        else:
-            reason = FAST_STATUS[NON_FINITE][1]
+        reason = _reason(status, out, "", rtol, atol, steps, int(out["regrades"][0]))
         if out["homotopy"][0]:
             reason += " (after the homotopy in wall friction)"
         nan2 = np.full(2, math.nan)
         ok = status == OK
         theta = -p[3] + 2 * p[3] * out["grid"]
+        r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (nan2, nan2)
+        W_over_R = out["W_over_R"] if ok else nan2
+        order2 = None
+        if self.order == 2:
+            order2 = self._order2(out, p, rtol, atol)
+            r_star, r_wall, W_over_R, estimates, relative = (
+                np.array((a[0], a[1], b)) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
+                                                       (W_over_R, order2.W_over_R), (estimates, order2.estimate),
+                                                       (relative, order2.relative_estimate)))
         return FastOutcome(
-            status=status, reason=reason, r_star=out["r_star"] if ok else nan2, r_wall=out["r_wall"] if ok else nan2,
-            W_over_R=out["W_over_R"] if ok else nan2, estimates=estimates, relative_estimates=relative,
+            status=status, reason=reason, r_star=r_star, r_wall=r_wall,
+            W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
             unknowns=out["u_fine"], grid=out["grid"], theta=theta, nodes=out["nodes"], rates=out["rates"],
             curves_r=out["curves_r"],
             iterations=dict(zip(self.function.iteration_names, out["iterations"].astype(int).tolist())),
             steps=steps, homotopy=bool(out["homotopy"][0]), regrades=int(out["regrades"][0]),
             attempts=int(out["attempts"][0]), residual=float(out["residual"][0]), min_margin=out["min_margin"],
             boundary_residuals=out["residual_fine"], kind=self.kind, state_names=self.state_names,
-            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names)
+            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names, order=self.order,
+            order2=order2)
+
+    def _order2(self, out, p, rtol, atol) -> OrderTwoOutcome:
+        pre = ORDER2_PREFIX
+        status = int(out[pre + "status"][0])
+        steps = int(out[pre + "steps"][0])
+        reason = _reason(status, out, pre, rtol, atol, steps, int(out[pre + "regrades"][0]), order=2)
+        ok = status == OK
+
+        def scalar(name):
+            return float(out[pre + name][0]) if ok else math.nan
+
+        fn = self.function
+        return OrderTwoOutcome(
+            status=status, reason=reason, r_star=scalar("r_star"), r_wall=scalar("r_wall"),
+            W_over_R=scalar("W_over_R"),
+            estimate=float(max(out[pre + "estimate"][0], out[pre + "curve_estimate"][0])),
+            relative_estimate=float(out[pre + "relative_estimate"][0]), unknowns=out[pre + "u_fine"],
+            grid=out[pre + "grid"], theta=-p[3] + 2 * p[3] * out[pre + "grid"], nodes=out[pre + "nodes"],
+            rates=out[pre + "rates"], curves_r=out[pre + "curves_r"],
+            iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
+            steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),
+            residual=float(out[pre + "residual"][0]), min_margin=out[pre + "min_margin"],
+            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=stage(fn.order2_stage_names[-1]).states,
+            stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
+
+
+def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
+    """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt."""
+    def get(name):
+        return out[prefix + name]
+
+    relative = get("relative_estimate")
+    where = "" if order is None else f"order {order}: "
+    if status == OK:
+        return (f"{where}converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
+                f"{np.max(relative):.2g} relative")
+    if status == ESTIMATE:
+        return (f"{where}error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
+                f"{steps} RK6 steps, after {regrades} refinements")
+    if status == NOT_CONVERGED:
+        return (f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > "
+                f"{RESIDUAL_TOLERANCE:g}")
+    if status == BREAKDOWN:
+        return f"{where}a characteristic leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
+    if status == NO_INSERT:
+        return f"{where}no admissible insert: r* = {get('r_star_fine')}, W/R = {get('W_over_R_fine')}"
+    if status == VELOCITY_SINGULAR:
+        return (f"{where}undefined: |psi0| reaches {math.degrees(float(get('max_abs_psi0')[0])):.4g} deg >= 45 deg "
+                f"in the gap, where the velocity equations (3.12)-(3.14) are singular (a stagnant zone); the "
+                f"order-2 stress needs the velocities of orders 0 and 1")
+    return where + FAST_STATUS[NON_FINITE][1]
+
+

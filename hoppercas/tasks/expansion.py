@@ -567,7 +567,8 @@ def _size_nlp(material, hopper, K, kind, transcription):
 
 
 def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER, characteristics: str = "stress",
-                  method: str = "shooting", *, transcription: MultipleShooting | None = None) -> ExpansionSizing:
+                  method: str = "shooting", *, transcription: MultipleShooting | None = None,
+                  rtol: float | None = None) -> ExpansionSizing:
     """Size the insert with the stress truncated at every order k = 0 … ``order``.
 
     Parameters
@@ -582,6 +583,8 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
         all orders and r*_0 … r*_K free (IPOPT).
     transcription : MultipleShooting, optional
         For ``method="nlp"``; default :data:`NLP_TRANSCRIPTION`.
+    rtol : float, optional
+        For ``method="shooting"``: CVODES' relative tolerance (default that of the reference, 1e-12).
 
     Returns
     -------
@@ -593,7 +596,7 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
         raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {characteristics!r}")
     t0 = time.perf_counter()
     if method == "shooting":
-        per_order, fields, diag = _size_shooting(material, hopper, K, characteristics)
+        per_order, fields, diag = _size_shooting(material, hopper, K, characteristics, rtol=rtol)
     else:
         per_order, fields, diag = _size_nlp(material, hopper, K, characteristics, transcription)
     none = (None,) * (K + 1)

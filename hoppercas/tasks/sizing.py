@@ -43,7 +43,7 @@ from hoppercas.results import FieldSolution
 from hoppercas.status import Status
 from hoppercas.model.expansion import MAX_ORDER
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
-from hoppercas.tasks.expansion import ExpansionSizing, size_by_order
+from hoppercas.tasks.expansion import ExpansionSizing, judge_series, size_by_order
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
@@ -296,16 +296,36 @@ class _FastRung:
     def compiled(self) -> bool:
         return any(fast.compiled for fast in self._solvers.values())
 
-    def solve(self, options: FixedStepShooting, material, hopper, guess):
-        if options not in self._solvers:
+    def _built(self, options, order):
+        key = (options, order)
+        if key not in self._solvers:
             t0 = time.perf_counter()
-            fast = FastSizing(self.kind, options)
+            fast = FastSizing(self.kind, options, order=order)
             # One warm-up call, counted as building: the first call of a freshly loaded library pays
             # its page faults and allocations (measured: 7 ms, against 0.6 ms for every later call).
             fast.solve(parameter_vector(Material(40.0, mu=0.2), Hopper(30.0)))
-            self._solvers[options] = fast
+            self._solvers[key] = fast
             self.build_time_s += time.perf_counter() - t0
-        fast = self._solvers[options]
+        return self._solvers[key]
+
+    def expansion(self, options: FixedStepShooting, material, hopper):
+        """Orders 0–2 by the fast path as an ExpansionSizing, or None where its order 2 is not answered
+        (then the reference decides).  Orders 0 and 1 are the order-1 fast path's, exactly."""
+        out = self._built(options, 2).solve(parameter_vector(material, hopper))
+        if not out.success or AS_STATUS[out.order2.status] is not Status.OK:
+            return None
+        W_over_R = tuple(float(v) for v in out.W_over_R)
+        error, ratios, verdict = judge_series(W_over_R, 2)
+        return ExpansionSizing(method="fast", characteristics=self.kind, order=2, status=Status.OK,
+                               message=out.order2.reason, material=material, hopper=hopper,
+                               r_star_by_order=tuple(float(v) for v in out.r_star),
+                               r_wall_by_order=tuple(float(v) for v in out.r_wall), W_over_R_by_order=W_over_R,
+                               reasons_by_order=(None, None, None), stress_term_ratio_by_order=(None, None, None),
+                               expansion_error_W_over_R=error, correction_ratios=ratios, verdict=verdict,
+                               diagnostics={"relative_estimates": tuple(float(v) for v in out.relative_estimates)})
+
+    def solve(self, options: FixedStepShooting, material, hopper, guess):
+        fast = self._built(options, 1)
         out = fast.solve(parameter_vector(material, hopper), _fast_guess(guess))
         status = AS_STATUS[out.status]
         if status is not Status.OK:
@@ -502,6 +522,14 @@ class SizingSolver:
         self._nlp = _NlpRung(characteristics)
         self._lock = threading.Lock()
 
+    def fast_expansion(self, material: Material, hopper: Hopper):
+        """Orders 0–2 by this solver's fast rung (an ExpansionSizing), or None if it has none or it declines."""
+        rungs = [r for r in self.ladder.rungs if r.method == "fast"]
+        if not rungs:
+            return None
+        with self._lock:
+            return self._fast.expansion(rungs[0].options, material, hopper)
+
     @property
     def fast_compiled(self) -> bool:
         """True if this solver's fast path has been built and runs compiled C (False: not built, or CasADi's VM)."""
@@ -577,8 +605,9 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         See :class:`SizingSolver`; a cached solver per setting is reused.
     order : int
         1 (default): without and with the first-order correction.  K >= 2 adds the expansion to
-        order K (:func:`hoppercas.tasks.expansion.size_by_order`: by IPOPT for ``method="nlp"``, by
-        the shooting reference otherwise) and with it the error bar of the corrected W/R.
+        order K and with it the error bar of the corrected W/R: order 2 by the fast path where the
+        ladder has it and it answers, otherwise (and for K >= 3) by
+        :func:`hoppercas.tasks.expansion.size_by_order` (IPOPT for ``method="nlp"``, else shooting).
     initial_guess : SizingResult, optional
     check : bool
         Raise :class:`SolverError` unless both orders were found.
@@ -592,9 +621,17 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {characteristics!r}")
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:
         raise ValueError(f"order must be an integer in [1, {MAX_ORDER}], got {order!r}")
-    result = sizing_solver(characteristics, method).solve(material, hopper, initial_guess=initial_guess, check=check)
+    solver = sizing_solver(characteristics, method)
+    result = solver.solve(material, hopper, initial_guess=initial_guess, check=check)
     if order >= 2:
-        how = "nlp" if method == "nlp" else "shooting"
-        result = replace(result, expansion=size_by_order(material, hopper, order, characteristics, method=how))
+        built, t0 = solver.build_time_s, time.perf_counter()
+        expansion = solver.fast_expansion(material, hopper) if order == 2 and result.success else None
+        if expansion is None:  # order >= 3, or order 2 not answered by the fast path: IPOPT or the reference
+            expansion = size_by_order(material, hopper, order, characteristics,
+                                      method="nlp" if method == "nlp" else "shooting")
+        building = solver.build_time_s - built
+        expansion = replace(expansion, diagnostics={**expansion.diagnostics,
+                                                    "solve_time_s": time.perf_counter() - t0 - building})
+        result = replace(result, expansion=expansion, build_time_s=result.build_time_s + building)
     return result
 
