@@ -64,13 +64,14 @@ def test_sizing(scenario, method):
 def test_the_suite_fails_when_a_solver_fails_everywhere():
     """Put in a solver that gives up on every design: the verdict function rejects it for the ladder
     and the reference wherever an answer or a physical status is declared."""
-    from dataclasses import replace
+    from hoppercas.tasks.sizing import SizingResult
 
-    for scenario in HARD[:6]:
+    for scenario in HARD:
         for task in ("fields", "size"):
             expected = _expected(scenario, task)
-            failed = replace(size_insert(*scenario.build(), method="shooting"), status=Status.NOT_CONVERGED,
-                             message="a solver that fails everywhere: it never converges")
+            failed = SizingResult(method="broken", characteristics="stress", status=Status.NOT_CONVERGED,
+                                  message="a solver that fails everywhere: it never converges",
+                                  material=scenario.build()[0], hopper=scenario.build()[1])
             for method in ("auto", "shooting"):
                 with pytest.raises(AssertionError):
                     check_outcome(failed, expected, method)

@@ -35,6 +35,7 @@ def test_stagnant_zone_exactly_when_psi_w_exceeds_45():
             assert res.has_stagnant_zone == (res.psi_w_deg > 45), (delta, phi)
 
 
+@pytest.mark.slow
 def test_paper_trends():
     """Width of the stagnant part grows with wall friction; the critical friction grows with δ."""
     thetas = [stagnant_zone(Material(40, wall_friction=phi), HOPPER, method="shooting").theta_star_deg
