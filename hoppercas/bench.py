@@ -26,6 +26,7 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.testing import rel_error
+from hoppercas.model.equations import DELTA, MU_HOPPER, MU_INSERT
 
 __all__ = ["BenchRow", "run_bench", "CASES", "format_table", "format_targets", "targets", "plot_pareto"]
 
@@ -295,7 +296,7 @@ def _scipy_shooting(m, h, rtol, callbacks="python"):
     p = parameter_vector(m, h)
     opts = dict(method="DOP853", rtol=rtol, atol=rtol * 1e-2)
     o0 = _StageCallables("order0", p, callbacks)
-    psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+    psi1, psi2 = equations.psi_wall(p[DELTA], p[MU_INSERT]), equations.psi_wall(p[DELTA], p[MU_HOPPER])
 
     def end(st, x0):
         sol = solve_ivp(st.rhs, (0.0, 1.0), x0, **opts)
@@ -360,7 +361,7 @@ def _scipy_bvp(m, h, tol):
     st = stage(sizing_stage_name("stress", 1, monolithic=True))
     calls = _StageCallables(st.name, p)
     mesh = np.linspace(0.0, 1.0, 21)
-    psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+    psi1, psi2 = equations.psi_wall(p[DELTA], p[MU_INSERT]), equations.psi_wall(p[DELTA], p[MU_HOPPER])
     ln_top = math.log(h.a / math.sin(h.theta_w_rad))
     y0 = np.zeros((st.n_states, mesh.size))
     y0[0], y0[1] = 1.0, -psi1 + (psi1 + psi2) * mesh
@@ -439,6 +440,14 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
     rows += _compiled_rows(repeats)
     if not quick:
         rows += _failure_rows(repeats)
+    if not quick:
+        from hoppercas.bench_atlas import bench_atlas
+
+        a = bench_atlas(n=20, method="fast", repeats=1, workers=2, cluster=True)
+        rows.append(BenchRow("atlas", "fast", a["grid"], "set", a["cold_in_process_s"], a["per_point_ms"] * 1e-3,
+                             None, None, "; ".join(f"{r['engine']}: {r['points_per_s']:.0f} points/s"
+                                                   for r in a["rows"]) + f"; load average {a['load_average_before'][0]:.2f}",
+                             extra=a))
     if distribution:
         d = _distribution(quick, repeats)
         rows.append(BenchRow("distribution", "fast", f"{d['counted']} designs", "set", 0.0, d["median_s"],
@@ -528,6 +537,8 @@ def targets(rows) -> list:
             met = value >= goal if key == "share" else value <= goal
             out.append({"target": f"{name} {'>=' if key == 'share' else '<='} {goal:g} (issue 14, "
                                   f"{d['counted']} designs)", "measured": fmt.format(value), "met": bool(met)})
+    for atlas_row in (r for r in rows if r.task == "atlas"):
+        out += [{**t, "target": f"{t['target']} (issue 17, atlas)"} for t in atlas_row.extra["targets"]]
     failures = [r for r in rows if r.task == "size_failure"]
     if failures:
         worst = max(failures, key=lambda r: r.solve_s)
@@ -538,7 +549,7 @@ def targets(rows) -> list:
 
 
 def format_targets(rows) -> str:
-    lines = ["targets (issues 6, 14, 18):"]
+    lines = ["targets (issues 6, 14, 17, 18):"]
     for t in targets(rows):
         lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
     return "\n".join(lines)
@@ -583,6 +594,9 @@ def plot_pareto(rows, out):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    from hoppercas.files import atomic_path
+
+    with atomic_path(out) as tmp:  # a failed write leaves no half-written plot
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return out

@@ -141,7 +141,7 @@ def bench_atlas(n: int = 20, *, method: str = "fast", repeats: int = 1, workers:
     status = ds["status"].values.ravel()
     who = np.array([names[i] for i in ds["answered_by"].values.ravel()])
     times = ds["solve_time_s"].values.ravel()
-    fast_ok = (who == "fast-shooting") & (status == 0)
+    fast_ok = (who == "fast") & (status == 0)
     per_point = float(np.sum(times)) / points
     speedup = wall1 / wall_p
     efficiency = speedup / workers

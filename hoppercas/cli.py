@@ -60,9 +60,9 @@ def _build_parser():
     size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R)")
     _add_material_arguments(size)
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
-    size.add_argument("--order", type=int, default=1,
-                      help="expansion order K (default 1; 2..6 add W/R of every order, the error bar of the "
-                           "corrected W/R and a verdict: docs/expansion.md)")
+    size.add_argument("--order", type=int, default=2,
+                      help="expansion order K (default 2: W/R of orders 0, 1, 2, the error bar of the corrected "
+                           "W/R and a verdict; up to 6; 1 for orders 0 and 1 only: docs/expansion.md)")
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")
@@ -219,7 +219,7 @@ def _size(args):
                 if why:
                     print(f"  order {k} undefined: {why}")
         else:
-            print("expansion error: not computed (--order 2 or more adds it, docs/expansion.md)")
+            print("expansion error: not computed (--order 1; --order 2 or more adds it, docs/expansion.md)")
         print(f"solve time: {out['solve_time_s']:.3g} s" + (f" (+ {out['expansion_solve_time_s']:.3g} s for the "
                                                             f"expansion)" if e is not None else ""))
     return _exit_code(result)
@@ -294,8 +294,12 @@ def _sweep(args):
 def _bench(args):
     from hoppercas.bench import format_table, format_targets, plot_pareto, rows_json, run_bench
 
-    if args.repeats is not None and args.repeats < 1:
-        raise ValueError(f"--repeats must be >= 1, got {args.repeats}")
+    from hoppercas.files import check_output_path
+
+    if args.repeats is not None and not 1 <= args.repeats <= 1000:
+        raise ValueError(f"--repeats must lie in [1, 1000], got {args.repeats}")
+    if args.plot:
+        check_output_path(args.plot, (".png",), "--plot")  # before the bench, not after it
     rows = run_bench(quick=args.quick, repeats=args.repeats)
     print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.plot:
@@ -311,6 +315,12 @@ def _export(args):
     from hoppercas.codegen.compiler import compile_shared
     from hoppercas.codegen.export import WHAT, export
 
+    out = os.path.abspath(args.out)
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise ValueError(f"--out must be a directory, got the file {args.out!r}")
+    parent = out if os.path.isdir(out) else os.path.dirname(out)
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+        raise ValueError(f"--out: cannot write into {parent!r}")
     files = export(args.out, tuple(args.what) if args.what else WHAT)
     for f in files:
         print(f)
@@ -421,31 +431,17 @@ def _print_design(check):
 # --- end of the design block --------------------------------------------------------------------
 # --- massflow ------------------------------------------------------------------------------------
 def _massflow(args):
-    import os
-    import tempfile
-
     from hoppercas.tasks.massflow import mass_flow_limit
 
     if args.chart:
         if args.delta is not None or args.wall_friction is not None or args.mu is not None:
             raise ValueError("--chart draws the whole chart: give it without --delta, --wall-friction, --mu")
-        from hoppercas.plotting import plot_mass_flow_chart
+        from hoppercas import plotting
+        from hoppercas.files import atomic_path, check_output_path
 
-        out = os.path.abspath(args.chart)
-        directory = os.path.dirname(out)
-        if not os.path.isdir(directory) or not os.access(directory, os.W_OK):
-            raise ValueError(f"--chart: cannot write to directory {directory!r}")
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=directory, prefix=".massflow-")
-        os.close(fd)
-        try:
-            plot_mass_flow_chart(tmp, method=args.method)
-            umask = os.umask(0)
-            os.umask(umask)
-            os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is not what a user expects of a chart
-            os.replace(tmp, out)  # atomic: a reader never sees a half-written chart
-        finally:
-            if os.path.exists(tmp):
-                os.remove(tmp)
+        check_output_path(args.chart, (".png",), "--chart")
+        with atomic_path(args.chart) as tmp:  # a reader never sees a half-written chart
+            plotting.plot_mass_flow_chart(tmp, method=args.method)
         print(f"wrote {args.chart}")
         return EXIT_OK
     if args.delta is None:

@@ -184,7 +184,7 @@ def _continue_in_friction(solve, rung, material, hopper, failed):
 
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
-    nlp = Rung("nlp", IpoptNLP(max_wall_time_s=1.0), continuation=True)
+    nlp = Rung("nlp", IpoptNLP(max_wall_time_s=0.5), continuation=True)
     nlp_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
     return {"auto": Ladder((fast, nlp, nlp_cvodes, shooting)),

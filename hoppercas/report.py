@@ -12,13 +12,13 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 import textwrap
 
 import numpy as np
 
-__all__ = ["OUTPUT_FILES", "output_paths", "mm", "dimensions", "markdown_report", "draw_design", "write_outputs",
-           "atomic_write"]
+from hoppercas.files import atomic_write
+
+__all__ = ["OUTPUT_FILES", "output_paths", "mm", "dimensions", "markdown_report", "draw_design", "write_outputs"]
 
 #: File names written into the output directory.
 OUTPUT_FILES = {"report": "design_report.md", "png": "design_drawing.png", "svg": "design_drawing.svg",
@@ -50,19 +50,6 @@ def output_paths(out_dir) -> dict:
         if os.path.isdir(path):
             raise ValueError(f"--out {out_dir}: {path} is a directory, cannot write the output file there")
     return paths
-
-
-def atomic_write(path: str, data: bytes | str):
-    """Write ``data`` to ``path`` through a temporary file in the same directory and ``os.replace``."""
-    directory = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):  # only if the write or the rename failed
-            os.unlink(tmp)
 
 
 # ---------------------------------------------------------------------------

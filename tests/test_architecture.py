@@ -14,7 +14,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "hoppercas"
 
 FLOORS = [
-    ("hoppercas.status", "hoppercas.errors", "hoppercas.tolerances", "hoppercas._quiet"),
+    ("hoppercas.status", "hoppercas.errors", "hoppercas.tolerances", "hoppercas._quiet", "hoppercas.files"),
     ("hoppercas.model",),
     ("hoppercas.results", "hoppercas.codegen.compiler", "hoppercas.codegen.cache"),
     ("hoppercas.methods",),

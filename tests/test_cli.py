@@ -103,6 +103,26 @@ def test_size_table(capsys):
     assert main(SIZE) == 0
     text = capsys.readouterr().out
     assert "without correction" in text and "with correction" in text and "W/R" in text
+    assert "order 2" in text and "expansion error of the corrected W/R" in text  # the default table shows it
+
+
+def test_size_default_json_answers_by_auto_with_the_expansion(capsys):
+    """Issue 13's and 15's 'done when': auto answers, with its trail, and W/R of orders 0..2 with the error bar;
+    orders 0 and 1 of the list are the answer's own."""
+    from hoppercas import Hopper, Material, size_insert
+
+    assert main(SIZE + ["--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status"] == 0 and out["answered_by"] == out["attempts"][-1]["method"] and out["attempts"]
+    assert len(out["W_over_R_by_order"]) == 3 and out["W_over_R_by_order"][:2] == [out["W_over_R_order0"],
+                                                                                   out["W_over_R_order1"]]
+    assert out["expansion_verdict"] in ("converging", "not converging", "undefined")
+    ref = size_insert(Material(40, wall_friction=23), Hopper(35), method="shooting", order=2)
+    assert out["W_over_R_by_order"][2] == pytest.approx(ref.W_over_R_by_order[2], rel=1e-8)
+    assert out["expansion_error_W_over_R"] == pytest.approx(
+        abs(out["W_over_R_by_order"][2] - out["W_over_R_by_order"][1]), rel=1e-6)
+    assert main(SIZE + ["--json", "--order", "1"]) == 0
+    assert "W_over_R_by_order" not in json.loads(capsys.readouterr().out)
 
 
 def test_size_exit_codes(capsys):

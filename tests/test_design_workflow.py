@@ -236,7 +236,8 @@ def test_sample_end_to_end(tmp_path, capsys):
     for heading in ("Mass flow of the bare hopper", "Insert size", "Stagnant zone", "Wall stresses",
                     "Assumptions and method"):
         assert heading in report
-    assert "Expansion-error estimate of W/R: not available" in report or "Expansion-error estimate of W/R: " in report
+    assert "Expansion-error estimate of W/R: " in report and "not available" not in report
+    assert data["expansion_verdict"] in ("converging", "not converging", "undefined")
 
     # the drawing's dimensions are the report's numbers: read both files back
     in_report = _report_dimensions(report)

@@ -54,6 +54,7 @@ from hoppercas.model import equations
 from hoppercas.model.stages import N_PARAMETERS, sizing_order_stage_name, sizing_stage_name, stage, stages_for
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
+from hoppercas.model.equations import A_SCALE, THETA_W
 
 __all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderTwoOutcome", "FAST_STATUS", "AS_STATUS", "ORDERS",
            "status_name", "fast_sizing_function", "FastSizingFunction",
@@ -749,7 +750,7 @@ def default_guess(p):
     σ⁰(θ1) = 1 (ρ g a units); order 1 zero (linear: any start); the upstream curves of both
     orders from one e-fold below the insert's top.
     """
-    ln_top = ca.log(p[4] / ca.sin(p[3]))
+    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
     return ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)
 
 
@@ -841,14 +842,14 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
     s_nodes, h = grid, grid[:, 1:] - grid[:, :steps]
     # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
-    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
     margins = _hoisted_map(st.margins, steps + 1)(s_nodes, nodes, p)
     # The margins at every RK4 stage too, so that a curve cannot leave its admissible range between nodes.
     stage_s = ca.vec(ca.vertcat(*[grid[:, :steps] + float(c) * h for c in TABLEAU_C])).T
     stage_margins = _hoisted_map(st.margins, STAGES * steps)(stage_s, all_stages, p)
     every = ca.horzcat(stage_margins, margins)  # RK4 stage values do not include the last node
     min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
-    theta_w, a = p[3], p[4]
+    theta_w, a = p[THETA_W], p[A_SCALE]
     R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
     ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
     estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
@@ -946,7 +947,7 @@ def _homotopy(kind: str) -> ca.Function:
     n_u = sum(len(_shooting_unknowns(n)) for n in chain)
     solve = _chain_solve(kind, HOMOTOPY_STEPS, "homotopy")
     u, t, p = ca.MX.sym("u", n_u), ca.MX.sym("t"), ca.MX.sym("p", N_PARAMETERS)
-    q = ca.vertcat(p[0], t * p[1], t * p[2], p[3], p[4])
+    q = equations.scaled_friction(p, t)
     u_new, res, _, nodes, _, _, _ = solve(u, uniform_grid(HOMOTOPY_STEPS), q)
     ok = ca.logic_and(_finite(u_new, nodes), ca.mmax(ca.fabs(res)) <= 1e3 * RESIDUAL_TOLERANCE)
     step = ca.Function(f"{kind}_homotopy_step", [u, t, p], [ca.if_else(ok, u_new, u)])
@@ -959,7 +960,7 @@ def _homotopy(kind: str) -> ca.Function:
     # and the best finite one starts the homotopy.
     n_c = len(SIGMA0_CANDIDATES)
     scan = _block_solver("order0", HOMOTOPY_STEPS, 0).map(n_c, [False, True, True, True, True, True], [False] * 7)
-    frictionless = ca.vertcat(pp[0], 0, 0, pp[3], pp[4])
+    frictionless = equations.scaled_friction(pp, 0)
     candidates = ca.DM(np.log(SIGMA0_CANDIDATES)).T
     residuals = scan(candidates, uniform_grid(HOMOTOPY_STEPS), ca.MX(0, STAGES * HOMOTOPY_STEPS), ca.MX(0, 1),
                      ca.MX(0, 1), frictionless)[1]
@@ -1156,7 +1157,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
         nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
-        rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[3]), rates_rest)
+        rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
         uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = _chain_solve_from(
             kind, steps // 2, "coarse", 2, 2)(u_rest, coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p)
         u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
@@ -1169,7 +1170,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
     growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
-    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[3])
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
     # The margins at every RK stage come with the curves' last sweep; the nodes are the first stages of
     # the steps, and θ2.
     margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
@@ -1179,7 +1180,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
     psi = st.states.index("psi0")
     max_abs_psi0 = ca.fmax(ca.mmax(ca.fabs(nodes[psi, :])), ca.mmax(ca.fabs(all_stages[psi, :])))
-    theta_w, a = p[3], p[4]
+    theta_w, a = p[THETA_W], p[A_SCALE]
     R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
     ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
     estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
@@ -1256,7 +1257,7 @@ def _fast_path_order2(kind: str, steps: int):
     A1 = first(u0[:5], grid0, p, tol)
     u1 = field_of(A1, "u_fine", first_layout)
     u1 = ca.if_else(_finite(u1), u1, default_guess(p))
-    ln_top = ca.log(p[4] / ca.sin(p[3]))
+    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
     ln_r2 = ca.if_else(_finite(u0[5]), u0[5], ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
@@ -1727,7 +1728,7 @@ class FastSizing:
             reason += " (after the homotopy in wall friction)"
         nan2 = np.full(2, math.nan)
         ok = status == OK
-        theta = -p[3] + 2 * p[3] * out["grid"]
+        theta = -p[THETA_W] + 2 * p[THETA_W] * out["grid"]
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (nan2, nan2)
         W_over_R = out["W_over_R"] if ok else nan2
         order2 = None
@@ -1765,7 +1766,7 @@ class FastSizing:
             W_over_R=scalar("W_over_R"),
             estimate=float(max(out[pre + "estimate"][0], out[pre + "curve_estimate"][0])),
             relative_estimate=float(out[pre + "relative_estimate"][0]), unknowns=out[pre + "u_fine"],
-            grid=out[pre + "grid"], theta=-p[3] + 2 * p[3] * out[pre + "grid"], nodes=out[pre + "nodes"],
+            grid=out[pre + "grid"], theta=-p[THETA_W] + 2 * p[THETA_W] * out[pre + "grid"], nodes=out[pre + "nodes"],
             rates=out[pre + "rates"], curves_r=out[pre + "curves_r"],
             iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
             steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),

@@ -16,6 +16,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import HoppercasError
 from hoppercas.model import equations
 from hoppercas.model.stages import stage
+from hoppercas.model.equations import DELTA, THETA_W
 
 __all__ = ["IntegrationFailure", "integrate", "last_reached", "interval_defects", "locate_failure",
            "chunk_integrator", "call_integrator", "stage_dae", "cvodes_options", "validate_tolerance", "DEFAULT_RTOL"]
@@ -37,7 +38,7 @@ def validate_tolerance(rtol):
 
 
 def cvodes_options(rtol):
-    return {"abstol": rtol * 1e-1, "reltol": rtol, "max_num_steps": 20000, "linear_multistep_method": "adams",
+    return {"abstol": rtol * 1e-1, "reltol": rtol, "max_num_steps": 2000, "linear_multistep_method": "adams",
             "disable_internal_warnings": True, "show_eval_warnings": False}
 
 
@@ -77,7 +78,7 @@ def call_integrator(evaluate):
 def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int = 128):
     """Integrate in ``pieces`` chunks; return (θ in degrees, state) where the IVP from ``xa`` stops, or None."""
     F = chunk_integrator(stage_name, rtol)
-    theta_w = float(p[3])
+    theta_w = float(p[THETA_W])
     x = np.asarray(xa, dtype=float)
     ds = 1.0 / pieces
     for k in range(pieces):
@@ -116,7 +117,7 @@ def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:
     if stop is None:
         return "the integration reaches theta2 in pieces (the failure is a tolerance or step-count limit)"
     theta, x = stop
-    psi_sing = 0.5 * math.degrees(math.acos(-math.sin(float(p[0]))))
+    psi_sing = 0.5 * math.degrees(math.acos(-math.sin(float(p[DELTA]))))
     return (f"the integration stops near theta = {theta:.4g} deg with sigma0 = {x[0]:.4g}, "
             f"psi0 = {math.degrees(x[1]):.4g} deg (stress singularity (3.20) at psi0 = {psi_sing:.4g} deg)")
 

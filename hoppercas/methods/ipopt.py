@@ -28,6 +28,7 @@ from hoppercas.model.stages import STAGE_NAMES, initial_guess as stage_initial_g
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
+from hoppercas.model.equations import THETA_W
 
 __all__ = ["IpoptNLP", "FieldSolver", "NLPWarmStart", "DEFAULT_TRANSCRIPTION", "CVODES_TRANSCRIPTION", "TASKS"]
 
@@ -276,7 +277,7 @@ def _assemble(material, hopper, solved, states, tr, p, free, failure, diag, warm
     """FieldSolution of the stages that passed (rates from the ODE, BC residuals per stage)."""
     st = tr.stage
     s = tr.s_dense
-    theta_w = float(p[3])
+    theta_w = float(p[THETA_W])
     rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / (2 * theta_w)
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
     bc = {}

@@ -34,6 +34,7 @@ from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.stages import stage, stages_for
 from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, IntegrationFailure, call_integrator,
                                          cvodes_options, locate_failure, stage_dae, validate_tolerance)
+from hoppercas.model.equations import DELTA, MU_INSERT, THETA_W
 
 __all__ = ["solve_shooting", "order0_existence", "newton_stage", "Shooting", "DEFAULT_RTOL", "DEFAULT_NODES",
            "BC_TOLERANCE", "IntegrationFailure"]
@@ -97,7 +98,7 @@ def _order0(p, rtol, nodes, max_iter=200):
     a (status, message) pair.
     """
     fn = _newton_function("order0", rtol, nodes)
-    psi1 = equations.psi_wall(p[0], p[1])
+    psi1 = equations.psi_wall(p[DELTA], p[MU_INSERT])
     evaluations = 0
     last = {}
 
@@ -234,7 +235,7 @@ def _initial_unknowns(name, p):
     st = stage(name)
     u = np.zeros(st.n_unknown + st.n_free)
     if name == "velocity":
-        u[0] = -1.0 / (2 * float(p[3]))  # uniform inflow; the problem is linear, any guess works
+        u[0] = -1.0 / (2 * float(p[THETA_W]))  # uniform inflow; the problem is linear, any guess works
     return u
 
 
@@ -295,7 +296,7 @@ def _solve(material, hopper, task, rtol, nodes):
         if name == "order0":
             new_states, its, failure = _order0(p, rtol, nodes)
         else:
-            theta_w = math.degrees(float(p[3]))
+            theta_w = math.degrees(float(p[THETA_W]))
             failure = (velocity_singularity(states[1], np.linspace(-theta_w, theta_w, states.shape[1]))
                        if name == "velocity" else None)
             if failure is not None:
@@ -336,7 +337,7 @@ def _result(material, hopper, solved, states, p, failure, diagnostics):
     last = stage(solved[-1])
     nodes = states.shape[1]
     s_nodes = np.linspace(0.0, 1.0, nodes)
-    theta_w = float(p[3])
+    theta_w = float(p[THETA_W])
     theta = -theta_w + 2 * theta_w * s_nodes
     rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
     bc = {}

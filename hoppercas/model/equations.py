@@ -28,6 +28,12 @@ import casadi as ca
 
 __all__ = [
     "PARAMETER_NAMES",
+    "DELTA",
+    "MU_INSERT",
+    "MU_HOPPER",
+    "THETA_W",
+    "A_SCALE",
+    "scaled_friction",
     "ORDER0_STATES",
     "ORDER1_STATES",
     "VELOCITY_STATES",
@@ -59,9 +65,18 @@ VELOCITY_STATES = ("v_r0", "v_r1", "v_theta1", "flux0")
 FULL_EQUATIONS = ("2.6", "2.7", "2.8", "2.9", "2.10", "2.11")
 
 
+#: Positions in ``p`` by name (one source: :data:`PARAMETER_NAMES`); code indexes ``p[THETA_W]``, never ``p[THETA_W]``.
+DELTA, MU_INSERT, MU_HOPPER, THETA_W, A_SCALE = (PARAMETER_NAMES.index(n) for n in PARAMETER_NAMES)
+
+
 def unpack_parameters(p):
     """Split ``p`` (length 5) into (delta, mu_insert, mu_hopper, theta_w, a)."""
     return tuple(p[i] for i in range(len(PARAMETER_NAMES)))
+
+
+def scaled_friction(p, factor):
+    """``p`` with both wall friction coefficients multiplied by ``factor`` (floats or CasADi)."""
+    return ca.vertcat(*[p[i] * factor if i in (MU_INSERT, MU_HOPPER) else p[i] for i in range(len(PARAMETER_NAMES))])
 
 
 def psi_wall(delta, mu):
@@ -167,7 +182,7 @@ def solve_affine2(residual, unknown):
 
 def order0_rhs(theta, x0, p):
     """dx0/dθ of the order-0 stress system (3.5); x0 = (σ⁰, ψ⁰)."""
-    delta = p[0]
+    delta = p[DELTA]
     dx0 = ca.SX.sym("dx0", 2)
     T0 = stress_order0(x0, delta)
     residual = _equilibrium_order0(theta, T0, total_derivative(T0, theta, [(x0, dx0)]))
@@ -176,7 +191,7 @@ def order0_rhs(theta, x0, p):
 
 def order1_rhs(theta, x0, x1, p):
     """dx1/dθ of the order-1 stress system (rows 3–4 of (3.15)); x1 = (w, z)."""
-    delta, a = p[0], p[4]
+    delta, a = p[DELTA], p[A_SCALE]
     dx0 = order0_rhs(theta, x0, p)
     dx1 = ca.SX.sym("dx1", 2)
     T0 = stress_order0(x0, delta)
@@ -187,7 +202,7 @@ def order1_rhs(theta, x0, x1, p):
 
 def flow_rule_ratio(theta, x0, x1, p):
     """k⁰, k¹ in T_rθ/(T_θθ − p) = k⁰ + r k¹ + O(r²)."""
-    delta, a = p[0], p[4]
+    delta, a = p[DELTA], p[A_SCALE]
     T0 = stress_order0(x0, delta)
     T1 = stress_order1(theta, x0, x1, delta, a)
     d0 = T0[2] - _mean(T0)
@@ -204,7 +219,7 @@ def velocity_rhs(theta, x0, x1, xv, p):
     (2.10) at order r⁻¹:  v_r¹' = v_θ¹ + 2 k⁰ (v_θ¹' + v_r¹) + 2 k¹ v_r⁰   (replaces (3.13))
     flux⁰' = v_r⁰.
     """
-    a = p[4]
+    a = p[A_SCALE]
     k0, k1 = flow_rule_ratio(theta, x0, x1, p)
     v_r0, v_r1, v_theta1 = xv[0], xv[1], xv[2]
     dv_theta1 = -v_r1 - ca.sin(theta) / a * v_r0
@@ -218,7 +233,7 @@ def velocity_rhs(theta, x0, x1, xv, p):
 
 def order0_bc(x0a, x0b, p):
     """(3.16): ψ⁰(θ1) = −ψ_w(insert), ψ⁰(θ2) = +ψ_w(hopper)."""
-    delta, mu1, mu2 = p[0], p[1], p[2]
+    delta, mu1, mu2 = p[DELTA], p[MU_INSERT], p[MU_HOPPER]
     return ca.vertcat(x0a[1] + psi_wall(delta, mu1), x0b[1] - psi_wall(delta, mu2))
 
 
@@ -299,7 +314,7 @@ FAMILIES = ("downstream", "upstream")
 
 def truncated_stress(r, theta, x0, x1, p, order):
     """T = r T⁰ (order 0) or r T⁰ + r² T¹ (order 1) at (r, θ), components (rr, rθ, θθ, φφ)."""
-    delta, a = p[0], p[4]
+    delta, a = p[DELTA], p[A_SCALE]
     T = r * stress_order0(x0, delta)
     if order == 1:
         T = T + r**2 * stress_order1(theta, x0, x1, delta, a)
@@ -348,11 +363,11 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
     if kind == "stress":
         # ψ depends on T only up to a positive factor: use T/r = T⁰ + r T¹ (r > 0), so the
         # order-0 slopes do not depend on r at all.
-        S = stress_order0(x0, p[0])
+        S = stress_order0(x0, p[DELTA])
         if order == 1:
-            S = S + r * stress_order1(theta, x0, x1, p[0], p[4])
-        return characteristic_slopes_of(S, p[0], kind)
-    return characteristic_slopes_of(truncated_stress(r, theta, x0, x1, p, order), p[0], kind)
+            S = S + r * stress_order1(theta, x0, x1, p[DELTA], p[A_SCALE])
+        return characteristic_slopes_of(S, p[DELTA], kind)
+    return characteristic_slopes_of(truncated_stress(r, theta, x0, x1, p, order), p[DELTA], kind)
 
 
 def characteristic_slopes_of(S, delta, kind):
@@ -397,7 +412,7 @@ def _build_functions() -> dict[str, ca.Function]:
     x1 = ca.SX.sym("x1", 2)
     xv = ca.SX.sym("xv", 4)
     x0b, x1b, xvb = ca.SX.sym("x0b", 2), ca.SX.sym("x1b", 2), ca.SX.sym("xvb", 4)
-    delta, a = p[0], p[4]
+    delta, a = p[DELTA], p[A_SCALE]
     fns = {
         "order0_rhs": ca.Function("order0_rhs", [theta, x0, p], [order0_rhs(theta, x0, p)],
                                   ["theta", "x0", "p"], ["dx0"]),

@@ -38,6 +38,7 @@ from __future__ import annotations
 import casadi as ca
 
 from hoppercas.model import equations
+from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 
 __all__ = ["MAX_ORDER", "Series", "equation_terms", "LEADING_POWER", "stress_state_names",
            "velocity_state_names", "dependencies", "block_sequence", "functions", "order_bc",
@@ -320,13 +321,13 @@ class _Derivation:
         return v, [s.d_r() for s in v], [Series(-1, dvr, cap), Series(-1, dvt, cap)]
 
     def _terms(self, k, cap, stress, velocity):
-        theta, a = self.theta, self.p[4]
+        theta, a = self.theta, self.p[A_SCALE]
         T, p, D, dT_dr, dT_dtheta = stress
         v, dv_dr, dv_dtheta = velocity
         inv_h = Series(0, [a, ca.sin(theta)] + [0] * cap, cap).inverse()  # 1/(a + r sin θ), exact to the cap
         return equation_terms(theta, Series.power(-1, cap), inv_h * ca.sin(theta), inv_h * ca.cos(theta), T, p, D,
                               dT_dr, dT_dtheta if dT_dtheta is not None else [Series(1, [], cap)] * 4, v, dv_dr,
-                              dv_dtheta, self.p[0])
+                              dv_dtheta, self.p[DELTA])
 
     def _coefficient(self, terms, eq, k):
         return _sum(terms[eq]).coeff(LEADING_POWER[eq] + k)
@@ -505,7 +506,7 @@ def order_bc(kind: str, k: int, xa: dict, xb: dict, p):
     Velocity 0: flux⁰(θ1) = 0, flux⁰(θ2) = −1 (∫ v_r⁰ dθ = −1).  Velocity k ≥ 1: v_θ^k = 0 on
     both walls ((2.13) at order r^(k−1)); nothing else is free (docs/expansion.md).
     """
-    theta_w = p[3]
+    theta_w = p[THETA_W]
     if kind == "velocity":
         ua, ub = xa[("velocity", k)], xb[("velocity", k)]
         if k == 0:
@@ -517,8 +518,8 @@ def order_bc(kind: str, k: int, xa: dict, xb: dict, p):
     blocks = dependencies("stress", k)
     Ta = closure(-theta_w, *[xa[b] for b in blocks], p)[0]
     Tb = closure(theta_w, *[xb[b] for b in blocks], p)[0]
-    return ca.vertcat(equations.wall_traction(-theta_w, Ta, p[1], -1),
-                      equations.wall_traction(theta_w, Tb, p[2], +1))
+    return ca.vertcat(equations.wall_traction(-theta_w, Ta, p[MU_INSERT], -1),
+                      equations.wall_traction(theta_w, Tb, p[MU_HOPPER], +1))
 
 
 def truncated_scaled_stress(k: int, r, theta, x: dict, p):

@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations, expansion
+from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top",
            "order_stage_name", "sizing_order_stage_name", "sizing_upto_stage_name"]
@@ -90,12 +91,12 @@ class Stage:
 # ---------------------------------------------------------------------------
 
 def _theta_of_s(s, p):
-    return -p[3] + 2 * p[3] * s
+    return -p[THETA_W] + 2 * p[THETA_W] * s
 
 
 def r_top(p):
     """Distance of the insert's top (its vertex, on the axis) from O along θ1: a / sin θW (floats or CasADi)."""
-    return equations.r_top(p[3], p[4])
+    return equations.r_top(p[THETA_W], p[A_SCALE])
 
 
 def _blocks():
@@ -163,13 +164,13 @@ def _expansion_characteristic_block(kind, k):
 
     def slopes(ln_r, th, x, p):
         S = expansion.truncated_scaled_stress(k, ca.exp(ln_r), th, {b: x[n] for b, n in zip(deps, names)}, p)
-        return equations.characteristic_slopes_of(S, p[0], kind)
+        return equations.characteristic_slopes_of(S, p[DELTA], kind)
 
     def rhs(th, x, p):
         return ca.vertcat(slopes(x[name][0], th, x, p)[0], slopes(x[name][1], th, x, p)[1])
 
     def bc(xa, xb, p, v):
-        ln_r_top = ca.log(p[4] / ca.sin(p[3]))  # the insert's vertex: r_top = a / sin θW on θ1
+        ln_r_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))  # the insert's vertex: r_top = a / sin θW on θ1
         return ca.vertcat(xa[name][0] - ln_r_top, ca.exp(xa[name][1]) - v[0], xb[name][1] - xb[name][0])
 
     def margins(th, x, p):
@@ -177,7 +178,7 @@ def _expansion_characteristic_block(kind, k):
 
     def free_weights(p, v):
         r_star = ca.SX.sym("r_star")
-        w_over_r = equations.insert_geometry(r_star, p[3], p[4])[2]
+        w_over_r = equations.insert_geometry(r_star, p[THETA_W], p[A_SCALE])[2]
         return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
 
     return {"states": (f"ln_r_down{k}", f"ln_r_up{k}"), "free": (f"r_star{k}",), "rhs": rhs, "bc": bc,
@@ -220,7 +221,7 @@ def _characteristic_block(fn, kind, order, zero2):
 
     def free_weights(p, v):
         r_star = ca.SX.sym("r_star")
-        w_over_r = equations.insert_geometry(r_star, p[3], p[4])[2]
+        w_over_r = equations.insert_geometry(r_star, p[THETA_W], p[A_SCALE])[2]
         return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
 
     return {"states": (f"ln_r_down{order}", f"ln_r_up{order}"), "free": (f"r_star{order}",), "rhs": rhs, "bc": bc,
@@ -338,7 +339,7 @@ def _build(name: str) -> Stage:
 
     # The equation Functions are called (not the expression builders): their
     # arguments here are expressions (θ(s), slices of x), not pure symbols.
-    dx_ds = 2 * p[3] * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
+    dx_ds = 2 * p[THETA_W] * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
     # Blocks repeat sub-expressions (the order-1 rhs needs the order-0 rhs, the slopes the stresses):
     # common-subexpression elimination makes every integrator step cheaper.
     dx_ds = ca.cse(dx_ds)
@@ -416,10 +417,10 @@ def initial_guess(st: Stage, s, p) -> tuple:
         if name == "sigma0":
             values[i] = 1.0
         elif name == "psi0":
-            psi1, psi2 = equations.psi_wall(p[0], p[1]), equations.psi_wall(p[0], p[2])
+            psi1, psi2 = equations.psi_wall(p[DELTA], p[MU_INSERT]), equations.psi_wall(p[DELTA], p[MU_HOPPER])
             values[i] = -psi1 + (psi1 + psi2) * s
         elif name == "v_r0":
-            values[i] = -1.0 / (2 * p[3])
+            values[i] = -1.0 / (2 * p[THETA_W])
         elif name == "flux0":
             values[i] = -s
         elif name.startswith("ln_r_"):

@@ -193,7 +193,7 @@ class DesignProblem:
     def maximize(self, expr):
         self.minimize(-expr)
 
-    def solve(self, *, check: bool = False, ipopt_options: dict | None = None) -> DesignResult:
+    def solve(self, *, check: bool = False, ipopt_options: dict | None = None, method="auto") -> DesignResult:
         """Solve with IPOPT from the sizing solution of the starting design, then re-check.
 
         Parameters
@@ -202,20 +202,27 @@ class DesignProblem:
             Raise :class:`SolverError` (carrying the result) unless ``success``.
         ipopt_options : dict, optional
             IPOPT options (without the ``ipopt.`` prefix), e.g. ``{"hessian_approximation": "exact"}``.
+        method : {"auto", "fast", "nlp"} or Ladder
+            How the sizing at the starting design (the Opti's warm start) is found; its fields are
+            resampled onto the design's grid.  Where they lack a state of the sizing stage (the
+            shooting reference carries only the stresses), the sizing NLP on the design's own grid
+            gives the start instead.
         """
         if self._objective is None:
             raise ValueError("set an objective with minimize() or maximize() before solve()")
         start = self._start_design()
         t0 = time.perf_counter()
-        # The start: the sizing NLP of the design's own transcription (its grid is the Opti's grid).
-        nlp_only = Ladder((Rung("nlp", IpoptNLP(self.transcription)),), budget_s=math.inf)
-        sizing = sizing_solver(self.characteristics, nlp_only).solve(self.material, start)
+        # The start: a sizing at the starting design, its states resampled at the Opti's nodes.
+        names = stage(self._stage_name).states
+        sizing = sizing_solver(self.characteristics, method).solve(self.material, start)
+        if sizing.r_star_order1 is not None and not all(sizing.fields.has(n) for n in names):
+            nlp_only = Ladder((Rung("nlp", IpoptNLP(self.transcription)),), budget_s=math.inf)
+            sizing = sizing_solver(self.characteristics, nlp_only).solve(self.material, start)
         if sizing.r_star_order1 is None:
             return self._fail(Status.NOT_CONVERGED, f"the sizing problem at the starting design failed: "
                                                     f"{sizing.message}", {})
-        sol = sizing.fields
-        M = self.transcription.substeps
-        x0 = self._tr.pack_unknowns(sol.states[:, ::M], [sizing.r_star_order0, sizing.r_star_order1])
+        nodes = np.linspace(-start.half_angle, start.half_angle, self._tr.n_nodes)
+        x0 = self._tr.pack_unknowns(sizing.fields.state(nodes, names), [sizing.r_star_order0, sizing.r_star_order1])
         opti = self._opti
         opti.set_initial(self._x, x0)
         for name, var in self._vars.items():

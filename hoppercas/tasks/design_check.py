@@ -249,10 +249,10 @@ class DesignCheck:
 
 
 def _size(material, hopper):
-    """The one call into the sizing task (the method name is switched here when "auto" lands)."""
+    """The one call into the sizing task: the default ladder, with the expansion to order 2 (its error bar)."""
     from hoppercas.tasks.sizing import size_insert
 
-    return size_insert(material, hopper, method="auto")
+    return size_insert(material, hopper, method="auto", order=2)
 
 
 def _r_star(result, order):
@@ -356,20 +356,8 @@ def check_design(design: Design) -> DesignCheck:
 
 
 def _expansion_estimate(sizing):
-    """(error estimate of W/R as a float or None, verdict as a str or None), where the sizing result has them.
-
-    Read by attribute so that this works before and after the expansion-error estimate lands
-    in :class:`~hoppercas.tasks.sizing.SizingResult`.
-    """
-    error = getattr(sizing, "expansion_error_W_over_R", None)
-    verdict = getattr(sizing, "expansion_verdict", None)
-    if error is not None:
-        try:
-            error = float(error)
-        except (TypeError, ValueError):
-            error = None
-            verdict = f"{verdict or ''} (estimate not a number: {getattr(sizing, 'expansion_error_W_over_R')!r})"
-    return error, (None if verdict is None else str(verdict))
+    """(the error bar of the corrected W/R or None, the expansion's verdict or None) (docs/expansion.md)."""
+    return sizing.expansion_error_W_over_R, sizing.expansion_verdict
 
 
 def _check_fit(design: Design, problem: PaperProblem, pos: InsertPosition, order: int):

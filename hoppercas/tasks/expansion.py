@@ -37,6 +37,7 @@ from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
+from hoppercas.model.equations import A_SCALE, THETA_W
 
 __all__ = ["ExpansionSizing", "size_by_order", "fields_by_order", "solve_fields", "METHODS", "VERDICTS",
            "DEFAULT_ORDER"]
@@ -208,7 +209,7 @@ def _field_solution(material, hopper, solved, states, p, failure, diagnostics, m
     last = stage(solved[-1])
     nodes = states.shape[1]
     s_nodes = np.linspace(0.0, 1.0, nodes)
-    theta_w = float(p[3])
+    theta_w = float(p[THETA_W])
     rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
     bc = {name: stage(name).bc(states[:stage(name).n_states, 0], states[:stage(name).n_states, -1], p, [])
           .full().ravel() for name in solved}
@@ -372,7 +373,7 @@ def _check_order(st, states, theta, p, kind, k, r_star, hopper):
     ln_r = states[rows]
     if not np.all(np.isfinite(ln_r)):
         return None, f"the order-{k} characteristics are not finite"
-    s = (np.asarray(theta) + p[3]) / (2 * p[3])
+    s = (np.asarray(theta) + p[THETA_W]) / (2 * p[THETA_W])
     margins = equations.mapped(st.margins, s.size)(s[None, :], states, p).full()
     margins = margins[[st.margin_states.index(n) for n in names]]
     for i, family in enumerate(("downstream", "upstream")):
@@ -416,10 +417,10 @@ def _trace_downstream(name, known, p, kind, k, pieces=64):
     st = stage(name)
     row = st.states.index(f"ln_r_down{k}")
     margin_row = st.margin_states.index(f"ln_r_down{k}")
-    ln_top = math.log(float(p[4]) / math.sin(float(p[3])))
+    ln_top = math.log(float(p[A_SCALE]) / math.sin(float(p[THETA_W])))
     x = np.concatenate([known, [ln_top, ln_top]])
     F = _tracer(name, f"ln_r_up{k}")
-    theta_w = float(p[3])
+    theta_w = float(p[THETA_W])
     for j in range(pieces + 1):
         s = j / pieces
         theta_deg = math.degrees(-theta_w + 2 * theta_w * s)

@@ -44,6 +44,7 @@ from hoppercas.status import Status
 from hoppercas.model.expansion import MAX_ORDER
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
 from hoppercas.tasks.expansion import ExpansionSizing, judge_series, size_by_order
+from hoppercas.model.equations import THETA_W
 
 __all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
@@ -212,7 +213,7 @@ def _check_curves(states, st, theta, p, kind, orders, margins=None):
     curve_names = [f"ln_r_{short}{order}" for order in orders for _, short in families]
     ln_r = states[[st.states.index(n) for n in curve_names]]
     if margins is None:
-        s = (np.asarray(theta) + p[3]) / (2 * p[3])
+        s = (np.asarray(theta) + p[THETA_W]) / (2 * p[THETA_W])
         margins = equations.mapped(st.margins, s.size)(s[None, :], states, p).full()
     margins = margins[[st.margin_states.index(n) for n in curve_names]]
     theta_deg = np.degrees(theta)
@@ -401,9 +402,11 @@ class _NlpRung:
             start = _fields_or_none(fields_guess)
             sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
             failure = (result.status, result.message)
-            stress = self._solver("order1", options).solve(material, hopper, initial_guess=start)
             order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=failure)
-            if order0.r_star_order0 is not None and stress.success:
+            # (the stress fields only when order 0 was found: otherwise the next rung decides, sooner)
+            stress = (self._solver("order1", options).solve(material, hopper, initial_guess=start)
+                      if order0.r_star_order0 is not None else None)
+            if stress is not None and stress.success:
                 # Do the corrected curves break down?  Traced through this method's own stress fields,
                 # as the reference traces through its own.
                 why = _explain(stress, self.kind, 1, order0.r_star_order0)

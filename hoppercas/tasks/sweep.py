@@ -22,15 +22,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 import sys
-import tempfile
 import time
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from hoppercas.files import atomic_path, check_output_path
 from hoppercas.ladder import METHODS as LADDER_METHODS
 from hoppercas.model.parameters import Hopper, Material
 from hoppercas.tasks import points as adapter  # (the name "points" is the sweeps' results)
@@ -125,43 +123,6 @@ def _json_default(obj):
 # ---------------------------------------------------------------------------
 # Output files: checked before any work, written atomically
 # ---------------------------------------------------------------------------
-
-def check_output_path(path, extensions, name: str = "out") -> str:
-    """``path`` as a string if a file with one of ``extensions`` can be written there, else ValueError.
-
-    Checked before any work so that a long run never ends in an unwritable path.
-    """
-    path = os.fspath(path)
-    ext = os.path.splitext(path)[1].lower()
-    if ext not in extensions:
-        raise ValueError(f"{name} must end in one of {', '.join(extensions)}, got {path!r}")
-    if os.path.isdir(path):
-        raise ValueError(f"{name} is a directory: {path!r}")
-    parent = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(parent):
-        raise ValueError(f"{name}: directory {parent!r} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{name}: directory {parent!r} is not writable")
-    return path
-
-
-@contextmanager
-def atomic_path(path):
-    """Yield a temporary path beside ``path``; on success it replaces ``path`` (``os.replace``), else it is removed.
-
-    Readers never see a half-written file, and an interrupted write leaves the old file intact.
-    """
-    path = os.fspath(path)
-    directory, base = os.path.split(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp", dir=directory)
-    os.close(fd)
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
 
 def write_text(path, text: str) -> None:
     """Write ``text`` to ``path`` atomically."""
