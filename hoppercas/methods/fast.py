@@ -128,7 +128,7 @@ CURVE_KEYS = ((0, "downstream"), (0, "upstream"), (1, "downstream"), (1, "upstre
 
 @dataclass(frozen=True)
 class FixedStepShooting:
-    """Settings of the fast path (what :class:`FastSizing` and ``SizingSolver(fast_shooting=...)`` take).
+    """Settings of the fast path (what :class:`FastSizing` and the ladder's ``Rung("fast", ...)`` take).
 
     Parameters
     ----------

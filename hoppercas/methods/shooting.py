@@ -36,7 +36,7 @@ from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, Integratio
                                          cvodes_options, locate_failure, stage_dae, validate_tolerance)
 from hoppercas.model.equations import DELTA, MU_INSERT, THETA_W
 
-__all__ = ["solve_shooting", "order0_existence", "newton_stage", "Shooting", "DEFAULT_RTOL", "DEFAULT_NODES",
+__all__ = ["solve_shooting", "newton_stage", "assemble_fields", "Shooting", "DEFAULT_RTOL", "DEFAULT_NODES",
            "BC_TOLERANCE", "IntegrationFailure"]
 
 #: A converged shooting solution must meet every boundary condition to this.
@@ -182,19 +182,6 @@ def _order0(p, rtol, nodes, max_iter=200):
                                      f"(|R| = {abs(R):.3g})")
 
 
-def order0_existence(material: Material, hopper: Hopper, rtol: float = DEFAULT_RTOL):
-    """Whether an order-0 solution exists, by the shooting search.
-
-    Returns ``(True, sigma0_at_theta1)`` or ``(False, (status, message))``.
-    Used by the NLP solver to explain a failure.
-    """
-    p = parameter_vector(material, hopper)
-    states, _, failure = _order0(p, validate_tolerance(rtol), 17)
-    if states is None or failure is not None:
-        return False, failure
-    return True, float(states[0, 0])
-
-
 def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=None, max_iter=30):
     """Newton's method on one stage's unknown initial values and free scalars.
 
@@ -290,7 +277,7 @@ def _solve(material, hopper, task, rtol, nodes):
     diagnostics = {"rtol": rtol, "nodes": nodes, "iterations": {}}
     singular = _wall_on_stress_singularity(material)
     if singular:
-        return _result(material, hopper, [], None, p, (Status.NO_SOLUTION, singular), diagnostics)
+        return assemble_fields(material, hopper, [], None, p, (Status.NO_SOLUTION, singular), diagnostics)
     states, failure, solved = None, None, []
     for name in stages_for(task):
         if name == "order0":
@@ -314,7 +301,7 @@ def _solve(material, hopper, task, rtol, nodes):
         solved.append(name)
         if failure is not None:
             break
-    return _result(material, hopper, solved, states, p, failure, diagnostics)
+    return assemble_fields(material, hopper, solved, states, p, failure, diagnostics)
 
 
 def _wall_on_stress_singularity(material: Material) -> str:
@@ -327,8 +314,9 @@ def _wall_on_stress_singularity(material: Material) -> str:
     return ""
 
 
-def _result(material, hopper, solved, states, p, failure, diagnostics):
-    """Assemble the FieldSolution, with rates, BC residuals and the re-check."""
+def assemble_fields(material, hopper, solved, states, p, failure, diagnostics):
+    """The FieldSolution of shooting states of the stages ``solved`` (rates from the ODE, BC residuals,
+    and the re-check: every boundary residual within :data:`BC_TOLERANCE`)."""
     common = dict(method="shooting", material=material, hopper=hopper, diagnostics=diagnostics)
     if not solved:
         status, message = failure

@@ -20,11 +20,12 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.model.parameters import parameter_vector
-from hoppercas.results import FieldSolution
+from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
 
-__all__ = ["Characteristic", "trace_characteristic", "curve_margin", "ADMISSIBLE_MARGIN"]
+__all__ = ["Characteristic", "trace_characteristic", "curve_margin", "ADMISSIBLE_MARGIN",
+           "velocity_characteristics_undefined"]
 
 #: A curve whose margin falls to this is treated as having left its admissible range.
 ADMISSIBLE_MARGIN = TOLERANCES["margin"]
@@ -141,3 +142,11 @@ def trace_characteristic(solution: FieldSolution, r_start: float, family: str = 
                               theta_deg=np.degrees(theta[:k]), r=r[:k], min_margin=float(np.min(margin)), **common)
     return Characteristic(status=Status.OK, message="reached the hopper wall", theta_deg=np.degrees(theta), r=r,
                           min_margin=float(np.min(margin)), **common)
+
+
+def velocity_characteristics_undefined(fields: FieldSolution) -> str:
+    """Why velocity characteristics cannot exist for these order-0 fields (|ψ⁰| reaches 45°: (4.4) is
+    singular there, a stagnant zone), or '' if they can."""
+    psi = fields.states[fields.state_names.index("psi0")]
+    singular = velocity_singularity(psi, np.degrees(fields.theta))
+    return "" if singular is None else f"velocity characteristics are undefined: {singular[1]}; use stress characteristics"

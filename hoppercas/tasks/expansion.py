@@ -36,7 +36,7 @@ from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, s
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
-from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown
+from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, velocity_characteristics_undefined
 from hoppercas.model.equations import A_SCALE, THETA_W
 
 __all__ = ["ExpansionSizing", "size_by_order", "fields_by_order", "solve_fields", "METHODS", "VERDICTS",
@@ -199,25 +199,6 @@ def _validate(material, hopper, order, method):
     return int(order)
 
 
-def _field_solution(material, hopper, solved, states, p, failure, diagnostics, method):
-    """FieldSolution of the stages in ``solved`` (states of the last), with rates and BC residuals."""
-    common = dict(method=method, material=material, hopper=hopper, diagnostics=diagnostics)
-    if not solved:
-        status, message = failure
-        return FieldSolution(status=status, message=message, stages=(), theta=np.zeros(0),
-                             states=np.zeros((0, 0)), rates=np.zeros((0, 0)), **common)
-    last = stage(solved[-1])
-    nodes = states.shape[1]
-    s_nodes = np.linspace(0.0, 1.0, nodes)
-    theta_w = float(p[THETA_W])
-    rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
-    bc = {name: stage(name).bc(states[:stage(name).n_states, 0], states[:stage(name).n_states, -1], p, [])
-          .full().ravel() for name in solved}
-    status, message = (Status.OK, "converged") if failure is None else failure
-    return FieldSolution(status=status, message=message, stages=tuple(solved), theta=-theta_w + 2 * theta_w * s_nodes,
-                         states=states, rates=rates, state_names=last.states, bc_residuals=bc, **common)
-
-
 def _shoot_chain(material, hopper, target, rtol=None, nodes=None):
     """The stages up to ``target`` by shooting: the existing order-0/1 search, then Newton per stage."""
     from hoppercas.methods import shooting
@@ -251,7 +232,7 @@ def _shoot_chain(material, hopper, target, rtol=None, nodes=None):
         states = new
         solved.append(name)
     diag["solve_time_s"] = time.perf_counter() - t0
-    return _field_solution(material, hopper, solved, states, p, failure, diag, "shooting")
+    return shooting.assemble_fields(material, hopper, solved, states, p, failure, diag)
 
 
 _NLP_SOLVERS: dict = {}
@@ -466,7 +447,7 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
     if not fields.stages:
         return None, fields, diag
     if kind == "velocity":
-        undefined = _velocity_characteristics_undefined(fields)
+        undefined = velocity_characteristics_undefined(fields)
         if undefined:
             return [(None, None, None, undefined)] * (K + 1), fields, diag
     stress_orders, _ = _blocks_available(fields, K)
@@ -509,16 +490,6 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
     return per_order, fields, diag
 
 
-def _velocity_characteristics_undefined(fields):
-    psi = fields.states[fields.state_names.index("psi0")]
-    over = np.abs(psi) >= math.pi / 4
-    if not np.any(over):
-        return ""
-    theta = np.degrees(fields.theta[over])
-    return (f"velocity characteristics are undefined: |psi0| >= 45 deg for theta in [{theta.min():.4g}, "
-            f"{theta.max():.4g}] deg (a stagnant zone, (3.21)); use stress characteristics")
-
-
 def _size_nlp(material, hopper, K, kind, transcription):
     """Fields by the NLP stage chain, then one NLP for the characteristics of all orders (r*_k free)."""
     t0 = time.perf_counter()
@@ -532,7 +503,7 @@ def _size_nlp(material, hopper, K, kind, transcription):
             return None, stress0, diag
         singular = velocity_singularity(stress0.states[1], np.degrees(stress0.theta))
         if kind == "velocity" and singular:
-            return [(None, None, None, _velocity_characteristics_undefined(stress0))] * (K + 1), stress0, diag
+            return [(None, None, None, velocity_characteristics_undefined(stress0))] * (K + 1), stress0, diag
         if singular and K >= 2:
             top, why_capped = 1, singular[1]
     p = parameter_vector(material, hopper)

@@ -42,7 +42,8 @@ from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.results import FieldSolution
 from hoppercas.status import Status
 from hoppercas.model.expansion import MAX_ORDER
-from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic
+from hoppercas.tasks.characteristics import (ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic,
+                                             velocity_characteristics_undefined)
 from hoppercas.tasks.expansion import ExpansionSizing, judge_series, size_by_order
 from hoppercas.model.equations import THETA_W
 
@@ -266,19 +267,6 @@ def _failed(method, kind, material, hopper, status, message, fields=None, last_i
                         hopper=hopper, fields=fields, last_iterate=last_iterate)
 
 
-def _velocity_characteristics_undefined(kind, stress: FieldSolution):
-    """Message if velocity characteristics cannot exist (|ψ⁰| reaches 45°: (4.4) singular), else ''."""
-    if kind != "velocity":
-        return ""
-    psi = stress.states[stress.state_names.index("psi0")]
-    over = np.abs(psi) >= math.pi / 4
-    if not np.any(over):
-        return ""
-    theta = np.degrees(stress.theta[over])
-    return (f"velocity characteristics are undefined: |psi0| >= 45 deg for theta in [{theta.min():.4g}, "
-            f"{theta.max():.4g}] deg (a stagnant zone, (3.21)); use stress characteristics")
-
-
 # ---------------------------------------------------------------------------
 # The fast rung
 # ---------------------------------------------------------------------------
@@ -389,7 +377,7 @@ class _NlpRung:
             stress = self._solver("order1", options).solve(material, hopper)
             if not stress.success:
                 return _failed("nlp", self.kind, material, hopper, stress.status, stress.message)
-            undefined = _velocity_characteristics_undefined(self.kind, stress)
+            undefined = velocity_characteristics_undefined(stress)
             if undefined:
                 return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
         name = sizing_stage_name(self.kind, 1, monolithic=True)
@@ -449,7 +437,7 @@ def _size_shooting_at(material, hopper, kind, rtol):
     stress = shooting.solve_shooting(material, hopper, "order1", rtol=rtol)
     if not stress.success:
         return _failed("shooting", kind, material, hopper, stress.status, stress.message, stress)
-    undefined = _velocity_characteristics_undefined(kind, stress)
+    undefined = velocity_characteristics_undefined(stress) if kind == "velocity" else ""
     if undefined:
         return _failed("shooting", kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
     p = parameter_vector(material, hopper)
