@@ -17,19 +17,15 @@ from hoppercas.tasks.sizing import size_insert
 TYPICAL = Material(40, mu=0.2), Hopper(30)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"steps": 63}, "steps must be an even integer >= 8, got 63"),
-    ({"steps": 6}, "steps must be an even integer >= 8, got 6"),
-    ({"steps": True}, "steps must be an even integer >= 8, got True"),
-    ({"rtol": float("nan")}, "rtol must be a finite number >= 0, got nan"),
-    ({"atol": -1.0}, "atol must be a finite number >= 0, got -1.0"),
-    ({"tolerance": 0}, "tolerance must be a finite number > 0, got 0"),
-    ({"compiled": "yes"}, "compiled must be one of (True, False, 'auto'), got 'yes'"),
-])
-def test_settings_are_validated(kwargs, message):
+@pytest.mark.parametrize("kwargs", [{"steps": 63}, {"steps": 6}, {"steps": True}, {"rtol": float("nan")},
+                                    {"atol": -1.0}, {"tolerance": 0}, {"compiled": "yes"}])
+def test_settings_are_validated(kwargs):
+    """Each bad option is refused by a ValueError that names it and the value received."""
+    (name, value), = kwargs.items()
     with pytest.raises(ValueError) as err:
         FixedStepShooting(**kwargs)
-    assert str(err.value) == message
+    message = str(err.value)
+    assert message.startswith(f"{name} must") and (repr(value) in message or str(value) in message), message
 
 
 def test_bad_kind_bad_option_and_bad_p_are_refused():

@@ -191,3 +191,24 @@ def test_fast_result_passes_the_independent_recheck():
     ok, worst, message = recheck_sizing(dataclasses.replace(res, fields=stress))
     assert ok, message
     assert worst <= 1e-8
+
+
+def test_every_method_starts_from_the_stage_s_own_guess():
+    """One boundary-value guess per stage (model.stages.initial_guess): the fast path's shooting unknowns
+    (ln σ⁰, w, z, ln r_up0, ln r_up1 at θ1) are its values at θ1."""
+    import math
+
+    import numpy as np
+
+    from hoppercas.methods.fast import default_guess
+    from hoppercas.model.parameters import parameter_vector
+    from hoppercas.model.stages import initial_guess, sizing_stage_name, stage
+
+    p = parameter_vector(Material(40, mu=0.3), Hopper(25, a=1.7))
+    st = stage(sizing_stage_name("stress", 1, monolithic=True))
+    values, free = initial_guess(st, [0.0], p)
+    at = dict(zip(st.states[st.unknown], values[:, 0]))
+    expected = [math.log(at["sigma0"]), at["w"], at["z"], at["ln_r_up0"], at["ln_r_up1"]]
+    np.testing.assert_allclose(np.asarray(default_guess(p), dtype=float).ravel(), expected, rtol=1e-15)
+    assert at["psi0"] == pytest.approx(-math.degrees(0) - Material(40, mu=0.3).psi_w_insert)
+    assert free == pytest.approx(Hopper(25, a=1.7).r_top / math.e)

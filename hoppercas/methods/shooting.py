@@ -31,7 +31,7 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
-from hoppercas.model.stages import stage, stages_for
+from hoppercas.model.stages import initial_guess, stage, stages_for
 from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, IntegrationFailure, call_integrator,
                                          cvodes_options, locate_failure, stage_dae, validate_tolerance)
 from hoppercas.model.equations import DELTA, MU_INSERT, THETA_W
@@ -217,15 +217,6 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
     return xs, u[st.n_unknown:], max_iter, (Status.NOT_CONVERGED, f"{name} Newton did not converge (max |residual| = {worst:.3g})")
 
 
-def _initial_unknowns(name, p):
-    """Starting values for a stage's unknowns: from its boundary values, never from a solution."""
-    st = stage(name)
-    u = np.zeros(st.n_unknown + st.n_free)
-    if name == "velocity":
-        u[0] = -1.0 / (2 * float(p[THETA_W]))  # uniform inflow; the problem is linear, any guess works
-    return u
-
-
 def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *,
                    rtol: float = DEFAULT_RTOL, nodes: int = DEFAULT_NODES, check: bool = False) -> FieldSolution:
     """Solve the staged system by shooting from the insert wall.
@@ -289,8 +280,9 @@ def _solve(material, hopper, task, rtol, nodes):
             if failure is not None:
                 break
             try:
+                values, free = initial_guess(stage(name), [0.0], p)  # the stage's own start, at θ1
                 new_states, _, its, failure = newton_stage(name, states[:, 0], p, rtol, nodes,
-                                                           _initial_unknowns(name, p))
+                                                           np.concatenate([values[:, 0], free]))
             except IntegrationFailure as exc:
                 failure = (Status.NOT_CONVERGED, f"{name}: the initial-value problem failed: {exc}")
                 break

@@ -407,8 +407,10 @@ def initial_guess(st: Stage, s, p) -> tuple:
     Returns
     -------
     (values (n_unknown, m), free (n_free,)):  σ⁰ = 1, ψ⁰ linear between its wall values, v_r⁰
-    uniform with unit inflow, the flux linear, ln r of every characteristic at the insert's top;
-    order-1 fields zero (their systems are linear); r* a third of the insert's slant length.
+    uniform with unit inflow, the flux linear; the downstream characteristics at the insert's top
+    (ln r_top), the upstream ones one e-fold below it, and r* = r_top / e; order-1 fields zero
+    (their systems are linear).  Every method starts from this (the fast path's shooting unknowns,
+    ``methods.fast.default_guess``, are its values at θ1: a test checks it).
     """
     s = np.asarray(s, dtype=float)
     names = st.states[st.unknown]
@@ -423,6 +425,8 @@ def initial_guess(st: Stage, s, p) -> tuple:
             values[i] = -1.0 / (2 * p[THETA_W])
         elif name == "flux0":
             values[i] = -s
-        elif name.startswith("ln_r_"):
+        elif name.startswith("ln_r_down"):
             values[i] = math.log(r_top(p))
-    return values, np.full(st.n_free, r_top(p) / 3)
+        elif name.startswith("ln_r_"):
+            values[i] = math.log(r_top(p)) - 1.0
+    return values, np.full(st.n_free, r_top(p) / math.e)

@@ -38,7 +38,7 @@ from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
 from hoppercas.model import equations
 from hoppercas.model.equations import insert_geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
-from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.model.stages import initial_guess, sizing_stage_name, stage
 from hoppercas.results import FieldSolution
 from hoppercas.status import Status
 from hoppercas.model.expansion import MAX_ORDER
@@ -444,7 +444,8 @@ def _size_shooting_at(material, hopper, kind, rtol):
     ln_top = math.log(hopper.r_top)
     # Order 0: Newton on r*0 with the order-0 fields integrated alongside.
     name0 = sizing_stage_name(kind, 0, monolithic=False)
-    guess0 = [ln_top, ln_top - 1.0, math.exp(ln_top - 1.0)]
+    values, free = initial_guess(stage(name0), [0.0], p)  # the stage's own start, at θ1
+    guess0 = np.concatenate([values[:, 0], free])
     try:
         states0, free0, _, fail0 = shooting.newton_stage(name0, stress.states[:2, 0], p, rtol, guess=guess0)
     except IntegrationFailure as exc:
