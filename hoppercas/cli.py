@@ -248,13 +248,21 @@ _SWEEP_COLUMNS = {"size": ("W_over_R_order0", "W_over_R_order1", "r_star_order0"
                   "solve": ("sigma0_insert", "sigma0_mid", "sigma1_insert", "v_r1_insert")}
 
 
+#: The largest sweep (``--steps``): a sweep is a line of designs; grids belong to ``atlas``.
+MAX_SWEEP_STEPS = 100_000
+
+
 def _sweep(args):
     import numpy as np
 
-    from hoppercas.tasks.sweep import sweep
+    from hoppercas.files import check_output_path
+    from hoppercas.tasks.sweep import point_inputs, sweep
 
-    if args.steps < 1:
-        raise ValueError(f"--steps must be >= 1, got {args.steps}")
+    if not 1 <= args.steps <= MAX_SWEEP_STEPS:
+        raise ValueError(f"--steps must lie in [1, {MAX_SWEEP_STEPS}], got {args.steps}")
+    for flag, value in (("--from", args.start), ("--to", args.stop)):
+        if not math.isfinite(value):
+            raise ValueError(f"{flag} must be a finite number, got {value!r}")
     names = {"delta": args.delta, "wall_friction": args.wall_friction, "mu": args.mu,
              "insert_wall_friction": args.insert_wall_friction, "insert_mu": args.insert_mu,
              "half_angle": args.half_angle, "a": args.a}
@@ -264,10 +272,16 @@ def _sweep(args):
             raise ValueError(f"--{needed.replace('_', '-')} is required (it is not the swept parameter)")
     if args.param not in ("mu", "wall_friction") and "mu" not in base and "wall_friction" not in base:
         raise ValueError("--wall-friction or --mu is required (it is not the swept parameter)")
+    # Every output path, and both ends of the range, are checked before any point is solved.
     if args.out:
-        from hoppercas.tasks.sweep import check_output_path
-
-        check_output_path(args.out, (".csv", ".json"))
+        check_output_path(args.out, (".csv", ".json"), "--out")
+    if args.plot:
+        check_output_path(args.plot, (".png",), "--plot")
+    for flag, value in (("--from", args.start), ("--to", args.stop)):
+        try:
+            point_inputs(base, args.param, value)
+        except ValueError as exc:
+            raise ValueError(f"{flag} {value:g} is outside the valid range: {exc}") from None
     values = np.linspace(args.start, args.stop, args.steps)
     result = sweep(args.task, args.param, values, base, method=args.method, workers=args.workers,
                    progress=args.progress)

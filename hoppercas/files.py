@@ -25,8 +25,12 @@ def check_output_path(path, extensions, name: str = "out") -> str:
     parent = os.path.dirname(os.path.abspath(path))
     if not os.path.isdir(parent):
         raise ValueError(f"{name}: directory {parent!r} does not exist")
-    if not os.access(parent, os.W_OK):
-        raise ValueError(f"{name}: directory {parent!r} is not writable")
+    try:  # os.access says yes for root, and for /proc: create (and remove) a file to be sure
+        fd, probe = tempfile.mkstemp(prefix=".hoppercas-probe-", dir=parent)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as exc:
+        raise ValueError(f"{name}: cannot write into directory {parent!r} ({exc.strerror})") from None
     return path
 
 

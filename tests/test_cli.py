@@ -151,3 +151,57 @@ def test_stagnant_json_and_exit_codes(capsys):
     assert main(["stagnant", "--delta", "30", "--wall-friction", "30", "--half-angle", "30"]) == 3
     assert "stress singularity" in capsys.readouterr().err
     assert main(["stagnant", "--delta", "30", "--wall-friction", "31", "--half-angle", "30"]) == 2
+
+
+BAD_INPUTS = [
+    (["sweep", "--task", "size", "--param", "mu", "--from", "nan", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30"], "--from"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--steps", "10000000",
+      "--delta", "40", "--half-angle", "30"], "--steps"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.9", "--delta", "40",
+      "--half-angle", "30"], "--to"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30", "--plot", "/proc/f.png"], "--plot"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30", "--out", "OUT/a.csv", "--plot", "OUT/fig.xyz"], "--plot"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30", "--out", "/nonexistent/x.csv"], "--out"),
+    (["bench", "--plot", "/proc/x.png"], "--plot"),
+    (["bench", "--repeats", "0"], "--repeats"),
+    (["export", "--out", "OUT/file.txt"], "--out"),
+    (["solve", "--delta", "40", "--wall-friction", "20", "--half-angle", "30", "--points", "10000000"], "--points"),
+    (["solve", "--delta", "inf", "--wall-friction", "20", "--half-angle", "30"], "delta"),
+    (["size", "--delta", "40", "--wall-friction", "20", "--half-angle", "30", "--order", "9"], "order"),
+    (["size", "--delta", "40", "--wall-friction", "20", "--mu", "0.3", "--half-angle", "30"], "mu"),
+    (["massflow", "--delta", "40", "--wall-friction", "20", "--chart", "/proc/c.png"], "--chart"),
+]
+
+
+@pytest.mark.parametrize("argv, names", BAD_INPUTS, ids=[" ".join(a[:2]) + f" {n}" for a, n in BAD_INPUTS])
+def test_bad_input_is_one_line_before_any_work(argv, names, tmp_path, capsys):
+    """Exit 2, one line naming the option, no traceback, and nothing written (checked before any solve)."""
+    (tmp_path / "file.txt").write_text("x")
+    argv = [a.replace("OUT", str(tmp_path)) for a in argv]
+    before = sorted(p.name for p in tmp_path.iterdir())
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    ours = [line for line in err if line.startswith("hoppercas:")]
+    assert len(ours) == 1 and names in ours[0] and "Traceback" not in "\n".join(err), err
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("call", [
+    lambda: __import__("hoppercas").size_insert(None, __import__("hoppercas").Hopper(30)),
+    lambda: __import__("hoppercas").size_insert(__import__("hoppercas").Material(40, mu=0.2),
+                                                __import__("hoppercas").Hopper(30), order=True),
+    lambda: __import__("hoppercas").solve(__import__("hoppercas").Material(40, mu=0.2), "30"),
+    lambda: __import__("hoppercas").solve(__import__("hoppercas").Material(40, mu=0.2),
+                                          __import__("hoppercas").Hopper(30), "stress"),
+    lambda: __import__("hoppercas").stagnant_zone(__import__("hoppercas").Material(40, mu=0.2), None),
+    lambda: __import__("hoppercas").Hopper(30, a=complex(1, 1)),
+    lambda: __import__("hoppercas").IpoptNLP(max_wall_time_s=float("nan")),
+    lambda: __import__("hoppercas").Shooting(rtol=True),
+])
+def test_public_functions_refuse_bad_types_with_a_value_error(call):
+    with pytest.raises(ValueError):
+        call()

@@ -173,7 +173,7 @@ MATERIAL_KEYS = ("delta", "wall_friction", "mu", "insert_wall_friction", "insert
 HOPPER_KEYS = ("half_angle", "a")
 
 
-def _inputs(base: dict, parameter: str, value: float):
+def point_inputs(base: dict, parameter: str, value: float):
     """(Material, Hopper) with ``parameter`` set to ``value`` (raises ValueError naming it)."""
     kw = dict(base)
     if parameter in ("mu", "wall_friction"):
@@ -205,7 +205,7 @@ def run_chunk(task: str, method: str, parameter: str, base: dict, values, max_ha
     for value in values:
         t0 = time.perf_counter()
         try:
-            material, hopper = _inputs(base, parameter, value)
+            material, hopper = point_inputs(base, parameter, value)
         except ValueError as exc:
             points.append(SweepPoint(float(value), invalid_status, f"invalid parameters: {exc}", {}, 0.0))
             last_value, last_guess = None, None
@@ -234,7 +234,7 @@ def _shortened(run, base, parameter, good_value, good_guess, target, max_halving
     for _ in range(max_halvings):
         mid = 0.5 * (lo + hi)
         try:
-            material, hopper = _inputs(base, parameter, mid)
+            material, hopper = point_inputs(base, parameter, mid)
         except ValueError:
             hi = mid  # not reached between two valid values (ranges are intervals); kept for safety
             continue
@@ -243,7 +243,7 @@ def _shortened(run, base, parameter, good_value, good_guess, target, max_halving
             hi = mid  # the limit lies before mid
             continue
         lo, guess = mid, g
-        material, hopper = _inputs(base, parameter, target)
+        material, hopper = point_inputs(base, parameter, target)
         status, message, outputs, g = run(material, hopper, guess)
         if g is not None:
             return status, message, outputs, g, None
@@ -425,7 +425,7 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     if executor is not None and workers is None and chunk_size is None:
         # An Executor does not say how parallel it is (no public attribute): the caller does.
         raise ValueError("with an executor, give workers= (its parallelism) or chunk_size=")
-    _inputs(base, parameter, values[0])  # fail fast on a bad base (the message names the parameter)
+    point_inputs(base, parameter, values[0])  # fail fast on a bad base (the message names the parameter)
 
     t0 = time.perf_counter()
     parallel = executor is not None or scheduler is not None or (workers or 1) > 1 or chunk_size is not None
