@@ -61,3 +61,14 @@ def test_quantities_and_validation():
         DesignProblem(m, h, free={"theta_w": (10, 95)})
     with pytest.raises(ValueError, match="a must be > 0"):
         DesignProblem(m, h, free={"a": (-1, 2)})
+
+
+@pytest.mark.slow
+def test_an_active_bound_holds_exactly():
+    """W/R falls with θW, so its maximum over θW in [15, 40] is at the lower bound: inside it (IPOPT's
+    bound relaxation off), and re-checked by the shooting reference at the optimum."""
+    prob = DesignProblem(Material(40, mu=0.2), Hopper(30), free={"theta_w": (15, 40)})
+    prob.maximize(prob.W_over_R)
+    result = prob.solve()
+    assert result.success, result.message
+    assert 15.0 <= result.values["theta_w"] <= 15.0 + 1e-7
