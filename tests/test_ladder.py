@@ -1,0 +1,119 @@
+"""The fallback policy of hoppercas.ladder, on scripted rungs (no solver runs): every rule of its docstring."""
+
+import dataclasses
+import time
+
+import pytest
+
+from hoppercas import Hopper, Material, Status
+from hoppercas.ladder import LADDERS, FRICTION_SCHEDULE, Ladder, Rung, ladder_for
+from hoppercas.methods.fast import FixedStepShooting
+from hoppercas.methods.ipopt import IpoptNLP
+from hoppercas.methods.shooting import Shooting
+
+M, H = Material(40, mu=0.2), Hopper(30)
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    status: Status
+    message: str
+    method: str = ""
+    answered_by: str = ""
+    attempts: tuple = ()
+    last_iterate: object = None
+
+
+def _ladder(*methods, continuation=(), budget_s=60.0):
+    options = {"fast": FixedStepShooting(), "nlp": IpoptNLP(), "shooting": Shooting()}
+    return Ladder(tuple(Rung(m, options[m], i in continuation) for i, m in enumerate(methods)), budget_s)
+
+
+def _script(outcomes, calls, sleep=0.0):
+    """solve() that returns the scripted status of each rung in turn (by the rung's method)."""
+
+    def solve(rung, material, hopper, guess):
+        calls.append((rung.method, float(material.mu), guess))
+        time.sleep(sleep)
+        status = outcomes[rung.method]
+        status = status(material) if callable(status) else status
+        return Outcome(status, f"{rung.method} says {status.name}", method=rung.method,
+                       last_iterate=f"iterate of {rung.method}")
+
+    return solve
+
+
+def test_the_first_answer_ends_the_climb():
+    calls = []
+    res = _ladder("fast", "nlp", "shooting").climb(_script({"fast": Status.OK, "nlp": Status.OK,
+                                                            "shooting": Status.OK}, calls), M, H)
+    assert res.answered_by == "fast" and [c[0] for c in calls] == ["fast"] and len(res.attempts) == 1
+
+
+def test_a_rung_that_gives_up_hands_on_warm_started_from_what_it_reached():
+    calls = []
+    res = _ladder("fast", "nlp", "shooting").climb(
+        _script({"fast": Status.RECHECK_FAILED, "nlp": Status.NOT_CONVERGED, "shooting": Status.OK}, calls), M, H)
+    assert res.status is Status.OK and res.answered_by == "shooting"
+    assert [a.status for a in res.attempts] == [Status.RECHECK_FAILED, Status.NOT_CONVERGED, Status.OK]
+    assert calls[1][2] == "iterate of fast" and calls[2][2] == "iterate of nlp"
+
+
+def test_a_cold_rung_that_does_not_converge_is_continued_in_wall_friction():
+    calls = []
+    outcomes = {"nlp": lambda m: Status.OK if float(m.mu) < 0.2 - 1e-12 else Status.NOT_CONVERGED,
+                "shooting": Status.OK}
+    res = _ladder("nlp", "shooting", continuation=(0,)).climb(_script(outcomes, calls), M, H)
+    frictions = [mu for method, mu, _ in calls if method == "nlp"]
+    assert frictions[0] == pytest.approx(0.2)  # from the boundary-value guess first
+    assert frictions[1:len(FRICTION_SCHEDULE)] == pytest.approx([0.2 * t for t in FRICTION_SCHEDULE[:-1]])
+    assert "continuation in wall friction reached" in res.attempts[1].reason
+    assert res.answered_by == "shooting"  # the continuation stalled short of the friction: handed on
+
+
+def test_a_physical_verdict_is_confirmed_by_the_reference_which_may_overrule_it():
+    calls = []
+    res = _ladder("fast", "nlp", "shooting").climb(
+        _script({"fast": Status.BREAKDOWN, "nlp": Status.OK, "shooting": Status.BREAKDOWN}, calls), M, H)
+    assert [c[0] for c in calls] == ["fast", "shooting"] and res.status is Status.BREAKDOWN
+    assert res.answered_by == "shooting"
+    calls = []
+    res = _ladder("fast", "nlp", "shooting").climb(
+        _script({"fast": Status.NO_SOLUTION, "nlp": Status.OK, "shooting": Status.OK}, calls), M, H)
+    assert res.status is Status.OK and res.answered_by == "shooting"  # the methods disagreed: the reference decides
+
+
+def test_velocity_singular_is_final_at_once():
+    calls = []
+    res = _ladder("nlp", "shooting").climb(_script({"nlp": Status.VELOCITY_SINGULAR, "shooting": Status.OK},
+                                                   calls), M, H)
+    assert [c[0] for c in calls] == ["nlp"] and res.status is Status.VELOCITY_SINGULAR
+
+
+def test_after_the_budget_only_the_reference_runs():
+    calls = []
+    res = _ladder("fast", "nlp", "nlp", "shooting", budget_s=0.01).climb(
+        _script({"fast": Status.NOT_CONVERGED, "nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION},
+                calls, sleep=0.02), M, H)
+    assert [c[0] for c in calls] == ["fast", "shooting"] and res.status is Status.NO_SOLUTION
+    skipped = [a for a in res.attempts if "time budget" in a.reason]
+    assert len(skipped) == 2 and all(a.method == "nlp" for a in skipped)
+
+
+def test_nobody_answers():
+    res = _ladder("nlp").climb(_script({"nlp": Status.NOT_CONVERGED}, []), M, H)
+    assert res.status is Status.NOT_CONVERGED and res.answered_by == ""
+
+
+def test_method_names_and_validation():
+    assert set(LADDERS) == {"auto", "fast", "nlp", "shooting"}
+    assert [r.method for r in LADDERS["auto"].rungs] == ["fast", "nlp", "nlp", "shooting"]
+    assert [r.method for r in ladder_for("auto", fast_available=False).rungs] == ["nlp", "nlp", "shooting"]
+    with pytest.raises(ValueError, match="sizing only"):
+        ladder_for("fast", fast_available=False)
+    with pytest.raises(ValueError, match="method must be"):
+        ladder_for("quick")
+    with pytest.raises(ValueError, match="options of a .nlp. rung must be"):
+        Rung("nlp", Shooting())
+    with pytest.raises(ValueError, match="non-empty"):
+        Ladder(())
