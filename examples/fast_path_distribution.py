@@ -44,21 +44,9 @@ def main(argv=None):
     for r in not_answered:
         print(f"  not answered: {r['name']} ({r['status_name']})")
     if args.plot:
-        import matplotlib
+        from hoppercas.plotting import plot_fast_distribution
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        times = sorted(r["warm_s"] * 1e3 for r in out["rows"] if r["counted"] and r["status"] == 0)
-        fig, ax = plt.subplots(figsize=(6, 3.5))
-        ax.plot(range(1, len(times) + 1), times, ".-")
-        ax.axhline(TARGETS["median_s"] * 1e3, ls=":", color="gray")
-        ax.axhline(TARGETS["p95_s"] * 1e3, ls="--", color="gray")
-        ax.set_xlabel("design (sorted)")
-        ax.set_ylabel("warm sizing, ms (min of repeats)")
-        ax.set_title("fast path: time per design")
-        fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
+        plot_fast_distribution(out, args.plot)
     return 0
 
 

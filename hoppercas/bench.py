@@ -188,10 +188,32 @@ def _sweep_row(repeats):
 
 
 def _distribution(quick, repeats):
-    """Issue 14's distribution over problems/ and seeded random designs (hoppercas.bench_fast)."""
-    from hoppercas.bench_fast import bench_rows
+    """Issue 14's distribution over problems/ and seeded random designs (hoppercas.bench_fast), with the
+    time of the scipy shooting peer (rtol 1e-8, its fastest setting) on every design the fast path
+    answered: the ratio's median and worst over the set (designs where scipy fails are counted apart)."""
+    import importlib.util
 
-    return bench_rows(n_random=12 if quick else 60, repeats=3 if quick else 20)
+    from hoppercas.bench_fast import bench_rows, designs
+
+    d = bench_rows(n_random=12 if quick else 60, repeats=3 if quick else 20)
+    if importlib.util.find_spec("scipy") is None:
+        return d
+    by_name = {name: (m, h) for name, m, h in designs(12 if quick else 60)}
+    ratios, failed = [], 0
+    for row in d["rows"]:
+        if not (row["counted"] and row["status"] == 0):
+            continue
+        m, h = by_name[row["name"]]
+        try:
+            t, _ = _median_time(lambda: _scipy_shooting(m, h, 1e-8), 1, min_total_s=0.0)
+        except (ArithmeticError, ValueError):
+            failed += 1
+            continue
+        ratios.append(t / row["warm_s"])
+    d["scipy_ratio"] = {"median": float(np.median(ratios)) if ratios else math.nan,
+                        "worst": float(np.min(ratios)) if ratios else math.nan, "designs": len(ratios),
+                        "scipy_failed": failed}
+    return d
 
 
 def _failure_rows(repeats):
@@ -454,9 +476,17 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
                              d["worst_error"], None,
                              f"share {d['share']:.3f} ({d['answered']}/{d['counted']}), median {d['median_s'] * 1e3:.3f}"
                              f" ms, p95 {d['p95_s'] * 1e3:.3f} ms, worst {d['worst_s'] * 1e3:.3f} ms, worst relative "
-                             f"error {d['worst_error']:.2g}; error above estimate: {d['dishonest'] or 'none'}",
-                             extra=d))
+                             f"error {d['worst_error']:.2g}; error above estimate: {d['dishonest'] or 'none'}"
+                             + _ratio_note(d), extra=d))
     return rows
+
+
+def _ratio_note(d) -> str:
+    r = d.get("scipy_ratio")
+    if not r:
+        return ""
+    return (f"; scipy solve_ivp+brentq (rtol 1e-8) / fast path over {r['designs']} designs: median "
+            f"{r['median']:.0f}x, worst {r['worst']:.0f}x (scipy failed on {r['scipy_failed']} more)")
 
 
 def _compiled_rows(repeats):
@@ -537,6 +567,12 @@ def targets(rows) -> list:
             met = value >= goal if key == "share" else value <= goal
             out.append({"target": f"{name} {'>=' if key == 'share' else '<='} {goal:g} (issue 14, "
                                   f"{d['counted']} designs)", "measured": fmt.format(value), "met": bool(met)})
+        ratio = d.get("scipy_ratio")
+        if ratio:
+            out.append({"target": f"median ratio to scipy solve_ivp+brentq over the set >= {TARGET_SPEEDUP:g}x "
+                                  f"(issue 14, {ratio['designs']} designs)",
+                        "measured": f"median {ratio['median']:.0f}x, worst {ratio['worst']:.0f}x; scipy failed on "
+                                    f"{ratio['scipy_failed']} more", "met": ratio["median"] >= TARGET_SPEEDUP})
     for atlas_row in (r for r in rows if r.task == "atlas"):
         out += [{**t, "target": f"{t['target']} (issue 17, atlas)"} for t in atlas_row.extra["targets"]]
     failures = [r for r in rows if r.task == "size_failure"]

@@ -319,8 +319,14 @@ def _bench(args):
     print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.plot:
         plot_pareto(rows, args.plot)
+        written = [args.plot]
+        dist = [r for r in rows if r.task == "distribution"]
+        if dist:  # the fast path's time per design, sorted, beside the Pareto plot
+            from hoppercas.plotting import plot_fast_distribution
+
+            written.append(plot_fast_distribution(dist[0].extra, args.plot[:-4] + "_distribution.png"))
         if not args.json:
-            print(f"wrote {args.plot}")
+            print("wrote " + ", ".join(written))
     return EXIT_OK
 
 

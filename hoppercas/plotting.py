@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 __all__ = ["meridian_xy", "plot_geometry", "plot_sweep", "plot_atlas", "save_figure", "finish_line_plot",
-           "plot_mass_flow_chart"]
+           "plot_mass_flow_chart", "plot_fast_distribution"]
 
 
 def meridian_xy(r, theta_rad, a):
@@ -296,3 +296,30 @@ def _atlas_boundaries(ax, sub, task, x_name, x, y, delta):
                                                 45.0, colors="tab:red", linewidths=1.4, linestyles=":"):
             handles.append(Line2D([], [], color="tab:red", lw=1.4, ls=":", label="psi_w = 45 deg (stagnant beyond)"))
     return handles
+
+
+def plot_fast_distribution(distribution: dict, out):
+    """The fast path's warm time per design, sorted (``hoppercas.bench_fast.bench_rows``), with the
+    median and p95 targets; returns ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from hoppercas.bench_fast import TARGETS
+    from hoppercas.files import atomic_path
+
+    times = sorted(r["warm_s"] * 1e3 for r in distribution["rows"] if r["counted"] and r["status"] == 0)
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(range(1, len(times) + 1), times, ".-", label="fast path, warm (min of repeats)")
+    ax.axhline(TARGETS["median_s"] * 1e3, ls=":", color="gray", label="median target")
+    ax.axhline(TARGETS["p95_s"] * 1e3, ls="--", color="gray", label="p95 target")
+    ax.set_xlabel("design (sorted)")
+    ax.set_ylabel("warm sizing, ms")
+    ax.set_title(f"fast path: time per design ({len(times)} answered of {distribution['counted']})", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    with atomic_path(out) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return out
