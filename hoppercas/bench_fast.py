@@ -113,4 +113,5 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
             "worst_s": float(np.max(times)),
             "worst_error": max((r["error"] for r in answered), default=math.nan),
             "dishonest": [r["name"] for r in answered if not r["honest"]],
-            "counted": len(counted), "answered": len(answered), "compiled": fast.compiled, "rows": rows}
+            "counted": len(counted), "answered": len(answered), "compiled": fast.compiled, "rows": rows,
+            "targets": dict(TARGETS)}

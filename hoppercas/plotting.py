@@ -306,14 +306,15 @@ def plot_fast_distribution(distribution: dict, out):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from hoppercas.bench_fast import TARGETS
     from hoppercas.files import atomic_path
+
+    targets = distribution["targets"]
 
     times = sorted(r["warm_s"] * 1e3 for r in distribution["rows"] if r["counted"] and r["status"] == 0)
     fig, ax = plt.subplots(figsize=(6, 3.5))
     ax.plot(range(1, len(times) + 1), times, ".-", label="fast path, warm (min of repeats)")
-    ax.axhline(TARGETS["median_s"] * 1e3, ls=":", color="gray", label="median target")
-    ax.axhline(TARGETS["p95_s"] * 1e3, ls="--", color="gray", label="p95 target")
+    ax.axhline(targets["median_s"] * 1e3, ls=":", color="gray", label="median target")
+    ax.axhline(targets["p95_s"] * 1e3, ls="--", color="gray", label="p95 target")
     ax.set_xlabel("design (sorted)")
     ax.set_ylabel("warm sizing, ms")
     ax.set_title(f"fast path: time per design ({len(times)} answered of {distribution['counted']})", fontsize=9)

@@ -23,7 +23,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.methods.integrate import IntegrationFailure, interval_defects
 from hoppercas.methods.transcription import MultipleShooting, Transcription
 from hoppercas.model import equations
-from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import STAGE_NAMES, initial_guess as stage_initial_guess, stage, stages_for
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
@@ -217,10 +217,7 @@ class FieldSolver:
             ``method == "nlp"``; on failure, the stages that passed, and the failed stage's iterate
             as ``last_iterate`` (a warm start for another grid).
         """
-        if not isinstance(material, Material):
-            raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-        if not isinstance(hopper, Hopper):
-            raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
         p = parameter_vector(material, hopper)

@@ -27,7 +27,7 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.errors import SolverError
-from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
@@ -241,10 +241,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         If a later stage fails (e.g. the velocities in a stagnant zone), the
         earlier stages' fields are kept and ``status``/``message`` say why.
     """
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-    if not isinstance(hopper, Hopper):
-        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+    require_problem(material, hopper)
     if task not in _TASKS:
         raise ValueError(f"task must be one of {_TASKS}, got {task!r}")
     rtol = validate_tolerance(rtol)

@@ -15,7 +15,7 @@ import numpy as np
 
 from hoppercas.model import equations
 
-__all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES"]
+__all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES", "require_problem"]
 
 #: Order of the numeric parameter vector ``p`` every CasADi function takes.
 PARAMETER_NAMES = equations.PARAMETER_NAMES
@@ -202,3 +202,12 @@ class Hopper:
 def parameter_vector(material: Material, hopper: Hopper) -> np.ndarray:
     """Numeric parameter vector ``p`` in the order :data:`PARAMETER_NAMES`, shape (5,)."""
     return np.array([material.delta_rad, material.insert_mu, material.mu, hopper.theta_w_rad, hopper.a])
+
+
+def require_problem(material, hopper) -> None:
+    """ValueError unless ``material`` is a :class:`Material` and ``hopper`` a :class:`Hopper` (every task's
+    first check, so that a wrong argument is named instead of failing deep inside a solver)."""
+    if not isinstance(material, Material):
+        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
+    if not isinstance(hopper, Hopper):
+        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")

@@ -28,7 +28,7 @@ import numpy as np
 
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
-from hoppercas.model.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.ladder import Ladder, Rung
 from hoppercas.methods.ipopt import IpoptNLP
 from hoppercas.status import Status
@@ -98,10 +98,7 @@ class DesignProblem:
                  characteristics: str = "stress", order: int = 1, transcription: MultipleShooting | None = None):
         from hoppercas.methods.ipopt import DEFAULT_TRANSCRIPTION
 
-        if not isinstance(material, Material):
-            raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-        if not isinstance(hopper, Hopper):
-            raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        require_problem(material, hopper)
         if order not in (0, 1):
             raise ValueError(f"order must be 0 or 1, got {order!r}")
         free = dict(free or {})

@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations, expansion
-from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, sizing_upto_stage_name, stage,
                                     stages_for)
 from hoppercas.methods.transcription import MultipleShooting
@@ -188,10 +188,7 @@ def judge_series(W_over_R, K):
 # ---------------------------------------------------------------------------
 
 def _validate(material, hopper, order, method):
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-    if not isinstance(hopper, Hopper):
-        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+    require_problem(material, hopper)
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 0 <= order <= expansion.MAX_ORDER:
         raise ValueError(f"order must be an integer in [0, {expansion.MAX_ORDER}], got {order!r}")
     if method not in METHODS:

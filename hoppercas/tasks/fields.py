@@ -16,7 +16,7 @@ from hoppercas.errors import SolverError
 from hoppercas.ladder import ladder_for
 from hoppercas.methods.ipopt import TASKS, FieldSolver
 from hoppercas.methods.shooting import solve_shooting
-from hoppercas.model.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.results import FieldSolution
 
 __all__ = ["solve", "FieldTask", "TASKS"]
@@ -51,10 +51,7 @@ class FieldTask:
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: FieldSolution | None = None,
               check: bool = False) -> FieldSolution:
         """Solve for ``material`` and ``hopper``; ``initial_guess`` a neighbouring solution (any method)."""
-        if not isinstance(material, Material):
-            raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-        if not isinstance(hopper, Hopper):
-            raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+        require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
         t0 = time.perf_counter()

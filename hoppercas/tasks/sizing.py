@@ -37,7 +37,7 @@ from hoppercas.methods.integrate import IntegrationFailure
 from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
 from hoppercas.model import equations
 from hoppercas.model.equations import insert_geometry
-from hoppercas.model.parameters import Hopper, Material, parameter_vector
+from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import initial_guess, sizing_stage_name, stage
 from hoppercas.results import FieldSolution
 from hoppercas.status import Status
@@ -550,7 +550,7 @@ class SizingSolver:
         check : bool
             Raise :class:`SolverError` (carrying the result) unless both orders were found.
         """
-        _validate_inputs(material, hopper)
+        require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, SizingResult):
             raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
         with self._lock:
@@ -563,13 +563,6 @@ class SizingSolver:
         if check and not result.success:
             raise SolverError(f"sizing ({self.characteristics}): {result.message}", result)
         return result
-
-
-def _validate_inputs(material, hopper):
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-    if not isinstance(hopper, Hopper):
-        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
 
 
 _SOLVERS: dict = {}
@@ -608,7 +601,7 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     -------
     SizingResult
     """
-    _validate_inputs(material, hopper)
+    require_problem(material, hopper)
     if characteristics not in equations.CHARACTERISTIC_KINDS:
         raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {characteristics!r}")
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.model.parameters import Hopper, Material
+from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.results import FieldSolution, hermite_interpolate
 from hoppercas.status import Status
 from hoppercas.tasks.fields import solve
@@ -116,10 +116,7 @@ def stagnant_zone(material: Material, hopper: Hopper, *, method="auto",
     check : bool
         Raise :class:`SolverError` on failure.
     """
-    if not isinstance(material, Material):
-        raise ValueError(f"material must be a hoppercas.Material, got {type(material).__name__}")
-    if not isinstance(hopper, Hopper):
-        raise ValueError(f"hopper must be a hoppercas.Hopper, got {type(hopper).__name__}")
+    require_problem(material, hopper)
     t0 = time.perf_counter()
     fields = solve(material, hopper, "order0", method=method)
     result = stagnant_from_fields(fields, time.perf_counter() - t0)
