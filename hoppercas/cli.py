@@ -620,6 +620,11 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"hoppercas: invalid input: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except BrokenPipeError:  # the reader stopped early (`| head`): no traceback, and no second error at exit
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
 
 
 if __name__ == "__main__":
