@@ -72,3 +72,28 @@ def test_an_active_bound_holds_exactly():
     result = prob.solve()
     assert result.success, result.message
     assert 15.0 <= result.values["theta_w"] <= 15.0 + 1e-7
+
+
+@pytest.mark.slow
+def test_one_built_problem_serves_many_materials():
+    """The material is an Opti parameter: solving one built problem for another material gives the
+    answer of a problem built for it (and both are re-checked by shooting)."""
+    def problem(material):
+        prob = DesignProblem(material, Hopper(30), free={"theta_w": (15, 40), "a": (0.2, 10)})
+        prob.subject_to(prob.R >= 0.5)
+        prob.subject_to(prob.W >= 0.4)
+        prob.minimize(prob.a)
+        return prob
+
+    shared = problem(Material(40, mu=0.2))
+    first = shared.solve()
+    other = Material(38, mu=0.25)
+    again = shared.solve(other)
+    fresh = problem(other).solve()
+    assert first.success and again.success and fresh.success, (again.message, fresh.message)
+    assert again.values["a"] == pytest.approx(fresh.values["a"], rel=1e-7)
+    assert again.values["theta_w"] == pytest.approx(fresh.values["theta_w"], rel=1e-7)
+    # a = R + W/2 = 0.7 for any material (both constraints active); the half angle that achieves it differs
+    assert abs(again.values["theta_w"] - first.values["theta_w"]) > 1e-3
+    with pytest.raises(ValueError, match="material must be"):
+        shared.solve("sand")

@@ -130,8 +130,10 @@ class DesignProblem:
             a = self._vars["a"] = self._opti.variable()
             lo, hi = free["a"]
             self._opti.subject_to(self._opti.bounded(lo, a, hi))
-        m = material
-        self._p = ca.vertcat(m.delta_rad, m.insert_mu, m.mu, theta_w, a)
+        # The material is an Opti parameter: one built problem serves many materials (solve(material=...)).
+        self._material = self._opti.parameter(3)  # (delta in rad, insert mu, hopper mu)
+        self._p = ca.vertcat(self._material, theta_w, a)
+        self._solver_options = None
         g = ca.Function("sizing_g", [self._tr.nlp["x"], self._tr.nlp["p"]], [self._tr.nlp["g"]])
         self._opti.subject_to(g(self._x, self._p) == 0)
         self._theta_w, self._a = theta_w, a
@@ -190,11 +192,15 @@ class DesignProblem:
     def maximize(self, expr):
         self.minimize(-expr)
 
-    def solve(self, *, check: bool = False, ipopt_options: dict | None = None, method="auto") -> DesignResult:
+    def solve(self, material: Material | None = None, *, check: bool = False, ipopt_options: dict | None = None,
+              method="auto") -> DesignResult:
         """Solve with IPOPT from the sizing solution of the starting design, then re-check.
 
         Parameters
         ----------
+        material : Material, optional
+            The bulk solid (default: the problem's).  The material is a parameter of the built NLP, so
+            one problem serves a sweep of materials without rebuilding.
         check : bool
             Raise :class:`SolverError` (carrying the result) unless ``success``.
         ipopt_options : dict, optional
@@ -207,20 +213,23 @@ class DesignProblem:
         """
         if self._objective is None:
             raise ValueError("set an objective with minimize() or maximize() before solve()")
+        material = self.material if material is None else material
+        require_problem(material, self.hopper)
         start = self._start_design()
         t0 = time.perf_counter()
         # The start: a sizing at the starting design, its states resampled at the Opti's nodes.
         names = stage(self._stage_name).states
-        sizing = sizing_solver(self.characteristics, method).solve(self.material, start)
+        sizing = sizing_solver(self.characteristics, method).solve(material, start)
         if sizing.r_star_order1 is not None and not all(sizing.fields.has(n) for n in names):
             nlp_only = Ladder((Rung("nlp", IpoptNLP(self.transcription)),), budget_s=math.inf)
-            sizing = sizing_solver(self.characteristics, nlp_only).solve(self.material, start)
+            sizing = sizing_solver(self.characteristics, nlp_only).solve(material, start)
         if sizing.r_star_order1 is None:
             return self._fail(Status.NOT_CONVERGED, f"the sizing problem at the starting design failed: "
                                                     f"{sizing.message}", {})
         nodes = np.linspace(-start.half_angle, start.half_angle, self._tr.n_nodes)
         x0 = self._tr.pack_unknowns(sizing.fields.state(nodes, names), [sizing.r_star_order0, sizing.r_star_order1])
         opti = self._opti
+        opti.set_value(self._material, [material.delta_rad, float(material.insert_mu), float(material.mu)])
         opti.set_initial(self._x, x0)
         for name, var in self._vars.items():
             opti.set_initial(var, math.radians(start.half_angle) if name == "theta_w" else start.a)
@@ -231,7 +240,9 @@ class DesignProblem:
                  "hessian_approximation": "limited-memory", **(ipopt_options or {})}
         opts = {"ipopt": ipopt,
                 "print_time": False, "expand": self.transcription.expandable, "error_on_fail": False}
-        opti.solver("ipopt", opts)
+        if opts != self._solver_options:  # set once: Opti then reuses its built solver for every material
+            opti.solver("ipopt", opts)
+            self._solver_options = opts
         with quiet_stderr():
             out = opti.solve_limited()
         diag = {"build_and_guess_s": time.perf_counter() - t0}
@@ -241,7 +252,7 @@ class DesignProblem:
         values = {k: float(out.value(v)) for k, v in self._q.items()}
         objective = float(out.value(self._objective))
         hopper = _hopper_or_none(values)
-        result = self._recheck(values, objective, hopper, diag, out)
+        result = self._recheck(material, values, objective, hopper, diag, out)
         if check and not result.success:
             raise SolverError(f"design: {result.message}", result)
         return result
@@ -255,14 +266,14 @@ class DesignProblem:
             a = min(max(a, self.free["a"][0]), self.free["a"][1])
         return Hopper(theta, a=a)
 
-    def _recheck(self, values, objective, hopper, diag, out):
+    def _recheck(self, material, values, objective, hopper, diag, out):
         """Independent re-check: re-size at the optimal design; user constraints must hold."""
         status_ok = diag["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         if hopper is None or not all(np.isfinite(v) for v in values.values()):
             return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' with non-finite or invalid values",
                               diag, values, objective)
         # Independent: the shooting reference, not the NLP that produced the optimum.
-        check = sizing_solver(self.characteristics, "shooting").solve(self.material, hopper)
+        check = sizing_solver(self.characteristics, "shooting").solve(material, hopper)
         diag["recheck"] = check
         if not status_ok:
             return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' after {diag['iterations']} iterations",
