@@ -206,15 +206,10 @@ class _Block:
     sensitivity: ca.Function | None  # mapaccum: (x, S, q, s, h, K, p) → (x, S after each step); None for an IVP
 
 
-@functools.lru_cache(maxsize=None)
-def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
-    """One RK4 step of the states ``own`` of stage ``name`` from s to s + h, the ``known`` ones'
-    stage values as inputs: (parametric, nominal step, sensitivity step or None), built once so
-    that every grid length shares the same generated code."""
-    st = stage(name)
+def _rk_stages(st, own: tuple, known: tuple, x, s, h, K, p):
+    """One explicit RK step (the TABLEAU_*) of the states ``own`` of stage ``st`` from s to s + h, the
+    ``known`` ones' RK stage values given as the columns of K: (x after the step, stage values, rates)."""
     n = len(own)
-    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
-    K = ca.SX.sym("K", len(known), STAGES)  # the known states at the RK stages of this step
 
     def f(i, y):
         full = [ca.SX(0)] * st.n_states  # states neither own nor known do not enter (see _split)
@@ -230,6 +225,33 @@ def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
         values.append(X)
         rates.append(f(i, X))
     x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    return x_next, values, rates
+
+
+def _hoist_parametric(outputs, s, h, K, p):
+    """Everything of ``outputs`` that depends on s, h, K and p only (sin θ, the known blocks' stresses,
+    tan ε, ...), computed once per solve of a block, not once per Newton iteration: (the outputs
+    in terms of q, q's symbol, q's expressions)."""
+    flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
+                                             ca.vertcat(s, h, ca.vec(K), p))
+    q = ca.vertcat(*q) if q else ca.SX(0, 1)
+    parts, offset = [], 0
+    for o in outputs:
+        parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
+        offset += o.numel()
+    return parts, q, (ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1))
+
+
+@functools.lru_cache(maxsize=None)
+def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
+    """One RK4 step of the states ``own`` of stage ``name`` from s to s + h, the ``known`` ones'
+    stage values as inputs: (parametric, nominal step, sensitivity step or None), built once so
+    that every grid length shares the same generated code."""
+    st = stage(name)
+    n = len(own)
+    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)  # the known states at the RK stages of this step
+    x_next, values, rates = _rk_stages(st, own, known, x, s, h, K, p)
     k1 = rates[0]
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     outputs = [x_next, ca.horzcat(*values), k1]
@@ -241,17 +263,8 @@ def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
         tangent = min((ca.jtimes(x_next, x, S), ca.mtimes(ca.jacobian(x_next, x), S)),
                       key=lambda e: ca.Function("count", [x, S, s, h, K, p], [e]).n_instructions())
         outputs.append(tangent)
-    # Everything that depends on s, h, K and p only (sin θ, the known blocks' stresses, tan ε, ...)
-    # is computed once per solve of the block, not once per Newton iteration: q.
-    flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
-                                             ca.vertcat(s, h, ca.vec(K), p))
-    q = ca.vertcat(*q) if q else ca.SX(0, 1)
-    parts, offset = [], 0
-    for o in outputs:
-        parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
-        offset += o.numel()
-    parametric = ca.Function(f"{tag}_parametric", [s, h, K, p],
-                             [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
+    parts, q, q_exprs = _hoist_parametric(outputs, s, h, K, p)
+    parametric = ca.Function(f"{tag}_parametric", [s, h, K, p], [q_exprs])
     step = ca.Function(f"{tag}_rk", [x, q, s, h, K, p], parts[:3])
     step_s = ca.Function(f"{tag}_rk_sens", [x, S, q, s, h, K, p], [parts[0], parts[3]]) if n_unknowns else None
     return parametric, step, step_s
@@ -493,34 +506,13 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
     K = ca.SX.sym("K", len(known), STAGES)
     S = ca.SX.sym("S", n, n_unknowns)
-
-    def f(i, y):
-        full = [ca.SX(0)] * st.n_states
-        for row, j in enumerate(known):
-            full[j] = K[row, i]
-        for row, j in enumerate(own):
-            full[j] = y[row]
-        return st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
-
-    values, rates = [], []
-    for i in range(STAGES):
-        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
-        values.append(X)
-        rates.append(f(i, X))
-    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    x_next, values, rates = _rk_stages(st, own, known, x, s, h, K, p)
     V = ca.horzcat(*values)
     tangents = ca.jtimes(ca.vertcat(x_next, ca.vec(V), rates[0]), x, S)
     outputs = [x_next, tangents[:n, :], V, tangents[n:n + STAGES * n, :], rates[0], tangents[n + STAGES * n:, :]]
-    flat, q, q_exprs = ca.extract_parametric(ca.vertcat(*[ca.vec(o) for o in outputs]),
-                                             ca.vertcat(s, h, ca.vec(K), p))
-    q = ca.vertcat(*q) if q else ca.SX(0, 1)
-    parts, offset = [], 0
-    for o in outputs:
-        parts.append(ca.reshape(flat[offset:offset + o.numel()], o.shape))
-        offset += o.numel()
+    parts, q, q_exprs = _hoist_parametric(outputs, s, h, K, p)
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
-    parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p],
-                             [ca.cse(ca.vertcat(*q_exprs)) if q_exprs else ca.SX(0, 1)])
+    parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p], [q_exprs])
     step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p], parts)
     return parametric, step
 

@@ -57,9 +57,6 @@ class Stage:
     margins : casadi.Function or None
         (s, x[n], p[5]) → margins[len(margin_states)]: a curve is admissible while its margin is
         positive (:func:`hoppercas.model.equations.characteristic_slopes`); None if the stage has no curves.
-    free_weights : casadi.Function or None
-        (p[5], v[len(free)]) → |∂(result)/∂v|: how much an error in each free scalar moves the
-        number the user gets (W/R for r*), so that error estimates can be judged in its units.
     """
 
     name: str
@@ -71,7 +68,6 @@ class Stage:
     bc: ca.Function
     margin_states: tuple = ()
     margins: ca.Function | None = None
-    free_weights: ca.Function | None = None
 
     @property
     def n_states(self) -> int:
@@ -151,6 +147,18 @@ def _expansion_block(name):
     return {"states": states, "free": (), "rhs": rhs, "bc": bc}
 
 
+def _curve_pair_bc(name):
+    """The conditions of a pair of characteristics (block ``name``: ln r_down, ln r_up; free r*)."""
+
+    def bc(xa, xb, p, v):
+        ln_r_top = ca.log(r_top(p))  # the insert's vertex
+        return ca.vertcat(xa[name][0] - ln_r_top,            # downstream curve starts at the top
+                          ca.exp(xa[name][1]) - v[0],        # upstream curve starts at the bottom edge r*
+                          xb[name][1] - xb[name][0])         # the two meet on the hopper wall
+
+    return bc
+
+
 def _expansion_characteristic_block(kind, k):
     """ln r of the order-k downstream curve from the insert top and upstream curve from r*_k.
 
@@ -169,20 +177,13 @@ def _expansion_characteristic_block(kind, k):
     def rhs(th, x, p):
         return ca.vertcat(slopes(x[name][0], th, x, p)[0], slopes(x[name][1], th, x, p)[1])
 
-    def bc(xa, xb, p, v):
-        ln_r_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))  # the insert's vertex: r_top = a / sin θW on θ1
-        return ca.vertcat(xa[name][0] - ln_r_top, ca.exp(xa[name][1]) - v[0], xb[name][1] - xb[name][0])
+    bc = _curve_pair_bc(name)
 
     def margins(th, x, p):
         return ca.vertcat(slopes(x[name][0], th, x, p)[2], slopes(x[name][1], th, x, p)[3])
 
-    def free_weights(p, v):
-        r_star = ca.SX.sym("r_star")
-        w_over_r = equations.insert_geometry(r_star, p[THETA_W], p[A_SCALE])[2]
-        return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
-
     return {"states": (f"ln_r_down{k}", f"ln_r_up{k}"), "free": (f"r_star{k}",), "rhs": rhs, "bc": bc,
-            "margins": margins, "free_weights": free_weights}
+            "margins": margins}
 
 
 def _single_curve_block(fn, kind, order, short, zero2):
@@ -209,23 +210,14 @@ def _characteristic_block(fn, kind, order, zero2):
         ln_down, ln_up = x[name][0], x[name][1]
         return ca.vertcat(slope(ln_down, th, x["order0"], x1, p)[0], slope(ln_up, th, x["order0"], x1, p)[1])
 
-    def bc(xa, xb, p, v):
-        ln_r_top = ca.log(r_top(p))  # the insert's vertex
-        return ca.vertcat(xa[name][0] - ln_r_top,            # downstream curve starts at the top
-                          ca.exp(xa[name][1]) - v[0],        # upstream curve starts at the bottom edge r*
-                          xb[name][1] - xb[name][0])         # the two meet on the hopper wall
+    bc = _curve_pair_bc(name)
 
     def margins(th, x, p):
         x1 = x["order1"] if order == 1 else zero2
         return ca.vertcat(slope(x[name][0], th, x["order0"], x1, p)[2], slope(x[name][1], th, x["order0"], x1, p)[3])
 
-    def free_weights(p, v):
-        r_star = ca.SX.sym("r_star")
-        w_over_r = equations.insert_geometry(r_star, p[THETA_W], p[A_SCALE])[2]
-        return ca.substitute(ca.jacobian(w_over_r, r_star), r_star, v[0])
-
     return {"states": (f"ln_r_down{order}", f"ln_r_up{order}"), "free": (f"r_star{order}",), "rhs": rhs, "bc": bc,
-            "margins": margins, "free_weights": free_weights}
+            "margins": margins}
 
 
 # (blocks integrated, how many trailing blocks are unknown, required stage)
@@ -356,21 +348,11 @@ def _build(name: str) -> Stage:
         margins = ca.Function(f"{name}_margins", [s, x, p],
                               [ca.cse(ca.vertcat(*[blocks[b]["margins"](theta, split(x), p) for b in curves]))],
                               ["s", "x", "p"], ["margins"])
-    weights = None
-    if free:
-        rows, offset = [], 0
-        for b in unknown_blocks:
-            nf = len(blocks[b]["free"])
-            if nf:
-                rows.append(ca.fabs(blocks[b]["free_weights"](p, v[offset:offset + nf])))
-            offset += nf
-        weights = ca.Function(f"{name}_free_weights", [p, v], [ca.vertcat(*rows)], ["p", "v"], ["weights"])
     return Stage(
         name=name, states=tuple(states), unknown=unknown, free=free, requires=requires,
         rhs=ca.Function(f"{name}_rhs", [s, x, p], [dx_ds], ["s", "x", "p"], ["dx_ds"]),
         bc=ca.Function(f"{name}_bc", [xa, xb, p, v], [ca.vertcat(*bcs)], ["xa", "xb", "p", "v"], ["residual"]),
         margin_states=tuple(state for b in curves for state in blocks[b]["states"]), margins=margins,
-        free_weights=weights,
     )
 
 
