@@ -862,12 +862,23 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
-    status = ca.if_else(ca.logic_not(finite), NON_FINITE,
+    # The downstream curves start at the insert's top and do not depend on r* (initial-value problems,
+    # integrated once): where one leaves its admissible range with the stress converged, the criterion
+    # is undefined whatever Newton on r* did — BREAKDOWN, before that Newton's convergence, and no
+    # homotopy can change it (docs/sizing.md, "Breakdown").
+    n_stress = sum(stage(name).n_unknown for name in chain[:2])
+    stress_finite = _finite(u_fine[:3], u_coarse[:3], nodes[:n_stress, :], nodes_coarse[:n_stress, :])
+    stress_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_stress])), ca.mmax(ca.fabs(res_coarse[:n_stress])))
+    downstream = ca.vertcat(*[min_margin[st.margin_states.index(f"ln_r_down{order}")] for order in (0, 1)])
+    downstream_breakdown = ca.logic_and(ca.logic_and(stress_finite, stress_residual <= RESIDUAL_TOLERANCE),
+                                        ca.mmin(downstream) <= ADMISSIBLE_MARGIN)
+    status = ca.if_else(downstream_breakdown, BREAKDOWN,
+             ca.if_else(ca.logic_not(finite), NON_FINITE,
              ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
              ca.if_else(ca.logic_not(ca.mmin(min_margin) > ADMISSIBLE_MARGIN), BREAKDOWN,
              ca.if_else(ca.logic_not(ca.fmin(ca.mmin(r_fine), ca.mmin(ratio_fine)) > 0), NO_INSERT,
-             ca.if_else(ca.logic_not(ca.mmax(worst - bound) <= 0), ESTIMATE, OK)))))
-    outputs = {"status": status, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
+             ca.if_else(ca.logic_not(ca.mmax(worst - bound) <= 0), ESTIMATE, OK))))))
+    outputs = {"status": status, "downstream_breakdown": downstream_breakdown, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
                "r_star_coarse": r_coarse, "residual_fine": res_fine, "residual_coarse": res_coarse,
                "iterations": ca.vertcat(it_fine, it_coarse), "grid": grid.T, "nodes": nodes, "rates": rates,
                "margins": margins, "min_margin": min_margin, "wall_coarse": wall_coarse,
@@ -876,7 +887,6 @@ def attempt_function(kind: str, steps: int, export: bool = False):
                "relative_estimate": worst / ca.fabs(ratio), "r_star": r_star,
                "r_wall": ca.exp(wall_fine), "W_over_R": ratio,
                "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]), "residual": residual}
-    n_stress = 4  # σ⁰, ψ⁰, w, z: the first rows of every order-1 state vector
     if export:
         outputs.update({"stress_stages": all_stages[:n_stress, :], "stress_nodes_coarse": nodes_coarse[:n_stress, :],
                         "stress_stages_coarse": stages_coarse[:n_stress, :]})
@@ -1036,7 +1046,8 @@ def fast_path_function(kind: str, steps: int, export: bool = False):
 
     A = attempt(u0, grid0, p, tol)
     status = field_of(A, "status")
-    homotopy = ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN)
+    homotopy = ca.logic_and(ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN),
+                            ca.logic_not(field_of(A, "downstream_breakdown")))
     A = after_homotopy(homotopy, A, p, tol)
     regrades = ca.MX(0)
     for _ in range(REGRADES):
@@ -1784,7 +1795,9 @@ def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str
         return (f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > "
                 f"{RESIDUAL_TOLERANCE:g}")
     if status == BREAKDOWN:
-        return f"{where}a characteristic leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
+        which = ("a downstream characteristic (from the insert's top)" if prefix + "downstream_breakdown" in out
+                 and float(get("downstream_breakdown")[0]) else "a characteristic")
+        return f"{where}{which} leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
     if status == NO_INSERT:
         return f"{where}no admissible insert: r* = {get('r_star_fine')}, W/R = {get('W_over_R_fine')}"
     if status == VELOCITY_SINGULAR:
