@@ -715,10 +715,10 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
 
 def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False):
     """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
-    for the order-2 curves, with their stage margins if ``margins``)."""
+    for the curves of every order, with their stage margins if ``margins``)."""
     if name in AFFINE_BLOCKS:
         return _affine_block_solver(name, steps)
-    if name.startswith("sizing_order"):
+    if name.startswith("sizing"):
         return _curves_block_solver(name, steps, max_iterations, margins)
     return _block_solver(name, steps, max_iterations)
 
@@ -746,47 +746,16 @@ def default_guess(p):
     return ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)
 
 
-def _hoisted_map(fn: ca.Function, n: int) -> ca.Function:
-    """``fn(s, x, p)`` at n points, (s [1, n], X [., n], p [5]) → [., n], with what depends on p alone
-    (tan ε, sin δ, ...) computed once instead of at every point."""
-    s, x, p = ca.SX.sym("s"), ca.SX.sym("x", fn.size1_in(1)), ca.SX.sym("p", N_PARAMETERS)
-    expr, q, q_exprs = ca.extract_parametric(fn(s, x, p), p)
-    if not q:
-        return ca.Function(f"{fn.name()}_on_{n}", [s, x, p], [fn(s, x, p)]).map(n, [False, False, True], [False])
-    q = ca.vertcat(*q)
-    at_point = ca.Function(f"{fn.name()}_q", [s, x, q, p], [expr]).map(n, [False, False, True, True], [False])
-    S, X, P = ca.MX.sym("s", 1, n), ca.MX.sym("x", x.numel(), n), ca.MX.sym("p", N_PARAMETERS)
-    hoisted = ca.Function(f"{fn.name()}_parametric", [p], [ca.cse(ca.vertcat(*q_exprs))])
-    return ca.Function(f"{fn.name()}_on_{n}", [S, X, P], [at_point(S, X, hoisted(P), P)])
-
-
 @functools.lru_cache(maxsize=None)
-def _chain_solve(kind: str, steps: int, limits: str) -> ca.Function:
+def _chain_solve(kind: str, steps: int, limits: str, margins: bool = False) -> ca.Function:
     """One block-by-block solve of the order-1 chain on a grid of ``steps`` steps: (u0 (all blocks), grid, p) →
-    (u, residual, iterations, nodes, stage values, dx/ds, r*)."""
-    chain = _chain(kind, 1)
-    limit = MAX_ITERATIONS[limits]
-    solvers = [_block_solver(name, steps, limit[_block_key(name)]) for name in chain]
-    u0, p = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain)), ca.MX.sym("p", N_PARAMETERS)
-    grid = ca.MX.sym("grid", 1, steps + 1)
-    K = ca.MX(0, STAGES * steps)
-    xa_known, xb_known = ca.MX(0, 1), ca.MX(0, 1)
-    offset, us, residuals, iterations, node_rows, rate_rows = 0, [], [], [], [], []
-    for name, solver in zip(chain, solvers):
-        m = len(_shooting_unknowns(name))
-        u, res, nodes, values, count, rates, free = solver(u0[offset:offset + m], grid, K, xa_known, xb_known, p)
-        offset += m
-        us.append(u)
-        residuals.append(res)
-        iterations.append(count)
-        node_rows.append(nodes)
-        rate_rows.append(rates)
-        K = ca.vertcat(K, values)
-        xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return ca.Function(f"{kind}_chain_N{steps}_{limits}", [u0, grid, p],
-                       [ca.vertcat(*us), ca.vertcat(*residuals), ca.vertcat(*iterations), ca.vertcat(*node_rows),
-                        K, ca.vertcat(*rate_rows), free],
-                       ["u0", "grid", "p"], ["u", "residual", "iterations", "nodes", "stages", "rates_ds", "free"])
+    (u, residual, iterations, nodes, stage values, dx/ds, r*[, the curves' margins at their RK stages])."""
+    solve = _chain_solve_from(kind, steps, limits, 1, 0, margins)
+    u0, grid, p = ca.MX.sym("u0", solve.size1_in(0)), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("p", N_PARAMETERS)
+    nothing = ca.MX(0, 1)
+    out = solve(u0, grid, ca.MX(0, STAGES * steps), nothing, nothing, p)
+    return ca.Function(f"{kind}_chain_N{steps}_{limits}{'_m' if margins else ''}", [u0, grid, p], out,
+                       ["u0", "grid", "p"], solve.name_out())
 
 
 def _finite(*values):
@@ -820,7 +789,8 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     n_u = sum(len(_shooting_unknowns(n)) for n in chain)
     u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine = _chain_solve(kind, steps, "fine")(u0, grid, p)
+    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve(
+        kind, steps, "fine", True)(u0, grid, p)
     coarse_grid = grid[:, ::2]
     u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve(
         kind, steps // 2, "coarse")(u_fine, coarse_grid, p)
@@ -832,14 +802,12 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     # What each coarse interval adds to it: the local errors that _regrade equidistributes.
     growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
-    s_nodes, h = grid, grid[:, 1:] - grid[:, :steps]
     # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
-    margins = _hoisted_map(st.margins, steps + 1)(s_nodes, nodes, p)
-    # The margins at every RK4 stage too, so that a curve cannot leave its admissible range between nodes.
-    stage_s = ca.vec(ca.vertcat(*[grid[:, :steps] + float(c) * h for c in TABLEAU_C])).T
-    stage_margins = _hoisted_map(st.margins, STAGES * steps)(stage_s, all_stages, p)
-    every = ca.horzcat(stage_margins, margins)  # RK4 stage values do not include the last node
+    # The margins at every RK stage too (they come with the curves' last sweep), so that a curve cannot
+    # leave its admissible range between nodes; the nodes are the first stages of the steps, and θ2.
+    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
+    every = ca.horzcat(stage_margins, margins[:, -1])
     min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
     theta_w, a = p[THETA_W], p[A_SCALE]
     R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
