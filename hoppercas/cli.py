@@ -221,8 +221,9 @@ def _size(args):
                     print(f"  order {k} undefined: {why}")
         else:
             print("expansion error: not computed (--order 1; --order 2 or more adds it, docs/expansion.md)")
-        print(f"solve time: {out['solve_time_s']:.3g} s" + (f" (+ {out['expansion_solve_time_s']:.3g} s for the "
-                                                            f"expansion)" if e is not None else ""))
+        extra = out.get("expansion_solve_time_s")  # None: the expansion came with orders 0-1 in one call
+        print(f"solve time: {out['solve_time_s']:.3g} s"
+              + (f" (+ {extra:.3g} s for the expansion)" if extra is not None else ""))
     return _exit_code(result)
 
 

@@ -297,15 +297,15 @@ class _FastRung:
             self.build_time_s += time.perf_counter() - t0
         return self._solvers[key]
 
-    def expansion(self, options: FixedStepShooting, material, hopper):
-        """Orders 0–2 by the fast path as an ExpansionSizing, or None where its order 2 is not answered
-        (then the reference decides).  Orders 0 and 1 are the order-1 fast path's, exactly."""
-        out = self._built(options, 2).solve(parameter_vector(material, hopper))
+    @staticmethod
+    def _expansion(out, kind, material, hopper):
+        """Orders 0–2 of an order-2 outcome as an ExpansionSizing, or None where its order 2 is not
+        answered (then the reference decides).  Orders 0 and 1 are the order-1 fast path's, exactly."""
         if not out.success or AS_STATUS[out.order2.status] is not Status.OK:
             return None
         W_over_R = tuple(float(v) for v in out.W_over_R)
         error, ratios, verdict = judge_series(W_over_R, 2)
-        return ExpansionSizing(method="fast", characteristics=self.kind, order=2, status=Status.OK,
+        return ExpansionSizing(method="fast", characteristics=kind, order=2, status=Status.OK,
                                message=out.order2.reason, material=material, hopper=hopper,
                                r_star_by_order=tuple(float(v) for v in out.r_star),
                                r_wall_by_order=tuple(float(v) for v in out.r_wall), W_over_R_by_order=W_over_R,
@@ -313,8 +313,10 @@ class _FastRung:
                                expansion_error_W_over_R=error, correction_ratios=ratios, verdict=verdict,
                                diagnostics={"relative_estimates": tuple(float(v) for v in out.relative_estimates)})
 
-    def solve(self, options: FixedStepShooting, material, hopper, guess):
-        fast = self._built(options, 1)
+    def solve(self, options: FixedStepShooting, material, hopper, guess, order: int = 1):
+        """Orders 0 and 1 as a SizingResult; with ``order=2`` one call of the order-2 fast path, whose
+        order 2 (where answered) is the result's ``expansion``."""
+        fast = self._built(options, order)
         out = fast.solve(parameter_vector(material, hopper), _fast_guess(guess))
         status = AS_STATUS[out.status]
         if status is not Status.OK:
@@ -322,14 +324,15 @@ class _FastRung:
         fields = FieldSolution(method="fast", status=Status.OK, message="converged", material=material,
                                hopper=hopper, stages=out.stage_names, theta=out.theta, states=out.nodes,
                                rates=out.rates, state_names=out.state_names,
-                               bc_residuals={"all": out.boundary_residuals}, free={self.name: out.r_star})
-        diag = {"steps": out.steps, "relative_estimates": out.relative_estimates, "homotopy": out.homotopy,
+                               bc_residuals={"all": out.boundary_residuals}, free={self.name: out.r_star[:2]})
+        diag = {"steps": out.steps, "relative_estimates": out.relative_estimates[:2], "homotopy": out.homotopy,
                 "regrades": out.regrades, "iterations": out.iterations, "compiled": fast.compiled}
         return SizingResult(method="fast", characteristics=self.kind, status=Status.OK, message=out.reason,
                             material=material, hopper=hopper, r_star_order0=float(out.r_star[0]),
                             r_star_order1=float(out.r_star[1]), r_wall_order0=float(out.r_wall[0]),
                             r_wall_order1=float(out.r_wall[1]), curves=out.curves(), fields=fields,
-                            warm_start=FastWarmStart(out), diagnostics=diag)
+                            warm_start=FastWarmStart(out), diagnostics=diag,
+                            expansion=self._expansion(out, self.kind, material, hopper) if order == 2 else None)
 
 
 def _fast_guess(guess):
@@ -514,14 +517,6 @@ class SizingSolver:
         self._nlp = _NlpRung(characteristics)
         self._lock = threading.Lock()
 
-    def fast_expansion(self, material: Material, hopper: Hopper):
-        """Orders 0–2 by this solver's fast rung (an ExpansionSizing), or None if it has none or it declines."""
-        rungs = [r for r in self.ladder.rungs if r.method == "fast"]
-        if not rungs:
-            return None
-        with self._lock:
-            return self._fast.expansion(rungs[0].options, material, hopper)
-
     @property
     def fast_compiled(self) -> bool:
         """True if this solver's fast path has been built and runs compiled C (False: not built, or CasADi's VM)."""
@@ -532,15 +527,15 @@ class SizingSolver:
         """Seconds spent so far building the rungs' solvers (not counted in ``solve_time_s``)."""
         return self._fast.build_time_s + self._nlp.build_time_s
 
-    def _solve_rung(self, rung, material, hopper, guess):
+    def _solve_rung(self, rung, material, hopper, guess, order=1):
         if rung.method == "fast":
-            return self._fast.solve(rung.options, material, hopper, guess)
+            return self._fast.solve(rung.options, material, hopper, guess, order)
         if rung.method == "nlp":
             return self._nlp.solve(rung.options, material, hopper, guess)
         return _size_shooting(material, hopper, self.characteristics, rung.options)
 
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
-              check: bool = False) -> SizingResult:
+              check: bool = False, order: int = 1) -> SizingResult:
         """Size the insert for ``material`` and ``hopper``.
 
         Parameters
@@ -549,14 +544,23 @@ class SizingSolver:
             A neighbouring answer (any method): warm-starts the first rung.
         check : bool
             Raise :class:`SolverError` (carrying the result) unless both orders were found.
+        order : {1, 2}
+            2: the fast rung sizes order 2 in the same compiled call (``expansion`` of the result where
+            it answers order 2; None otherwise, and from the other rungs).
         """
         require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, SizingResult):
             raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
+        if isinstance(order, bool) or order not in (1, 2):
+            raise ValueError(f"order must be 1 or 2, got {order!r}")
+
+        def solve_rung(rung, material, hopper, guess):
+            return self._solve_rung(rung, material, hopper, guess, order)
+
         with self._lock:
             built = self.build_time_s
             t0 = time.perf_counter()
-            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess)
+            result = self.ladder.climb(solve_rung, material, hopper, initial_guess)
             elapsed = time.perf_counter() - t0
             building = self.build_time_s - built
         result = replace(result, solve_time_s=elapsed - building, build_time_s=building)
@@ -607,16 +611,14 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:
         raise ValueError(f"order must be an integer in [1, {MAX_ORDER}], got {order!r}")
     solver = sizing_solver(characteristics, method)
-    result = solver.solve(material, hopper, initial_guess=initial_guess, check=check)
-    if order >= 2:
-        built, t0 = solver.build_time_s, time.perf_counter()
-        expansion = solver.fast_expansion(material, hopper) if order == 2 and result.success else None
-        if expansion is None:  # order >= 3, or order 2 not answered by the fast path: IPOPT or the reference
-            expansion = size_by_order(material, hopper, order, characteristics,
-                                      method="nlp" if method == "nlp" else "shooting")
-        building = solver.build_time_s - built
-        expansion = replace(expansion, diagnostics={**expansion.diagnostics,
-                                                    "solve_time_s": time.perf_counter() - t0 - building})
-        result = replace(result, expansion=expansion, build_time_s=result.build_time_s + building)
+    # Order 2 by the fast rung comes with orders 0 and 1 from one compiled call (result.expansion).
+    result = solver.solve(material, hopper, initial_guess=initial_guess, check=check, order=2 if order == 2 else 1)
+    if order >= 2 and result.expansion is None:
+        # Order >= 3, or order 2 not answered by the fast path: IPOPT or the reference.
+        t0 = time.perf_counter()
+        expansion = size_by_order(material, hopper, order, characteristics,
+                                  method="nlp" if method == "nlp" else "shooting")
+        expansion = replace(expansion, diagnostics={**expansion.diagnostics, "solve_time_s": time.perf_counter() - t0})
+        result = replace(result, expansion=expansion)
     return result
 
