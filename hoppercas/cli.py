@@ -350,7 +350,7 @@ def _export(args):
         for src in (f for f in files if f.endswith(".c")):
             lib = os.path.join(os.path.dirname(src), "lib" + os.path.basename(src)[:-2] + ".so")
             try:
-                print(compile_shared(src, lib))
+                print(compile_shared(src, lib, "-O2"))  # the generated Makefile's flags
             except RuntimeError as exc:
                 print(f"hoppercas: {exc}", file=sys.stderr)
                 return EXIT_FAILED

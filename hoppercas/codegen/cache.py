@@ -22,7 +22,10 @@ from hoppercas.codegen.compiler import compile_shared, compiler_available, find_
 
 __all__ = ["CompiledLibrary", "compile_functions", "cache_directory", "compiler_available"]
 
-DEFAULT_FLAGS = "-O1"
+#: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
+#: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
+#: the same compile time (6.3 s; the order-2 Function 15 s against 12 s).
+DEFAULT_FLAGS = "-O3"
 
 
 @dataclass(frozen=True)

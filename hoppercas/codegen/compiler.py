@@ -24,10 +24,10 @@ def find_c_compiler() -> str:
                        f"(e.g. 'apt-get install gcc') or set CC to its path")
 
 
-def compile_shared(source: str, output: str, optimisation: str = "-O1") -> str:
+def compile_shared(source: str, output: str, optimisation: str = "-O3") -> str:
     """Compile a generated C file into a shared library; returns ``output``."""
     cc = find_c_compiler()
-    cmd = [cc, optimisation, "-fPIC", "-shared", source, "-o", output, "-lm"]
+    cmd = [cc, *optimisation.split(), "-fPIC", "-shared", source, "-o", output, "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")
