@@ -489,31 +489,68 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
-#: The order-2 stress block is linear: its RK6 map is affine in the initial values, so one sweep with
-#: the sensitivities — of the nodes, the stage values and the rates — gives the solution for every u
-#: (:func:`_affine_block_solver`); no second sweep.  (For velocity 0+1 the sweep with the stage
-#: values' sensitivities measured slower than a Newton step and a plain sweep: 27 against 22 µs.)
-AFFINE_BLOCKS = ("order2",)
+#: The linear blocks: their RK6 map is affine in the initial values, so one sweep with the
+#: sensitivities — of the nodes, the stage values and the rates — gives the solution for every u
+#: (:func:`_affine_block_solver`); no second sweep, and the step is matrix-vector arithmetic in the
+#: coefficients A, b of the right-hand side (:func:`_affine_step`).  Instructions per step, against a
+#: Newton step and a plain sweep on the right-hand side's own expressions: order 1 1334 (1983),
+#: velocity 0+1 1512 (1738), order 2 3625 (4219).
+AFFINE_BLOCKS = LINEAR_BLOCKS
 
 
 @functools.lru_cache(maxsize=None)
 def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     """One RK6 step of a linear block and its tangents: (parametric, step) with step
     (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n],
-    its tangent [n, m])."""
+    its tangent [n, m]).
+
+    The right-hand side of a linear block is A(θ) x + b(θ) with A, b functions of the known
+    blocks alone: they are the parametric part q (A = ∂f/∂x by AD, b = f at x = 0, at each RK
+    stage), and the step is plain matrix-vector arithmetic in them — not the right-hand side's own
+    expression tree, whose every node that touches x would be evaluated at every stage.
+    """
     st = stage(name)
     n = len(own)
-    x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
     K = ca.SX.sym("K", len(known), STAGES)
-    S = ca.SX.sym("S", n, n_unknowns)
-    x_next, values, rates = _rk_stages(st, own, known, x, s, h, K, p)
-    V = ca.horzcat(*values)
-    tangents = ca.jtimes(ca.vertcat(x_next, ca.vec(V), rates[0]), x, S)
-    outputs = [x_next, tangents[:n, :], V, tangents[n:n + STAGES * n, :], rates[0], tangents[n + STAGES * n:, :]]
-    parts, q, q_exprs = _hoist_parametric(outputs, s, h, K, p)
+    y = ca.SX.sym("y", n)
+    coefficients = []
+    for i in range(STAGES):
+        full = [ca.SX(0)] * st.n_states
+        for row, j in enumerate(known):
+            full[j] = K[row, i]
+        for row, j in enumerate(own):
+            full[j] = y[row]
+        f = st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
+        A = ca.jacobian(f, y)
+        if ca.depends_on(A, y):
+            raise RuntimeError(f"{name}: the right-hand side of {[st.states[j] for j in own]} is not linear in them")
+        coefficients.append((A, ca.substitute(f, y, ca.SX.zeros(n))))
+    # A's structural zeros (blocks of states that do not couple) are kept: only its nonzeros are in q.
+    pattern = coefficients[0][0].sparsity()
+    for A, _ in coefficients[1:]:
+        pattern = pattern + A.sparsity()
+    nnz = pattern.nnz()
+    q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros(), b) for A, b in coefficients]))
+    q = ca.SX.sym("q", q_exprs.numel())
+    size = nnz + n
+    x, S = ca.SX.sym("x", n), ca.SX.sym("S", n, n_unknowns)
+    values, tangents, rates, rate_tangents = [], [], [], []
+    for i in range(STAGES):
+        A = ca.SX(pattern, q[i * size:i * size + nnz])
+        b = q[i * size + nnz:(i + 1) * size]
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+        dX = S + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rate_tangents) if a), ca.SX.zeros(n, n_unknowns))
+        values.append(X)
+        tangents.append(dX)
+        rates.append(ca.mtimes(A, X) + b)
+        rate_tangents.append(ca.mtimes(A, dX))
+    x_next = x + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rates) if c), ca.SX.zeros(n))
+    S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX.zeros(n, n_unknowns))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p], [q_exprs])
-    step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p], parts)
+    step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p],
+                       [x_next, S_next, ca.horzcat(*values), ca.vertcat(*tangents), rates[0], rate_tangents[0]])
     return parametric, step
 
 
