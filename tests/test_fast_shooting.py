@@ -139,6 +139,19 @@ def test_statuses_breakdown_and_nan(fast):
     assert out.status == 0 and out.homotopy
 
 
+@pytest.mark.parametrize("scenario", [s for s in problems.family("edge") if "downstream_breakdown" in s.name],
+                         ids=lambda s: s.name)
+def test_downstream_breakdown_is_breakdown(fast, scenario):
+    """Where the order-1 downstream curve from the insert's top turns radial (the reference says so),
+    the fast path says BREAKDOWN in its first attempt, without the homotopy, and names that curve."""
+    material, hopper = scenario.build()
+    ref = size_insert(material, hopper, method="shooting")
+    assert ref.status.name == "BREAKDOWN" and "order-1 downstream" in ref.message, ref.message
+    out = fast.solve(parameter_vector(material, hopper))
+    assert out.status_name == "BREAKDOWN" and not out.homotopy and out.attempts == 1, out.reason
+    assert "downstream characteristic" in out.reason and np.all(np.isnan(out.W_over_R))
+
+
 def test_outcome_is_frozen(fast):
     out = fast.solve(parameter_vector(*TYPICAL))
     assert isinstance(out, FastOutcome)
