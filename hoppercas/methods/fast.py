@@ -1,28 +1,31 @@
-"""Block-by-block shooting on fixed RK4 steps, compiled to C: the fast path of insert sizing.
+"""Block-by-block shooting on fixed RK6 steps, compiled to C: the fast path of insert sizing.
 
-One CasADi Function is the whole fast path: (u0, p, tolerances) → status and numbers.
+One CasADi Function is the whole fast path: (u0, grid0, p, tolerances) → status and numbers.
 Inside it (docs/sizing.md, "The fast path", derives and measures each part):
 
 * **An attempt** solves the sizing system block by block (order-0 stress, order-1 stress, the
-  characteristics) by Newton's method on the shooting unknowns (:data:`SHOOTING_UNKNOWNS`), on
-  a grid of ``steps`` RK4 steps, and again on every other node of that grid (``steps // 2``
-  steps) from the fine solution.  RK4's global error is C h⁴, so ``(y_N − y_{N/2}) / 15``
-  estimates the fine error and ``y_N + (y_N − y_{N/2}) / 15`` (Richardson) is returned.  The RK4
-  solution of a block-triangular system is computed block by block, exactly: the stages of an
-  RK4 step are block-triangular too, so each block is integrated with the earlier blocks'
-  stage values as inputs.
+  characteristics) on a grid of ``steps`` steps of Butcher's 7-stage RK of order 6, and again
+  on every other node of that grid (``steps // 2`` steps) from the fine solution; the fine
+  values are returned and ``(y_N − y_{N/2}) / 15`` (the h⁴ law, on the safe side of h⁶) is
+  their error estimate.  The RK solution of a block-triangular system is computed block by
+  block, exactly: the stages of an RK step are block-triangular too, so each block is
+  integrated with the earlier blocks' stage values as inputs.  The order-0 stress is solved by
+  Newton on its shooting unknown (:func:`_block_solver`), the linear blocks by one sweep with
+  their sensitivities (:func:`_affine_block_solver`), the curves by Newton on the upstream ones
+  with the downstream ones as an initial-value problem (:func:`_curves_block_solver`).
 * **Refinement by regrading.**  Where the estimates exceed the tolerance, the attempt is
   repeated on a graded grid of as many steps, which equidistributes the local errors the first
-  attempt measured (:func:`_regrade`): the steep stretches of the corrected characteristics get
-  the small steps.  Twice at most (:data:`REGRADES`).
+  attempt measured (:func:`_regrade`), then on twice the steps: the steep stretches of the
+  corrected characteristics get the small steps.
 * **A homotopy in wall friction.**  Where Newton does not converge from the start given (or a
   curve leaves its admissible range from it), the solve is continued from the boundary-value
   guess through the wall frictions t·μ, t in :data:`CONTINUATION`, on a coarse grid, and the
   attempt is repeated from the result.
-* **One status** (:data:`FAST_STATUS`), checked in this order: non-finite, Newton not
-  converged (every boundary residual ≤ :data:`RESIDUAL_TOLERANCE`), a characteristic not
-  admissible at some node or RK4 stage, no admissible insert (r* ≤ 0 or R ≤ 0), an estimate
-  above ``rtol·|W/R| + atol``.
+* **One status** (:data:`FAST_STATUS`), checked in this order: a downstream curve (from the
+  insert's top) not admissible with the stress converged (BREAKDOWN at once), non-finite, Newton
+  not converged (every boundary residual ≤ :data:`RESIDUAL_TOLERANCE`), a characteristic not
+  admissible at some node or RK stage, no admissible insert (r* ≤ 0 or R ≤ 0), an estimate above
+  ``rtol·|W/R| + atol``.
 
 **Order 2** (``FastSizing(kind, settings, order=2)``, docs/expansion.md §10): the same Function
 first, unchanged, then three more blocks on the grid of its answer — velocities 0 and 1, the
@@ -133,7 +136,7 @@ class FixedStepShooting:
     Parameters
     ----------
     steps : int
-        RK4 steps of every attempt (even, >= 8); the error estimates solve again on ``steps // 2``.
+        RK6 steps of every attempt (even, >= 8); the error estimates solve again on ``steps // 2``.
     rtol, atol : float
         An answer is accepted where both error estimates of each order are at most
         ``rtol * |W/R| + atol`` (relative: W/R can be as small as 1e-5).
@@ -193,17 +196,17 @@ ESTIMATE_DIVISOR = 2 ** 4 - 1
 
 
 # ---------------------------------------------------------------------------
-# One block: RK4 steps with the known blocks' stage values as inputs
+# One block: RK6 steps with the known blocks' stage values as inputs
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
 class _Block:
     name: str                 # the stage it belongs to
     own: tuple                # the stage's states integrated here (indices into Stage.states)
-    known: tuple              # the states its equations need: RK4 stage values given as inputs
+    known: tuple              # the states its equations need: RK stage values given as inputs
     parametric: ca.Function   # map: (s, h, K, p) → q, what the steps need that does not depend on x
     nominal: ca.Function      # mapaccum: (x, q, s, h, K, p) → (x after each step, stage values, dx/ds at each start)
-    sensitivity: ca.Function | None  # mapaccum: (x, S, q, s, h, K, p) → (x, S after each step); None for an IVP
+    sensitivity: ca.Function  # mapaccum: (x, S, q, s, h, K, p) → (x, S after each step)
 
 
 def _rk_stages(st, own: tuple, known: tuple, x, s, h, K, p):
@@ -244,9 +247,9 @@ def _hoist_parametric(outputs, s, h, K, p):
 
 @functools.lru_cache(maxsize=None)
 def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
-    """One RK4 step of the states ``own`` of stage ``name`` from s to s + h, the ``known`` ones'
-    stage values as inputs: (parametric, nominal step, sensitivity step or None), built once so
-    that every grid length shares the same generated code."""
+    """One RK6 step of the states ``own`` of stage ``name`` from s to s + h, the ``known`` ones'
+    stage values as inputs: (parametric, nominal step, sensitivity step along ``n_unknowns``
+    directions), built once so that every grid length shares the same generated code."""
     st = stage(name)
     n = len(own)
     x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
@@ -254,24 +257,21 @@ def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
     x_next, values, rates = _rk_stages(st, own, known, x, s, h, K, p)
     k1 = rates[0]
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
-    outputs = [x_next, ca.horzcat(*values), k1]
-    if n_unknowns:
-        # The derivative of the discrete step (not of the ODE): Newton then solves the RK4 equations
-        # exactly.  Forward directional derivatives, or the Jacobian (its structural zeros: the
-        # curves do not couple) times S, whichever takes fewer operations.
-        S = ca.SX.sym("S", n, n_unknowns)
-        tangent = min((ca.jtimes(x_next, x, S), ca.mtimes(ca.jacobian(x_next, x), S)),
-                      key=lambda e: ca.Function("count", [x, S, s, h, K, p], [e]).n_instructions())
-        outputs.append(tangent)
-    parts, q, q_exprs = _hoist_parametric(outputs, s, h, K, p)
+    # The derivative of the discrete step (not of the ODE): Newton then solves the RK equations
+    # exactly.  Forward directional derivatives, or the Jacobian (its structural zeros) times S,
+    # whichever takes fewer operations.
+    S = ca.SX.sym("S", n, n_unknowns)
+    tangent = min((ca.jtimes(x_next, x, S), ca.mtimes(ca.jacobian(x_next, x), S)),
+                  key=lambda e: ca.Function("count", [x, S, s, h, K, p], [e]).n_instructions())
+    parts, q, q_exprs = _hoist_parametric([x_next, ca.horzcat(*values), k1, tangent], s, h, K, p)
     parametric = ca.Function(f"{tag}_parametric", [s, h, K, p], [q_exprs])
     step = ca.Function(f"{tag}_rk", [x, q, s, h, K, p], parts[:3])
-    step_s = ca.Function(f"{tag}_rk_sens", [x, S, q, s, h, K, p], [parts[0], parts[3]]) if n_unknowns else None
+    step_s = ca.Function(f"{tag}_rk_sens", [x, S, q, s, h, K, p], [parts[0], parts[3]])
     return parametric, step, step_s
 
 
 def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> _Block:
-    """RK4 on ``steps`` steps (any grid) of the states ``own`` of stage ``name``.
+    """RK6 on ``steps`` steps (any grid) of the states ``own`` of stage ``name``.
 
     The equations of ``own`` must not involve states outside ``own`` and ``known``.
     """
@@ -279,7 +279,7 @@ def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> 
     tag = step.name().removesuffix("_rk")
     return _Block(name=name, own=own, known=known, parametric=parametric.map(steps),
                   nominal=step.mapaccum(f"{tag}_rk_N{steps}", steps, 1),
-                  sensitivity=step_s.mapaccum(f"{tag}_rk_sens_N{steps}", steps, 2) if n_unknowns else None)
+                  sensitivity=step_s.mapaccum(f"{tag}_rk_sens_N{steps}", steps, 2))
 
 
 #: The shooting unknowns of each block: the initial values Newton iterates on.  Every other
@@ -388,19 +388,58 @@ def _split(name: str, initial_values) -> tuple:
     return tuple(fixed), tuple(shot)
 
 
+def _bc_functions(name: str, rows: tuple):
+    """The boundary conditions of a stage's block, in SX: (bc, bc_all) with
+    bc: (xa, xb, v, xa_known, xb_known, p) → (the ``rows`` left to Newton, their Jacobians in xa, xb, v)
+    and bc_all: the same arguments → every boundary row (the caller's convergence check)."""
+    st = stage(name)
+    nk, n, nf = st.unknown.start, st.n_states - st.unknown.start, st.n_free
+    sa, sb = ca.SX.sym("xa", n), ca.SX.sym("xb", n)
+    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
+    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
+    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
+    r = r_all[list(rows)]
+    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
+                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
+    return bc, ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+
+
+def _newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: int, args: list, allowed=None):
+    """Up to ``max_iterations`` Newton steps as unrolled conditionals: (u, iterations run).
+
+    ``newton_in`` are the step's symbols (the first the unknowns u), ``u_new`` and ``size`` (the
+    step's max-norm relative to max(1, |u|)) expressions in them, ``args`` the values of
+    ``newton_in`` but u.  Iteration i runs unless the previous step was already below
+    STEP_TOLERANCE (or ``allowed`` is false: then none runs).
+    """
+    u_s = newton_in[0]
+    step = ca.Function(f"{tag}_newton_step", newton_in, [u_new, size / ca.fmax(1, ca.mmax(ca.fabs(u_s)))])
+    stay = ca.Function(f"{tag}_converged", newton_in, [u_s, ca.MX(0)])
+    iterate = ca.Function.conditional(f"{tag}_newton_iteration", [stay], step)
+    u, last, count = args[0], ca.MX(math.inf), ca.MX(0)
+    for _ in range(max_iterations):
+        go = last > STEP_TOLERANCE if allowed is None else ca.logic_and(last > STEP_TOLERANCE, allowed)
+        u, last = iterate(go, u, *args[1:])
+        count = count + go
+    return u, count
+
+
 @functools.lru_cache(maxsize=None)
 def _block_solver(name: str, steps: int, max_iterations: int):
-    """The solve of one stage's unknown block on a grid of ``steps`` RK4 steps, as a Function.
+    """The solve of a nonlinear block without an initial-value part (the order-0 stress) on a grid of
+    ``steps`` RK6 steps, as a Function.
 
     (u0, grid [1, steps + 1], K, xa_known, xb_known, p) → (u, residual, nodes, stage values,
     iterations, dx/ds, free), where K, xa_known, xb_known hold the states before the block
-    (stage order) and nodes, stage values and dx/ds the block's states in stage order.
+    (stage order) and nodes, stage values and dx/ds the block's states in stage order.  Newton on
+    the conditions at θ2 through the RK steps' sensitivities, each step shortened to MAX_STEP.
     """
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
-    m, nk, nf = len(rows), st.unknown.start, st.n_free
-    linear = name in LINEAR_BLOCKS  # one full Newton step solves it: no step limit
+    if fixed:
+        raise RuntimeError(f"{name}: a block with an initial-value part is solved by _curves_block_solver")
+    m, nk = len(rows), st.unknown.start
     u = ca.MX.sym("u", m)
     grid = ca.MX.sym("grid", 1, steps + 1)
     s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
@@ -408,80 +447,27 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
     p = ca.MX.sym("p", N_PARAMETERS)
     P = ca.repmat(p, 1, steps)
-    block = tuple(range(nk, st.n_states))
-    local = {j: i for i, j in enumerate(block)}  # stage index → row of the block
+    shooting = _block(name, steps, shot, tuple(range(nk)), m)
+    bc, bc_all = _bc_functions(name, rows)
 
-    def rows_of(matrix, indices):
-        return matrix[[local[j] for j in indices], :]
-
-    # The fixed states: integrated once, from initial values that do not depend on u.
-    x0_all = initial_values(u, xa_known, p)[0]
-    if fixed:
-        ivp = _block(name, steps, fixed, tuple(range(nk)), 0)
-        X_fixed, V_fixed, R_fixed = ivp.nominal(rows_of(x0_all, fixed), ivp.parametric(s_grid, h_grid, K, P),
-                                                s_grid, h_grid, K, P)
-        K_shot = _restack(ivp, K, V_fixed)
-        nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
-    else:
-        K_shot = K
-    shooting = _block(name, steps, shot, tuple(j for j in range(st.n_states) if j not in shot), m)
-
-    # The block's boundary residual and its Jacobians, in SX.
-    sa, sb = ca.SX.sym("xa", len(block)), ca.SX.sym("xb", len(block))
-    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
-    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
-    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
-    r = r_all[list(rows)]
-    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
-                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
-    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
-
-    def assemble(fixed_part, shot_part):
-        """Rows of the block in stage order from the fixed and the shot states' rows."""
-        parts = {j: fixed_part[i, :] for i, j in enumerate(fixed)} | {j: shot_part[i, :] for i, j in enumerate(shot)}
-        return ca.vertcat(*[parts[j] for j in block])
-
-    xb_fixed = nodes_fixed[:, -1] if fixed else ca.MX(0, 1)
-
-    # One Newton step on the conditions left (at θ2), through the RK4 steps' sensitivities.
-    q = shooting.parametric(s_grid, h_grid, K_shot, P)
-    u_s, K_s = ca.MX.sym("u", m), ca.MX.sym("K", len(shooting.known), STAGES * steps)
+    # One Newton step on the conditions left (at θ2), through the RK steps' sensitivities.
+    q = shooting.parametric(s_grid, h_grid, K, P)
+    u_s, K_s = ca.MX.sym("u", m), ca.MX.sym("K", nk, STAGES * steps)
     q_s = ca.MX.sym("q", q.shape[0], q.shape[1])
     g_s = ca.MX.sym("grid", 1, steps + 1)
-    xa_s, xb_s, xbf_s, p_s = (ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk),
-                              ca.MX.sym("xb_fixed", len(fixed)), ca.MX.sym("p", N_PARAMETERS))
-    newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s]
+    xa_s, xb_s, p_s = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk), ca.MX.sym("p", N_PARAMETERS)
     x0, v, dx0, dv = initial_values(u_s, xa_s, p_s)
-    X, S = shooting.sensitivity(rows_of(x0, shot), rows_of(dx0, shot), q_s, g_s[:, :steps],
-                                g_s[:, 1:] - g_s[:, :steps], K_s, ca.repmat(p_s, 1, steps))
-    xb = assemble(xbf_s, X[:, -1])
-    Sb = assemble(ca.MX(len(fixed), m), S[:, -m:])
-    res, ja, jb, jv = bc(x0, xb, v, xa_s, xb_s, p_s)
-    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, Sb) + ca.mtimes(jv, dv)
-    du = ca.solve(jac, res)
+    X, S = shooting.sensitivity(x0, dx0, q_s, g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], K_s,
+                                ca.repmat(p_s, 1, steps))
+    res, ja, jb, jv = bc(x0, X[:, -1], v, xa_s, xb_s, p_s)
+    du = ca.solve(ca.mtimes(ja, dx0) + ca.mtimes(jb, S[:, -m:]) + ca.mtimes(jv, dv), res)
     size = ca.mmax(ca.fabs(du))
-    scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
-    # A step longer than MAX_STEP is shortened (not for the linear blocks: one full step solves them).
-    shorten = 1 if linear else ca.fmin(1, MAX_STEP / size)
-    step = ca.Function(f"{name}_newton_step_N{steps}", newton_in, [u_s - shorten * du, size / scale])
-    stay = ca.Function(f"{name}_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
-    iterate = ca.Function.conditional(f"{name}_newton_iteration_N{steps}", [stay], step)
-    # Unrolled iterations: iteration i runs (conditional index 1 = default = step) unless the
-    # previous step was already below STEP_TOLERANCE (index 0 = stay).
-    it_u, last, count = u, ca.MX(math.inf), ca.MX(0)
-    for _ in range(max_iterations):
-        go = last > STEP_TOLERANCE
-        it_u, last = iterate(go, it_u, q, grid, K_shot, xa_known, xb_known, xb_fixed, p)
-        count = count + go
+    it_u, count = _newton_iterations(f"{name}_N{steps}", [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s],
+                                     u_s - ca.fmin(1, MAX_STEP / size) * du, size, max_iterations,
+                                     [u, q, grid, K, xa_known, xb_known, p])
     x0, v, _, _ = initial_values(it_u, xa_known, p)
-    X, values, rates = shooting.nominal(rows_of(x0, shot), q, s_grid, h_grid, K_shot, P)
-    nodes_shot = ca.horzcat(rows_of(x0, shot), X)
-    if fixed:
-        nodes, values, rates = (assemble(nodes_fixed, nodes_shot), assemble(V_fixed, values),
-                                assemble(R_fixed, rates))
-    else:
-        nodes = nodes_shot
-    # Every boundary row, those fixed by construction included: the caller's convergence check.
+    X, values, rates = shooting.nominal(x0, q, s_grid, h_grid, K, P)
+    nodes = ca.horzcat(x0, X)
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
     return ca.Function(f"{name}_solve_N{steps}_it{max_iterations}", [u, grid, K, xa_known, xb_known, p],
                        [it_u, res, nodes, values, count, rates, v],
@@ -574,14 +560,7 @@ def _affine_block_solver(name: str, steps: int):
     xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
     p = ca.MX.sym("p", N_PARAMETERS)
     P = ca.repmat(p, 1, steps)
-    sa, sb = ca.SX.sym("xa", n), ca.SX.sym("xb", n)
-    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
-    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
-    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
-    r = r_all[list(rows)]
-    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
-                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
-    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+    bc, bc_all = _bc_functions(name, rows)
     x0, v, dx0, dv = initial_values(u, xa_known, p)
     q = parametric.map(steps)(s_grid, h_grid, K, P)
     X, S, V, dV, R, dR = sweep(x0, dx0, q, s_grid, h_grid, K, P)
@@ -665,12 +644,14 @@ def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins:
 
 @functools.lru_cache(maxsize=None)
 def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool):
-    """:func:`_block_solver` for the order-2 curves (one shared parametric part, :func:`_curve_steps`);
-    with ``margins`` an eighth output, the curves' margins at every RK stage [2, 7 steps] (margin_states order)."""
+    """The solve of a curves block (either family, any order: one shared parametric part,
+    :func:`_curve_steps`), the outputs of :func:`_block_solver`; with ``margins`` an eighth, the
+    curves' margins at every RK stage [n_curves, 7 steps] (margin_states order), and Newton on the
+    upstream curves is not run where a downstream one is already inadmissible."""
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
-    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    m, nk = len(rows), st.unknown.start
     parametric, ivp, nominal, sensitivity = _curve_steps(name, fixed, shot, m, margins)
     u = ca.MX.sym("u", m)
     grid = ca.MX.sym("grid", 1, steps + 1)
@@ -696,15 +677,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
     xb_fixed = nodes_fixed[:, -1]
     sweep = sensitivity.mapaccum(f"{sensitivity.name()}_N{steps}", steps, 2)
-
-    sa, sb = ca.SX.sym("xa", len(block)), ca.SX.sym("xb", len(block))
-    ska, skb = ca.SX.sym("xa_known", nk), ca.SX.sym("xb_known", nk)
-    sv, sp = ca.SX.sym("v", nf), ca.SX.sym("p", N_PARAMETERS)
-    r_all = st.bc(ca.vertcat(ska, sa), ca.vertcat(skb, sb), sp, sv)
-    r = r_all[list(rows)]
-    bc = ca.Function(f"{name}_bc_jac", [sa, sb, sv, ska, skb, sp],
-                     [r, ca.jacobian(r, sa), ca.jacobian(r, sb), ca.jacobian(r, sv)])
-    bc_all = ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
+    bc, bc_all = _bc_functions(name, rows)
 
     u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", q.shape[0], q.shape[1]), ca.MX.sym("grid", 1, steps + 1),
                           ca.MX.sym("K", nk, STAGES * steps))
@@ -718,21 +691,12 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, assemble(ca.MX(len(fixed), m), S[:, -m:])) + ca.mtimes(jv, dv)
     du = ca.solve(jac, res)
     size = ca.mmax(ca.fabs(du))
-    scale = ca.fmax(1, ca.mmax(ca.fabs(u_s)))
-    step = ca.Function(f"{name}_curves_newton_step_N{steps}", newton_in,
-                       [u_s - ca.fmin(1, MAX_STEP / size) * du, size / scale])
-    stay = ca.Function(f"{name}_curves_converged_N{steps}", newton_in, [u_s, ca.MX(0)])
-    iterate = ca.Function.conditional(f"{name}_curves_newton_iteration_N{steps}", [stay], step)
-    it_u, last, count = u, ca.MX(math.inf), ca.MX(0)
-    # Where the downstream curve (from the top, independent of u) is already inadmissible, order 2 is
-    # undefined whatever u: Newton on the upstream curve is not run (the attempt reports BREAKDOWN).
-    ADMISSIBLE_MARGIN = TOLERANCES["margin"]
-
-    admissible = ca.mmin(ivp_out[3]) > ADMISSIBLE_MARGIN if margins else ca.MX(1)
-    for _ in range(max_iterations):
-        go = ca.logic_and(last > STEP_TOLERANCE, admissible)
-        it_u, last = iterate(go, it_u, q, grid, K, xa_known, xb_known, xb_fixed, p)
-        count = count + go
+    # Where the downstream curve (from the top, independent of u) is already inadmissible, the
+    # criterion is undefined whatever u: Newton on the upstream curve is not run (BREAKDOWN).
+    admissible = ca.mmin(ivp_out[3]) > TOLERANCES["margin"] if margins else None
+    it_u, count = _newton_iterations(f"{name}_curves_N{steps}", newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du,
+                                     size, max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p],
+                                     admissible)
     x0, v, _, _ = initial_values(it_u, xa_known, p)
     shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid, K, P)
     X, values, rates = shot_out[:3]
@@ -758,14 +722,6 @@ def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False
     if name.startswith("sizing"):
         return _curves_block_solver(name, steps, max_iterations, margins)
     return _block_solver(name, steps, max_iterations)
-
-
-def _restack(ivp: _Block, K, V_fixed):
-    """K for the shot states: the stage values of every state but them, in stage order."""
-    st = stage(ivp.name)
-    nk = st.unknown.start
-    rows = {j: K[j, :] for j in range(nk)} | {j: V_fixed[i, :] for i, j in enumerate(ivp.own)}
-    return ca.vertcat(*[rows[j] for j in sorted(rows)])
 
 
 def _unknown_names(chain):
@@ -805,6 +761,36 @@ def uniform_grid(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
+def _attempt_checks(st, nodes, nodes_coarse, rates_ds, stage_margins, p):
+    """What an attempt derives from its fine and coarse solves (any order's chain, stage ``st``).
+
+    Returns (node_estimate [n_states]: each state's Richardson estimate, (fine − coarse)/15 at the
+    coarse nodes; local_error [1, steps // 2]: what each coarse interval adds to it, which
+    :func:`_regrade` equidistributes; rates: dx/dθ at the nodes (the steps' first stages, and the
+    right-hand side at θ2); margins at the nodes; min_margin per curve over every node and RK stage
+    (the stage margins come with the curves' last sweep, so a curve cannot leave its admissible
+    range between nodes)).
+    """
+    difference = nodes[:, ::2] - nodes_coarse
+    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
+    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
+    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(growth.shape[1])]).T / ESTIMATE_DIVISOR
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
+    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
+    every = ca.horzcat(stage_margins, margins[:, -1])
+    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+    return node_estimate, local_error, rates, margins, min_margin
+
+
+def _pack(outputs: dict):
+    """(one packed column of the outputs, their layout: name → (offset, size, shape))."""
+    layout, offset = {}, 0
+    for name, value in outputs.items():
+        layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
+        offset += value.numel()
+    return ca.vertcat(*[ca.vec(value) for value in outputs.values()]), layout
+
+
 #: What an order-1 attempt hands to order 2 (``export=True``): the order-0/1 stress at the RK
 #: stages of the fine and the coarse solve, and at the coarse nodes (the fine nodes are ``nodes``).
 STRESS_EXPORTS = ("stress_stages", "stress_nodes_coarse", "stress_stages_coarse")
@@ -833,19 +819,8 @@ def attempt_function(kind: str, steps: int, export: bool = False):
         kind, steps // 2, "coarse")(u_fine, coarse_grid, p)
     walls = [st.states.index(f"ln_r_down{order}") for order in (0, 1)]
     wall_coarse = nodes_coarse[walls, -1]
-    # Richardson: (fine − coarse) at the coarse nodes is 15× the fine error (RK4, C h⁴).
-    difference = nodes[:, ::2] - nodes_coarse
-    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
-    # What each coarse interval adds to it: the local errors that _regrade equidistributes.
-    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
-    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
-    # dx/dθ at the nodes: the RK4 steps' first stages, and the right-hand side at θ2.
-    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
-    # The margins at every RK stage too (they come with the curves' last sweep), so that a curve cannot
-    # leave its admissible range between nodes; the nodes are the first stages of the steps, and θ2.
-    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
-    every = ca.horzcat(stage_margins, margins[:, -1])
-    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+    node_estimate, local_error, rates, margins, min_margin = _attempt_checks(st, nodes, nodes_coarse, rates_ds,
+                                                                              stage_margins, p)
     theta_w, a = p[THETA_W], p[A_SCALE]
     R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
     ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
@@ -895,11 +870,7 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     if export:
         outputs.update({"stress_stages": all_stages[:n_stress, :], "stress_nodes_coarse": nodes_coarse[:n_stress, :],
                         "stress_stages_coarse": stages_coarse[:n_stress, :]})
-    layout, offset = {}, 0
-    for name, value in outputs.items():
-        layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
-        offset += value.numel()
-    packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
+    packed, layout = _pack(outputs)
     fn = ca.Function(f"{kind}_attempt_N{steps}{'_x' if export else ''}", [u0, grid, p, tol], [packed],
                      ["u0", "grid", "p", "tol"], ["packed"])
     return fn, layout
@@ -914,7 +885,8 @@ REGRADE_FLOOR = 0.3
 def _regrade(steps: int) -> ca.Function:
     """(grid [1, steps + 1], local errors of its steps // 2 coarse intervals) → the regraded grid.
 
-    RK4's local error on an interval of length H is about C H⁵; the total, Σ C_j H_j⁵ with
+    With the h⁴ law the estimates assume (docs/sizing.md), the local error on an interval of length
+    H is about C H⁵; the total, Σ C_j H_j⁵ with
     Σ 1/H = N fixed, is least where H ∝ C^(−1/5): the step density ρ ∝ C^(1/5) =
     e_j^(1/5) / H_j.  ρ is floored at REGRADE_FLOOR × its mean, made piecewise linear in s
     (node values: the larger of the two neighbouring intervals'), and the new nodes are where
@@ -1174,16 +1146,8 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         nodes_coarse = ca.vertcat(nodes1c, nodesc_rest)
     wall = st.states.index("ln_r_down2")
     rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
-    difference = nodes[:, ::2] - nodes_coarse
-    node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
-    growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
-    local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(steps // 2)]).T / ESTIMATE_DIVISOR
-    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
-    # The margins at every RK stage come with the curves' last sweep; the nodes are the first stages of
-    # the steps, and θ2.
-    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
-    every = ca.horzcat(stage_margins, margins[:, -1])
-    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+    node_estimate, local_error, rates, margins, min_margin = _attempt_checks(st, nodes, nodes_coarse, rates_ds,
+                                                                              stage_margins, p)
     # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
     # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
     psi = st.states.index("psi0")
@@ -1224,11 +1188,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
                "curve_estimate": curve_estimate, "relative_estimate": worst / ca.fabs(ratio_fine),
                "r_star": r_fine, "r_wall": ca.exp(nodes[wall, -1]), "W_over_R": ratio_fine,
                "curves_r": ca.exp(nodes[[rows["downstream"], rows["upstream"]], :]), "residual": residual}
-    layout, offset = {}, 0
-    for name, value in outputs.items():
-        layout[name] = (offset, value.numel(), value.shape if value.shape[1] > 1 else (value.shape[0],))
-        offset += value.numel()
-    packed = ca.vertcat(*[ca.vec(value) for value in outputs.values()])
+    packed, layout = _pack(outputs)
     fn = ca.Function(f"{kind}_attempt_order2_N{steps}{'_reuse' if reuse else ''}", inputs, [packed],
                      ["u0", "grid", "p", "tol"] + (["A1"] if reuse else []), ["packed"])
     return fn, layout
@@ -1349,7 +1309,7 @@ class FastSizingFunction:
     ``residual_coarse`` [10] (every boundary row of every block); ``iterations`` [6] (fine, then
     coarse, per block); ``grid`` [steps + 1] (s of the nodes, θ = −θW + 2θW s); ``nodes``,
     ``rates`` (d/dθ) [8, steps + 1] in the sizing stage's state order; ``margins`` [4, steps + 1];
-    ``min_margin`` [4] (over every node and RK4 stage); ``wall_coarse`` [2]; ``node_estimate``
+    ``min_margin`` [4] (over every node and RK stage); ``wall_coarse`` [2]; ``node_estimate``
     [8] (every state's Richardson estimate); ``local_error`` [steps // 2]; ``W_over_R_fine``,
     ``W_over_R_coarse``, ``estimate`` (of W/R), ``curve_estimate`` (of the curves, in W/R),
     ``relative_estimate`` (the larger of the two over |W/R|), ``r_star``, ``r_wall``,
