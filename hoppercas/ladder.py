@@ -27,7 +27,7 @@ import time
 from dataclasses import dataclass, replace
 
 from hoppercas.methods.fast import FixedStepShooting
-from hoppercas.methods.ipopt import CVODES_TRANSCRIPTION, IpoptNLP
+from hoppercas.methods.ipopt import GRADED_CVODES_TRANSCRIPTION, GRADED_TRANSCRIPTION, IpoptNLP
 from hoppercas.methods.shooting import Shooting
 from hoppercas.status import Attempt, Status
 
@@ -184,8 +184,8 @@ def _continue_in_friction(solve, rung, material, hopper, failed):
 
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
-    nlp = Rung("nlp", IpoptNLP(max_wall_time_s=0.5), continuation=True)
-    nlp_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
+    nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
     return {"auto": Ladder((fast, nlp, nlp_cvodes, shooting)),
             "fast": Ladder((fast,)),

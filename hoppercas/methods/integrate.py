@@ -89,13 +89,15 @@ def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int
     return None
 
 
-def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL) -> np.ndarray:
+def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL, s_nodes=None) -> np.ndarray:
     """Independent check of a multiple-shooting solution: CVODES from each node to the next.
 
     Parameters
     ----------
     node_states : (n, N + 1) array
-        All states of the stage at equally spaced nodes in s (θ1 … θ2).
+        All states of the stage at the nodes (θ1 … θ2).
+    s_nodes : (N + 1,) array, optional
+        The nodes in s, increasing from 0 to 1; equally spaced if omitted.
 
     Returns
     -------
@@ -105,8 +107,11 @@ def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL
     node_states = np.asarray(node_states, dtype=float)
     N = node_states.shape[1] - 1
     F = chunk_integrator(stage_name, rtol).map(N)
+    s_nodes = np.linspace(0.0, 1.0, N + 1) if s_nodes is None else np.asarray(s_nodes, dtype=float)
+    if s_nodes.shape != (N + 1,):
+        raise ValueError(f"s_nodes must have {N + 1} entries (one per node), got shape {s_nodes.shape}")
     ps = np.vstack([np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1),
-                    np.linspace(0.0, 1.0, N + 1)[None, :N], np.full((1, N), 1.0 / N)])
+                    s_nodes[None, :N], np.diff(s_nodes)[None, :]])
     ends = call_integrator(lambda: F(x0=node_states[:, :N], p=ps)["xf"])[0]
     return np.abs(ends - node_states[:, 1:]) / np.maximum(1.0, np.abs(node_states[:, 1:]))
 

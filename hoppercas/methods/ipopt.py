@@ -30,7 +30,8 @@ from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.equations import THETA_W
 
-__all__ = ["IpoptNLP", "FieldSolver", "NLPWarmStart", "DEFAULT_TRANSCRIPTION", "CVODES_TRANSCRIPTION", "TASKS"]
+__all__ = ["IpoptNLP", "FieldSolver", "NLPWarmStart", "DEFAULT_TRANSCRIPTION", "CVODES_TRANSCRIPTION",
+           "GRADED_TRANSCRIPTION", "GRADED_CVODES_TRANSCRIPTION", "TASKS"]
 
 TASKS = ("order0", "order1", "velocity")
 #: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
@@ -38,6 +39,10 @@ TASKS = ("order0", "order1", "velocity")
 DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 #: Adaptive CVODES intervals: slow but accurate where steep fields defeat fixed steps.
 CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=16)
+#: The ladder's rungs: the same, with nodes graded towards a wall where the order-0 equations near
+#: their singularity (Φ → δ, docs/nlp.md); identical to the above wherever the walls are regular.
+GRADED_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8, grading=True)
+GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=16, grading=True)
 # The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
 _IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "print_level": 0, "sb": "yes",
@@ -78,7 +83,8 @@ class IpoptNLP:
 
     def describe(self) -> str:
         tr = self.transcription
-        return f"IPOPT on {tr.integrator} multiple shooting, N = {tr.N}, substeps = {tr.substeps}"
+        graded = ", nodes graded to singular walls" if tr.grading else ""
+        return f"IPOPT on {tr.integrator} multiple shooting, N = {tr.N}, substeps = {tr.substeps}{graded}"
 
 
 @dataclass(frozen=True)
@@ -165,9 +171,9 @@ class FieldSolver:
             warm = initial_guess.warm_start
             same_grid = isinstance(warm, NLPWarmStart) and warm.transcription == self.transcription
             values = warm.unknown_nodes.get(st.name) if same_grid else None
-            if values is None:  # another grid or method: resample the neighbour's fields in s
+            if values is None:  # another grid or method: resample the neighbour's fields at our nodes
                 half = initial_guess.hopper.half_angle
-                values = initial_guess.state(-half + 2 * half * s, names)
+                values = initial_guess.state(-half + 2 * half * self.transcription.s_of_nodes(s, p), names)
             free = initial_guess.free.get(st.name)
             if free is None or np.size(free) != st.n_free:
                 free = stage_initial_guess(st, s, p)[1]
@@ -202,8 +208,9 @@ class FieldSolver:
 
     def _recheck(self, tr, states, p) -> float:
         """Largest scaled CVODES interval defect (``interval_defects``), inf if CVODES fails."""
+        M = self.transcription.substeps
         try:
-            return float(np.max(interval_defects(tr.stage.name, states[:, ::self.transcription.substeps], p)))
+            return float(np.max(interval_defects(tr.stage.name, states[:, ::M], p, s_nodes=tr.s_at(p)[::M])))
         except IntegrationFailure:
             return math.inf
 
@@ -230,7 +237,7 @@ class FieldSolver:
         for name in self.chain:
             tr = self._built[name][0]
             if name.startswith("velocity"):  # also "velocity{k}" of the expansion to any order
-                failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_dense)
+                failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_at(p))
                 if failure is not None:
                     break
             guess, free_guess, lam = self._guess(tr, p, initial_guess)
@@ -273,7 +280,7 @@ class FieldSolver:
 def _assemble(material, hopper, solved, states, tr, p, free, failure, diag, warm, last_iterate=None):
     """FieldSolution of the stages that passed (rates from the ODE, BC residuals per stage)."""
     st = tr.stage
-    s = tr.s_dense
+    s = tr.s_at(p)
     theta_w = float(p[THETA_W])
     rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / (2 * theta_w)
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)

@@ -13,10 +13,16 @@ Interval integrators: ``"rk4"`` (fixed-step RK4 with ``substeps`` steps per
 interval; pure SX, code-generable), ``"collocation"`` (CasADi's collocation
 integrator, ``substeps`` finite elements of degree ``degree``), ``"cvodes"``
 (adaptive, ``rtol``).
+
+``grading=True`` lays the nodes out in a stretched variable x ∈ [0, 1] with s = S(x; p)
+(:func:`graded_s`): uniform where the walls are regular, clustered at the walls where the order-0
+equations approach their singularity (3.20) there (Φ → δ), so that fixed RK4 steps resolve the
+wall layers; docs/nlp.md derives the map.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -25,10 +31,51 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.stages import Stage
 
-__all__ = ["MultipleShooting", "Transcription", "INTEGRATORS"]
+__all__ = ["MultipleShooting", "Transcription", "INTEGRATORS", "graded_s", "grading_strength"]
 
 INTEGRATORS = ("rk4", "collocation", "cvodes")
 N_PARAMETERS = len(equations.PARAMETER_NAMES)
+#: Wall determinant below which the nodes are graded (:func:`grading_strength`); most designs have
+#: D_w ≥ 1 (ψ_w ≤ 45° gives D_w ≥ sin δ), the Φ → δ ends 0.01–0.05.
+GRADING_D_REF = 1.0
+
+
+def _wall_determinant(p):
+    """min over both walls of D = cos 2ψ_w + sin δ, the determinant factor of (3.5) (zero at (3.20))."""
+    delta = p[equations.DELTA]
+    d1 = ca.cos(2 * equations.psi_wall(delta, p[equations.MU_INSERT])) + ca.sin(delta)
+    d2 = ca.cos(2 * equations.psi_wall(delta, p[equations.MU_HOPPER])) + ca.sin(delta)
+    return ca.fmin(d1, d2)
+
+
+def grading_strength(p):
+    """λ of the graded map: acosh(max(1, D_ref / D_w)); 0 (uniform nodes) where D_w ≥ D_ref.
+
+    Near a wall where D_w is small the order-0 fields obey D dD/dθ ≈ const, so a map with
+    dθ/dx ∝ D² makes D, ψ⁰, σ⁰ and w ∝ 1/D smooth (exponential) in x.  The tanh map has
+    dθ/dx ∝ sech²: its end-to-centre ratio 1/cosh²λ = (D_w/D_ref)² gives that at the walls.
+    """
+    ratio = GRADING_D_REF / _wall_determinant(p)
+    # acosh' is infinite at 1: the floor keeps derivatives with respect to p finite (zero) where λ = 0.
+    return ca.if_else(ratio > 1, ca.acosh(ca.fmax(ratio, 1 + 1e-9)), 0.0)
+
+
+@functools.lru_cache(maxsize=1)
+def _graded_s_function() -> ca.Function:
+    """Numeric s(x; p) (x a row, broadcast over p), built once."""
+    xs, ps = ca.SX.sym("x"), ca.SX.sym("p", N_PARAMETERS)
+    return ca.Function("graded_s", [xs, ps], [graded_s(xs, ps)[0]])
+
+
+def graded_s(x, p):
+    """(s, ds/dx) of the graded map s = ½(1 + tanh(λ(2x − 1)) / tanh λ), uniform (s = x) for λ = 0."""
+    lam = grading_strength(p)
+    lam_safe = ca.fmax(lam, 1e-3)  # the graded branch is discarded at λ = 0; keep it finite there
+    u = 2 * x - 1
+    s_graded = 0.5 * (1 + ca.tanh(lam_safe * u) / ca.tanh(lam_safe))
+    ds_graded = lam_safe * (1 - ca.tanh(lam_safe * u) ** 2) / ca.tanh(lam_safe)
+    graded = lam > 0
+    return ca.if_else(graded, s_graded, x), ca.if_else(graded, ds_graded, 1.0)
 
 
 def _positive_int(name, value, minimum):
@@ -53,6 +100,8 @@ class MultipleShooting:
         Collocation polynomial degree (Legendre points), 1…9.
     rtol : float
         CVODES relative tolerance (absolute: rtol/10).
+    grading : bool
+        Nodes graded towards singular walls (:func:`graded_s`); False: equally spaced in s.
     """
 
     N: int = 20
@@ -60,6 +109,7 @@ class MultipleShooting:
     substeps: int = 4
     degree: int = 4
     rtol: float = 1e-12
+    grading: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "N", _positive_int("N", self.N, 1))
@@ -71,6 +121,8 @@ class MultipleShooting:
             raise ValueError(f"degree must be <= 9, got {self.degree}")
         if isinstance(self.rtol, bool) or not isinstance(self.rtol, (int, float)) or not 0 < self.rtol <= 1e-3:
             raise ValueError(f"rtol must be a number in (0, 1e-3], got {self.rtol!r}")
+        if not isinstance(self.grading, bool):
+            raise ValueError(f"grading must be True or False, got {self.grading!r}")
 
     @property
     def expandable(self) -> bool:
@@ -80,28 +132,30 @@ class MultipleShooting:
     def interval(self, st: Stage) -> ca.Function:
         """(x[n], s0, p[5]) → states at the ``substeps`` dense points of one interval, (n, substeps).
 
-        The last column is the interval's end state.
+        ``s0`` is the interval's start in the node variable (s itself unless ``grading``).  The last
+        column is the interval's end state.
         """
         n, M = st.n_states, self.substeps
         H = 1.0 / self.N
         x = ca.SX.sym("x", n)
         s0 = ca.SX.sym("s0")
         p = ca.SX.sym("p", N_PARAMETERS)
+        rhs = self._rhs_in_node_variable(st)
         if self.integrator == "rk4":
             h = H / M
             cols, xk = [], x
             for j in range(M):
                 s = s0 + j * h
-                k1 = st.rhs(s, xk, p)
-                k2 = st.rhs(s + h / 2, xk + h / 2 * k1, p)
-                k3 = st.rhs(s + h / 2, xk + h / 2 * k2, p)
-                k4 = st.rhs(s + h, xk + h * k3, p)
+                k1 = rhs(s, xk, p)
+                k2 = rhs(s + h / 2, xk + h / 2 * k1, p)
+                k3 = rhs(s + h / 2, xk + h / 2 * k2, p)
+                k4 = rhs(s + h, xk + h * k3, p)
                 xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
                 cols.append(xk)
             return ca.Function(f"{st.name}_rk4", [x, s0, p], [ca.horzcat(*cols)], ["x", "s0", "p"], ["xs"])
         # Adaptive or collocation: CasADi integrator on a local time τ ∈ [0, H] with s = s0 + τ.
         tau = ca.SX.sym("tau")
-        dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0), "ode": st.rhs(s0 + tau, x, p)}
+        dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0), "ode": rhs(s0 + tau, x, p)}
         grid = [H * (j + 1) / M for j in range(M)]
         if self.integrator == "cvodes":
             opts = {"abstol": self.rtol * 0.1, "reltol": self.rtol, "max_num_steps": 20000,
@@ -114,6 +168,22 @@ class MultipleShooting:
         xm, s0m, pm = ca.MX.sym("x", n), ca.MX.sym("s0"), ca.MX.sym("p", N_PARAMETERS)
         xs = F(x0=xm, p=ca.vertcat(pm, s0m))["xf"]
         return ca.Function(f"{st.name}_{self.integrator}_interval", [xm, s0m, pm], [xs], ["x", "s0", "p"], ["xs"])
+
+    def _rhs_in_node_variable(self, st: Stage):
+        """dx/d(node variable): the stage's dx/ds, times ds/dx where the nodes are graded."""
+        if not self.grading:
+            return st.rhs
+        xv, X, p = ca.SX.sym("xv"), ca.SX.sym("X", st.n_states), ca.SX.sym("p", N_PARAMETERS)
+        s, ds = graded_s(xv, p)
+        return ca.Function(f"{st.name}_graded_rhs", [xv, X, p], [st.rhs(s, X, p) * ds])
+
+    def s_of_nodes(self, x, p) -> np.ndarray:
+        """s at node-variable values ``x`` for parameters ``p`` (x itself unless ``grading``)."""
+        x = np.asarray(x, dtype=float)
+        if not self.grading:
+            return x
+        p_model = np.asarray(p, dtype=float)[:N_PARAMETERS]
+        return np.asarray(_graded_s_function()(x[None, :], p_model[:, None]).full()).ravel()
 
     def transcribe(self, st: Stage, symbolic: str | None = None) -> "Transcription":
         """Build the NLP of stage ``st`` (see :class:`Transcription`).
@@ -171,7 +241,12 @@ class Transcription:
         # Dense output: node 0, then the substep states of every interval, shape (n, N·M + 1).
         states = ca.horzcat(X[:, 0], dense)
         self.dense = ca.Function(f"{st.name}_dense", [x, p], [states, g], ["x", "p"], ["states", "g"])
+        #: the dense points in the node variable (in s itself unless ``method.grading``: :meth:`s_at`)
         self.s_dense = np.linspace(0.0, 1.0, N * M + 1)
+
+    def s_at(self, p) -> np.ndarray:
+        """s of the dense points (N·M + 1,) for the model parameters ``p``."""
+        return self.method.s_of_nodes(self.s_dense, p)
 
     @property
     def n_x(self) -> int:
