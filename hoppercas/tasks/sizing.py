@@ -381,8 +381,21 @@ class _NlpRung:
             if undefined:
                 return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
         name = sizing_stage_name(self.kind, 1, monolithic=True)
-        sol = self._solver(name, options).solve(material, hopper, initial_guess=_fields_or_none(fields_guess))
-        result = self._from_solution(sol, name, material, hopper, (0, 1))
+        start = _fields_or_none(fields_guess)
+        if start is None or all(start.has(n) for n in stage(name).states):
+            sol = self._solver(name, options).solve(material, hopper, initial_guess=start)
+            result = self._from_solution(sol, name, material, hopper, (0, 1))
+        else:  # a partial start (the stresses a failed staged chain reached) seeds the staged chain
+            result = _failed("nlp", self.kind, material, hopper, Status.NOT_CONVERGED, "not tried")
+        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
+            # The one NLP failed: the staged chain (the stresses first, then the curves through them)
+            # is better conditioned where the fields are steep at a wall (Φ → δ, docs/nlp.md).
+            staged = sizing_stage_name(self.kind, 1, monolithic=False)
+            sol = self._solver(staged, options).solve(material, hopper, initial_guess=_fields_or_none(fields_guess))
+            result = self._from_solution(sol, staged, material, hopper, (0, 1))
+            if result.r_star_order0 is not None or result.status is Status.BREAKDOWN or "order1" not in sol.stages:
+                # an answer, a verdict, or stresses this method cannot give (the next rung starts from its iterate)
+                return result
         if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
             # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
             # order-0 size is given and the ladder's next rung decides about order 1.
