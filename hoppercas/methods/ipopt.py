@@ -40,9 +40,11 @@ DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 #: Adaptive CVODES intervals: slow but accurate where steep fields defeat fixed steps.
 CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=16)
 #: The ladder's rungs: the same, with nodes graded towards a wall where the order-0 equations near
-#: their singularity (Φ → δ, docs/nlp.md); identical to the above wherever the walls are regular.
+#: their singularity (Φ → δ, docs/nlp.md); the same nodes as above wherever the walls are regular.
+#: The graded grid is coarser mid-gap: 32 dense points per CVODES interval keep the interpolated
+#: fields within 1e-8 there (16 gave 9e-8 at Φ = δ − 0.01°, measured against shooting at rtol 1e-14).
 GRADED_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8, grading=True)
-GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=16, grading=True)
+GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=32, grading=True)
 # The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
 _IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "print_level": 0, "sb": "yes",
@@ -252,7 +254,8 @@ class FieldSolver:
                            f"{name}: IPOPT returned '{out.ipopt_status}' after {out.iterations} iterations; "
                            f"re-check: max constraint violation {out.violation:.3g} (tolerance {tol:g})")
                 if out.finite:
-                    last_iterate = _assemble(material, hopper, [name], out.states, tr, p, free, failure, {}, None)
+                    last_iterate = _assemble(material, hopper, [name], out.states, tr, p, free, failure,
+                                             {"max_violation": out.violation}, None)
                 break
             if self.options.recheck:
                 defect = self._recheck(tr, out.states, p)
@@ -262,7 +265,8 @@ class FieldSolver:
                                f"{name}: re-integrating each shooting interval with CVODES misses the next node by "
                                f"up to {defect:.3g} (relative, tolerance {recheck_tol:g}): the "
                                f"{self.options.describe()} discretisation is too coarse here")
-                    last_iterate = _assemble(material, hopper, [name], out.states, tr, p, free, failure, {}, None)
+                    last_iterate = _assemble(material, hopper, [name], out.states, tr, p, free, failure,
+                                             {"max_violation": out.violation}, None)
                     break
             solved.append(name)
             good = (out.states, tr)

@@ -391,11 +391,14 @@ class _NlpRung:
             # The one NLP failed: the staged chain (the stresses first, then the curves through them)
             # is better conditioned where the fields are steep at a wall (Φ → δ, docs/nlp.md).
             staged = sizing_stage_name(self.kind, 1, monolithic=False)
+            one = result
             sol = self._solver(staged, options).solve(material, hopper, initial_guess=_fields_or_none(fields_guess))
             result = self._from_solution(sol, staged, material, hopper, (0, 1))
-            if result.r_star_order0 is not None or result.status is Status.BREAKDOWN or "order1" not in sol.stages:
-                # an answer, a verdict, or stresses this method cannot give (the next rung starts from its iterate)
+            if result.r_star_order0 is not None or result.status is Status.BREAKDOWN:
                 return result
+            # the next rung starts from whichever iterate came closer (the smaller constraint violation)
+            if _violation(one.last_iterate) < _violation(result.last_iterate):
+                result = one
         if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
             # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
             # order-0 size is given and the ladder's next rung decides about order 1.
@@ -414,7 +417,7 @@ class _NlpRung:
                 if why:
                     order0 = replace(order0, status=Status.BREAKDOWN, message=f"order 0 found; with correction: {why}")
             if order0.r_star_order0 is not None:
-                return replace(order0, last_iterate=sol.last_iterate)
+                return replace(order0, last_iterate=result.last_iterate)
         return result
 
     def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, failure=None):
@@ -424,6 +427,11 @@ class _NlpRung:
         result = _assemble("nlp", self.kind, material, hopper, sol.states, stage(name), sol.theta, free, sol,
                            failure=failure, diagnostics={"iterations": sol.diagnostics.get("iterations")})
         return result
+
+
+def _violation(iterate):
+    """Largest constraint violation of a failed NLP's last iterate (inf if there is none)."""
+    return iterate.diagnostics.get("max_violation", math.inf) if iterate is not None else math.inf
 
 
 def _fields_or_none(guess):
