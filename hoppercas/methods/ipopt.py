@@ -41,10 +41,11 @@ DEFAULT_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8)
 CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=16)
 #: The ladder's rungs: the same, with nodes graded towards a wall where the order-0 equations near
 #: their singularity (Φ → δ, docs/nlp.md); the same nodes as above wherever the walls are regular.
-#: The graded grid is coarser mid-gap: 32 dense points per CVODES interval keep the interpolated
-#: fields within 1e-8 there (16 gave 9e-8 at Φ = δ − 0.01°, measured against shooting at rtol 1e-14).
+#: The graded grid is coarser mid-gap, and a re-check that integrates towards a singular wall from an
+#: interpolated state amplifies the interpolation error: 64 dense points per CVODES interval keep both
+#: within 1e-8 (16 gave 9e-8 field error at Φ = δ − 0.01°, 32 a 4.5e-8 re-check defect at Φ = δ − 0.05°).
 GRADED_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8, grading=True)
-GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=32, grading=True)
+GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=64, grading=True)
 # The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
 _IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "print_level": 0, "sb": "yes",
