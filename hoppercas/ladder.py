@@ -27,7 +27,8 @@ import time
 from dataclasses import dataclass, replace
 
 from hoppercas.methods.fast import FixedStepShooting
-from hoppercas.methods.ipopt import GRADED_CVODES_TRANSCRIPTION, GRADED_TRANSCRIPTION, IpoptNLP
+from hoppercas.methods.ipopt import (CVODES_TRANSCRIPTION, DEFAULT_TRANSCRIPTION, GRADED_CVODES_TRANSCRIPTION,
+                                     GRADED_TRANSCRIPTION, IpoptNLP)
 from hoppercas.methods.shooting import Shooting
 from hoppercas.status import Attempt, Status
 
@@ -187,7 +188,12 @@ def _default_ladders():
     nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
     nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
-    return {"auto": Ladder((fast, nlp, nlp_cvodes, shooting)),
+    # auto keeps the uniform nodes for now: at Φ = δ − 0.01° a graded answer passes its own re-check but
+    # not verification.recheck_fields (2.6e-8, restarts from interpolated states towards the singular
+    # wall); there the reference answers, as before (docs/nlp.md).
+    auto_nlp = Rung("nlp", IpoptNLP(DEFAULT_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
+    auto_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting)),
             "fast": Ladder((fast,)),
             "nlp": Ladder((nlp, nlp_cvodes), budget_s=math.inf),
             "shooting": Ladder((shooting,), budget_s=math.inf)}
