@@ -390,6 +390,7 @@ class _NlpRung:
             result = self._from_solution(sol, name, material, hopper, (0, 1))
         else:  # a partial start (the stresses a failed staged chain reached) seeds the staged chain
             result = _failed("nlp", self.kind, material, hopper, Status.NOT_CONVERGED, "not tried")
+        stress_failed = False
         if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
             # The one NLP failed: the staged chain (the stresses first, then the curves through them)
             # is better conditioned where the fields are steep at a wall (Φ → δ, docs/nlp.md).
@@ -399,10 +400,13 @@ class _NlpRung:
             result = self._from_solution(sol, staged, material, hopper, (0, 1))
             if result.r_star_order0 is not None or result.status is Status.BREAKDOWN:
                 return result
+            # Not even its first stage, the order-0 stress, was solved: the order-0 sizing below, which
+            # contains that stress, is not tried (it would fail too, at the same cost: failures stay fast).
+            stress_failed = not sol.stages
             # the next rung starts from whichever iterate came closer (the smaller constraint violation)
             if _violation(one.last_iterate) < _violation(result.last_iterate):
                 result = one
-        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
+        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN and not stress_failed:
             # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
             # order-0 size is given and the ladder's next rung decides about order 1.
             name0 = sizing_stage_name(self.kind, 0, monolithic=True)
