@@ -9,7 +9,9 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
 2. A rung that gave up (``NOT_CONVERGED``, ``RECHECK_FAILED``) hands on to the next rung, warm-started
    from what it reached.  A rung marked ``continuation`` that does not converge from the
    boundary-value guess is first continued in wall friction (:data:`FRICTION_SCHEDULE`, from
-   frictionless walls, each step warm-started from the last; a failed step is halved).
+   frictionless walls, each step warm-started from the last; a failed step is halved).  A rung
+   with ``half_angle_from`` is then continued in the hopper half-angle θW, from a hopper of that
+   half-angle opened (or closed) to θW, on the same schedule (:func:`_continue`, one routine for both).
 3. A physical verdict (no order-0 solution, breakdown of the corrected characteristics) is
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
@@ -26,13 +28,15 @@ import math
 import time
 from dataclasses import dataclass, replace
 
+from hoppercas.model.parameters import Hopper
+
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import (CVODES_TRANSCRIPTION, DEFAULT_TRANSCRIPTION, GRADED_CVODES_TRANSCRIPTION,
                                      GRADED_TRANSCRIPTION, IpoptNLP)
 from hoppercas.methods.shooting import Shooting
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "FRICTION_SCHEDULE", "ladder_for"]
+__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
 #: The method names, with one meaning everywhere (README "Methods").
 METHODS = ("auto", "fast", "nlp", "shooting")
@@ -40,6 +44,9 @@ _OPTIONS = {"fast": FixedStepShooting, "nlp": IpoptNLP, "shooting": Shooting}
 #: Fractions of the wall friction of the friction continuation (then halved steps where one fails).
 FRICTION_SCHEDULE = (0.0, 0.25, 0.5, 0.75, 1.0)
 _MAX_HALVINGS = 4
+#: The hopper half-angle (degrees) the nlp ladder's half-angle continuation starts from: where IPOPT
+#: converges from the boundary-value guess on the designs of problems/ (docs/nlp.md, "Wide hoppers").
+HALF_ANGLE_FROM = 30.0
 
 
 @dataclass(frozen=True)
@@ -53,11 +60,14 @@ class Rung:
         The method's options (its frozen, validated options class).
     continuation : bool
         Continue in wall friction when a cold start does not converge.
+    half_angle_from : float, optional
+        Where that fails too, continue in the hopper half-angle from this angle (degrees, in (0, 90)).
     """
 
     method: str
     options: object
     continuation: bool = False
+    half_angle_from: float | None = None
 
     def __post_init__(self):
         if self.method not in _OPTIONS:
@@ -130,6 +140,13 @@ class Ladder:
                 result = _continue_in_friction(solve, rung, material, hopper, result)
                 attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
                                         result.status, result.message, time.perf_counter() - t0))
+                if (result.status is Status.NOT_CONVERGED and rung.half_angle_from is not None
+                        and hopper.half_angle != rung.half_angle_from):
+                    t0 = time.perf_counter()
+                    result = _continue_in_half_angle(solve, rung, material, hopper, result)
+                    attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in the half-angle from "
+                                            f"{rung.half_angle_from:g} deg", result.status, result.message,
+                                            time.perf_counter() - t0))
             else:
                 attempts.append(Attempt(rung.method, rung.describe(), result.status, result.message,
                                         time.perf_counter() - t0))
@@ -159,17 +176,46 @@ def _finish(result, answered_by, attempts):
 
 
 def _continue_in_friction(solve, rung, material, hopper, failed):
-    """Solve at frictionless walls, then step the friction up to its value, each step warm-started.
+    """Solve at frictionless walls, then step the friction up to its value (:func:`_continue`)."""
+    return _continue(solve, rung, lambda t: (material.with_friction_scaled(t), hopper), failed, "wall friction",
+                     "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction")
 
-    Returns the result at the full friction, or ``failed`` (with the furthest fraction reached
-    in its message) if the continuation stalls.
+
+def _continue_in_half_angle(solve, rung, material, hopper, failed):
+    """Solve in a hopper of half-angle ``rung.half_angle_from``, then open (or close) it to θW (:func:`_continue`).
+
+    Wide hoppers (θW ≥ 50°) and some narrow ones fail from the boundary-value guess while the same
+    material converges at 30° (docs/nlp.md, "Wide hoppers"); the guess is carried over in the
+    normalised angle, so each step starts from the previous hopper's fields.
+    """
+    start, end = float(rung.half_angle_from), float(hopper.half_angle)
+
+    def at(t):
+        return material, Hopper(start + t * (end - start), hopper.a)
+
+    # A step whose IPOPT answer fails only its CVODES re-check (RK4 steps too coarse in the widest hoppers,
+    # defects 1.3e-8 … 1.9e-8 at θW 55°–58°) still carries on: its iterate is the next step's start, and at
+    # θW that RECHECK_FAILED result hands its iterate on to the ladder's next rung (CVODES intervals).
+    return _continue(solve, rung, at, failed, f"the half-angle from {start:g} deg",
+                     f"failed at {start:g} deg", lambda t: f"reached {start + t * (end - start):.4g} deg",
+                     carry_rejected=True)
+
+
+def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry_rejected=False):
+    """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
+    design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times.
+
+    ``carry_rejected``: a step that ends in ``RECHECK_FAILED`` with an iterate counts as reached.
+    Returns the result at t = 1, or ``failed`` (with how far it got in its message) if it stalls.
     """
     fractions = list(FRICTION_SCHEDULE)
     reached, guess, halvings = None, None, 0
     while fractions:
         t = fractions[0]
-        result = solve(rung, material.with_friction_scaled(t), hopper, guess)
-        if result.status is Status.OK:
+        result = solve(rung, *at(t), guess)
+        rejected = (carry_rejected and result.status is Status.RECHECK_FAILED
+                    and getattr(result, "last_iterate", None) is not None)
+        if result.status is Status.OK or rejected:
             reached, guess = t, result
             fractions.pop(0)
             continue
@@ -179,13 +225,14 @@ def _continue_in_friction(solve, rung, material, hopper, failed):
         fractions.insert(0, 0.5 * (reached + t))
     if reached == 1.0:
         return guess
-    where = "failed at frictionless walls" if reached is None else f"reached {reached:.3g} of the wall friction"
-    return replace(failed, message=f"{failed.message}; continuation in wall friction {where}")
+    where = failed_at_start if reached is None else reached_at(reached)
+    return replace(failed, message=f"{failed.message}; continuation in {what} {where}")
 
 
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
-    nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
+    nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True,
+               half_angle_from=HALF_ANGLE_FROM)
     nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
     # auto keeps the uniform nodes for now: at Φ = δ − 0.01° a graded answer passes its own re-check but
