@@ -178,7 +178,8 @@ def _finish(result, answered_by, attempts):
 def _continue_in_friction(solve, rung, material, hopper, failed):
     """Solve at frictionless walls, then step the friction up to its value (:func:`_continue`)."""
     return _continue(solve, rung, lambda t: (material.with_friction_scaled(t), hopper), failed, "wall friction",
-                     "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction")
+                     "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction",
+                     carry_rejected=True)
 
 
 def _continue_in_half_angle(solve, rung, material, hopper, failed):
@@ -193,9 +194,6 @@ def _continue_in_half_angle(solve, rung, material, hopper, failed):
     def at(t):
         return material, Hopper(start + t * (end - start), hopper.a)
 
-    # A step whose IPOPT answer fails only its CVODES re-check (RK4 steps too coarse in the widest hoppers,
-    # defects 1.3e-8 … 1.9e-8 at θW 55°–58°) still carries on: its iterate is the next step's start, and at
-    # θW that RECHECK_FAILED result hands its iterate on to the ladder's next rung (CVODES intervals).
     return _continue(solve, rung, at, failed, f"the half-angle from {start:g} deg",
                      f"failed at {start:g} deg", lambda t: f"reached {start + t * (end - start):.4g} deg",
                      carry_rejected=True)
@@ -205,7 +203,10 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry_
     """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
     design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times.
 
-    ``carry_rejected``: a step that ends in ``RECHECK_FAILED`` with an iterate counts as reached.
+    ``carry_rejected``: a step that ends in ``RECHECK_FAILED`` with an iterate counts as reached: IPOPT
+    converged and only the discretisation is too coarse (RK4 steps in the widest hoppers, defects
+    1.3e-8 … 1.9e-8 at θW 55°–58°; velocity fields as ψ_w → 45°, 1.2e-8 … 3e-8), so its iterate is the
+    next step's start, and at t = 1 that RECHECK_FAILED result hands it on to the ladder's next rung.
     Returns the result at t = 1, or ``failed`` (with how far it got in its message) if it stalls.
     """
     fractions = list(FRICTION_SCHEDULE)

@@ -376,8 +376,9 @@ class _NlpRung:
         if isinstance(guess, SizingResult) and guess.last_iterate is not None:
             fields_guess = guess.last_iterate
         if self.kind == "velocity":
-            # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.
-            stress = self._solver("order1", options).solve(material, hopper)
+            # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.  It starts
+            # from the guess's stresses where there are any: a continuation's steps must reach this solve too.
+            stress = self._solver("order1", options).solve(material, hopper, initial_guess=_stress_start(fields_guess))
             if not stress.success:
                 return _failed("nlp", self.kind, material, hopper, stress.status, stress.message)
             undefined = velocity_characteristics_undefined(stress)
@@ -439,6 +440,14 @@ class _NlpRung:
 def _violation(iterate):
     """Largest constraint violation of a failed NLP's last iterate (inf if there is none)."""
     return iterate.diagnostics.get("max_violation", math.inf) if iterate is not None else math.inf
+
+
+def _stress_start(guess):
+    """A FieldSolution with the order-0 and order-1 stresses (a start for the stress solve), else None."""
+    fields = _fields_or_none(guess)
+    if fields is None or not fields.stages or not all(fields.has(n) for n in ("sigma0", "psi0", "w", "z")):
+        return None
+    return fields
 
 
 def _fields_or_none(guess):
