@@ -80,3 +80,34 @@ def test_nlp_alone_agrees_with_shooting_near_phi_equal_delta(scenario):
     names = ("sigma0", "psi0", "w", "z")
     a, b = fields.state(theta, names), tight.state(theta, names)
     assert (np.abs(a - b) / np.maximum(1.0, np.abs(b))).max() <= 1e-8
+
+
+#: Designs IPOPT alone used to give up on (NOT_CONVERGED) where shooting answers, answered since the
+#: ladder's continuations (docs/nlp.md, "Wide hoppers and velocity characteristics"): a wide hopper by
+#: the continuation in θW, the velocity sizings by the friction continuation carried to CVODES intervals.
+NLP_CONTINUED = [s for s in EDGE if s.name in ("edge_d40.25_phi33.71_tw58.33", "edge_velocity_d40_phi32.438_tw30",
+                                               "edge_velocity_d43.87_phi33.92_tw20.75")]
+
+
+def test_the_continued_designs_are_found():
+    assert len(NLP_CONTINUED) == 3, [s.name for s in NLP_CONTINUED]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", NLP_CONTINUED, ids=lambda s: s.name)
+def test_nlp_alone_agrees_with_shooting_after_continuation(scenario):
+    """IPOPT by itself (no shooting warm start) gives shooting's status and values (issue 18)."""
+    from hoppercas import Status
+    from hoppercas.verification import recheck_sizing
+
+    task = "size_velocity" if "size_velocity" in scenario.tasks else "size"
+    m, h = scenario.build()
+    res = size_insert(m, h, method="nlp", characteristics="velocity" if task == "size_velocity" else "stress")
+    ref = reference(scenario, task)
+    assert res.status is ref.status is Status.OK, (res.status.name, res.message, ref.status.name)
+    assert res.answered_by == "nlp"
+    assert any("continued" in a.settings for a in res.attempts), [a.settings for a in res.attempts]
+    for key in ("W_over_R_order0", "W_over_R_order1", "r_wall_order1"):
+        assert rel_error(getattr(res, key), getattr(ref, key)) <= 1e-8, (key, getattr(res, key), getattr(ref, key))
+    ok, _, why = recheck_sizing(res)
+    assert ok, why
