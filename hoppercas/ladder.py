@@ -75,6 +75,10 @@ class Rung:
         if not isinstance(self.options, _OPTIONS[self.method]):
             raise ValueError(f"options of a {self.method!r} rung must be a {_OPTIONS[self.method].__name__}, "
                              f"got {type(self.options).__name__}")
+        angle = self.half_angle_from
+        if angle is not None and not (isinstance(angle, (int, float)) and not isinstance(angle, bool)
+                                      and 0 < angle < 90):
+            raise ValueError(f"half_angle_from must be None or an angle in (0, 90) degrees, got {angle!r}")
 
     def describe(self) -> str:
         return self.options.describe()

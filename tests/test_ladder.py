@@ -71,6 +71,30 @@ def test_a_cold_rung_that_does_not_converge_is_continued_in_wall_friction():
     assert res.answered_by == "shooting"  # the continuation stalled short of the friction: handed on
 
 
+def test_where_the_friction_continuation_fails_a_rung_is_continued_in_the_half_angle():
+    """From half_angle_from to θW on the friction schedule; a re-check-rejected step is carried on, and at
+    θW that RECHECK_FAILED result hands its iterate to the next rung."""
+    calls, angles = [], []
+
+    def solve(rung, material, hopper, guess):
+        calls.append((rung.method, guess))
+        if rung.method == "shooting":
+            return Outcome(Status.OK, "shooting says OK", method="shooting")
+        angles.append(hopper.half_angle)
+        status = (Status.NOT_CONVERGED if hopper.half_angle > 50.0 and guess is None else
+                  Status.RECHECK_FAILED if hopper.half_angle > 52.0 else Status.OK)
+        return Outcome(status, f"nlp at {hopper.half_angle:g}", method="nlp", last_iterate=f"iterate at {hopper.half_angle:g}")
+
+    ladder = Ladder((Rung("nlp", IpoptNLP(), True, half_angle_from=30.0), Rung("shooting", Shooting())), 60.0)
+    res = ladder.climb(solve, M, Hopper(58.0))
+    assert res.answered_by == "shooting" and calls[-1][1] == "iterate at 58"
+    assert angles[-len(FRICTION_SCHEDULE):] == pytest.approx([30 + 28 * t for t in FRICTION_SCHEDULE])
+    assert "continued in the half-angle from 30 deg" in res.attempts[2].settings
+    assert res.attempts[2].status is Status.RECHECK_FAILED
+    with pytest.raises(ValueError, match="half_angle_from"):
+        Rung("nlp", IpoptNLP(), half_angle_from=90.0)
+
+
 def test_a_physical_verdict_is_confirmed_by_the_reference_which_may_overrule_it():
     calls = []
     res = _ladder("fast", "nlp", "shooting").climb(
