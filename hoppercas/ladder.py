@@ -183,7 +183,7 @@ def _continue_in_friction(solve, rung, material, hopper, failed):
     """Solve at frictionless walls, then step the friction up to its value (:func:`_continue`)."""
     return _continue(solve, rung, lambda t: (material.with_friction_scaled(t), hopper), failed, "wall friction",
                      "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction",
-                     carry_rejected=True)
+                     carry=(Status.RECHECK_FAILED,))
 
 
 def _continue_in_half_angle(solve, rung, material, hopper, failed):
@@ -200,17 +200,19 @@ def _continue_in_half_angle(solve, rung, material, hopper, failed):
 
     return _continue(solve, rung, at, failed, f"the half-angle from {start:g} deg",
                      f"failed at {start:g} deg", lambda t: f"reached {start + t * (end - start):.4g} deg",
-                     carry_rejected=True)
+                     carry=(Status.RECHECK_FAILED, Status.BREAKDOWN))
 
 
-def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry_rejected=False):
+def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=()):
     """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
     design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times.
 
-    ``carry_rejected``: a step that ends in ``RECHECK_FAILED`` with an iterate counts as reached: IPOPT
-    converged and only the discretisation is too coarse (RK4 steps in the widest hoppers, defects
-    1.3e-8 … 1.9e-8 at θW 55°–58°; velocity fields as ψ_w → 45°, 1.2e-8 … 3e-8), so its iterate is the
-    next step's start, and at t = 1 that RECHECK_FAILED result hands it on to the ladder's next rung.
+    ``carry``: statuses of a step that still count as reached (with an iterate or fields, the next
+    step's start).  ``RECHECK_FAILED``: IPOPT converged and only the discretisation is too coarse (RK4
+    steps in the widest hoppers, defects 1.3e-8 … 1.9e-8 at θW 55°–58°; velocity fields as ψ_w → 45°,
+    1.2e-8 … 3e-8); at t = 1 that result hands its iterate on to the ladder's next rung.  ``BREAKDOWN``
+    (the half-angle only): the path may cross a band of hoppers where the corrected curves break down
+    (shooting confirms it) while they are admissible again at θW; its fields still seed the next step.
     Returns the result at t = 1, or ``failed`` (with how far it got in its message) if it stalls.
     """
     fractions = list(FRICTION_SCHEDULE)
@@ -218,9 +220,9 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry_
     while fractions:
         t = fractions[0]
         result = solve(rung, *at(t), guess)
-        rejected = (carry_rejected and result.status is Status.RECHECK_FAILED
-                    and getattr(result, "last_iterate", None) is not None)
-        if result.status is Status.OK or rejected:
+        carried = (result.status in carry and (getattr(result, "last_iterate", None) is not None
+                                               or getattr(result, "fields", None) is not None))
+        if result.status is Status.OK or carried:
             reached, guess = t, result
             fractions.pop(0)
             continue

@@ -413,6 +413,10 @@ class _NlpRung:
             name0 = sizing_stage_name(self.kind, 0, monolithic=True)
             start = _fields_or_none(fields_guess)
             sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
+            if not sol0.success:
+                # as for order 1: the staged chain (the order-0 stress, then its curves) where the one NLP fails
+                name0 = sizing_stage_name(self.kind, 0, monolithic=False)
+                sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
             failure = (result.status, result.message)
             order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=failure)
             # (the stress fields only when order 0 was found: otherwise the next rung decides, sooner)
@@ -424,9 +428,42 @@ class _NlpRung:
                 why = _explain(stress, self.kind, 1, order0.r_star_order0)
                 if why:
                     order0 = replace(order0, status=Status.BREAKDOWN, message=f"order 0 found; with correction: {why}")
+                else:
+                    # The corrected curves do not break down: solve order 1 again from order 0 (its curves
+                    # and r* as the order-1 ones, as the reference's Newton starts).  From the stage's own
+                    # guess (r* = r_top / e) IPOPT can settle on a spurious discrete solution whose upstream
+                    # curve crosses a turning point between RK4 steps (edge_d49.58…: r*₁ 0.47 against 0.043).
+                    seeded = self._seeded_order1(options, material, hopper, sol0, name0, stress)
+                    if seeded is not None and seeded.status is Status.OK:
+                        return seeded
+                    if seeded is not None and seeded.last_iterate is not None:
+                        result = seeded  # the next rung starts from this iterate (on the right branch)
             if order0.r_star_order0 is not None:
                 return replace(order0, last_iterate=result.last_iterate)
         return result
+
+    def _seeded_order1(self, options, material, hopper, sol0, name0, stress):
+        """The corrected sizing (one NLP) started from the order-0 sizing ``sol0`` and the stresses
+        ``stress``: order-1 curves and r*₁ as the order-0 ones.  None where they lack a state."""
+        name = sizing_stage_name(self.kind, 1, monolithic=True)
+        names = stage(name).states
+        degrees = np.degrees(sol0.theta)
+        rows = []
+        for n in names:
+            source = n[:-1] + "0" if n.startswith("ln_r_") and n.endswith("1") else n
+            if sol0.has(source):
+                rows.append(sol0.state(degrees, (source,))[0])
+            elif stress.has(source):
+                rows.append(stress.state(degrees, (source,))[0])
+            else:
+                return None
+        r_star0 = float(sol0.free[name0][0])
+        seed = FieldSolution(method="nlp", status=Status.OK, message="seeded from order 0", material=material,
+                             hopper=hopper, stages=("seed",), theta=sol0.theta, states=np.vstack(rows),
+                             rates=np.zeros((len(rows), sol0.theta.size)), state_names=names,
+                             free={name: np.array([r_star0, r_star0])})
+        sol = self._solver(name, options).solve(material, hopper, initial_guess=seed)
+        return self._from_solution(sol, name, material, hopper, (0, 1))
 
     def _from_solution(self, sol: FieldSolution, name, material, hopper, orders, failure=None):
         if not sol.success:
