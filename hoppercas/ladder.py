@@ -28,12 +28,11 @@ import math
 import time
 from dataclasses import dataclass, replace
 
-from hoppercas.model.parameters import Hopper
-
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import (CVODES_TRANSCRIPTION, DEFAULT_TRANSCRIPTION, GRADED_CVODES_TRANSCRIPTION,
                                      GRADED_TRANSCRIPTION, IpoptNLP)
 from hoppercas.methods.shooting import Shooting
+from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
 __all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]

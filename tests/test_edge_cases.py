@@ -82,15 +82,17 @@ def test_nlp_alone_agrees_with_shooting_near_phi_equal_delta(scenario):
     assert (np.abs(a - b) / np.maximum(1.0, np.abs(b))).max() <= 1e-8
 
 
-#: Designs IPOPT alone used to give up on (NOT_CONVERGED) where shooting answers, answered since the
-#: ladder's continuations (docs/nlp.md, "Wide hoppers and velocity characteristics"): a wide hopper by
-#: the continuation in θW, the velocity sizings by the friction continuation carried to CVODES intervals.
-NLP_CONTINUED = [s for s in EDGE if s.name in ("edge_d40.25_phi33.71_tw58.33", "edge_velocity_d40_phi32.438_tw30",
-                                               "edge_velocity_d43.87_phi33.92_tw20.75")]
+#: Designs IPOPT alone used to give up on (NOT_CONVERGED) where shooting answers (docs/nlp.md, "Wide hoppers
+#: and velocity characteristics"): the wide hoppers by the continuation in θW and, where the corrected
+#: curve leaves the insert wall almost radially, order 1 re-solved from order 0; the velocity sizings by the
+#: friction continuation; each then answered by the CVODES rung from the carried iterate.
+NLP_CONTINUED = [s for s in EDGE if s.name in (
+    "edge_d49.58_phi20.68_tw51.58", "edge_d57.34_phi17.56_tw50.36", "edge_d40.25_phi33.71_tw58.33",
+    "edge_velocity_d40_phi32.438_tw30", "edge_velocity_d43.87_phi33.92_tw20.75")]
 
 
 def test_the_continued_designs_are_found():
-    assert len(NLP_CONTINUED) == 3, [s.name for s in NLP_CONTINUED]
+    assert len(NLP_CONTINUED) == 5, [s.name for s in NLP_CONTINUED]
 
 
 @pytest.mark.slow
