@@ -204,7 +204,8 @@ def _continue_in_half_angle(solve, rung, material, hopper, failed):
 
 def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=()):
     """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
-    design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times.
+    design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times
+    (not one with a physical verdict: it stops there).
 
     ``carry``: statuses of a step that still count as reached (with an iterate or fields, the next
     step's start).  ``RECHECK_FAILED``: IPOPT converged and only the discretisation is too coarse (RK4
@@ -225,8 +226,8 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
             reached, guess = t, result
             fractions.pop(0)
             continue
-        if reached is None or halvings >= _MAX_HALVINGS:
-            break
+        if reached is None or halvings >= _MAX_HALVINGS or result.status.physical:
+            break  # (a physical verdict on the way blocks the path: shorter steps would end there too)
         halvings += 1
         fractions.insert(0, 0.5 * (reached + t))
     if reached == 1.0:
