@@ -11,7 +11,8 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    boundary-value guess is first continued in wall friction (:data:`FRICTION_SCHEDULE`, from
    frictionless walls, each step warm-started from the last; a failed step is halved).  A rung
    with ``half_angle_from`` is then continued in the hopper half-angle θW, from a hopper of that
-   half-angle opened (or closed) to θW, on the same schedule (:func:`_continue`, one routine for both).
+   half-angle opened (or closed) to θW, on the same schedule (:func:`_continue`, one routine for both:
+   a step rejected only by its re-check still seeds the next, a physical verdict on the way ends it).
 3. A physical verdict (no order-0 solution, breakdown of the corrected characteristics) is
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
