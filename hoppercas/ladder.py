@@ -105,7 +105,7 @@ class Ladder:
         if not (isinstance(self.budget_s, (int, float)) and self.budget_s > 0):
             raise ValueError(f"budget_s must be a number > 0, got {self.budget_s!r}")
 
-    def climb(self, solve, material, hopper, initial_guess=None):
+    def climb(self, solve, material, hopper, initial_guess=None, finish=None):
         """Climb the ladder for one design.
 
         Parameters
@@ -115,6 +115,9 @@ class Ladder:
             result has ``status``, ``message`` and, on failure, may carry ``last_iterate``.
         initial_guess : result, optional
             A neighbouring answer (typed warm start), passed to the first rung.
+        finish : callable, optional
+            ``finish(result) -> dict`` of more fields to set on the reported result (the task's
+            timings), in the same copy as ``answered_by`` and ``attempts``.
 
         Returns
         -------
@@ -155,7 +158,7 @@ class Ladder:
                 attempts.append(Attempt(rung.method, rung.describe(), result.status, result.message,
                                         time.perf_counter() - t0))
             if result.status is Status.OK or result.status is Status.VELOCITY_SINGULAR:
-                return _finish(result, rung.method, attempts)
+                return _finish(result, rung.method, attempts, finish)
             if result.status.physical:
                 verdict = result
                 if i < len(rungs) - 1:
@@ -165,8 +168,8 @@ class Ladder:
             last = result
             i += 1
         if verdict is not None:  # a physical verdict: reported by the method that found it
-            return _finish(verdict, verdict.method, attempts)
-        return _finish(last, "", attempts)
+            return _finish(verdict, verdict.method, attempts, finish)
+        return _finish(last, "", attempts, finish)
 
 
 def _warm(previous, initial_guess):
@@ -175,8 +178,9 @@ def _warm(previous, initial_guess):
     return reached if reached is not None else initial_guess
 
 
-def _finish(result, answered_by, attempts):
-    return replace(result, answered_by=answered_by, attempts=tuple(attempts))
+def _finish(result, answered_by, attempts, finish=None):
+    more = finish(result) if finish is not None else {}
+    return replace(result, answered_by=answered_by, attempts=tuple(attempts), **more)
 
 
 def _continue_in_friction(solve, rung, material, hopper, failed):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import threading
 import time
-from dataclasses import replace
 
 from hoppercas.errors import SolverError
 from hoppercas.ladder import ladder_for
@@ -54,10 +53,12 @@ class FieldTask:
         require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, FieldSolution):
             raise ValueError(f"initial_guess must be a FieldSolution or None, got {type(initial_guess).__name__}")
+        def timing(result):
+            return {"diagnostics": {**result.diagnostics, "ladder_time_s": time.perf_counter() - t0}}
+
         t0 = time.perf_counter()
         with self._lock:
-            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess)
-        result = replace(result, diagnostics={**result.diagnostics, "ladder_time_s": time.perf_counter() - t0})
+            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess, finish=timing)
         if check and not result.success:
             raise SolverError(f"fields ({self.task}): {result.message}", result)
         return result

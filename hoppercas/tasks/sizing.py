@@ -22,6 +22,7 @@ their admissible range, the order-0 answer is still given and the status is ``BR
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
@@ -144,12 +145,15 @@ class SizingResult:
     def r_top(self) -> float:
         return self.hopper.r_top
 
+    @functools.cached_property
+    def _geometry(self) -> tuple:
+        """((R, W, W/R) or None) for orders 0 and 1, computed once (sweeps read them per point)."""
+        return tuple(None if r_star is None else insert_geometry(r_star, self.hopper.theta_w_rad, self.hopper.a)
+                     for r_star in (self.r_star_order0, self.r_star_order1))
+
     def _derived(self, order, what):
-        r_star = self.r_star_order0 if order == 0 else self.r_star_order1
-        if r_star is None:
-            return None
-        R, W, ratio = insert_geometry(r_star, self.hopper.theta_w_rad, self.hopper.a)
-        return {"R": R, "W": W, "W_over_R": ratio}[what]
+        geometry = self._geometry[order]
+        return None if geometry is None else geometry[("R", "W", "W_over_R").index(what)]
 
     @property
     def R_order0(self):
@@ -628,13 +632,14 @@ class SizingSolver:
         def solve_rung(rung, material, hopper, guess):
             return self._solve_rung(rung, material, hopper, guess, order)
 
+        def timings(result):
+            building = self.build_time_s - built
+            return {"solve_time_s": time.perf_counter() - t0 - building, "build_time_s": building}
+
         with self._lock:
             built = self.build_time_s
             t0 = time.perf_counter()
-            result = self.ladder.climb(solve_rung, material, hopper, initial_guess)
-            elapsed = time.perf_counter() - t0
-            building = self.build_time_s - built
-        result = replace(result, solve_time_s=elapsed - building, build_time_s=building)
+            result = self.ladder.climb(solve_rung, material, hopper, initial_guess, finish=timings)
         if check and not result.success:
             raise SolverError(f"sizing ({self.characteristics}): {result.message}", result)
         return result
