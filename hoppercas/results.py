@@ -14,7 +14,7 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 
 __all__ = ["FieldSolution", "hermite_interpolate", "velocity_singularity", "MAX_GRID_POINTS"]
 
@@ -70,7 +70,7 @@ def hermite_interpolate(x_nodes, y_nodes, dy_nodes, x):
 
 
 @dataclass(frozen=True)
-class FieldSolution:
+class FieldSolution(StatusResult):
     """Stress (and velocity) fields between the insert wall θ1 and the hopper wall θ2.
 
     Attributes
@@ -130,13 +130,6 @@ class FieldSolution:
     warm_start: object = field(default=None, repr=False)
     last_iterate: "FieldSolution | None" = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "status", Status(self.status))
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     @property
     def max_bc_residual(self) -> float:

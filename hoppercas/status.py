@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 from dataclasses import dataclass
 
-__all__ = ["Status", "Attempt", "EXIT_CODES"]
+__all__ = ["Status", "StatusResult", "Attempt", "EXIT_CODES"]
 
 
 class Status(enum.IntEnum):
@@ -94,3 +94,15 @@ class Attempt:
     def as_dict(self) -> dict:
         return {"method": self.method, "settings": self.settings, "status": int(self.status),
                 "status_name": self.status.name, "reason": self.reason, "time_s": self.time_s}
+
+
+class StatusResult:
+    """Base of the library's frozen result dataclasses: ``status`` is held as a :class:`Status`
+    (an int given is converted), and ``success`` says whether it is ``Status.OK``."""
+
+    def __post_init__(self):
+        object.__setattr__(self, "status", Status(self.status))
+
+    @property
+    def success(self) -> bool:
+        return self.status is Status.OK

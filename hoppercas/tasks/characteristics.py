@@ -21,7 +21,7 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["Characteristic", "trace_characteristic", "curve_margin", "ADMISSIBLE_MARGIN",
@@ -32,7 +32,7 @@ ADMISSIBLE_MARGIN = TOLERANCES["margin"]
 
 
 @dataclass(frozen=True)
-class Characteristic:
+class Characteristic(StatusResult):
     """One characteristic curve (θ, r) from the insert wall θ1 to the hopper wall θ2.
 
     Attributes
@@ -57,10 +57,6 @@ class Characteristic:
     theta_deg: np.ndarray = field(repr=False)
     r: np.ndarray = field(repr=False)
     min_margin: float = math.nan
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     @property
     def r_wall(self) -> float:

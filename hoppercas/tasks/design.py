@@ -31,7 +31,7 @@ from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.ladder import Ladder, Rung
 from hoppercas.methods.ipopt import IpoptNLP
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.tasks.sizing import insert_geometry, sizing_solver
 from hoppercas.model.stages import sizing_stage_name, stage
@@ -45,7 +45,7 @@ _RECHECK_TOLERANCE = TOLERANCES["design_constraint"]
 
 
 @dataclass(frozen=True)
-class DesignResult:
+class DesignResult(StatusResult):
     """Outcome of a design NLP.
 
     Attributes
@@ -69,10 +69,6 @@ class DesignResult:
     objective: float
     hopper: Hopper | None
     diagnostics: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
 
 class DesignProblem:

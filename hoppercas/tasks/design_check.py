@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.model.si import Design, InsertPosition, PaperProblem, insert_position, to_paper, unit_scale_problem
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 
 __all__ = ["DesignCheck", "MassFlowCheck", "WallStress", "check_design", "mass_flow_check",
            "WALL_POINTS", "PLACEMENT_RTOL"]
@@ -162,7 +162,7 @@ def _wall_stresses(problem: PaperProblem, fields, r_values) -> tuple:
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class DesignCheck:
+class DesignCheck(StatusResult):
     """Everything the designer's check found.
 
     Attributes
@@ -205,13 +205,6 @@ class DesignCheck:
     wall_stresses: tuple = ()
     warnings: tuple = ()
     diagnostics: dict = field(default_factory=dict, repr=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "status", Status(self.status))
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     @property
     def insert(self) -> InsertPosition | None:

@@ -35,7 +35,7 @@ from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, s
                                     stages_for)
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.results import FieldSolution, velocity_singularity
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, velocity_characteristics_undefined
 from hoppercas.model.equations import A_SCALE, THETA_W
 
@@ -67,7 +67,7 @@ def _status(name: str) -> Status:
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class ExpansionSizing:
+class ExpansionSizing(StatusResult):
     """Insert size by the stress truncated at each order k = 0 … K, and how the series behaves.
 
     Attributes
@@ -120,10 +120,6 @@ class ExpansionSizing:
     correction_ratios: tuple
     verdict: str
     diagnostics: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     @property
     def defined_order(self) -> int:

@@ -32,7 +32,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model import cone, equations
 from hoppercas.model.parameters import Hopper, Material
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 
 __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form_deg", "METHODS",
            "NLP_TRANSCRIPTION", "RTOL"]
@@ -60,7 +60,7 @@ def _status(name: str) -> Status:
 
 
 @dataclass(frozen=True)
-class MassFlowLimit:
+class MassFlowLimit(StatusResult):
     """θ_max(δ, Φ_w) and the radial stress field there.
 
     Attributes
@@ -112,10 +112,6 @@ class MassFlowLimit:
     mass_flow: bool | None = None
     limit: str | None = None
     diagnostics: dict = field(default_factory=dict, repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     def stresses(self) -> dict:
         """t_rr, t_rθ, t_θθ, t_φφ of the field at the limit (units ρ g r), arrays like ``theta_deg``."""

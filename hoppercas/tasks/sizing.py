@@ -41,7 +41,7 @@ from hoppercas.model.equations import insert_geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import initial_guess, sizing_stage_name, stage
 from hoppercas.results import FieldSolution
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 from hoppercas.model.expansion import MAX_ORDER
 from hoppercas.tasks.characteristics import (ADMISSIBLE_MARGIN, describe_breakdown, trace_characteristic,
                                              velocity_characteristics_undefined)
@@ -59,7 +59,7 @@ class FastWarmStart:
 
 
 @dataclass(frozen=True)
-class SizingResult:
+class SizingResult(StatusResult):
     """Insert size by the criterion, without (order 0) and with (order 1) the correction.
 
     Attributes
@@ -117,9 +117,6 @@ class SizingResult:
     expansion: ExpansionSizing | None = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
 
-    def __post_init__(self):
-        object.__setattr__(self, "status", Status(self.status))
-
     @property
     def W_over_R_by_order(self) -> tuple:
         """W/R for orders 0, 1 (this answer), then 2 … K of ``expansion`` (None where undefined)."""
@@ -136,10 +133,6 @@ class SizingResult:
     def expansion_verdict(self) -> str | None:
         """"converging", "not converging" or "undefined" (docs/expansion.md), None without ``expansion``."""
         return self.expansion.verdict if self.expansion is not None else None
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     @property
     def r_top(self) -> float:

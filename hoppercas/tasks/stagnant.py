@@ -19,7 +19,7 @@ import numpy as np
 from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.results import FieldSolution, hermite_interpolate
-from hoppercas.status import Status
+from hoppercas.status import Status, StatusResult
 from hoppercas.tasks.fields import solve
 
 __all__ = ["StagnantResult", "stagnant_zone", "stagnant_from_fields", "theta_star_from_fields"]
@@ -28,7 +28,7 @@ _QUARTER = math.pi / 4
 
 
 @dataclass(frozen=True)
-class StagnantResult:
+class StagnantResult(StatusResult):
     """Position of the stagnant-zone boundary.
 
     Attributes
@@ -63,13 +63,6 @@ class StagnantResult:
     answered_by: str = ""
     attempts: tuple = ()
     solve_time_s: float = math.nan
-
-    def __post_init__(self):
-        object.__setattr__(self, "status", Status(self.status))
-
-    @property
-    def success(self) -> bool:
-        return self.status is Status.OK
 
     def as_dict(self) -> dict:
         return {"theta_star_deg": self.theta_star_deg, "has_stagnant_zone": self.has_stagnant_zone,
