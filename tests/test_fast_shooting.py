@@ -77,19 +77,26 @@ def test_block_by_block_is_the_discretisation_on_any_grid():
     grid = np.linspace(0, 1, 17) ** 1.3  # graded
     out = np.asarray(attempt(F.default_guess(p), grid, p, [1e-8, 1e-12])).ravel()
     get = {k: out[o:o + s].reshape(sh, order="F") for k, (o, s, sh) in layout.items()}
+    for k, x in enumerate(_rk_all_states("sizing_stress", get["nodes"][:, 0], grid, p)):
+        assert np.max(np.abs(x - get["nodes"][:, k + 1])) <= 1e-12
+    assert get["residual"][0] <= RESIDUAL_TOLERANCE
+
+
+def _rk_all_states(stage_name, x0, grid, p):
+    """The nodes after each step of the fast path's RK6 scheme on ``grid``, integrating every state of
+    the stage at once (numpy, not the block-by-block CasADi code under test)."""
     from hoppercas.model.stages import stage
 
-    st = stage("sizing_stress")
-    x = get["nodes"][:, 0].copy()
-    for k in range(16):
+    st = stage(stage_name)
+    x = np.array(x0, dtype=float)
+    for k in range(len(grid) - 1):
         s, h = grid[k], grid[k + 1] - grid[k]
         ks = []
         for a, c in zip(F.TABLEAU_A, F.TABLEAU_C):
-            xi = x + h * sum((float(ai) * ki for ai, ki in zip(a, ks)), np.zeros(8))
+            xi = x + h * sum((float(ai) * ki for ai, ki in zip(a, ks)), np.zeros(st.n_states))
             ks.append(np.asarray(st.rhs(s + float(c) * h, xi, p)).ravel())
         x = x + h * sum(float(b) * ki for b, ki in zip(F.TABLEAU_B, ks))
-        assert np.max(np.abs(x - get["nodes"][:, k + 1])) <= 1e-12
-    assert get["residual"][0] <= RESIDUAL_TOLERANCE
+        yield x
 
 
 def test_typical_answer_within_its_estimate(fast):
@@ -234,18 +241,8 @@ def test_order2_blocks_are_the_discretisation_of_the_12_state_system():
     u0 = np.concatenate([np.asarray(F.default_guess(p)).ravel()[:3], np.zeros(4), [ln_top - 1]])
     out = np.asarray(attempt(u0, grid, p, [1e-8, 1e-12])).ravel()
     get = {k: out[o:o + s].reshape(sh, order="F") for k, (o, s, sh) in layout.items()}
-    from hoppercas.model.stages import stage
-
-    st = stage("sizing_order2_stress")
-    assert st.n_states == 12
-    x = get["nodes"][:, 0].copy()
-    for k in range(16):
-        s, h = grid[k], grid[k + 1] - grid[k]
-        ks = []
-        for a, c in zip(F.TABLEAU_A, F.TABLEAU_C):
-            xi = x + h * sum((float(ai) * ki for ai, ki in zip(a, ks)), np.zeros(12))
-            ks.append(np.asarray(st.rhs(s + float(c) * h, xi, p)).ravel())
-        x = x + h * sum(float(b) * ki for b, ki in zip(F.TABLEAU_B, ks))
+    assert get["nodes"].shape[0] == 12
+    for k, x in enumerate(_rk_all_states("sizing_order2_stress", get["nodes"][:, 0], grid, p)):
         assert np.max(np.abs(x - get["nodes"][:, k + 1]) / np.maximum(1, np.abs(x))) <= 1e-12
     assert get["residual"][0] <= RESIDUAL_TOLERANCE
     assert get["iterations"][2] == 1 and get["iterations"][3] == 1  # the linear blocks: one step
