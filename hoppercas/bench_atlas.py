@@ -79,7 +79,7 @@ def _row(engine, workers, points, wall, parent, children, **extra):
     return row
 
 
-def bench_atlas(n: int = 20, *, method: str = "fast", repeats: int = 1, workers: int = 2,
+def bench_atlas(n: int = 20, *, method: str = "fast-only", repeats: int = 1, workers: int = 2,
                 cluster: bool = True) -> dict:
     """Measure atlas throughput; returns a dict (see :func:`format_atlas_bench`).
 
@@ -88,7 +88,7 @@ def bench_atlas(n: int = 20, *, method: str = "fast", repeats: int = 1, workers:
     n : int
         Grid points per axis (n³ designs).
     method : {"fast", "auto"}
-        fast: the fast path alone (declined points get a status); auto: with its fallbacks.
+        fast-only: the fast path alone (declined points get a status); auto: with its fallbacks.
     repeats : int
         Timed runs per engine (the minimum wall time counts).
     workers : int
@@ -213,7 +213,7 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hoppercas.bench_atlas", description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=20, help="grid points per axis (default 20: 8000 designs)")
     parser.add_argument("--repeats", type=int, default=1)
-    parser.add_argument("--method", choices=("fast", "auto"), default="fast")
+    parser.add_argument("--method", choices=("fast-only", "auto"), default="fast-only")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-cluster", action="store_true", help="skip the dask LocalCluster")
     parser.add_argument("--json", action="store_true")

@@ -21,7 +21,9 @@ __all__ = ["main"]
 
 EXIT_OK, EXIT_INPUT, EXIT_FAILED = Status.OK.exit_code, Status.INVALID_INPUT.exit_code, Status.NOT_CONVERGED.exit_code
 _METHOD_HELP = ("auto (default): the fast path where it applies, then IPOPT, then the shooting reference; "
-                "fast: the fast path only (sizing); nlp: IPOPT on multiple shooting; shooting: the reference")
+                "fast: the fast path, then the reference (sizing); nlp: IPOPT on multiple shooting, then the "
+                "reference; shooting: the reference; fast-only: the fast path alone, which may decline (sizing, "
+                "for throughput)")
 FIELD_KEYS = ("theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1")
 
 
@@ -503,7 +505,7 @@ def _add_atlas_parser(subs):
                     help=f"a grid axis, end points included (repeatable; axes: {', '.join(_ATLAS_AXES)}; "
                          f"angles in degrees); the last one is the continuation axis")
     at.add_argument("--order", type=int, default=1, help="highest order stored for size (default 1)")
-    at.add_argument("--method", choices=("auto", "fast", "nlp", "shooting"), default="auto")
+    at.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     at.add_argument("--out", required=True, help="output file: .nc (netCDF) or .csv (one row per point)")
     at.add_argument("--plot", metavar="DIR", help="write contour maps (PNG) into this directory")
     at.add_argument("--workers", type=int, default=1, help="local processes (default 1: in process)")

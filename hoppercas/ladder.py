@@ -20,7 +20,12 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
 4. After ``budget_s`` seconds no further rung is started but the reference; the trail says which
    were skipped.
 
-:data:`LADDERS` names the ladders of ``method="auto" | "fast" | "nlp" | "shooting"``.
+:data:`LADDERS` names the ladders of ``method="auto" | "fast" | "nlp" | "shooting" | "fast-only"``.
+Each of the first four ends with the shooting reference, so that they return the same status for the
+same design (an answer where one exists): ``fast`` and ``nlp`` answer by their own method where it
+can, and the reference answers, or confirms the physical verdict, where it cannot.  ``fast-only``
+is the fast path alone, for throughput (atlases, the bench): where it declines it says so
+(``NOT_CONVERGED`` / ``RECHECK_FAILED``) and nothing else answers.
 """
 
 from __future__ import annotations
@@ -36,10 +41,14 @@ from hoppercas.methods.shooting import Shooting
 from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
+__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
 #: The method names, with one meaning everywhere (README "Methods").
-METHODS = ("auto", "fast", "nlp", "shooting")
+METHODS = ("auto", "fast", "nlp", "shooting", "fast-only")
+#: The methods that end with the reference: one status per design (``fast-only`` may decline).
+ANSWER_METHODS = ("auto", "fast", "nlp", "shooting")
+#: The methods that exist for insert sizing only (they start with the fast path).
+FAST_METHODS = ("fast", "fast-only")
 _OPTIONS = {"fast": FixedStepShooting, "nlp": IpoptNLP, "shooting": Shooting}
 #: Fractions of the wall friction of the friction continuation (then halved steps where one fails).
 FRICTION_SCHEDULE = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -253,13 +262,15 @@ def _default_ladders():
     auto_nlp = Rung("nlp", IpoptNLP(DEFAULT_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
     auto_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting)),
-            "fast": Ladder((fast,)),
-            "nlp": Ladder((nlp, nlp_cvodes), budget_s=math.inf),
-            "shooting": Ladder((shooting,), budget_s=math.inf)}
+            "fast": Ladder((fast, shooting)),
+            "nlp": Ladder((nlp, nlp_cvodes, shooting), budget_s=math.inf),
+            "shooting": Ladder((shooting,), budget_s=math.inf),
+            "fast-only": Ladder((fast,))}
 
 
 #: The ladders behind the method names.  ``auto``: the fast path, IPOPT on RK4 multiple shooting,
-#: IPOPT on CVODES intervals, the shooting reference.
+#: IPOPT on CVODES intervals, the shooting reference; ``fast`` and ``nlp``: their rungs, then the
+#: reference; ``fast-only``: the fast path alone.
 LADDERS = _default_ladders()
 
 
@@ -274,8 +285,8 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS} or a hoppercas.ladder.Ladder, got {method!r}")
     if not fast_available:
-        if method == "fast":
-            raise ValueError("method='fast' is available for insert sizing only; use 'auto', 'nlp' or 'shooting'")
+        if method in FAST_METHODS:
+            raise ValueError(f"method={method!r} is available for insert sizing only; use 'auto', 'nlp' or 'shooting'")
         if method == "auto":
             return Ladder(tuple(r for r in LADDERS["auto"].rungs if r.method != "fast"), LADDERS["auto"].budget_s)
     return LADDERS[method]

@@ -1,8 +1,9 @@
 """Hard cases × every method: the declared outcome (problems/hard.toml), the same physics giving the
 same status from every method; every answer passes the independent re-check and equals shooting's.
 
-A method may give up (NOT_CONVERGED, RECHECK_FAILED) only where it is a single method below the
-ladder (``nlp`` or ``fast`` alone); ``auto`` and the reference must give the declared status.
+Every method ends with the reference (hoppercas.ladder), so every one must give the declared
+status; only ``fast-only`` (the fast path alone, for throughput) may give up (NOT_CONVERGED,
+RECHECK_FAILED), and then it must say why.
 """
 
 import math
@@ -22,7 +23,7 @@ def check_outcome(result, expected: Status, method: str, reference=None):
     """The suite's verdict on one result (raises AssertionError): the declared status, or an explicit
     give-up of a single method; an answer must pass the re-check and equal the reference's."""
     if result.status is not expected:
-        assert method in ("nlp", "fast") and result.status in GAVE_UP, (
+        assert method == "fast-only" and result.status in GAVE_UP, (
             f"{method}: {result.status.name} where {expected.name} is declared: {result.message}")
         assert len(result.message) > 20
     numbers = [getattr(result, k, None) for k in ("r_star_order0", "r_star_order1")]
@@ -49,7 +50,7 @@ def test_fields(scenario, method):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ("auto", "fast", "shooting"))
+@pytest.mark.parametrize("method", ("auto", "fast", "fast-only", "shooting"))
 @pytest.mark.parametrize("scenario", HARD, ids=lambda s: s.name)
 def test_sizing(scenario, method):
     m, h = scenario.build()
@@ -72,7 +73,7 @@ def test_the_suite_fails_when_a_solver_fails_everywhere():
             failed = SizingResult(method="broken", characteristics="stress", status=Status.NOT_CONVERGED,
                                   message="a solver that fails everywhere: it never converges",
                                   material=scenario.build()[0], hopper=scenario.build()[1])
-            for method in ("auto", "shooting"):
+            for method in ("auto", "fast", "nlp", "shooting"):
                 with pytest.raises(AssertionError):
                     check_outcome(failed, expected, method)
 

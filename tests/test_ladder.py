@@ -130,11 +130,16 @@ def test_nobody_answers():
 
 
 def test_method_names_and_validation():
-    assert set(LADDERS) == {"auto", "fast", "nlp", "shooting"}
+    assert set(LADDERS) == {"auto", "fast", "nlp", "shooting", "fast-only"}
     assert [r.method for r in LADDERS["auto"].rungs] == ["fast", "nlp", "nlp", "shooting"]
+    # every answer method ends with the reference (one status per design); fast-only is the fast path alone
+    assert [r.method for r in LADDERS["fast"].rungs] == ["fast", "shooting"]
+    assert [r.method for r in LADDERS["nlp"].rungs] == ["nlp", "nlp", "shooting"]
+    assert [r.method for r in LADDERS["fast-only"].rungs] == ["fast"]
     assert [r.method for r in ladder_for("auto", fast_available=False).rungs] == ["nlp", "nlp", "shooting"]
-    with pytest.raises(ValueError, match="sizing only"):
-        ladder_for("fast", fast_available=False)
+    for method in ("fast", "fast-only"):
+        with pytest.raises(ValueError, match="sizing only"):
+            ladder_for(method, fast_available=False)
     with pytest.raises(ValueError, match="method must be"):
         ladder_for("quick")
     with pytest.raises(ValueError, match="options of a .nlp. rung must be"):

@@ -38,11 +38,9 @@ def _compare(design, method):
     res = size_insert(m, h, method=method)
     where = f"delta={delta:.4f}, wall_friction={phi:.4f}, half_angle={theta_w:.4f}, method={method}"
     problems = []
-    if res.status is not ref.status:
-        gave_up = res.status in (Status.NOT_CONVERGED, Status.RECHECK_FAILED)
-        if not (gave_up and method == "fast"):  # the fast path alone may hand on
-            problems.append(f"{where}: status {res.status.name} ({res.message[:120]}) vs shooting "
-                            f"{ref.status.name} ({ref.message[:120]})")
+    if res.status is not ref.status:  # every method ends with the reference: no give-up allowed
+        problems.append(f"{where}: status {res.status.name} ({res.message[:120]}) vs shooting "
+                        f"{ref.status.name} ({ref.message[:120]})")
     for key in ("W_over_R_order0", "W_over_R_order1"):
         a, b = getattr(res, key), getattr(ref, key)
         if a is not None and b is not None and not rel_error(a, b) <= RTOL:

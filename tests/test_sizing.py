@@ -103,7 +103,7 @@ def test_order1_breakdown_keeps_order0_and_says_why(method):
     res = size_insert(*s.build(), method=method)
     assert res.status is Status.BREAKDOWN and ref.status is Status.BREAKDOWN
     assert res.r_star_order1 is None and res.W_over_R_order1 is None
-    if method != "fast":  # the fast path reports the breakdown without an order-0 number
+    if method != "fast-only":  # the fast path alone reports the breakdown without an order-0 number
         assert rel_error(res.W_over_R_order0, ref.W_over_R_order0) <= 1e-8
         assert "admissible range" in res.message
     with pytest.raises(SolverError):

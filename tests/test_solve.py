@@ -168,17 +168,19 @@ def test_stagnant_case_returns_stresses_and_says_why(method):
     assert _field_error(sol, problems.reference(scenario, "order1"), h).max() <= 1e-7
 
 
-@pytest.mark.parametrize("method", ["auto", "shooting"])
+@pytest.mark.parametrize("method", ["auto", "nlp", "shooting"])
 def test_no_solution_is_the_same_verdict_from_the_ladder(method):
     sol = solve(*problems.family("special")[2].build(), "order0", method=method)
     assert not sol.success and sol.stages == () and sol.status is Status.NO_SOLUTION
     assert "no order-0 solution" in sol.message and sol.answered_by == "shooting"
 
 
-def test_nlp_alone_does_not_claim_no_solution():
-    """IPOPT alone cannot prove non-existence: it says it did not converge."""
+def test_nlp_hands_non_existence_to_the_reference():
+    """IPOPT cannot prove non-existence (it says it did not converge); method="nlp" ends with the
+    reference, which does: the same verdict as every other method."""
     sol = solve(*problems.family("special")[2].build(), "order0", method="nlp")
-    assert sol.status is Status.NOT_CONVERGED
+    assert sol.status is Status.NO_SOLUTION and sol.answered_by == "shooting"
+    assert [(a.method, a.status) for a in sol.attempts][0] == ("nlp", Status.NOT_CONVERGED)
 
 
 def test_bad_arguments():

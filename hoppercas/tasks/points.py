@@ -14,6 +14,7 @@ import os
 import numpy as np
 
 from hoppercas.status import Status
+from hoppercas.tasks.sizing import SIZE_KEYS
 
 __all__ = ["solve_point", "prepare", "worker_info", "by_order", "plain", "INVALID_INPUT"]
 
@@ -32,15 +33,14 @@ def plain(v):
     return float(v)
 
 
-def by_order(result, key: str, order: int) -> list:
-    """``key`` (r_star, W_over_R, R, W, r_wall) of a sizing result at orders 0..order (None where undefined)."""
-    seq = [getattr(result, f"{key}_order{k}", None) for k in (0, 1)]
-    expansion = getattr(result, "expansion", None)
-    if expansion is not None and order >= 2:
-        higher = {"r_star": expansion.r_star_by_order, "W_over_R": expansion.W_over_R_by_order,
-                  "R": expansion.R_by_order, "W": expansion.W_by_order, "r_wall": expansion.r_wall_by_order}[key]
-        seq += list(higher[2:])
-    return [plain(seq[k]) if k < len(seq) else None for k in range(order + 1)]
+def by_order(result, order: int) -> dict:
+    """``{key}_order{k}`` for r_star, W_over_R, R, W, r_wall of a sizing result and k = 0..order (plain
+    floats; None where undefined)."""
+    out = {}
+    for k, sizes in enumerate(result.sizes_by_order(order)):
+        for key, v in zip(SIZE_KEYS, sizes):
+            out[f"{key}_order{k}"] = plain(v)
+    return out
 
 
 def prepare(task: str, method: str) -> None:
@@ -63,7 +63,7 @@ def worker_info() -> dict:
     from hoppercas.tasks.sizing import sizing_solver
 
     fast = {f"size/{m}": sizing_solver("stress", m).fast_compiled
-            for t, m in sorted(_PREPARED) if t == "size" and m in ("auto", "fast")}
+            for t, m in sorted(_PREPARED) if t == "size" and m in ("auto", "fast", "fast-only")}
     return {"pid": os.getpid(), "solvers": sorted(f"{t}/{m}" for t, m in _PREPARED), "fast_compiled": fast,
             "cache_directory": cache_directory()}
 
@@ -78,10 +78,7 @@ def solve_point(task: str, material, hopper, guess, method: str, order: int = 1)
         from hoppercas.tasks.sizing import size_insert
 
         res = size_insert(material, hopper, method=method, order=order, initial_guess=guess)
-        out = {"answered_by": res.answered_by}
-        for key in ("r_star", "W_over_R", "R", "W", "r_wall"):
-            for k, v in enumerate(by_order(res, key, order)):
-                out[f"{key}_order{k}"] = v
+        out = {"answered_by": res.answered_by, **by_order(res, order)}
         # a broken-down corrected criterion still yields the order-0 size: keep it as a warm start
         return res.status, res.message, out, (res if res.r_star_order0 is not None else None)
     from hoppercas.tasks.fields import solve

@@ -48,7 +48,10 @@ from hoppercas.tasks.characteristics import (ADMISSIBLE_MARGIN, describe_breakdo
 from hoppercas.tasks.expansion import ExpansionSizing, judge_series, size_by_order
 from hoppercas.model.equations import THETA_W
 
-__all__ = ["SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
+#: The sizes of one order, in the order of :meth:`SizingResult.sizes_by_order`.
+SIZE_KEYS = ("r_star", "R", "W", "W_over_R", "r_wall")
+
+__all__ = ["SIZE_KEYS", "SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
 
 @dataclass(frozen=True)
@@ -173,6 +176,24 @@ class SizingResult(StatusResult):
     @property
     def W_over_R_order1(self):
         return self._derived(1, "W_over_R")
+
+    def sizes_by_order(self, order: int = 1) -> tuple:
+        """For orders 0..``order``: (r_star, R, W, W_over_R, r_wall) (:data:`SIZE_KEYS`), None where
+        undefined (orders above 1 from ``expansion``, None without it)."""
+        out = []
+        for k in range(order + 1):
+            if k < 2:
+                r_star, r_wall = (self.r_star_order0, self.r_wall_order0) if k == 0 else (self.r_star_order1,
+                                                                                          self.r_wall_order1)
+                R, W, W_over_R = self._geometry[k] or (None, None, None)
+            elif self.expansion is not None and k < len(self.expansion.r_star_by_order):
+                e = self.expansion
+                r_star, R, W, W_over_R, r_wall = (e.r_star_by_order[k], e.R_by_order[k], e.W_by_order[k],
+                                                  e.W_over_R_by_order[k], e.r_wall_by_order[k])
+            else:
+                r_star = R = W = W_over_R = r_wall = None
+            out.append((r_star, R, W, W_over_R, r_wall))
+        return tuple(out)
 
     def as_dict(self) -> dict:
         """The CLI's JSON keys."""

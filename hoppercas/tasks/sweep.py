@@ -29,8 +29,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from hoppercas.files import atomic_path, check_output_path
-from hoppercas.ladder import METHODS as LADDER_METHODS
+from hoppercas.ladder import FAST_METHODS, METHODS as LADDER_METHODS
 from hoppercas.model.parameters import Hopper, Material
+from hoppercas.status import Status
 from hoppercas.tasks import points as adapter  # (the name "points" is the sweeps' results)
 
 __all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASKS", "METHODS", "run_chunks",
@@ -38,7 +39,7 @@ __all__ = ["sweep", "SweepResult", "SweepPoint", "SWEEP_PARAMETERS", "SWEEP_TASK
 
 SWEEP_PARAMETERS = ("mu", "wall_friction", "delta", "half_angle", "a")
 SWEEP_TASKS = ("solve", "size", "stagnant")
-#: The ladder's method names (hoppercas.ladder); "fast" is for sizing only.
+#: The ladder's method names (hoppercas.ladder); "fast" and "fast-only" are for sizing only.
 METHODS = LADDER_METHODS
 #: The status of a point whose parameters are invalid (it is not solved).
 INVALID_INPUT_STATUS = adapter.INVALID_INPUT
@@ -231,6 +232,9 @@ def _shortened(run, base, parameter, good_value, good_guess, target, max_halving
     """Approach ``target`` from ``good_value`` in shorter steps; locate the existence limit if it fails."""
     lo, guess = good_value, good_guess
     hi = target
+    # A physical verdict at the target (breakdown, no solution) is a property of the equations there,
+    # not of the start: the halvings then only locate the limit, without trying the target again.
+    physical = Status(failed[0]).physical
     for _ in range(max_halvings):
         mid = 0.5 * (lo + hi)
         try:
@@ -243,6 +247,8 @@ def _shortened(run, base, parameter, good_value, good_guess, target, max_halving
             hi = mid  # the limit lies before mid
             continue
         lo, guess = mid, g
+        if physical:
+            continue
         material, hopper = point_inputs(base, parameter, target)
         status, message, outputs, g = run(material, hopper, guess)
         if g is not None:
@@ -361,8 +367,8 @@ def run_chunks(fn, chunks, *, executor=None, client=None, local_kwargs=None):
 def validate_method(task: str, method: str) -> None:
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if method == "fast" and task != "size":
-        raise ValueError(f"method 'fast' exists for task 'size' only (task {task!r}: use 'auto', 'nlp' or 'shooting')")
+    if method in FAST_METHODS and task != "size":
+        raise ValueError(f"method {method!r} exists for task 'size' only (task {task!r}: use 'auto', 'nlp' or 'shooting')")
 
 
 def positive_int(name, value, allow_none=True):
