@@ -14,7 +14,7 @@ from hoppercas.testing import family
 from hoppercas.verification import recheck_fields, recheck_sizing
 
 COLUMNS = (("fields", "auto"), ("fields", "nlp"), ("fields", "shooting"),
-           ("size", "auto"), ("size", "fast"), ("size", "nlp"), ("size", "shooting"))
+           ("size", "auto"), ("size", "fast"), ("size", "fast-only"), ("size", "nlp"), ("size", "shooting"))
 
 
 def run(scenario, task, method):

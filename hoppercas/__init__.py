@@ -12,7 +12,7 @@ Quick start::
     sol = solve(Material(40, wall_friction=23), Hopper(35))
     sol.sigma0([-35, 0, 35])
 
-Every task takes ``method="auto" | "fast" | "nlp" | "shooting"`` (:mod:`hoppercas.ladder`).
+Every task takes ``method="auto" | "fast" | "nlp" | "shooting"`` (sizing also ``"fast-only"``; :mod:`hoppercas.ladder`).
 """
 
 from hoppercas.codegen.export import export as export_c

@@ -280,7 +280,7 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
         Parameters not on the grid (Material/Hopper keyword arguments; ``a`` defaults to 1).
     order : int
         Highest order of the expansion stored for ``size`` (``order`` dimension 0..order); 1 today.
-    method : {"auto", "fast", "nlp", "shooting"}
+    method : {"auto", "fast", "nlp", "shooting", "fast-only"}
         auto: size by the compiled fast path (with its fallbacks), stagnant by shooting, solve by the NLP.
     executor : concurrent.futures.Executor, optional
         Runs the chunks; ``workers`` then states its parallelism (used only to group lines into chunks).

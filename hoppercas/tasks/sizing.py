@@ -587,7 +587,7 @@ class SizingSolver:
     Parameters
     ----------
     characteristics : {"stress", "velocity"}
-    method : {"auto", "fast", "nlp", "shooting"} or Ladder
+    method : {"auto", "fast", "nlp", "shooting", "fast-only"} or Ladder
         ``"auto"`` (default): the fast path, then IPOPT on RK4 multiple shooting, then IPOPT on
         CVODES intervals, then the shooting reference (:mod:`hoppercas.ladder`).
 
@@ -680,7 +680,7 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     characteristics : {"stress", "velocity"}
         Johanson's criterion uses stress characteristics; velocity is the variant the
         paper reports as asking for much larger inserts.
-    method : {"auto", "fast", "nlp", "shooting"} or Ladder
+    method : {"auto", "fast", "nlp", "shooting", "fast-only"} or Ladder
         See :class:`SizingSolver`; a cached solver per setting is reused.
     order : int
         1 (default): without and with the first-order correction.  K >= 2 adds the expansion to

@@ -393,7 +393,7 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     base : dict
         The fixed parameters as Material/Hopper keyword arguments, e.g.
         ``{"delta": 40, "wall_friction": 23, "half_angle": 35}``.
-    method : {"nlp", "shooting", "auto", "fast"}
+    method : {"nlp", "shooting", "auto", "fast", "fast-only"}
         ``nlp`` reuses one built solver and warm-starts; ``shooting`` solves each point anew;
         ``auto``/``fast`` (size): the fast path with its fallbacks, warm-started.
     executor : concurrent.futures.Executor, optional
