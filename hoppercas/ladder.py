@@ -35,7 +35,7 @@ import time
 from dataclasses import dataclass, replace
 
 from hoppercas.methods.fast import FixedStepShooting
-from hoppercas.methods.ipopt import (CVODES_TRANSCRIPTION, DEFAULT_TRANSCRIPTION, GRADED_CVODES_TRANSCRIPTION,
+from hoppercas.methods.ipopt import (GRADED_CVODES_TRANSCRIPTION,
                                      GRADED_TRANSCRIPTION, IpoptNLP)
 from hoppercas.methods.shooting import Shooting
 from hoppercas.model.parameters import Hopper
@@ -256,11 +256,10 @@ def _default_ladders():
                half_angle_from=HALF_ANGLE_FROM)
     nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
-    # auto keeps the uniform nodes for now: at Φ = δ − 0.01° a graded answer passes its own re-check but
-    # not verification.recheck_fields (2.6e-8, restarts from interpolated states towards the singular
-    # wall); there the reference answers, as before (docs/nlp.md).
-    auto_nlp = Rung("nlp", IpoptNLP(DEFAULT_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
-    auto_cvodes = Rung("nlp", IpoptNLP(CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    # auto: the same graded IPOPT rungs, without the half-angle continuation (auto's failures must stay
+    # within its 2-s budget; the reference answers those designs).
+    auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
+    auto_cvodes = nlp_cvodes
     return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting)),
             "fast": Ladder((fast, shooting)),
             "nlp": Ladder((nlp, nlp_cvodes, shooting), budget_s=math.inf),

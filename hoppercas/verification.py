@@ -62,9 +62,13 @@ def fitted_slopes(r_values, residuals: dict) -> dict:
 def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: float = RECHECK_TOLERANCE):
     """Independent re-check of any solver's fields: CVODES (rtol 1e-12) from node to node, and the BCs.
 
-    The solution's states are taken at ``intervals`` + 1 equally spaced angles; each piece is
-    re-integrated from the solution's own state, so the check is well conditioned even where a
-    single shot across the gap is not.  Returns ``(ok, worst, message)``.
+    The pieces end at about ``intervals`` + 1 of the solution's own nodes, spread evenly over its
+    node index (all of them where it has fewer): each piece is re-integrated from the solution's own
+    state there, so the check is well conditioned even where a single shot across the gap is not, and
+    no interpolation error enters it (near Φ = δ the fields are steep at a wall, where a solver grades
+    its nodes; interpolated states at equally spaced angles were off by 2.6e-8 there while the nodes
+    were right).  Defects are relative to max(1, |x|) (:func:`~hoppercas.methods.integrate.interval_defects`).
+    Returns ``(ok, worst, message)``.
     """
     from hoppercas.methods.integrate import IntegrationFailure, interval_defects
     from hoppercas.model.stages import stage
@@ -74,17 +78,24 @@ def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: floa
     # the largest field stage whose states the solution holds (a sizing solution holds order1's)
     name = next(n for n in ("velocity", "order1", "order0") if all(solution.has(k) for k in stage(n).states))
     names = stage(name).states
-    theta = np.linspace(-solution.hopper.half_angle, solution.hopper.half_angle, intervals + 1)
-    nodes = solution.state(theta, names)
+    theta = np.asarray(solution.theta, dtype=float)
+    states = solution.states[[solution.state_names.index(k) for k in names]]
+    theta_w = solution.hopper.theta_w_rad
+    s_all = (theta + theta_w) / (2 * theta_w)
+    picked = np.unique(np.round(np.linspace(0, theta.size - 1, min(intervals, theta.size - 1) + 1)).astype(int))
     p = parameter_vector(solution.material, solution.hopper)
     try:
-        defect = float(np.max(interval_defects(name, nodes, p)))
+        # the pieces (what accumulates over 1/intervals of the gap), and every node interval (so that
+        # no node escapes the check)
+        pieces = float(np.max(interval_defects(name, states[:, picked], p, s_nodes=s_all[picked])))
+        each = float(np.max(interval_defects(name, states, p, s_nodes=s_all)))
     except IntegrationFailure as exc:
         return False, float("inf"), f"re-integration failed: {exc}"
     bc = max(float(np.max(np.abs(v))) for v in solution.bc_residuals.values())
-    worst = max(defect, bc)
+    worst = max(pieces, each, bc)
     ok = bool(np.isfinite(worst) and worst <= tolerance)
-    return ok, worst, f"max interval defect {defect:.3g}, max BC residual {bc:.3g} (tolerance {tolerance:g})"
+    return ok, worst, (f"max defect {pieces:.3g} over {picked.size - 1} pieces and {each:.3g} over the "
+                       f"{theta.size - 1} node intervals, max BC residual {bc:.3g} (tolerance {tolerance:g})")
 
 
 def _trace_piecewise(fields: FieldSolution, r0, family, order, kind):

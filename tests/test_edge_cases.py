@@ -43,13 +43,8 @@ def test_the_phi_near_delta_designs_are_found():
     assert len(PHI_NEAR_DELTA) == 4, [s.name for s in PHI_NEAR_DELTA]
 
 
-_OPEN = pytest.mark.xfail(strict=True, reason="the answer (W/R within 3e-9) passes its own CVODES re-check but "
-                          "not verification.recheck_sizing (2.6e-8): docs/nlp.md, what is left")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("scenario", [pytest.param(s, marks=_OPEN) if s.material["wall_friction"] == 39.99 else s
-                                      for s in PHI_NEAR_DELTA], ids=lambda s: s.name)
+@pytest.mark.parametrize("scenario", PHI_NEAR_DELTA, ids=lambda s: s.name)
 def test_nlp_alone_agrees_with_shooting_near_phi_equal_delta(scenario):
     """IPOPT by itself (graded nodes, no shooting warm start) gives shooting's status and values (issue 18)."""
     import numpy as np

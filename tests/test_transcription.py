@@ -56,3 +56,17 @@ def test_interval_integrator_order(integrator, substeps, expected_order):
     # local error of a one-step method of order q is O(h^(q+1))
     slopes = np.diff(np.log(errors)) / np.log(0.5)
     assert np.all(np.abs(slopes - (expected_order + 1)) < 0.6), (errors, slopes)
+
+
+def test_graded_nodes_stay_distinct_at_phi_equal_delta():
+    """At Φ = δ (D_w = 0: no solution) the graded map must not put every node on a wall."""
+    import numpy as np
+
+    from hoppercas import Hopper, Material
+    from hoppercas.methods.ipopt import GRADED_TRANSCRIPTION
+    from hoppercas.model.parameters import parameter_vector
+
+    for phi in (30.0, 29.99):
+        s = GRADED_TRANSCRIPTION.s_of_nodes(np.linspace(0, 1, 241), parameter_vector(Material(30, wall_friction=phi),
+                                                                                Hopper(30)))
+        assert np.all(np.isfinite(s)) and np.all(np.diff(s) > 0) and s[0] == 0 and s[-1] == 1, (phi, s[:3])

@@ -60,3 +60,21 @@ def test_residual_test_catches_the_misprinted_T1phiphi(monkeypatch):
     slopes = fitted_slopes(R, res)
     assert abs(slopes["2.9"]) < 0.2
     assert abs(slopes["2.8"] - 1) < 0.2
+
+
+def test_field_recheck_sees_every_node_and_no_interpolation():
+    """recheck_fields re-integrates from the solution's own nodes: it passes a right answer on any
+    node grid, and fails one with a single node off by 1e-6 (relative), wherever that node is."""
+    import dataclasses
+
+    from hoppercas import Hopper, Material, solve
+    from hoppercas.verification import recheck_fields
+
+    sol = solve(Material(40, wall_friction=23), Hopper(35), method="nlp")
+    ok, worst, why = recheck_fields(sol)
+    assert ok and worst < 1e-9, why
+    for k in (1, sol.theta.size // 2, sol.theta.size - 2):  # 1: not the end of any of the 32 pieces
+        bad = sol.states.copy()
+        bad[0, k] *= 1 + 1e-6
+        ok, worst, why = recheck_fields(dataclasses.replace(sol, states=bad))
+        assert not ok and worst > 1e-7, (k, why)

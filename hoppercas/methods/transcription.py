@@ -38,6 +38,9 @@ N_PARAMETERS = len(equations.PARAMETER_NAMES)
 #: Wall determinant below which the nodes are graded (:func:`grading_strength`); most designs have
 #: D_w ≥ 1 (ψ_w ≤ 45° gives D_w ≥ sin δ), the Φ → δ ends 0.01–0.05.
 GRADING_D_REF = 1.0
+#: The smallest D_w the grading follows: at Φ = δ itself D_w = 0 (no solution, (3.20)) and the map
+#: would put every node on the walls; the Φ → δ ends that have solutions have D_w ≥ 0.01.
+GRADING_D_MIN = 1e-3
 
 
 def _wall_determinant(p):
@@ -49,13 +52,13 @@ def _wall_determinant(p):
 
 
 def grading_strength(p):
-    """λ of the graded map: acosh(max(1, D_ref / D_w)); 0 (uniform nodes) where D_w ≥ D_ref.
+    """λ of the graded map: acosh(max(1, D_ref / max(D_w, D_min))); 0 (uniform nodes) where D_w ≥ D_ref.
 
     Near a wall where D_w is small the order-0 fields obey D dD/dθ ≈ const, so a map with
     dθ/dx ∝ D² makes D, ψ⁰, σ⁰ and w ∝ 1/D smooth (exponential) in x.  The tanh map has
     dθ/dx ∝ sech²: its end-to-centre ratio 1/cosh²λ = (D_w/D_ref)² gives that at the walls.
     """
-    ratio = GRADING_D_REF / _wall_determinant(p)
+    ratio = GRADING_D_REF / ca.fmax(_wall_determinant(p), GRADING_D_MIN)
     # acosh' is infinite at 1: the floor keeps derivatives with respect to p finite (zero) where λ = 0.
     return ca.if_else(ratio > 1, ca.acosh(ca.fmax(ratio, 1 + 1e-9)), 0.0)
 
