@@ -36,11 +36,8 @@ def plain(v):
 def by_order(result, order: int) -> dict:
     """``{key}_order{k}`` for r_star, W_over_R, R, W, r_wall of a sizing result and k = 0..order (plain
     floats; None where undefined)."""
-    out = {}
-    for k, sizes in enumerate(result.sizes_by_order(order)):
-        for key, v in zip(SIZE_KEYS, sizes):
-            out[f"{key}_order{k}"] = plain(v)
-    return out
+    return {f"{key}_order{k}": None if v is None else float(v)
+            for k, sizes in enumerate(result.sizes_by_order(order)) for key, v in zip(SIZE_KEYS, sizes)}
 
 
 def prepare(task: str, method: str) -> None:

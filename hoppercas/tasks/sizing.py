@@ -664,10 +664,13 @@ _SOLVERS: dict = {}
 
 def sizing_solver(characteristics: str = "stress", method="auto") -> SizingSolver:
     """The process-wide cached :class:`SizingSolver` for these settings (built on first use)."""
-    key = (characteristics, ladder_for(method))
-    if key not in _SOLVERS:
-        _SOLVERS[key] = SizingSolver(characteristics, method)
-    return _SOLVERS[key]
+    # A method name is its own key (hashing a Ladder, a tree of frozen dataclasses, costs more than a
+    # fast-path call's Python part); a Ladder object, validated, is the key otherwise.
+    key = (characteristics, method if isinstance(method, str) else ladder_for(method))
+    solver = _SOLVERS.get(key)
+    if solver is None:
+        solver = _SOLVERS[key] = SizingSolver(characteristics, method)
+    return solver
 
 
 def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "stress", method="auto",
