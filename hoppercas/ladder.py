@@ -17,8 +17,12 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
    passed their re-check.
-4. After ``budget_s`` seconds no further rung is started but the reference; the trail says which
-   were skipped.
+4. After ``budget_s`` seconds no further rung, and no further step of a continuation, is started but
+   the reference; the trail says which were skipped.
+
+Before all of it: a design with a wall on the stress singularity (Φ = δ; ``Material.wall_on_stress_singularity``)
+has no order-0 solution, a fact of the equations known before any solve; the climb starts at the
+reference, which says so at once.
 
 :data:`LADDERS` names the ladders of ``method="auto" | "fast" | "nlp" | "shooting" | "fast-only"``.
 Each of the first four ends with the shooting reference, so that they return the same status for the
@@ -41,7 +45,7 @@ from hoppercas.methods.shooting import Shooting
 from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
+__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
 #: The method names, with one meaning everywhere (README "Methods").
 METHODS = ("auto", "fast", "nlp", "shooting", "fast-only")
@@ -56,6 +60,8 @@ _MAX_HALVINGS = 4
 #: The hopper half-angle (degrees) the nlp ladder's half-angle continuation starts from: where IPOPT
 #: converges from the boundary-value guess on the designs of problems/ (docs/nlp.md, "Wide hoppers").
 HALF_ANGLE_FROM = 30.0
+#: Seconds after which ``auto`` starts no rung and no continuation step but the reference.
+AUTO_BUDGET_S = 1.5
 
 
 @dataclass(frozen=True)
@@ -133,16 +139,21 @@ class Ladder:
         The answering (or the reporting) rung's result, with ``answered_by`` and ``attempts`` set.
         """
         t_start = time.perf_counter()
+        deadline = t_start + self.budget_s
         attempts, verdict, last = [], None, None
         rungs = list(self.rungs)
-        i = 0
+        # A wall on the stress singularity (Φ = δ) has no order-0 solution, known before any solve:
+        # the reference says so at once (rule 0).
+        i = len(rungs) - 1 if getattr(material, "wall_on_stress_singularity", "") else 0
         while i < len(rungs):
             rung = rungs[i]
-            if attempts and i < len(rungs) - 1 and time.perf_counter() - t_start > self.budget_s:
+            # (a rung is expected to take about as long as the longest try so far: one that would end
+            # past the budget is not started)
+            if attempts and i < len(rungs) - 1 and time.perf_counter() + max(a.time_s for a in attempts) > deadline:
                 for skipped in rungs[i:-1]:
                     attempts.append(Attempt(skipped.method, skipped.describe(), Status.NOT_CONVERGED,
-                                            f"not started: the ladder's time budget of {self.budget_s:g} s was spent",
-                                            0.0))
+                                            f"not started: it would end past the ladder's time budget of "
+                                            f"{self.budget_s:g} s", 0.0))
                 i = len(rungs) - 1  # the reference still decides
                 continue
             guess = initial_guess if last is None else _warm(last, initial_guess)
@@ -150,16 +161,17 @@ class Ladder:
             result = solve(rung, material, hopper, guess)
             if (rung.continuation and initial_guess is None and result.status is Status.NOT_CONVERGED
                     and float(material.mu) + float(material.insert_mu) > 0):
+                cold_s = time.perf_counter() - t0
                 attempts.append(Attempt(rung.method, rung.describe(), result.status,
-                                        f"{result.message} (from the boundary-value guess)", time.perf_counter() - t0))
+                                        f"{result.message} (from the boundary-value guess)", cold_s))
                 t0 = time.perf_counter()
-                result = _continue_in_friction(solve, rung, material, hopper, result)
+                result = _continue_in_friction(solve, rung, material, hopper, result, deadline, cold_s)
                 attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
                                         result.status, result.message, time.perf_counter() - t0))
                 if (result.status is Status.NOT_CONVERGED and rung.half_angle_from is not None
                         and hopper.half_angle != rung.half_angle_from):
                     t0 = time.perf_counter()
-                    result = _continue_in_half_angle(solve, rung, material, hopper, result)
+                    result = _continue_in_half_angle(solve, rung, material, hopper, result, deadline, cold_s)
                     attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in the half-angle from "
                                             f"{rung.half_angle_from:g} deg", result.status, result.message,
                                             time.perf_counter() - t0))
@@ -192,14 +204,14 @@ def _finish(result, answered_by, attempts, finish=None):
     return replace(result, answered_by=answered_by, attempts=tuple(attempts), **more)
 
 
-def _continue_in_friction(solve, rung, material, hopper, failed):
+def _continue_in_friction(solve, rung, material, hopper, failed, deadline=math.inf, expected_s=0.0):
     """Solve at frictionless walls, then step the friction up to its value (:func:`_continue`)."""
     return _continue(solve, rung, lambda t: (material.with_friction_scaled(t), hopper), failed, "wall friction",
                      "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction",
-                     carry=(Status.RECHECK_FAILED,))
+                     carry=(Status.RECHECK_FAILED,), deadline=deadline, expected_s=expected_s)
 
 
-def _continue_in_half_angle(solve, rung, material, hopper, failed):
+def _continue_in_half_angle(solve, rung, material, hopper, failed, deadline=math.inf, expected_s=0.0):
     """Solve in a hopper of half-angle ``rung.half_angle_from``, then open (or close) it to θW (:func:`_continue`).
 
     Wide hoppers (θW ≥ 50°) and some narrow ones fail from the boundary-value guess while the same
@@ -213,10 +225,11 @@ def _continue_in_half_angle(solve, rung, material, hopper, failed):
 
     return _continue(solve, rung, at, failed, f"the half-angle from {start:g} deg",
                      f"failed at {start:g} deg", lambda t: f"reached {start + t * (end - start):.4g} deg",
-                     carry=(Status.RECHECK_FAILED, Status.BREAKDOWN))
+                     carry=(Status.RECHECK_FAILED, Status.BREAKDOWN), deadline=deadline, expected_s=expected_s)
 
 
-def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=()):
+def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=(), deadline=math.inf,
+              expected_s=0.0):
     """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
     design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times
     (not one with a physical verdict: it stops there).
@@ -227,13 +240,21 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
     1.2e-8 … 3e-8); at t = 1 that result hands its iterate on to the ladder's next rung.  ``BREAKDOWN``
     (the half-angle only): the path may cross a band of hoppers where the corrected curves break down
     (shooting confirms it) while they are admissible again at θW; its fields still seed the next step.
+    No step is started that would end after ``deadline`` (``time.perf_counter()`` seconds: the ladder's
+    budget), a step taking about as long as the last (the first: ``expected_s``, the failed try's).
     Returns the result at t = 1, or ``failed`` (with how far it got in its message) if it stalls.
     """
     fractions = list(FRICTION_SCHEDULE)
-    reached, guess, halvings = None, None, 0
+    reached, guess, halvings, ran = None, None, 0, 0
+    out_of_time = False
     while fractions:
+        if time.perf_counter() + expected_s > deadline:
+            out_of_time = True
+            break
         t = fractions[0]
+        t0 = time.perf_counter()
         result = solve(rung, *at(t), guess)
+        expected_s, ran = time.perf_counter() - t0, ran + 1
         carried = (result.status in carry and (getattr(result, "last_iterate", None) is not None
                                                or getattr(result, "fields", None) is not None))
         if result.status is Status.OK or carried:
@@ -246,7 +267,12 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
         fractions.insert(0, 0.5 * (reached + t))
     if reached == 1.0:
         return guess
-    where = failed_at_start if reached is None else reached_at(reached)
+    if out_of_time and not ran:
+        where = "not started: it would end past the ladder's time budget"
+    else:
+        where = failed_at_start if reached is None else reached_at(reached)
+        if out_of_time:
+            where += ", then stopped: the next step would end past the ladder's time budget"
     return replace(failed, message=f"{failed.message}; continuation in {what} {where}")
 
 
@@ -260,7 +286,9 @@ def _default_ladders():
     # within its 2-s budget; the reference answers those designs).
     auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
     auto_cvodes = nlp_cvodes
-    return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting)),
+    # auto's budget leaves the reference half a second (its proof of NO_SOLUTION takes about 0.15 s):
+    # a failing design is reported within 2 s (the bench's failure-time row).
+    return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S),
             "fast": Ladder((fast, shooting)),
             "nlp": Ladder((nlp, nlp_cvodes, shooting), budget_s=math.inf),
             "shooting": Ladder((shooting,), budget_s=math.inf),
@@ -280,6 +308,9 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
     rung from ``auto`` and refuses ``method="fast"``.
     """
     if isinstance(method, Ladder):
+        if not fast_available and any(r.method == "fast" for r in method.rungs):
+            raise ValueError("method: a Ladder with a 'fast' rung is for insert sizing only (this task has no fast "
+                             "path); drop that rung")
         return method
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS} or a hoppercas.ladder.Ladder, got {method!r}")

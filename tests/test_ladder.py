@@ -124,6 +124,41 @@ def test_after_the_budget_only_the_reference_runs():
     assert len(skipped) == 2 and all(a.method == "nlp" for a in skipped)
 
 
+def test_a_rung_or_step_that_would_end_past_the_budget_is_not_started():
+    """Each try is expected to take as long as the longest so far: with 0.2 s tries and a 0.3 s budget,
+    the second rung (0.2 + 0.2 > 0.3) and the continuation's first step are not started."""
+    calls = []
+    res = _ladder("nlp", "nlp", "shooting", continuation=(0,), budget_s=0.3).climb(
+        _script({"nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION}, calls, sleep=0.2), M, H)
+    assert [c[0] for c in calls] == ["nlp", "shooting"] and res.status is Status.NO_SOLUTION
+    assert "continuation in wall friction not started" in res.attempts[1].reason
+    assert "would end past the ladder's time budget" in res.attempts[2].reason
+
+
+def test_a_continuation_stops_where_its_next_step_would_end_past_the_budget():
+    calls = []
+    outcomes = {"nlp": lambda m: Status.OK if float(m.mu) < 0.2 - 1e-12 else Status.NOT_CONVERGED,
+                "shooting": Status.OK}
+    res = _ladder("nlp", "shooting", continuation=(0,), budget_s=0.25).climb(_script(outcomes, calls, sleep=0.06),
+                                                                             M, H)
+    steps = [c for c in calls if c[0] == "nlp"][1:]
+    assert 1 <= len(steps) < len(FRICTION_SCHEDULE) and res.answered_by == "shooting"
+    assert "then stopped: the next step would end past the ladder's time budget" in res.attempts[1].reason
+
+
+@pytest.mark.parametrize("task", ["size", "fields"])
+def test_phi_equal_delta_goes_to_the_reference_at_once(task):
+    """Φ = δ puts ψ_w on the stress singularity: no order-0 solution, known before any solve."""
+    from hoppercas import size_insert, solve
+
+    m = Material(30, wall_friction=30)
+    assert "stress singularity" in m.wall_on_stress_singularity and not Material(30, wall_friction=29.9).wall_on_stress_singularity
+    t0 = time.perf_counter()
+    res = size_insert(m, Hopper(30)) if task == "size" else solve(m, Hopper(30))
+    assert res.status is Status.NO_SOLUTION and "stress singularity" in res.message
+    assert [a.method for a in res.attempts] == ["shooting"] and time.perf_counter() - t0 < 0.5
+
+
 def test_nobody_answers():
     res = _ladder("nlp").climb(_script({"nlp": Status.NOT_CONVERGED}, []), M, H)
     assert res.status is Status.NOT_CONVERGED and res.answered_by == ""
@@ -137,7 +172,7 @@ def test_method_names_and_validation():
     assert [r.method for r in LADDERS["nlp"].rungs] == ["nlp", "nlp", "shooting"]
     assert [r.method for r in LADDERS["fast-only"].rungs] == ["fast"]
     assert [r.method for r in ladder_for("auto", fast_available=False).rungs] == ["nlp", "nlp", "shooting"]
-    for method in ("fast", "fast-only"):
+    for method in ("fast", "fast-only", LADDERS["auto"]):
         with pytest.raises(ValueError, match="sizing only"):
             ladder_for(method, fast_available=False)
     with pytest.raises(ValueError, match="method must be"):

@@ -263,7 +263,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
 def _solve(material, hopper, task, rtol, nodes):
     p = parameter_vector(material, hopper)
     diagnostics = {"rtol": rtol, "nodes": nodes, "iterations": {}}
-    singular = _wall_on_stress_singularity(material)
+    singular = material.wall_on_stress_singularity
     if singular:
         return assemble_fields(material, hopper, [], None, p, (Status.NO_SOLUTION, singular), diagnostics)
     states, failure, solved = None, None, []
@@ -291,16 +291,6 @@ def _solve(material, hopper, task, rtol, nodes):
         if failure is not None:
             break
     return assemble_fields(material, hopper, solved, states, p, failure, diagnostics)
-
-
-def _wall_on_stress_singularity(material: Material) -> str:
-    """Message if a wall value ψ_w lies on the stress singularity (3.20) (Φ = δ), else ''."""
-    for where, psi in (("hopper", material.psi_w_hopper), ("insert", material.psi_w_insert)):
-        if math.cos(2 * psi) + math.sin(material.delta_rad) <= 1e-12:
-            return (f"no order-0 solution: the {where} wall friction equals the internal friction (Phi = delta), "
-                    f"so psi_w = {math.degrees(psi):.6g} deg lies on the stress singularity "
-                    f"cos 2 psi0 + sin delta = 0 (3.20)")
-    return ""
 
 
 def assemble_fields(material, hopper, solved, states, p, failure, diagnostics):

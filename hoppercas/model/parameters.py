@@ -158,6 +158,18 @@ class Material:
         """ψ_w of (3.6) on the insert wall, radians."""
         return equations.psi_wall(self.delta_rad, self.insert_mu)
 
+    @property
+    def wall_on_stress_singularity(self) -> str:
+        """Why there is no order-0 solution if a wall value ψ_w lies on the stress singularity (3.20),
+        cos 2ψ_w + sin δ = 0 (a wall friction equal to δ), else '' (a property of the equations,
+        known before any solve)."""
+        for where, psi in (("hopper", self.psi_w_hopper), ("insert", self.psi_w_insert)):
+            if math.cos(2 * psi) + math.sin(self.delta_rad) <= 1e-12:
+                return (f"no order-0 solution: the {where} wall friction equals the internal friction (Phi = delta), "
+                        f"so psi_w = {math.degrees(psi):.6g} deg lies on the stress singularity "
+                        f"cos 2 psi0 + sin delta = 0 (3.20)")
+        return ""
+
 
 @dataclass(frozen=True)
 class Hopper:
