@@ -53,6 +53,7 @@ __all__ = [
     "r_top",
     "insert_geometry",
     "characteristic_slopes_of",
+    "characteristic_slopes_of_deviator",
     "FULL_EQUATIONS",
     "functions",
 ]
@@ -378,23 +379,31 @@ def characteristic_slopes_of(S, delta, kind):
     stress of any order (:mod:`hoppercas.model.expansion`).
     """
     if kind == "stress":
-        eps = ca.pi / 4 - delta / 2
-        X, Y = -(S[0] - S[2]) / 2, -S[1]  # τ cos 2ψ, τ sin 2ψ
-        # tan ψ = Y / (τ + X) (|ψ| < π/2), so tan(ε ± ψ) is algebraic in T: the integrators'
-        # inner loop then needs one square root per curve instead of atan2 and tan.
-        R = ca.sqrt(X**2 + Y**2)  # τ
-        c = X + R  # 2τ cos²ψ
-        t_eps = ca.tan(eps)
-        # cos ψ = c/q and sin ψ = Y/q with q = √(2τc): the margins cos(ε ± ψ) without atan2 and cos.
-        q = ca.sqrt(2 * R * c)
-        cos_e, sin_e = ca.cos(eps), ca.sin(eps)
-        return (-(t_eps * c + Y) / (c - t_eps * Y), (t_eps * c - Y) / (c + t_eps * Y),
-                (cos_e * c - sin_e * Y) / q, (cos_e * c + sin_e * Y) / q)
+        return characteristic_slopes_of_deviator(-(S[0] - S[2]) / 2, -S[1], delta)  # τ cos 2ψ, τ sin 2ψ
     T = S
     D = T[2] - _mean(T)
     root = ca.sqrt(T[1] ** 2 + D**2)
     margin = D / (ca.fabs(T[1]) + ca.fabs(D) + ca.fabs(_mean(T)))
     return (T[1] - root) / D, (T[1] + root) / D, margin, margin
+
+
+def characteristic_slopes_of_deviator(X, Y, delta):
+    """The stress characteristics' slopes and margins of :func:`characteristic_slopes_of` from
+    X = τ cos 2ψ = −(S_rr − S_θθ)/2 and Y = τ sin 2ψ = −S_rθ of a stress S (or a positive multiple)
+    at the point: all they depend on.  The expansion of order ≥ 2 gives X and Y directly from its
+    states (:func:`hoppercas.model.expansion.truncated_scaled_deviator`), without σ^k, which cancels.
+    """
+    eps = ca.pi / 4 - delta / 2
+    # tan ψ = Y / (τ + X) (|ψ| < π/2), so tan(ε ± ψ) is algebraic in T: the integrators'
+    # inner loop then needs one square root per curve instead of atan2 and tan.
+    R = ca.sqrt(X**2 + Y**2)  # τ
+    c = X + R  # 2τ cos²ψ
+    t_eps = ca.tan(eps)
+    # cos ψ = c/q and sin ψ = Y/q with q = √(2τc): the margins cos(ε ± ψ) without atan2 and cos.
+    q = ca.sqrt(2 * R * c)
+    cos_e, sin_e = ca.cos(eps), ca.sin(eps)
+    return (-(t_eps * c + Y) / (c - t_eps * Y), (t_eps * c - Y) / (c + t_eps * Y),
+            (cos_e * c - sin_e * Y) / q, (cos_e * c + sin_e * Y) / q)
 
 
 # ---------------------------------------------------------------------------

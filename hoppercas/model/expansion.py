@@ -42,7 +42,7 @@ from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THET
 
 __all__ = ["MAX_ORDER", "Series", "equation_terms", "LEADING_POWER", "stress_state_names",
            "velocity_state_names", "dependencies", "block_sequence", "functions", "order_bc",
-           "coefficients_function", "truncated_scaled_stress"]
+           "coefficients_function", "truncated_scaled_stress", "truncated_scaled_deviator"]
 
 #: Highest order the stages register (the derivation itself has no limit; cost grows with k).
 MAX_ORDER = 6
@@ -272,6 +272,7 @@ class _Derivation:
         self.rate = {}   # block → d(states)/dθ (2,)
         self.T, self.pm, self.D = {}, {}, {}  # k → closure: T^k (4 list), p^k, (D_rr, D_θθ, D_φφ)^k
         self.sigma, self.e = {}, {}
+        self.wz = {}     # k → (w_k, z_k) of the closure: T^k_rr − T^k_θθ = −2 w_k, T^k_rθ = −z_k
         self.dT = {}     # k → dT^k/dθ (4 list), once all rates it needs are known
         self.velocity_done = -1
         self.stress_done = -1
@@ -411,6 +412,7 @@ class _Derivation:
         rate = _solve_affine(res, dxk)
         self._check_free_of(rate, placeholders, f"stress{k} rate")
         self.T[k], self.pm[k], self.D[k], self.sigma[k], self.e[k] = Tk, pk, Dk, sigma_k, e_k
+        self.wz[k] = (w, z)
         self.rate[("stress", k)] = rate
         self.dT[k] = [self.d_theta(t) for t in Tk]
         self.stress_done = k
@@ -494,6 +496,7 @@ def functions(kind: str, k: int) -> dict:
         out["closure"] = ca.Function(f"exp_stress{k}_closure", args,
                                      [ca.vertcat(*d.T[k]), d.sigma[k], d.e[k], ca.vertcat(*d.dT[k])],
                                      names, ["T", "sigma", "e", "dT"])
+        out["deviator"] = ca.Function(f"exp_stress{k}_deviator", args, [ca.vertcat(*d.wz[k])], names, ["wz"])
     _FUNCTIONS[key] = out
     return out
 
@@ -530,6 +533,18 @@ def truncated_scaled_stress(k: int, r, theta, x: dict, p):
         Tj = closure(theta, *[x[b] for b in dependencies("stress", j)], p)[0]
         S = Tj if j == 0 else S + r**j * Tj
     return S
+
+
+def truncated_scaled_deviator(k: int, r, theta, x: dict, p):
+    """(X, Y) = (−(S_rr − S_θθ)/2, −S_rθ) of S = :func:`truncated_scaled_stress`, = Σ_{j≤k} r^j (w_j, z_j):
+    what the stress characteristics depend on (:func:`hoppercas.model.equations.characteristic_slopes_of_deviator`),
+    from the closure's (w_j, z_j) directly — σ^j, which cancels in S_rr − S_θθ, is not computed."""
+    X = Y = 0
+    for j in range(k + 1):
+        deviator = functions("stress", j)["deviator"]
+        wz = deviator(theta, *[x[b] for b in dependencies("stress", j)], p)
+        X, Y = (wz[0], wz[1]) if j == 0 else (X + r**j * wz[0], Y + r**j * wz[1])
+    return X, Y
 
 
 def coefficients_function(K: int) -> ca.Function:

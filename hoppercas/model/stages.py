@@ -171,7 +171,13 @@ def _expansion_characteristic_block(kind, k):
     names = [_exp_name(b) for b in deps]
 
     def slopes(ln_r, th, x, p):
-        S = expansion.truncated_scaled_stress(k, ca.exp(ln_r), th, {b: x[n] for b, n in zip(deps, names)}, p)
+        fields = {b: x[n] for b, n in zip(deps, names)}
+        if kind == "stress" and k >= 2:
+            # The stress characteristics need only the deviator (X, Y): from (w_j, z_j), without σ^j
+            # (which cancels, and from order 2 on needs the velocities and their derivatives).
+            X, Y = expansion.truncated_scaled_deviator(k, ca.exp(ln_r), th, fields, p)
+            return equations.characteristic_slopes_of_deviator(X, Y, p[DELTA])
+        S = expansion.truncated_scaled_stress(k, ca.exp(ln_r), th, fields, p)
         return equations.characteristic_slopes_of(S, p[DELTA], kind)
 
     def rhs(th, x, p):
