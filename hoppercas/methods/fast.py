@@ -582,6 +582,134 @@ def _affine_block_solver(name: str, steps: int):
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
 
 
+def _homogeneous(name: str) -> bool:
+    """A linear block whose right-hand side has no inhomogeneous part (b ≡ 0, structurally) and whose
+    initial values are linear in the shooting unknowns (x(θ1) = 0 at u = 0): the velocities.  Its RK6
+    solution is then the tangents times u, and :func:`_homogeneous_block_solver` sweeps the tangents
+    alone, in their structural sparsity."""
+    st = stage(name)
+    nk = st.unknown.start
+    initial_values, _ = _parametrisation(name)
+    u = ca.SX.sym("u", initial_values.size1_in(0))
+    x0 = initial_values(u, ca.SX.sym("k", initial_values.size1_in(1)), ca.SX.sym("p", N_PARAMETERS))[0]
+    x = ca.SX.sym("x", st.n_states)
+    f = st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[nk:]
+    return (ca.substitute(f, x[nk:], ca.SX.zeros(st.n_unknown)).is_zero()
+            and ca.substitute(x0, u, ca.SX.zeros(u.numel())).is_zero())
+
+
+@functools.lru_cache(maxsize=None)
+def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tuple):
+    """:func:`_affine_step` for a homogeneous block (:func:`_homogeneous`): (parametric, step) with step
+    (S, q, s, h, K, p) → (S⁺, stage tangents [7 nnz], dx/ds's tangent [nnz]), S and its images held as
+    the nonzeros of the pattern ``tangent_triplet`` (n, m, rows, columns: which states depend on which
+    unknown), and q the nonzeros of A at the 7 stages (b is zero)."""
+    st = stage(name)
+    n, m, nz_rows, nz_cols = tangent_triplet
+    tangent_pattern = ca.Sparsity.triplet(n, m, list(nz_rows), list(nz_cols))
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)
+    y = ca.SX.sym("y", n)
+    matrices = []
+    for i in range(STAGES):
+        full = [ca.SX(0)] * st.n_states
+        for row, j in enumerate(known):
+            full[j] = K[row, i]
+        for row, j in enumerate(own):
+            full[j] = y[row]
+        f = st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
+        matrices.append(ca.jacobian(f, y))
+    pattern = matrices[0].sparsity()
+    for A in matrices[1:]:
+        pattern = pattern + A.sparsity()
+    nnz = pattern.nnz()
+    q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros()) for A in matrices]))
+    q = ca.SX.sym("q", q_exprs.numel())
+    S_nz = ca.SX.sym("S", tangent_pattern.nnz())
+    S = ca.SX(tangent_pattern, S_nz)
+
+    def held(M):
+        return ca.vertcat(*ca.project(M, tangent_pattern).nonzeros())
+
+    tangents, rate_tangents = [], []
+    for i in range(STAGES):
+        A = ca.SX(pattern, q[i * nnz:(i + 1) * nnz])
+        dX = S + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rate_tangents) if a), ca.SX(n, m))
+        tangents.append(dX)
+        rate_tangents.append(ca.mtimes(A, dX))
+    S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX(n, m))
+    tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
+    parametric = ca.Function(f"{tag}_homogeneous_parametric", [s, h, K, p], [q_exprs])
+    step = ca.Function(f"{tag}_rk_homogeneous", [S_nz, q, s, h, K, p],
+                       [held(S_next), ca.vertcat(*[held(t) for t in tangents]), held(rate_tangents[0])])
+    return parametric, step
+
+
+@functools.lru_cache(maxsize=None)
+def _homogeneous_block_solver(name: str, steps: int):
+    """:func:`_affine_block_solver` for a homogeneous block (:func:`_homogeneous`): one sweep of the
+    tangents alone (in their structural sparsity), the solution their combination with u — the same
+    numbers as the affine solver's from u0 = 0 (its nominal sweep is zero there), in half the work."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    own = tuple(range(nk, st.n_states))
+    n = len(own)
+    # Which states depend on which unknown: the initial values' pattern, closed under A's.
+    x = ca.SX.sym("x", st.n_states)
+    coupling = ca.jacobian(st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[nk:], x[nk:]).sparsity()
+    u_sym = ca.SX.sym("u", m)
+    tangent = ca.jacobian(initial_values(u_sym, ca.SX.sym("k", nk), ca.SX.sym("p", N_PARAMETERS))[0], u_sym).sparsity()
+    while True:
+        grown = tangent + ca.mtimes(ca.DM(coupling, 1), ca.DM(tangent, 1)).sparsity()
+        if grown.nnz() == tangent.nnz():
+            break
+        tangent = grown
+    nz_rows, nz_cols = tangent.get_triplet()
+    parametric, step = _homogeneous_step(name, own, tuple(range(nk)), (n, m, tuple(nz_rows), tuple(nz_cols)))
+    sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 1)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    bc, bc_all = _bc_functions(name, rows)
+    x0, v, dx0, dv = initial_values(u, xa_known, p)
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    S0 = ca.vertcat(*[dx0[r, c] for r, c in zip(nz_rows, nz_cols)])
+    S, dV, dR = sweep(S0, q, s_grid, h_grid, K, P)
+
+    # The solution at u: Σ_c (tangent column c) u[c], per step for the node, stage values and rate.
+    nnz = len(nz_rows)
+    w_s, T_s = ca.SX.sym("u", m), ca.SX.sym("T", nnz, STAGES + 2)
+    combination = ca.mtimes(ca.SX(ca.Sparsity.triplet(n, nnz, list(nz_rows), list(range(nnz))),
+                                  ca.vertcat(*[w_s[c] for c in nz_cols])), T_s)
+    combine = ca.Function(f"{name}_homogeneous_combination", [w_s, T_s], [combination]).map(steps)
+    S_end = ca.MX(tangent, S[:, -1])
+    x_end = ca.Function(f"{name}_homogeneous_end", [w_s, T_s[:, 0]], [combination[:, 0]])
+    res, ja, jb, jv = bc(x0, x_end(u, S[:, -1]), v, xa_known, xb_known, p)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, ca.densify(S_end)) + ca.mtimes(jv, dv)
+    du = -ca.solve(jac, res)
+    u_new = u + du
+    # per step: the node after it, its 7 stage values and its first stage's rate
+    held = ca.vertcat(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
+    XVR = combine(u_new, ca.reshape(held, nnz, (STAGES + 2) * steps))
+    XVR = ca.reshape(XVR, n * (STAGES + 2), steps)
+    X = XVR[:n, :]
+    V = ca.reshape(XVR[n:n * (STAGES + 1), :], n, STAGES * steps)
+    R = XVR[n * (STAGES + 1):, :]
+    x0_new = x0 + ca.mtimes(dx0, du)
+    v_new = v + ca.mtimes(dv, du) if nf else v
+    nodes = ca.horzcat(x0_new, X)
+    res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
+    return ca.Function(f"{name}_homogeneous_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
+                       [u_new, res, nodes, V, ca.MX(1), R, v_new],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+
+
 @functools.lru_cache(maxsize=None)
 def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins: bool):
     """The RK6 steps of a curves stage split into the downstream curve (``fixed``, an initial-value
@@ -718,7 +846,7 @@ def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False
     """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
     for the curves of every order, with their stage margins if ``margins``)."""
     if name in AFFINE_BLOCKS:
-        return _affine_block_solver(name, steps)
+        return _homogeneous_block_solver(name, steps) if _homogeneous(name) else _affine_block_solver(name, steps)
     if name.startswith("sizing"):
         return _curves_block_solver(name, steps, max_iterations, margins)
     return _block_solver(name, steps, max_iterations)
