@@ -484,6 +484,54 @@ def _block_solver(name: str, steps: int, max_iterations: int):
 AFFINE_BLOCKS = LINEAR_BLOCKS
 
 
+#: The blocks of the order-2 part alone (never in an order-0/1 solve): their generated code may be
+#: rearranged to the last bit (:func:`_shared_reciprocals`); the order-0/1 blocks' may not.
+ORDER2_BLOCKS = ("velocity1", "order2")
+
+
+def _shared_reciprocals(fn: ca.Function) -> ca.Function:
+    """``fn`` (an SX Function) with every division by a value that divides more than once replaced by a
+    product with its reciprocal, computed once: the same expressions to rounding (the reciprocal is
+    0.5 · (2 / d), which is fl(1/d) exactly and which CasADi does not fold back into a division).
+    The order-2 stress coefficients divide 258 times per step by about 50 values."""
+    inputs = fn.sx_in()
+    ops = [fn.instruction_id(k) for k in range(fn.n_instructions())]
+
+    def replay(uses=None):
+        work, producer, count, reciprocal = {}, {}, {}, {}
+        outputs = [[None] * fn.nnz_out(i) for i in range(fn.n_out())]
+        for k, op in enumerate(ops):
+            if op == ca.OP_OUTPUT:
+                i, nz = fn.instruction_output(k)
+                outputs[i][nz] = work[fn.instruction_input(k)[0]]
+                continue
+            o = fn.instruction_output(k)[0]
+            producer[o] = k
+            if op == ca.OP_INPUT:
+                i, nz = fn.instruction_input(k)
+                work[o] = inputs[i].nz[nz]
+            elif op == ca.OP_CONST:
+                work[o] = ca.SX(fn.instruction_constant(k))
+            else:
+                slots = fn.instruction_input(k)
+                args = [work[j] for j in slots]
+                if op == ca.OP_DIV:
+                    key = producer[slots[1]]
+                    count[key] = count.get(key, 0) + 1
+                    if uses is not None and uses[key] > 1:
+                        if key not in reciprocal:
+                            reciprocal[key] = 0.5 * (2 / args[1])
+                        work[o] = args[0] * reciprocal[key]
+                        continue
+                work[o] = ca.SX.unary(op, args[0]) if len(args) == 1 else ca.SX.binary(op, args[0], args[1])
+        return outputs, count
+
+    _, uses = replay()
+    outputs, _ = replay(uses)
+    return ca.Function(fn.name(), inputs, [ca.SX(fn.sparsity_out(i), ca.vertcat(*o)) if o else ca.SX(fn.sparsity_out(i))
+                                           for i, o in enumerate(outputs)], fn.name_in(), fn.name_out())
+
+
 @functools.lru_cache(maxsize=None)
 def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     """One RK6 step of a linear block and its tangents: (parametric, step) with step
@@ -535,6 +583,8 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX.zeros(n, n_unknowns))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p], [q_exprs])
+    if name in ORDER2_BLOCKS:
+        parametric = _shared_reciprocals(parametric)
     step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p],
                        [x_next, S_next, ca.horzcat(*values), ca.vertcat(*tangents), rates[0], rate_tangents[0]])
     return parametric, step
@@ -640,6 +690,8 @@ def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tupl
     S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX(n, m))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_homogeneous_parametric", [s, h, K, p], [q_exprs])
+    if name in ORDER2_BLOCKS:
+        parametric = _shared_reciprocals(parametric)
     step = ca.Function(f"{tag}_rk_homogeneous", [S_nz, q, s, h, K, p],
                        [held(S_next), ca.vertcat(*[held(t) for t in tangents]), held(rate_tangents[0])])
     return parametric, step
