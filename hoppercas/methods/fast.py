@@ -1311,15 +1311,31 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
         nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
         iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
+        # The half-step solve first, from the start (the fine grid's iteration limits): it costs half as
+        # much per Newton iteration, and the fine solve from its solution then needs one (ln r*₂ of the
+        # two grids differs by their discretisation errors).  Where it does not converge, the order of
+        # before: the fine solve from the start, the half-step one from its solution.
+        rest0 = u0[n_us:]
+        coarse_args = [coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p]
+        first_coarse = _chain_solve_from(kind, steps // 2, "fine", 2, 2)(rest0, *coarse_args)
+        coarse_ok = ca.logic_and(_finite(first_coarse[0], first_coarse[1]),
+                                 ca.mmax(ca.fabs(first_coarse[1])) <= RESIDUAL_TOLERANCE)
+        fine_start = ca.vertcat(rest0[:-1], ca.if_else(coarse_ok, first_coarse[0][-1], rest0[-1]))
         u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
-            kind, steps, "fine", 2, 2, True)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+            kind, steps, "fine", 2, 2, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
         u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
         nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
         rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
-        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = _chain_solve_from(
-            kind, steps // 2, "coarse", 2, 2)(u_rest, coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p)
+        again = _chain_solve_from(kind, steps // 2, "coarse", 2, 2)
+        symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
+        previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
+        keep_coarse = ca.Function(f"{kind}_keep_coarse_order2_N{steps}", symbols + previous, previous)
+        redo_coarse = ca.Function(f"{kind}_coarse_from_fine_order2_N{steps}", symbols + previous, again(*symbols))
+        coarse = ca.Function.conditional(f"{kind}_coarse_order2_N{steps}", [keep_coarse], redo_coarse)(
+            ca.logic_not(coarse_ok), u_rest, *coarse_args, *first_coarse)
+        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = coarse
         u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
         res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
         it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
