@@ -1543,6 +1543,7 @@ class FastSizingFunction:
         # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
         self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
                              for name, (offset, size, shape) in layout.items())
+        self._field_index = {name: (where, shape) for name, where, shape in self._fields}
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
@@ -1552,6 +1553,17 @@ class FastSizingFunction:
     def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
         attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays."""
+        out = self._run(u0, p, rtol, atol, grid)
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._fields}
+
+    def _evaluate_lazy(self, u0, p, rtol, atol, grid) -> "_Outputs":
+        """:meth:`evaluate` for :meth:`FastSizing.solve`: the same arrays, each made on first access
+        (an outcome reads about two thirds of them)."""
+        return _Outputs(self._run(u0, p, rtol, atol, grid), self._field_index)
+
+    def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
+        """One call: a copy of the packed output."""
         if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
             raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
                              f"got {np.size(u0)} and {np.size(p)}")
@@ -1563,9 +1575,7 @@ class FastSizingFunction:
             self._p[:] = np.ravel(p)
             self._tol[:] = (rtol, atol)
             self._call()
-            out = self._out.copy()
-        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
-                for name, where, shape in self._fields}
+            return self._out.copy()
 
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
@@ -1573,6 +1583,26 @@ class FastSizingFunction:
         At order 2 the sixth entry, ln r*₂'s start, is NaN: "start from the order-1 answer's ln r*₁"."""
         u = np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
         return u if self.order == 1 else np.append(u, math.nan)
+
+
+class _Outputs(dict):
+    """The outputs of one call as :meth:`FastSizingFunction.evaluate` returns them, each array made
+    on first access (a view of the call's copied output, reshaped where 2-D)."""
+
+    __slots__ = ("_out", "_index")
+
+    def __init__(self, out, index):
+        super().__init__()
+        self._out, self._index = out, index
+
+    def __missing__(self, name):
+        where, shape = self._index[name]
+        value = self._out[where] if shape is None else self._out[where].reshape(shape, order="F")
+        self[name] = value
+        return value
+
+    def __contains__(self, name):
+        return name in self._index
 
 
 _CACHE: dict = {}
@@ -1835,6 +1865,7 @@ class FastSizing:
         self.kind, self.settings, self.order = kind, settings, order
         self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
         self.state_names = stage(self.function.stage_names[-1]).states
+        self._order2_state_names = stage(self.function.order2_stage_names[-1]).states if order == 2 else ()
 
     @property
     def compiled(self) -> bool:
@@ -1879,7 +1910,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function.evaluate(u0, p, rtol, atol, grid)
+        out = self.function._evaluate_lazy(u0, p, rtol, atol, grid)
         return self._outcome(out, p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
@@ -1898,10 +1929,10 @@ class FastSizing:
         order2 = None
         if self.order == 2:
             order2 = self._order2(out, p, rtol, atol)
-            r_star, r_wall, W_over_R, estimates, relative = (
-                np.array((a[0], a[1], b)) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
-                                                       (W_over_R, order2.W_over_R), (estimates, order2.estimate),
-                                                       (relative, order2.relative_estimate)))
+            r_star, r_wall, W_over_R, estimates, relative = np.array(
+                [(a[0], a[1], b) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
+                                              (W_over_R, order2.W_over_R), (estimates, order2.estimate),
+                                              (relative, order2.relative_estimate))])
         return FastOutcome(
             status=status, reason=reason, r_star=r_star, r_wall=r_wall,
             W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
@@ -1935,7 +1966,7 @@ class FastSizing:
             iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
             steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),
             residual=float(out[pre + "residual"][0]), min_margin=out[pre + "min_margin"],
-            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=stage(fn.order2_stage_names[-1]).states,
+            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=self._order2_state_names,
             stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
 
 
