@@ -480,7 +480,8 @@ def _block_solver(name: str, steps: int, max_iterations: int):
 #: (:func:`_affine_block_solver`); no second sweep, and the step is matrix-vector arithmetic in the
 #: coefficients A, b of the right-hand side (:func:`_affine_step`).  Instructions per step, against a
 #: Newton step and a plain sweep on the right-hand side's own expressions: order 1 1334 (1983),
-#: velocity 0+1 1512 (1738), order 2 3625 (4219).
+#: velocity 0+1 1512 (1738), order 2 3625 (4219).  The velocities are homogeneous
+#: (:func:`_homogeneous`): their tangents alone, 942.
 AFFINE_BLOCKS = LINEAR_BLOCKS
 
 
