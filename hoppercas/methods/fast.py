@@ -823,12 +823,57 @@ def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins:
     return parametric, ivp, nominal, sensitivity
 
 
+#: :func:`_curves_block_solver` with ``refine`` (the fine solve from the half-step solution): where its
+#: first Newton step is at most this (relative to max(1, |u|)), the solution is the first sweep's
+#: nodes, stage values and rates plus their tangents times the step (exact to O(step²), below
+#: 1e-13), instead of a second sweep; else Newton as usual.
+REFINE_STEP = 1e-7
+
+
 @functools.lru_cache(maxsize=None)
-def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool):
+def _curve_refine_step(name: str, shot: tuple):
+    """One RK6 step of the upstream curve (``shot``, one state, one unknown) with the tangents of all it
+    gives: (x, S, s, h, K, p) → (x⁺, S⁺, stage values [1, 7], their tangents, dx/ds, its tangent, the
+    margins at the stages [1, 7], their tangents)."""
+    st = stage(name)
+    nk = st.unknown.start
+    if len(shot) != 1:
+        raise RuntimeError(f"{name}: the refining solve is for one upstream curve")
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", nk, STAGES)
+    x, S = ca.SX.sym("x"), ca.SX.sym("S")
+    row = st.margin_states.index(st.states[shot[0]])
+
+    def full(i, y):
+        states = [K[j, i] for j in range(nk)] + [ca.SX(0)] * (st.n_states - nk)
+        states[shot[0]] = y
+        return ca.vertcat(*states)
+
+    values, rates, margins = [], [], []
+    for i in range(STAGES):
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX(0))
+        values.append(X)
+        rates.append(st.rhs(s + float(TABLEAU_C[i]) * h, full(i, X), p)[shot[0]])
+        margins.append(st.margins(s + float(TABLEAU_C[i]) * h, full(i, X), p)[row])
+    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX(0))
+    nominal = ca.vertcat(x_next, *values, rates[0], *margins)
+    both = ca.cse(ca.vertcat(nominal, ca.jtimes(nominal, x, S)))
+    n = nominal.numel()
+    parts = []
+    for base in (0, n):
+        parts.append((both[base], both[base + 1:base + 1 + STAGES].T, both[base + 1 + STAGES],
+                      both[base + 2 + STAGES:base + n].T))
+    (xn, V, R, M), (dxn, dV, dR, dM) = parts
+    return ca.Function(f"{name}_curves_refine_rk", [x, S, s, h, K, p], [xn, dxn, V, dV, R, dR, M, dM])
+
+
+@functools.lru_cache(maxsize=None)
+def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool, refine: bool = False):
     """The solve of a curves block (either family, any order: one shared parametric part,
     :func:`_curve_steps`), the outputs of :func:`_block_solver`; with ``margins`` an eighth, the
     curves' margins at every RK stage [n_curves, 7 steps] (margin_states order), and Newton on the
-    upstream curves is not run where a downstream one is already inadmissible."""
+    upstream curves is not run where a downstream one is already inadmissible.  ``refine`` (with
+    ``margins``; u0 the half-step solution): see :data:`REFINE_STEP`."""
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
@@ -875,11 +920,44 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     # Where the downstream curve (from the top, independent of u) is already inadmissible, the
     # criterion is undefined whatever u: Newton on the upstream curve is not run (BREAKDOWN).
     admissible = ca.mmin(ivp_out[3]) > TOLERANCES["margin"] if margins else None
-    it_u, count = _newton_iterations(f"{name}_curves_N{steps}", newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du,
-                                     size, max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p],
-                                     admissible)
-    x0, v, _, _ = initial_values(it_u, xa_known, p)
-    shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid, K, P)
+    tag = f"{name}_curves_N{steps}{'_r' if refine else ''}"
+    if not refine:
+        it_u, count = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+                                         max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p], admissible)
+        x0, v, _, _ = initial_values(it_u, xa_known, p)
+        shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid,
+                                                                           K, P)
+    else:
+        if not margins or m != 1:
+            raise RuntimeError(f"{name}: the refining solve needs the margins and one unknown")
+        adm_s = ca.MX.sym("admissible")
+        branch_in = newton_in + [adm_s]
+        sg_s, hg_s, P_s = g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], ca.repmat(p_s, 1, steps)
+        # Newton as usual (the branch taken where the first step is large) ...
+        it_s, count_s = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+                                           max_iterations, newton_in, adm_s > 0)
+        x0s = initial_values(it_s, xa_s, p_s)[0]
+        usual = ca.Function(f"{tag}_usual", branch_in, [it_s, count_s] + list(nominal.mapaccum(
+            f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0s, shot), q_s, sg_s, hg_s, K_s, P_s))[:4])
+        # ... else the first step's sweep with the tangents of everything the outputs need.
+        step_r = _curve_refine_step(name, shot)
+        x0f, vf, dx0f, dvf = initial_values(u_s, xa_s, p_s)
+        Xr, Sr, Vr, dVr, Rr, dRr, Mr, dMr = step_r.mapaccum(f"{step_r.name()}_N{steps}", steps, 2)(
+            rows_of(x0f, shot), rows_of(dx0f, shot), sg_s, hg_s, K_s, P_s)
+        res1, ja1, jb1, jv1 = bc(x0f, assemble(xbf_s, Xr[:, -1]), vf, xa_s, xb_s, p_s)
+        du1 = ca.solve(ca.mtimes(ja1, dx0f) + ca.mtimes(jb1, assemble(ca.MX(len(fixed), m), Sr[:, -1]))
+                       + ca.mtimes(jv1, dvf), res1)
+        linear = [u_s - du1, ca.MX(1), Xr - Sr * du1, Vr - dVr * du1, Rr - dRr * du1, Mr - dMr * du1]
+        small = ca.logic_and(ca.mmax(ca.fabs(du1)) / ca.fmax(1, ca.mmax(ca.fabs(u_s))) <= REFINE_STEP, adm_s > 0)
+        # The sweep is done once: the large-step branch is a second Function of the same inputs.
+        decide = ca.Function(f"{tag}_linear", branch_in, linear + [ca.logic_not(small)])
+        out_linear = decide(u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible)
+        prev = [ca.MX.sym(f"l{i}", o.sparsity()) for i, o in enumerate(linear)]
+        keep = ca.Function(f"{tag}_keep", branch_in + prev, prev)
+        redo = ca.Function(f"{tag}_redo", branch_in + prev, usual(*branch_in))
+        it_u, count, *shot_out = ca.Function.conditional(f"{tag}_refine", [keep], redo)(
+            out_linear[-1], u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible, *out_linear[:-1])
+        x0, v, _, _ = initial_values(it_u, xa_known, p)
     X, values, rates = shot_out[:3]
     nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
@@ -890,18 +968,19 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
                                            + [shot_out[3][i, :] for i in range(len(shot))])}
         outputs.append(ca.vertcat(*[order[st.states.index(state)] for state in st.margin_states]))
         names.append("margins")
-    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}",
+    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}{'_r' if refine else ''}",
                        [u, grid, K, xa_known, xb_known, p], outputs,
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"], names)
 
 
-def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False):
+def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False, refine: bool = False):
     """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
-    for the curves of every order, with their stage margins if ``margins``)."""
+    for the curves of every order, with their stage margins if ``margins``; ``refine``: from the
+    half-step solution, :data:`REFINE_STEP`)."""
     if name in AFFINE_BLOCKS:
         return _homogeneous_block_solver(name, steps) if _homogeneous(name) else _affine_block_solver(name, steps)
     if name.startswith("sizing"):
-        return _curves_block_solver(name, steps, max_iterations, margins)
+        return _curves_block_solver(name, steps, max_iterations, margins, refine)
     return _block_solver(name, steps, max_iterations)
 
 
@@ -1234,15 +1313,17 @@ ORDER2_PREFIX = "order2_"
 
 
 @functools.lru_cache(maxsize=None)
-def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False) -> ca.Function:
+def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False,
+                      refine: bool = False) -> ca.Function:
     """The blocks ``_chain(kind, order)[first:]`` on a grid of ``steps`` steps, the blocks before them
     given: (u0 (those blocks), grid, K (the given blocks' RK stage values), xa_known, xb_known, p) →
     (u, residual, iterations, nodes, stage values, dx/ds, r*[, margins of the last block's curves at
-    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty)."""
+    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty); ``refine``: u0 is the
+    half-step solution (:data:`REFINE_STEP`)."""
     chain = _chain(kind, order)
     limit = MAX_ITERATIONS[limits]
     nk = stage(chain[first]).unknown.start
-    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins) for name in chain[first:]]
+    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins, refine) for name in chain[first:]]
     u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
     p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
     K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
@@ -1258,7 +1339,8 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
             outs[key].append(value)
         K = ca.vertcat(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}",
+    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}"
+                       f"{'_r' if refine else ''}",
                        [u0, grid, K0, xa0, xb0, p],
                        [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"],
@@ -1323,7 +1405,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
                                  ca.mmax(ca.fabs(first_coarse[1])) <= RESIDUAL_TOLERANCE)
         fine_start = ca.vertcat(rest0[:-1], ca.if_else(coarse_ok, first_coarse[0][-1], rest0[-1]))
         u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
-            kind, steps, "fine", 2, 2, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+            kind, steps, "fine", 2, 2, True, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
         u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
