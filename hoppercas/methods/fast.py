@@ -1561,6 +1561,13 @@ def _fast_path_order2(kind: str, steps: int):
     return fn, combined
 
 
+#: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of either order.
+OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("", "order2_") for name in (
+    "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
+    "r_wall", "W_over_R", "u_fine", "nodes", "rates", "curves_r", "iterations", "attempts", "residual",
+    "min_margin", "residual_fine", "downstream_breakdown", "r_star_fine", "W_over_R_fine", "max_abs_psi0"))
+
+
 class FastSizingFunction:
     """The fast path of one setting as a compiled (or VM) Function, called without Python-side conversions.
 
@@ -1626,7 +1633,7 @@ class FastSizingFunction:
         # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
         self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
                              for name, (offset, size, shape) in layout.items())
-        self._field_index = {name: (where, shape) for name, where, shape in self._fields}
+        self._outcome_fields = tuple(f for f in self._fields if f[0] in OUTCOME_FIELDS)
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
@@ -1640,10 +1647,12 @@ class FastSizingFunction:
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
                 for name, where, shape in self._fields}
 
-    def _evaluate_lazy(self, u0, p, rtol, atol, grid) -> "_Outputs":
-        """:meth:`evaluate` for :meth:`FastSizing.solve`: the same arrays, each made on first access
-        (an outcome reads about two thirds of them)."""
-        return _Outputs(self._run(u0, p, rtol, atol, grid), self._field_index)
+    def _evaluate_outcome_fields(self, u0, p, rtol, atol, grid) -> dict:
+        """:meth:`evaluate` for :meth:`FastSizing.solve`: the same arrays, only those an outcome reads
+        (:data:`OUTCOME_FIELDS`; about two thirds of them)."""
+        out = self._run(u0, p, rtol, atol, grid)
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._outcome_fields}
 
     def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
         """One call: a copy of the packed output."""
@@ -1666,26 +1675,6 @@ class FastSizingFunction:
         At order 2 the sixth entry, ln r*₂'s start, is NaN: "start from the order-1 answer's ln r*₁"."""
         u = np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
         return u if self.order == 1 else np.append(u, math.nan)
-
-
-class _Outputs(dict):
-    """The outputs of one call as :meth:`FastSizingFunction.evaluate` returns them, each array made
-    on first access (a view of the call's copied output, reshaped where 2-D)."""
-
-    __slots__ = ("_out", "_index")
-
-    def __init__(self, out, index):
-        super().__init__()
-        self._out, self._index = out, index
-
-    def __missing__(self, name):
-        where, shape = self._index[name]
-        value = self._out[where] if shape is None else self._out[where].reshape(shape, order="F")
-        self[name] = value
-        return value
-
-    def __contains__(self, name):
-        return name in self._index
 
 
 _CACHE: dict = {}
@@ -1993,7 +1982,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function._evaluate_lazy(u0, p, rtol, atol, grid)
+        out = self.function._evaluate_outcome_fields(u0, p, rtol, atol, grid)
         return self._outcome(out, p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
