@@ -480,8 +480,57 @@ def _block_solver(name: str, steps: int, max_iterations: int):
 #: (:func:`_affine_block_solver`); no second sweep, and the step is matrix-vector arithmetic in the
 #: coefficients A, b of the right-hand side (:func:`_affine_step`).  Instructions per step, against a
 #: Newton step and a plain sweep on the right-hand side's own expressions: order 1 1334 (1983),
-#: velocity 0+1 1512 (1738), order 2 3625 (4219).
+#: velocity 0+1 1512 (1738), order 2 3625 (4219).  The velocities are homogeneous
+#: (:func:`_homogeneous`): their tangents alone, 942.
 AFFINE_BLOCKS = LINEAR_BLOCKS
+
+
+#: The blocks of the order-2 part alone (never in an order-0/1 solve): their generated code may be
+#: rearranged to the last bit (:func:`_shared_reciprocals`); the order-0/1 blocks' may not.
+ORDER2_BLOCKS = ("velocity1", "order2")
+
+
+def _shared_reciprocals(fn: ca.Function) -> ca.Function:
+    """``fn`` (an SX Function) with every division by a value that divides more than once replaced by a
+    product with its reciprocal, computed once: the same expressions to rounding (the reciprocal is
+    0.5 · (2 / d), which is fl(1/d) exactly and which CasADi does not fold back into a division).
+    The order-2 stress coefficients divide 258 times per step by about 50 values."""
+    inputs = fn.sx_in()
+    ops = [fn.instruction_id(k) for k in range(fn.n_instructions())]
+
+    def replay(uses=None):
+        work, producer, count, reciprocal = {}, {}, {}, {}
+        outputs = [[None] * fn.nnz_out(i) for i in range(fn.n_out())]
+        for k, op in enumerate(ops):
+            if op == ca.OP_OUTPUT:
+                i, nz = fn.instruction_output(k)
+                outputs[i][nz] = work[fn.instruction_input(k)[0]]
+                continue
+            o = fn.instruction_output(k)[0]
+            producer[o] = k
+            if op == ca.OP_INPUT:
+                i, nz = fn.instruction_input(k)
+                work[o] = inputs[i].nz[nz]
+            elif op == ca.OP_CONST:
+                work[o] = ca.SX(fn.instruction_constant(k))
+            else:
+                slots = fn.instruction_input(k)
+                args = [work[j] for j in slots]
+                if op == ca.OP_DIV:
+                    key = producer[slots[1]]
+                    count[key] = count.get(key, 0) + 1
+                    if uses is not None and uses[key] > 1:
+                        if key not in reciprocal:
+                            reciprocal[key] = 0.5 * (2 / args[1])
+                        work[o] = args[0] * reciprocal[key]
+                        continue
+                work[o] = ca.SX.unary(op, args[0]) if len(args) == 1 else ca.SX.binary(op, args[0], args[1])
+        return outputs, count
+
+    _, uses = replay()
+    outputs, _ = replay(uses)
+    return ca.Function(fn.name(), inputs, [ca.SX(fn.sparsity_out(i), ca.vertcat(*o)) if o else ca.SX(fn.sparsity_out(i))
+                                           for i, o in enumerate(outputs)], fn.name_in(), fn.name_out())
 
 
 @functools.lru_cache(maxsize=None)
@@ -535,6 +584,8 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX.zeros(n, n_unknowns))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p], [q_exprs])
+    if name in ORDER2_BLOCKS:
+        parametric = _shared_reciprocals(parametric)
     step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p],
                        [x_next, S_next, ca.horzcat(*values), ca.vertcat(*tangents), rates[0], rate_tangents[0]])
     return parametric, step
@@ -577,6 +628,136 @@ def _affine_block_solver(name: str, steps: int):
     nodes = ca.horzcat(x0_new, X)
     res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
     return ca.Function(f"{name}_affine_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
+                       [u_new, res, nodes, V, ca.MX(1), R, v_new],
+                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+
+
+def _homogeneous(name: str) -> bool:
+    """A linear block whose right-hand side has no inhomogeneous part (b ≡ 0, structurally) and whose
+    initial values are linear in the shooting unknowns (x(θ1) = 0 at u = 0): the velocities.  Its RK6
+    solution is then the tangents times u, and :func:`_homogeneous_block_solver` sweeps the tangents
+    alone, in their structural sparsity."""
+    st = stage(name)
+    nk = st.unknown.start
+    initial_values, _ = _parametrisation(name)
+    u = ca.SX.sym("u", initial_values.size1_in(0))
+    x0 = initial_values(u, ca.SX.sym("k", initial_values.size1_in(1)), ca.SX.sym("p", N_PARAMETERS))[0]
+    x = ca.SX.sym("x", st.n_states)
+    f = st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[nk:]
+    return (ca.substitute(f, x[nk:], ca.SX.zeros(st.n_unknown)).is_zero()
+            and ca.substitute(x0, u, ca.SX.zeros(u.numel())).is_zero())
+
+
+@functools.lru_cache(maxsize=None)
+def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tuple):
+    """:func:`_affine_step` for a homogeneous block (:func:`_homogeneous`): (parametric, step) with step
+    (S, q, s, h, K, p) → (S⁺, stage tangents [7 nnz], dx/ds's tangent [nnz]), S and its images held as
+    the nonzeros of the pattern ``tangent_triplet`` (n, m, rows, columns: which states depend on which
+    unknown), and q the nonzeros of A at the 7 stages (b is zero)."""
+    st = stage(name)
+    n, m, nz_rows, nz_cols = tangent_triplet
+    tangent_pattern = ca.Sparsity.triplet(n, m, list(nz_rows), list(nz_cols))
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", len(known), STAGES)
+    y = ca.SX.sym("y", n)
+    matrices = []
+    for i in range(STAGES):
+        full = [ca.SX(0)] * st.n_states
+        for row, j in enumerate(known):
+            full[j] = K[row, i]
+        for row, j in enumerate(own):
+            full[j] = y[row]
+        f = st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
+        matrices.append(ca.jacobian(f, y))
+    pattern = matrices[0].sparsity()
+    for A in matrices[1:]:
+        pattern = pattern + A.sparsity()
+    nnz = pattern.nnz()
+    q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros()) for A in matrices]))
+    q = ca.SX.sym("q", q_exprs.numel())
+    S_nz = ca.SX.sym("S", tangent_pattern.nnz())
+    S = ca.SX(tangent_pattern, S_nz)
+
+    def held(M):
+        return ca.vertcat(*ca.project(M, tangent_pattern).nonzeros())
+
+    tangents, rate_tangents = [], []
+    for i in range(STAGES):
+        A = ca.SX(pattern, q[i * nnz:(i + 1) * nnz])
+        dX = S + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rate_tangents) if a), ca.SX(n, m))
+        tangents.append(dX)
+        rate_tangents.append(ca.mtimes(A, dX))
+    S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX(n, m))
+    tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
+    parametric = ca.Function(f"{tag}_homogeneous_parametric", [s, h, K, p], [q_exprs])
+    if name in ORDER2_BLOCKS:
+        parametric = _shared_reciprocals(parametric)
+    step = ca.Function(f"{tag}_rk_homogeneous", [S_nz, q, s, h, K, p],
+                       [held(S_next), ca.vertcat(*[held(t) for t in tangents]), held(rate_tangents[0])])
+    return parametric, step
+
+
+@functools.lru_cache(maxsize=None)
+def _homogeneous_block_solver(name: str, steps: int):
+    """:func:`_affine_block_solver` for a homogeneous block (:func:`_homogeneous`): one sweep of the
+    tangents alone (in their structural sparsity), the solution their combination with u — the same
+    numbers as the affine solver's from u0 = 0 (its nominal sweep is zero there), in half the work."""
+    st = stage(name)
+    initial_values, rows = _parametrisation(name)
+    m, nk, nf = len(rows), st.unknown.start, st.n_free
+    own = tuple(range(nk, st.n_states))
+    n = len(own)
+    # Which states depend on which unknown: the initial values' pattern, closed under A's.
+    x = ca.SX.sym("x", st.n_states)
+    coupling = ca.jacobian(st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[nk:], x[nk:]).sparsity()
+    u_sym = ca.SX.sym("u", m)
+    tangent = ca.jacobian(initial_values(u_sym, ca.SX.sym("k", nk), ca.SX.sym("p", N_PARAMETERS))[0], u_sym).sparsity()
+    while True:
+        grown = tangent + ca.mtimes(ca.DM(coupling, 1), ca.DM(tangent, 1)).sparsity()
+        if grown.nnz() == tangent.nnz():
+            break
+        tangent = grown
+    nz_rows, nz_cols = tangent.get_triplet()
+    parametric, step = _homogeneous_step(name, own, tuple(range(nk)), (n, m, tuple(nz_rows), tuple(nz_cols)))
+    sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 1)
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    P = ca.repmat(p, 1, steps)
+    bc, bc_all = _bc_functions(name, rows)
+    x0, v, dx0, dv = initial_values(u, xa_known, p)
+    q = parametric.map(steps)(s_grid, h_grid, K, P)
+    S0 = ca.vertcat(*[dx0[r, c] for r, c in zip(nz_rows, nz_cols)])
+    S, dV, dR = sweep(S0, q, s_grid, h_grid, K, P)
+
+    # The solution at u: Σ_c (tangent column c) u[c], per step for the node, stage values and rate.
+    nnz = len(nz_rows)
+    w_s, T_s = ca.SX.sym("u", m), ca.SX.sym("T", nnz, STAGES + 2)
+    combination = ca.mtimes(ca.SX(ca.Sparsity.triplet(n, nnz, list(nz_rows), list(range(nnz))),
+                                  ca.vertcat(*[w_s[c] for c in nz_cols])), T_s)
+    combine = ca.Function(f"{name}_homogeneous_combination", [w_s, T_s], [combination]).map(steps)
+    S_end = ca.MX(tangent, S[:, -1])
+    x_end = ca.Function(f"{name}_homogeneous_end", [w_s, T_s[:, 0]], [combination[:, 0]])
+    res, ja, jb, jv = bc(x0, x_end(u, S[:, -1]), v, xa_known, xb_known, p)
+    jac = ca.mtimes(ja, dx0) + ca.mtimes(jb, ca.densify(S_end)) + ca.mtimes(jv, dv)
+    du = -ca.solve(jac, res)
+    u_new = u + du
+    # per step: the node after it, its 7 stage values and its first stage's rate
+    held = ca.vertcat(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
+    XVR = combine(u_new, ca.reshape(held, nnz, (STAGES + 2) * steps))
+    XVR = ca.reshape(XVR, n * (STAGES + 2), steps)
+    X = XVR[:n, :]
+    V = ca.reshape(XVR[n:n * (STAGES + 1), :], n, STAGES * steps)
+    R = XVR[n * (STAGES + 1):, :]
+    x0_new = x0 + ca.mtimes(dx0, du)
+    v_new = v + ca.mtimes(dv, du) if nf else v
+    nodes = ca.horzcat(x0_new, X)
+    res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
+    return ca.Function(f"{name}_homogeneous_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
                        [u_new, res, nodes, V, ca.MX(1), R, v_new],
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"],
                        ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
@@ -642,12 +823,57 @@ def _curve_steps(name: str, fixed: tuple, shot: tuple, n_unknowns: int, margins:
     return parametric, ivp, nominal, sensitivity
 
 
+#: :func:`_curves_block_solver` with ``refine`` (the fine solve from the half-step solution): where its
+#: first Newton step is at most this (relative to max(1, |u|)), the solution is the first sweep's
+#: nodes, stage values and rates plus their tangents times the step (exact to O(step²), below
+#: 1e-13), instead of a second sweep; else Newton as usual.
+REFINE_STEP = 1e-7
+
+
 @functools.lru_cache(maxsize=None)
-def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool):
+def _curve_refine_step(name: str, shot: tuple):
+    """One RK6 step of the upstream curve (``shot``, one state, one unknown) with the tangents of all it
+    gives: (x, S, s, h, K, p) → (x⁺, S⁺, stage values [1, 7], their tangents, dx/ds, its tangent, the
+    margins at the stages [1, 7], their tangents)."""
+    st = stage(name)
+    nk = st.unknown.start
+    if len(shot) != 1:
+        raise RuntimeError(f"{name}: the refining solve is for one upstream curve")
+    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
+    K = ca.SX.sym("K", nk, STAGES)
+    x, S = ca.SX.sym("x"), ca.SX.sym("S")
+    row = st.margin_states.index(st.states[shot[0]])
+
+    def full(i, y):
+        states = [K[j, i] for j in range(nk)] + [ca.SX(0)] * (st.n_states - nk)
+        states[shot[0]] = y
+        return ca.vertcat(*states)
+
+    values, rates, margins = [], [], []
+    for i in range(STAGES):
+        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX(0))
+        values.append(X)
+        rates.append(st.rhs(s + float(TABLEAU_C[i]) * h, full(i, X), p)[shot[0]])
+        margins.append(st.margins(s + float(TABLEAU_C[i]) * h, full(i, X), p)[row])
+    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX(0))
+    nominal = ca.vertcat(x_next, *values, rates[0], *margins)
+    both = ca.cse(ca.vertcat(nominal, ca.jtimes(nominal, x, S)))
+    n = nominal.numel()
+    parts = []
+    for base in (0, n):
+        parts.append((both[base], both[base + 1:base + 1 + STAGES].T, both[base + 1 + STAGES],
+                      both[base + 2 + STAGES:base + n].T))
+    (xn, V, R, M), (dxn, dV, dR, dM) = parts
+    return ca.Function(f"{name}_curves_refine_rk", [x, S, s, h, K, p], [xn, dxn, V, dV, R, dR, M, dM])
+
+
+@functools.lru_cache(maxsize=None)
+def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool, refine: bool = False):
     """The solve of a curves block (either family, any order: one shared parametric part,
     :func:`_curve_steps`), the outputs of :func:`_block_solver`; with ``margins`` an eighth, the
     curves' margins at every RK stage [n_curves, 7 steps] (margin_states order), and Newton on the
-    upstream curves is not run where a downstream one is already inadmissible."""
+    upstream curves is not run where a downstream one is already inadmissible.  ``refine`` (with
+    ``margins``; u0 the half-step solution): see :data:`REFINE_STEP`."""
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
@@ -694,11 +920,44 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     # Where the downstream curve (from the top, independent of u) is already inadmissible, the
     # criterion is undefined whatever u: Newton on the upstream curve is not run (BREAKDOWN).
     admissible = ca.mmin(ivp_out[3]) > TOLERANCES["margin"] if margins else None
-    it_u, count = _newton_iterations(f"{name}_curves_N{steps}", newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du,
-                                     size, max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p],
-                                     admissible)
-    x0, v, _, _ = initial_values(it_u, xa_known, p)
-    shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid, K, P)
+    tag = f"{name}_curves_N{steps}{'_r' if refine else ''}"
+    if not refine:
+        it_u, count = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+                                         max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p], admissible)
+        x0, v, _, _ = initial_values(it_u, xa_known, p)
+        shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid,
+                                                                           K, P)
+    else:
+        if not margins or m != 1:
+            raise RuntimeError(f"{name}: the refining solve needs the margins and one unknown")
+        adm_s = ca.MX.sym("admissible")
+        branch_in = newton_in + [adm_s]
+        sg_s, hg_s, P_s = g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], ca.repmat(p_s, 1, steps)
+        # Newton as usual (the branch taken where the first step is large) ...
+        it_s, count_s = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+                                           max_iterations, newton_in, adm_s > 0)
+        x0s = initial_values(it_s, xa_s, p_s)[0]
+        usual = ca.Function(f"{tag}_usual", branch_in, [it_s, count_s] + list(nominal.mapaccum(
+            f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0s, shot), q_s, sg_s, hg_s, K_s, P_s))[:4])
+        # ... else the first step's sweep with the tangents of everything the outputs need.
+        step_r = _curve_refine_step(name, shot)
+        x0f, vf, dx0f, dvf = initial_values(u_s, xa_s, p_s)
+        Xr, Sr, Vr, dVr, Rr, dRr, Mr, dMr = step_r.mapaccum(f"{step_r.name()}_N{steps}", steps, 2)(
+            rows_of(x0f, shot), rows_of(dx0f, shot), sg_s, hg_s, K_s, P_s)
+        res1, ja1, jb1, jv1 = bc(x0f, assemble(xbf_s, Xr[:, -1]), vf, xa_s, xb_s, p_s)
+        du1 = ca.solve(ca.mtimes(ja1, dx0f) + ca.mtimes(jb1, assemble(ca.MX(len(fixed), m), Sr[:, -1]))
+                       + ca.mtimes(jv1, dvf), res1)
+        linear = [u_s - du1, ca.MX(1), Xr - Sr * du1, Vr - dVr * du1, Rr - dRr * du1, Mr - dMr * du1]
+        small = ca.logic_and(ca.mmax(ca.fabs(du1)) / ca.fmax(1, ca.mmax(ca.fabs(u_s))) <= REFINE_STEP, adm_s > 0)
+        # The sweep is done once: the large-step branch is a second Function of the same inputs.
+        decide = ca.Function(f"{tag}_linear", branch_in, linear + [ca.logic_not(small)])
+        out_linear = decide(u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible)
+        prev = [ca.MX.sym(f"l{i}", o.sparsity()) for i, o in enumerate(linear)]
+        keep = ca.Function(f"{tag}_keep", branch_in + prev, prev)
+        redo = ca.Function(f"{tag}_redo", branch_in + prev, usual(*branch_in))
+        it_u, count, *shot_out = ca.Function.conditional(f"{tag}_refine", [keep], redo)(
+            out_linear[-1], u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible, *out_linear[:-1])
+        x0, v, _, _ = initial_values(it_u, xa_known, p)
     X, values, rates = shot_out[:3]
     nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
@@ -709,18 +968,19 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
                                            + [shot_out[3][i, :] for i in range(len(shot))])}
         outputs.append(ca.vertcat(*[order[st.states.index(state)] for state in st.margin_states]))
         names.append("margins")
-    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}",
+    return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}{'_r' if refine else ''}",
                        [u, grid, K, xa_known, xb_known, p], outputs,
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"], names)
 
 
-def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False):
+def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False, refine: bool = False):
     """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
-    for the curves of every order, with their stage margins if ``margins``)."""
+    for the curves of every order, with their stage margins if ``margins``; ``refine``: from the
+    half-step solution, :data:`REFINE_STEP`)."""
     if name in AFFINE_BLOCKS:
-        return _affine_block_solver(name, steps)
+        return _homogeneous_block_solver(name, steps) if _homogeneous(name) else _affine_block_solver(name, steps)
     if name.startswith("sizing"):
-        return _curves_block_solver(name, steps, max_iterations, margins)
+        return _curves_block_solver(name, steps, max_iterations, margins, refine)
     return _block_solver(name, steps, max_iterations)
 
 
@@ -1053,15 +1313,17 @@ ORDER2_PREFIX = "order2_"
 
 
 @functools.lru_cache(maxsize=None)
-def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False) -> ca.Function:
+def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int, margins: bool = False,
+                      refine: bool = False) -> ca.Function:
     """The blocks ``_chain(kind, order)[first:]`` on a grid of ``steps`` steps, the blocks before them
     given: (u0 (those blocks), grid, K (the given blocks' RK stage values), xa_known, xb_known, p) →
     (u, residual, iterations, nodes, stage values, dx/ds, r*[, margins of the last block's curves at
-    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty)."""
+    its RK stages]) of those blocks (``first = 0``: the whole chain, K empty); ``refine``: u0 is the
+    half-step solution (:data:`REFINE_STEP`)."""
     chain = _chain(kind, order)
     limit = MAX_ITERATIONS[limits]
     nk = stage(chain[first]).unknown.start
-    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins) for name in chain[first:]]
+    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins, refine) for name in chain[first:]]
     u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
     p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
     K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
@@ -1077,7 +1339,8 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
             outs[key].append(value)
         K = ca.vertcat(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
-    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}",
+    return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}"
+                       f"{'_r' if refine else ''}",
                        [u0, grid, K0, xa0, xb0, p],
                        [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
                        ["u0", "grid", "K", "xa_known", "xb_known", "p"],
@@ -1131,15 +1394,31 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
         nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
         iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
+        # The half-step solve first, from the start (the fine grid's iteration limits): it costs half as
+        # much per Newton iteration, and the fine solve from its solution then needs one (ln r*₂ of the
+        # two grids differs by their discretisation errors).  Where it does not converge, the order of
+        # before: the fine solve from the start, the half-step one from its solution.
+        rest0 = u0[n_us:]
+        coarse_args = [coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p]
+        first_coarse = _chain_solve_from(kind, steps // 2, "fine", 2, 2)(rest0, *coarse_args)
+        coarse_ok = ca.logic_and(_finite(first_coarse[0], first_coarse[1]),
+                                 ca.mmax(ca.fabs(first_coarse[1])) <= RESIDUAL_TOLERANCE)
+        fine_start = ca.vertcat(rest0[:-1], ca.if_else(coarse_ok, first_coarse[0][-1], rest0[-1]))
         u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
-            kind, steps, "fine", 2, 2, True)(u0[n_us:], grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+            kind, steps, "fine", 2, 2, True, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
         u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
         nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
         rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
-        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = _chain_solve_from(
-            kind, steps // 2, "coarse", 2, 2)(u_rest, coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p)
+        again = _chain_solve_from(kind, steps // 2, "coarse", 2, 2)
+        symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
+        previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
+        keep_coarse = ca.Function(f"{kind}_keep_coarse_order2_N{steps}", symbols + previous, previous)
+        redo_coarse = ca.Function(f"{kind}_coarse_from_fine_order2_N{steps}", symbols + previous, again(*symbols))
+        coarse = ca.Function.conditional(f"{kind}_coarse_order2_N{steps}", [keep_coarse], redo_coarse)(
+            ca.logic_not(coarse_ok), u_rest, *coarse_args, *first_coarse)
+        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = coarse
         u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
         res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
         it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
@@ -1282,6 +1561,13 @@ def _fast_path_order2(kind: str, steps: int):
     return fn, combined
 
 
+#: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of either order.
+OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("", "order2_") for name in (
+    "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
+    "r_wall", "W_over_R", "u_fine", "nodes", "rates", "curves_r", "iterations", "attempts", "residual",
+    "min_margin", "residual_fine", "downstream_breakdown", "r_star_fine", "W_over_R_fine", "max_abs_psi0"))
+
+
 class FastSizingFunction:
     """The fast path of one setting as a compiled (or VM) Function, called without Python-side conversions.
 
@@ -1347,6 +1633,7 @@ class FastSizingFunction:
         # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
         self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
                              for name, (offset, size, shape) in layout.items())
+        self._outcome_fields = tuple(f for f in self._fields if f[0] in OUTCOME_FIELDS)
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
@@ -1356,6 +1643,19 @@ class FastSizingFunction:
     def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
         attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays."""
+        out = self._run(u0, p, rtol, atol, grid)
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._fields}
+
+    def _evaluate_outcome_fields(self, u0, p, rtol, atol, grid) -> dict:
+        """:meth:`evaluate` for :meth:`FastSizing.solve`: the same arrays, only those an outcome reads
+        (:data:`OUTCOME_FIELDS`; about two thirds of them)."""
+        out = self._run(u0, p, rtol, atol, grid)
+        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
+                for name, where, shape in self._outcome_fields}
+
+    def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
+        """One call: a copy of the packed output."""
         if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
             raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
                              f"got {np.size(u0)} and {np.size(p)}")
@@ -1367,9 +1667,7 @@ class FastSizingFunction:
             self._p[:] = np.ravel(p)
             self._tol[:] = (rtol, atol)
             self._call()
-            out = self._out.copy()
-        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
-                for name, where, shape in self._fields}
+            return self._out.copy()
 
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
@@ -1639,6 +1937,7 @@ class FastSizing:
         self.kind, self.settings, self.order = kind, settings, order
         self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
         self.state_names = stage(self.function.stage_names[-1]).states
+        self._order2_state_names = stage(self.function.order2_stage_names[-1]).states if order == 2 else ()
 
     @property
     def compiled(self) -> bool:
@@ -1683,7 +1982,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function.evaluate(u0, p, rtol, atol, grid)
+        out = self.function._evaluate_outcome_fields(u0, p, rtol, atol, grid)
         return self._outcome(out, p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
@@ -1702,10 +2001,10 @@ class FastSizing:
         order2 = None
         if self.order == 2:
             order2 = self._order2(out, p, rtol, atol)
-            r_star, r_wall, W_over_R, estimates, relative = (
-                np.array((a[0], a[1], b)) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
-                                                       (W_over_R, order2.W_over_R), (estimates, order2.estimate),
-                                                       (relative, order2.relative_estimate)))
+            r_star, r_wall, W_over_R, estimates, relative = np.array(
+                [(a[0], a[1], b) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
+                                              (W_over_R, order2.W_over_R), (estimates, order2.estimate),
+                                              (relative, order2.relative_estimate))])
         return FastOutcome(
             status=status, reason=reason, r_star=r_star, r_wall=r_wall,
             W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
@@ -1739,7 +2038,7 @@ class FastSizing:
             iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
             steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),
             residual=float(out[pre + "residual"][0]), min_margin=out[pre + "min_margin"],
-            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=stage(fn.order2_stage_names[-1]).states,
+            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=self._order2_state_names,
             stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
 
 
