@@ -163,6 +163,9 @@ class Material:
         """Why there is no order-0 solution if a wall value ψ_w lies on the stress singularity (3.20),
         cos 2ψ_w + sin δ = 0 (a wall friction equal to δ), else '' (a property of the equations,
         known before any solve)."""
+        if max(self.wall_friction, self.insert_wall_friction) < self.delta - 1e-6:
+            # (3.20) holds at Φ = δ only; 1e-6 deg below, cos 2ψ_w + sin δ is about 2e-4: far from it
+            return ""
         for where, psi in (("hopper", self.psi_w_hopper), ("insert", self.psi_w_insert)):
             if math.cos(2 * psi) + math.sin(self.delta_rad) <= 1e-12:
                 return (f"no order-0 solution: the {where} wall friction equals the internal friction (Phi = delta), "

@@ -321,15 +321,15 @@ class _FastRung:
         answered (then the reference decides).  Orders 0 and 1 are the order-1 fast path's, exactly."""
         if not out.success or AS_STATUS[out.order2.status] is not Status.OK:
             return None
-        W_over_R = tuple(float(v) for v in out.W_over_R)
+        W_over_R = tuple(out.W_over_R.tolist())
         error, ratios, verdict = judge_series(W_over_R, 2)
         return ExpansionSizing(method="fast", characteristics=kind, order=2, status=Status.OK,
                                message=out.order2.reason, material=material, hopper=hopper,
-                               r_star_by_order=tuple(float(v) for v in out.r_star),
-                               r_wall_by_order=tuple(float(v) for v in out.r_wall), W_over_R_by_order=W_over_R,
-                               reasons_by_order=(None, None, None), stress_term_ratio_by_order=(None, None, None),
-                               expansion_error_W_over_R=error, correction_ratios=ratios, verdict=verdict,
-                               diagnostics={"relative_estimates": tuple(float(v) for v in out.relative_estimates)})
+                               r_star_by_order=tuple(out.r_star.tolist()), r_wall_by_order=tuple(out.r_wall.tolist()),
+                               W_over_R_by_order=W_over_R, reasons_by_order=(None, None, None),
+                               stress_term_ratio_by_order=(None, None, None), expansion_error_W_over_R=error,
+                               correction_ratios=ratios, verdict=verdict,
+                               diagnostics={"relative_estimates": tuple(out.relative_estimates.tolist())})
 
     def solve(self, options: FixedStepShooting, material, hopper, guess, order: int = 1):
         """Orders 0 and 1 as a SizingResult; with ``order=2`` one call of the order-2 fast path, whose
