@@ -465,7 +465,7 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
     if not quick:
         from hoppercas.bench_atlas import bench_atlas
 
-        a = bench_atlas(n=20, method="fast-only", repeats=1, workers=2, cluster=True)
+        a = bench_atlas(n=20, method="fast-only", repeats=3, workers=2, cluster=True)  # the fastest of 3: a shared VM
         rows.append(BenchRow("atlas", "fast-only", a["grid"], "set", a["cold_in_process_s"], a["per_point_ms"] * 1e-3,
                              None, None, "; ".join(f"{r['engine']}: {r['points_per_s']:.0f} points/s"
                                                    for r in a["rows"]) + f"; load average {a['load_average_before'][0]:.2f}",

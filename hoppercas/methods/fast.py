@@ -1021,25 +1021,29 @@ def uniform_grid(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
-def _attempt_checks(st, nodes, nodes_coarse, rates_ds, stage_margins, p):
+def _margin_checks(st, nodes, stage_margins, p):
+    """The curves' admissibility from the fine solve alone (any order's chain, stage ``st``): (margins
+    at the nodes, min_margin per curve over every node and RK stage — the stage margins come with the
+    curves' last sweep, so a curve cannot leave its admissible range between nodes)."""
+    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
+    every = ca.horzcat(stage_margins, margins[:, -1])
+    return margins, ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
+
+
+def _attempt_checks(st, nodes, nodes_coarse, rates_ds, p):
     """What an attempt derives from its fine and coarse solves (any order's chain, stage ``st``).
 
     Returns (node_estimate [n_states]: each state's Richardson estimate, (fine − coarse)/15 at the
     coarse nodes; local_error [1, steps // 2]: what each coarse interval adds to it, which
     :func:`_regrade` equidistributes; rates: dx/dθ at the nodes (the steps' first stages, and the
-    right-hand side at θ2); margins at the nodes; min_margin per curve over every node and RK stage
-    (the stage margins come with the curves' last sweep, so a curve cannot leave its admissible
-    range between nodes)).
+    right-hand side at θ2)).
     """
     difference = nodes[:, ::2] - nodes_coarse
     node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
     growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(growth.shape[1])]).T / ESTIMATE_DIVISOR
     rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
-    margins = ca.horzcat(stage_margins[:, ::STAGES], st.margins(1, nodes[:, -1], p))
-    every = ca.horzcat(stage_margins, margins[:, -1])
-    min_margin = ca.vertcat(*[ca.mmin(every[i, :]) for i in range(every.shape[0])])
-    return node_estimate, local_error, rates, margins, min_margin
+    return node_estimate, local_error, rates
 
 
 def _pack(outputs: dict):
@@ -1074,13 +1078,28 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve(
         kind, steps, "fine", True)(u0, grid, p)
+    margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
+    # The downstream curves start at the insert's top and do not depend on r* (initial-value problems,
+    # integrated once): where one leaves its admissible range with the stress converged, the criterion
+    # is undefined whatever Newton on r* did — BREAKDOWN, before that Newton's convergence, and no
+    # homotopy can change it (docs/sizing.md, "Breakdown").  The fine solve decides it, and the
+    # half-step solve (the error estimate of an answer there is none) is not run.
+    n_stress = sum(stage(name).n_unknown for name in chain[:2])
+    stress_converged = ca.logic_and(_finite(u_fine[:3], nodes[:n_stress, :]),
+                                    ca.mmax(ca.fabs(res_fine[:n_stress])) <= RESIDUAL_TOLERANCE)
+    downstream = ca.vertcat(*[min_margin[st.margin_states.index(f"ln_r_down{order}")] for order in (0, 1)])
+    downstream_breakdown = ca.logic_and(stress_converged, ca.mmin(downstream) <= ADMISSIBLE_MARGIN)
     coarse_grid = grid[:, ::2]
-    u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve(
-        kind, steps // 2, "coarse")(u_fine, coarse_grid, p)
+    coarse_solve = _chain_solve(kind, steps // 2, "coarse")
+    not_run = ca.Function(f"{coarse_solve.name()}_not_run", [u0, ca.MX.sym("grid", 1, steps // 2 + 1), p],
+                          [ca.DM.zeros(coarse_solve.size_out(i)) if coarse_solve.name_out(i) == "iterations"
+                           else ca.DM(np.full(coarse_solve.size_out(i), np.nan)) for i in range(coarse_solve.n_out())])
+    coarse = ca.Function.conditional(f"{coarse_solve.name()}_unless_breakdown", [coarse_solve], not_run)
+    u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = coarse(downstream_breakdown, u_fine,
+                                                                                       coarse_grid, p)
     walls = [st.states.index(f"ln_r_down{order}") for order in (0, 1)]
     wall_coarse = nodes_coarse[walls, -1]
-    node_estimate, local_error, rates, margins, min_margin = _attempt_checks(st, nodes, nodes_coarse, rates_ds,
-                                                                              stage_margins, p)
+    node_estimate, local_error, rates = _attempt_checks(st, nodes, nodes_coarse, rates_ds, p)
     theta_w, a = p[THETA_W], p[A_SCALE]
     R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
     ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
@@ -1102,16 +1121,6 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
-    # The downstream curves start at the insert's top and do not depend on r* (initial-value problems,
-    # integrated once): where one leaves its admissible range with the stress converged, the criterion
-    # is undefined whatever Newton on r* did — BREAKDOWN, before that Newton's convergence, and no
-    # homotopy can change it (docs/sizing.md, "Breakdown").
-    n_stress = sum(stage(name).n_unknown for name in chain[:2])
-    stress_finite = _finite(u_fine[:3], u_coarse[:3], nodes[:n_stress, :], nodes_coarse[:n_stress, :])
-    stress_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_stress])), ca.mmax(ca.fabs(res_coarse[:n_stress])))
-    downstream = ca.vertcat(*[min_margin[st.margin_states.index(f"ln_r_down{order}")] for order in (0, 1)])
-    downstream_breakdown = ca.logic_and(ca.logic_and(stress_finite, stress_residual <= RESIDUAL_TOLERANCE),
-                                        ca.mmin(downstream) <= ADMISSIBLE_MARGIN)
     status = ca.if_else(downstream_breakdown, BREAKDOWN,
              ca.if_else(ca.logic_not(finite), NON_FINITE,
              ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
@@ -1425,8 +1434,8 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         nodes_coarse = ca.vertcat(nodes1c, nodesc_rest)
     wall = st.states.index("ln_r_down2")
     rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
-    node_estimate, local_error, rates, margins, min_margin = _attempt_checks(st, nodes, nodes_coarse, rates_ds,
-                                                                              stage_margins, p)
+    margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
+    node_estimate, local_error, rates = _attempt_checks(st, nodes, nodes_coarse, rates_ds, p)
     # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
     # every point the RK steps evaluate them at (the nodes and the stages of the fine solve).
     psi = st.states.index("psi0")
