@@ -533,17 +533,11 @@ def _shared_reciprocals(fn: ca.Function) -> ca.Function:
                                            for i, o in enumerate(outputs)], fn.name_in(), fn.name_out())
 
 
-@functools.lru_cache(maxsize=None)
-def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
-    """One RK6 step of a linear block and its tangents: (parametric, step) with step
-    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n],
-    its tangent [n, m]).
-
-    The right-hand side of a linear block is A(θ) x + b(θ) with A, b functions of the known
-    blocks alone: they are the parametric part q (A = ∂f/∂x by AD, b = f at x = 0, at each RK
-    stage), and the step is plain matrix-vector arithmetic in them — not the right-hand side's own
-    expression tree, whose every node that touches x would be evaluated at every stage.
-    """
+def _linear_coefficients(name: str, own: tuple, known: tuple):
+    """The right-hand side of a linear block, A(θ) y + b(θ), at the 7 RK stages of one step, in SX:
+    (s, h, p, K, pattern, [(A_i, b_i)]) with K the known blocks' stage values [len(known), 7] and
+    pattern the union of the A_i's sparsity (their structural zeros — blocks of states that do not
+    couple — are kept: only the nonzeros go into the parametric part)."""
     st = stage(name)
     n = len(own)
     s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
@@ -561,10 +555,26 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
         if ca.depends_on(A, y):
             raise RuntimeError(f"{name}: the right-hand side of {[st.states[j] for j in own]} is not linear in them")
         coefficients.append((A, ca.substitute(f, y, ca.SX.zeros(n))))
-    # A's structural zeros (blocks of states that do not couple) are kept: only its nonzeros are in q.
     pattern = coefficients[0][0].sparsity()
     for A, _ in coefficients[1:]:
         pattern = pattern + A.sparsity()
+    return s, h, p, K, pattern, coefficients
+
+
+@functools.lru_cache(maxsize=None)
+def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
+    """One RK6 step of a linear block and its tangents: (parametric, step) with step
+    (x, S, q, s, h, K, p) → (x⁺, S⁺, stage values [n, 7], their tangents [7n, m], dx/ds [n],
+    its tangent [n, m]).
+
+    The right-hand side of a linear block is A(θ) x + b(θ) with A, b functions of the known
+    blocks alone: they are the parametric part q (A = ∂f/∂x by AD, b = f at x = 0, at each RK
+    stage), and the step is plain matrix-vector arithmetic in them — not the right-hand side's own
+    expression tree, whose every node that touches x would be evaluated at every stage.
+    """
+    st = stage(name)
+    n = len(own)
+    s, h, p, K, pattern, coefficients = _linear_coefficients(name, own, known)
     nnz = pattern.nnz()
     q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros(), b) for A, b in coefficients]))
     q = ca.SX.sym("q", q_exprs.numel())
@@ -658,23 +668,9 @@ def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tupl
     st = stage(name)
     n, m, nz_rows, nz_cols = tangent_triplet
     tangent_pattern = ca.Sparsity.triplet(n, m, list(nz_rows), list(nz_cols))
-    s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
-    K = ca.SX.sym("K", len(known), STAGES)
-    y = ca.SX.sym("y", n)
-    matrices = []
-    for i in range(STAGES):
-        full = [ca.SX(0)] * st.n_states
-        for row, j in enumerate(known):
-            full[j] = K[row, i]
-        for row, j in enumerate(own):
-            full[j] = y[row]
-        f = st.rhs(s + float(TABLEAU_C[i]) * h, ca.vertcat(*full), p)[list(own)]
-        matrices.append(ca.jacobian(f, y))
-    pattern = matrices[0].sparsity()
-    for A in matrices[1:]:
-        pattern = pattern + A.sparsity()
+    s, h, p, K, pattern, coefficients = _linear_coefficients(name, own, known)  # (b = 0: homogeneous)
     nnz = pattern.nnz()
-    q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros()) for A in matrices]))
+    q_exprs = ca.cse(ca.vertcat(*[ca.vertcat(*ca.project(A, pattern).nonzeros()) for A, _ in coefficients]))
     q = ca.SX.sym("q", q_exprs.numel())
     S_nz = ca.SX.sym("S", tangent_pattern.nnz())
     S = ca.SX(tangent_pattern, S_nz)
@@ -1649,19 +1645,13 @@ class FastSizingFunction:
         self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
                                             for name in self.order2_stage_names)
 
-    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None) -> dict:
+    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
-        attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays."""
+        attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays; with ``outcome_only`` just
+        those :class:`FastSizing` reads (:data:`OUTCOME_FIELDS`, about two thirds of them)."""
         out = self._run(u0, p, rtol, atol, grid)
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
-                for name, where, shape in self._fields}
-
-    def _evaluate_outcome_fields(self, u0, p, rtol, atol, grid) -> dict:
-        """:meth:`evaluate` for :meth:`FastSizing.solve`: the same arrays, only those an outcome reads
-        (:data:`OUTCOME_FIELDS`; about two thirds of them)."""
-        out = self._run(u0, p, rtol, atol, grid)
-        return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
-                for name, where, shape in self._outcome_fields}
+                for name, where, shape in (self._outcome_fields if outcome_only else self._fields)}
 
     def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
         """One call: a copy of the packed output."""
@@ -1991,7 +1981,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function._evaluate_outcome_fields(u0, p, rtol, atol, grid)
+        out = self.function.evaluate(u0, p, rtol, atol, grid, outcome_only=True)
         return self._outcome(out, p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
