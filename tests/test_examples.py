@@ -11,7 +11,8 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 # Scripts that print a table instead of drawing a figure (run by hand; docs/nlp.md, docs/hard_cases.md,
 # docs/ladder.md).
 NOT_FIGURES = {"nlp_settings_study.py", "hard_case_table.py", "fast_shooting_error_study.py",
-               "fast_path_distribution.py", "order2_cost.py", "rung_table.py"}
+               "fast_path_distribution.py", "order2_cost.py", "rung_table.py",
+               "method_agreement.py"}
 SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py") if p.name not in NOT_FIGURES)
 
 
