@@ -424,6 +424,19 @@ def _newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: i
     return u, count
 
 
+def _block_inputs(m: int, nk: int, steps: int) -> tuple:
+    """The symbols of a block solver on ``steps`` steps, m unknowns, nk known states: (u, grid
+    [1, steps + 1], its step starts s and lengths h [1, steps], K [nk, 7 steps], xa_known, xb_known,
+    p, P = p repeated per step)."""
+    u = ca.MX.sym("u", m)
+    grid = ca.MX.sym("grid", 1, steps + 1)
+    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
+    K = ca.MX.sym("K", nk, STAGES * steps)
+    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
+    p = ca.MX.sym("p", N_PARAMETERS)
+    return u, grid, s_grid, h_grid, K, xa_known, xb_known, p, ca.repmat(p, 1, steps)
+
+
 @functools.lru_cache(maxsize=None)
 def _block_solver(name: str, steps: int, max_iterations: int):
     """The solve of a nonlinear block without an initial-value part (the order-0 stress) on a grid of
@@ -440,13 +453,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     if fixed:
         raise RuntimeError(f"{name}: a block with an initial-value part is solved by _curves_block_solver")
     m, nk = len(rows), st.unknown.start
-    u = ca.MX.sym("u", m)
-    grid = ca.MX.sym("grid", 1, steps + 1)
-    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
-    K = ca.MX.sym("K", nk, STAGES * steps)
-    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
-    p = ca.MX.sym("p", N_PARAMETERS)
-    P = ca.repmat(p, 1, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
     shooting = _block(name, steps, shot, tuple(range(nk)), m)
     bc, bc_all = _bc_functions(name, rows)
 
@@ -614,13 +621,7 @@ def _affine_block_solver(name: str, steps: int):
     n = len(own)
     parametric, step = _affine_step(name, own, known, m)
     sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 2)
-    u = ca.MX.sym("u", m)
-    grid = ca.MX.sym("grid", 1, steps + 1)
-    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
-    K = ca.MX.sym("K", nk, STAGES * steps)
-    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
-    p = ca.MX.sym("p", N_PARAMETERS)
-    P = ca.repmat(p, 1, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
     bc, bc_all = _bc_functions(name, rows)
     x0, v, dx0, dv = initial_values(u, xa_known, p)
     q = parametric.map(steps)(s_grid, h_grid, K, P)
@@ -717,13 +718,7 @@ def _homogeneous_block_solver(name: str, steps: int):
     nz_rows, nz_cols = tangent.get_triplet()
     parametric, step = _homogeneous_step(name, own, tuple(range(nk)), (n, m, tuple(nz_rows), tuple(nz_cols)))
     sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 1)
-    u = ca.MX.sym("u", m)
-    grid = ca.MX.sym("grid", 1, steps + 1)
-    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
-    K = ca.MX.sym("K", nk, STAGES * steps)
-    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
-    p = ca.MX.sym("p", N_PARAMETERS)
-    P = ca.repmat(p, 1, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
     bc, bc_all = _bc_functions(name, rows)
     x0, v, dx0, dv = initial_values(u, xa_known, p)
     q = parametric.map(steps)(s_grid, h_grid, K, P)
@@ -875,13 +870,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     fixed, shot = _split(name, initial_values)
     m, nk = len(rows), st.unknown.start
     parametric, ivp, nominal, sensitivity = _curve_steps(name, fixed, shot, m, margins)
-    u = ca.MX.sym("u", m)
-    grid = ca.MX.sym("grid", 1, steps + 1)
-    s_grid, h_grid = grid[:, :steps], grid[:, 1:] - grid[:, :steps]
-    K = ca.MX.sym("K", nk, STAGES * steps)
-    xa_known, xb_known = ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
-    p = ca.MX.sym("p", N_PARAMETERS)
-    P = ca.repmat(p, 1, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
     block = tuple(range(nk, st.n_states))
     local = {j: i for i, j in enumerate(block)}
 
