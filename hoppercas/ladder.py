@@ -17,8 +17,9 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
    passed their re-check.
-4. After ``budget_s`` seconds no further rung, and no further step of a continuation, is started but
-   the reference; the trail says which were skipped.
+4. No rung, and no step of a continuation, is started that would end after ``budget_s`` seconds (a
+   rung is expected to take as long as the longest try so far, a step as long as the last), except
+   the reference; the trail says what was not started.
 
 Before all of it: a design with a wall on the stress singularity (Φ = δ; ``Material.wall_on_stress_singularity``)
 has no order-0 solution, a fact of the equations known before any solve; the climb starts at the
@@ -39,13 +40,13 @@ import time
 from dataclasses import dataclass, replace
 
 from hoppercas.methods.fast import FixedStepShooting
-from hoppercas.methods.ipopt import (GRADED_CVODES_TRANSCRIPTION,
-                                     GRADED_TRANSCRIPTION, IpoptNLP)
+from hoppercas.methods.ipopt import GRADED_CVODES_TRANSCRIPTION, GRADED_TRANSCRIPTION, IpoptNLP
 from hoppercas.methods.shooting import Shooting
 from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S", "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
+__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
+           "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
 #: The method names, with one meaning everywhere (README "Methods").
 METHODS = ("auto", "fast", "nlp", "shooting", "fast-only")
@@ -282,13 +283,11 @@ def _default_ladders():
                half_angle_from=HALF_ANGLE_FROM)
     nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
     shooting = Rung("shooting", Shooting())
-    # auto: the same graded IPOPT rungs, without the half-angle continuation (auto's failures must stay
-    # within its 2-s budget; the reference answers those designs).
+    # auto: the same graded IPOPT rungs, without the half-angle continuation (a failing design must be
+    # reported within 2 s; the reference answers those designs).  Its budget leaves the reference half
+    # a second (its proof of NO_SOLUTION takes about 0.15 s).
     auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
-    auto_cvodes = nlp_cvodes
-    # auto's budget leaves the reference half a second (its proof of NO_SOLUTION takes about 0.15 s):
-    # a failing design is reported within 2 s (the bench's failure-time row).
-    return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S),
+    return {"auto": Ladder((fast, auto_nlp, nlp_cvodes, shooting), budget_s=AUTO_BUDGET_S),
             "fast": Ladder((fast, shooting)),
             "nlp": Ladder((nlp, nlp_cvodes, shooting), budget_s=math.inf),
             "shooting": Ladder((shooting,), budget_s=math.inf),

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from hoppercas import Status, size_insert, solve
+from hoppercas.ladder import ANSWER_METHODS
 from hoppercas.testing import family, rel_error
 from hoppercas.verification import recheck_fields, recheck_sizing
 
@@ -23,7 +24,7 @@ def check_outcome(result, expected: Status, method: str, reference=None):
     """The suite's verdict on one result (raises AssertionError): the declared status, or an explicit
     give-up of a single method; an answer must pass the re-check and equal the reference's."""
     if result.status is not expected:
-        assert method == "fast-only" and result.status in GAVE_UP, (
+        assert method not in ANSWER_METHODS and result.status in GAVE_UP, (
             f"{method}: {result.status.name} where {expected.name} is declared: {result.message}")
         assert len(result.message) > 20
     numbers = [getattr(result, k, None) for k in ("r_star_order0", "r_star_order1")]

@@ -6,7 +6,7 @@ import time
 import pytest
 
 from hoppercas import Hopper, Material, Status
-from hoppercas.ladder import LADDERS, FRICTION_SCHEDULE, Ladder, Rung, ladder_for
+from hoppercas.ladder import ANSWER_METHODS, LADDERS, FRICTION_SCHEDULE, Ladder, Rung, ladder_for
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import IpoptNLP
 from hoppercas.methods.shooting import Shooting
@@ -171,6 +171,8 @@ def test_method_names_and_validation():
     assert [r.method for r in LADDERS["fast"].rungs] == ["fast", "shooting"]
     assert [r.method for r in LADDERS["nlp"].rungs] == ["nlp", "nlp", "shooting"]
     assert [r.method for r in LADDERS["fast-only"].rungs] == ["fast"]
+    assert set(ANSWER_METHODS) == set(LADDERS) - {"fast-only"}
+    assert all(LADDERS[m].rungs[-1].method == "shooting" for m in ANSWER_METHODS)
     assert [r.method for r in ladder_for("auto", fast_available=False).rungs] == ["nlp", "nlp", "shooting"]
     for method in ("fast", "fast-only", LADDERS["auto"]):
         with pytest.raises(ValueError, match="sizing only"):
