@@ -32,10 +32,11 @@ def _best(fn, repeats):
 
 
 def measure(repeats: int = 25) -> dict:
-    """(setting → (order-1 times, order-2 times) in seconds, the designs counted apart)."""
+    """(setting → (order-1 times, order-2 times) in seconds, the designs counted apart, the names of
+    the designs timed)."""
     f1, f2 = FastSizing("stress"), FastSizing("stress", order=2)
     times = {"FastSizing cold": ([], []), "FastSizing warm": ([], []), "size_insert warm": ([], [])}
-    apart = []
+    apart, names = [], []
     for scenario in family("sizing") + family("design_grid"):
         material, hopper = scenario.build()
         out = f2.solve(parameter_vector(material, hopper))
@@ -47,6 +48,7 @@ def measure(repeats: int = 25) -> dict:
         phi = material.wall_friction
         neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
         p, q = parameter_vector(material, hopper), parameter_vector(neighbour, hopper)
+        names.append(scenario.name)
         g1, g2 = f1.solve(q), f2.solve(q)
         r1, r2 = size_insert(neighbour, hopper), size_insert(neighbour, hopper, order=2)
         for key, calls in (("FastSizing cold", (lambda: f1.solve(p), lambda: f2.solve(p))),
@@ -56,21 +58,21 @@ def measure(repeats: int = 25) -> dict:
                                                  lambda: size_insert(material, hopper, order=2, initial_guess=r2)))):
             for i, call in enumerate(calls):
                 times[key][i].append(_best(call, repeats))
-    return times, apart
+    return times, apart, names
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=25)
     args = parser.parse_args(argv)
-    times, apart = measure(args.repeats)
+    times, apart, names = measure(args.repeats)
     print(f"{'setting':18s} {'designs':>7s} {'order 1 (ms)':>13s} {'order 2 (ms)':>13s} {'median ratio':>13s} "
-          f"{'worst ratio':>12s}")
+          f"{'worst ratio':>12s}  {'above 2x':>8s}  worst design")
     for key, (one, two) in times.items():
         one, two = np.array(one), np.array(two)
         ratio = two / one
         print(f"{key:18s} {one.size:7d} {1e3 * np.median(one):13.3f} {1e3 * np.median(two):13.3f} "
-              f"{np.median(ratio):13.2f} {ratio.max():12.2f}")
+              f"{np.median(ratio):13.2f} {ratio.max():12.2f}  {int(np.sum(ratio > 2)):8d}  {names[int(np.argmax(ratio))]}")
     print(f"counted apart ({len(apart)}): {', '.join(apart)}")
 
 
