@@ -6,7 +6,7 @@ from the disk cache; pool processes and cluster workers started), so the timed r
 steady state; the cold start is reported apart. Wall times are the minimum over ``repeats``
 (the machine may be shared: the load average before and after is part of the result).
 
-Run it with ``python -m hoppercas.bench_atlas [--n 20] [--repeats 3] [--method fast] [--json]``.
+Run it with ``python -m hoppercas.bench_atlas [--n 20] [--repeats 3] [--method fast-only] [--json]``.
 """
 
 from __future__ import annotations

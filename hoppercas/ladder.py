@@ -304,7 +304,7 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
     """The :class:`Ladder` for a method name (or a Ladder itself), validated.
 
     ``fast_available=False`` (tasks without a fast path: fields, the stagnant zone) drops the fast
-    rung from ``auto`` and refuses ``method="fast"``.
+    rung from ``auto`` and refuses ``method="fast"`` and ``"fast-only"`` (and a Ladder with a fast rung).
     """
     if isinstance(method, Ladder):
         if not fast_available and any(r.method == "fast" for r in method.rungs):
