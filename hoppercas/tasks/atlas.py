@@ -296,7 +296,8 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
     axis : str, optional
         The continuation axis (default: the last grid axis).
     lines_per_chunk : int, optional
-        Lines per task (default: 1 in process; else about 256 points a chunk, at least 4 chunks a worker).
+        Lines per task (default: 1 in process; else about 256 points a chunk on an executor, 1024 on
+        dask, but at least 4 chunks a worker).
     max_halvings : int
         Step shortenings before a continuation declares an existence limit.
 
@@ -361,8 +362,12 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
             elif executor is None:
                 executor, own_executor = process_pool(workers, task, method), True
         parallelism = client_threads(client) if client is not None else workers
+        # A dask task costs the scheduler (in this process) more than an executor's submit: its chunks
+        # are larger (measured on 2 workers, docs/atlas.md).
+        points_per_chunk = 1024 if client is not None else 256
         per = lines_per_chunk or (1 if not parallel else
-                                  max(1, min(math.ceil(256 / values.size), math.ceil(len(todo) / (4 * parallelism)))))
+                                  max(1, min(math.ceil(points_per_chunk / values.size),
+                                             math.ceil(len(todo) / (4 * parallelism)))))
         chunks = [[line(i) for i in todo[k:k + per]] for k in range(0, len(todo), per)]
         calls = [(task, method, axis, order, max_halvings, ch) for ch in chunks]
         local = {"on_point": bar.update} if (bar is not None and not parallel) else None
