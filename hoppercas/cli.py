@@ -215,7 +215,8 @@ def _size(args):
                 print(f"{f'order {k}':22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}"
                                                      for v in cells))
             error = result.expansion_error_W_over_R
-            caveat = " (on one ratio of corrections: --order 3 for a firmer verdict)" if e.order == 2 else ""
+            caveat = (" (on one ratio of corrections: --order 3 for a firmer verdict)"
+                      if e.order == 2 and result.expansion_verdict != "undefined" else "")
             print(f"expansion error of the corrected W/R: {'undefined' if error is None else f'{error:.3g}'}; "
                   f"verdict: {result.expansion_verdict}{caveat} (orders 0..{e.order} by {e.method})")
             for k, why in enumerate(e.reasons_by_order):

@@ -104,6 +104,11 @@ def test_size_table(capsys):
     text = capsys.readouterr().out
     assert "without correction" in text and "with correction" in text and "W/R" in text
     assert "order 2" in text and "expansion error of the corrected W/R" in text  # the default table shows it
+    assert "verdict: converging (on one ratio of corrections" in text
+    # no solution (Phi = delta): the verdict is undefined, without the hint about a firmer verdict
+    assert main(["size", "--delta", "40", "--wall-friction", "40", "--half-angle", "35"]) == 3
+    text = capsys.readouterr().out
+    assert "verdict: undefined (orders 0..2" in text and "firmer verdict" not in text
 
 
 def test_size_default_json_answers_by_auto_with_the_expansion(capsys):
