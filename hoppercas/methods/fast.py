@@ -424,6 +424,11 @@ def _newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: i
     return u, count
 
 
+#: The input and output names of every block solver's Function (:func:`_block_inputs`).
+BLOCK_INPUTS = ("u0", "grid", "K", "xa_known", "xb_known", "p")
+BLOCK_OUTPUTS = ("u", "residual", "nodes", "stages", "iterations", "rates_ds", "free")
+
+
 def _block_inputs(m: int, nk: int, steps: int) -> tuple:
     """The symbols of a block solver on ``steps`` steps, m unknowns, nk known states: (u, grid
     [1, steps + 1], its step starts s and lengths h [1, steps], K [nk, 7 steps], xa_known, xb_known,
@@ -478,8 +483,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
     return ca.Function(f"{name}_solve_N{steps}_it{max_iterations}", [u, grid, K, xa_known, xb_known, p],
                        [it_u, res, nodes, values, count, rates, v],
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
-                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+                       list(BLOCK_INPUTS), list(BLOCK_OUTPUTS))
 
 
 #: The linear blocks: their RK6 map is affine in the initial values, so one sweep with the
@@ -640,8 +644,7 @@ def _affine_block_solver(name: str, steps: int):
     res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
     return ca.Function(f"{name}_affine_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
                        [u_new, res, nodes, V, ca.MX(1), R, v_new],
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
-                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+                       list(BLOCK_INPUTS), list(BLOCK_OUTPUTS))
 
 
 def _homogeneous(name: str) -> bool:
@@ -750,8 +753,7 @@ def _homogeneous_block_solver(name: str, steps: int):
     res = bc_all(x0_new, nodes[:, -1], v_new, xa_known, xb_known, p)
     return ca.Function(f"{name}_homogeneous_solve_N{steps}", [u, grid, K, xa_known, xb_known, p],
                        [u_new, res, nodes, V, ca.MX(1), R, v_new],
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
-                       ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"])
+                       list(BLOCK_INPUTS), list(BLOCK_OUTPUTS))
 
 
 @functools.lru_cache(maxsize=None)
@@ -947,7 +949,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
     res = bc_all(x0, nodes[:, -1], v, xa_known, xb_known, p)
     outputs = [it_u, res, nodes, assemble(V_fixed, values), count, assemble(R_fixed, rates), v]
-    names = ["u", "residual", "nodes", "stages", "iterations", "rates_ds", "free"]
+    names = list(BLOCK_OUTPUTS)
     if margins:
         order = {j: row for j, row in zip(fixed + shot, [ivp_out[3][i, :] for i in range(len(fixed))]
                                            + [shot_out[3][i, :] for i in range(len(shot))])}
@@ -955,7 +957,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
         names.append("margins")
     return ca.Function(f"{name}_curves_solve_N{steps}_it{max_iterations}{'_m' if margins else ''}{'_r' if refine else ''}",
                        [u, grid, K, xa_known, xb_known, p], outputs,
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"], names)
+                       list(BLOCK_INPUTS), names)
 
 
 def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False, refine: bool = False):
@@ -1337,7 +1339,7 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
                        f"{'_r' if refine else ''}",
                        [u0, grid, K0, xa0, xb0, p],
                        [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
-                       ["u0", "grid", "K", "xa_known", "xb_known", "p"],
+                       list(BLOCK_INPUTS),
                        list(outs) + ["free"] + (["margins"] if margins else []))
 
 

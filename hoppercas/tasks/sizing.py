@@ -49,7 +49,7 @@ from hoppercas.tasks.expansion import ExpansionSizing, judge_series, size_by_ord
 from hoppercas.model.equations import THETA_W
 
 #: The sizes of one order, in the order of :meth:`SizingResult.sizes_by_order`.
-SIZE_KEYS = ("r_star", "R", "W", "W_over_R", "r_wall")
+SIZE_KEYS = ("r_star", "W_over_R", "R", "W", "r_wall")
 
 __all__ = ["SIZE_KEYS", "SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
 
@@ -178,7 +178,7 @@ class SizingResult(StatusResult):
         return self._derived(1, "W_over_R")
 
     def sizes_by_order(self, order: int = 1) -> tuple:
-        """For orders 0..``order``: (r_star, R, W, W_over_R, r_wall) (:data:`SIZE_KEYS`), None where
+        """For orders 0..``order``: (r_star, W_over_R, R, W, r_wall) (:data:`SIZE_KEYS`), None where
         undefined (orders above 1 from ``expansion``, None without it)."""
         out = []
         for k in range(order + 1):
@@ -192,15 +192,12 @@ class SizingResult(StatusResult):
                                                   e.W_over_R_by_order[k], e.r_wall_by_order[k])
             else:
                 r_star = R = W = W_over_R = r_wall = None
-            out.append((r_star, R, W, W_over_R, r_wall))
+            out.append((r_star, W_over_R, R, W, r_wall))
         return tuple(out)
 
     def as_dict(self) -> dict:
         """The CLI's JSON keys."""
-        out = {}
-        for order in (0, 1):
-            for key in ("r_star", "W_over_R", "R", "W", "r_wall"):
-                out[f"{key}_order{order}"] = getattr(self, f"{key}_order{order}")
+        out = {f"{key}_order{k}": v for k, sizes in enumerate(self.sizes_by_order(1)) for key, v in zip(SIZE_KEYS, sizes)}
         out.update(status=int(self.status), status_name=self.status.name, success=self.success,
                    message=self.message, method=self.method, answered_by=self.answered_by,
                    attempts=[a.as_dict() for a in self.attempts], characteristics=self.characteristics,
