@@ -321,6 +321,40 @@ def test_order2_warm_start(fast2):
         fast2.solve(parameter_vector(*TYPICAL), np.zeros(4))
 
 
+def test_order2_warm_start_on_its_own_refined_grid(fast2):
+    """A neighbour whose order 2 refined its order-1 grid hands that grid over: order 2 starts there
+    (one attempt, its stress solved again) and gives the cold answer within the estimate."""
+    p = parameter_vector(*_design("grid_delta40_mu0.3_tw40").build())
+    cold = fast2.solve(p)
+    assert cold.order2.success and cold.order2.regrades == 1, cold.order2.reason  # measured: one regrade
+    assert not np.array_equal(cold.order2.grid, cold.grid)
+    warm = fast2.solve(p, cold)
+    assert warm.order2.success and warm.order2.attempts == 1 and warm.order2.regrades == 0
+    assert np.array_equal(warm.order2.grid, cold.order2.grid)
+    assert abs(warm.W_over_R[2] - cold.W_over_R[2]) <= cold.estimates[2]
+    assert np.array_equal(warm.W_over_R[:2], fast2.solve(p, cold).W_over_R[:2])
+    plain = fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid=warm.grid)
+    assert plain["order2_reused_stress"][0] == 1 and plain["order2_attempts"][0] == 2  # without grid2: as cold
+    with pytest.raises(ValueError, match="grid2 must have 49 entries, got 3"):
+        fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid2=np.zeros(3))
+    with pytest.raises(ValueError, match="grid2 is the first grid of order 2"):
+        FastSizing("stress").function.evaluate(warm.unknowns, p, grid2=warm.grid)
+
+
+def test_order2_after_a_doubled_order1_doubles_without_regrading_first():
+    """Where order 1 needed twice the steps, order 2 tries `steps` once and then twice the steps (no
+    regraded attempt on `steps` between), answering within 1e-8 of 96 steps."""
+    N = 16
+    fast = FastSizing("stress", FixedStepShooting(steps=N), order=2)
+    p = parameter_vector(*_design("grid_delta40_mu0.1_tw30").build())
+    out = fast.solve(p)
+    assert out.success and out.steps == 2 * N  # measured: order 1 answered on 32 steps
+    two = out.order2
+    assert two.success and two.steps == 2 * N and two.attempts == 2 and two.regrades == 1, two.reason
+    fine = FastSizing("stress", FixedStepShooting(steps=96), order=2).solve(p).order2
+    assert abs(two.W_over_R - fine.W_over_R) <= 1e-8 * fine.W_over_R
+
+
 def test_order2_velocity_characteristics():
     """The velocity characteristics at order 2 (VM, 48 steps) agree with size_by_order within the estimate."""
     from hoppercas.tasks.expansion import size_by_order

@@ -1208,6 +1208,12 @@ def _homotopy(kind: str) -> ca.Function:
     return ca.Function(f"{kind}_homotopy", [pp], [us[:, -1]], ["p"], ["u"])
 
 
+def _halved(grid):
+    """The grid [1, N + 1] with every step halved: [1, 2N + 1]."""
+    halves = ca.vec(ca.vertcat(grid[:, :-1], (grid[:, :-1] + grid[:, 1:]) / 2)).T
+    return ca.horzcat(halves, grid[:, -1:])
+
+
 def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
@@ -1271,10 +1277,9 @@ def fast_path_function(kind: str, steps: int, export: bool = False):
     regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
-    halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
     doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                          [_repacked_double(kind, steps, 1, export)(
-                              field_of(A_in, "u_fine"), ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+                          [_repacked_double(kind, steps, 1, export)(field_of(A_in, "u_fine"), _halved(regraded_grid),
+                                                                     p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}{x}", [keep], doubled)
 
     A = attempt(u0, grid0, p, tol)
@@ -1471,7 +1476,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
 
 @functools.lru_cache(maxsize=None)
 def _fast_path_order2(kind: str, steps: int):
-    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
+    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol, grid2) → (packed, layout).
 
     The order-1 fast path (:func:`fast_path_function`, with its stress exported) runs first, unchanged, on
     ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column, in the
@@ -1479,8 +1484,10 @@ def _fast_path_order2(kind: str, steps: int):
     (:func:`attempt_function_order2`) on the grid of the order-1 answer — reusing its order-0/1 stress
     where that answer was found on ``steps`` steps with the stress converged, else solving it
     again from its unknowns — with ln r*₂ from ``u0[5]`` (if finite; else ln r*₁ of the order-1
-    answer; else one e-fold below the insert's top).  Where its estimate is too large, up to
-    REGRADES attempts on regraded grids and then one on twice the steps, as at order 1.  The
+    answer; else one e-fold below the insert's top); on ``grid2`` instead (a neighbour's order-2
+    grid; NaN: none) where it is given and differs from the order-1 answer's.  Where its estimate
+    is too large, up to REGRADES attempts on regraded grids (none where the order-1 answer was
+    found on twice the steps) and then one on twice the steps, as at order 1.  The
     order-2 outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``,
     ``order2_steps``, ``order2_attempts``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
@@ -1491,7 +1498,7 @@ def _fast_path_order2(kind: str, steps: int):
     reused_attempt = attempt_function_order2(kind, steps, True)[0]
     n_first, n_out = first.size1_out(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
-    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    p, tol, grid2 = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2), ca.MX.sym("grid2", 1, steps + 1)
 
     def field_of(packed, name, table=layout):
         offset, size, _ = table[name]
@@ -1526,16 +1533,25 @@ def _fast_path_order2(kind: str, steps: int):
     regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, p_in, tol_in],
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
-    halves = ca.vec(ca.vertcat(regraded_grid[:, :-1], (regraded_grid[:, :-1] + regraded_grid[:, 1:]) / 2)).T
     doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, p_in, tol_in],
-                          [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"),
-                                                             ca.horzcat(halves, regraded_grid[:, -1:]), p_in, tol_in)])
+                          [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"), _halved(regraded_grid),
+                                                             p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
 
-    A = first_attempt(reusable, start, grid1, p, tol, A1)
+    # A neighbour's order-2 grid (``grid2``, a warm start; NaN: none) where its order 2 refined the grid of
+    # its order 1: order 2 starts there, its stress solved again, instead of on a grid it will refine.
+    own_grid = ca.logic_and(_finite(grid2), ca.mmax(ca.fabs(grid2 - grid1)) > 0)
+    reuse = ca.logic_and(reusable, ca.logic_not(own_grid))
+    A = first_attempt(reuse, start, ca.if_else(own_grid, grid2, grid1), p, tol, A1)
+    # Where order 1 needed twice the steps, so will order 2 (its W/R₂ contains the order-0/1 stress):
+    # after a first attempt on `steps` (which finds the physical verdicts at half the cost, and can pass
+    # where only order 1's curves needed the steps), twice the steps on a grid regraded from its errors,
+    # without the regraded attempt on `steps` between (over problems/ at 48 steps it passed at one of the
+    # four designs where order 1 needed twice the steps: 12 attempt-costs there instead of 14).
+    order1_doubled = field_of(A1, "steps", first_layout) == 2 * steps
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = field_of(A, "status") == ESTIMATE
+        needed = ca.logic_and(field_of(A, "status") == ESTIMATE, ca.logic_not(order1_doubled))
         A = after_regrade(needed, A, p, tol)
         regrades = regrades + needed
     double = field_of(A, "status") == ESTIMATE
@@ -1548,12 +1564,12 @@ def _fast_path_order2(kind: str, steps: int):
     for name, (offset, size, shape) in layout.items():
         combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
     extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double,
-             "reused_stress": reusable}
+             "reused_stress": reuse}
     for i, name in enumerate(extra):
         combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
     packed = ca.vertcat(A1_public, A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
-                     ["u0", "grid0", "p", "tol"], ["packed"])
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol, grid2], [packed],
+                     ["u0", "grid0", "p", "tol", "grid2"], ["packed"])
     return fn, combined
 
 
@@ -1618,12 +1634,11 @@ class FastSizingFunction:
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
         self._tol = np.zeros(2)
+        self._grid2 = np.full(steps + 1, math.nan)  # order 2: its first grid (NaN: the order-1 answer's)
         self._out = np.zeros(function.size1_out(0))
         self._buffer, self._call = function.buffer()
-        self._buffer.set_arg(0, memoryview(self._u0))
-        self._buffer.set_arg(1, memoryview(self._grid))
-        self._buffer.set_arg(2, memoryview(self._p))
-        self._buffer.set_arg(3, memoryview(self._tol))
+        for i, arg in enumerate((self._u0, self._grid, self._p, self._tol, self._grid2)[:function.n_in()]):
+            self._buffer.set_arg(i, memoryview(arg))
         self._buffer.set_res(0, memoryview(self._out))
         self._lock = threading.Lock()
         # (name, slice, shape or None): views of the copied output, reshaped only where 2-D.
@@ -1636,23 +1651,29 @@ class FastSizingFunction:
         self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
                                             for name in self.order2_stage_names)
 
-    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False) -> dict:
+    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False,
+                 grid2=None) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
         attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays; with ``outcome_only`` just
-        those :class:`FastSizing` reads (:data:`OUTCOME_FIELDS`, about two thirds of them)."""
-        out = self._run(u0, p, rtol, atol, grid)
+        those :class:`FastSizing` reads (:data:`OUTCOME_FIELDS`, about two thirds of them).  At order 2,
+        ``grid2`` [steps + 1] is the first grid of order 2 (default: the order-1 answer's)."""
+        out = self._run(u0, p, rtol, atol, grid, grid2)
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
                 for name, where, shape in (self._outcome_fields if outcome_only else self._fields)}
 
-    def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
+    def _run(self, u0, p, rtol, atol, grid, grid2=None) -> np.ndarray:
         """One call: a copy of the packed output."""
         if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
             raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
                              f"got {np.size(u0)} and {np.size(p)}")
-        if grid is not None and np.size(grid) != self._grid.size:
-            raise ValueError(f"grid must have {self._grid.size} entries, got {np.size(grid)}")
+        for name, value in (("grid", grid), ("grid2", grid2)):
+            if value is not None and np.size(value) != self._grid.size:
+                raise ValueError(f"{name} must have {self._grid.size} entries, got {np.size(value)}")
+        if grid2 is not None and self.order == 1:
+            raise ValueError("grid2 is the first grid of order 2: it needs order=2")
         with self._lock:
             self._grid[:] = self.uniform_grid if grid is None else np.ravel(grid)
+            self._grid2[:] = math.nan if grid2 is None else np.ravel(grid2)
             self._u0[:] = np.ravel(u0)
             self._p[:] = np.ravel(p)
             self._tol[:] = (rtol, atol)
@@ -1946,14 +1967,14 @@ class FastSizing:
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
         guess : FastOutcome or array_like or None
-            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂), the shooting
+            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂ and order-2 grid), the shooting
             unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth ln r*₂'s start), or None (the
             boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
         """
         p = np.asarray(p, dtype=float).ravel()
         if p.size != N_PARAMETERS or not np.all(np.isfinite(p)):
             raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
-        grid = None
+        grid = grid2 = None
         n_u = len(self.function.unknown_names)
         if guess is None:
             u0 = self.function.default_guess(p)
@@ -1962,8 +1983,11 @@ class FastSizing:
             if guess.grid.size == self.steps + 1 and np.all(np.isfinite(guess.grid)):
                 grid = guess.grid
             if self.order == 2:
-                ln_r2 = guess.order2.unknowns[-1] if guess.order2 is not None and guess.order2.success else math.nan
-                u0 = np.append(u0, ln_r2)
+                two = guess.order2
+                answered = two is not None and two.success
+                u0 = np.append(u0, two.unknowns[-1] if answered else math.nan)
+                if answered and two.steps == self.steps and two.grid.size == self.steps + 1:
+                    grid2 = two.grid  # order 2's own grid where it refined its neighbour's (else unused)
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
             if self.order == 2 and u0.size == 5:
@@ -1972,7 +1996,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function.evaluate(u0, p, rtol, atol, grid, outcome_only=True)
+        out = self.function.evaluate(u0, p, rtol, atol, grid, outcome_only=True, grid2=grid2)
         return self._outcome(out, p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
