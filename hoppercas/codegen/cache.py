@@ -24,8 +24,14 @@ __all__ = ["CompiledLibrary", "compile_functions", "cache_directory", "compiler_
 
 #: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
 #: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
-#: the same compile time (6.3 s; the order-2 Function 15 s against 12 s).
-DEFAULT_FLAGS = "-O3"
+#: the same compile time (6.3 s; the order-2 Function 15 s against 12 s).  CasADi's helpers
+#: (casadi_sq, casadi_fmin, casadi_copy, ...) are global functions, called through the PLT: hidden
+#: (only the CASADI_SYMBOL_EXPORT entry points, which GCC_HASCLASSVISIBILITY marks, stay visible),
+#: the small ones are inlined.  Measured on the order-2 Function (median over the 39 sizing designs,
+#: warm, min of 60 calls each, three alternating runs): 378 → 368 µs, identical numbers; with
+#: -finline-functions allowed as well 362 µs, but its compile time rises from 14 s to 24 s (16.5 s
+#: as here).  The order-1 Function is unchanged in speed (195 µs).
+DEFAULT_FLAGS = "-O3 -fvisibility=hidden -DGCC_HASCLASSVISIBILITY -fno-inline-functions"
 
 
 @dataclass(frozen=True)

@@ -824,40 +824,57 @@ REFINE_STEP = 1e-7
 
 
 @functools.lru_cache(maxsize=None)
-def _curve_refine_step(name: str, shot: tuple):
-    """One RK6 step of the upstream curve (``shot``, one state, one unknown) with the tangents of all it
-    gives: (x, S, s, h, K, p) → (x⁺, S⁺, stage values [1, 7], their tangents, dx/ds, its tangent, the
-    margins at the stages [1, 7], their tangents)."""
+def _curve_refine_step(name: str, fixed: tuple, shot: tuple):
+    """One RK6 step of the downstream curves (``fixed``, from the top: no unknown) and of the upstream
+    curve (``shot``, one state, one unknown) with the tangents of all the latter gives, in one step, so
+    that the two latency-bound chains (an exp, a square root and a division per stage each) overlap:
+    (x_fixed, x, S, s, h, K, p) → (x_fixed⁺, its stage values [n_fixed, 7], its dx/ds, its margins
+    [n_fixed, 7]; x⁺, S⁺, stage values [1, 7], their tangents, dx/ds, its tangent, the margins at the
+    stages [1, 7], their tangents)."""
     st = stage(name)
     nk = st.unknown.start
     if len(shot) != 1:
         raise RuntimeError(f"{name}: the refining solve is for one upstream curve")
     s, h, p = ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
     K = ca.SX.sym("K", nk, STAGES)
-    x, S = ca.SX.sym("x"), ca.SX.sym("S")
-    row = st.margin_states.index(st.states[shot[0]])
+    xf, x, S = ca.SX.sym("x_fixed", len(fixed)), ca.SX.sym("x"), ca.SX.sym("S")
+    m_rows = [st.margin_states.index(st.states[j]) for j in fixed + shot]
 
     def full(i, y):
         states = [K[j, i] for j in range(nk)] + [ca.SX(0)] * (st.n_states - nk)
-        states[shot[0]] = y
+        for row, j in enumerate(fixed + shot):
+            states[j] = y[row]
         return ca.vertcat(*states)
 
+    y = ca.vertcat(xf, x)
+    n = y.numel()
     values, rates, margins = [], [], []
     for i in range(STAGES):
-        X = x + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX(0))
-        values.append(X)
-        rates.append(st.rhs(s + float(TABLEAU_C[i]) * h, full(i, X), p)[shot[0]])
-        margins.append(st.margins(s + float(TABLEAU_C[i]) * h, full(i, X), p)[row])
-    x_next = x + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX(0))
-    nominal = ca.vertcat(x_next, *values, rates[0], *margins)
-    both = ca.cse(ca.vertcat(nominal, ca.jtimes(nominal, x, S)))
-    n = nominal.numel()
-    parts = []
-    for base in (0, n):
-        parts.append((both[base], both[base + 1:base + 1 + STAGES].T, both[base + 1 + STAGES],
-                      both[base + 2 + STAGES:base + n].T))
-    (xn, V, R, M), (dxn, dV, dR, dM) = parts
-    return ca.Function(f"{name}_curves_refine_rk", [x, S, s, h, K, p], [xn, dxn, V, dV, R, dR, M, dM])
+        Y = y + h * sum((float(a) * k for a, k in zip(TABLEAU_A[i], rates) if a), ca.SX.zeros(n))
+        values.append(Y)
+        theta_s = s + float(TABLEAU_C[i]) * h
+        rates.append(st.rhs(theta_s, full(i, Y), p)[list(fixed + shot)])
+        margins.append(st.margins(theta_s, full(i, Y), p)[m_rows])
+    y_next = y + h * sum((float(b) * k for b, k in zip(TABLEAU_B, rates) if b), ca.SX.zeros(n))
+    V, M = ca.horzcat(*values), ca.horzcat(*margins)
+    nf = len(fixed)
+    # The upstream rows and their tangents along S (the downstream rows do not depend on x).
+    upstream = ca.vertcat(y_next[nf], V[nf, :].T, rates[0][nf], M[nf, :].T)
+    both = ca.cse(ca.vertcat(y_next[:nf], ca.vec(V[:nf, :]), rates[0][:nf], ca.vec(M[:nf, :]),
+                             upstream, ca.jtimes(upstream, x, S)))
+    parts, offset = [], 0
+    for size in (nf, nf * STAGES, nf, nf * STAGES):
+        parts.append(both[offset:offset + size])
+        offset += size
+    xfn, Vf, Rf, Mf = parts[0], ca.reshape(parts[1], nf, STAGES), parts[2], ca.reshape(parts[3], nf, STAGES)
+    m = upstream.numel()
+    tail = []
+    for base in (offset, offset + m):
+        tail.append((both[base], both[base + 1:base + 1 + STAGES].T, both[base + 1 + STAGES],
+                     both[base + 2 + STAGES:base + m].T))
+    (xn, Vu, Ru, Mu), (dxn, dVu, dRu, dMu) = tail
+    return ca.Function(f"{name}_curves_refine_rk", [xf, x, S, s, h, K, p],
+                       [xfn, Vf, Rf, Mf, xn, dxn, Vu, dVu, Ru, dRu, Mu, dMu])
 
 
 @functools.lru_cache(maxsize=None)
@@ -883,17 +900,27 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
         parts = {j: fixed_part[i, :] for i, j in enumerate(fixed)} | {j: shot_part[i, :] for i, j in enumerate(shot)}
         return ca.vertcat(*[parts[j] for j in block])
 
-    q = parametric.map(steps)(s_grid, h_grid, K, P)
-    x0_all = initial_values(u, xa_known, p)[0]
-    ivp_out = ivp.mapaccum(f"{ivp.name()}_N{steps}", steps, 1)(rows_of(x0_all, fixed), q, s_grid, h_grid, K, P)
-    X_fixed, V_fixed, R_fixed = ivp_out[:3]
+    if refine and (not margins or m != 1):
+        raise RuntimeError(f"{name}: the refining solve needs the margins and one unknown")
+    x0_all, _, dx0_all, _ = initial_values(u, xa_known, p)
+    if refine:
+        # The downstream curves and the upstream one with its tangent in one sweep (_curve_refine_step).
+        step_r = _curve_refine_step(name, fixed, shot)
+        X_fixed, V_fixed, R_fixed, M_fixed, Xr, Sr, Vr, dVr, Rr, dRr, Mr, dMr = step_r.mapaccum(
+            f"{step_r.name()}_N{steps}", steps, [0, 1, 2], [0, 4, 5])(
+            rows_of(x0_all, fixed), rows_of(x0_all, shot), rows_of(dx0_all, shot), s_grid, h_grid, K, P)
+        ivp_out = (X_fixed, V_fixed, R_fixed, M_fixed)
+    else:
+        q = parametric.map(steps)(s_grid, h_grid, K, P)
+        ivp_out = ivp.mapaccum(f"{ivp.name()}_N{steps}", steps, 1)(rows_of(x0_all, fixed), q, s_grid, h_grid, K, P)
+        X_fixed, V_fixed, R_fixed = ivp_out[:3]
     nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
     xb_fixed = nodes_fixed[:, -1]
     sweep = sensitivity.mapaccum(f"{sensitivity.name()}_N{steps}", steps, 2)
     bc, bc_all = _bc_functions(name, rows)
 
-    u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", q.shape[0], q.shape[1]), ca.MX.sym("grid", 1, steps + 1),
-                          ca.MX.sym("K", nk, STAGES * steps))
+    u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", parametric.size1_out(0), steps),
+                          ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("K", nk, STAGES * steps))
     xa_s, xb_s, xbf_s, p_s = (ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk),
                               ca.MX.sym("xb_fixed", len(fixed)), ca.MX.sym("p", N_PARAMETERS))
     newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s]
@@ -915,35 +942,30 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
         shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid,
                                                                            K, P)
     else:
-        if not margins or m != 1:
-            raise RuntimeError(f"{name}: the refining solve needs the margins and one unknown")
         adm_s = ca.MX.sym("admissible")
-        branch_in = newton_in + [adm_s]
         sg_s, hg_s, P_s = g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], ca.repmat(p_s, 1, steps)
-        # Newton as usual (the branch taken where the first step is large) ...
+        # Newton as usual (the branch taken where the first step is large; its parametric part is
+        # computed there only) ...
         it_s, count_s = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
                                            max_iterations, newton_in, adm_s > 0)
         x0s = initial_values(it_s, xa_s, p_s)[0]
-        usual = ca.Function(f"{tag}_usual", branch_in, [it_s, count_s] + list(nominal.mapaccum(
+        usual = ca.Function(f"{tag}_usual", newton_in + [adm_s], [it_s, count_s] + list(nominal.mapaccum(
             f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0s, shot), q_s, sg_s, hg_s, K_s, P_s))[:4])
-        # ... else the first step's sweep with the tangents of everything the outputs need.
-        step_r = _curve_refine_step(name, shot)
-        x0f, vf, dx0f, dvf = initial_values(u_s, xa_s, p_s)
-        Xr, Sr, Vr, dVr, Rr, dRr, Mr, dMr = step_r.mapaccum(f"{step_r.name()}_N{steps}", steps, 2)(
-            rows_of(x0f, shot), rows_of(dx0f, shot), sg_s, hg_s, K_s, P_s)
-        res1, ja1, jb1, jv1 = bc(x0f, assemble(xbf_s, Xr[:, -1]), vf, xa_s, xb_s, p_s)
+        # ... else the first sweep plus its tangents times the step.
+        x0f, vf, dx0f, dvf = initial_values(u, xa_known, p)
+        res1, ja1, jb1, jv1 = bc(x0f, assemble(xb_fixed, Xr[:, -1]), vf, xa_known, xb_known, p)
         du1 = ca.solve(ca.mtimes(ja1, dx0f) + ca.mtimes(jb1, assemble(ca.MX(len(fixed), m), Sr[:, -1]))
                        + ca.mtimes(jv1, dvf), res1)
-        linear = [u_s - du1, ca.MX(1), Xr - Sr * du1, Vr - dVr * du1, Rr - dRr * du1, Mr - dMr * du1]
-        small = ca.logic_and(ca.mmax(ca.fabs(du1)) / ca.fmax(1, ca.mmax(ca.fabs(u_s))) <= REFINE_STEP, adm_s > 0)
-        # The sweep is done once: the large-step branch is a second Function of the same inputs.
-        decide = ca.Function(f"{tag}_linear", branch_in, linear + [ca.logic_not(small)])
-        out_linear = decide(u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible)
+        linear = [u - du1, ca.MX(1), Xr - Sr * du1, Vr - dVr * du1, Rr - dRr * du1, Mr - dMr * du1]
+        small = ca.logic_and(ca.mmax(ca.fabs(du1)) / ca.fmax(1, ca.mmax(ca.fabs(u))) <= REFINE_STEP, admissible)
+        branch_in = [u_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s, adm_s]
         prev = [ca.MX.sym(f"l{i}", o.sparsity()) for i, o in enumerate(linear)]
         keep = ca.Function(f"{tag}_keep", branch_in + prev, prev)
-        redo = ca.Function(f"{tag}_redo", branch_in + prev, usual(*branch_in))
+        q_r = parametric.map(steps)(sg_s, hg_s, K_s, P_s)
+        redo = ca.Function(f"{tag}_redo", branch_in + prev,
+                           usual(u_s, q_r, g_s, K_s, xa_s, xb_s, xbf_s, p_s, adm_s))
         it_u, count, *shot_out = ca.Function.conditional(f"{tag}_refine", [keep], redo)(
-            out_linear[-1], u, q, grid, K, xa_known, xb_known, xb_fixed, p, admissible, *out_linear[:-1])
+            ca.logic_not(small), u, grid, K, xa_known, xb_known, xb_fixed, p, admissible, *linear)
         x0, v, _, _ = initial_values(it_u, xa_known, p)
     X, values, rates = shot_out[:3]
     nodes = assemble(nodes_fixed, ca.horzcat(rows_of(x0, shot), X))
