@@ -1595,6 +1595,10 @@ def _fast_path_order2(kind: str, steps: int):
     return fn, combined
 
 
+#: Orders 0 and 1 not answered (read-only: outcomes share it).
+NAN2 = np.full(2, math.nan)
+NAN2.flags.writeable = False
+
 #: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of either order.
 OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("", "order2_") for name in (
     "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
@@ -1685,9 +1689,10 @@ class FastSizingFunction:
 
     def _run(self, u0, p, rtol, atol, grid, grid2=None) -> np.ndarray:
         """One call: a copy of the packed output."""
-        if np.size(u0) != self._u0.size or np.size(p) != N_PARAMETERS:
+        u0, p = np.ravel(u0), np.ravel(p)
+        if u0.size != self._u0.size or p.size != N_PARAMETERS:
             raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
-                             f"got {np.size(u0)} and {np.size(p)}")
+                             f"got {u0.size} and {p.size}")
         for name, value in (("grid", grid), ("grid2", grid2)):
             if value is not None and np.size(value) != self._grid.size:
                 raise ValueError(f"{name} must have {self._grid.size} entries, got {np.size(value)}")
@@ -1695,9 +1700,10 @@ class FastSizingFunction:
             raise ValueError("grid2 is the first grid of order 2: it needs order=2")
         with self._lock:
             self._grid[:] = self.uniform_grid if grid is None else np.ravel(grid)
-            self._grid2[:] = math.nan if grid2 is None else np.ravel(grid2)
-            self._u0[:] = np.ravel(u0)
-            self._p[:] = np.ravel(p)
+            if self.order == 2:
+                self._grid2[:] = math.nan if grid2 is None else np.ravel(grid2)
+            self._u0[:] = u0
+            self._p[:] = p
             self._tol[:] = (rtol, atol)
             self._call()
             return self._out.copy()
@@ -1994,7 +2000,7 @@ class FastSizing:
             boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
         """
         p = np.asarray(p, dtype=float).ravel()
-        if p.size != N_PARAMETERS or not np.all(np.isfinite(p)):
+        if p.size != N_PARAMETERS or not np.isfinite(p).all():
             raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
         grid = grid2 = None
         n_u = len(self.function.unknown_names)
@@ -2002,12 +2008,12 @@ class FastSizing:
             u0 = self.function.default_guess(p)
         elif isinstance(guess, FastOutcome):
             u0 = guess.unknowns
-            if guess.grid.size == self.steps + 1 and np.all(np.isfinite(guess.grid)):
+            if guess.grid.size == self.steps + 1 and np.isfinite(guess.grid).all():
                 grid = guess.grid
             if self.order == 2:
                 two = guess.order2
                 answered = two is not None and two.success
-                u0 = np.append(u0, two.unknowns[-1] if answered else math.nan)
+                u0 = np.concatenate((u0, (two.unknowns[-1] if answered else math.nan,)))
                 if answered and two.steps == self.steps and two.grid.size == self.steps + 1:
                     grid2 = two.grid  # order 2's own grid where it refined its neighbour's (else unused)
         else:
@@ -2029,7 +2035,7 @@ class FastSizing:
         reason = _reason(status, out, "", rtol, atol, steps, int(out["regrades"][0]))
         if out["homotopy"][0]:
             reason += " (after the homotopy in wall friction)"
-        nan2 = np.full(2, math.nan)
+        nan2 = NAN2
         ok = status == OK
         theta = -p[THETA_W] + 2 * p[THETA_W] * out["grid"]
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (nan2, nan2)
@@ -2087,9 +2093,9 @@ def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str
     where = "" if order is None else f"order {order}: "
     if status == OK:
         return (f"{where}converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
-                f"{np.max(relative):.2g} relative")
+                f"{relative.max():.2g} relative")
     if status == ESTIMATE:
-        return (f"{where}error estimate {np.max(relative):.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
+        return (f"{where}error estimate {relative.max():.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
                 f"{steps} RK6 steps, after {regrades} refinements")
     if status == NOT_CONVERGED:
         return (f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > "
