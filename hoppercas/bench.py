@@ -470,6 +470,16 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
                              None, None, "; ".join(f"{r['engine']}: {r['points_per_s']:.0f} points/s"
                                                    for r in a["rows"]) + f"; load average {a['load_average_before'][0]:.2f}",
                              extra=a))
+    if not quick:
+        from hoppercas.bench_fast import order2_cost
+
+        cost = order2_cost(repeats=15)
+        warm = cost["settings"]["FastSizing warm"]
+        rows.append(BenchRow("order2_cost", "fast", f"{len(cost['designs'])} designs", "set", 0.0,
+                             float(np.median(warm["order2_s"])), None, None,
+                             "; ".join(f"{key}: median {s['median_ratio']:.2f}x, worst {s['worst_ratio']:.2f}x "
+                                       f"({s['worst_design']}), {s['above']} above 2x"
+                                       for key, s in cost["settings"].items()), extra=cost))
     if distribution:
         d = _distribution(quick, repeats)
         rows.append(BenchRow("distribution", "fast", f"{d['counted']} designs", "set", 0.0, d["median_s"],
@@ -535,6 +545,25 @@ def _single_design_targets(f, rows) -> list:
     return out
 
 
+def _order2_targets(cost) -> list:
+    """Issue 15's cost target from :func:`hoppercas.bench_fast.order2_cost`: at the median of every
+    setting, and per design (every design of every setting)."""
+    from hoppercas.bench_fast import ORDER2_RATIO
+
+    settings = cost["settings"]
+    medians = ", ".join(f"{key} {s['median_ratio']:.2f}x" for key, s in settings.items())
+    worst_key = max(settings, key=lambda k: settings[k]["worst_ratio"])
+    worst = settings[worst_key]
+    above = ", ".join(f"{key} {s['above']}" for key, s in settings.items())
+    return [{"target": f"an order-2 sizing within {ORDER2_RATIO:g}x of an order-1 one, at the median (issue 15, "
+                       f"fast path, {len(cost['designs'])} designs)", "measured": medians,
+             "met": all(s["median_ratio"] <= ORDER2_RATIO for s in settings.values())},
+            {"target": f"... for every design (issue 15)",
+             "measured": f"designs above {ORDER2_RATIO:g}x: {above}; worst {worst['worst_ratio']:.2f}x "
+                         f"({worst_key}, {worst['worst_design']})",
+             "met": all(s["above"] == 0 for s in settings.values())}]
+
+
 def targets(rows) -> list:
     """The performance targets as measured in ``rows``: dicts with ``target``, ``measured``, ``met``.
 
@@ -575,6 +604,8 @@ def targets(rows) -> list:
                                     f"{ratio['scipy_failed']} more", "met": ratio["median"] >= TARGET_SPEEDUP})
     for atlas_row in (r for r in rows if r.task == "atlas"):
         out += [{**t, "target": f"{t['target']} (issue 17, atlas)"} for t in atlas_row.extra["targets"]]
+    for cost_row in (r for r in rows if r.task == "order2_cost"):
+        out += _order2_targets(cost_row.extra)
     failures = [r for r in rows if r.task == "size_failure"]
     if failures:
         worst = max(failures, key=lambda r: r.solve_s)
@@ -585,7 +616,7 @@ def targets(rows) -> list:
 
 
 def format_targets(rows) -> str:
-    lines = ["targets (issues 6, 14, 17, 18):"]
+    lines = ["targets (issues 6, 14, 15, 17, 18):"]
     for t in targets(rows):
         lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
     return "\n".join(lines)

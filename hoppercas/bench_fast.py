@@ -18,7 +18,7 @@ import numpy as np
 
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 
-__all__ = ["bench_rows", "designs", "TARGETS"]
+__all__ = ["bench_rows", "designs", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO"]
 
 #: Issue 14's targets for the fast path.
 TARGETS = {"share": 0.95, "median_s": 0.3e-3, "p95_s": 1e-3, "worst_s": 2e-3, "worst_error": 1e-8}
@@ -115,3 +115,86 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
             "dishonest": [r["name"] for r in answered if not r["honest"]],
             "counted": len(counted), "answered": len(answered), "compiled": fast.compiled, "rows": rows,
             "targets": dict(TARGETS)}
+
+
+#: Issue 15's target: an order-2 sizing on the fast path within this factor of an order-1 one.
+ORDER2_RATIO = 2.0
+#: The settings :func:`order2_cost` times, in its output's order.
+ORDER2_SETTINGS = ("FastSizing cold", "FastSizing warm", "size_insert warm")
+
+
+def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
+    """The cost of an order-2 sizing on the fast path against an order-1 one (docs/expansion.md, "Cost").
+
+    Over the sizing designs of problems/ (families "sizing" and "design_grid") whose orders 0, 1
+    and 2 the fast path answers (where it finds order 2 undefined or not accurate enough,
+    ``size_insert`` asks the shooting reference, a different cost: those are listed apart), the
+    minimum of ``repeats`` calls of ``FastSizing(order=1).solve`` and ``FastSizing(order=2).solve``
+    (compiled), cold (from the boundary-value guess) and warm (from the outcome at a wall friction
+    0.2° off, as in a sweep), and of the public ``size_insert`` with ``order=1`` and ``order=2``
+    (warm from the neighbour's result).
+
+    Returns
+    -------
+    dict
+        ``designs`` (names timed), ``apart`` (names with the order-2 status that kept them out),
+        ``settings``: per name in :data:`ORDER2_SETTINGS` a dict with ``order1_s``, ``order2_s``
+        (arrays over ``designs``), ``ratio`` (their quotient), ``median_ratio``, ``worst_ratio``,
+        ``worst_design``, ``above`` (how many ratios exceed :data:`ORDER2_RATIO`).
+    """
+    from hoppercas import testing as problems
+    from hoppercas.methods.fast import FastSizing
+    from hoppercas.tasks.sizing import size_insert
+
+    f1, f2 = FastSizing(kind), FastSizing(kind, order=2)
+    times = {key: ([], []) for key in ORDER2_SETTINGS}
+    apart, names = [], []
+    for family in ("sizing", "design_grid"):
+        for scenario in problems.family(family):
+            if "size" not in scenario.tasks:
+                continue
+            material, hopper = scenario.build()
+            p = parameter_vector(material, hopper)
+            out = f2.solve(p)
+            if not out.success:
+                continue
+            if not out.order2.success:
+                apart.append(f"{scenario.name} (order 2 {out.order2.status_name})")
+                continue
+            phi = material.wall_friction
+            neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
+            q = parameter_vector(neighbour, hopper)
+            names.append(scenario.name)
+            g1, g2 = f1.solve(q), f2.solve(q)
+            g1, g2 = (g1 if g1.success else None), (g2 if g2.success else None)
+            r1 = size_insert(neighbour, hopper, characteristics=kind)
+            r2 = size_insert(neighbour, hopper, characteristics=kind, order=2)
+            calls = {"FastSizing cold": (lambda: f1.solve(p), lambda: f2.solve(p)),
+                     "FastSizing warm": (lambda: f1.solve(p, g1), lambda: f2.solve(p, g2)),
+                     "size_insert warm": (lambda: size_insert(material, hopper, characteristics=kind, initial_guess=r1),
+                                          lambda: size_insert(material, hopper, characteristics=kind, order=2,
+                                                              initial_guess=r2))}
+            for key, pair in calls.items():
+                for i, call in enumerate(pair):
+                    times[key][i].append(_timed(call, repeats)[0])
+    settings = {}
+    for key, (one, two) in times.items():
+        one, two = np.array(one), np.array(two)
+        ratio = two / one if one.size else np.array([math.nan])
+        worst = int(np.argmax(ratio)) if one.size else 0
+        settings[key] = {"order1_s": one, "order2_s": two, "ratio": ratio, "median_ratio": float(np.median(ratio)),
+                         "worst_ratio": float(np.max(ratio)), "worst_design": names[worst] if names else None,
+                         "above": int(np.sum(ratio > ORDER2_RATIO))}
+    return {"designs": names, "apart": apart, "settings": settings}
+
+
+def format_order2_cost(cost: dict) -> str:
+    """The table of :func:`order2_cost`: one line per setting, then the designs counted apart."""
+    lines = [f"{'setting':18s} {'designs':>7s} {'order 1 (ms)':>13s} {'order 2 (ms)':>13s} {'median ratio':>13s} "
+             f"{'worst ratio':>12s}  {'above 2x':>8s}  worst design"]
+    for key, s in cost["settings"].items():
+        lines.append(f"{key:18s} {s['order1_s'].size:7d} {1e3 * np.median(s['order1_s']):13.3f} "
+                     f"{1e3 * np.median(s['order2_s']):13.3f} {s['median_ratio']:13.2f} {s['worst_ratio']:12.2f}  "
+                     f"{s['above']:8d}  {s['worst_design']}")
+    lines.append(f"counted apart ({len(cost['apart'])}): {', '.join(cost['apart'])}")
+    return "\n".join(lines)

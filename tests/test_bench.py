@@ -3,6 +3,7 @@
 import json
 import math
 
+import numpy as np
 import pytest
 
 from hoppercas.bench import BenchRow, format_table, format_targets, plot_pareto, rows_json, run_bench, targets
@@ -103,3 +104,35 @@ def test_distribution_and_failure_targets_are_judged_from_their_rows():
     assert verdicts["share answered by the fast path alone >= 0.95"]
     assert not verdicts["p95 warm sizing <= 0.001"] and verdicts["median warm sizing <= 0.0003"]
     assert not verdicts["a failing design reported in <= 2 s warm"]
+
+
+def test_order2_cost_targets_are_judged_from_their_row():
+    def setting(median, worst, above):
+        return {"order1_s": np.ones(3), "order2_s": np.ones(3), "ratio": np.ones(3), "median_ratio": median,
+                "worst_ratio": worst, "worst_design": "d", "above": above}
+
+    cost = {"designs": ["a", "b", "c"], "apart": [],
+            "settings": {"FastSizing cold": setting(1.8, 1.9, 0), "FastSizing warm": setting(1.95, 2.3, 1),
+                         "size_insert warm": setting(1.99, 2.1, 1)}}
+    verdicts = {t["target"].split(" (")[0]: t for t in targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0,
+                                                                          None, None, extra=cost)])}
+    assert verdicts["an order-2 sizing within 2x of an order-1 one, at the median"]["met"]
+    per_design = verdicts["... for every design"]
+    assert not per_design["met"] and "worst 2.30x (FastSizing warm, d)" in per_design["measured"]
+    cost["settings"]["size_insert warm"]["median_ratio"] = 2.01
+    assert not targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0, None, None, extra=cost)])[0]["met"]
+
+
+def test_order2_cost_measures_every_answered_design():
+    """One repeat over problems/: the designs timed are those whose order 2 the fast path answers, each
+    setting has a ratio per design, and the rest are listed apart with their order-2 status."""
+    from hoppercas.bench_fast import ORDER2_SETTINGS, format_order2_cost, order2_cost
+
+    cost = order2_cost(repeats=1)
+    assert len(cost["designs"]) >= 25 and cost["apart"]
+    assert all("order 2 " in name for name in cost["apart"])
+    for key in ORDER2_SETTINGS:
+        s = cost["settings"][key]
+        assert s["ratio"].shape == (len(cost["designs"]),) and np.all(s["ratio"] > 1)
+        assert s["above"] == int(np.sum(s["ratio"] > 2)) and s["worst_design"] in cost["designs"]
+    assert format_order2_cost(cost).splitlines()[0].startswith("setting")
