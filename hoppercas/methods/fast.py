@@ -1671,6 +1671,12 @@ class FastSizingFunction:
         self._fields = tuple((name, slice(offset, offset + size), shape if len(shape) == 2 else None)
                              for name, (offset, size, shape) in layout.items())
         self._outcome_fields = tuple(f for f in self._fields if f[0] in OUTCOME_FIELDS)
+        # What FastSizing reads: its one-entry outputs gathered as Python floats in one read, the others
+        # as views (:meth:`_outcome_values`).
+        single = [(name, layout[name][0]) for name, _, _ in self._outcome_fields if layout[name][1] == 1]
+        self._single_names = tuple(name for name, _ in single)
+        self._single_index = np.array([offset for _, offset in single], dtype=np.intp)
+        self._array_fields = tuple(f for f in self._outcome_fields if f[0] not in self._single_names)
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
@@ -1686,6 +1692,14 @@ class FastSizingFunction:
         out = self._run(u0, p, rtol, atol, grid, grid2)
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
                 for name, where, shape in (self._outcome_fields if outcome_only else self._fields)}
+
+    def _outcome_values(self, u0, p, rtol, atol, grid, grid2) -> dict:
+        """:meth:`evaluate` with ``outcome_only``, its one-entry outputs as floats (one read for all)."""
+        out = self._run(u0, p, rtol, atol, grid, grid2)
+        values = dict(zip(self._single_names, out[self._single_index].tolist()))
+        values.update((name, out[where] if shape is None else out[where].reshape(shape, order="F"))
+                      for name, where, shape in self._array_fields)
+        return values
 
     def _run(self, u0, p, rtol, atol, grid, grid2=None) -> np.ndarray:
         """One call: a copy of the packed output."""
@@ -2024,22 +2038,20 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        out = self.function.evaluate(u0, p, rtol, atol, grid, outcome_only=True, grid2=grid2)
-        return self._outcome(out, p, rtol, atol)
+        return self._outcome(self.function._outcome_values(u0, p, rtol, atol, grid, grid2), p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
-        status = int(out["status"][0])
+        """The outcome from the outputs of :meth:`FastSizingFunction._outcome_values` (one-entry ones as floats)."""
+        status, steps, regrades = int(out["status"]), int(out["steps"]), int(out["regrades"])
         estimates = np.maximum(out["estimate"], out["curve_estimate"])
         relative = out["relative_estimate"]
-        steps = int(out["steps"][0])
-        reason = _reason(status, out, "", rtol, atol, steps, int(out["regrades"][0]))
-        if out["homotopy"][0]:
+        reason = _reason(status, out, "", rtol, atol, steps, regrades)
+        if out["homotopy"]:
             reason += " (after the homotopy in wall friction)"
-        nan2 = NAN2
         ok = status == OK
         theta = -p[THETA_W] + 2 * p[THETA_W] * out["grid"]
-        r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (nan2, nan2)
-        W_over_R = out["W_over_R"] if ok else nan2
+        r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (NAN2, NAN2)
+        W_over_R = out["W_over_R"] if ok else NAN2
         order2 = None
         if self.order == 2:
             order2 = self._order2(out, p, rtol, atol)
@@ -2047,67 +2059,64 @@ class FastSizing:
                 [(a[0], a[1], b) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
                                               (W_over_R, order2.W_over_R), (estimates, order2.estimate),
                                               (relative, order2.relative_estimate))])
+        fn = self.function
         return FastOutcome(
             status=status, reason=reason, r_star=r_star, r_wall=r_wall,
             W_over_R=W_over_R, estimates=estimates, relative_estimates=relative,
             unknowns=out["u_fine"], grid=out["grid"], theta=theta, nodes=out["nodes"], rates=out["rates"],
-            curves_r=out["curves_r"],
-            iterations=dict(zip(self.function.iteration_names, out["iterations"].astype(int).tolist())),
-            steps=steps, homotopy=bool(out["homotopy"][0]), regrades=int(out["regrades"][0]),
-            attempts=int(out["attempts"][0]), residual=float(out["residual"][0]), min_margin=out["min_margin"],
-            boundary_residuals=out["residual_fine"], kind=self.kind, state_names=self.state_names,
-            stage_names=self.function.stage_names, unknown_names=self.function.unknown_names, order=self.order,
-            order2=order2)
+            curves_r=out["curves_r"], iterations=dict(zip(fn.iteration_names, out["iterations"].astype(int).tolist())),
+            steps=steps, homotopy=bool(out["homotopy"]), regrades=regrades, attempts=int(out["attempts"]),
+            residual=out["residual"], min_margin=out["min_margin"], boundary_residuals=out["residual_fine"],
+            kind=self.kind, state_names=self.state_names, stage_names=fn.stage_names,
+            unknown_names=fn.unknown_names, order=self.order, order2=order2)
 
     def _order2(self, out, p, rtol, atol) -> OrderTwoOutcome:
         pre = ORDER2_PREFIX
-        status = int(out[pre + "status"][0])
-        steps = int(out[pre + "steps"][0])
-        reason = _reason(status, out, pre, rtol, atol, steps, int(out[pre + "regrades"][0]), order=2)
+        status, steps, regrades = int(out[pre + "status"]), int(out[pre + "steps"]), int(out[pre + "regrades"])
+        reason = _reason(status, out, pre, rtol, atol, steps, regrades, order=2)
         ok = status == OK
-
-        def scalar(name):
-            return float(out[pre + name][0]) if ok else math.nan
-
         fn = self.function
+        grid = out[pre + "grid"]
         return OrderTwoOutcome(
-            status=status, reason=reason, r_star=scalar("r_star"), r_wall=scalar("r_wall"),
-            W_over_R=scalar("W_over_R"),
-            estimate=float(max(out[pre + "estimate"][0], out[pre + "curve_estimate"][0])),
-            relative_estimate=float(out[pre + "relative_estimate"][0]), unknowns=out[pre + "u_fine"],
-            grid=out[pre + "grid"], theta=-p[THETA_W] + 2 * p[THETA_W] * out[pre + "grid"], nodes=out[pre + "nodes"],
+            status=status, reason=reason, r_star=out[pre + "r_star"] if ok else math.nan,
+            r_wall=out[pre + "r_wall"] if ok else math.nan, W_over_R=out[pre + "W_over_R"] if ok else math.nan,
+            estimate=max(out[pre + "estimate"], out[pre + "curve_estimate"]),
+            relative_estimate=out[pre + "relative_estimate"], unknowns=out[pre + "u_fine"],
+            grid=grid, theta=-p[THETA_W] + 2 * p[THETA_W] * grid, nodes=out[pre + "nodes"],
             rates=out[pre + "rates"], curves_r=out[pre + "curves_r"],
             iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
-            steps=steps, regrades=int(out[pre + "regrades"][0]), attempts=int(out[pre + "attempts"][0]),
-            residual=float(out[pre + "residual"][0]), min_margin=out[pre + "min_margin"],
-            max_abs_psi0=float(out[pre + "max_abs_psi0"][0]), state_names=self._order2_state_names,
-            stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
+            steps=steps, regrades=regrades, attempts=int(out[pre + "attempts"]), residual=out[pre + "residual"],
+            min_margin=out[pre + "min_margin"], max_abs_psi0=out[pre + "max_abs_psi0"],
+            state_names=self._order2_state_names, stage_names=fn.order2_stage_names,
+            unknown_names=fn.order2_unknown_names)
 
 
 def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
-    """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt."""
+    """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt (a
+    float where the output has one entry, :meth:`FastSizingFunction._outcome_values`)."""
     def get(name):
         return out[prefix + name]
 
     relative = get("relative_estimate")
+    relative = relative if isinstance(relative, float) else float(relative.max())
     where = "" if order is None else f"order {order}: "
     if status == OK:
         return (f"{where}converged; curves admissible; fast path: {steps} RK6 steps, estimated W/R error "
-                f"{relative.max():.2g} relative")
+                f"{relative:.2g} relative")
     if status == ESTIMATE:
-        return (f"{where}error estimate {relative.max():.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
+        return (f"{where}error estimate {relative:.3g} x |W/R| > rtol {rtol:g} (atol {atol:g}) on "
                 f"{steps} RK6 steps, after {regrades} refinements")
     if status == NOT_CONVERGED:
-        return (f"{where}Newton did not converge: boundary residual {float(get('residual')[0]):.3g} > "
+        return (f"{where}Newton did not converge: boundary residual {get('residual'):.3g} > "
                 f"{RESIDUAL_TOLERANCE:g}")
     if status == BREAKDOWN:
         which = ("a downstream characteristic (from the insert's top)" if prefix + "downstream_breakdown" in out
-                 and float(get("downstream_breakdown")[0]) else "a characteristic")
+                 and get("downstream_breakdown") else "a characteristic")
         return f"{where}{which} leaves its admissible range (margin {float(np.min(get('min_margin'))):.3g})"
     if status == NO_INSERT:
         return f"{where}no admissible insert: r* = {get('r_star_fine')}, W/R = {get('W_over_R_fine')}"
     if status == VELOCITY_SINGULAR:
-        return (f"{where}undefined: |psi0| reaches {math.degrees(float(get('max_abs_psi0')[0])):.4g} deg >= 45 deg "
+        return (f"{where}undefined: |psi0| reaches {math.degrees(get('max_abs_psi0')):.4g} deg >= 45 deg "
                 f"in the gap, where the velocity equations (3.12)-(3.14) are singular (a stagnant zone); the "
                 f"order-2 stress needs the velocities of orders 0 and 1")
     return where + FAST_STATUS[NON_FINITE][1]
