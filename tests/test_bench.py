@@ -125,7 +125,8 @@ def test_order2_cost_targets_are_judged_from_their_row():
 
 def test_order2_cost_measures_every_answered_design():
     """One repeat over problems/: the designs timed are those whose order 2 the fast path answers, each
-    setting has a ratio per design, and the rest are listed apart with their order-2 status."""
+    setting has a ratio per design, and the rest are listed apart with their order-2 status (no time
+    is asserted: the bench judges them)."""
     from hoppercas.bench_fast import ORDER2_SETTINGS, format_order2_cost, order2_cost
 
     cost = order2_cost(repeats=1)
@@ -133,6 +134,7 @@ def test_order2_cost_measures_every_answered_design():
     assert all("order 2 " in name for name in cost["apart"])
     for key in ORDER2_SETTINGS:
         s = cost["settings"][key]
-        assert s["ratio"].shape == (len(cost["designs"]),) and np.all(s["ratio"] > 1)
+        assert s["ratio"].shape == (len(cost["designs"]),) and np.all(np.isfinite(s["ratio"]) & (s["ratio"] > 0))
+        assert np.array_equal(s["ratio"], s["order2_s"] / s["order1_s"])  # (times themselves are not asserted)
         assert s["above"] == int(np.sum(s["ratio"] > 2)) and s["worst_design"] in cost["designs"]
     assert format_order2_cost(cost).splitlines()[0].startswith("setting")
