@@ -341,6 +341,20 @@ def test_order2_warm_start_on_its_own_refined_grid(fast2):
         FastSizing("stress").function.evaluate(warm.unknowns, p, grid2=warm.grid)
 
 
+def test_outcome_values_are_the_evaluated_outputs(fast2):
+    """What FastSizing reads (one-entry outputs as floats, the others as arrays) equals evaluate's outputs."""
+    p = parameter_vector(*TYPICAL)
+    u0 = fast2.function.default_guess(p)
+    arrays = fast2.function.evaluate(u0, p, outcome_only=True)
+    values = fast2.function.outcome_values(u0, p, F.DEFAULT_RTOL, F.DEFAULT_ATOL)
+    assert set(values) == set(arrays)
+    for name, array in arrays.items():
+        if array.size == 1:
+            assert isinstance(values[name], float) and values[name] == array[0], name
+        else:
+            assert np.array_equal(values[name], array, equal_nan=True), name
+
+
 def test_order2_after_a_doubled_order1_doubles_without_regrading_first():
     """Where order 1 needed twice the steps, order 2 tries `steps` once and then twice the steps (no
     regraded attempt on `steps` between), answering within 1e-8 of 96 steps."""

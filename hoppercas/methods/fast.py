@@ -883,7 +883,8 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     :func:`_curve_steps`), the outputs of :func:`_block_solver`; with ``margins`` an eighth, the
     curves' margins at every RK stage [n_curves, 7 steps] (margin_states order), and Newton on the
     upstream curves is not run where a downstream one is already inadmissible.  ``refine`` (with
-    ``margins``; u0 the half-step solution): see :data:`REFINE_STEP`."""
+    ``margins``; u0 the half-step solution): see :data:`REFINE_STEP`; the downstream curves then come
+    from the same sweep (:func:`_curve_refine_step`)."""
     st = stage(name)
     initial_values, rows = _parametrisation(name)
     fixed, shot = _split(name, initial_values)
@@ -1612,7 +1613,8 @@ class FastSizingFunction:
     Parameters
     ----------
     function : casadi.Function
-        (u0 [5], p [5], tol [2]) → one packed column, read by :meth:`evaluate` through ``layout``.
+        (u0 [5], grid0 [steps + 1], p [5], tol [2]; at order 2 u0 [6] and also grid2 [steps + 1]) → one
+        packed column, read by :meth:`evaluate` and :meth:`outcome_values` through ``layout``.
     layout : dict
         Output name → (offset, size, shape) in the packed column.
     kind : {"stress", "velocity"}
@@ -1672,7 +1674,7 @@ class FastSizingFunction:
                              for name, (offset, size, shape) in layout.items())
         self._outcome_fields = tuple(f for f in self._fields if f[0] in OUTCOME_FIELDS)
         # What FastSizing reads: its one-entry outputs gathered as Python floats in one read, the others
-        # as views (:meth:`_outcome_values`).
+        # as views (:meth:`outcome_values`).
         single = [(name, layout[name][0]) for name, _, _ in self._outcome_fields if layout[name][1] == 1]
         self._single_names = tuple(name for name, _ in single)
         self._single_index = np.array([offset for _, offset in single], dtype=np.intp)
@@ -1693,7 +1695,7 @@ class FastSizingFunction:
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
                 for name, where, shape in (self._outcome_fields if outcome_only else self._fields)}
 
-    def _outcome_values(self, u0, p, rtol, atol, grid, grid2) -> dict:
+    def outcome_values(self, u0, p, rtol, atol, grid=None, grid2=None) -> dict:
         """:meth:`evaluate` with ``outcome_only``, its one-entry outputs as floats (one read for all)."""
         out = self._run(u0, p, rtol, atol, grid, grid2)
         values = dict(zip(self._single_names, out[self._single_index].tolist()))
@@ -2038,10 +2040,10 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        return self._outcome(self.function._outcome_values(u0, p, rtol, atol, grid, grid2), p, rtol, atol)
+        return self._outcome(self.function.outcome_values(u0, p, rtol, atol, grid, grid2), p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
-        """The outcome from the outputs of :meth:`FastSizingFunction._outcome_values` (one-entry ones as floats)."""
+        """The outcome from the outputs of :meth:`FastSizingFunction.outcome_values` (one-entry ones as floats)."""
         status, steps, regrades = int(out["status"]), int(out["steps"]), int(out["regrades"])
         estimates = np.maximum(out["estimate"], out["curve_estimate"])
         relative = out["relative_estimate"]
@@ -2093,7 +2095,7 @@ class FastSizing:
 
 def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
     """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt (a
-    float where the output has one entry, :meth:`FastSizingFunction._outcome_values`)."""
+    float where the output has one entry, :meth:`FastSizingFunction.outcome_values`)."""
     def get(name):
         return out[prefix + name]
 
