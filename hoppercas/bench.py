@@ -558,7 +558,7 @@ def _order2_targets(cost) -> list:
     return [{"target": f"an order-2 sizing within {ORDER2_RATIO:g}x of an order-1 one, at the median (issue 15, "
                        f"fast path, {len(cost['designs'])} designs)", "measured": medians,
              "met": all(s["median_ratio"] <= ORDER2_RATIO for s in settings.values())},
-            {"target": f"... for every design (issue 15)",
+            {"target": "... for every design (issue 15)",
              "measured": f"designs above {ORDER2_RATIO:g}x: {above}; worst {worst['worst_ratio']:.2f}x "
                          f"({worst_key}, {worst['worst_design']})",
              "met": all(s["above"] == 0 for s in settings.values())}]

@@ -903,7 +903,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
 
     if refine and (not margins or m != 1):
         raise RuntimeError(f"{name}: the refining solve needs the margins and one unknown")
-    x0_all, _, dx0_all, _ = initial_values(u, xa_known, p)
+    x0_all, v_all, dx0_all, dv_all = initial_values(u, xa_known, p)
     if refine:
         # The downstream curves and the upstream one with its tangent in one sweep (_curve_refine_step).
         step_r = _curve_refine_step(name, fixed, shot)
@@ -953,10 +953,9 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
         usual = ca.Function(f"{tag}_usual", newton_in + [adm_s], [it_s, count_s] + list(nominal.mapaccum(
             f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0s, shot), q_s, sg_s, hg_s, K_s, P_s))[:4])
         # ... else the first sweep plus its tangents times the step.
-        x0f, vf, dx0f, dvf = initial_values(u, xa_known, p)
-        res1, ja1, jb1, jv1 = bc(x0f, assemble(xb_fixed, Xr[:, -1]), vf, xa_known, xb_known, p)
-        du1 = ca.solve(ca.mtimes(ja1, dx0f) + ca.mtimes(jb1, assemble(ca.MX(len(fixed), m), Sr[:, -1]))
-                       + ca.mtimes(jv1, dvf), res1)
+        res1, ja1, jb1, jv1 = bc(x0_all, assemble(xb_fixed, Xr[:, -1]), v_all, xa_known, xb_known, p)
+        du1 = ca.solve(ca.mtimes(ja1, dx0_all) + ca.mtimes(jb1, assemble(ca.MX(len(fixed), m), Sr[:, -1]))
+                       + ca.mtimes(jv1, dv_all), res1)
         linear = [u - du1, ca.MX(1), Xr - Sr * du1, Vr - dVr * du1, Rr - dRr * du1, Mr - dMr * du1]
         small = ca.logic_and(ca.mmax(ca.fabs(du1)) / ca.fmax(1, ca.mmax(ca.fabs(u))) <= REFINE_STEP, admissible)
         branch_in = [u_s, g_s, K_s, xa_s, xb_s, xbf_s, p_s, adm_s]
