@@ -12,7 +12,7 @@ EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
 # docs/ladder.md).
 NOT_FIGURES = {"nlp_settings_study.py", "hard_case_table.py", "fast_shooting_error_study.py",
                "fast_path_distribution.py", "order2_cost.py", "rung_table.py",
-               "method_agreement.py"}
+               "method_agreement.py", "compile_flags.py"}
 SCRIPTS = sorted(p.name for p in EXAMPLES.glob("*.py") if p.name not in NOT_FIGURES)
 
 

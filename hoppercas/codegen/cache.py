@@ -27,10 +27,11 @@ __all__ = ["CompiledLibrary", "compile_functions", "cache_directory", "compiler_
 #: the same compile time (6.3 s; the order-2 Function 15 s against 12 s).  CasADi's helpers
 #: (casadi_sq, casadi_fmin, casadi_copy, ...) are global functions, called through the PLT: hidden
 #: (only the CASADI_SYMBOL_EXPORT entry points, which GCC_HASCLASSVISIBILITY marks, stay visible),
-#: the small ones are inlined.  Measured on the order-2 Function (median over the 39 sizing designs,
-#: warm, min of 60 calls each, three alternating runs): 378 → 368 µs, identical numbers; with
-#: -finline-functions allowed as well 362 µs, but its compile time rises from 14 s to 24 s (16.5 s
-#: as here).  The order-1 Function is unchanged in speed (195 µs).
+#: the small ones are inlined.  Measured on the order-2 Function by examples/compile_flags.py (median
+#: over the sizing designs of problems/, warm, fastest of 60 calls each, alternating processes):
+#: 377–381 µs at -O3, 331–368 µs with these flags over six runs, identical numbers; with
+#: -finline-functions allowed as well no clear further gain (343–365 µs) for 24 s of compilation
+#: instead of about 17 s (-O3: 15 s).  The order-1 Function is unchanged in speed (195 µs).
 DEFAULT_FLAGS = "-O3 -fvisibility=hidden -DGCC_HASCLASSVISIBILITY -fno-inline-functions"
 
 
