@@ -29,9 +29,9 @@ NAME = "hoppercas_fast_sizing_stress_N48_order2"
 
 def _library(flags: str) -> str:
     from hoppercas.codegen.cache import compile_functions
-    from hoppercas.methods.fast import _fast_path_order2
+    from hoppercas.methods.fast import fast_sizing_function
 
-    fn, _ = _fast_path_order2("stress", 48)
+    fn = fast_sizing_function("stress", 48, compiled=False, order=2).function  # the Function, not compiled
     return compile_functions([fn], fn.name(), flags).path
 
 
