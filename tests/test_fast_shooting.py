@@ -355,16 +355,23 @@ def test_outcome_values_are_the_evaluated_outputs(fast2):
             assert np.array_equal(values[name], array, equal_nan=True), name
 
 
-def test_order2_after_a_doubled_order1_doubles_without_regrading_first():
-    """Where order 1 needed twice the steps, order 2 tries `steps` once and then twice the steps (no
-    regraded attempt on `steps` between), answering within 1e-8 of 96 steps."""
+def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
+    """Where order 1 needed twice the steps, order 2 starts there, on order 1's grid, with its order-0/1
+    stress (one attempt, nothing solved again), and answers within 1e-8 of 96 steps; the order-0/1
+    numbers are those of order 1 alone."""
     N = 16
-    fast = FastSizing("stress", FixedStepShooting(steps=N), order=2)
+    settings = FixedStepShooting(steps=N)
+    fast = FastSizing("stress", settings, order=2)
     p = parameter_vector(*_design("grid_delta40_mu0.1_tw30").build())
     out = fast.solve(p)
     assert out.success and out.steps == 2 * N  # measured: order 1 answered on 32 steps
     two = out.order2
-    assert two.success and two.steps == 2 * N and two.attempts == 2 and two.regrades == 1, two.reason
+    assert two.success and two.steps == 2 * N and two.attempts == 1 and two.regrades == 0, two.reason
+    assert np.array_equal(two.grid, out.grid)  # order 1's grid (every other node of its 32 steps)
+    values = fast.function.evaluate(fast.function.default_guess(p), p)
+    assert values["order2_reused_stress"][0] == 1 and values["order2_steps"][0] == 2 * N
+    alone = FastSizing("stress", settings).solve(p)
+    assert np.array_equal(out.W_over_R[:2], alone.W_over_R) and np.array_equal(out.unknowns, alone.unknowns)
     fine = FastSizing("stress", FixedStepShooting(steps=96), order=2).solve(p).order2
     assert abs(two.W_over_R - fine.W_over_R) <= 1e-8 * fine.W_over_R
 

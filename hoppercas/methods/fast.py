@@ -1236,20 +1236,23 @@ def _halved(grid):
     return ca.horzcat(halves, grid[:, -1:])
 
 
-def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False) -> ca.Function:
-    """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol) → packed in the layout of
+def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False, reuse: bool = False) -> ca.Function:
+    """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol[, A1]) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
     of pairs of its coarse intervals merged (the larger); :data:`STRESS_EXPORTS` NaN (the RK stages
-    of 2·steps steps are not those of ``steps``: order 2 then solves the stress again)."""
+    of 2·steps steps are not those of ``steps``).  Order 1 with ``export``: also the attempt's own
+    packed column (2·steps, its stress exported: order 2 reuses it).  Order 2 with ``reuse``: the
+    order-2 attempt reusing the order-0/1 stress of ``A1``, an order-1 attempt on 2·steps steps
+    (:func:`attempt_function_order2`)."""
     if order == 1:
         small, layout = attempt_function(kind, steps, export)
         big, big_layout = attempt_function(kind, 2 * steps, export)
     else:
         small, layout = attempt_function_order2(kind, steps)
-        big, big_layout = attempt_function_order2(kind, 2 * steps)
-    u0, grid = ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1)
-    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    packed = big(u0, grid, p, tol)
+        big, big_layout = attempt_function_order2(kind, 2 * steps, reuse)
+    inputs = [ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1), ca.MX.sym("p", N_PARAMETERS),
+              ca.MX.sym("tol", 2)] + ([ca.MX.sym("A1", big.size1_in(4))] if reuse else [])
+    packed = big(*inputs)
     parts = []
     for name, (offset, size, shape) in layout.items():
         b_offset, b_size, b_shape = big_layout[name]
@@ -1263,27 +1266,20 @@ def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False
                 rows = b_shape[0] if len(b_shape) == 2 else 1
                 value = ca.vec(ca.reshape(value, rows, b_size // rows)[:, ::2]) if rows > 1 else value[::2]
         parts.append(value)
-    tag = ("" if order == 1 else f"_order{order}") + ("_x" if export else "")
-    return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", [u0, grid, p, tol], [ca.vertcat(*parts)])
+    tag = ("" if order == 1 else f"_order{order}") + ("_x" if export else "") + ("_reuse" if reuse else "")
+    outputs = [ca.vertcat(*parts)] + ([packed] if order == 1 and export else [])
+    return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", inputs, outputs)
 
 
-@functools.lru_cache(maxsize=None)
-def fast_path_function(kind: str, steps: int, export: bool = False):
-    """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
-
-    An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
-    range), the homotopy and an attempt on the uniform grid; where the estimates are too large,
-    up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
-    grid, each step halved).  The outputs are the last attempt's (:func:`attempt_function`), then
-    ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
-    answering attempt) and ``attempts``.  ``export``: the attempts' :data:`STRESS_EXPORTS` are kept
-    (just before those four), for :func:`_fast_path_order2`.
-    """
+def _until_doubled(kind: str, steps: int, export: bool, u0, grid0, p, tol):
+    """The fast path up to its last step, on the symbols (u0, grid0, p, tol): (A, homotopy, regrades,
+    double, keep, doubled) with A the column of the attempt reached (:func:`attempt_function`),
+    ``double`` whether its estimates call for twice the steps, and the Functions (A, p, tol) → A
+    (``keep``) and → the attempt on twice the steps, repacked (``doubled``; with ``export`` also
+    its own column)."""
     attempt, layout = attempt_function(kind, steps, export)
     x = "_x" if export else ""
-    n_u, n_out = attempt.size1_in(0), attempt.size1_out(0)
-    u0, grid0 = ca.MX.sym("u0", n_u), ca.MX.sym("grid0", 1, steps + 1)
-    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    n_out = attempt.size1_out(0)
     uniform = uniform_grid(steps)
 
     def field_of(packed, name):
@@ -1300,10 +1296,8 @@ def fast_path_function(kind: str, steps: int, export: bool = False):
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
     doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                          [_repacked_double(kind, steps, 1, export)(field_of(A_in, "u_fine"), _halved(regraded_grid),
-                                                                     p_in, tol_in)])
-    after_double = ca.Function.conditional(f"{kind}_after_double_N{steps}{x}", [keep], doubled)
-
+                          _repacked_double(kind, steps, 1, export).call([field_of(A_in, "u_fine"),
+                                                                         _halved(regraded_grid), p_in, tol_in]))
     A = attempt(u0, grid0, p, tol)
     status = field_of(A, "status")
     homotopy = ca.logic_and(ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN),
@@ -1314,15 +1308,36 @@ def fast_path_function(kind: str, steps: int, export: bool = False):
         needed = field_of(A, "status") == ESTIMATE
         A = after_regrade(needed, A, p, tol)
         regrades = regrades + needed
-    double = field_of(A, "status") == ESTIMATE
-    A = after_double(double, A, p, tol)
+    return A, homotopy, regrades, field_of(A, "status") == ESTIMATE, keep, doubled
+
+
+def _counts(steps: int, homotopy, regrades, double) -> dict:
+    """The fast path's counts after its attempts: ``homotopy``, ``regrades``, ``steps``, ``attempts``."""
+    return {"homotopy": homotopy, "regrades": regrades + double, "steps": steps * (1 + double),
+            "attempts": 1 + homotopy + regrades + double}
+
+
+@functools.lru_cache(maxsize=None)
+def fast_path_function(kind: str, steps: int):
+    """The whole fast path as one Function: (u0, grid0, p, tol) → (packed, layout).
+
+    An attempt on ``grid0`` from ``u0``; where Newton fails (or a curve leaves its admissible
+    range), the homotopy and an attempt on the uniform grid; where the estimates are too large,
+    up to REGRADES attempts on regraded grids, then one on twice the steps (the last regraded
+    grid, each step halved).  The outputs are the last attempt's (:func:`attempt_function`), then
+    ``homotopy`` (1 if it ran), ``regrades`` (how many grids were regraded), ``steps`` (of the
+    answering attempt) and ``attempts``.
+    """
+    attempt, layout = attempt_function(kind, steps)
+    u0, grid0 = ca.MX.sym("u0", attempt.size1_in(0)), ca.MX.sym("grid0", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    A, homotopy, regrades, double, keep, doubled = _until_doubled(kind, steps, False, u0, grid0, p, tol)
+    A = ca.Function.conditional(f"{kind}_after_double_N{steps}", [keep], doubled)(double, A, p, tol)
+    extra = _counts(steps, homotopy, regrades, double)
     layout = dict(layout)
-    extra = {"homotopy": homotopy, "regrades": regrades + double, "steps": steps * (1 + double),
-             "attempts": 1 + homotopy + regrades + double}
     for i, name in enumerate(extra):
-        layout[name] = (n_out + i, 1, (1,))
-    packed = ca.vertcat(A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}{x}", [u0, grid0, p, tol], [packed],
+        layout[name] = (attempt.size1_out(0) + i, 1, (1,))
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}", [u0, grid0, p, tol], [ca.vertcat(A, *extra.values())],
                      ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, layout
 
@@ -1376,8 +1391,8 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     ``grid`` and on every other node of it, the estimates of W/R₂ and its curves, and the checks.
 
     (u0 [8], grid, p, tol) → (packed column, layout); with ``reuse``, (u0, grid, p, tol, A1) where
-    A1 is the packed column of ``fast_path_function(kind, steps, export=True)`` answered on ``grid`` with
-    ``steps`` steps: its order-0/1 stress (nodes and RK stages, fine and coarse) is used instead of
+    A1 is the packed column of an order-1 attempt ``attempt_function(kind, steps, export=True)`` on
+    ``grid``: its order-0/1 stress (nodes and RK stages, fine and coarse) is used instead of
     being solved again (the same numbers: the same RK6 solution on the same grid), so only the
     velocity, order-2 stress and order-2 curve blocks are solved.  The status (:data:`FAST_STATUS`) is checked
     in this order: the order-0/1 stress not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
@@ -1403,8 +1418,8 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve_from(
             kind, steps // 2, "coarse", 2, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
     else:
-        _, first_layout = fast_path_function(kind, steps, True)
-        A1 = ca.MX.sym("A1", first_layout["attempts"][0] + 1)
+        first, first_layout = attempt_function(kind, steps, True)
+        A1 = ca.MX.sym("A1", first.size1_out(0))
         inputs.append(A1)
 
         def one(name):
@@ -1496,28 +1511,86 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     return fn, layout
 
 
+def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
+    """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] ln_r2, grid2, p, tol) →
+    (its column (:func:`attempt_function_order2`, the ``steps`` layout), which).
+
+    A1 is the order-1 answer's column (the layout of ``attempt_function(kind, steps, export=True)``);
+    with ``doubled`` that answer was found on twice the steps, and A1_doubled is that attempt's own
+    column.  ln r*₂ starts from ``ln_r2`` if finite, else from ln r*₁ of the order-1 answer, else
+    one e-fold below the insert's top.  ``which`` says what order 2 starts from: 0, the order-0/1
+    stress solved again, on ``grid2`` (a neighbour's order-2 grid; NaN: none) where it is given and
+    differs from the order-1 answer's grid, else on that grid; 1, the order-1 answer's stress,
+    reused on its grid (where it is converged and ``grid2`` does not say otherwise); 2 (only with
+    ``doubled``), the stress of the attempt on twice the steps, reused on its grid, where it is
+    converged: order 2 then needs the steps as well, as its W/R₂ contains the order-0/1 stress.
+    """
+    attempt, layout = attempt_function_order2(kind, steps)
+    first, first_layout = attempt_function(kind, steps, True)
+    big_fn, big_layout = attempt_function(kind, 2 * steps, True)
+    A1 = ca.MX.sym("A1", first.size1_out(0))
+    big = ca.MX.sym("A1_doubled", big_fn.size1_out(0))
+    ln_r2_in, grid2 = ca.MX.sym("ln_r2"), ca.MX.sym("grid2", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+
+    def field_of(packed, name, table=first_layout):
+        offset, size, _ = table[name]
+        return packed[offset:offset + size]
+
+    def converged(column, table):
+        # the order-0/1 stress of an order-1 attempt: finite, and its boundary rows of order 0 and 1 met
+        n_s = 4
+        residual = ca.fmax(ca.mmax(ca.fabs(field_of(column, "residual_fine", table)[:n_s])),
+                           ca.mmax(ca.fabs(field_of(column, "residual_coarse", table)[:n_s])))
+        finite = _finite(*[field_of(column, name, table) for name in STRESS_EXPORTS])
+        return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
+
+    u1 = field_of(A1, "u_fine")
+    u1 = ca.if_else(_finite(u1), u1, default_guess(p))
+    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
+    ln_r2 = ca.if_else(_finite(ln_r2_in), ln_r2_in, ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
+    # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
+    start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
+    grid1 = field_of(A1, "grid").T
+    own_grid = ca.logic_and(_finite(grid2), ca.mmax(ca.fabs(grid2 - grid1)) > 0)
+    given = big if doubled else A1
+    s_in, g_in, column = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", given.numel())
+    p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    inputs = [s_in, g_in, p_in, tol_in, column]
+    tag = f"{'_doubled' if doubled else ''}_N{steps}"
+    solve_all = ca.Function(f"{kind}_order2_first_solved{tag}", inputs, [attempt(s_in, g_in, p_in, tol_in)])
+    if doubled:
+        reused = _repacked_double(kind, steps, 2, reuse=True)(s_in, field_of(column, "grid", big_layout).T, p_in,
+                                                              tol_in, column)
+        which = 2 * converged(big, big_layout)
+    else:
+        reused = attempt_function_order2(kind, steps, True)[0](s_in, g_in, p_in, tol_in, column)
+        which = ca.logic_and(converged(A1, first_layout), ca.logic_not(own_grid))
+    reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
+    A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
+        which > 0, start, ca.if_else(own_grid, grid2, grid1), p, tol, given)
+    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [ln_r2_in, grid2, p, tol],
+                       [A2, which])
+
+
 @functools.lru_cache(maxsize=None)
 def _fast_path_order2(kind: str, steps: int):
     """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol, grid2) → (packed, layout).
 
-    The order-1 fast path (:func:`fast_path_function`, with its stress exported) runs first, unchanged, on
-    ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column, in the
-    order-1 layout, and equal the order-1 Function's.  Then the order-2 attempt
-    (:func:`attempt_function_order2`) on the grid of the order-1 answer — reusing its order-0/1 stress
-    where that answer was found on ``steps`` steps with the stress converged, else solving it
-    again from its unknowns — with ln r*₂ from ``u0[5]`` (if finite; else ln r*₁ of the order-1
-    answer; else one e-fold below the insert's top); on ``grid2`` instead (a neighbour's order-2
-    grid; NaN: none) where it is given and differs from the order-1 answer's.  Where its estimate
-    is too large, up to REGRADES attempts on regraded grids (none where the order-1 answer was
-    found on twice the steps) and then one on twice the steps, as at order 1.  The
-    order-2 outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``,
-    ``order2_steps``, ``order2_attempts``.  There is no homotopy at order 2: its stress and
+    The order-1 fast path (as :func:`fast_path_function`, with its stress exported) runs first,
+    unchanged, on ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column,
+    in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
+    (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
+    attempt on twice the steps is at hand) from ln r*₂ = ``u0[5]`` and on ``grid2``.  Where its
+    estimate is too large, up to REGRADES attempts on regraded grids (none where the order-1 answer
+    was found on twice the steps) and then one on twice the steps, as at order 1.  The order-2
+    outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
+    ``order2_attempts``, ``order2_reused_stress``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
     """
-    first, first_layout = fast_path_function(kind, steps, True)
+    first, first_layout = attempt_function(kind, steps, True)
     public_layout = fast_path_function(kind, steps)[1]
     attempt, layout = attempt_function_order2(kind, steps)
-    reused_attempt = attempt_function_order2(kind, steps, True)[0]
     n_first, n_out = first.size1_out(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
     p, tol, grid2 = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2), ca.MX.sym("grid2", 1, steps + 1)
@@ -1526,28 +1599,20 @@ def _fast_path_order2(kind: str, steps: int):
         offset, size, _ = table[name]
         return packed[offset:offset + size]
 
-    A1 = first(u0[:5], grid0, p, tol)
-    u1 = field_of(A1, "u_fine", first_layout)
-    u1 = ca.if_else(_finite(u1), u1, default_guess(p))
-    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
-    ln_r2 = ca.if_else(_finite(u0[5]), u0[5], ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
-    # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
-    start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
-    grid1 = field_of(A1, "grid", first_layout).T
-    # The order-1 answer's stress can be reused where it was found on `steps` steps (a doubled attempt
-    # exports NaN) and converged (its residual rows of order 0 and 1).
-    n_s = 4
-    stress_residual = ca.fmax(ca.mmax(ca.fabs(field_of(A1, "residual_fine", first_layout)[:n_s])),
-                              ca.mmax(ca.fabs(field_of(A1, "residual_coarse", first_layout)[:n_s])))
-    reusable = ca.logic_and(ca.logic_and(field_of(A1, "steps", first_layout) == steps,
-                                         _finite(*[field_of(A1, name, first_layout) for name in STRESS_EXPORTS])),
-                            stress_residual <= RESIDUAL_TOLERANCE)
-    s_in, g_in, A1_in = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", n_first)
+    A1, homotopy, regrades1, double1, _, doubled1 = _until_doubled(kind, steps, True, u0[:5], grid0, p, tol)
+    # The order-1 path's last step, and order 2's first attempt after it.
+    A_in, ln_r2, g2_in = ca.MX.sym("A1", n_first), ca.MX.sym("ln_r2"), ca.MX.sym("grid2", 1, steps + 1)
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    solve_all = ca.Function(f"{kind}_first_attempt_order2_N{steps}", [s_in, g_in, p_in, tol_in, A1_in],
-                            [attempt(s_in, g_in, p_in, tol_in)])
-    first_attempt = ca.Function.conditional(f"{kind}_first_attempt_order2_or_reuse_N{steps}", [solve_all],
-                                            reused_attempt)
+    step_inputs = [A_in, ln_r2, g2_in, p_in, tol_in]
+    single = ca.Function(f"{kind}_order1_kept_order2_first_N{steps}", step_inputs,
+                         [A_in, *_order2_first_attempt(kind, steps, False).call([A_in, ln_r2, g2_in, p_in, tol_in])])
+    A_small, A_big = doubled1.call([A_in, p_in, tol_in])
+    twice = ca.Function(f"{kind}_order1_doubled_order2_first_N{steps}", step_inputs,
+                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, ln_r2, g2_in, p_in,
+                                                                                  tol_in])])
+    A1, A, which = ca.Function.conditional(f"{kind}_order1_last_order2_first_N{steps}", [single], twice).call(
+        [double1, A1, u0[5], grid2, p, tol])
+    counts1 = _counts(steps, homotopy, regrades1, double1)
 
     A_in = ca.MX.sym("A", n_out)
     keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, p_in, tol_in], [A_in])
@@ -1559,21 +1624,12 @@ def _fast_path_order2(kind: str, steps: int):
                           [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"), _halved(regraded_grid),
                                                              p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
-
-    # A neighbour's order-2 grid (``grid2``, a warm start; NaN: none) where its order 2 refined the grid of
-    # its order 1: order 2 starts there, its stress solved again, instead of on a grid it will refine.
-    own_grid = ca.logic_and(_finite(grid2), ca.mmax(ca.fabs(grid2 - grid1)) > 0)
-    reuse = ca.logic_and(reusable, ca.logic_not(own_grid))
-    A = first_attempt(reuse, start, ca.if_else(own_grid, grid2, grid1), p, tol, A1)
-    # Where order 1 needed twice the steps, so will order 2 (its W/R₂ contains the order-0/1 stress):
-    # after a first attempt on `steps` (which finds the physical verdicts at half the cost, and can pass
-    # where only order 1's curves needed the steps), twice the steps on a grid regraded from its errors,
-    # without the regraded attempt on `steps` between (over problems/ at 48 steps it passed at one of the
-    # four designs where order 1 needed twice the steps: 12 attempt-costs there instead of 14).
-    order1_doubled = field_of(A1, "steps", first_layout) == 2 * steps
+    # Where order 1 needed twice the steps, so will order 2: no regraded attempt on `steps` (where
+    # the stress on twice the steps was not reusable: after a first attempt on `steps`, which finds
+    # the physical verdicts at half the cost, twice the steps on a grid regraded from its errors).
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = ca.logic_and(field_of(A, "status") == ESTIMATE, ca.logic_not(order1_doubled))
+        needed = ca.logic_and(field_of(A, "status") == ESTIMATE, ca.logic_not(double1))
         A = after_regrade(needed, A, p, tol)
         regrades = regrades + needed
     double = field_of(A, "status") == ESTIMATE
@@ -1581,12 +1637,12 @@ def _fast_path_order2(kind: str, steps: int):
     # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
     n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
     n_public = public_layout["attempts"][0] + 1
-    A1_public = ca.vertcat(A1[:n_attempt1], A1[first_layout["homotopy"][0]:])
+    A1_public = ca.vertcat(A1[:n_attempt1], *counts1.values())
     combined = dict(public_layout)
     for name, (offset, size, shape) in layout.items():
         combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
-    extra = {"regrades": regrades + double, "steps": steps * (1 + double), "attempts": 1 + regrades + double,
-             "reused_stress": reuse}
+    extra = {"regrades": regrades + double, "steps": steps * (1 + ca.logic_or(which == 2, double)),
+             "attempts": 1 + regrades + double, "reused_stress": which > 0}
     for i, name in enumerate(extra):
         combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
     packed = ca.vertcat(A1_public, A, *extra.values())
