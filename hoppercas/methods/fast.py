@@ -741,7 +741,7 @@ def _homogeneous_block_solver(name: str, steps: int):
     du = -ca.solve(jac, res)
     u_new = u + du
     # per step: the node after it, its 7 stage values and its first stage's rate
-    held = ca.vertcat(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
+    held = _stack_rows(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
     XVR = combine(u_new, ca.reshape(held, nnz, (STAGES + 2) * steps))
     XVR = ca.reshape(XVR, n * (STAGES + 2), steps)
     X = XVR[:n, :]
@@ -1018,6 +1018,22 @@ def _chain_solve(kind: str, steps: int, limits: str, margins: bool = False) -> c
     out = solve(u0, grid, ca.MX(0, STAGES * steps), nothing, nothing, p)
     return ca.Function(f"{kind}_chain_N{steps}_{limits}{'_m' if margins else ''}", [u0, grid, p], out,
                        ["u0", "grid", "p"], solve.name_out())
+
+
+def _stack_rows(*parts):
+    """``ca.vertcat(*parts)`` of MX matrices with the same number of columns, as one nonzero assignment
+    per part: CasADi stacks matrices of several columns by transposing each part and the result
+    (three passes and two temporaries), which for the stage values of a chain [rows, 7 steps] costs
+    about as much as a block's boundary conditions."""
+    parts = [x for x in parts if x.size1() > 0]
+    if len(parts) <= 1 or parts[0].size2() == 1:
+        return ca.vertcat(*parts)
+    out = ca.MX.zeros(sum(x.size1() for x in parts), parts[0].size2())
+    row = 0
+    for x in parts:
+        out[row:row + x.size1(), :] = x
+        row += x.size1()
+    return out
 
 
 def _finite(*values):
@@ -1375,12 +1391,12 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
         for key, value in zip(("u", "residual", "iterations", "nodes", "stages", "rates_ds"),
                               (u, res, count, nodes, values, rates)):
             outs[key].append(value)
-        K = ca.vertcat(K, values)
+        K = _stack_rows(K, values)
         xa_known, xb_known = ca.vertcat(xa_known, nodes[:, 0]), ca.vertcat(xb_known, nodes[:, -1])
     return ca.Function(f"{kind}_chain_order{order}_from{first}_N{steps}_{limits}{'_m' if margins else ''}"
                        f"{'_r' if refine else ''}",
                        [u0, grid, K0, xa0, xb0, p],
-                       [ca.vertcat(*outs[key]) for key in outs] + [free] + stage_margins,
+                       [_stack_rows(*outs[key]) for key in outs] + [free] + stage_margins,
                        list(BLOCK_INPUTS),
                        list(outs) + ["free"] + (["margins"] if margins else []))
 
@@ -1447,8 +1463,8 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
         it_fine = ca.vertcat(iterations1[:2], it_rest)
-        nodes, all_stages = ca.vertcat(nodes1, nodes_rest), ca.vertcat(stages1, stages_rest)
-        rates_ds = ca.vertcat(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
+        nodes, all_stages = _stack_rows(nodes1, nodes_rest), _stack_rows(stages1, stages_rest)
+        rates_ds = _stack_rows(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
         again = _chain_solve_from(kind, steps // 2, "coarse", 2, 2)
         symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
         previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
@@ -1460,7 +1476,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
         u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
         res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
         it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
-        nodes_coarse = ca.vertcat(nodes1c, nodesc_rest)
+        nodes_coarse = _stack_rows(nodes1c, nodesc_rest)
     wall = st.states.index("ln_r_down2")
     rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
     margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
