@@ -1528,13 +1528,15 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
 
 
 def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
-    """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] ln_r2, grid2, p, tol) →
+    """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] warm, grid2, p, tol) →
     (its column (:func:`attempt_function_order2`, the ``steps`` layout), which).
 
     A1 is the order-1 answer's column (the layout of ``attempt_function(kind, steps, export=True)``);
     with ``doubled`` that answer was found on twice the steps, and A1_doubled is that attempt's own
-    column.  ln r*₂ starts from ``ln_r2`` if finite, else from ln r*₁ of the order-1 answer, else
-    one e-fold below the insert's top.  ``which`` says what order 2 starts from: 0, the order-0/1
+    column.  ``warm`` = (ln r*₂, ln r*₁) of a neighbour (the starts ``u0[5]``, ``u0[4]``): ln r*₂ starts
+    from the neighbour's, moved as far as ln r*₁ moved from the neighbour's to the order-1 answer's
+    (r*₂ − r*₁ is a correction, and changes less than either); where the neighbour's ln r*₂ is NaN,
+    from ln r*₁ of the order-1 answer; where that is not finite, one e-fold below the insert's top.  ``which`` says what order 2 starts from: 0, the order-0/1
     stress solved again, on ``grid2`` (a neighbour's order-2 grid; NaN: none) where it is given and
     differs from the order-1 answer's grid, else on that grid; 1, the order-1 answer's stress,
     reused on its grid (where it is converged and ``grid2`` does not say otherwise); 2 (only with
@@ -1546,7 +1548,7 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     big_fn, big_layout = attempt_function(kind, 2 * steps, True)
     A1 = ca.MX.sym("A1", first.size1_out(0))
     big = ca.MX.sym("A1_doubled", big_fn.size1_out(0))
-    ln_r2_in, grid2 = ca.MX.sym("ln_r2"), ca.MX.sym("grid2", 1, steps + 1)
+    warm, grid2 = ca.MX.sym("warm", 2), ca.MX.sym("grid2", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
     def field_of(packed, name, table=first_layout):
@@ -1564,7 +1566,8 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     u1 = field_of(A1, "u_fine")
     u1 = ca.if_else(_finite(u1), u1, default_guess(p))
     ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
-    ln_r2 = ca.if_else(_finite(ln_r2_in), ln_r2_in, ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
+    ln_r2 = ca.if_else(_finite(warm[0], warm[1], u1[4]), warm[0] + (u1[4] - warm[1]),
+                       ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
     grid1 = field_of(A1, "grid").T
@@ -1585,7 +1588,7 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
     A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
         which > 0, start, ca.if_else(own_grid, grid2, grid1), p, tol, given)
-    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [ln_r2_in, grid2, p, tol],
+    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, grid2, p, tol],
                        [A2, which])
 
 
@@ -1597,7 +1600,7 @@ def _fast_path_order2(kind: str, steps: int):
     unchanged, on ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column,
     in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
     (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
-    attempt on twice the steps is at hand) from ln r*₂ = ``u0[5]`` and on ``grid2``.  Where its
+    attempt on twice the steps is at hand) from the starts ``u0[5]`` (ln r*₂; NaN: none) and ``u0[4]`` (ln r*₁) and on ``grid2``.  Where its
     estimate is too large, up to REGRADES attempts on regraded grids (none where the order-1 answer
     was found on twice the steps) and then one on twice the steps, as at order 1.  The order-2
     outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
@@ -1617,17 +1620,17 @@ def _fast_path_order2(kind: str, steps: int):
 
     A1, homotopy, regrades1, double1, _, doubled1 = _until_doubled(kind, steps, True, u0[:5], grid0, p, tol)
     # The order-1 path's last step, and order 2's first attempt after it.
-    A_in, ln_r2, g2_in = ca.MX.sym("A1", n_first), ca.MX.sym("ln_r2"), ca.MX.sym("grid2", 1, steps + 1)
+    A_in, warm, g2_in = ca.MX.sym("A1", n_first), ca.MX.sym("warm", 2), ca.MX.sym("grid2", 1, steps + 1)
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    step_inputs = [A_in, ln_r2, g2_in, p_in, tol_in]
+    step_inputs = [A_in, warm, g2_in, p_in, tol_in]
     single = ca.Function(f"{kind}_order1_kept_order2_first_N{steps}", step_inputs,
-                         [A_in, *_order2_first_attempt(kind, steps, False).call([A_in, ln_r2, g2_in, p_in, tol_in])])
+                         [A_in, *_order2_first_attempt(kind, steps, False).call([A_in, warm, g2_in, p_in, tol_in])])
     A_small, A_big = doubled1.call([A_in, p_in, tol_in])
     twice = ca.Function(f"{kind}_order1_doubled_order2_first_N{steps}", step_inputs,
-                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, ln_r2, g2_in, p_in,
+                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, warm, g2_in, p_in,
                                                                                   tol_in])])
     A1, A, which = ca.Function.conditional(f"{kind}_order1_last_order2_first_N{steps}", [single], twice).call(
-        [double1, A1, u0[5], grid2, p, tol])
+        [double1, A1, ca.vertcat(u0[5], u0[4]), grid2, p, tol])
     counts1 = _counts(steps, homotopy, regrades1, double1)
 
     A_in = ca.MX.sym("A", n_out)
