@@ -554,7 +554,8 @@ def _order2_targets(cost) -> list:
     medians = ", ".join(f"{key} {s['median_ratio']:.2f}x" for key, s in settings.items())
     worst_key = max(settings, key=lambda k: settings[k]["worst_ratio"])
     worst = settings[worst_key]
-    above = ", ".join(f"{key} {s['above']}" for key, s in settings.items())
+    above = ", ".join(f"{key} {s['above']} ({s['above_solved_again']} with the order-0/1 stress solved again)"
+                      for key, s in settings.items())
     return [{"target": f"an order-2 sizing within {ORDER2_RATIO:g}x of an order-1 one, at the median (issue 15, "
                        f"fast path, {len(cost['designs'])} designs)", "measured": medians,
              "met": all(s["median_ratio"] <= ORDER2_RATIO for s in settings.values())},

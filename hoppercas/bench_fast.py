@@ -140,7 +140,11 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
         ``designs`` (names timed), ``apart`` (names with the order-2 status that kept them out),
         ``settings``: per name in :data:`ORDER2_SETTINGS` a dict with ``order1_s``, ``order2_s``
         (arrays over ``designs``), ``ratio`` (their quotient), ``median_ratio``, ``worst_ratio``,
-        ``worst_design``, ``above`` (how many ratios exceed :data:`ORDER2_RATIO`).
+        ``worst_design``, ``above`` (how many ratios exceed :data:`ORDER2_RATIO`), ``reused``
+        (bool array: order 2 answered on the order-1 answer's order-0/1 stress,
+        ``OrderTwoOutcome.reused_stress``; ``size_insert`` warm takes ``FastSizing`` warm's, from the
+        same neighbour), ``above_solved_again`` (of ``above``, those where order 2 solved the stress
+        again on a grid of its own).
     """
     from hoppercas import testing as problems
     from hoppercas.methods.fast import FastSizing
@@ -148,6 +152,7 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
 
     f1, f2 = FastSizing(kind), FastSizing(kind, order=2)
     times = {key: ([], []) for key in ORDER2_SETTINGS}
+    reused = {key: [] for key in ORDER2_SETTINGS}
     apart, names = [], []
     for family in ("sizing", "design_grid"):
         for scenario in problems.family(family):
@@ -177,24 +182,30 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
             for key, pair in calls.items():
                 for i, call in enumerate(pair):
                     times[key][i].append(_timed(call, repeats)[0])
+            warm_reused = f2.solve(p, g2).order2.reused_stress
+            for key, flag in zip(ORDER2_SETTINGS, (f2.solve(p).order2.reused_stress, warm_reused, warm_reused)):
+                reused[key].append(bool(flag))
     settings = {}
     for key, (one, two) in times.items():
         one, two = np.array(one), np.array(two)
         ratio = two / one if one.size else np.array([math.nan])
         worst = int(np.argmax(ratio)) if one.size else 0
+        flags = np.array(reused[key], dtype=bool)
         settings[key] = {"order1_s": one, "order2_s": two, "ratio": ratio, "median_ratio": float(np.median(ratio)),
                          "worst_ratio": float(np.max(ratio)), "worst_design": names[worst] if names else None,
-                         "above": int(np.sum(ratio > ORDER2_RATIO))}
+                         "above": int(np.sum(ratio > ORDER2_RATIO)), "reused": flags,
+                         "above_solved_again": int(np.sum((ratio > ORDER2_RATIO) & ~flags)) if one.size else 0}
     return {"designs": names, "apart": apart, "settings": settings}
 
 
 def format_order2_cost(cost: dict) -> str:
     """The table of :func:`order2_cost`: one line per setting, then the designs counted apart."""
     lines = [f"{'setting':18s} {'designs':>7s} {'order 1 (ms)':>13s} {'order 2 (ms)':>13s} {'median ratio':>13s} "
-             f"{'worst ratio':>12s}  {'above 2x':>8s}  worst design"]
+             f"{'worst ratio':>12s}  {'above 2x':>8s}  {'of them solved again':>20s}  worst design"]
     for key, s in cost["settings"].items():
         lines.append(f"{key:18s} {s['order1_s'].size:7d} {1e3 * np.median(s['order1_s']):13.3f} "
                      f"{1e3 * np.median(s['order2_s']):13.3f} {s['median_ratio']:13.2f} {s['worst_ratio']:12.2f}  "
-                     f"{s['above']:8d}  {s['worst_design']}")
+                     f"{s['above']:8d}  {s['above_solved_again']:20d}  {s['worst_design']}")
+    lines.append("solved again: order 2 needed a grid of its own and solved the order-0/1 stress again on it")
     lines.append(f"counted apart ({len(cost['apart'])}): {', '.join(cost['apart'])}")
     return "\n".join(lines)

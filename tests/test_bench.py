@@ -109,7 +109,7 @@ def test_distribution_and_failure_targets_are_judged_from_their_rows():
 def test_order2_cost_targets_are_judged_from_their_row():
     def setting(median, worst, above):
         return {"order1_s": np.ones(3), "order2_s": np.ones(3), "ratio": np.ones(3), "median_ratio": median,
-                "worst_ratio": worst, "worst_design": "d", "above": above}
+                "worst_ratio": worst, "worst_design": "d", "above": above, "above_solved_again": above}
 
     cost = {"designs": ["a", "b", "c"], "apart": [],
             "settings": {"FastSizing cold": setting(1.8, 1.9, 0), "FastSizing warm": setting(1.95, 2.3, 1),
@@ -119,6 +119,7 @@ def test_order2_cost_targets_are_judged_from_their_row():
     assert verdicts["an order-2 sizing within 2x of an order-1 one, at the median"]["met"]
     per_design = verdicts["... for every design"]
     assert not per_design["met"] and "worst 2.30x (FastSizing warm, d)" in per_design["measured"]
+    assert "FastSizing warm 1 (1 with the order-0/1 stress solved again)" in per_design["measured"]
     cost["settings"]["size_insert warm"]["median_ratio"] = 2.01
     assert not targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0, None, None, extra=cost)])[0]["met"]
 
@@ -137,4 +138,9 @@ def test_order2_cost_measures_every_answered_design():
         assert s["ratio"].shape == (len(cost["designs"]),) and np.all(np.isfinite(s["ratio"]) & (s["ratio"] > 0))
         assert np.array_equal(s["ratio"], s["order2_s"] / s["order1_s"])  # (times themselves are not asserted)
         assert s["above"] == int(np.sum(s["ratio"] > 2)) and s["worst_design"] in cost["designs"]
+        assert s["reused"].shape == s["ratio"].shape and s["reused"].dtype == bool
+        assert s["above_solved_again"] == int(np.sum((s["ratio"] > 2) & ~s["reused"]))
+    # most designs answer order 2 on order 1's stress; the cold grid_delta40_mu0.3_tw40 regrades (stress solved again)
+    assert np.mean(cost["settings"]["FastSizing warm"]["reused"]) > 0.8
+    assert not cost["settings"]["FastSizing cold"]["reused"][cost["designs"].index("grid_delta40_mu0.3_tw40")]
     assert format_order2_cost(cost).splitlines()[0].startswith("setting")

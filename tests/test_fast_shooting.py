@@ -315,6 +315,7 @@ def test_order2_undefined_where_its_downstream_curve_breaks_down(fast2):
 def test_order2_warm_start(fast2):
     out = fast2.solve(parameter_vector(*TYPICAL))
     warm = fast2.solve(parameter_vector(Material(40, mu=0.21), Hopper(30)), out)
+    assert out.order2.reused_stress and warm.order2.reused_stress  # on order 1's grid, with its stress
     assert warm.order2.success and warm.order2.iterations["fine sizing_order2_stress"] <= \
         out.order2.iterations["fine sizing_order2_stress"]
     with pytest.raises(ValueError, match="guess must be a FastOutcome or 6 unknowns"):
@@ -334,7 +335,9 @@ def test_order2_warm_start_on_its_own_refined_grid(fast2):
     assert abs(warm.W_over_R[2] - cold.W_over_R[2]) <= cold.estimates[2]
     assert np.array_equal(warm.W_over_R[:2], fast2.solve(p, cold).W_over_R[:2])
     plain = fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid=warm.grid)
-    assert plain["order2_reused_stress"][0] == 1 and plain["order2_attempts"][0] == 2  # without grid2: as cold
+    # without grid2, as cold: order 1's grid with its stress, then a regraded grid with the stress solved again
+    assert plain["order2_attempts"][0] == 2 and plain["order2_regrades"][0] == 1
+    assert plain["order2_reused_stress"][0] == 0 and not warm.order2.reused_stress and not cold.order2.reused_stress
     with pytest.raises(ValueError, match="grid2 must have 49 entries, got 3"):
         fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid2=np.zeros(3))
     with pytest.raises(ValueError, match="grid2 is the first grid of order 2"):
@@ -367,6 +370,7 @@ def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
     assert out.success and out.steps == 2 * N  # measured: order 1 answered on 32 steps
     two = out.order2
     assert two.success and two.steps == 2 * N and two.attempts == 1 and two.regrades == 0, two.reason
+    assert two.reused_stress
     assert np.array_equal(two.grid, out.grid)  # order 1's grid (every other node of its 32 steps)
     values = fast.function.evaluate(fast.function.default_guess(p), p)
     assert values["order2_reused_stress"][0] == 1 and values["order2_steps"][0] == 2 * N

@@ -1661,7 +1661,7 @@ def _fast_path_order2(kind: str, steps: int):
     for name, (offset, size, shape) in layout.items():
         combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
     extra = {"regrades": regrades + double, "steps": steps * (1 + ca.logic_or(which == 2, double)),
-             "attempts": 1 + regrades + double, "reused_stress": which > 0}
+             "attempts": 1 + regrades + double, "reused_stress": ca.logic_and(which > 0, regrades + double == 0)}
     for i, name in enumerate(extra):
         combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
     packed = ca.vertcat(A1_public, A, *extra.values())
@@ -1678,7 +1678,8 @@ NAN2.flags.writeable = False
 OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("", "order2_") for name in (
     "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
     "r_wall", "W_over_R", "u_fine", "nodes", "rates", "curves_r", "iterations", "attempts", "residual",
-    "min_margin", "residual_fine", "downstream_breakdown", "r_star_fine", "W_over_R_fine", "max_abs_psi0"))
+    "min_margin", "residual_fine", "downstream_breakdown", "r_star_fine", "W_over_R_fine", "max_abs_psi0",
+    "reused_stress"))
 
 
 class FastSizingFunction:
@@ -1718,8 +1719,8 @@ class FastSizingFunction:
     ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6], the sixth ln r*₂'s start or NaN) also
     the order-2 attempt's outputs prefixed ``order2_`` (as above for the 12-state chain of
     ``order2_stage_names``, one order; plus ``order2_max_abs_psi0``), ``order2_regrades``,
-    ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the order-0/1 stress
-    of the order-1 answer was reused).
+    ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the answering order-2
+    attempt reused the order-0/1 stress of the order-1 answer, 0 if it solved it again).
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
@@ -1893,6 +1894,10 @@ class OrderTwoOutcome:
         Smallest admissibility margin of each order-2 curve over every node and RK stage.
     max_abs_psi0 : float
         max |ψ⁰| (radians) over the nodes and RK stages: < π/4 is required.
+    reused_stress : bool
+        True where the answering order-2 attempt reused the order-0/1 stress of the order-1 answer
+        (on its grid, or on its grid of twice the steps); False where it solved it again (on a
+        grid of its own, regraded or handed over by a warm start).
     """
 
     status: int
@@ -1915,6 +1920,7 @@ class OrderTwoOutcome:
     residual: float = math.nan
     min_margin: np.ndarray = field(default=None, repr=False)
     max_abs_psi0: float = math.nan
+    reused_stress: bool = False
     state_names: tuple = field(default=(), repr=False)
     stage_names: tuple = field(default=(), repr=False)
     unknown_names: tuple = field(default=(), repr=False)
@@ -2163,6 +2169,7 @@ class FastSizing:
             iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
             steps=steps, regrades=regrades, attempts=int(out[pre + "attempts"]), residual=out[pre + "residual"],
             min_margin=out[pre + "min_margin"], max_abs_psi0=out[pre + "max_abs_psi0"],
+            reused_stress=bool(out[pre + "reused_stress"]),
             state_names=self._order2_state_names, stage_names=fn.order2_stage_names,
             unknown_names=fn.order2_unknown_names)
 
