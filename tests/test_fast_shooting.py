@@ -322,6 +322,24 @@ def test_order2_warm_start(fast2):
         fast2.solve(parameter_vector(*TYPICAL), np.zeros(4))
 
 
+def test_order2_start_moves_with_order1(fast2):
+    """ln r*₂ starts from the given one moved by as much as ln r*₁ moved from its given start: with both
+    starts off by the same 0.01, the order-2 start is that of the answer, and the half-step Newton on
+    the order-2 curves takes one iteration (from ln r*₂ off by 0.01 alone it takes more)."""
+    p = parameter_vector(*TYPICAL)
+    out = fast2.solve(p)
+    u = np.append(out.unknowns, out.order2.unknowns[-1])
+    both, alone = u.copy(), u.copy()
+    both[4] += 0.01
+    both[5] += 0.01
+    alone[5] += 0.01
+    moved, plain = fast2.solve(p, both), fast2.solve(p, alone)
+    assert moved.order2.success and plain.order2.success
+    assert moved.order2.iterations["coarse sizing_order2_stress"] == 1
+    assert plain.order2.iterations["coarse sizing_order2_stress"] >= 2
+    assert abs(moved.W_over_R[2] - out.W_over_R[2]) <= out.estimates[2]
+
+
 def test_order2_warm_start_on_its_own_refined_grid(fast2):
     """A neighbour whose order 2 refined its order-1 grid hands that grid over: order 2 starts there
     (one attempt, its stress solved again) and gives the cold answer within the estimate."""

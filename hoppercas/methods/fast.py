@@ -2136,11 +2136,11 @@ class FastSizing:
         W_over_R = out["W_over_R"] if ok else NAN2
         order2 = None
         if self.order == 2:
-            order2 = self._order2(out, p, rtol, atol)
-            r_star, r_wall, W_over_R, estimates, relative = np.array(
-                [(a[0], a[1], b) for a, b in ((r_star, order2.r_star), (r_wall, order2.r_wall),
-                                              (W_over_R, order2.W_over_R), (estimates, order2.estimate),
-                                              (relative, order2.relative_estimate))])
+            order2 = self._order2(out, p, rtol, atol, theta)
+            by_order = np.empty((5, 3))
+            by_order[:, :2] = r_star, r_wall, W_over_R, estimates, relative
+            by_order[:, 2] = (order2.r_star, order2.r_wall, order2.W_over_R, order2.estimate, order2.relative_estimate)
+            r_star, r_wall, W_over_R, estimates, relative = by_order
         fn = self.function
         return FastOutcome(
             status=status, reason=reason, r_star=r_star, r_wall=r_wall,
@@ -2152,26 +2152,31 @@ class FastSizing:
             kind=self.kind, state_names=self.state_names, stage_names=fn.stage_names,
             unknown_names=fn.unknown_names, order=self.order, order2=order2)
 
-    def _order2(self, out, p, rtol, atol) -> OrderTwoOutcome:
-        pre = ORDER2_PREFIX
-        status, steps, regrades = int(out[pre + "status"]), int(out[pre + "steps"]), int(out[pre + "regrades"])
-        reason = _reason(status, out, pre, rtol, atol, steps, regrades, order=2)
+    def _order2(self, out, p, rtol, atol, theta1) -> OrderTwoOutcome:
+        """The order-2 part; ``theta1`` the order-1 answer's nodes (radians), order 2's where it reused that stress."""
+        (status, steps, regrades, attempts, r_star, r_wall, W_over_R, estimate, curve_estimate, relative, unknowns,
+         grid, nodes, rates, curves_r, iterations, residual, min_margin, max_abs_psi0, reused) = map(
+            out.__getitem__, _ORDER2_KEYS)
+        status, steps, regrades, reused = int(status), int(steps), int(regrades), bool(reused)
+        reason = _reason(status, out, ORDER2_PREFIX, rtol, atol, steps, regrades, order=2)
         ok = status == OK
         fn = self.function
-        grid = out[pre + "grid"]
         return OrderTwoOutcome(
-            status=status, reason=reason, r_star=out[pre + "r_star"] if ok else math.nan,
-            r_wall=out[pre + "r_wall"] if ok else math.nan, W_over_R=out[pre + "W_over_R"] if ok else math.nan,
-            estimate=max(out[pre + "estimate"], out[pre + "curve_estimate"]),
-            relative_estimate=out[pre + "relative_estimate"], unknowns=out[pre + "u_fine"],
-            grid=grid, theta=-p[THETA_W] + 2 * p[THETA_W] * grid, nodes=out[pre + "nodes"],
-            rates=out[pre + "rates"], curves_r=out[pre + "curves_r"],
-            iterations=dict(zip(fn.order2_iteration_names, out[pre + "iterations"].astype(int).tolist())),
-            steps=steps, regrades=regrades, attempts=int(out[pre + "attempts"]), residual=out[pre + "residual"],
-            min_margin=out[pre + "min_margin"], max_abs_psi0=out[pre + "max_abs_psi0"],
-            reused_stress=bool(out[pre + "reused_stress"]),
-            state_names=self._order2_state_names, stage_names=fn.order2_stage_names,
-            unknown_names=fn.order2_unknown_names)
+            status=status, reason=reason, r_star=r_star if ok else math.nan, r_wall=r_wall if ok else math.nan,
+            W_over_R=W_over_R if ok else math.nan, estimate=max(estimate, curve_estimate), relative_estimate=relative,
+            unknowns=unknowns, grid=grid, theta=theta1 if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
+            nodes=nodes, rates=rates, curves_r=curves_r,
+            iterations=dict(zip(fn.order2_iteration_names, iterations.astype(int).tolist())),
+            steps=steps, regrades=regrades, attempts=int(attempts), residual=residual, min_margin=min_margin,
+            max_abs_psi0=max_abs_psi0, reused_stress=reused, state_names=self._order2_state_names,
+            stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
+
+
+#: The outputs :meth:`FastSizing._order2` reads, in its order.
+_ORDER2_KEYS = tuple(ORDER2_PREFIX + name for name in (
+    "status", "steps", "regrades", "attempts", "r_star", "r_wall", "W_over_R", "estimate", "curve_estimate",
+    "relative_estimate", "u_fine", "grid", "nodes", "rates", "curves_r", "iterations", "residual", "min_margin",
+    "max_abs_psi0", "reused_stress"))
 
 
 def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
