@@ -144,7 +144,8 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
         (bool array: order 2 answered on the order-1 answer's order-0/1 stress,
         ``OrderTwoOutcome.reused_stress``; ``size_insert`` warm takes ``FastSizing`` warm's, from the
         same neighbour), ``above_solved_again`` (of ``above``, those where order 2 solved the stress
-        again on a grid of its own).
+        again on a grid of its own), ``worst_reused_ratio`` (the largest ratio where it did not; NaN
+        if none).
     """
     from hoppercas import testing as problems
     from hoppercas.methods.fast import FastSizing
@@ -194,18 +195,22 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
         settings[key] = {"order1_s": one, "order2_s": two, "ratio": ratio, "median_ratio": float(np.median(ratio)),
                          "worst_ratio": float(np.max(ratio)), "worst_design": names[worst] if names else None,
                          "above": int(np.sum(ratio > ORDER2_RATIO)), "reused": flags,
-                         "above_solved_again": int(np.sum((ratio > ORDER2_RATIO) & ~flags)) if one.size else 0}
+                         "above_solved_again": int(np.sum((ratio > ORDER2_RATIO) & ~flags)) if one.size else 0,
+                         "worst_reused_ratio": float(np.max(ratio[flags])) if flags.any() else math.nan}
     return {"designs": names, "apart": apart, "settings": settings}
 
 
 def format_order2_cost(cost: dict) -> str:
     """The table of :func:`order2_cost`: one line per setting, then the designs counted apart."""
     lines = [f"{'setting':18s} {'designs':>7s} {'order 1 (ms)':>13s} {'order 2 (ms)':>13s} {'median ratio':>13s} "
-             f"{'worst ratio':>12s}  {'above 2x':>8s}  {'of them solved again':>20s}  worst design"]
+             f"{'worst ratio':>12s}  {'above 2x':>8s}  {'of them solved again':>20s}  {'worst reused':>12s}  "
+             f"worst design"]
     for key, s in cost["settings"].items():
         lines.append(f"{key:18s} {s['order1_s'].size:7d} {1e3 * np.median(s['order1_s']):13.3f} "
                      f"{1e3 * np.median(s['order2_s']):13.3f} {s['median_ratio']:13.2f} {s['worst_ratio']:12.2f}  "
-                     f"{s['above']:8d}  {s['above_solved_again']:20d}  {s['worst_design']}")
-    lines.append("solved again: order 2 needed a grid of its own and solved the order-0/1 stress again on it")
+                     f"{s['above']:8d}  {s['above_solved_again']:20d}  {s['worst_reused_ratio']:12.2f}  "
+                     f"{s['worst_design']}")
+    lines.append("solved again: order 2 needed a grid of its own and solved the order-0/1 stress again on it; "
+                 "worst reused: the largest ratio where order 2 ran on the order-1 answer's stress")
     lines.append(f"counted apart ({len(cost['apart'])}): {', '.join(cost['apart'])}")
     return "\n".join(lines)

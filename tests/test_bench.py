@@ -140,6 +140,7 @@ def test_order2_cost_measures_every_answered_design():
         assert s["above"] == int(np.sum(s["ratio"] > 2)) and s["worst_design"] in cost["designs"]
         assert s["reused"].shape == s["ratio"].shape and s["reused"].dtype == bool
         assert s["above_solved_again"] == int(np.sum((s["ratio"] > 2) & ~s["reused"]))
+        assert s["worst_reused_ratio"] == np.max(s["ratio"][s["reused"]])
     # most designs answer order 2 on order 1's stress; the cold grid_delta40_mu0.3_tw40 regrades (stress solved again)
     assert np.mean(cost["settings"]["FastSizing warm"]["reused"]) > 0.8
     assert not cost["settings"]["FastSizing cold"]["reused"][cost["designs"].index("grid_delta40_mu0.3_tw40")]

@@ -1536,14 +1536,16 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     column.  ``warm`` = (ln r*₂, ln r*₁) of a neighbour (the starts ``u0[5]``, ``u0[4]``): ln r*₂ starts
     from the neighbour's, moved as far as ln r*₁ moved from the neighbour's to the order-1 answer's
     (r*₂ − r*₁ is a correction, and changes less than either); where the neighbour's ln r*₂ is NaN,
-    from ln r*₁ of the order-1 answer; where that is not finite, one e-fold below the insert's top.  ``which`` says what order 2 starts from: 0, the order-0/1
-    stress solved again, on ``grid2`` (a neighbour's order-2 grid; NaN: none) where it is given and
-    differs from the order-1 answer's grid, else on that grid; 1, the order-1 answer's stress,
-    reused on its grid (where it is converged and ``grid2`` does not say otherwise); 2 (only with
-    ``doubled``), the stress of the attempt on twice the steps, reused on its grid, where it is
-    converged: order 2 then needs the steps as well, as its W/R₂ contains the order-0/1 stress.
+    from ln r*₁ of the order-1 answer; where that is not finite, one e-fold below the insert's top.
+
+    ``which`` says what order 2 starts from: 0, the order-0/1 stress solved again, on ``grid2`` (a
+    neighbour's order-2 grid; NaN: none) where it is given and differs from the order-1 answer's
+    grid, else on that grid; 1, the order-1 answer's stress, reused on its grid (where it is
+    converged and ``grid2`` does not say otherwise); 2 (only with ``doubled``), the stress of the
+    attempt on twice the steps, reused on its grid, where it is converged: order 2 then needs the
+    steps as well, as its W/R₂ contains the order-0/1 stress.
     """
-    attempt, layout = attempt_function_order2(kind, steps)
+    attempt = attempt_function_order2(kind, steps)[0]
     first, first_layout = attempt_function(kind, steps, True)
     big_fn, big_layout = attempt_function(kind, 2 * steps, True)
     A1 = ca.MX.sym("A1", first.size1_out(0))
@@ -1600,9 +1602,10 @@ def _fast_path_order2(kind: str, steps: int):
     unchanged, on ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column,
     in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
     (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
-    attempt on twice the steps is at hand) from the starts ``u0[5]`` (ln r*₂; NaN: none) and ``u0[4]`` (ln r*₁) and on ``grid2``.  Where its
-    estimate is too large, up to REGRADES attempts on regraded grids (none where the order-1 answer
-    was found on twice the steps) and then one on twice the steps, as at order 1.  The order-2
+    attempt on twice the steps is at hand), from the starts ``u0[5]`` (ln r*₂; NaN: none) and
+    ``u0[4]`` (ln r*₁), on ``grid2``.  Where its estimate is too large, up to REGRADES attempts on
+    regraded grids (none where the order-1 answer was found on twice the steps) and then one on
+    twice the steps, as at order 1.  The order-2
     outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
     ``order2_attempts``, ``order2_reused_stress``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
