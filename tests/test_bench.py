@@ -107,19 +107,19 @@ def test_distribution_and_failure_targets_are_judged_from_their_rows():
 
 
 def test_order2_cost_targets_are_judged_from_their_row():
-    def setting(median, worst, above):
+    def setting(median, worst, above, again=0):
         return {"order1_s": np.ones(3), "order2_s": np.ones(3), "ratio": np.ones(3), "median_ratio": median,
-                "worst_ratio": worst, "worst_design": "d", "above": above, "above_solved_again": above}
+                "worst_ratio": worst, "worst_design": "d", "above": above, "above_solved_again": again}
 
     cost = {"designs": ["a", "b", "c"], "apart": [],
-            "settings": {"FastSizing cold": setting(1.8, 1.9, 0), "FastSizing warm": setting(1.95, 2.3, 1),
+            "settings": {"FastSizing cold": setting(1.8, 1.9, 0), "FastSizing warm": setting(1.95, 2.3, 3, 1),
                          "size_insert warm": setting(1.99, 2.1, 1)}}
     verdicts = {t["target"].split(" (")[0]: t for t in targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0,
                                                                           None, None, extra=cost)])}
     assert verdicts["an order-2 sizing within 2x of an order-1 one, at the median"]["met"]
     per_design = verdicts["... for every design"]
     assert not per_design["met"] and "worst 2.30x (FastSizing warm, d)" in per_design["measured"]
-    assert "FastSizing warm 1 (1 with the order-0/1 stress solved again)" in per_design["measured"]
+    assert "FastSizing warm 3 (1 with the order-0/1 stress solved again)" in per_design["measured"]
     cost["settings"]["size_insert warm"]["median_ratio"] = 2.01
     assert not targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0, None, None, extra=cost)])[0]["met"]
 
@@ -140,7 +140,10 @@ def test_order2_cost_measures_every_answered_design():
         assert s["above"] == int(np.sum(s["ratio"] > 2)) and s["worst_design"] in cost["designs"]
         assert s["reused"].shape == s["ratio"].shape and s["reused"].dtype == bool
         assert s["above_solved_again"] == int(np.sum((s["ratio"] > 2) & ~s["reused"]))
-        assert s["worst_reused_ratio"] == np.max(s["ratio"][s["reused"]])
+        if s["reused"].any():
+            assert s["worst_reused_ratio"] == np.max(s["ratio"][s["reused"]])
+        else:
+            assert math.isnan(s["worst_reused_ratio"])
     # most designs answer order 2 on order 1's stress; the cold grid_delta40_mu0.3_tw40 regrades (stress solved again)
     assert np.mean(cost["settings"]["FastSizing warm"]["reused"]) > 0.8
     assert not cost["settings"]["FastSizing cold"]["reused"][cost["designs"].index("grid_delta40_mu0.3_tw40")]

@@ -398,6 +398,27 @@ def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
     assert abs(two.W_over_R - fine.W_over_R) <= 1e-8 * fine.W_over_R
 
 
+def test_order2_on_twice_the_steps_refines_there_and_ignores_a_handed_over_grid(fast2):
+    """Where order 1 needed twice the steps, a grid2 handed over is not used (order 2 starts on order 1's
+    twice-the-steps grid with its stress); where that first attempt's estimate is too large (a tighter
+    rtol), the next attempt is on twice the steps again, regraded, with the stress solved again."""
+    fn = fast2.function
+    p = parameter_vector(*_design("grid_delta50_mu0.5_tw30").build())
+    u = fn.default_guess(p)
+    plain = fn.evaluate(u, p)
+    assert plain["steps"][0] == 2 * fast2.steps and plain["order2_reused_stress"][0] == 1  # measured
+    handed = fn.evaluate(u, p, grid2=np.linspace(0, 1, fast2.steps + 1) ** 1.1)
+    assert handed["order2_reused_stress"][0] == 1 and handed["order2_attempts"][0] == 1
+    assert np.array_equal(handed["order2_W_over_R"], plain["order2_W_over_R"])
+    tight = fn.evaluate(u, p, rtol=3e-9)
+    assert tight["order2_status"][0] == 0 and tight["order2_steps"][0] == 2 * fast2.steps
+    assert tight["order2_attempts"][0] == 2 and tight["order2_regrades"][0] == 1
+    assert tight["order2_reused_stress"][0] == 0 and tight["order2_relative_estimate"][0] <= 3e-9
+    # orders 0 and 1 are those of the order-1 Function at the same tolerance
+    alone = FastSizing("stress").function.evaluate(u[:5], p, rtol=3e-9)
+    assert np.array_equal(tight["W_over_R"], alone["W_over_R"]) and tight["steps"][0] == alone["steps"][0]
+
+
 def test_order2_velocity_characteristics():
     """The velocity characteristics at order 2 (VM, 48 steps) agree with size_by_order within the estimate."""
     from hoppercas.tasks.expansion import size_by_order

@@ -1025,10 +1025,16 @@ def _stack_rows(*parts):
     per part: CasADi stacks matrices of several columns by transposing each part and the result
     (three passes and two temporaries), which for the stage values of a chain [rows, 7 steps] costs
     about as much as a block's boundary conditions."""
+    columns = {x.size2() for x in parts}
+    if len(columns) != 1:
+        raise ValueError(f"_stack_rows needs parts with one number of columns, got {sorted(columns)}")
+    n = columns.pop()
     parts = [x for x in parts if x.size1() > 0]
-    if len(parts) <= 1 or parts[0].size2() == 1:
+    if not parts:
+        return ca.MX(0, n)
+    if len(parts) == 1 or n == 1:
         return ca.vertcat(*parts)
-    out = ca.MX.zeros(sum(x.size1() for x in parts), parts[0].size2())
+    out = ca.MX.zeros(sum(x.size1() for x in parts), n)
     row = 0
     for x in parts:
         out[row:row + x.size1(), :] = x
@@ -1535,15 +1541,16 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     with ``doubled`` that answer was found on twice the steps, and A1_doubled is that attempt's own
     column.  ``warm`` = (ln r*₂, ln r*₁) of a neighbour (the starts ``u0[5]``, ``u0[4]``): ln r*₂ starts
     from the neighbour's, moved as far as ln r*₁ moved from the neighbour's to the order-1 answer's
-    (r*₂ − r*₁ is a correction, and changes less than either); where the neighbour's ln r*₂ is NaN,
-    from ln r*₁ of the order-1 answer; where that is not finite, one e-fold below the insert's top.
+    (r*₂ − r*₁ is a correction, and changes less than either; not moved where either ln r*₁ is not
+    finite); where the neighbour's ln r*₂ is NaN, from ln r*₁ of the order-1 answer (one e-fold
+    below the insert's top where there is none).
 
     ``which`` says what order 2 starts from: 0, the order-0/1 stress solved again, on ``grid2`` (a
     neighbour's order-2 grid; NaN: none) where it is given and differs from the order-1 answer's
     grid, else on that grid; 1, the order-1 answer's stress, reused on its grid (where it is
     converged and ``grid2`` does not say otherwise); 2 (only with ``doubled``), the stress of the
     attempt on twice the steps, reused on its grid, where it is converged: order 2 then needs the
-    steps as well, as its W/R₂ contains the order-0/1 stress.
+    steps as well, as its W/R₂ contains the order-0/1 stress (``grid2`` is then not used).
     """
     attempt = attempt_function_order2(kind, steps)[0]
     first, first_layout = attempt_function(kind, steps, True)
@@ -1566,10 +1573,10 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
         return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
 
     u1 = field_of(A1, "u_fine")
-    u1 = ca.if_else(_finite(u1), u1, default_guess(p))
-    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
-    ln_r2 = ca.if_else(_finite(warm[0], warm[1], u1[4]), warm[0] + (u1[4] - warm[1]),
-                       ca.if_else(_finite(u1[4]), u1[4], ln_top - 1))
+    answered = _finite(u1)
+    u1 = ca.if_else(answered, u1, default_guess(p))  # whose ln r* is one e-fold below the insert's top
+    shift = ca.if_else(ca.logic_and(answered, _finite(warm[1])), u1[4] - warm[1], 0)
+    ln_r2 = ca.if_else(_finite(warm[0]), warm[0] + shift, u1[4])
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
     grid1 = field_of(A1, "grid").T
@@ -1603,9 +1610,10 @@ def _fast_path_order2(kind: str, steps: int):
     in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
     (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
     attempt on twice the steps is at hand), from the starts ``u0[5]`` (ln r*₂; NaN: none) and
-    ``u0[4]`` (ln r*₁), on ``grid2``.  Where its estimate is too large, up to REGRADES attempts on
-    regraded grids (none where the order-1 answer was found on twice the steps) and then one on
-    twice the steps, as at order 1.  The order-2
+    ``u0[4]`` (ln r*₁), on ``grid2`` where it is given and differs from the order-1 answer's grid
+    (not where the order-1 answer was found on twice the steps).  Where its estimate is too large,
+    up to REGRADES attempts on regraded grids (none where the order-1 answer was found on twice
+    the steps) and then one on twice the steps, as at order 1.  The order-2
     outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
     ``order2_attempts``, ``order2_reused_stress``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
@@ -1663,6 +1671,8 @@ def _fast_path_order2(kind: str, steps: int):
     combined = dict(public_layout)
     for name, (offset, size, shape) in layout.items():
         combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
+    # After a first attempt on twice the steps (which == 2), a "double" is a regrade on them: counted
+    # as a refinement, the steps those of the answering attempt either way.
     extra = {"regrades": regrades + double, "steps": steps * (1 + ca.logic_or(which == 2, double)),
              "attempts": 1 + regrades + double, "reused_stress": ca.logic_and(which > 0, regrades + double == 0)}
     for i, name in enumerate(extra):
@@ -1719,7 +1729,8 @@ class FastSizingFunction:
     ``relative_estimate`` (the larger of the two over |W/R|), ``r_star``, ``r_wall``,
     ``W_over_R`` (extrapolated) [2, one per order]; ``curves_r`` [4, steps + 1]
     (:data:`CURVE_KEYS` order); ``residual`` (the largest boundary residual); ``homotopy``,
-    ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6], the sixth ln r*₂'s start or NaN) also
+    ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6]: the sixth a neighbour's ln r*₂, paired with
+    the fifth, its ln r*₁, or NaN; see :func:`_order2_first_attempt`) also
     the order-2 attempt's outputs prefixed ``order2_`` (as above for the 12-state chain of
     ``order2_stage_names``, one order; plus ``order2_max_abs_psi0``), ``order2_regrades``,
     ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the answering order-2
@@ -2095,7 +2106,8 @@ class FastSizing:
             (:func:`hoppercas.model.parameters.parameter_vector`).
         guess : FastOutcome or array_like or None
             A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂ and order-2 grid), the shooting
-            unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth ln r*₂'s start), or None (the
+            unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth a neighbour's ln r*₂, which
+            moves with ln r*₁ from the fifth to the order-1 answer's), or None (the
             boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
         """
         p = np.asarray(p, dtype=float).ravel()
@@ -2167,7 +2179,7 @@ class FastSizing:
         return OrderTwoOutcome(
             status=status, reason=reason, r_star=r_star if ok else math.nan, r_wall=r_wall if ok else math.nan,
             W_over_R=W_over_R if ok else math.nan, estimate=max(estimate, curve_estimate), relative_estimate=relative,
-            unknowns=unknowns, grid=grid, theta=theta1 if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
+            unknowns=unknowns, grid=grid, theta=theta1.copy() if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
             nodes=nodes, rates=rates, curves_r=curves_r,
             iterations=dict(zip(fn.order2_iteration_names, iterations.astype(int).tolist())),
             steps=steps, regrades=regrades, attempts=int(attempts), residual=residual, min_margin=min_margin,
