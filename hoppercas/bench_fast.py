@@ -142,8 +142,8 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
         (arrays over ``designs``), ``ratio`` (their quotient), ``median_ratio``, ``worst_ratio``,
         ``worst_design``, ``above`` (how many ratios exceed :data:`ORDER2_RATIO`), ``reused``
         (bool array: order 2 answered on the order-1 answer's order-0/1 stress,
-        ``OrderTwoOutcome.reused_stress``; ``size_insert`` warm takes ``FastSizing`` warm's, from the
-        same neighbour), ``above_solved_again`` (of ``above``, those where order 2 solved the stress
+        ``OrderTwoOutcome.reused_stress``, for ``size_insert`` that of its fast path's outcome,
+        ``SizingResult.warm_start.outcome``), ``above_solved_again`` (of ``above``, those where order 2 solved the stress
         again on a grid of its own), ``worst_reused_ratio`` (the largest ratio where it did not; NaN
         if none).
     """
@@ -183,8 +183,10 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
             for key, pair in calls.items():
                 for i, call in enumerate(pair):
                     times[key][i].append(_timed(call, repeats)[0])
-            warm_reused = f2.solve(p, g2).order2.reused_stress
-            for key, flag in zip(ORDER2_SETTINGS, (f2.solve(p).order2.reused_stress, warm_reused, warm_reused)):
+            sized = size_insert(material, hopper, characteristics=kind, order=2, initial_guess=r2)
+            flags = (f2.solve(p).order2.reused_stress, f2.solve(p, g2).order2.reused_stress,
+                     sized.warm_start is not None and sized.warm_start.outcome.order2.reused_stress)
+            for key, flag in zip(ORDER2_SETTINGS, flags):
                 reused[key].append(bool(flag))
     settings = {}
     for key, (one, two) in times.items():
