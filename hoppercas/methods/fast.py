@@ -1027,7 +1027,7 @@ def _stack_rows(*parts):
     about as much as a block's boundary conditions."""
     columns = {x.size2() for x in parts}
     if len(columns) != 1:
-        raise ValueError(f"_stack_rows needs parts with one number of columns, got {sorted(columns)}")
+        raise RuntimeError(f"_stack_rows needs parts with one number of columns, got {sorted(columns)}")
     n = columns.pop()
     parts = [x for x in parts if x.size1() > 0]
     if not parts:
