@@ -39,9 +39,9 @@ def _time(path: str, calls: int) -> dict:
     """(in a child process) median over the designs of the fastest of ``calls`` calls, and the outputs."""
     import casadi as ca
 
-    from hoppercas import testing as problems
+    from hoppercas.bench_fast import designs, neighbour
     from hoppercas.methods.fast import FastSizing
-    from hoppercas.model.parameters import Material, parameter_vector
+    from hoppercas.model.parameters import parameter_vector
 
     fast = FastSizing("stress", order=2)
     fn = ca.external(NAME, path)
@@ -52,28 +52,22 @@ def _time(path: str, calls: int) -> dict:
         buffer.set_arg(i, memoryview(a))
     buffer.set_res(0, memoryview(out))
     best, outputs = [], []
-    for family in ("sizing", "design_grid"):
-        for scenario in problems.family(family):
-            if "size" not in scenario.tasks:
-                continue
-            material, hopper = scenario.build()
-            phi = material.wall_friction
-            neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
-            guess = fast.solve(parameter_vector(neighbour, hopper))
-            if not guess.success:
-                continue
-            args[0][:] = np.append(guess.unknowns, guess.order2.unknowns[-1] if guess.order2.success else math.nan)
-            args[1][:] = guess.grid
-            args[2][:] = parameter_vector(material, hopper)
-            args[3][:] = (1e-8, 1e-12)
-            args[4][:] = math.nan
-            fastest = math.inf
-            for _ in range(calls):
-                t0 = time.perf_counter()
-                call()
-                fastest = min(fastest, time.perf_counter() - t0)
-            best.append(fastest)
-            outputs.append(out.copy())
+    for _, material, hopper in designs(0):
+        guess = fast.solve(parameter_vector(neighbour(material), hopper))
+        if not guess.success:
+            continue
+        args[0][:] = np.append(guess.unknowns, guess.order2.unknowns[-1] if guess.order2.success else math.nan)
+        args[1][:] = guess.grid
+        args[2][:] = parameter_vector(material, hopper)
+        args[3][:] = (1e-8, 1e-12)
+        args[4][:] = math.nan
+        fastest = math.inf
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            call()
+            fastest = min(fastest, time.perf_counter() - t0)
+        best.append(fastest)
+        outputs.append(out.copy())
     return {"median_us": 1e6 * statistics.median(best), "outputs": np.concatenate(outputs).tolist()}
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 
-__all__ = ["bench_rows", "designs", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO"]
+__all__ = ["bench_rows", "designs", "neighbour", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO"]
 
 #: Issue 14's targets for the fast path.
 TARGETS = {"share": 0.95, "median_s": 0.3e-3, "p95_s": 1e-3, "worst_s": 2e-3, "worst_error": 1e-8}
@@ -41,6 +41,13 @@ def designs(n_random: int = 60, seed: int = 14) -> list:
         out.append((f"random{i:03d}_d{delta:.1f}_phi{phi:.1f}_tw{theta_w:.1f}",
                     Material(delta, wall_friction=phi), Hopper(theta_w)))
     return out
+
+
+def neighbour(material: Material, step: float = 0.2) -> Material:
+    """The warm start's design: ``material`` with the wall friction ``step`` degrees lower (higher
+    where that would be negative), as a neighbour in a sweep."""
+    phi = material.wall_friction
+    return Material(material.delta, wall_friction=phi - step if phi >= step else phi + step)
 
 
 def _timed(fn, repeats):
@@ -88,8 +95,7 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
         ref = size_insert(material, hopper, characteristics=kind, method="shooting")
         p = parameter_vector(material, hopper)
         phi = material.wall_friction
-        neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
-        near = fast.solve(parameter_vector(neighbour, hopper))
+        near = fast.solve(parameter_vector(neighbour(material), hopper))
         cold_s, _ = _timed(lambda: fast.solve(p), max(1, repeats // 4))
         guess = near if near.success else None
         warm_s, out = _timed(lambda: fast.solve(p, guess), repeats)
@@ -141,53 +147,45 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
         ``settings``: per name in :data:`ORDER2_SETTINGS` a dict with ``order1_s``, ``order2_s``
         (arrays over ``designs``), ``ratio`` (their quotient), ``median_ratio``, ``worst_ratio``,
         ``worst_design``, ``above`` (how many ratios exceed :data:`ORDER2_RATIO`), ``reused``
-        (bool array: order 2 answered on the order-1 answer's order-0/1 stress,
-        ``OrderTwoOutcome.reused_stress``, for ``size_insert`` that of its fast path's outcome,
-        ``SizingResult.warm_start.outcome``), ``above_solved_again`` (of ``above``, those where order 2 solved the stress
-        again on a grid of its own), ``worst_reused_ratio`` (the largest ratio where it did not; NaN
-        if none).
+        (bool array, from the last timed order-2 call: order 2 answered on the order-1 answer's
+        order-0/1 stress, ``OrderTwoOutcome.reused_stress``, for ``size_insert`` that of its fast
+        path's outcome, ``SizingResult.warm_start.outcome``), ``above_solved_again`` (of ``above``,
+        those where order 2 solved the stress again on a grid of its own), ``worst_reused_ratio``
+        (the largest ratio where it did not; NaN if none).
     """
-    from hoppercas import testing as problems
-    from hoppercas.methods.fast import FastSizing
+    from hoppercas.methods.fast import FastOutcome, FastSizing
     from hoppercas.tasks.sizing import size_insert
 
     f1, f2 = FastSizing(kind), FastSizing(kind, order=2)
     times = {key: ([], []) for key in ORDER2_SETTINGS}
     reused = {key: [] for key in ORDER2_SETTINGS}
     apart, names = [], []
-    for family in ("sizing", "design_grid"):
-        for scenario in problems.family(family):
-            if "size" not in scenario.tasks:
-                continue
-            material, hopper = scenario.build()
-            p = parameter_vector(material, hopper)
-            out = f2.solve(p)
-            if not out.success:
-                continue
-            if not out.order2.success:
-                apart.append(f"{scenario.name} (order 2 {out.order2.status_name})")
-                continue
-            phi = material.wall_friction
-            neighbour = Material(material.delta, wall_friction=phi - 0.2 if phi >= 0.2 else phi + 0.2)
-            q = parameter_vector(neighbour, hopper)
-            names.append(scenario.name)
-            g1, g2 = f1.solve(q), f2.solve(q)
-            g1, g2 = (g1 if g1.success else None), (g2 if g2.success else None)
-            r1 = size_insert(neighbour, hopper, characteristics=kind)
-            r2 = size_insert(neighbour, hopper, characteristics=kind, order=2)
-            calls = {"FastSizing cold": (lambda: f1.solve(p), lambda: f2.solve(p)),
-                     "FastSizing warm": (lambda: f1.solve(p, g1), lambda: f2.solve(p, g2)),
-                     "size_insert warm": (lambda: size_insert(material, hopper, characteristics=kind, initial_guess=r1),
-                                          lambda: size_insert(material, hopper, characteristics=kind, order=2,
-                                                              initial_guess=r2))}
-            for key, pair in calls.items():
-                for i, call in enumerate(pair):
-                    times[key][i].append(_timed(call, repeats)[0])
-            sized = size_insert(material, hopper, characteristics=kind, order=2, initial_guess=r2)
-            flags = (f2.solve(p).order2.reused_stress, f2.solve(p, g2).order2.reused_stress,
-                     sized.warm_start is not None and sized.warm_start.outcome.order2.reused_stress)
-            for key, flag in zip(ORDER2_SETTINGS, flags):
-                reused[key].append(bool(flag))
+    for name, material, hopper in designs(0):
+        p = parameter_vector(material, hopper)
+        out = f2.solve(p)
+        if not out.success:
+            continue
+        if not out.order2.success:
+            apart.append(f"{name} (order 2 {out.order2.status_name})")
+            continue
+        near = neighbour(material)
+        q = parameter_vector(near, hopper)
+        names.append(name)
+        g1, g2 = f1.solve(q), f2.solve(q)
+        g1, g2 = (g1 if g1.success else None), (g2 if g2.success else None)
+        r1 = size_insert(near, hopper, characteristics=kind)
+        r2 = size_insert(near, hopper, characteristics=kind, order=2)
+        calls = {"FastSizing cold": (lambda: f1.solve(p), lambda: f2.solve(p)),
+                 "FastSizing warm": (lambda: f1.solve(p, g1), lambda: f2.solve(p, g2)),
+                 "size_insert warm": (lambda: size_insert(material, hopper, characteristics=kind, initial_guess=r1),
+                                      lambda: size_insert(material, hopper, characteristics=kind, order=2,
+                                                          initial_guess=r2))}
+        for key, (one, two) in calls.items():
+            (t1, _), (t2, last) = _timed(one, repeats), _timed(two, repeats)
+            times[key][0].append(t1)
+            times[key][1].append(t2)
+            outcome = last if isinstance(last, FastOutcome) else last.warm_start and last.warm_start.outcome
+            reused[key].append(bool(outcome and outcome.order2.reused_stress))
     settings = {}
     for key, (one, two) in times.items():
         one, two = np.array(one), np.array(two)
