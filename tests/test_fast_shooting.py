@@ -341,25 +341,25 @@ def test_order2_start_moves_with_order1(fast2):
 
 
 def test_order2_warm_start_on_its_own_refined_grid(fast2):
-    """A neighbour whose order 2 refined its order-1 grid hands that grid over: order 2 starts there
-    (one attempt, its stress solved again) and gives the cold answer within the estimate."""
+    """Where order 2 refined the order-1 answer's grid, its regrade balanced the local errors of both
+    orders' states: a warm start from that outcome begins order 1 on it, which meets its tolerance
+    there at the first attempt, and order 2 reuses its stress (one attempt each, nothing solved
+    again), within the estimates of the cold answers."""
     p = parameter_vector(*_design("grid_delta40_mu0.3_tw40").build())
     cold = fast2.solve(p)
     assert cold.order2.success and cold.order2.regrades == 1, cold.order2.reason  # measured: one regrade
-    assert not np.array_equal(cold.order2.grid, cold.grid)
+    assert not cold.order2.reused_stress and not np.array_equal(cold.order2.grid, cold.grid)
     warm = fast2.solve(p, cold)
-    assert warm.order2.success and warm.order2.attempts == 1 and warm.order2.regrades == 0
+    assert warm.success and warm.attempts == 1 and np.array_equal(warm.grid, cold.order2.grid)
+    assert warm.order2.success and warm.order2.attempts == 1 and warm.order2.reused_stress
     assert np.array_equal(warm.order2.grid, cold.order2.grid)
-    assert abs(warm.W_over_R[2] - cold.W_over_R[2]) <= cold.estimates[2]
-    assert np.array_equal(warm.W_over_R[:2], fast2.solve(p, cold).W_over_R[:2])
-    plain = fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid=warm.grid)
-    # without grid2, as cold: order 1's grid with its stress, then a regraded grid with the stress solved again
-    assert plain["order2_attempts"][0] == 2 and plain["order2_regrades"][0] == 1
-    assert plain["order2_reused_stress"][0] == 0 and not warm.order2.reused_stress and not cold.order2.reused_stress
-    with pytest.raises(ValueError, match="grid2 must have 49 entries, got 3"):
-        fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid2=np.zeros(3))
-    with pytest.raises(ValueError, match="grid2 is the first grid of order 2"):
-        FastSizing("stress").function.evaluate(warm.unknowns, p, grid2=warm.grid)
+    for k in range(3):
+        assert abs(warm.W_over_R[k] - cold.W_over_R[k]) <= cold.estimates[k] + warm.estimates[k], k
+    # orders 0-1 are those of order 1 alone from the same start on the same grid
+    alone = FastSizing("stress").function.evaluate(cold.unknowns, p, grid=cold.order2.grid)
+    assert np.array_equal(warm.W_over_R[:2], alone["W_over_R"])
+    with pytest.raises(ValueError, match="grid must have 49 entries, got 3"):
+        fast2.function.evaluate(warm.unknowns.tolist() + [math.nan], p, grid=np.zeros(3))
 
 
 def test_outcome_values_are_the_evaluated_outputs(fast2):
@@ -398,18 +398,16 @@ def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
     assert abs(two.W_over_R - fine.W_over_R) <= 1e-8 * fine.W_over_R
 
 
-def test_order2_on_twice_the_steps_refines_there_and_ignores_a_handed_over_grid(fast2):
-    """Where order 1 needed twice the steps, a grid2 handed over is not used (order 2 starts on order 1's
-    twice-the-steps grid with its stress); where that first attempt's estimate is too large (a tighter
-    rtol), the next attempt is on twice the steps again, regraded, with the stress solved again."""
+def test_order2_on_twice_the_steps_refines_there(fast2):
+    """Where order 1 needed twice the steps, order 2 starts on its twice-the-steps grid with its stress;
+    where that first attempt's estimate is too large (a tighter rtol), the next attempt is on twice
+    the steps again, regraded, with the stress solved again."""
     fn = fast2.function
     p = parameter_vector(*_design("grid_delta50_mu0.5_tw30").build())
     u = fn.default_guess(p)
     plain = fn.evaluate(u, p)
     assert plain["steps"][0] == 2 * fast2.steps and plain["order2_reused_stress"][0] == 1  # measured
-    handed = fn.evaluate(u, p, grid2=np.linspace(0, 1, fast2.steps + 1) ** 1.1)
-    assert handed["order2_reused_stress"][0] == 1 and handed["order2_attempts"][0] == 1
-    assert np.array_equal(handed["order2_W_over_R"], plain["order2_W_over_R"])
+    assert plain["order2_attempts"][0] == 1 and plain["order2_steps"][0] == 2 * fast2.steps
     tight = fn.evaluate(u, p, rtol=3e-9)
     assert tight["order2_status"][0] == 0 and tight["order2_steps"][0] == 2 * fast2.steps
     assert tight["order2_attempts"][0] == 2 and tight["order2_regrades"][0] == 1

@@ -1534,7 +1534,7 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
 
 
 def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
-    """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] warm, grid2, p, tol) →
+    """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] warm, p, tol) →
     (its column (:func:`attempt_function_order2`, the ``steps`` layout), which).
 
     A1 is the order-1 answer's column (the layout of ``attempt_function(kind, steps, export=True)``);
@@ -1545,19 +1545,17 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     finite); where the neighbour's ln r*₂ is NaN, from ln r*₁ of the order-1 answer (one e-fold
     below the insert's top where there is none).
 
-    ``which`` says what order 2 starts from: 0, the order-0/1 stress solved again, on ``grid2`` (a
-    neighbour's order-2 grid; NaN: none) where it is given and differs from the order-1 answer's
-    grid, else on that grid; 1, the order-1 answer's stress, reused on its grid (where it is
-    converged and ``grid2`` does not say otherwise); 2 (only with ``doubled``), the stress of the
-    attempt on twice the steps, reused on its grid, where it is converged: order 2 then needs the
-    steps as well, as its W/R₂ contains the order-0/1 stress (``grid2`` is then not used).
+    ``which`` says what order 2 starts from, on the order-1 answer's grid: 0, the order-0/1 stress
+    solved again (where the order-1 answer's is not converged); 1, the order-1 answer's stress,
+    reused; 2 (only with ``doubled``), the stress of the attempt on twice the steps, reused: order 2
+    then needs the steps as well, as its W/R₂ contains the order-0/1 stress.
     """
     attempt = attempt_function_order2(kind, steps)[0]
     first, first_layout = attempt_function(kind, steps, True)
     big_fn, big_layout = attempt_function(kind, 2 * steps, True)
     A1 = ca.MX.sym("A1", first.size1_out(0))
     big = ca.MX.sym("A1_doubled", big_fn.size1_out(0))
-    warm, grid2 = ca.MX.sym("warm", 2), ca.MX.sym("grid2", 1, steps + 1)
+    warm = ca.MX.sym("warm", 2)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
     def field_of(packed, name, table=first_layout):
@@ -1579,8 +1577,6 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     ln_r2 = ca.if_else(_finite(warm[0]), warm[0] + shift, u1[4])
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
-    grid1 = field_of(A1, "grid").T
-    own_grid = ca.logic_and(_finite(grid2), ca.mmax(ca.fabs(grid2 - grid1)) > 0)
     given = big if doubled else A1
     s_in, g_in, column = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", given.numel())
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
@@ -1593,27 +1589,29 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
         which = 2 * converged(big, big_layout)
     else:
         reused = attempt_function_order2(kind, steps, True)[0](s_in, g_in, p_in, tol_in, column)
-        which = ca.logic_and(converged(A1, first_layout), ca.logic_not(own_grid))
+        which = converged(A1, first_layout)
     reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
     A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
-        which > 0, start, ca.if_else(own_grid, grid2, grid1), p, tol, given)
-    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, grid2, p, tol],
+        which > 0, start, field_of(A1, "grid").T, p, tol, given)
+    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, p, tol],
                        [A2, which])
 
 
 @functools.lru_cache(maxsize=None)
 def _fast_path_order2(kind: str, steps: int):
-    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol, grid2) → (packed, layout).
+    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
 
     The order-1 fast path (as :func:`fast_path_function`, with its stress exported) runs first,
     unchanged, on ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column,
     in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
     (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
     attempt on twice the steps is at hand), from the starts ``u0[5]`` (ln r*₂; NaN: none) and
-    ``u0[4]`` (ln r*₁), on ``grid2`` where it is given and differs from the order-1 answer's grid
-    (not where the order-1 answer was found on twice the steps).  Where its estimate is too large,
-    up to REGRADES attempts on regraded grids (none where the order-1 answer was found on twice
-    the steps) and then one on twice the steps, as at order 1.  The order-2
+    ``u0[4]`` (ln r*₁), on the order-1 answer's grid.  Where its estimate is too large, up to
+    REGRADES attempts on regraded grids (none where the order-1 answer was found on twice the
+    steps) and then one on twice the steps, as at order 1; a grid regraded from the order-1
+    answer's equidistributes the local errors of both orders' states (the order-0/1 curves are
+    not in the order-2 attempt), so that order 1 started there (a warm start from this answer)
+    meets its tolerance as well and order 2 can reuse its stress.  The order-2
     outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
     ``order2_attempts``, ``order2_reused_stress``.  There is no homotopy at order 2: its stress and
     velocity blocks are linear, and the curves start from the order-1 solution.
@@ -1623,7 +1621,7 @@ def _fast_path_order2(kind: str, steps: int):
     attempt, layout = attempt_function_order2(kind, steps)
     n_first, n_out = first.size1_out(0), attempt.size1_out(0)
     u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
-    p, tol, grid2 = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2), ca.MX.sym("grid2", 1, steps + 1)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
     def field_of(packed, name, table=layout):
         offset, size, _ = table[name]
@@ -1631,39 +1629,43 @@ def _fast_path_order2(kind: str, steps: int):
 
     A1, homotopy, regrades1, double1, _, doubled1 = _until_doubled(kind, steps, True, u0[:5], grid0, p, tol)
     # The order-1 path's last step, and order 2's first attempt after it.
-    A_in, warm, g2_in = ca.MX.sym("A1", n_first), ca.MX.sym("warm", 2), ca.MX.sym("grid2", 1, steps + 1)
+    A_in, warm = ca.MX.sym("A1", n_first), ca.MX.sym("warm", 2)
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    step_inputs = [A_in, warm, g2_in, p_in, tol_in]
+    step_inputs = [A_in, warm, p_in, tol_in]
     single = ca.Function(f"{kind}_order1_kept_order2_first_N{steps}", step_inputs,
-                         [A_in, *_order2_first_attempt(kind, steps, False).call([A_in, warm, g2_in, p_in, tol_in])])
+                         [A_in, *_order2_first_attempt(kind, steps, False).call(step_inputs)])
     A_small, A_big = doubled1.call([A_in, p_in, tol_in])
     twice = ca.Function(f"{kind}_order1_doubled_order2_first_N{steps}", step_inputs,
-                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, warm, g2_in, p_in,
-                                                                                  tol_in])])
+                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, warm, p_in, tol_in])])
     A1, A, which = ca.Function.conditional(f"{kind}_order1_last_order2_first_N{steps}", [single], twice).call(
-        [double1, A1, ca.vertcat(u0[5], u0[4]), grid2, p, tol])
+        [double1, A1, ca.vertcat(u0[5], u0[4]), p, tol])
     counts1 = _counts(steps, homotopy, regrades1, double1)
 
-    A_in = ca.MX.sym("A", n_out)
-    keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, p_in, tol_in], [A_in])
-    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
-    regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+    A_in, e1_in = ca.MX.sym("A", n_out), ca.MX.sym("order1_local_error", steps // 2)
+    keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, e1_in, p_in, tol_in], [A_in])
+    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, ca.fmax(field_of(A_in, "local_error"), e1_in).T)
+    regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
                            [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
-    doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, p_in, tol_in],
+    doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
                           [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"), _halved(regraded_grid),
                                                              p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
+
+    def order1_errors(A):
+        # the order-1 answer's local errors where A is on its grid (the first regrade), else none
+        same = ca.mmax(ca.fabs(field_of(A, "grid") - field_of(A1, "grid", first_layout))) == 0
+        return ca.if_else(same, field_of(A1, "local_error", first_layout), 0)
     # Where order 1 needed twice the steps, so will order 2: no regraded attempt on `steps` (where
     # the stress on twice the steps was not reusable: after a first attempt on `steps`, which finds
     # the physical verdicts at half the cost, twice the steps on a grid regraded from its errors).
     regrades = ca.MX(0)
     for _ in range(REGRADES):
         needed = ca.logic_and(field_of(A, "status") == ESTIMATE, ca.logic_not(double1))
-        A = after_regrade(needed, A, p, tol)
+        A = after_regrade(needed, A, order1_errors(A), p, tol)
         regrades = regrades + needed
     double = field_of(A, "status") == ESTIMATE
-    A = after_double(double, A, p, tol)
+    A = after_double(double, A, order1_errors(A), p, tol)
     # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
     n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
     n_public = public_layout["attempts"][0] + 1
@@ -1678,8 +1680,8 @@ def _fast_path_order2(kind: str, steps: int):
     for i, name in enumerate(extra):
         combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
     packed = ca.vertcat(A1_public, A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol, grid2], [packed],
-                     ["u0", "grid0", "p", "tol", "grid2"], ["packed"])
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
+                     ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, combined
 
 
@@ -1701,7 +1703,7 @@ class FastSizingFunction:
     Parameters
     ----------
     function : casadi.Function
-        (u0 [5], grid0 [steps + 1], p [5], tol [2]; at order 2 u0 [6] and also grid2 [steps + 1]) → one
+        (u0 [5], grid0 [steps + 1], p [5], tol [2]; at order 2 u0 [6]) → one
         packed column, read by :meth:`evaluate` and :meth:`outcome_values` through ``layout``.
     layout : dict
         Output name → (offset, size, shape) in the packed column.
@@ -1751,10 +1753,9 @@ class FastSizingFunction:
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
         self._tol = np.zeros(2)
-        self._grid2 = np.full(steps + 1, math.nan)  # order 2: its first grid (NaN: the order-1 answer's)
         self._out = np.zeros(function.size1_out(0))
         self._buffer, self._call = function.buffer()
-        for i, arg in enumerate((self._u0, self._grid, self._p, self._tol, self._grid2)[:function.n_in()]):
+        for i, arg in enumerate((self._u0, self._grid, self._p, self._tol)):
             self._buffer.set_arg(i, memoryview(arg))
         self._buffer.set_res(0, memoryview(self._out))
         self._lock = threading.Lock()
@@ -1774,39 +1775,32 @@ class FastSizingFunction:
         self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
                                             for name in self.order2_stage_names)
 
-    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False,
-                 grid2=None) -> dict:
+    def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
         attempt's ``grid`` [steps + 1] (default uniform), as numpy arrays; with ``outcome_only`` just
-        those :class:`FastSizing` reads (:data:`OUTCOME_FIELDS`, about two thirds of them).  At order 2,
-        ``grid2`` [steps + 1] is the first grid of order 2 (default: the order-1 answer's)."""
-        out = self._run(u0, p, rtol, atol, grid, grid2)
+        those :class:`FastSizing` reads (:data:`OUTCOME_FIELDS`, about two thirds of them)."""
+        out = self._run(u0, p, rtol, atol, grid)
         return {name: out[where] if shape is None else out[where].reshape(shape, order="F")
                 for name, where, shape in (self._outcome_fields if outcome_only else self._fields)}
 
-    def outcome_values(self, u0, p, rtol, atol, grid=None, grid2=None) -> dict:
+    def outcome_values(self, u0, p, rtol, atol, grid=None) -> dict:
         """:meth:`evaluate` with ``outcome_only``, its one-entry outputs as floats (one read for all)."""
-        out = self._run(u0, p, rtol, atol, grid, grid2)
+        out = self._run(u0, p, rtol, atol, grid)
         values = dict(zip(self._single_names, out[self._single_index].tolist()))
         values.update((name, out[where] if shape is None else out[where].reshape(shape, order="F"))
                       for name, where, shape in self._array_fields)
         return values
 
-    def _run(self, u0, p, rtol, atol, grid, grid2=None) -> np.ndarray:
+    def _run(self, u0, p, rtol, atol, grid) -> np.ndarray:
         """One call: a copy of the packed output."""
         u0, p = np.ravel(u0), np.ravel(p)
         if u0.size != self._u0.size or p.size != N_PARAMETERS:
             raise ValueError(f"u0 must have {self._u0.size} entries {self.unknown_names} and p {N_PARAMETERS}, "
                              f"got {u0.size} and {p.size}")
-        for name, value in (("grid", grid), ("grid2", grid2)):
-            if value is not None and np.size(value) != self._grid.size:
-                raise ValueError(f"{name} must have {self._grid.size} entries, got {np.size(value)}")
-        if grid2 is not None and self.order == 1:
-            raise ValueError("grid2 is the first grid of order 2: it needs order=2")
+        if grid is not None and np.size(grid) != self._grid.size:
+            raise ValueError(f"grid must have {self._grid.size} entries, got {np.size(grid)}")
         with self._lock:
             self._grid[:] = self.uniform_grid if grid is None else np.ravel(grid)
-            if self.order == 2:
-                self._grid2[:] = math.nan if grid2 is None else np.ravel(grid2)
             self._u0[:] = u0
             self._p[:] = p
             self._tol[:] = (rtol, atol)
@@ -2105,7 +2099,8 @@ class FastSizing:
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
         guess : FastOutcome or array_like or None
-            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂ and order-2 grid), the shooting
+            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂, and its order-2
+            grid instead where order 2 answered on as many steps), the shooting
             unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth a neighbour's ln r*₂, which
             moves with ln r*₁ from the fifth to the order-1 answer's), or None (the
             boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
@@ -2113,7 +2108,7 @@ class FastSizing:
         p = np.asarray(p, dtype=float).ravel()
         if p.size != N_PARAMETERS or not np.isfinite(p).all():
             raise ValueError(f"p must hold {N_PARAMETERS} finite numbers {equations.PARAMETER_NAMES}, got {p!r}")
-        grid = grid2 = None
+        grid = None
         n_u = len(self.function.unknown_names)
         if guess is None:
             u0 = self.function.default_guess(p)
@@ -2125,8 +2120,10 @@ class FastSizing:
                 two = guess.order2
                 answered = two is not None and two.success
                 u0 = np.concatenate((u0, (two.unknowns[-1] if answered else math.nan,)))
-                if answered and two.steps == self.steps and two.grid.size == self.steps + 1:
-                    grid2 = two.grid  # order 2's own grid where it refined its neighbour's (else unused)
+                if answered and two.steps == self.steps:
+                    # Order 1 starts on order 2's grid too: where order 2 refined order 1's, its regrade
+                    # balanced both orders' local errors, and order 2 can then reuse order 1's stress.
+                    grid = two.grid
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
             if self.order == 2 and u0.size == 5:
@@ -2135,7 +2132,7 @@ class FastSizing:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
         rtol, atol = self.settings.tolerances
-        return self._outcome(self.function.outcome_values(u0, p, rtol, atol, grid, grid2), p, rtol, atol)
+        return self._outcome(self.function.outcome_values(u0, p, rtol, atol, grid), p, rtol, atol)
 
     def _outcome(self, out, p, rtol, atol) -> FastOutcome:
         """The outcome from the outputs of :meth:`FastSizingFunction.outcome_values` (one-entry ones as floats)."""
