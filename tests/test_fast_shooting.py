@@ -449,20 +449,35 @@ def test_order2_errors_are_within_their_estimates_on_every_sizing_design(fast2):
     """Every sizing design of problems/ (sizing and design_grid), against size_by_order(order=2,
     method="shooting"): where the reference has W/R_2, the fast path answers within its estimate
     (floor: the reference's own error) and within 1e-8 relative, or says its estimate is above the
-    tolerance; where the reference has none, the fast path does not answer order 2."""
+    tolerance; where the reference has none, the fast path does not answer order 2.  Warm from the
+    outcome of a neighbour 0.2 deg off in wall friction (whose order-2 grid order 1 then starts on)
+    likewise, and orders 0-1 there within their estimates too."""
+    from hoppercas.bench_fast import neighbour
     from hoppercas.tasks.expansion import size_by_order
 
     designs = [s for name in ("sizing", "design_grid") for s in problems.family(name) if "size" in s.tasks]
-    answered = defined = 0
+    answered = defined = warm_answered = 0
     for scenario in designs:
         material, hopper = scenario.build()
         ref = size_by_order(material, hopper, order=2, method="shooting")
-        out = fast2.solve(parameter_vector(material, hopper))
+        p = parameter_vector(material, hopper)
+        out = fast2.solve(p)
+        warm = fast2.solve(p, fast2.solve(parameter_vector(neighbour(material), hopper)))
         exact = ref.W_over_R_by_order[2]
         if exact is None:
-            assert out.order2.status != 0, scenario.name
+            assert out.order2.status != 0 and warm.order2.status != 0, scenario.name
             continue
         defined += 1
+        for k in (0, 1):
+            if warm.success:
+                value = ref.W_over_R_by_order[k]
+                error = abs(warm.W_over_R[k] - value)
+                assert error <= max(warm.estimates[k], ORDER2_REFERENCE_FLOOR * value), (scenario.name, k, error)
+        if warm.order2.success:
+            warm_answered += 1
+            error = abs(warm.W_over_R[2] - exact)
+            assert error <= max(warm.estimates[2], ORDER2_REFERENCE_FLOOR * exact) and error <= 1e-8 * exact, \
+                (scenario.name, "warm", error, warm.estimates)
         if out.order2.status == F.ESTIMATE:
             continue
         assert out.order2.success, (scenario.name, out.order2.reason)
@@ -471,3 +486,4 @@ def test_order2_errors_are_within_their_estimates_on_every_sizing_design(fast2):
         assert error <= max(out.estimates[2], ORDER2_REFERENCE_FLOOR * exact), (scenario.name, error, out.estimates)
         assert error <= 1e-8 * exact
     assert answered >= defined - 1  # measured: one design (delta 50, mu 0.5, theta_W 40) says ESTIMATE
+    assert warm_answered >= defined - 1
