@@ -398,6 +398,19 @@ def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
     assert abs(two.W_over_R - fine.W_over_R) <= 1e-8 * fine.W_over_R
 
 
+def test_order2_warm_start_from_a_solver_of_other_steps(fast2):
+    """An outcome of 48 steps whose orders were answered on twice them is a guess for a 96-step solver:
+    its 49-node grid is not used there (the first attempt starts on the uniform grid), and the answer
+    is the cold one's within the estimates."""
+    p = parameter_vector(*_design("grid_delta40_mu0.5_tw40").build())
+    guess = fast2.solve(p)
+    assert guess.steps == guess.order2.steps == 2 * fast2.steps  # measured
+    fine = FastSizing("stress", FixedStepShooting(steps=2 * fast2.steps), order=2)
+    warm, cold = fine.solve(p, guess), fine.solve(p)
+    assert warm.order2.success and cold.order2.success
+    assert abs(warm.W_over_R[2] - cold.W_over_R[2]) <= warm.estimates[2] + cold.estimates[2]
+
+
 def test_order2_on_twice_the_steps_refines_there(fast2):
     """Where order 1 needed twice the steps, order 2 starts on its twice-the-steps grid with its stress;
     where that first attempt's estimate is too large (a tighter rtol), the next attempt is on twice

@@ -2120,7 +2120,7 @@ class FastSizing:
                 two = guess.order2
                 answered = two is not None and two.success
                 u0 = np.concatenate((u0, (two.unknowns[-1] if answered else math.nan,)))
-                if answered and two.steps == self.steps:
+                if answered and two.steps == self.steps and two.grid.size == self.steps + 1:
                     # Order 1 starts on order 2's grid too: where order 2 refined order 1's, its regrade
                     # balanced both orders' local errors, and order 2 can then reuse order 1's stress.
                     grid = two.grid
