@@ -59,6 +59,19 @@ def _timed(fn, repeats):
     return best, value
 
 
+def _timed_pair(one, two, repeats):
+    """:func:`_timed` of ``one`` and ``two`` in alternation: ((best, value) of one, of two).  On a VM
+    whose speed drifts, two blocks of calls timed one after the other can see different speeds; in
+    alternation both minima come from the same stretch of time, so their ratio is the code's."""
+    best, values = [math.inf, math.inf], [None, None]
+    for _ in range(repeats):
+        for i, fn in enumerate((one, two)):
+            t0 = time.perf_counter()
+            values[i] = fn()
+            best[i] = min(best[i], time.perf_counter() - t0)
+    return (best[0], values[0]), (best[1], values[1])
+
+
 def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str = "stress", settings=None,
                reference_floor: float = 1e-10, progress=None) -> dict:
     """Share answered, time and error of the fast path over :func:`designs`.
@@ -136,7 +149,7 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
     and 2 the fast path answers (where it finds order 2 undefined or not accurate enough,
     ``size_insert`` asks the shooting reference, a different cost: those are listed apart), the
     minimum of ``repeats`` calls of ``FastSizing(order=1).solve`` and ``FastSizing(order=2).solve``
-    (compiled), cold (from the boundary-value guess) and warm (from the outcome at a wall friction
+    (compiled; the two in alternation, so that both minima see the same stretch of time), cold (from the boundary-value guess) and warm (from the outcome at a wall friction
     0.2° off, as in a sweep), and of the public ``size_insert`` with ``order=1`` and ``order=2``
     (warm from the neighbour's result).
 
@@ -181,7 +194,7 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
                                       lambda: size_insert(material, hopper, characteristics=kind, order=2,
                                                           initial_guess=r2))}
         for key, (one, two) in calls.items():
-            (t1, _), (t2, last) = _timed(one, repeats), _timed(two, repeats)
+            (t1, _), (t2, last) = _timed_pair(one, two, repeats)
             times[key][0].append(t1)
             times[key][1].append(t2)
             outcome = last if isinstance(last, FastOutcome) else last.warm_start and last.warm_start.outcome
