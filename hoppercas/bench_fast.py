@@ -50,26 +50,26 @@ def neighbour(material: Material, step: float = 0.2) -> Material:
     return Material(material.delta, wall_friction=phi - step if phi >= step else phi + step)
 
 
-def _timed(fn, repeats):
-    best, value = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        value = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, value
+#: Calls per block of :func:`_timed` when it times several functions.
+TIMING_BLOCK = 5
 
 
-def _timed_pair(one, two, repeats):
-    """:func:`_timed` of ``one`` and ``two`` in alternation: ((best, value) of one, of two).  On a VM
-    whose speed drifts, two blocks of calls timed one after the other can see different speeds; in
-    alternation both minima come from the same stretch of time, so their ratio is the code's."""
-    best, values = [math.inf, math.inf], [None, None]
-    for _ in range(repeats):
-        for i, fn in enumerate((one, two)):
-            t0 = time.perf_counter()
-            values[i] = fn()
-            best[i] = min(best[i], time.perf_counter() - t0)
-    return (best[0], values[0]), (best[1], values[1])
+def _timed(*fns, repeats):
+    """The minimum time of ``repeats`` calls of each of ``fns`` and its last value: [(best_s, value)].
+
+    With several functions, blocks of :data:`TIMING_BLOCK` calls of each in turn, so that every
+    minimum comes from the same stretch of time (this VM's speed drifts, and two runs of calls one
+    after the other can see different speeds), each from calls after its own (a block's first call
+    may find the caches holding another function's code)."""
+    best, values = [math.inf] * len(fns), [None] * len(fns)
+    block = TIMING_BLOCK if len(fns) > 1 else repeats
+    for _ in range(math.ceil(repeats / block)):
+        for i, fn in enumerate(fns):
+            for _ in range(block):
+                t0 = time.perf_counter()
+                values[i] = fn()
+                best[i] = min(best[i], time.perf_counter() - t0)
+    return list(zip(best, values))
 
 
 def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str = "stress", settings=None,
@@ -109,9 +109,9 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
         p = parameter_vector(material, hopper)
         phi = material.wall_friction
         near = fast.solve(parameter_vector(neighbour(material), hopper))
-        cold_s, _ = _timed(lambda: fast.solve(p), max(1, repeats // 4))
+        [(cold_s, _)] = _timed(lambda: fast.solve(p), repeats=max(1, repeats // 4))
         guess = near if near.success else None
-        warm_s, out = _timed(lambda: fast.solve(p, guess), repeats)
+        [(warm_s, out)] = _timed(lambda: fast.solve(p, guess), repeats=repeats)
         row = {"name": name, "delta": material.delta, "phi": phi, "theta_w": hopper.half_angle,
                "status": out.status, "status_name": out.status_name, "reference": ref.status, "warm_s": warm_s,
                "cold_s": cold_s, "error": None, "estimate": float(np.max(out.relative_estimates)),
@@ -149,7 +149,8 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
     and 2 the fast path answers (where it finds order 2 undefined or not accurate enough,
     ``size_insert`` asks the shooting reference, a different cost: those are listed apart), the
     minimum of ``repeats`` calls of ``FastSizing(order=1).solve`` and ``FastSizing(order=2).solve``
-    (compiled; the two in alternation, so that both minima see the same stretch of time), cold (from the boundary-value guess) and warm (from the outcome at a wall friction
+    (compiled; the two in alternating blocks of calls, so that both minima see the same stretch of
+    time), cold (from the boundary-value guess) and warm (from the outcome at a wall friction
     0.2° off, as in a sweep), and of the public ``size_insert`` with ``order=1`` and ``order=2``
     (warm from the neighbour's result).
 
@@ -194,7 +195,7 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
                                       lambda: size_insert(material, hopper, characteristics=kind, order=2,
                                                           initial_guess=r2))}
         for key, (one, two) in calls.items():
-            (t1, _), (t2, last) = _timed_pair(one, two, repeats)
+            (t1, _), (t2, last) = _timed(one, two, repeats=repeats)
             times[key][0].append(t1)
             times[key][1].append(t2)
             outcome = last if isinstance(last, FastOutcome) else last.warm_start and last.warm_start.outcome

@@ -300,6 +300,11 @@ def test_order2_undefined_where_velocities_are_singular(fast2):
     assert out.order2.status_name == "VELOCITY_SINGULAR" and math.isnan(out.W_over_R[2])
     assert out.order2.max_abs_psi0 >= math.pi / 4 and "45 deg" in out.order2.reason
     assert out.status_by_order == (0, 0, F.VELOCITY_SINGULAR)
+    # a warm start from it begins on its order-1 grid (there is no order-2 one), ln r*2 from order 1's
+    warm = fast2.solve(parameter_vector(material, hopper), out)
+    plain = fast2.function.evaluate(np.append(out.unknowns, math.nan), parameter_vector(material, hopper),
+                                    grid=out.grid)
+    assert warm.status_by_order == out.status_by_order and np.array_equal(warm.W_over_R[:2], plain["W_over_R"])
 
 
 def test_order2_undefined_where_its_downstream_curve_breaks_down(fast2):
@@ -400,14 +405,17 @@ def test_order2_after_a_doubled_order1_reuses_its_stress_on_twice_the_steps():
 
 def test_order2_warm_start_from_a_solver_of_other_steps(fast2):
     """An outcome of 48 steps whose orders were answered on twice them is a guess for a 96-step solver:
-    its 49-node grid is not used there (the first attempt starts on the uniform grid), and the answer
-    is the cold one's within the estimates."""
+    its 49-node grid is not used there (the first attempt starts on the uniform grid: the numbers
+    are those of the Function from the guess's unknowns on it), and the answer is the cold one's
+    within the estimates."""
     p = parameter_vector(*_design("grid_delta40_mu0.5_tw40").build())
     guess = fast2.solve(p)
     assert guess.steps == guess.order2.steps == 2 * fast2.steps  # measured
     fine = FastSizing("stress", FixedStepShooting(steps=2 * fast2.steps), order=2)
     warm, cold = fine.solve(p, guess), fine.solve(p)
     assert warm.order2.success and cold.order2.success
+    uniform = fine.function.evaluate(np.append(guess.unknowns, guess.order2.unknowns[-1]), p)
+    assert np.array_equal(warm.W_over_R, np.append(uniform["W_over_R"], uniform["order2_W_over_R"]))
     assert abs(warm.W_over_R[2] - cold.W_over_R[2]) <= warm.estimates[2] + cold.estimates[2]
 
 
@@ -476,16 +484,17 @@ def test_order2_errors_are_within_their_estimates_on_every_sizing_design(fast2):
         p = parameter_vector(material, hopper)
         out = fast2.solve(p)
         warm = fast2.solve(p, fast2.solve(parameter_vector(neighbour(material), hopper)))
-        exact = ref.W_over_R_by_order[2]
-        if exact is None:
-            assert out.order2.status != 0 and warm.order2.status != 0, scenario.name
-            continue
-        defined += 1
+        assert warm.success == out.success, scenario.name
         for k in (0, 1):
             if warm.success:
                 value = ref.W_over_R_by_order[k]
                 error = abs(warm.W_over_R[k] - value)
                 assert error <= max(warm.estimates[k], ORDER2_REFERENCE_FLOOR * value), (scenario.name, k, error)
+        exact = ref.W_over_R_by_order[2]
+        if exact is None:
+            assert out.order2.status != 0 and warm.order2.status != 0, scenario.name
+            continue
+        defined += 1
         if warm.order2.success:
             warm_answered += 1
             error = abs(warm.W_over_R[2] - exact)

@@ -1653,9 +1653,11 @@ def _fast_path_order2(kind: str, steps: int):
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
 
     def order1_errors(A):
-        # the order-1 answer's local errors where A is on its grid (the first regrade), else none
+        # The order-1 answer's local errors where A is on its grid on `steps` (the regrade a warm
+        # start can begin order 1 on; not after a doubled order 1) and they are finite, else none.
+        errors = field_of(A1, "local_error", first_layout)
         same = ca.mmax(ca.fabs(field_of(A, "grid") - field_of(A1, "grid", first_layout))) == 0
-        return ca.if_else(same, field_of(A1, "local_error", first_layout), 0)
+        return ca.if_else(ca.logic_and(ca.logic_and(same, ca.logic_not(double1)), _finite(errors)), errors, 0)
     # Where order 1 needed twice the steps, so will order 2: no regraded attempt on `steps` (where
     # the stress on twice the steps was not reusable: after a first attempt on `steps`, which finds
     # the physical verdicts at half the cost, twice the steps on a grid regraded from its errors).
@@ -1905,7 +1907,7 @@ class OrderTwoOutcome:
     reused_stress : bool
         True where the answering order-2 attempt reused the order-0/1 stress of the order-1 answer
         (on its grid, or on its grid of twice the steps); False where it solved it again (on a
-        grid of its own, regraded or handed over by a warm start).
+        regraded grid of its own, or where the order-1 answer's stress did not converge).
     """
 
     status: int
@@ -2059,7 +2061,9 @@ class FastSizing:
     order : {1, 2}
         The highest order of the expansion sized: 1 (orders 0 and 1, the default) or 2 (also the
         order-2 size, with its own status in ``FastOutcome.order2``; docs/expansion.md, "The fast
-        path at order 2").  Orders 0 and 1 are the same numbers either way.
+        path at order 2").  Orders 0 and 1 are the same numbers either way from the same start
+        and grid; a warm start from an order-2 outcome begins on its order-2 grid (see
+        :meth:`solve`), so along a sweep they can differ within their estimates.
 
     Examples
     --------
