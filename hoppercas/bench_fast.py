@@ -50,11 +50,11 @@ def neighbour(material: Material, step: float = 0.2) -> Material:
     return Material(material.delta, wall_friction=phi - step if phi >= step else phi + step)
 
 
-#: Calls per block of :func:`_timed` when it times several functions.
+#: Calls per block of :func:`timed` when it times several functions.
 TIMING_BLOCK = 5
 
 
-def _timed(*fns, repeats):
+def timed(*fns, repeats):
     """The minimum time of ``repeats`` calls of each of ``fns`` and its last value: [(best_s, value)].
 
     With several functions, blocks of :data:`TIMING_BLOCK` calls of each in turn, so that every
@@ -63,9 +63,9 @@ def _timed(*fns, repeats):
     may find the caches holding another function's code)."""
     best, values = [math.inf] * len(fns), [None] * len(fns)
     block = TIMING_BLOCK if len(fns) > 1 else repeats
-    for _ in range(math.ceil(repeats / block)):
+    for start in range(0, repeats, block):
         for i, fn in enumerate(fns):
-            for _ in range(block):
+            for _ in range(min(block, repeats - start)):
                 t0 = time.perf_counter()
                 values[i] = fn()
                 best[i] = min(best[i], time.perf_counter() - t0)
@@ -109,9 +109,9 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
         p = parameter_vector(material, hopper)
         phi = material.wall_friction
         near = fast.solve(parameter_vector(neighbour(material), hopper))
-        [(cold_s, _)] = _timed(lambda: fast.solve(p), repeats=max(1, repeats // 4))
+        [(cold_s, _)] = timed(lambda: fast.solve(p), repeats=max(1, repeats // 4))
         guess = near if near.success else None
-        [(warm_s, out)] = _timed(lambda: fast.solve(p, guess), repeats=repeats)
+        [(warm_s, out)] = timed(lambda: fast.solve(p, guess), repeats=repeats)
         row = {"name": name, "delta": material.delta, "phi": phi, "theta_w": hopper.half_angle,
                "status": out.status, "status_name": out.status_name, "reference": ref.status, "warm_s": warm_s,
                "cold_s": cold_s, "error": None, "estimate": float(np.max(out.relative_estimates)),
@@ -195,7 +195,7 @@ def order2_cost(repeats: int = 15, kind: str = "stress") -> dict:
                                       lambda: size_insert(material, hopper, characteristics=kind, order=2,
                                                           initial_guess=r2))}
         for key, (one, two) in calls.items():
-            (t1, _), (t2, last) = _timed(one, two, repeats=repeats)
+            (t1, _), (t2, last) = timed(one, two, repeats=repeats)
             times[key][0].append(t1)
             times[key][1].append(t2)
             outcome = last if isinstance(last, FastOutcome) else last.warm_start and last.warm_start.outcome

@@ -124,6 +124,19 @@ def test_order2_cost_targets_are_judged_from_their_row():
     assert not targets([BenchRow("order2_cost", "fast", "-", "set", 0.0, 0.0, None, None, extra=cost)])[0]["met"]
 
 
+def test_timed_alternates_blocks_of_calls():
+    """Several functions: each called `repeats` times, in blocks of TIMING_BLOCK in turn; the minimum
+    time and the last value of each."""
+    from hoppercas.bench_fast import TIMING_BLOCK, timed
+
+    calls = []
+    out = timed(lambda: calls.append("a") or 1, lambda: calls.append("b") or 2, repeats=TIMING_BLOCK + 2)
+    assert calls == ["a"] * TIMING_BLOCK + ["b"] * TIMING_BLOCK + ["a", "a", "b", "b"]
+    assert [value for _, value in out] == [1, 2] and all(0 <= best < 1 for best, _ in out)
+    calls.clear()
+    assert len(timed(lambda: calls.append("a"), repeats=3)) == 1 and calls == ["a"] * 3
+
+
 def test_order2_cost_measures_every_answered_design():
     """One repeat over problems/: the designs timed are those whose order 2 the fast path answers, each
     setting has a ratio per design, and the rest are listed apart with their order-2 status (no time
