@@ -1042,6 +1042,12 @@ def _stack_rows(*parts):
     return out
 
 
+def _field(packed, layout, name):
+    """The entries of output ``name`` in a packed column (``layout``: name → (offset, size, shape))."""
+    offset, size, _ = layout[name]
+    return packed[offset:offset + size]
+
+
 def _finite(*values):
     """1 if every entry is finite (NaN and inf compare false), as an MX scalar."""
     total = sum(ca.sum1(ca.vec(v)) for v in values)
@@ -1304,33 +1310,29 @@ def _until_doubled(kind: str, steps: int, export: bool, u0, grid0, p, tol):
     n_out = attempt.size1_out(0)
     uniform = uniform_grid(steps)
 
-    def field_of(packed, name):
-        offset, size, _ = layout[name]
-        return packed[offset:offset + size]
-
     A_in, p_in, tol_in = ca.MX.sym("A", n_out), ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     keep = ca.Function(f"{kind}_keep_N{steps}{x}", [A_in, p_in, tol_in], [A_in])
     again = ca.Function(f"{kind}_homotopy_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                         [attempt(_homotopy(kind)(p_in), uniform, p_in, tol_in)])
     after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}{x}", [keep], again)
-    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, field_of(A_in, "local_error").T)
+    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T, _field(A_in, layout, "local_error").T)
     regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                           [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
+                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
     doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                          _repacked_double(kind, steps, 1, export).call([field_of(A_in, "u_fine"),
+                          _repacked_double(kind, steps, 1, export).call([_field(A_in, layout, "u_fine"),
                                                                          _halved(regraded_grid), p_in, tol_in]))
     A = attempt(u0, grid0, p, tol)
-    status = field_of(A, "status")
+    status = _field(A, layout, "status")
     homotopy = ca.logic_and(ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN),
-                            ca.logic_not(field_of(A, "downstream_breakdown")))
+                            ca.logic_not(_field(A, layout, "downstream_breakdown")))
     A = after_homotopy(homotopy, A, p, tol)
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = field_of(A, "status") == ESTIMATE
+        needed = _field(A, layout, "status") == ESTIMATE
         A = after_regrade(needed, A, p, tol)
         regrades = regrades + needed
-    return A, homotopy, regrades, field_of(A, "status") == ESTIMATE, keep, doubled
+    return A, homotopy, regrades, _field(A, layout, "status") == ESTIMATE, keep, doubled
 
 
 def _counts(steps: int, homotopy, regrades, double) -> dict:
@@ -1558,19 +1560,15 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     warm = ca.MX.sym("warm", 2)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
-    def field_of(packed, name, table=first_layout):
-        offset, size, _ = table[name]
-        return packed[offset:offset + size]
-
     def converged(column, table):
         # the order-0/1 stress of an order-1 attempt: finite, and its boundary rows of order 0 and 1 met
         n_s = 4
-        residual = ca.fmax(ca.mmax(ca.fabs(field_of(column, "residual_fine", table)[:n_s])),
-                           ca.mmax(ca.fabs(field_of(column, "residual_coarse", table)[:n_s])))
-        finite = _finite(*[field_of(column, name, table) for name in STRESS_EXPORTS])
+        residual = ca.fmax(ca.mmax(ca.fabs(_field(column, table, "residual_fine")[:n_s])),
+                           ca.mmax(ca.fabs(_field(column, table, "residual_coarse")[:n_s])))
+        finite = _finite(*[_field(column, table, name) for name in STRESS_EXPORTS])
         return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
 
-    u1 = field_of(A1, "u_fine")
+    u1 = _field(A1, first_layout, "u_fine")
     answered = _finite(u1)
     u1 = ca.if_else(answered, u1, default_guess(p))  # whose ln r* is one e-fold below the insert's top
     shift = ca.if_else(ca.logic_and(answered, _finite(warm[1])), u1[4] - warm[1], 0)
@@ -1584,7 +1582,7 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
     tag = f"{'_doubled' if doubled else ''}_N{steps}"
     solve_all = ca.Function(f"{kind}_order2_first_solved{tag}", inputs, [attempt(s_in, g_in, p_in, tol_in)])
     if doubled:
-        reused = _repacked_double(kind, steps, 2, reuse=True)(s_in, field_of(column, "grid", big_layout).T, p_in,
+        reused = _repacked_double(kind, steps, 2, reuse=True)(s_in, _field(column, big_layout, "grid").T, p_in,
                                                               tol_in, column)
         which = 2 * converged(big, big_layout)
     else:
@@ -1592,7 +1590,7 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
         which = converged(A1, first_layout)
     reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
     A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
-        which > 0, start, field_of(A1, "grid").T, p, tol, given)
+        which > 0, start, _field(A1, first_layout, "grid").T, p, tol, given)
     return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, p, tol],
                        [A2, which])
 
@@ -1623,10 +1621,6 @@ def _fast_path_order2(kind: str, steps: int):
     u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
-    def field_of(packed, name, table=layout):
-        offset, size, _ = table[name]
-        return packed[offset:offset + size]
-
     A1, homotopy, regrades1, double1, _, doubled1 = _until_doubled(kind, steps, True, u0[:5], grid0, p, tol)
     # The order-1 path's last step, and order 2's first attempt after it.
     A_in, warm = ca.MX.sym("A1", n_first), ca.MX.sym("warm", 2)
@@ -1643,30 +1637,31 @@ def _fast_path_order2(kind: str, steps: int):
 
     A_in, e1_in = ca.MX.sym("A", n_out), ca.MX.sym("order1_local_error", steps // 2)
     keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, e1_in, p_in, tol_in], [A_in])
-    regraded_grid = _regrade(steps)(field_of(A_in, "grid").T, ca.fmax(field_of(A_in, "local_error"), e1_in).T)
+    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T,
+                                    ca.fmax(_field(A_in, layout, "local_error"), e1_in).T)
     regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
-                           [attempt(field_of(A_in, "u_fine"), regraded_grid, p_in, tol_in)])
+                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
     doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
-                          [_repacked_double(kind, steps, 2)(field_of(A_in, "u_fine"), _halved(regraded_grid),
+                          [_repacked_double(kind, steps, 2)(_field(A_in, layout, "u_fine"), _halved(regraded_grid),
                                                              p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
 
     def order1_errors(A):
         # The order-1 answer's local errors where A is on its grid on `steps` (the regrade a warm
         # start can begin order 1 on; not after a doubled order 1) and they are finite, else none.
-        errors = field_of(A1, "local_error", first_layout)
-        same = ca.mmax(ca.fabs(field_of(A, "grid") - field_of(A1, "grid", first_layout))) == 0
+        errors = _field(A1, first_layout, "local_error")
+        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - _field(A1, first_layout, "grid"))) == 0
         return ca.if_else(ca.logic_and(ca.logic_and(same, ca.logic_not(double1)), _finite(errors)), errors, 0)
     # Where order 1 needed twice the steps, so will order 2: no regraded attempt on `steps` (where
     # the stress on twice the steps was not reusable: after a first attempt on `steps`, which finds
     # the physical verdicts at half the cost, twice the steps on a grid regraded from its errors).
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = ca.logic_and(field_of(A, "status") == ESTIMATE, ca.logic_not(double1))
+        needed = ca.logic_and(_field(A, layout, "status") == ESTIMATE, ca.logic_not(double1))
         A = after_regrade(needed, A, order1_errors(A), p, tol)
         regrades = regrades + needed
-    double = field_of(A, "status") == ESTIMATE
+    double = _field(A, layout, "status") == ESTIMATE
     A = after_double(double, A, order1_errors(A), p, tol)
     # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
     n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
