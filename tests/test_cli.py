@@ -210,3 +210,18 @@ def test_bad_input_is_one_line_before_any_work(argv, names, tmp_path, capsys):
 def test_public_functions_refuse_bad_types_with_a_value_error(call):
     with pytest.raises(ValueError):
         call()
+
+
+def test_cache_directory_honours_xdg_cache_home(tmp_path, monkeypatch):
+    """$HOPPERCAS_CACHE_DIR, then $XDG_CACHE_HOME/hoppercas, then ~/.cache/hoppercas."""
+    from hoppercas.codegen.cache import cache_directory
+
+    monkeypatch.delenv("HOPPERCAS_CACHE_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_directory() == str(tmp_path / "xdg" / "hoppercas")
+    monkeypatch.setenv("HOPPERCAS_CACHE_DIR", str(tmp_path / "own"))
+    assert cache_directory() == str(tmp_path / "own")
+    monkeypatch.delenv("HOPPERCAS_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", "relative/path")  # not absolute: ignored, as the XDG spec says
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache_directory() == str(tmp_path / "home" / ".cache" / "hoppercas")

@@ -58,9 +58,16 @@ class CompiledLibrary:
 
 
 def cache_directory() -> str:
-    """Where compiled libraries are kept (created if missing)."""
-    for candidate in (os.environ.get("HOPPERCAS_CACHE_DIR"), os.path.join(os.path.expanduser("~"), ".cache",
-                                                                           "hoppercas")):
+    """Where compiled libraries are kept (created if missing).
+
+    The first writable of ``$HOPPERCAS_CACHE_DIR``, ``$XDG_CACHE_HOME/hoppercas`` and
+    ``~/.cache/hoppercas`` (empty variables are skipped; ``XDG_CACHE_HOME`` must be an absolute
+    path, as the XDG base-directory specification asks), else a temporary directory.
+    """
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    for candidate in (os.environ.get("HOPPERCAS_CACHE_DIR"),
+                      os.path.join(xdg, "hoppercas") if xdg and os.path.isabs(xdg) else None,
+                      os.path.join(os.path.expanduser("~"), ".cache", "hoppercas")):
         if not candidate:
             continue
         try:
