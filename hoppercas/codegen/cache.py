@@ -1,26 +1,41 @@
-"""Compile CasADi Functions to C once and load them back, with a content-addressed disk cache.
+"""Compile CasADi Functions to C once and load them back, with a disk cache.
 
-CasADi's own ``jit`` option recompiles in every process.  Here the generated C is hashed
-(with the compiler and its flags), compiled into ``<cache>/<hash>.so`` the first time, and
-loaded with ``casadi.external`` afterwards, so a second process pays only for code
-generation.  The cache directory is ``$HOPPERCAS_CACHE_DIR``, else ``~/.cache/hoppercas``
-(a temporary directory if neither is writable).  A cached library is keyed by the full C
-source, so a change of the equations can never load a stale one.
+CasADi's own ``jit`` option recompiles in every process.  Here two keys find a compiled library:
+
+* :func:`compile_functions` (content-addressed): the generated C is hashed (with the compiler and
+  its flags) and compiled into ``<cache>/<name>_<hash>.so`` the first time; a second process pays
+  for building the graph and generating its C, never for compiling it again.
+* :func:`keyed_library` (source-addressed, the fast path's loader): the key is a hash of the
+  package's sources that define the Functions (:data:`SOURCE_PATHS`), the package, CasADi and
+  compiler versions, the flags and the Functions' settings.  A sidecar ``<cache>/<name>_<key>.json``
+  names the content-addressed library and holds what its caller needs besides the Function (e.g.
+  the output layout), so a process with a warm cache loads the library with ``casadi.external``
+  and reads the sidecar, without building any graph.  A change of any of those sources changes the
+  key: the old sidecar is never read again, the graph is rebuilt, and its C is compiled unless the
+  content-addressed library of the same C exists already.
+
+The cache directory is ``$HOPPERCAS_CACHE_DIR``, else ``~/.cache/hoppercas`` (a temporary
+directory if neither is writable).  Libraries and sidecars are written next to their final path
+and renamed into place, so another process never reads a half-written file.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import json
 import os
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
 import casadi as ca
 
 from hoppercas.codegen.compiler import compile_shared, compiler_available, find_c_compiler
 
-__all__ = ["CompiledLibrary", "compile_functions", "cache_directory", "compiler_available"]
+__all__ = ["CompiledLibrary", "KeyedLibrary", "compile_functions", "keyed_library", "cached_library",
+           "source_fingerprint", "cache_directory", "compiler_available", "SOURCE_PATHS"]
 
 #: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
 #: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
@@ -107,3 +122,147 @@ def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS) -> Compi
             os.replace(partial, library)
     loaded = {f.name(): ca.external(f.name(), library) for f in functions}
     return CompiledLibrary(functions=loaded, path=library, cached=cached, build_time_s=time.perf_counter() - t0)
+
+
+#: The package's sources that define the compiled Functions, relative to the package directory: a
+#: change in any of them changes :func:`source_fingerprint`, hence every :func:`keyed_library` key.
+SOURCE_PATHS = ("model", "methods", "tolerances.py", "status.py", "codegen/cache.py", "codegen/compiler.py")
+#: The sidecar's format; another format is a miss.
+SIDECAR_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class KeyedLibrary:
+    """Functions loaded by :func:`keyed_library`, with the metadata stored beside them.
+
+    Attributes
+    ----------
+    functions : dict
+        name → ``casadi.Function`` (external, compiled C).
+    metadata : dict
+        What the builder stored with them (JSON types: lists where tuples were given).
+    path : str
+        The shared library.
+    key : str
+        The source key (:func:`source_key`).
+    cached : bool
+        True if the sidecar was found (no graph built in this call).
+    compiled : bool
+        True if this call ran the C compiler.
+    build_time_s : float
+        Seconds of this call (loading only, when ``cached``).
+    """
+
+    functions: dict
+    metadata: dict = field(repr=False)
+    path: str
+    key: str
+    cached: bool
+    compiled: bool
+    build_time_s: float
+
+
+@functools.lru_cache(maxsize=1)
+def source_fingerprint() -> str:
+    """sha256 of the package version, CasADi's version and every file of :data:`SOURCE_PATHS` (path and bytes)."""
+    from hoppercas import __version__
+
+    root = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256(f"hoppercas {__version__}\0casadi {ca.__version__}\0".encode())
+    for entry in SOURCE_PATHS:
+        path = root / entry
+        files = sorted(path.rglob("*.py")) if path.is_dir() else [path]
+        for file in files:
+            digest.update(file.relative_to(root).as_posix().encode() + b"\0")
+            digest.update(file.read_bytes() + b"\0")
+    return digest.hexdigest()
+
+
+def source_key(name: str, settings: dict, flags: str = DEFAULT_FLAGS) -> str:
+    """The key of ``name`` built with ``settings`` (a JSON-serialisable dict) and compiled with ``flags``:
+    :func:`source_fingerprint`, the compiler's path and the flags included."""
+    try:
+        compiler = find_c_compiler()
+    except RuntimeError:
+        compiler = ""
+    text = json.dumps({"name": name, "settings": settings, "flags": flags, "compiler": compiler,
+                       "sources": source_fingerprint()}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _sidecar_path(name, key):
+    return os.path.join(cache_directory(), f"{name}_{key}.json")
+
+
+def _file_sha256(path):
+    with open(path, "rb") as fh:
+        return hashlib.sha256(fh.read()).hexdigest()
+
+
+def _write_atomically(path, text):
+    partial = f"{path}.{os.getpid()}.tmp"
+    with open(partial, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(partial, path)
+
+
+def cached_library(name: str, settings: dict, flags: str = DEFAULT_FLAGS) -> KeyedLibrary | None:
+    """The library of :func:`keyed_library` if its sidecar and library are in the cache, else None.
+
+    Builds no graph: reads the sidecar, checks the library's sha256 against it, loads it with
+    ``casadi.external``.  A sidecar of another format, key or library (a stale or damaged entry) is
+    a miss.
+    """
+    t0 = time.perf_counter()
+    key = source_key(name, settings, flags)
+    sidecar = _sidecar_path(name, key)
+    try:
+        with open(sidecar, encoding="utf-8") as fh:
+            entry = json.load(fh)
+    except (OSError, ValueError):
+        return None
+    if not isinstance(entry, dict) or entry.get("format") != SIDECAR_FORMAT or entry.get("key") != key:
+        return None
+    library = os.path.join(os.path.dirname(sidecar), str(entry.get("library", "")))
+    try:
+        if _file_sha256(library) != entry.get("library_sha256"):
+            return None
+    except OSError:
+        return None
+    functions = {f: ca.external(f, library) for f in entry["functions"]}
+    return KeyedLibrary(functions=functions, metadata=entry["metadata"], path=library, key=key, cached=True,
+                        compiled=False, build_time_s=time.perf_counter() - t0)
+
+
+def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS) -> KeyedLibrary:
+    """Functions compiled once per source key, loaded without building their graph where cached.
+
+    Parameters
+    ----------
+    name : str
+        The entry's name (file names ``<name>_<key>.json`` and ``<name>_<hash>.so``).
+    settings : dict
+        What, besides the sources, decides the Functions (JSON-serialisable): part of the key.
+    build : callable
+        ``build() -> (functions, metadata)``: the ``casadi.Function`` sequence and a JSON-serialisable
+        dict stored beside it; called only on a miss.
+    flags : str
+        The compiler's flags.
+
+    Raises ``RuntimeError`` (with the compiler's message) if no compiler is found or compilation fails.
+    """
+    t0 = time.perf_counter()
+    hit = cached_library(name, settings, flags)
+    if hit is not None:
+        return hit
+    functions, metadata = build()
+    lib = compile_functions(functions, name, flags)
+    key = source_key(name, settings, flags)
+    entry = {"format": SIDECAR_FORMAT, "key": key, "name": name, "settings": settings, "flags": flags,
+             "casadi": ca.__version__, "library": os.path.basename(lib.path),
+             "library_sha256": _file_sha256(lib.path), "functions": [f.name() for f in functions],
+             "metadata": metadata}
+    # (the library is in place before its sidecar: a sidecar always names a complete library)
+    _write_atomically(_sidecar_path(name, key), json.dumps(entry, indent=1))
+    return KeyedLibrary(functions=lib.functions, metadata=json.loads(json.dumps(metadata)), path=lib.path, key=key,
+                        cached=False, compiled=not lib.cached, build_time_s=time.perf_counter() - t0)

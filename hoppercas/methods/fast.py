@@ -1737,15 +1737,23 @@ class FastSizingFunction:
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
-                 build_time_s, order=1):
+                 build_time_s, order=1, order2_stage_names=None, order2_unknown_names=None, state_names=None,
+                 order2_state_names=None):
         self.function, self.layout, self.kind = function, layout, kind
         self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
         self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
         self.order = order
         #: At order 2: the order-2 chain (order0, order1, velocity1, order2, sizing_order2_<kind>) and
-        #: its shooting unknowns; empty at order 1.
-        self.order2_stage_names = _chain(kind, 2) if order == 2 else ()
-        self.order2_unknown_names = _unknown_names(self.order2_stage_names)
+        #: its shooting unknowns; empty at order 1.  (Given by a loader that stored it: no stage is built.)
+        if order2_stage_names is None:
+            order2_stage_names = _chain(kind, 2) if order == 2 else ()
+        self.order2_stage_names = tuple(order2_stage_names)
+        self.order2_unknown_names = (_unknown_names(self.order2_stage_names) if order2_unknown_names is None
+                                     else tuple(order2_unknown_names))
+        #: The states of the last stage of each chain (the rows of ``nodes``), where the loader knows them
+        #: (None: read them from ``stage(stage_names[-1]).states``, which builds the stage).
+        self.state_names = None if state_names is None else tuple(state_names)
+        self.order2_state_names = None if order2_state_names is None else tuple(order2_state_names)
         self._u0 = np.zeros(function.size1_in(0))
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
@@ -1828,23 +1836,44 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
     if key in _CACHE:
         return _CACHE[key]
     t0 = time.perf_counter()
-    fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_order2(kind, steps)
-    chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
-    is_compiled, error = False, None
+    built = {}
+
+    def build():
+        # The graph and everything FastSizingFunction reads besides it: stored beside the compiled
+        # library (hoppercas.codegen.cache.keyed_library), so a process with a warm cache builds no graph.
+        fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_order2(kind, steps)
+        chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
+        names = _unknown_names(chain) + (("ln_r_up2_theta1",) if order == 2 else ())
+        chain2 = _chain(kind, 2) if order == 2 else ()
+        built["function"] = fn
+        return [fn], {"layout": {name: [offset, size, list(shape)] for name, (offset, size, shape) in layout.items()},
+                      "stage_names": list(chain), "unknown_names": list(names),
+                      "order2_stage_names": list(chain2), "order2_unknown_names": list(_unknown_names(chain2)),
+                      "state_names": list(stage(chain[-1]).states),
+                      "order2_state_names": list(stage(chain2[-1]).states if chain2 else ())}
+
+    is_compiled, error, fn = False, None, None
     if compiled:
-        from hoppercas.codegen.cache import compile_functions
+        from hoppercas.codegen.cache import keyed_library
 
         try:
-            lib = compile_functions([fn], fn.name())
+            lib = keyed_library(f"hoppercas_fast_sizing_{kind}_N{steps}_order{order}",
+                                {"kind": kind, "steps": steps, "order": order}, build)
         except RuntimeError as exc:
             if compiled is True:
                 raise
             error = str(exc).splitlines()[0]
         else:
-            fn, is_compiled = lib.functions[fn.name()], True
-    names = _unknown_names(chain) + (("ln_r_up2_theta1",) if order == 2 else ())
-    result = FastSizingFunction(fn, layout, kind, chain, names, steps, is_compiled, error,
-                                time.perf_counter() - t0, order)
+            (fn,), meta, is_compiled = lib.functions.values(), lib.metadata, True
+    if fn is None:  # CasADi's VM (no compiler, or compiled=False)
+        meta = build()[1]
+        fn = built["function"]
+    layout = {name: (offset, size, tuple(shape)) for name, (offset, size, shape) in meta["layout"].items()}
+    result = FastSizingFunction(fn, layout, kind, tuple(meta["stage_names"]), tuple(meta["unknown_names"]), steps,
+                                is_compiled, error, time.perf_counter() - t0, order,
+                                order2_stage_names=meta["order2_stage_names"],
+                                order2_unknown_names=meta["order2_unknown_names"], state_names=meta["state_names"],
+                                order2_state_names=meta["order2_state_names"])
     _CACHE[key] = result
     return result
 

@@ -1,0 +1,97 @@
+"""Loading compiled Functions: a warm cache builds no graph, a changed source is a miss, never a stale hit."""
+
+import json
+import os
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from hoppercas.codegen import cache
+from hoppercas.codegen.cache import cached_library, compiler_available, keyed_library, source_key
+
+pytestmark = pytest.mark.skipif(not compiler_available(), reason="no C compiler")
+
+
+def _tiny():
+    x = ca.SX.sym("x")
+    return ca.Function("hoppercas_test_tiny", [x], [ca.sin(x) + 2 * x])
+
+
+@pytest.fixture
+def cache_dir(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOPPERCAS_CACHE_DIR", str(tmp_path))
+    return tmp_path
+
+
+def test_warm_entry_is_loaded_without_building(cache_dir):
+    calls = []
+
+    def build():
+        calls.append(1)
+        return [_tiny()], {"layout": {"y": [0, 1, [1]]}, "names": ["a", "b"]}
+
+    first = keyed_library("tiny", {"n": 1}, build)
+    assert calls == [1] and not first.cached
+    again = keyed_library("tiny", {"n": 1}, build)
+    assert calls == [1] and again.cached and not again.compiled
+    assert again.metadata == {"layout": {"y": [0, 1, [1]]}, "names": ["a", "b"]}
+    assert float(again.functions["hoppercas_test_tiny"](0.5)) == pytest.approx(np.sin(0.5) + 1.0, rel=1e-15)
+    assert not [p for p in os.listdir(cache_dir) if p.endswith(".tmp")]  # written next to it, then renamed
+
+
+def test_other_settings_or_sources_are_a_miss(cache_dir, monkeypatch):
+    calls = []
+
+    def build():
+        calls.append(1)
+        return [_tiny()], {}
+
+    keyed_library("tiny", {"n": 1}, build)
+    keyed_library("tiny", {"n": 2}, build)
+    assert len(calls) == 2
+    key = source_key("tiny", {"n": 1})
+    # A source of the package changed: another key, so the old entry is never read.
+    monkeypatch.setattr(cache, "source_fingerprint", lambda: "changed")
+    assert source_key("tiny", {"n": 1}) != key
+    assert cached_library("tiny", {"n": 1}) is None
+    keyed_library("tiny", {"n": 1}, build)
+    assert len(calls) == 3
+
+
+def test_damaged_entry_is_a_miss(cache_dir):
+    entry = keyed_library("tiny", {"n": 1}, lambda: ([_tiny()], {}))
+    sidecar = os.path.join(cache_dir, f"tiny_{entry.key}.json")
+    data = json.loads(open(sidecar).read())
+    data["library_sha256"] = "0" * 64  # the library is not the one the sidecar was written for
+    open(sidecar, "w").write(json.dumps(data))
+    assert cached_library("tiny", {"n": 1}) is None
+    open(sidecar, "w").write("{not json")
+    assert cached_library("tiny", {"n": 1}) is None
+    assert not keyed_library("tiny", {"n": 1}, lambda: ([_tiny()], {})).cached  # rebuilt, sidecar rewritten
+    assert cached_library("tiny", {"n": 1}) is not None
+
+
+_FRESH = """
+import json, sys
+from hoppercas.methods import fast
+from hoppercas.model import stages
+f = fast.fast_sizing_function("stress", 48, order=int(sys.argv[1]))
+print(json.dumps({"compiled": f.compiled, "graphs": fast.fast_path_function.cache_info().currsize,
+                  "stages": sorted(stages._CACHE), "layout": len(f.layout), "state_names": f.state_names}))
+"""
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_fresh_process_loads_the_fast_path_without_its_graph(order):
+    from hoppercas.methods.fast import fast_sizing_function
+
+    warm = fast_sizing_function("stress", 48, order=order)  # compiles once if the cache is cold
+    assert warm.compiled
+    out = subprocess.run([sys.executable, "-c", _FRESH, str(order)], capture_output=True, text=True, check=True)
+    fresh = json.loads(out.stdout)
+    assert fresh["compiled"] and fresh["graphs"] == 0 and fresh["stages"] == []
+    assert fresh["layout"] == len(warm.layout)
+    assert tuple(fresh["state_names"]) == tuple(warm.state_names)
