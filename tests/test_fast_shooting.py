@@ -222,8 +222,8 @@ def fast2():
 
 
 def test_order_is_validated():
-    for bad in (0, 3, 2.0, True):
-        with pytest.raises(ValueError, match=r"order must be one of \(1, 2\), got"):
+    for bad in (0, F.MAX_FAST_ORDER + 1, 2.0, True):
+        with pytest.raises(ValueError, match=r"order must be one of \(1, 2, 3, .*\), got"):
             FastSizing("stress", order=bad)
     assert FAST_STATUS[F.VELOCITY_SINGULAR][0] == "VELOCITY_SINGULAR"
     from hoppercas.status import Status

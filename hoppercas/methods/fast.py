@@ -59,9 +59,10 @@ from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.equations import A_SCALE, THETA_W
 
-__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderTwoOutcome", "FAST_STATUS", "AS_STATUS", "ORDERS",
+__all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderOutcome", "OrderTwoOutcome", "FAST_STATUS",
+           "AS_STATUS", "ORDERS", "MAX_FAST_ORDER", "attempt_function_order", "order_prefix",
            "status_name", "fast_sizing_function", "FastSizingFunction",
-           "default_guess", "SHOOTING_UNKNOWNS", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
+           "default_guess", "CURVE_KEYS", "STEP_TOLERANCE", "RESIDUAL_TOLERANCE",
            "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "DEFAULT_ATOL",
            "uniform_grid", "attempt_function", "attempt_function_order2", "fast_path_function"]
 
@@ -98,18 +99,17 @@ def status_name(code: int) -> str:
 STEP_TOLERANCE = 1e-6
 #: The boundary residuals of every block must end below this, else the solve has not converged.
 RESIDUAL_TOLERANCE = 1e-10
-#: Newton iterations allowed per block: on the fine grid of an attempt, on its coarse grid (from
-#: the fine solution, which is within the discretisation error of its own: one step), and in each
-#: homotopy step.  Order 1 is linear: one step solves it.
-MAX_ITERATIONS = {"fine": {"order0": 10, "order1": 1, "sizing": 10,
-                           "velocity1": 1, "order2": 1, "sizing_order2": 12},
-                  "coarse": {"order0": 3, "order1": 1, "sizing": 3,
-                             "velocity1": 1, "order2": 1, "sizing_order2": 3},
-                  "homotopy": {"order0": 8, "order1": 1, "sizing": 14}}
-#: The blocks that are linear in their shooting unknowns: one full Newton step solves them.
-LINEAR_BLOCKS = ("order1", "velocity1", "order2")
-#: Expansion orders the fast path answers: 1 (orders 0 and 1) or 2 (orders 0, 1 and 2).
-ORDERS = (1, 2)
+#: Newton iterations allowed per nonlinear block: on the fine grid of an attempt, on its coarse grid
+#: (from the fine solution, which is within the discretisation error of its own: one step), and in
+#: each homotopy step; keyed by the block's role (:func:`_block_key`).  A linear block (every
+#: order-k stress for k >= 1, every velocity block: :func:`_linear`) takes one step, which solves it.
+MAX_ITERATIONS = {"fine": {"order0": 10, "sizing": 10, "sizing_order": 12},
+                  "coarse": {"order0": 3, "sizing": 3, "sizing_order": 3},
+                  "homotopy": {"order0": 8, "sizing": 14}}
+#: The highest expansion order the fast path is built for (orders 0 and 1 always come together).
+MAX_FAST_ORDER = 6
+#: Expansion orders the fast path answers: 1 (orders 0 and 1), 2 (also order 2), ... MAX_FAST_ORDER.
+ORDERS = tuple(range(1, MAX_FAST_ORDER + 1))
 #: Largest Newton step (max-norm, in ln σ⁰ and ln r*) of the nonlinear blocks: a longer step is
 #: shortened to this.  Full steps far from the solution can carry a characteristic into its
 #: inadmissible range, where its slope has a pole; this keeps the iterates in the basin.
@@ -292,21 +292,56 @@ def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> 
 #: start from v_r⁰(θ1), v_r¹(θ1) (flux⁰(θ1) = 0 and v_θ¹(θ1) = 0 fix the others), the order-2 stress
 #: keeps both (w₂, z₂)(θ1) for the reason order 1 does, and the order-2 curves iterate on
 #: ln r_up2(θ1) = ln r*₂ (the downstream curve from the top is an initial-value problem).
-SHOOTING_UNKNOWNS = {"order0": ("sigma0",), "order1": ("w", "z"), "sizing": ("ln_r_up0", "ln_r_up1"),
-                     "velocity1": ("v_r0", "v_r1"), "order2": ("w2", "z2"), "sizing_order2": ("ln_r_up2",)}
 _LOGARITHMIC = ("sigma0",)
 
 
+@functools.lru_cache(maxsize=None)
+def _shooting_unknowns(name: str) -> tuple:
+    """The shooting unknowns of a stage's block, derived from its boundary rows at θ1: every state of
+    the block that no θ1 row fixes alone.  A row fixes a state alone where it involves that one state
+    of the block and no free scalar, affinely with a coefficient free of the block's states
+    (ψ⁰(θ1) = −ψ_w, flux⁰(θ1) = 0, v_θ^k(θ1) = 0, ln r_down(θ1) = ln r_top).  So σ⁰(θ1) (no row),
+    both (w_k, z_k)(θ1) (their friction row couples them, and solving it for one divides by
+    1 + μ sin 2ψ⁰(θ1)/sin δ, which vanishes where ψ_w = 45°), v_r^k(θ1) and ln r_up(θ1) (its row
+    also holds the free r*) are iterated on: the paper's shooting formulation."""
+    st = stage(name)
+    n, nk, nf = st.n_unknown, st.unknown.start, st.n_free
+    xa, xb, v = ca.SX.sym("xa", n), ca.SX.sym("xb", n), ca.SX.sym("v", nf)
+    r = st.bc(ca.vertcat(ca.SX.sym("xa_known", nk), xa), ca.vertcat(ca.SX.sym("xb_known", nk), xb),
+              ca.SX.sym("p", N_PARAMETERS), v)
+    fixed = set()
+    for row in range(r.numel()):
+        expr = r[row]
+        if ca.depends_on(expr, xb) or (nf and ca.depends_on(expr, v)):
+            continue
+        involved = [i for i in range(n) if ca.depends_on(expr, xa[i])]
+        if len(involved) == 1 and not ca.depends_on(ca.jacobian(expr, xa), xa):
+            fixed.add(involved[0])
+    return tuple(state for i, state in enumerate(st.states[st.unknown]) if i not in fixed)
+
+
+@functools.lru_cache(maxsize=None)
+def _linear(name: str) -> bool:
+    """True where the block's right-hand side is affine in its own states (one Newton step solves it):
+    every stress block of order k >= 1 and every velocity block; not σ⁰, ψ⁰ nor the curves."""
+    st = stage(name)
+    x = ca.SX.sym("x", st.n_states)
+    f = st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[st.unknown.start:]
+    own = x[st.unknown.start:]
+    return not name.startswith("sizing") and not ca.depends_on(ca.jacobian(f, own), own)
+
+
 def _block_key(name):
-    """The key of a stage in SHOOTING_UNKNOWNS and MAX_ITERATIONS: the order-0/1 curves are "sizing",
-    the order-2 curves "sizing_order2" (either kind), every other stage its own name."""
+    """The role of a nonlinear stage in MAX_ITERATIONS: "order0", "sizing" (the order-0/1 curves) or
+    "sizing_order" (the curves of one order k >= 2, either kind)."""
     if name.startswith("sizing_order"):
-        return name[:len("sizing_order") + 1]
+        return "sizing_order"
     return "sizing" if name.startswith("sizing") else name
 
 
-def _shooting_unknowns(name):
-    return SHOOTING_UNKNOWNS[_block_key(name)]
+def _iterations(name: str, limits: str) -> int:
+    """Newton iterations allowed to stage ``name`` under ``limits`` ("fine", "coarse", "homotopy")."""
+    return 1 if _linear(name) else MAX_ITERATIONS[limits][_block_key(name)]
 
 
 def _chain(kind: str, order: int = 1) -> tuple:
@@ -486,19 +521,18 @@ def _block_solver(name: str, steps: int, max_iterations: int):
                        list(BLOCK_INPUTS), list(BLOCK_OUTPUTS))
 
 
-#: The linear blocks: their RK6 map is affine in the initial values, so one sweep with the
-#: sensitivities — of the nodes, the stage values and the rates — gives the solution for every u
-#: (:func:`_affine_block_solver`); no second sweep, and the step is matrix-vector arithmetic in the
-#: coefficients A, b of the right-hand side (:func:`_affine_step`).  Instructions per step, against a
-#: Newton step and a plain sweep on the right-hand side's own expressions: order 1 1334 (1983),
-#: velocity 0+1 1512 (1738), order 2 3625 (4219).  The velocities are homogeneous
-#: (:func:`_homogeneous`): their tangents alone, 942.
-AFFINE_BLOCKS = LINEAR_BLOCKS
+# The linear blocks (:func:`_linear`): their RK6 map is affine in the initial values, so one sweep
+# with the sensitivities — of the nodes, the stage values and the rates — gives the solution for
+# every u (:func:`_affine_block_solver`); no second sweep, and the step is matrix-vector arithmetic
+# in the coefficients A, b of the right-hand side (:func:`_affine_step`).  The velocities of orders
+# 0 and 1 are homogeneous (:func:`_homogeneous`): their tangents alone are swept.
 
 
-#: The blocks of the order-2 part alone (never in an order-0/1 solve): their generated code may be
-#: rearranged to the last bit (:func:`_shared_reciprocals`); the order-0/1 blocks' may not.
-ORDER2_BLOCKS = ("velocity1", "order2")
+def _rearrangeable(name: str) -> bool:
+    """True for the blocks above order 1 (never in an order-0/1 solve): their generated code may be
+    rearranged to the last bit (:func:`_shared_reciprocals`); the order-0/1 blocks' may not, so that
+    orders 0 and 1 are the same numbers from every Function."""
+    return name not in ("order0", "order1") and not name.startswith("sizing")
 
 
 def _shared_reciprocals(fn: ca.Function) -> ca.Function:
@@ -605,7 +639,7 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
     S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX.zeros(n, n_unknowns))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_affine_parametric", [s, h, K, p], [q_exprs])
-    if name in ORDER2_BLOCKS:
+    if _rearrangeable(name):
         parametric = _shared_reciprocals(parametric)
     step = ca.Function(f"{tag}_rk_affine", [x, S, q, s, h, K, p],
                        [x_next, S_next, ca.horzcat(*values), ca.vertcat(*tangents), rates[0], rate_tangents[0]])
@@ -614,7 +648,7 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
 
 @functools.lru_cache(maxsize=None)
 def _affine_block_solver(name: str, steps: int):
-    """:func:`_block_solver` for a block whose equations are linear in its own states (AFFINE_BLOCKS):
+    """:func:`_block_solver` for a block whose equations are linear in its own states (:func:`_linear`):
     one sweep from u0 with the sensitivities, one linear solve, and the nodes, stage values and rates
     at the solution as u0's plus their sensitivities times the step — exact, as the RK6 map is affine."""
     st = stage(name)
@@ -691,7 +725,7 @@ def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tupl
     S_next = S + h * sum((float(c) * k for c, k in zip(TABLEAU_B, rate_tangents) if c), ca.SX(n, m))
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     parametric = ca.Function(f"{tag}_homogeneous_parametric", [s, h, K, p], [q_exprs])
-    if name in ORDER2_BLOCKS:
+    if _rearrangeable(name):
         parametric = _shared_reciprocals(parametric)
     step = ca.Function(f"{tag}_rk_homogeneous", [S_nz, q, s, h, K, p],
                        [held(S_next), ca.vertcat(*[held(t) for t in tangents]), held(rate_tangents[0])])
@@ -986,7 +1020,7 @@ def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False
     """The block solve of one stage (affine for the order-2 stress, the shared-parametric curve solver
     for the curves of every order, with their stage margins if ``margins``; ``refine``: from the
     half-step solution, :data:`REFINE_STEP`)."""
-    if name in AFFINE_BLOCKS:
+    if _linear(name):
         return _homogeneous_block_solver(name, steps) if _homogeneous(name) else _affine_block_solver(name, steps)
     if name.startswith("sizing"):
         return _curves_block_solver(name, steps, max_iterations, margins, refine)
@@ -1094,7 +1128,7 @@ def _pack(outputs: dict):
 
 #: What an order-1 attempt hands to order 2 (``export=True``): the order-0/1 stress at the RK
 #: stages of the fine and the coarse solve, and at the coarse nodes (the fine nodes are ``nodes``).
-STRESS_EXPORTS = ("stress_stages", "stress_nodes_coarse", "stress_stages_coarse")
+FIELD_EXPORTS = ("field_stages", "field_nodes_coarse", "field_stages_coarse")
 
 
 @functools.lru_cache(maxsize=None)
@@ -1103,7 +1137,7 @@ def attempt_function(kind: str, steps: int, export: bool = False):
 
     (u0, grid, p, tol = (rtol, atol)) → (packed column, layout); the layout is the
     :class:`FastSizingFunction` one (its Notes list the entries).  With ``export`` the packed column
-    ends with :data:`STRESS_EXPORTS` (the order-2 path reuses the order-0/1 stress instead of
+    ends with :data:`FIELD_EXPORTS` (the order-2 path reuses the order-0/1 stress instead of
     solving it again); the entries before them, and their values, are those without.
     """
     ADMISSIBLE_MARGIN = TOLERANCES["margin"]  # the library's one threshold (tasks.characteristics uses it too)
@@ -1174,8 +1208,8 @@ def attempt_function(kind: str, steps: int, export: bool = False):
                "r_wall": ca.exp(wall_fine), "W_over_R": ratio,
                "curves_r": ca.exp(nodes[[rows[key] for key in CURVE_KEYS], :]), "residual": residual}
     if export:
-        outputs.update({"stress_stages": all_stages[:n_stress, :], "stress_nodes_coarse": nodes_coarse[:n_stress, :],
-                        "stress_stages_coarse": stages_coarse[:n_stress, :]})
+        outputs.update(dict(zip(FIELD_EXPORTS, (all_stages[:n_stress, :], nodes_coarse[:n_stress, :],
+                                                stages_coarse[:n_stress, :]))))
     packed, layout = _pack(outputs)
     fn = ca.Function(f"{kind}_attempt_N{steps}{'_x' if export else ''}", [u0, grid, p, tol], [packed],
                      ["u0", "grid", "p", "tol"], ["packed"])
@@ -1267,7 +1301,7 @@ def _halved(grid):
 def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False, reuse: bool = False) -> ca.Function:
     """The attempt on 2·steps steps, (u0, grid [1, 2 steps + 1], p, tol[, A1]) → packed in the layout of
     ``steps``: the dense outputs at every other node (the grid it was made from), the local errors
-    of pairs of its coarse intervals merged (the larger); :data:`STRESS_EXPORTS` NaN (the RK stages
+    of pairs of its coarse intervals merged (the larger); :data:`FIELD_EXPORTS` NaN (the RK stages
     of 2·steps steps are not those of ``steps``).  Order 1 with ``export``: also the attempt's own
     packed column (2·steps, its stress exported: order 2 reuses it).  Order 2 with ``reuse``: the
     order-2 attempt reusing the order-0/1 stress of ``A1``, an order-1 attempt on 2·steps steps
@@ -1276,8 +1310,8 @@ def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False
         small, layout = attempt_function(kind, steps, export)
         big, big_layout = attempt_function(kind, 2 * steps, export)
     else:
-        small, layout = attempt_function_order2(kind, steps)
-        big, big_layout = attempt_function_order2(kind, 2 * steps, reuse)
+        small, layout = attempt_function_order(kind, order, steps, export=export)
+        big, big_layout = attempt_function_order(kind, order, 2 * steps, reuse, export)
     inputs = [ca.MX.sym("u0", small.size1_in(0)), ca.MX.sym("grid", 1, 2 * steps + 1), ca.MX.sym("p", N_PARAMETERS),
               ca.MX.sym("tol", 2)] + ([ca.MX.sym("A1", big.size1_in(4))] if reuse else [])
     packed = big(*inputs)
@@ -1285,7 +1319,7 @@ def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False
     for name, (offset, size, shape) in layout.items():
         b_offset, b_size, b_shape = big_layout[name]
         value = packed[b_offset:b_offset + b_size]
-        if name in STRESS_EXPORTS:
+        if name in FIELD_EXPORTS:
             value = ca.DM(np.full(size, np.nan))
         elif b_size != size:
             if name == "local_error":
@@ -1367,11 +1401,8 @@ def fast_path_function(kind: str, steps: int):
 
 
 # ---------------------------------------------------------------------------
-# Order 2: three more blocks on top of the order-0/1 answer (docs/expansion.md, "The fast path at order 2")
+# Orders k >= 2: the blocks of order k on top of the order-(k - 1) answer (docs/expansion.md)
 # ---------------------------------------------------------------------------
-
-#: The outputs of an order-2 attempt, prefixed in the packed column of the order-2 Function.
-ORDER2_PREFIX = "order2_"
 
 
 @functools.lru_cache(maxsize=None)
@@ -1383,9 +1414,8 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
     its RK stages]) of those blocks (``first = 0``: the whole chain, K empty); ``refine``: u0 is the
     half-step solution (:data:`REFINE_STEP`)."""
     chain = _chain(kind, order)
-    limit = MAX_ITERATIONS[limits]
     nk = stage(chain[first]).unknown.start
-    solvers = [_solver_of(name, steps, limit[_block_key(name)], margins, refine) for name in chain[first:]]
+    solvers = [_solver_of(name, steps, _iterations(name, limits), margins, refine) for name in chain[first:]]
     u0 = ca.MX.sym("u0", sum(len(_shooting_unknowns(n)) for n in chain[first:]))
     p, grid = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("grid", 1, steps + 1)
     K0, xa0, xb0 = ca.MX.sym("K", nk, STAGES * steps), ca.MX.sym("xa_known", nk), ca.MX.sym("xb_known", nk)
@@ -1409,27 +1439,49 @@ def _chain_solve_from(kind: str, steps: int, limits: str, order: int, first: int
                        list(outs) + ["free"] + (["margins"] if margins else []))
 
 
-@functools.lru_cache(maxsize=None)
-def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
-    """One order-2 attempt: the chain order0 → order1 → velocity1 → order2 → sizing_order2_<kind> on
-    ``grid`` and on every other node of it, the estimates of W/R₂ and its curves, and the checks.
+def _fields(kind: str, k: int) -> dict:
+    """What the order-k chain holds below its curves (the fields an order-(k + 1) attempt reuses):
+    ``blocks`` (its stages but the last), ``states``, ``unknowns`` and ``rows`` (boundary rows) of
+    those blocks, and ``chain`` (all its stages).  Order 1's curves are those of orders 0 and 1."""
+    chain = _chain(kind, k)
+    blocks = chain[:-1]
+    return {"chain": chain, "blocks": blocks, "states": sum(stage(n).n_unknown for n in blocks),
+            "unknowns": sum(len(_shooting_unknowns(n)) for n in blocks),
+            "rows": sum(stage(n).bc.size1_out(0) for n in blocks)}
 
-    (u0 [8], grid, p, tol) → (packed column, layout); with ``reuse``, (u0, grid, p, tol, A1) where
-    A1 is the packed column of an order-1 attempt ``attempt_function(kind, steps, export=True)`` on
-    ``grid``: its order-0/1 stress (nodes and RK stages, fine and coarse) is used instead of
-    being solved again (the same numbers: the same RK6 solution on the same grid), so only the
-    velocity, order-2 stress and order-2 curve blocks are solved.  The status (:data:`FAST_STATUS`) is checked
-    in this order: the order-0/1 stress not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
-    stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and
-    with them the order-2 stress); the downstream curve (from the top, independent of r*₂) not
-    admissible at a node or RK stage (BREAKDOWN); anything else not finite; a boundary residual of the order-2
-    blocks above :data:`RESIDUAL_TOLERANCE`; an order-2 curve not admissible at a node or RK stage;
-    r*₂ ≤ 0 or W/R₂ ≤ 0; the estimate above ``rtol·|W/R₂| + atol``.
+
+def previous_attempt(kind: str, k: int, steps: int):
+    """The attempt of order k − 1 whose fields an order-k attempt reuses (its :data:`FIELD_EXPORTS`
+    exported): (Function, layout)."""
+    return attempt_function(kind, steps, True) if k == 2 else attempt_function_order(kind, k - 1, steps, export=True)
+
+
+@functools.lru_cache(maxsize=None)
+def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, export: bool = False):
+    """One attempt at order k >= 2: the chain order0 → order1 → velocity1 → order2 → … → order{k} →
+    sizing_order{k}_<kind> on ``grid`` and on every other node of it, the estimates of W/R_k and its
+    curves, and the checks.
+
+    (u0, grid, p, tol) → (packed column, layout); with ``reuse``, (u0, grid, p, tol, A) where A is the
+    packed column of the order-(k − 1) attempt on ``grid`` (:func:`previous_attempt`): its fields
+    (nodes and RK stages, fine and coarse) are used instead of being solved again (the same numbers:
+    the same RK6 solution on the same grid), so only the order-k velocity, stress and curve blocks
+    are solved.  With ``export`` the column ends with :data:`FIELD_EXPORTS` (the order-(k + 1)
+    attempt reuses them).  The status (:data:`FAST_STATUS`) is checked in this order: the
+    inherited fields (the blocks of order k − 1) not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
+    stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and with
+    them every stress of order >= 2); the downstream curve (from the top, independent of r*_k) not
+    admissible at a node or RK stage (BREAKDOWN); anything else not finite; a boundary residual
+    above :data:`RESIDUAL_TOLERANCE`; an order-k curve not admissible at a node or RK stage;
+    r*_k ≤ 0 or W/R_k ≤ 0; the estimate above ``rtol·|W/R_k| + atol``.
     """
     ADMISSIBLE_MARGIN = TOLERANCES["margin"]
 
-    chain = _chain(kind, 2)
+    chain = _chain(kind, k)
     st = stage(chain[-1])
+    inherited = _fields(kind, k - 1)
+    first = len(inherited["blocks"])
+    n_in, n_u_in, n_rows_in = inherited["states"], inherited["unknowns"], inherited["rows"]
     n_u = sum(len(_shooting_unknowns(n)) for n in chain)
     u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
@@ -1438,55 +1490,55 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     if not reuse:
         empty, nothing = ca.MX(0, STAGES * steps), ca.MX(0, 1)
         u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve_from(
-            kind, steps, "fine", 2, 0, True)(u0, grid, empty, nothing, nothing, p)
-        u_coarse, res_coarse, it_coarse, nodes_coarse, _, _, r_coarse = _chain_solve_from(
-            kind, steps // 2, "coarse", 2, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
+            kind, steps, "fine", k, 0, True)(u0, grid, empty, nothing, nothing, p)
+        u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve_from(
+            kind, steps // 2, "coarse", k, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
     else:
-        first, first_layout = attempt_function(kind, steps, True)
-        A1 = ca.MX.sym("A1", first.size1_out(0))
-        inputs.append(A1)
+        given, given_layout = previous_attempt(kind, k, steps)
+        A_in = ca.MX.sym("A", given.size1_out(0))
+        inputs.append(A_in)
 
         def one(name):
-            offset, size, shape = first_layout[name]
-            value = A1[offset:offset + size]
+            offset, size, shape = given_layout[name]
+            value = A_in[offset:offset + size]
             return ca.reshape(value, shape[0], shape[1]) if len(shape) == 2 else value
 
-        n_s = 4  # the order-0/1 stress states, the first rows of both chains
-        n_us = len(_shooting_unknowns("order0")) + len(_shooting_unknowns("order1"))
-        nodes1, stages1 = one("nodes")[:n_s, :], one("stress_stages")
-        nodes1c, stages1c = one("stress_nodes_coarse"), one("stress_stages_coarse")
-        iterations1 = one("iterations")  # fine, then coarse, per block: order0, order1, sizing
+        nodes1, stages1 = one("nodes")[:n_in, :], one(FIELD_EXPORTS[0])
+        nodes1c, stages1c = one(FIELD_EXPORTS[1]), one(FIELD_EXPORTS[2])
+        iterations1 = one("iterations")  # fine, then coarse, per block of the order-(k - 1) chain
+        n_blocks_in = len(inherited["chain"])
         # The half-step solve first, from the start (the fine grid's iteration limits): it costs half as
-        # much per Newton iteration, and the fine solve from its solution then needs one (ln r*₂ of the
+        # much per Newton iteration, and the fine solve from its solution then needs one (ln r*_k of the
         # two grids differs by their discretisation errors).  Where it does not converge, the order of
         # before: the fine solve from the start, the half-step one from its solution.
-        rest0 = u0[n_us:]
+        rest0 = u0[n_u_in:]
         coarse_args = [coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p]
-        first_coarse = _chain_solve_from(kind, steps // 2, "fine", 2, 2)(rest0, *coarse_args)
+        first_coarse = _chain_solve_from(kind, steps // 2, "fine", k, first)(rest0, *coarse_args)
         coarse_ok = ca.logic_and(_finite(first_coarse[0], first_coarse[1]),
                                  ca.mmax(ca.fabs(first_coarse[1])) <= RESIDUAL_TOLERANCE)
         fine_start = ca.vertcat(rest0[:-1], ca.if_else(coarse_ok, first_coarse[0][-1], rest0[-1]))
         u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
-            kind, steps, "fine", 2, 2, True, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
-        u_fine = ca.vertcat(one("u_fine")[:n_us], u_rest)
-        res_fine = ca.vertcat(one("residual_fine")[:n_s], res_rest)
-        it_fine = ca.vertcat(iterations1[:2], it_rest)
+            kind, steps, "fine", k, first, True, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
+        u_fine = ca.vertcat(one("u_fine")[:n_u_in], u_rest)
+        res_fine = ca.vertcat(one("residual_fine")[:n_rows_in], res_rest)
+        it_fine = ca.vertcat(iterations1[:first], it_rest)
         nodes, all_stages = _stack_rows(nodes1, nodes_rest), _stack_rows(stages1, stages_rest)
-        rates_ds = _stack_rows(one("rates")[:n_s, :steps] * (2 * p[THETA_W]), rates_rest)
-        again = _chain_solve_from(kind, steps // 2, "coarse", 2, 2)
+        rates_ds = _stack_rows(one("rates")[:n_in, :steps] * (2 * p[THETA_W]), rates_rest)
+        again = _chain_solve_from(kind, steps // 2, "coarse", k, first)
         symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
         previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
-        keep_coarse = ca.Function(f"{kind}_keep_coarse_order2_N{steps}", symbols + previous, previous)
-        redo_coarse = ca.Function(f"{kind}_coarse_from_fine_order2_N{steps}", symbols + previous, again(*symbols))
-        coarse = ca.Function.conditional(f"{kind}_coarse_order2_N{steps}", [keep_coarse], redo_coarse)(
+        keep_coarse = ca.Function(f"{kind}_keep_coarse_order{k}_N{steps}", symbols + previous, previous)
+        redo_coarse = ca.Function(f"{kind}_coarse_from_fine_order{k}_N{steps}", symbols + previous, again(*symbols))
+        coarse = ca.Function.conditional(f"{kind}_coarse_order{k}_N{steps}", [keep_coarse], redo_coarse)(
             ca.logic_not(coarse_ok), u_rest, *coarse_args, *first_coarse)
-        uc_rest, resc_rest, itc_rest, nodesc_rest, _, _, r_coarse = coarse
-        u_coarse = ca.vertcat(one("u_coarse")[:n_us], uc_rest)
-        res_coarse = ca.vertcat(one("residual_coarse")[:n_s], resc_rest)
-        it_coarse = ca.vertcat(iterations1[3:5], itc_rest)
+        uc_rest, resc_rest, itc_rest, nodesc_rest, stagesc_rest, _, r_coarse = coarse
+        u_coarse = ca.vertcat(one("u_coarse")[:n_u_in], uc_rest)
+        res_coarse = ca.vertcat(one("residual_coarse")[:n_rows_in], resc_rest)
+        it_coarse = ca.vertcat(iterations1[n_blocks_in:n_blocks_in + first], itc_rest)
         nodes_coarse = _stack_rows(nodes1c, nodesc_rest)
-    wall = st.states.index("ln_r_down2")
-    rows = {"downstream": wall, "upstream": st.states.index("ln_r_up2")}
+        stages_coarse = _stack_rows(stages1c, stagesc_rest)
+    wall = st.states.index(f"ln_r_down{k}")
+    rows = {"downstream": wall, "upstream": st.states.index(f"ln_r_up{k}")}
     margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
     node_estimate, local_error, rates = _attempt_checks(st, nodes, nodes_coarse, rates_ds, p)
     # The velocity equations divide by T⁰_θθ − p⁰ = σ⁰ sin δ cos 2ψ⁰: |ψ⁰| must stay below 45° at
@@ -1499,20 +1551,20 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
     estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
     curve_estimate = ca.fmax(node_estimate[rows["downstream"]], node_estimate[rows["upstream"]])
     curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
-    # The downstream curve starts at the insert's top and does not depend on r*₂ (an initial-value
-    # problem, integrated once): where it leaves its admissible range, order 2 is undefined
-    # whatever Newton on r*₂ did, so this is checked before that Newton's convergence.
-    downstream_margin = min_margin[st.margin_states.index("ln_r_down2")]
-    # The order-0/1 stress (the first two blocks' rows), then the rest.
-    n_stress = sum(stage(name).n_unknown for name in chain[:2])
-    stress_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_stress])), ca.mmax(ca.fabs(res_coarse[:n_stress])))
-    stress_finite = _finite(u_fine[:3], u_coarse[:3], nodes[:4, :], nodes_coarse[:4, :], all_stages[:4, :])
+    # The downstream curve starts at the insert's top and does not depend on r*_k (an initial-value
+    # problem, integrated once): where it leaves its admissible range, order k is undefined
+    # whatever Newton on r*_k did, so this is checked before that Newton's convergence.
+    downstream_margin = min_margin[st.margin_states.index(f"ln_r_down{k}")]
+    # The inherited fields (the blocks of order k - 1), then the rest.
+    inherited_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_rows_in])), ca.mmax(ca.fabs(res_coarse[:n_rows_in])))
+    inherited_finite = _finite(u_fine[:n_u_in], u_coarse[:n_u_in], nodes[:n_in, :], nodes_coarse[:n_in, :],
+                               all_stages[:n_in, :])
     finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_fine)
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio_fine) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
-    status = ca.if_else(ca.logic_not(stress_finite), NON_FINITE,
-             ca.if_else(ca.logic_not(stress_residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
+    status = ca.if_else(ca.logic_not(inherited_finite), NON_FINITE,
+             ca.if_else(ca.logic_not(inherited_residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
              ca.if_else(ca.logic_not(max_abs_psi0 < math.pi / 4), VELOCITY_SINGULAR,
              ca.if_else(downstream_margin <= ADMISSIBLE_MARGIN, BREAKDOWN,
              ca.if_else(ca.logic_not(finite), NON_FINITE,
@@ -1529,65 +1581,89 @@ def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
                "curve_estimate": curve_estimate, "relative_estimate": worst / ca.fabs(ratio_fine),
                "r_star": r_fine, "r_wall": ca.exp(nodes[wall, -1]), "W_over_R": ratio_fine,
                "curves_r": ca.exp(nodes[[rows["downstream"], rows["upstream"]], :]), "residual": residual}
+    if export:
+        n_out = _fields(kind, k)["states"]
+        outputs.update(dict(zip(FIELD_EXPORTS, (all_stages[:n_out, :], nodes_coarse[:n_out, :],
+                                                stages_coarse[:n_out, :]))))
     packed, layout = _pack(outputs)
-    fn = ca.Function(f"{kind}_attempt_order2_N{steps}{'_reuse' if reuse else ''}", inputs, [packed],
-                     ["u0", "grid", "p", "tol"] + (["A1"] if reuse else []), ["packed"])
+    fn = ca.Function(f"{kind}_attempt_order{k}_N{steps}{'_reuse' if reuse else ''}{'_x' if export else ''}",
+                     inputs, [packed], ["u0", "grid", "p", "tol"] + (["A"] if reuse else []), ["packed"])
     return fn, layout
 
 
-def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
+def attempt_function_order2(kind: str, steps: int, reuse: bool = False):
+    """:func:`attempt_function_order` at order 2."""
+    return attempt_function_order(kind, 2, steps, reuse)
+
+
+def _default_unknowns(chain: tuple, p):
+    """The shooting unknowns of ``chain`` from the boundary values alone (:func:`default_guess`, for any
+    chain): ln σ⁰(θ1) = 0, the linear blocks' zero (one step solves them from any start), every
+    upstream curve from one e-fold below the insert's top."""
+    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
+    return ca.vertcat(*[ln_top - 1 if state.startswith("ln_r_up") else 0
+                        for name in chain for state in _shooting_unknowns(name)])
+
+
+def _warm_ln_r(u_prev, warm, p, answered):
+    """ln r*_k's start: a neighbour's (``warm[0]``), moved as far as ln r*_(k−1) moved from the
+    neighbour's (``warm[1]``) to this answer's (the last entry of ``u_prev``): r*_k − r*_(k−1) is a
+    correction, and changes less than either (not moved where either ln r*_(k−1) is not finite);
+    where the neighbour's is NaN, this answer's ln r*_(k−1)."""
+    shift = ca.if_else(ca.logic_and(answered, _finite(warm[1])), u_prev[-1] - warm[1], 0)
+    return ca.if_else(_finite(warm[0]), warm[0] + shift, u_prev[-1])
+
+
+def _fields_converged(column, table, n_rows):
+    """1 where an attempt's exported fields (its first ``n_rows`` boundary rows, fine and coarse) are
+    finite and converged: an attempt of the next order may reuse them."""
+    residual = ca.fmax(ca.mmax(ca.fabs(_field(column, table, "residual_fine")[:n_rows])),
+                       ca.mmax(ca.fabs(_field(column, table, "residual_coarse")[:n_rows])))
+    finite = _finite(*[_field(column, table, name) for name in FIELD_EXPORTS])
+    return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
+
+
+def _order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = False) -> ca.Function:
     """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] warm, p, tol) →
-    (its column (:func:`attempt_function_order2`, the ``steps`` layout), which).
+    (its column (:func:`attempt_function_order` at order 2, the ``steps`` layout), which).
 
     A1 is the order-1 answer's column (the layout of ``attempt_function(kind, steps, export=True)``);
     with ``doubled`` that answer was found on twice the steps, and A1_doubled is that attempt's own
-    column.  ``warm`` = (ln r*₂, ln r*₁) of a neighbour (the starts ``u0[5]``, ``u0[4]``): ln r*₂ starts
-    from the neighbour's, moved as far as ln r*₁ moved from the neighbour's to the order-1 answer's
-    (r*₂ − r*₁ is a correction, and changes less than either; not moved where either ln r*₁ is not
-    finite); where the neighbour's ln r*₂ is NaN, from ln r*₁ of the order-1 answer (one e-fold
-    below the insert's top where there is none).
+    column.  ``warm`` = (ln r*₂, ln r*₁) of a neighbour (:func:`_warm_ln_r`; where there is no
+    order-1 answer, one e-fold below the insert's top).
 
     ``which`` says what order 2 starts from, on the order-1 answer's grid: 0, the order-0/1 stress
     solved again (where the order-1 answer's is not converged); 1, the order-1 answer's stress,
     reused; 2 (only with ``doubled``), the stress of the attempt on twice the steps, reused: order 2
     then needs the steps as well, as its W/R₂ contains the order-0/1 stress.
     """
-    attempt = attempt_function_order2(kind, steps)[0]
+    attempt = attempt_function_order(kind, 2, steps, export=export)[0]
     first, first_layout = attempt_function(kind, steps, True)
     big_fn, big_layout = attempt_function(kind, 2 * steps, True)
     A1 = ca.MX.sym("A1", first.size1_out(0))
     big = ca.MX.sym("A1_doubled", big_fn.size1_out(0))
     warm = ca.MX.sym("warm", 2)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-
-    def converged(column, table):
-        # the order-0/1 stress of an order-1 attempt: finite, and its boundary rows of order 0 and 1 met
-        n_s = 4
-        residual = ca.fmax(ca.mmax(ca.fabs(_field(column, table, "residual_fine")[:n_s])),
-                           ca.mmax(ca.fabs(_field(column, table, "residual_coarse")[:n_s])))
-        finite = _finite(*[_field(column, table, name) for name in STRESS_EXPORTS])
-        return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
+    n_rows = _fields(kind, 1)["rows"]
 
     u1 = _field(A1, first_layout, "u_fine")
     answered = _finite(u1)
     u1 = ca.if_else(answered, u1, default_guess(p))  # whose ln r* is one e-fold below the insert's top
-    shift = ca.if_else(ca.logic_and(answered, _finite(warm[1])), u1[4] - warm[1], 0)
-    ln_r2 = ca.if_else(_finite(warm[0]), warm[0] + shift, u1[4])
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
-    start = ca.vertcat(u1[:3], ca.MX.zeros(4), ln_r2)
+    start = ca.vertcat(u1[:3], ca.MX.zeros(4), _warm_ln_r(u1, warm, p, answered))
     given = big if doubled else A1
     s_in, g_in, column = ca.MX.sym("u0", 8), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A1", given.numel())
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     inputs = [s_in, g_in, p_in, tol_in, column]
-    tag = f"{'_doubled' if doubled else ''}_N{steps}"
+    tag = f"{'_doubled' if doubled else ''}_N{steps}{'_x' if export else ''}"
     solve_all = ca.Function(f"{kind}_order2_first_solved{tag}", inputs, [attempt(s_in, g_in, p_in, tol_in)])
     if doubled:
-        reused = _repacked_double(kind, steps, 2, reuse=True)(s_in, _field(column, big_layout, "grid").T, p_in,
-                                                              tol_in, column)
-        which = 2 * converged(big, big_layout)
+        reused = _repacked_double(kind, steps, 2, export, reuse=True)(s_in, _field(column, big_layout, "grid").T,
+                                                                      p_in, tol_in, column)
+        which = 2 * _fields_converged(big, big_layout, n_rows)
     else:
-        reused = attempt_function_order2(kind, steps, True)[0](s_in, g_in, p_in, tol_in, column)
-        which = converged(A1, first_layout)
+        reused = attempt_function_order(kind, 2, steps, True, export)[0](s_in, g_in, p_in, tol_in, column)
+        which = _fields_converged(A1, first_layout, n_rows)
     reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
     A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
         which > 0, start, _field(A1, first_layout, "grid").T, p, tol, given)
@@ -1595,89 +1671,156 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool) -> ca.Function:
                        [A2, which])
 
 
-@functools.lru_cache(maxsize=None)
-def _fast_path_order2(kind: str, steps: int):
-    """Orders 0, 1 and 2 as one Function: (u0 [6], grid0, p, tol) → (packed, layout).
+def _order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Function:
+    """Order k's first attempt (k >= 3) after the order-(k − 1) answer: (A, warm, p, tol) → (its column
+    (:func:`attempt_function_order`, the ``steps`` layout), which), on the grid of A, the order-(k − 1)
+    answer's column (:func:`previous_attempt`'s layout).  ``which`` = 1 where order k reuses A's
+    fields (they are finite and converged: not after an answer on twice the steps, whose RK stages
+    are not those of ``steps``), 0 where it solves the whole chain again.  ``warm`` as in
+    :func:`_warm_ln_r`."""
+    attempt = attempt_function_order(kind, k, steps, export=export)[0]
+    given, given_layout = previous_attempt(kind, k, steps)
+    inherited = _fields(kind, k - 1)
+    chain = _chain(kind, k)
+    A = ca.MX.sym("A", given.size1_out(0))
+    warm = ca.MX.sym("warm", 2)
+    p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    u_prev = _field(A, given_layout, "u_fine")
+    answered = _finite(u_prev)
+    u_prev = ca.if_else(answered, u_prev, _default_unknowns(inherited["chain"], p))
+    n_linear = sum(len(_shooting_unknowns(n)) for n in chain[len(inherited["blocks"]):-1])
+    start = ca.vertcat(u_prev[:inherited["unknowns"]], ca.MX.zeros(n_linear), _warm_ln_r(u_prev, warm, p, answered))
+    s_in, g_in, column = ca.MX.sym("u0", start.numel()), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A", A.numel())
+    p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    inputs = [s_in, g_in, p_in, tol_in, column]
+    tag = f"order{k}_N{steps}{'_x' if export else ''}"
+    solve_all = ca.Function(f"{kind}_{tag}_first_solved", inputs, [attempt(s_in, g_in, p_in, tol_in)])
+    reuse = ca.Function(f"{kind}_{tag}_first_reused", inputs,
+                        [attempt_function_order(kind, k, steps, True, export)[0](s_in, g_in, p_in, tol_in, column)])
+    which = _fields_converged(A, given_layout, inherited["rows"])
+    A_k = ca.Function.conditional(f"{kind}_{tag}_first", [solve_all], reuse)(
+        which > 0, start, _field(A, given_layout, "grid").T, p, tol, A)
+    return ca.Function(f"{kind}_{tag}_first_attempt", [A, warm, p, tol], [A_k, which])
 
-    The order-1 fast path (as :func:`fast_path_function`, with its stress exported) runs first,
+
+def _refined(kind: str, k: int, steps: int, export: bool, A, A_prev, prev_layout, prev_double, p, tol):
+    """Order k's refinement after its first attempt A (k >= 2): where its estimate is too large, up to
+    REGRADES attempts on regraded grids (none where the order-(k − 1) answer was found on twice the
+    steps: order k will need them too) and then one on twice the steps, as at order 1.  A grid
+    regraded from the order-(k − 1) answer's equidistributes the local errors of both orders' states
+    (the lower orders' curves are not in the order-k attempt), so that a warm start from this answer
+    meets both tolerances there and can reuse the fields.  Returns (A, regrades, double)."""
+    attempt, layout = attempt_function_order(kind, k, steps, export=export)
+    n_out = attempt.size1_out(0)
+    x = "_x" if export else ""
+    A_in, e_in = ca.MX.sym("A", n_out), ca.MX.sym(f"order{k - 1}_local_error", steps // 2)
+    p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
+    args = [A_in, e_in, p_in, tol_in]
+    keep = ca.Function(f"{kind}_keep_order{k}_N{steps}{x}", args, [A_in])
+    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T,
+                                    ca.fmax(_field(A_in, layout, "local_error"), e_in).T)
+    regraded = ca.Function(f"{kind}_regraded_attempt_order{k}_N{steps}{x}", args,
+                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
+    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order{k}_N{steps}{x}", [keep], regraded)
+    doubled = ca.Function(f"{kind}_doubled_attempt_order{k}_N{steps}{x}", args,
+                          [_repacked_double(kind, steps, k, export)(_field(A_in, layout, "u_fine"),
+                                                                    _halved(regraded_grid), p_in, tol_in)])
+    after_double = ca.Function.conditional(f"{kind}_after_double_order{k}_N{steps}{x}", [keep], doubled)
+
+    def previous_errors(A):
+        # The order-(k - 1) answer's local errors where A is on its grid on `steps` (the regrade a warm
+        # start can begin on; not after a doubled order k - 1) and they are finite, else none.
+        errors = _field(A_prev, prev_layout, "local_error")
+        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - _field(A_prev, prev_layout, "grid"))) == 0
+        return ca.if_else(ca.logic_and(ca.logic_and(same, ca.logic_not(prev_double)), _finite(errors)), errors, 0)
+
+    regrades = ca.MX(0)
+    for _ in range(REGRADES):
+        needed = ca.logic_and(_field(A, layout, "status") == ESTIMATE, ca.logic_not(prev_double))
+        A = after_regrade(needed, A, previous_errors(A), p, tol)
+        regrades = regrades + needed
+    double = _field(A, layout, "status") == ESTIMATE
+    A = after_double(double, A, previous_errors(A), p, tol)
+    return A, regrades, double
+
+
+def order_prefix(k: int) -> str:
+    """The prefix of order k's outputs (k >= 2) in the packed column of the fast path."""
+    return f"order{k}_"
+
+
+#: The outputs of an order-2 attempt, prefixed in the packed column of the order-2 Function.
+ORDER2_PREFIX = order_prefix(2)
+
+
+@functools.lru_cache(maxsize=None)
+def _fast_path_orders(kind: str, steps: int, K: int):
+    """Orders 0 … K (K >= 2) as one Function: (u0 [5 + K − 1], grid0, p, tol) → (packed, layout).
+
+    The order-1 fast path (as :func:`fast_path_function`, with its fields exported) runs first,
     unchanged, on ``u0[:5]`` and ``grid0``: its outputs are the first entries of the packed column,
-    in the order-1 layout, and equal the order-1 Function's.  Then order 2's first attempt
-    (:func:`_order2_first_attempt`, within the order-1 path's last step, where the column of an
-    attempt on twice the steps is at hand), from the starts ``u0[5]`` (ln r*₂; NaN: none) and
-    ``u0[4]`` (ln r*₁), on the order-1 answer's grid.  Where its estimate is too large, up to
-    REGRADES attempts on regraded grids (none where the order-1 answer was found on twice the
-    steps) and then one on twice the steps, as at order 1; a grid regraded from the order-1
-    answer's equidistributes the local errors of both orders' states (the order-0/1 curves are
-    not in the order-2 attempt), so that order 1 started there (a warm start from this answer)
-    meets its tolerance as well and order 2 can reuse its stress.  The order-2
-    outputs are prefixed with :data:`ORDER2_PREFIX`, then ``order2_regrades``, ``order2_steps``,
-    ``order2_attempts``, ``order2_reused_stress``.  There is no homotopy at order 2: its stress and
-    velocity blocks are linear, and the curves start from the order-1 solution.
+    in the order-1 layout, and equal the order-1 Function's.  Then, order after order, k = 2 … K: a
+    first attempt on the order-(k − 1) answer's grid, reusing its fields where they converged
+    (:func:`_order2_first_attempt` — within the order-1 path's last step, where the column of an
+    attempt on twice the steps is at hand — and :func:`_order_first_attempt`), from the start
+    ``u0[5 + k − 2]`` (a neighbour's ln r*_k; NaN: none) moved with ``u0[5 + k − 3]`` (its ln r*_(k−1));
+    then its refinement (:func:`_refined`).  Order k's outputs are prefixed with
+    :func:`order_prefix`, then ``regrades``, ``steps``, ``attempts``, ``reused_stress`` (so prefixed).
+    There is no homotopy above order 1: the stress and velocity blocks are linear, and the curves
+    start from the order below.
     """
     first, first_layout = attempt_function(kind, steps, True)
     public_layout = fast_path_function(kind, steps)[1]
-    attempt, layout = attempt_function_order2(kind, steps)
-    n_first, n_out = first.size1_out(0), attempt.size1_out(0)
-    u0, grid0 = ca.MX.sym("u0", 6), ca.MX.sym("grid0", 1, steps + 1)
+    n_first = first.size1_out(0)
+    u0, grid0 = ca.MX.sym("u0", 5 + K - 1), ca.MX.sym("grid0", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
 
     A1, homotopy, regrades1, double1, _, doubled1 = _until_doubled(kind, steps, True, u0[:5], grid0, p, tol)
     # The order-1 path's last step, and order 2's first attempt after it.
+    export = K > 2
     A_in, warm = ca.MX.sym("A1", n_first), ca.MX.sym("warm", 2)
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     step_inputs = [A_in, warm, p_in, tol_in]
-    single = ca.Function(f"{kind}_order1_kept_order2_first_N{steps}", step_inputs,
-                         [A_in, *_order2_first_attempt(kind, steps, False).call(step_inputs)])
+    x = "_x" if export else ""
+    single = ca.Function(f"{kind}_order1_kept_order2_first_N{steps}{x}", step_inputs,
+                         [A_in, *_order2_first_attempt(kind, steps, False, export).call(step_inputs)])
     A_small, A_big = doubled1.call([A_in, p_in, tol_in])
-    twice = ca.Function(f"{kind}_order1_doubled_order2_first_N{steps}", step_inputs,
-                        [A_small, *_order2_first_attempt(kind, steps, True).call([A_small, A_big, warm, p_in, tol_in])])
-    A1, A, which = ca.Function.conditional(f"{kind}_order1_last_order2_first_N{steps}", [single], twice).call(
+    twice = ca.Function(f"{kind}_order1_doubled_order2_first_N{steps}{x}", step_inputs,
+                        [A_small, *_order2_first_attempt(kind, steps, True, export).call(
+                            [A_small, A_big, warm, p_in, tol_in])])
+    A1, A, which = ca.Function.conditional(f"{kind}_order1_last_order2_first_N{steps}{x}", [single], twice).call(
         [double1, A1, ca.vertcat(u0[5], u0[4]), p, tol])
     counts1 = _counts(steps, homotopy, regrades1, double1)
-
-    A_in, e1_in = ca.MX.sym("A", n_out), ca.MX.sym("order1_local_error", steps // 2)
-    keep = ca.Function(f"{kind}_keep_order2_N{steps}", [A_in, e1_in, p_in, tol_in], [A_in])
-    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T,
-                                    ca.fmax(_field(A_in, layout, "local_error"), e1_in).T)
-    regraded = ca.Function(f"{kind}_regraded_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
-                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
-    after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order2_N{steps}", [keep], regraded)
-    doubled = ca.Function(f"{kind}_doubled_attempt_order2_N{steps}", [A_in, e1_in, p_in, tol_in],
-                          [_repacked_double(kind, steps, 2)(_field(A_in, layout, "u_fine"), _halved(regraded_grid),
-                                                             p_in, tol_in)])
-    after_double = ca.Function.conditional(f"{kind}_after_double_order2_N{steps}", [keep], doubled)
-
-    def order1_errors(A):
-        # The order-1 answer's local errors where A is on its grid on `steps` (the regrade a warm
-        # start can begin order 1 on; not after a doubled order 1) and they are finite, else none.
-        errors = _field(A1, first_layout, "local_error")
-        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - _field(A1, first_layout, "grid"))) == 0
-        return ca.if_else(ca.logic_and(ca.logic_and(same, ca.logic_not(double1)), _finite(errors)), errors, 0)
-    # Where order 1 needed twice the steps, so will order 2: no regraded attempt on `steps` (where
-    # the stress on twice the steps was not reusable: after a first attempt on `steps`, which finds
-    # the physical verdicts at half the cost, twice the steps on a grid regraded from its errors).
-    regrades = ca.MX(0)
-    for _ in range(REGRADES):
-        needed = ca.logic_and(_field(A, layout, "status") == ESTIMATE, ca.logic_not(double1))
-        A = after_regrade(needed, A, order1_errors(A), p, tol)
-        regrades = regrades + needed
-    double = _field(A, layout, "status") == ESTIMATE
-    A = after_double(double, A, order1_errors(A), p, tol)
-    # The order-1 part in the order-1 layout (without the exported stress: the caller has no use for it).
-    n_attempt1 = first_layout[STRESS_EXPORTS[0]][0]
+    # The order-1 part in the order-1 layout (without the exported fields: the caller has no use for them).
+    n_attempt1 = first_layout[FIELD_EXPORTS[0]][0]
     n_public = public_layout["attempts"][0] + 1
-    A1_public = ca.vertcat(A1[:n_attempt1], *counts1.values())
     combined = dict(public_layout)
-    for name, (offset, size, shape) in layout.items():
-        combined[ORDER2_PREFIX + name] = (n_public + offset, size, shape)
-    # After a first attempt on twice the steps (which == 2), a "double" is a regrade on them: counted
-    # as a refinement, the steps those of the answering attempt either way.
-    extra = {"regrades": regrades + double, "steps": steps * (1 + ca.logic_or(which == 2, double)),
-             "attempts": 1 + regrades + double, "reused_stress": ca.logic_and(which > 0, regrades + double == 0)}
-    for i, name in enumerate(extra):
-        combined[ORDER2_PREFIX + name] = (n_public + n_out + i, 1, (1,))
-    packed = ca.vertcat(A1_public, A, *extra.values())
-    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order2", [u0, grid0, p, tol], [packed],
+    parts = [A1[:n_attempt1], *counts1.values()]
+    offset = n_public
+    prev, prev_layout, prev_double = A1, first_layout, double1
+    for k in range(2, K + 1):
+        export = k < K
+        layout = attempt_function_order(kind, k, steps, export=export)[1]
+        if k > 2:
+            A, which = _order_first_attempt(kind, k, steps, export)(prev, ca.vertcat(u0[5 + k - 2], u0[5 + k - 3]),
+                                                                    p, tol)
+        A, regrades, double = _refined(kind, k, steps, export, A, prev, prev_layout, prev_double, p, tol)
+        # After a first attempt on twice the steps (which == 2), a "double" is a regrade on them: counted
+        # as a refinement, the steps those of the answering attempt either way.
+        twice = ca.logic_or(which == 2, double)
+        extra = {"regrades": regrades + double, "steps": steps * (1 + twice), "attempts": 1 + regrades + double,
+                 "reused_stress": ca.logic_and(which > 0, regrades + double == 0)}
+        prefix = order_prefix(k)
+        for name, (at, size, shape) in layout.items():
+            combined[prefix + name] = (offset + at, size, shape)
+        offset += A.numel()
+        for name in extra:
+            combined[prefix + name] = (offset, 1, (1,))
+            offset += 1
+        parts += [A, *extra.values()]
+        prev, prev_layout, prev_double = A, layout, twice
+    packed = ca.vertcat(*parts)
+    fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order{K}", [u0, grid0, p, tol], [packed],
                      ["u0", "grid0", "p", "tol"], ["packed"])
     return fn, combined
 
@@ -1686,8 +1829,8 @@ def _fast_path_order2(kind: str, steps: int):
 NAN2 = np.full(2, math.nan)
 NAN2.flags.writeable = False
 
-#: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of either order.
-OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("", "order2_") for name in (
+#: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of every order.
+OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("",) + tuple(order_prefix(k) for k in ORDERS[1:]) for name in (
     "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
     "r_wall", "W_over_R", "u_fine", "nodes", "rates", "curves_r", "iterations", "attempts", "residual",
     "min_margin", "residual_fine", "downstream_breakdown", "r_star_fine", "W_over_R_fine", "max_abs_psi0",
@@ -1737,23 +1880,19 @@ class FastSizingFunction:
     """
 
     def __init__(self, function, layout, kind, stage_names, unknown_names, steps, compiled, compile_error,
-                 build_time_s, order=1, order2_stage_names=None, order2_unknown_names=None, state_names=None,
-                 order2_state_names=None):
+                 build_time_s, order=1, state_names=None, higher=None):
         self.function, self.layout, self.kind = function, layout, kind
         self.stage_names, self.unknown_names, self.steps = stage_names, unknown_names, steps
         self.compiled, self.compile_error, self.build_time_s = compiled, compile_error, build_time_s
         self.order = order
-        #: At order 2: the order-2 chain (order0, order1, velocity1, order2, sizing_order2_<kind>) and
-        #: its shooting unknowns; empty at order 1.  (Given by a loader that stored it: no stage is built.)
-        if order2_stage_names is None:
-            order2_stage_names = _chain(kind, 2) if order == 2 else ()
-        self.order2_stage_names = tuple(order2_stage_names)
-        self.order2_unknown_names = (_unknown_names(self.order2_stage_names) if order2_unknown_names is None
-                                     else tuple(order2_unknown_names))
-        #: The states of the last stage of each chain (the rows of ``nodes``), where the loader knows them
-        #: (None: read them from ``stage(stage_names[-1]).states``, which builds the stage).
+        #: The states of the last stage of the order-1 chain (the rows of ``nodes``), where the loader
+        #: knows them (None: read them from ``stage(stage_names[-1]).states``, which builds the stage).
         self.state_names = None if state_names is None else tuple(state_names)
-        self.order2_state_names = None if order2_state_names is None else tuple(order2_state_names)
+        #: Per order k = 2 … ``order``: its chain (order0 … order{k}, sizing_order{k}_<kind>), shooting
+        #: unknowns and states, as ``{"stage_names", "unknown_names", "state_names"}`` (given by a
+        #: loader that stored them: no stage is built).
+        self.higher = {k: {name: tuple(values) for name, values in entry.items()}
+                       for k, entry in (higher if higher is not None else higher_orders(kind, order)).items()}
         self._u0 = np.zeros(function.size1_in(0))
         self._p = np.zeros(N_PARAMETERS)
         self._grid = np.zeros(steps + 1)
@@ -1777,8 +1916,18 @@ class FastSizingFunction:
         #: The uniform grid (s of the nodes), the first attempt's default.
         self.uniform_grid = np.linspace(0.0, 1.0, steps + 1)
         self.iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse") for name in stage_names)
-        self.order2_iteration_names = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
-                                            for name in self.order2_stage_names)
+        for entry in self.higher.values():
+            entry["iteration_names"] = tuple(f"{grid} {name}" for grid in ("fine", "coarse")
+                                             for name in entry["stage_names"])
+
+    @property
+    def order2_stage_names(self) -> tuple:
+        """The order-2 chain (empty below order 2)."""
+        return self.higher[2]["stage_names"] if 2 in self.higher else ()
+
+    @property
+    def order2_unknown_names(self) -> tuple:
+        return self.higher[2]["unknown_names"] if 2 in self.higher else ()
 
     def evaluate(self, u0, p, rtol=DEFAULT_RTOL, atol=DEFAULT_ATOL, grid=None, outcome_only=False) -> dict:
         """The outputs (see Notes) for the start ``u0`` [5], parameters ``p`` [5] and the first
@@ -1815,9 +1964,19 @@ class FastSizingFunction:
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).
 
-        At order 2 the sixth entry, ln r*₂'s start, is NaN: "start from the order-1 answer's ln r*₁"."""
+        Above order 1 the entries after the fifth, the starts of ln r*_k (k = 2 … order), are NaN:
+        "start from the answer's ln r*_(k−1)"."""
         u = np.asarray(default_guess(np.asarray(p, dtype=float).ravel()), dtype=float).ravel()
-        return u if self.order == 1 else np.append(u, math.nan)
+        return np.append(u, np.full(self.order - 1, math.nan))
+
+
+def higher_orders(kind: str, order: int) -> dict:
+    """k → {"stage_names", "unknown_names", "state_names"} of the order-k chain, k = 2 … ``order``."""
+    out = {}
+    for k in range(2, order + 1):
+        chain = _chain(kind, k)
+        out[k] = {"stage_names": chain, "unknown_names": _unknown_names(chain), "state_names": stage(chain[-1]).states}
+    return out
 
 
 _CACHE: dict = {}
@@ -1825,8 +1984,8 @@ _CACHE: dict = {}
 
 def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto",
                          order: int = 1) -> FastSizingFunction:
-    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 or 2),
-    built once per setting."""
+    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 …
+    :data:`MAX_FAST_ORDER`), built once per setting."""
     _validate_steps(steps)
     if compiled not in (True, False, "auto"):
         raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
@@ -1841,16 +2000,15 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
     def build():
         # The graph and everything FastSizingFunction reads besides it: stored beside the compiled
         # library (hoppercas.codegen.cache.keyed_library), so a process with a warm cache builds no graph.
-        fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_order2(kind, steps)
+        fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_orders(kind, steps, order)
         chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
-        names = _unknown_names(chain) + (("ln_r_up2_theta1",) if order == 2 else ())
-        chain2 = _chain(kind, 2) if order == 2 else ()
+        names = _unknown_names(chain) + tuple(f"ln_r_up{k}_theta1" for k in range(2, order + 1))
         built["function"] = fn
         return [fn], {"layout": {name: [offset, size, list(shape)] for name, (offset, size, shape) in layout.items()},
                       "stage_names": list(chain), "unknown_names": list(names),
-                      "order2_stage_names": list(chain2), "order2_unknown_names": list(_unknown_names(chain2)),
                       "state_names": list(stage(chain[-1]).states),
-                      "order2_state_names": list(stage(chain2[-1]).states if chain2 else ())}
+                      "higher": {str(k): {name: list(values) for name, values in entry.items()}
+                                 for k, entry in higher_orders(kind, order).items()}}
 
     is_compiled, error, fn = False, None, None
     if compiled:
@@ -1870,10 +2028,8 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
         fn = built["function"]
     layout = {name: (offset, size, tuple(shape)) for name, (offset, size, shape) in meta["layout"].items()}
     result = FastSizingFunction(fn, layout, kind, tuple(meta["stage_names"]), tuple(meta["unknown_names"]), steps,
-                                is_compiled, error, time.perf_counter() - t0, order,
-                                order2_stage_names=meta["order2_stage_names"],
-                                order2_unknown_names=meta["order2_unknown_names"], state_names=meta["state_names"],
-                                order2_state_names=meta["order2_state_names"])
+                                is_compiled, error, time.perf_counter() - t0, order, state_names=meta["state_names"],
+                                higher={int(k): entry for k, entry in meta["higher"].items()})
     _CACHE[key] = result
     return result
 
@@ -1893,45 +2049,45 @@ def _validate_steps(steps):
 # ---------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class OrderTwoOutcome:
-    """The order-2 part of a :class:`FastOutcome` (``FastSizing(..., order=2)``): its own status.
+class OrderOutcome:
+    """The part of order k >= 2 of a :class:`FastOutcome` (``FastSizing(..., order=K)``, k <= K): its own status.
 
-    Order 2 can be undefined where orders 0 and 1 are answered (its curves break down, or |ψ⁰|
+    Order k can be undefined where the orders below are answered (its curves break down, or |ψ⁰|
     reaches 45° and the velocities it needs are singular); it is then reported here, and the
     outcome's ``status`` (orders 0 and 1) is not affected.
 
     Attributes
     ----------
+    order : int
+        k.
     status : int
-        :data:`FAST_STATUS` code of order 2; 0 = W/R₂ accepted; VELOCITY_SINGULAR (6) = undefined
+        :data:`FAST_STATUS` code of order k; 0 = W/R_k accepted; VELOCITY_SINGULAR (6) = undefined
         because |ψ⁰| ≥ 45° somewhere; BREAKDOWN / NO_INSERT = undefined by its curves.
     reason : str
     r_star, r_wall, W_over_R : float
         NaN unless ``status == 0``.
     estimate, relative_estimate : float
-        Error estimate of W/R₂ (the larger of the W/R₂ and the curves' estimates, in W/R) and over |W/R₂|.
-    unknowns : (8,) ndarray
-        The order-2 chain's shooting unknowns (``unknown_names``) of the answering attempt.
+        Error estimate of W/R_k (the larger of the W/R_k and the curves' estimates, in W/R) and over |W/R_k|.
+    unknowns : (n_u,) ndarray
+        The order-k chain's shooting unknowns (``unknown_names``) of the answering attempt.
     grid, theta : (steps + 1,) ndarray
-        s and θ (radians) of its nodes (the order-1 answer's grid unless order 2 refined it).
-    nodes, rates : (12, steps + 1) ndarray
-        States (``state_names``: stress of orders 0..2, velocities of orders 0, 1, the order-2 curves)
-        and d/dθ at the nodes.
+        s and θ (radians) of its nodes (the order-(k − 1) answer's grid unless order k refined it).
+    nodes, rates : (n_states, steps + 1) ndarray
+        States (``state_names``: the fields of orders 0..k, the order-k curves) and d/dθ at the nodes.
     curves_r : (2, steps + 1) ndarray
-        r of the order-2 downstream and upstream curves.
+        r of the order-k downstream and upstream curves.
     iterations : dict
     steps, regrades, attempts : int
-        RK6 steps of the answering order-2 attempt, refinements and attempts at order 2.
+        RK6 steps of the answering order-k attempt, refinements and attempts at order k.
     residual : float
-        The largest boundary residual of the order-2 chain.
+        The largest boundary residual of the order-k chain.
     min_margin : (2,) ndarray
-        Smallest admissibility margin of each order-2 curve over every node and RK stage.
+        Smallest admissibility margin of each order-k curve over every node and RK stage.
     max_abs_psi0 : float
         max |ψ⁰| (radians) over the nodes and RK stages: < π/4 is required.
     reused_stress : bool
-        True where the answering order-2 attempt reused the order-0/1 stress of the order-1 answer
-        (on its grid, or on its grid of twice the steps); False where it solved it again (on a
-        regraded grid of its own, or where the order-1 answer's stress did not converge).
+        True where the answering order-k attempt reused the fields of the order-(k − 1) answer (on
+        its grid, or at order 2 on its grid of twice the steps); False where it solved them again.
     """
 
     status: int
@@ -1958,6 +2114,7 @@ class OrderTwoOutcome:
     state_names: tuple = field(default=(), repr=False)
     stage_names: tuple = field(default=(), repr=False)
     unknown_names: tuple = field(default=(), repr=False)
+    order: int = 2
 
     @property
     def success(self) -> bool:
@@ -1966,6 +2123,10 @@ class OrderTwoOutcome:
     @property
     def status_name(self) -> str:
         return status_name(self.status)
+
+
+#: The former name of :class:`OrderOutcome` (order 2 only).
+OrderTwoOutcome = OrderOutcome
 
 
 @dataclass(frozen=True)
@@ -1979,8 +2140,8 @@ class FastOutcome:
     reason : str
         In words: what was accepted, or why not.
     r_star, r_wall, W_over_R : (order + 1,) ndarray
-        Per order: 0 (without) and 1 (with the correction), and 2 at ``order=2``; orders 0 and 1 NaN
-        unless ``status == 0``, order 2 NaN unless ``order2.status == 0``.
+        Per order 0 … ``order``; orders 0 and 1 NaN unless ``status == 0``, order k >= 2 NaN unless
+        ``higher[k - 2].status == 0``.
     estimates : (order + 1,) ndarray
         Error estimate of W/R per order (the larger of the W/R and the curves' estimates, in W/R).
     relative_estimates : (order + 1,) ndarray
@@ -2010,9 +2171,9 @@ class FastOutcome:
         The smallest admissibility margin of each curve over every node and RK stage.
     boundary_residuals : (10,) ndarray
     order : int
-        1 or 2: the highest order asked for.
-    order2 : OrderTwoOutcome or None
-        At ``order=2``, the order-2 part with its own status and reason; None at order 1.
+        The highest order asked for (1 … :data:`MAX_FAST_ORDER`).
+    higher : tuple of OrderOutcome
+        Orders 2 … ``order``, each with its own status and reason (empty at order 1).
     """
 
     status: int
@@ -2041,11 +2202,11 @@ class FastOutcome:
     stage_names: tuple = field(default=(), repr=False)
     unknown_names: tuple = field(default=(), repr=False)
     order: int = 1
-    order2: OrderTwoOutcome | None = None
+    higher: tuple = ()
 
     @property
     def success(self) -> bool:
-        """Orders 0 and 1 answered (order 2 has its own: ``order2.success``)."""
+        """Orders 0 and 1 answered (each higher order has its own: ``higher[k - 2].success``)."""
         return self.status == OK
 
     @property
@@ -2053,21 +2214,32 @@ class FastOutcome:
         return status_name(self.status)
 
     @property
+    def order2(self) -> OrderOutcome | None:
+        """The order-2 part (None below order 2)."""
+        return self.higher[0] if self.higher else None
+
+    def at_order(self, k: int) -> OrderOutcome:
+        """The part of order k (2 … ``order``)."""
+        if isinstance(k, bool) or not isinstance(k, int) or not 2 <= k <= self.order:
+            raise ValueError(f"k must be an integer in [2, {self.order}], got {k!r}")
+        return self.higher[k - 2]
+
+    @property
     def status_by_order(self) -> tuple:
         """:data:`FAST_STATUS` code per order 0 … ``order`` (orders 0 and 1 share one)."""
-        return (self.status, self.status) + ((self.order2.status,) if self.order2 is not None else ())
+        return (self.status, self.status) + tuple(part.status for part in self.higher)
 
     @property
     def reason_by_order(self) -> tuple:
-        return (self.reason, self.reason) + ((self.order2.reason,) if self.order2 is not None else ())
+        return (self.reason, self.reason) + tuple(part.reason for part in self.higher)
 
     def curves(self) -> dict:
-        """(order, "downstream"|"upstream") → (θ in degrees, r) of the curves (four; six at order 2)."""
+        """(order, "downstream"|"upstream") → (θ in degrees, r) of the curves (four, and two per order above 1)."""
         theta_deg = np.degrees(self.theta)
         curves = {key: (theta_deg, self.curves_r[i]) for i, key in enumerate(CURVE_KEYS)}
-        if self.order2 is not None:
-            theta2 = np.degrees(self.order2.theta)
-            curves.update({(2, family): (theta2, self.order2.curves_r[i])
+        for part in self.higher:
+            theta_k = np.degrees(part.theta)
+            curves.update({(part.order, family): (theta_k, part.curves_r[i])
                            for i, family in enumerate(("downstream", "upstream"))})
         return curves
 
@@ -2082,12 +2254,13 @@ class FastSizing:
     settings : FixedStepShooting, optional
         Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol 1e-8,
         atol 1e-12).
-    order : {1, 2}
-        The highest order of the expansion sized: 1 (orders 0 and 1, the default) or 2 (also the
-        order-2 size, with its own status in ``FastOutcome.order2``; docs/expansion.md, "The fast
-        path at order 2").  Orders 0 and 1 are the same numbers either way from the same start
-        and grid; a warm start from an order-2 outcome begins on its order-2 grid (see
-        :meth:`solve`), so along a sweep they can differ within their estimates.
+    order : int
+        The highest order of the expansion sized, 1 … :data:`MAX_FAST_ORDER`: 1 (orders 0 and 1,
+        the default), K >= 2 also the sizes of orders 2 … K, each with its own status in
+        ``FastOutcome.higher`` (docs/expansion.md, "The fast path above order 1").  Orders 0 and 1
+        are the same numbers at every K from the same start and grid; a warm start from an
+        outcome of order >= 2 begins on its order-2 grid (see :meth:`solve`), so along a sweep they
+        can differ within their estimates.
 
     Examples
     --------
@@ -2107,8 +2280,9 @@ class FastSizing:
         _validate_order(order)
         self.kind, self.settings, self.order = kind, settings, order
         self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
-        self.state_names = stage(self.function.stage_names[-1]).states
-        self._order2_state_names = stage(self.function.order2_stage_names[-1]).states if order == 2 else ()
+        self.state_names = (self.function.state_names if self.function.state_names is not None
+                            else stage(self.function.stage_names[-1]).states)
+        self._keys = {k: _order_keys(k) for k in self.function.higher}
 
     @property
     def compiled(self) -> bool:
@@ -2127,11 +2301,11 @@ class FastSizing:
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
         guess : FastOutcome or array_like or None
-            A neighbouring outcome (its unknowns and grid; at order 2 also its ln r*₂, and its order-2
-            grid instead where order 2 answered on as many steps), the shooting
-            unknowns alone (5 at order 1; 5 or 6 at order 2, the sixth a neighbour's ln r*₂, which
-            moves with ln r*₁ from the fifth to the order-1 answer's), or None (the
-            boundary-value guess; at order 2, r*₂ starts from the order-1 answer).
+            A neighbouring outcome (its unknowns and grid; above order 1 also its ln r*_k, and its
+            order-2 grid instead where order 2 answered on as many steps), the shooting unknowns
+            alone (5, or 5 + order − 1: the ones after the fifth a neighbour's ln r*_k, which move
+            with ln r*_(k−1) to this answer's), or None (the boundary-value guess; above order 1,
+            r*_k starts from the answer of order k − 1).
         """
         p = np.asarray(p, dtype=float).ravel()
         if p.size != N_PARAMETERS or not np.isfinite(p).all():
@@ -2144,18 +2318,19 @@ class FastSizing:
             u0 = guess.unknowns
             if guess.grid.size == self.steps + 1 and np.isfinite(guess.grid).all():
                 grid = guess.grid
-            if self.order == 2:
+            if self.order >= 2:
+                starts = [part.unknowns[-1] if part.success else math.nan for part in guess.higher]
+                starts += [math.nan] * (self.order - 1 - len(starts))
+                u0 = np.concatenate((u0, starts[:self.order - 1]))
                 two = guess.order2
-                answered = two is not None and two.success
-                u0 = np.concatenate((u0, (two.unknowns[-1] if answered else math.nan,)))
-                if answered and two.steps == self.steps and two.grid.size == self.steps + 1:
+                if two is not None and two.success and two.steps == self.steps and two.grid.size == self.steps + 1:
                     # Order 1 starts on order 2's grid too: where order 2 refined order 1's, its regrade
                     # balanced both orders' local errors, and order 2 can then reuse order 1's stress.
                     grid = two.grid
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
-            if self.order == 2 and u0.size == 5:
-                u0 = np.append(u0, math.nan)
+            if self.order >= 2 and u0.size == 5:
+                u0 = np.append(u0, np.full(self.order - 1, math.nan))
             if u0.size != n_u:
                 raise ValueError(f"guess must be a FastOutcome or {n_u} unknowns "
                                  f"{self.function.unknown_names}, got {u0.size} values")
@@ -2174,12 +2349,19 @@ class FastSizing:
         theta = -p[THETA_W] + 2 * p[THETA_W] * out["grid"]
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (NAN2, NAN2)
         W_over_R = out["W_over_R"] if ok else NAN2
-        order2 = None
-        if self.order == 2:
-            order2 = self._order2(out, p, rtol, atol, theta)
-            by_order = np.empty((5, 3))
+        higher = ()
+        if self.order >= 2:
+            higher, below = [], theta
+            for k in range(2, self.order + 1):
+                part = self._order_k(k, out, p, rtol, atol, below)
+                higher.append(part)
+                below = part.theta
+            higher = tuple(higher)
+            by_order = np.empty((5, self.order + 1))
             by_order[:, :2] = r_star, r_wall, W_over_R, estimates, relative
-            by_order[:, 2] = (order2.r_star, order2.r_wall, order2.W_over_R, order2.estimate, order2.relative_estimate)
+            for part in higher:
+                by_order[:, part.order] = (part.r_star, part.r_wall, part.W_over_R, part.estimate,
+                                           part.relative_estimate)
             r_star, r_wall, W_over_R, estimates, relative = by_order
         fn = self.function
         return FastOutcome(
@@ -2190,33 +2372,36 @@ class FastSizing:
             steps=steps, homotopy=bool(out["homotopy"]), regrades=regrades, attempts=int(out["attempts"]),
             residual=out["residual"], min_margin=out["min_margin"], boundary_residuals=out["residual_fine"],
             kind=self.kind, state_names=self.state_names, stage_names=fn.stage_names,
-            unknown_names=fn.unknown_names, order=self.order, order2=order2)
+            unknown_names=fn.unknown_names, order=self.order, higher=higher)
 
-    def _order2(self, out, p, rtol, atol, theta1) -> OrderTwoOutcome:
-        """The order-2 part; ``theta1`` the order-1 answer's nodes (radians), order 2's where it reused that stress."""
+    def _order_k(self, k, out, p, rtol, atol, theta_below) -> OrderOutcome:
+        """The part of order k; ``theta_below`` the order-(k − 1) answer's nodes (radians), order k's
+        where it reused those fields."""
         (status, steps, regrades, attempts, r_star, r_wall, W_over_R, estimate, curve_estimate, relative, unknowns,
          grid, nodes, rates, curves_r, iterations, residual, min_margin, max_abs_psi0, reused) = map(
-            out.__getitem__, _ORDER2_KEYS)
+            out.__getitem__, self._keys[k])
         status, steps, regrades, reused = int(status), int(steps), int(regrades), bool(reused)
-        reason = _reason(status, out, ORDER2_PREFIX, rtol, atol, steps, regrades, order=2)
+        reason = _reason(status, out, order_prefix(k), rtol, atol, steps, regrades, order=k)
         ok = status == OK
-        fn = self.function
-        return OrderTwoOutcome(
+        names = self.function.higher[k]
+        return OrderOutcome(
             status=status, reason=reason, r_star=r_star if ok else math.nan, r_wall=r_wall if ok else math.nan,
             W_over_R=W_over_R if ok else math.nan, estimate=max(estimate, curve_estimate), relative_estimate=relative,
-            unknowns=unknowns, grid=grid, theta=theta1.copy() if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
+            unknowns=unknowns, grid=grid,
+            theta=theta_below.copy() if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
             nodes=nodes, rates=rates, curves_r=curves_r,
-            iterations=dict(zip(fn.order2_iteration_names, iterations.astype(int).tolist())),
+            iterations=dict(zip(names["iteration_names"], iterations.astype(int).tolist())),
             steps=steps, regrades=regrades, attempts=int(attempts), residual=residual, min_margin=min_margin,
-            max_abs_psi0=max_abs_psi0, reused_stress=reused, state_names=self._order2_state_names,
-            stage_names=fn.order2_stage_names, unknown_names=fn.order2_unknown_names)
+            max_abs_psi0=max_abs_psi0, reused_stress=reused, state_names=names["state_names"],
+            stage_names=names["stage_names"], unknown_names=names["unknown_names"], order=k)
 
 
-#: The outputs :meth:`FastSizing._order2` reads, in its order.
-_ORDER2_KEYS = tuple(ORDER2_PREFIX + name for name in (
-    "status", "steps", "regrades", "attempts", "r_star", "r_wall", "W_over_R", "estimate", "curve_estimate",
-    "relative_estimate", "u_fine", "grid", "nodes", "rates", "curves_r", "iterations", "residual", "min_margin",
-    "max_abs_psi0", "reused_stress"))
+def _order_keys(k: int) -> tuple:
+    """The outputs :meth:`FastSizing._order_k` reads for order k, in its order."""
+    return tuple(order_prefix(k) + name for name in (
+        "status", "steps", "regrades", "attempts", "r_star", "r_wall", "W_over_R", "estimate", "curve_estimate",
+        "relative_estimate", "u_fine", "grid", "nodes", "rates", "curves_r", "iterations", "residual", "min_margin",
+        "max_abs_psi0", "reused_stress"))
 
 
 def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
@@ -2246,7 +2431,7 @@ def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str
     if status == VELOCITY_SINGULAR:
         return (f"{where}undefined: |psi0| reaches {math.degrees(get('max_abs_psi0')):.4g} deg >= 45 deg "
                 f"in the gap, where the velocity equations (3.12)-(3.14) are singular (a stagnant zone); the "
-                f"order-2 stress needs the velocities of orders 0 and 1")
+                f"order-{order} stress needs the velocities of the orders below")
     return where + FAST_STATUS[NON_FINITE][1]
 
 

@@ -33,7 +33,7 @@ import numpy as np
 from hoppercas.errors import SolverError
 from hoppercas.ladder import Ladder, ladder_for
 from hoppercas.methods import shooting
-from hoppercas.methods.fast import AS_STATUS, FastOutcome, FastSizing, FixedStepShooting
+from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
 from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
 from hoppercas.model import equations
@@ -314,23 +314,35 @@ class _FastRung:
 
     @staticmethod
     def _expansion(out, kind, material, hopper):
-        """Orders 0–2 of an order-2 outcome as an ExpansionSizing, or None where its order 2 is not
-        answered (then the reference decides).  Orders 0 and 1 are the order-1 fast path's, exactly."""
-        if not out.success or AS_STATUS[out.order2.status] is not Status.OK:
+        """Orders 0 … K of an outcome of order K >= 2 as an ExpansionSizing, or None where orders 0 and 1
+        are not answered.  Orders 0 and 1 are the order-1 fast path's, exactly; an order the fast path
+        does not answer is None, with its reason, and the first such order's status is the status
+        (:func:`size_insert` then asks the reference, except under ``fast-only``)."""
+        if not out.success:
             return None
-        W_over_R = tuple(out.W_over_R.tolist())
-        error, ratios, verdict = judge_series(W_over_R, 2)
-        return ExpansionSizing(method="fast", characteristics=kind, order=2, status=Status.OK,
-                               message=out.order2.reason, material=material, hopper=hopper,
-                               r_star_by_order=tuple(out.r_star.tolist()), r_wall_by_order=tuple(out.r_wall.tolist()),
-                               W_over_R_by_order=W_over_R, reasons_by_order=(None, None, None),
-                               stress_term_ratio_by_order=(None, None, None), expansion_error_W_over_R=error,
-                               correction_ratios=ratios, verdict=verdict,
-                               diagnostics={"relative_estimates": tuple(out.relative_estimates.tolist())})
+        K = out.order
+        statuses = [AS_STATUS[part.status] for part in out.higher]
+        failed = [part for part, status in zip(out.higher, statuses) if status is not Status.OK]
+
+        def defined(values):
+            return tuple(None if not math.isfinite(x) else float(x) for x in values.tolist())
+
+        W_over_R = defined(out.W_over_R)
+        error, ratios, verdict = judge_series(W_over_R, K)
+        reasons = (None, None) + tuple(None if part.success else part.reason for part in out.higher)
+        return ExpansionSizing(method="fast", characteristics=kind, order=K,
+                               status=AS_STATUS[failed[0].status] if failed else Status.OK,
+                               message=failed[0].reason if failed else out.higher[-1].reason,
+                               material=material, hopper=hopper, r_star_by_order=defined(out.r_star),
+                               r_wall_by_order=defined(out.r_wall), W_over_R_by_order=W_over_R,
+                               reasons_by_order=reasons, stress_term_ratio_by_order=(None,) * (K + 1),
+                               expansion_error_W_over_R=error, correction_ratios=ratios, verdict=verdict,
+                               diagnostics={"relative_estimates": tuple(out.relative_estimates.tolist()),
+                                            "status_by_order": tuple(int(AS_STATUS[s]) for s in out.status_by_order)})
 
     def solve(self, options: FixedStepShooting, material, hopper, guess, order: int = 1):
-        """Orders 0 and 1 as a SizingResult; with ``order=2`` one call of the order-2 fast path, whose
-        order 2 (where answered) is the result's ``expansion``."""
+        """Orders 0 and 1 as a SizingResult; with ``order`` K >= 2 one call of the order-K fast path, whose
+        orders 0 … K are the result's ``expansion``."""
         fast = self._built(options, order)
         out = fast.solve(parameter_vector(material, hopper), _fast_guess(guess))
         status = AS_STATUS[out.status]
@@ -347,7 +359,7 @@ class _FastRung:
                             r_star_order1=float(out.r_star[1]), r_wall_order0=float(out.r_wall[0]),
                             r_wall_order1=float(out.r_wall[1]), curves=out.curves(), fields=fields,
                             warm_start=FastWarmStart(out), diagnostics=diag,
-                            expansion=self._expansion(out, self.kind, material, hopper) if order == 2 else None)
+                            expansion=self._expansion(out, self.kind, material, hopper) if order >= 2 else None)
 
 
 def _fast_guess(guess):
@@ -637,8 +649,8 @@ class SizingSolver:
         require_problem(material, hopper)
         if initial_guess is not None and not isinstance(initial_guess, SizingResult):
             raise ValueError(f"initial_guess must be a SizingResult or None, got {type(initial_guess).__name__}")
-        if isinstance(order, bool) or order not in (1, 2):
-            raise ValueError(f"order must be 1 or 2, got {order!r}")
+        if isinstance(order, bool) or order not in FAST_ORDERS:
+            raise ValueError(f"order must be one of {FAST_ORDERS}, got {order!r}")
 
         def solve_rung(rung, material, hopper, guess):
             return self._solve_rung(rung, material, hopper, guess, order)
@@ -684,9 +696,11 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         See :class:`SizingSolver`; a cached solver per setting is reused.
     order : int
         1 (default): without and with the first-order correction.  K >= 2 adds the expansion to
-        order K and with it the error bar of the corrected W/R: order 2 by the fast path where the
-        ladder has it and it answers, otherwise (and for K >= 3) by
-        :func:`hoppercas.tasks.expansion.size_by_order` (IPOPT for ``method="nlp"``, else shooting).
+        order K and with it the error bar of the corrected W/R: orders 2 … K by the fast path where
+        the ladder has it and it answers every order, otherwise by
+        :func:`hoppercas.tasks.expansion.size_by_order` (IPOPT for ``method="nlp"``, else shooting);
+        under ``method="fast-only"`` by the fast path alone, an order it does not answer reported
+        with its status and reason in ``result.expansion``.
     initial_guess : SizingResult, optional
     check : bool
         Raise :class:`SolverError` unless both orders were found.
@@ -701,10 +715,12 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= MAX_ORDER:
         raise ValueError(f"order must be an integer in [1, {MAX_ORDER}], got {order!r}")
     solver = sizing_solver(characteristics, method)
-    # Order 2 by the fast rung comes with orders 0 and 1 from one compiled call (result.expansion).
-    result = solver.solve(material, hopper, initial_guess=initial_guess, check=check, order=2 if order == 2 else 1)
-    if order >= 2 and result.expansion is None:
-        # Order >= 3, or order 2 not answered by the fast path: IPOPT or the reference.
+    # Orders 2 … K by the fast rung come with orders 0 and 1 from one compiled call (result.expansion).
+    result = solver.solve(material, hopper, initial_guess=initial_guess, check=check,
+                          order=order if order in FAST_ORDERS else 1)
+    fast_only = all(rung.method == "fast" for rung in solver.ladder.rungs)
+    if order >= 2 and not fast_only and (result.expansion is None or not result.expansion.success):
+        # Orders >= 2 not answered by the fast path (or not by it alone): IPOPT or the reference.
         t0 = time.perf_counter()
         expansion = size_by_order(material, hopper, order, characteristics,
                                   method="nlp" if method == "nlp" else "shooting")
