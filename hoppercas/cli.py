@@ -116,9 +116,13 @@ def _build_parser():
 
 
 def _inputs(args):
+    from hoppercas.tasks.sweep import check_supported
+
     material = Material(args.delta, wall_friction=args.wall_friction, mu=args.mu,
                         insert_wall_friction=args.insert_wall_friction, insert_mu=args.insert_mu)
-    return material, Hopper(args.half_angle, a=args.a)
+    hopper = Hopper(args.half_angle, a=args.a)
+    check_supported(hopper)
+    return material, hopper
 
 
 def _describe(command, material, hopper):
@@ -134,6 +138,22 @@ def _exit_code(result) -> int:
     if not result.success:
         print(f"hoppercas: {result.status.name}: {result.message}", file=sys.stderr)
     return result.status.exit_code
+
+
+def _make_folders(*directories) -> None:
+    """The one rule for missing output folders: create them (after the inputs are checked), and say so."""
+    from hoppercas.files import make_directories
+
+    for directory in directories:
+        created = make_directories(directory)
+        if created is not None:
+            print(f"hoppercas: created directory {created}", file=sys.stderr)
+
+
+def _folder_of(path) -> str:
+    import os
+
+    return os.path.dirname(os.path.abspath(path))
 
 
 def _json_safe(value):
@@ -215,12 +235,20 @@ def _size(args):
                 print(f"{f'order {k}':22s}" + "".join(f"{v:12.6g}" if v is not None else f"{'undefined':>12s}"
                                                      for v in cells))
             error = result.expansion_error_W_over_R
-            caveat = (" (on one ratio of corrections: --order 3 for a firmer verdict)"
-                      if e.order == 2 and result.expansion_verdict != "undefined" else "")
+            series = result.expansion_verdict
+            if series == "converging":
+                series += (" on one ratio of corrections (weak evidence: --order 3)" if e.order == 2 else
+                           f" on {e.order - 1} ratios of corrections")
             print(f"expansion error of the corrected W/R: {'undefined' if error is None else f'{error:.3g}'}; "
-                  f"verdict: {result.expansion_verdict}{caveat} (orders 0..{e.order} by {e.method})")
+                  f"verdict: {_order1_trust(hopper.half_angle)}; series of orders 0..{e.order} (by {e.method}): "
+                  f"{series}")
             for k, why in enumerate(e.reasons_by_order):
-                if why:
+                if not why:
+                    continue
+                if k <= 1 and out[f"W_over_R_order{k}"] is not None:  # given above, by the sizing itself
+                    print(f"  the expansion's own order-{k} solve failed (order {k} above is the sizing's, "
+                          f"answered by {result.answered_by}): {why}")
+                else:
                     print(f"  order {k} undefined: {why}")
         else:
             print("expansion error: not computed (--order 1; --order 2 or more adds it, docs/expansion.md)")
@@ -228,6 +256,25 @@ def _size(args):
         print(f"solve time: {out['solve_time_s']:.3g} s"
               + (f" (+ {extra:.3g} s for the expansion)" if extra is not None else ""))
     return _exit_code(result)
+
+
+#: How far order 1 can be trusted, from the study of docs/expansion.md (section 7, mu = 0.2, delta 30-45 deg,
+#: half angle 10-40 deg, orders 0..4): (highest half angle in degrees, the verdict) in increasing order.
+ORDER1_TRUST = ((20.0, "order 1 trusted to a few per cent (half angle <= 20 deg in docs/expansion.md)"),
+                (34.999, "order 1 marginal (half angle 25-30 deg in docs/expansion.md: orders 3-4 move W/R "
+                         "by 4-32 %)"),
+                (90.0, "order 1 not to be trusted (half angle >= 35 deg in docs/expansion.md)"))
+#: The half angles the study of docs/expansion.md covered, degrees.
+ORDER1_STUDY_RANGE = (10.0, 40.0)
+
+
+def _order1_trust(half_angle: float) -> str:
+    """The printed verdict on order 1: never more than the convergence study in docs/expansion.md supports."""
+    verdict = next(text for top, text in ORDER1_TRUST if half_angle <= top)
+    lo, hi = ORDER1_STUDY_RANGE
+    if not lo <= half_angle <= hi:
+        verdict += f", extrapolated: the study covers {lo:g}-{hi:g} deg"
+    return verdict
 
 
 def _stagnant(args):
@@ -241,9 +288,11 @@ def _stagnant(args):
         print(_describe("stagnant", material, hopper))
         print(f"answered by {result.answered_by or 'none'}; status {int(result.status)} ({result.status.name}): "
               f"{result.message}")
-        if result.success:
-            print(f"theta* = {result.theta_star_deg:.6f} deg; stagnant zone: "
-                  f"{'yes' if result.has_stagnant_zone else 'no'}; psi_w = {result.psi_w_deg:.6f} deg")
+        if result.success and result.has_stagnant_zone:
+            print(f"stagnant zone: yes, beyond theta* = {result.theta_star_deg:.6f} deg; "
+                  f"psi_w = {result.psi_w_deg:.6f} deg")
+        elif result.success:  # no theta*: psi0 never reaches 45 deg (JSON: theta_star_deg = the half angle)
+            print(f"stagnant zone: none; psi_w = {result.psi_w_deg:.6f} deg")
     return _exit_code(result)
 
 
@@ -287,8 +336,13 @@ def _sweep(args):
         except ValueError as exc:
             raise ValueError(f"{flag} {value:g} is outside the valid range: {exc}") from None
     values = np.linspace(args.start, args.stop, args.steps)
-    result = sweep(args.task, args.param, values, base, method=args.method, workers=args.workers,
-                   progress=args.progress)
+    _make_folders(*(_folder_of(p) for p in (args.out, args.plot) if p))
+    try:
+        result = sweep(args.task, args.param, values, base, method=args.method, workers=args.workers,
+                       progress=args.progress)
+    except KeyboardInterrupt:
+        print("hoppercas: interrupted; nothing written", file=sys.stderr)
+        return 130
     columns = _SWEEP_COLUMNS[args.task]
     print(f"hoppercas sweep: task {args.task}, {args.param} from {args.start:g} to {args.stop:g} "
           f"({args.steps} values), method {args.method}, {result.wall_time_s:.3g} s")
@@ -319,6 +373,7 @@ def _bench(args):
         raise ValueError(f"--repeats must lie in [1, 1000], got {args.repeats}")
     if args.plot:
         check_output_path(args.plot, (".png",), "--plot")  # before the bench, not after it
+        _make_folders(_folder_of(args.plot))
     rows = run_bench(quick=args.quick, repeats=args.repeats)
     print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.plot:
@@ -339,13 +394,10 @@ def _export(args):
 
     from hoppercas.codegen.compiler import compile_shared
     from hoppercas.codegen.export import WHAT, export
+    from hoppercas.files import check_output_directory
 
-    out = os.path.abspath(args.out)
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise ValueError(f"--out must be a directory, got the file {args.out!r}")
-    parent = out if os.path.isdir(out) else os.path.dirname(out)
-    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
-        raise ValueError(f"--out: cannot write into {parent!r}")
+    check_output_directory(args.out, "--out")
+    _make_folders(args.out)
     files = export(args.out, tuple(args.what) if args.what else WHAT)
     for f in files:
         print(f)
@@ -407,11 +459,20 @@ def _design(args):
     from hoppercas.tasks.design_check import check_design
 
     design = _design_inputs(args)
+    if args.out:
+        from hoppercas.files import check_output_directory
+
+        check_output_directory(args.out, "--out")
+        _make_folders(args.out)
     paths = output_paths(args.out) if args.out else None  # checked before any work starts
     check = check_design(design)
     written = write_outputs(check, paths) if paths else None
     if args.json:
         out = check.as_dict()
+        sizing = getattr(check, "sizing", None)  # the keys every JSON output carries
+        out.setdefault("status_name", Status(check.status).name)
+        out.setdefault("answered_by", getattr(sizing, "answered_by", "") or "")
+        out.setdefault("attempts", [a.as_dict() for a in getattr(sizing, "attempts", ())])
         if written:
             out["files"] = written["paths"]
             out["drawing_dimensions"] = written["dimensions"]
@@ -465,6 +526,7 @@ def _massflow(args):
         from hoppercas.files import atomic_path, check_output_path
 
         check_output_path(args.chart, (".png",), "--chart")
+        _make_folders(_folder_of(args.chart))
         with atomic_path(args.chart) as tmp:  # a reader never sees a half-written chart
             plotting.plot_mass_flow_chart(tmp, method=args.method)
         print(f"wrote {args.chart}")
@@ -477,17 +539,15 @@ def _massflow(args):
         print(json.dumps(_json_safe(result.as_dict())))
     else:
         print(f"hoppercas massflow: delta = {result.delta:g} deg, wall friction = {result.wall_friction:g} deg")
-        print(f"method {result.method}; status {result.status}: {result.message}")
+        print(f"answered by {result.answered_by or 'none'}; status {int(result.status)} ({result.status.name}): "
+              f"{result.message}")
         if result.success:
             closed = "undefined" if result.closed_form_deg is None else f"{result.closed_form_deg:.6f} deg"
             print(f"theta_max = {result.theta_max_deg:.6f} deg ({result.limit}); closed form theta_c = {closed}")
             if result.mass_flow is not None:
                 print(f"half angle {result.half_angle:g} deg: {'mass flow' if result.mass_flow else 'no mass flow'} "
                       f"(radial stress field {'exists' if result.mass_flow else 'does not exist'})")
-    if not result.success:
-        print(f"hoppercas: {result.message}", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_OK
+    return _exit_code(result)
 # --- end massflow --------------------------------------------------------------------------------
 # ---------------------------------------------------------------------------
 # atlas: a task on a grid of parameters (hoppercas.tasks.atlas); a self-contained block
@@ -577,15 +637,15 @@ def _atlas(args):
 
 def _run_atlas(args, grid, base, total):
     import collections
-    import os
 
-    from hoppercas.tasks.atlas import atlas, check_atlas_output, remove_resume_store, status_meanings, write_atlas
+    from hoppercas.files import check_output_directory, check_output_path
+    from hoppercas.tasks.atlas import (OUTPUT_EXTENSIONS, atlas, check_atlas_output, remove_resume_store,
+                                       status_meanings, write_atlas)
 
-    out = check_atlas_output(args.out)
+    out = check_atlas_output(check_output_path(args.out, OUTPUT_EXTENSIONS, "--out"))
     if args.plot:
-        if os.path.exists(args.plot) and not os.path.isdir(args.plot):
-            raise ValueError(f"--plot must be a directory, got the file {args.plot!r}")
-        os.makedirs(args.plot, exist_ok=True)
+        check_output_directory(args.plot, "--plot")
+    _make_folders(_folder_of(out), *([args.plot] if args.plot else []))
     parts = out + ".parts"
     if not args.resume:
         remove_resume_store(parts)  # a stale store of an earlier run: start afresh (--resume reuses it)

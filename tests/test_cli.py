@@ -104,15 +104,31 @@ def test_size_table(capsys):
     text = capsys.readouterr().out
     assert "without correction" in text and "with correction" in text and "W/R" in text
     assert "order 2" in text and "expansion error of the corrected W/R" in text  # the default table shows it
-    assert "verdict: converging (on one ratio of corrections" in text
-    # no solution (Phi = delta): the verdict is undefined, without the hint about a firmer verdict
+    # the printed verdict never claims more than docs/expansion.md's study: at 35 deg order 1 is not trusted
+    assert "verdict: order 1 not to be trusted (half angle >= 35 deg" in text
+    assert "series of orders 0..2 (by fast): converging on one ratio of corrections (weak evidence" in text
+    # no solution (Phi = delta): the series is undefined, without the hint about a firmer verdict
     assert main(["size", "--delta", "40", "--wall-friction", "40", "--half-angle", "35"]) == 3
     text = capsys.readouterr().out
-    assert "verdict: undefined (orders 0..2" in text and "firmer verdict" not in text
+    assert "series of orders 0..2 (by shooting): undefined" in text and "weak evidence" not in text
+
+
+@pytest.mark.parametrize("half_angle, trust", [(15, "trusted to a few per cent"), (30, "marginal"),
+                                               (40, "not to be trusted"), (5, "extrapolated")])
+def test_printed_verdict_follows_the_study(half_angle, trust):
+    from hoppercas.cli import _order1_trust
+
+    assert trust in _order1_trust(half_angle) and "converging" not in _order1_trust(half_angle)
+
+
+def test_stagnant_without_a_zone_prints_no_theta_star(capsys):
+    assert main(["stagnant", "--delta", "40", "--wall-friction", "20", "--half-angle", "30"]) == 0
+    text = capsys.readouterr().out
+    assert "stagnant zone: none" in text and "theta*" not in text.splitlines()[-1]
 
 
 def test_size_default_json_answers_by_auto_with_the_expansion(capsys):
-    """Issue 13's and 15's 'done when': auto answers, with its trail, and W/R of orders 0..2 with the error bar;
+    """Auto answers, with its trail, and W/R of orders 0..2 with the error bar;
     orders 0 and 1 of the list are the answer's own."""
     from hoppercas import Hopper, Material, size_insert
 
@@ -170,7 +186,21 @@ BAD_INPUTS = [
     (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
       "--half-angle", "30", "--out", "OUT/a.csv", "--plot", "OUT/fig.xyz"], "--plot"),
     (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
-      "--half-angle", "30", "--out", "/nonexistent/x.csv"], "--out"),
+      "--half-angle", "30", "--out", "/proc/missing/x.csv"], "--out"),
+    (["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30", "--out", "OUT/file.txt/x.csv"], "--out"),
+    (["atlas", "--task", "size", "--grid", "half_angle=20:30:2", "--delta", "40", "--wall-friction", "10",
+      "--out", "/proc/missing/a.csv"], "--out"),
+    (["atlas", "--task", "size", "--grid", "half_angle=20:30:2", "--delta", "40", "--wall-friction", "10",
+      "--out", "OUT/a.csv", "--plot", "OUT/file.txt"], "--plot"),
+    (["massflow", "--chart", "/proc/missing/c.png"], "--chart"),
+    (["size", "--delta", "40", "--wall-friction", "23", "--half-angle", "35", "--a", "1e300"], "a must lie in"),
+    (["size", "--delta", "40", "--wall-friction", "23", "--half-angle", "1e-9"], "half_angle must lie in [1, 89]"),
+    (["solve", "--delta", "40", "--wall-friction", "23", "--half-angle", "30", "--a", "1e-9"], "a must lie in"),
+    (["sweep", "--task", "size", "--param", "a", "--from", "1", "--to", "1e300", "--delta", "40",
+      "--wall-friction", "23", "--half-angle", "30"], "--to"),
+    (["design", "--delta", "40", "--wall-friction", "20", "--density", "800", "--half-angle", "30",
+      "--outlet-diameter", "0.3", "--height", "2", "--insert-height", "0.5", "--out", "/proc/missing"], "--out"),
     (["bench", "--plot", "/proc/x.png"], "--plot"),
     (["bench", "--repeats", "0"], "--repeats"),
     (["export", "--out", "OUT/file.txt"], "--out"),
@@ -225,3 +255,17 @@ def test_cache_directory_honours_xdg_cache_home(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", "relative/path")  # not absolute: ignored, as the XDG spec says
     monkeypatch.setenv("HOME", str(tmp_path / "home"))
     assert cache_directory() == str(tmp_path / "home" / ".cache" / "hoppercas")
+
+
+def test_missing_output_folders_are_created_and_said(tmp_path, capsys):
+    """One rule on every command: a missing output folder is created, and a line on stderr says so."""
+    chart = tmp_path / "a" / "b" / "chart.png"
+    from hoppercas.files import check_output_path, make_directories
+
+    assert check_output_path(chart, (".png",), "--chart") == str(chart)
+    assert not (tmp_path / "a").exists()  # checking creates nothing
+    assert make_directories(chart.parent) == str(tmp_path / "a")
+    assert make_directories(chart.parent) is None
+    code = main(["export", "--out", str(tmp_path / "x" / "y"), "--what", "rhs"])
+    assert code == 0 and (tmp_path / "x" / "y").is_dir()
+    assert f"hoppercas: created directory {tmp_path / 'x'}" in capsys.readouterr().err

@@ -228,7 +228,12 @@ def test_cli_exit_codes(capsys, tmp_path):
     assert len(err.strip().splitlines()) == 1 and "delta" in err
     assert main(["massflow", "--delta", "60", "--wall-friction", "50", "--json"]) == 3
     assert json.loads(capsys.readouterr().out)["mass_flow"] is None
-    assert main(["massflow", "--chart", str(tmp_path / "missing" / "c.png")]) == 2
+    (tmp_path / "file").write_text("x")
+    assert main(["massflow", "--chart", str(tmp_path / "file" / "c.png")]) == 2  # a file where a folder is
+    assert main(["massflow", "--delta", "40", "--wall-friction", "20", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["status_name"] == "OK" and out["answered_by"] == "shooting"
+    assert [a["method"] for a in out["attempts"]] == ["shooting"] and out["attempts"][0]["status"] == 0
     assert main(["massflow", "--delta", "40", "--mu", "0.3"]) == 0
 
 

@@ -123,7 +123,10 @@ def test_progress_is_tqdm_on_stderr(capsys):
     assert "sweep stagnant" in err and "2/2" in err
 
 
-def test_cli_sweep_checks_out_before_work(tmp_path, capsys):
+def test_cli_sweep_creates_missing_output_folders_and_says_so(tmp_path, capsys):
+    out = tmp_path / "nowhere" / "deeper" / "r.csv"
     code = main(["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--steps", "2",
-                 "--delta", "40", "--half-angle", "35", "--out", str(tmp_path / "nowhere" / "r.csv")])
-    assert code == 2 and "does not exist" in capsys.readouterr().err
+                 "--delta", "40", "--half-angle", "35", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 0 and out.exists()
+    assert f"created directory {tmp_path / 'nowhere'}" in err

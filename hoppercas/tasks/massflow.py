@@ -32,7 +32,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model import cone, equations
 from hoppercas.model.parameters import Hopper, Material
-from hoppercas.status import Status, StatusResult
+from hoppercas.status import Attempt, Status, StatusResult
 
 __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form_deg", "METHODS",
            "NLP_TRANSCRIPTION", "RTOL"]
@@ -93,6 +93,10 @@ class MassFlowLimit(StatusResult):
         "fold": θ_max is the maximum of θW(σ(0)), two fields meet there; "branch_end": θ_max is the
         σ(0) → 0 end of the branch, θ_c exactly (a supremum, not attained).
     diagnostics : dict
+    answered_by : str
+        The method whose answer this is ("shooting", "nlp"; "" on failure).
+    attempts : tuple of Attempt
+        Every method tried, in order, with its status, reason and time.
     """
 
     delta: float
@@ -112,6 +116,8 @@ class MassFlowLimit(StatusResult):
     mass_flow: bool | None = None
     limit: str | None = None
     diagnostics: dict = field(default_factory=dict, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
 
     def stresses(self) -> dict:
         """t_rr, t_rθ, t_θθ, t_φφ of the field at the limit (units ρ g r), arrays like ``theta_deg``."""
@@ -126,8 +132,9 @@ class MassFlowLimit(StatusResult):
         return {"delta": self.delta, "wall_friction": self.wall_friction, "theta_max_deg": self.theta_max_deg,
                 "closed_form_deg": self.closed_form_deg, "half_angle": self.half_angle, "mass_flow": self.mass_flow,
                 "psi_w_deg": self.psi_w_deg, "limit": self.limit, "sigma_axis": self.sigma_axis, "status": int(self.status),
-                "success": self.success, "message": self.message, "method": self.method,
-                "solve_time_s": self.solve_time_s}
+                "status_name": self.status.name, "success": self.success, "message": self.message,
+                "method": self.method, "answered_by": self.answered_by,
+                "attempts": [a.as_dict() for a in self.attempts], "solve_time_s": self.solve_time_s}
 
 
 def _frozen(values) -> np.ndarray:
@@ -515,6 +522,11 @@ def _branch_end(material: Material):
                        "sigma(0) -> 0 (not attained)"}
 
 
+#: The methods' settings, in words (an Attempt's ``settings``).
+_SETTINGS = {"shooting": f"RK4 scan of {SCAN_CANDIDATES} sigma(0), then CVODES + Newton on the fold (rtol {RTOL:g})",
+             "nlp": f"IPOPT on MultipleShooting(N={NLP_TRANSCRIPTION.N}, rk4, substeps={NLP_TRANSCRIPTION.substeps})"}
+
+
 def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
                     half_angle=None) -> MassFlowLimit:
     """Jenike's mass-flow limit θ_max of a conical hopper for internal friction δ and wall friction Φ_w.
@@ -554,9 +566,12 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
               "psi_w_deg": math.degrees(material.psi_w_hopper), "half_angle": hopper.half_angle if hopper else None}
     order = {"auto": ("shooting", "nlp"), "shooting": ("shooting",), "nlp": ("nlp",)}[method]
 
+    trail = []
+
     def failed(status, message, diag=None, name=order[0]):
         return MassFlowLimit(theta_max_deg=None, status=_status(status), message=message, method=name,
-                             solve_time_s=time.perf_counter() - t_start, diagnostics=diag or {}, **common)
+                             solve_time_s=time.perf_counter() - t_start, diagnostics=diag or {},
+                             attempts=tuple(trail), **common)
 
     if math.cos(2 * material.psi_w_hopper) + math.sin(material.delta_rad) <= SINGULAR_MARGIN:
         return failed("no_solution", "the wall value psi_w lies on the stress singularity cos 2psi + sin delta = 0 "
@@ -569,8 +584,11 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
     attempts, fold, name = {}, None, order[0]
     if bracket is not None:
         for name in order:
+            t_try = time.perf_counter()
             out = (_shooting if name == "shooting" else _nlp)(material, bracket)
             attempts[name] = {k: out.get(k) for k in ("status", "message", "iterations", "theta_w")}
+            trail.append(Attempt(name, _SETTINGS[name], _status(out["status"]), out["message"],
+                                 time.perf_counter() - t_try))
             if out["status"] == "ok":
                 fold = out
                 break
@@ -584,6 +602,8 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
     elif end is not None and (fold is not None or bracket is None
                               or bracket[1] <= end["theta_w"] + SCAN_RESOLUTION):
         chosen, limit = end, "branch_end"
+        trail.append(Attempt("shooting", "the closed form theta_c, checked by CVODES + Newton near sigma(0) = 0",
+                             Status.OK, end["message"], 0.0))
         if fold is None and bracket is not None:
             diag["note"] = (f"no fold resolved; the scan's maximum is within {SCAN_RESOLUTION:g} rad of "
                             f"theta_c, the value returned")
@@ -596,7 +616,8 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
         theta_max_deg=theta_max, status=_status("ok"), message=chosen["message"], method=name,
         solve_time_s=time.perf_counter() - t_start, sigma_axis=chosen["sigma0"], theta_deg=_frozen(th),
         sigma=_frozen(sig), psi_deg=_frozen(psi), limit=limit,
-        mass_flow=None if hopper is None else bool(hopper.half_angle <= theta_max), diagnostics=diag, **common)
+        mass_flow=None if hopper is None else bool(hopper.half_angle <= theta_max), diagnostics=diag,
+        answered_by="shooting" if limit == "branch_end" else name, attempts=tuple(trail), **common)
 
 
 def mass_flow_verdict(material: Material, half_angle, *, method: str = "auto") -> bool | None:
