@@ -97,3 +97,39 @@ def test_one_built_problem_serves_many_materials():
     assert abs(again.values["theta_w"] - first.values["theta_w"]) > 1e-3
     with pytest.raises(ValueError, match="material must be"):
         shared.solve("sand")
+
+
+def _problem():
+    return DesignProblem(Material(40, mu=0.2), Hopper(30), free={"theta_w": (15, 40), "a": (0.2, 10)})
+
+
+@pytest.mark.parametrize("case", ["contradictory", "nan_objective", "unknown_option", "unreachable"])
+def test_impossible_designs_end_in_a_status_not_an_error(case):
+    """Contradictory or unreachable constraints, a NaN objective, an unknown IPOPT option: success=False with a
+    Status and the cause named; no CasADi error escapes, and no value outside its bounds is reported."""
+    from hoppercas import Status
+
+    prob, options, budget = _problem(), None, 60.0
+    if case == "contradictory":
+        prob.subject_to(prob.W >= 0.4)
+        prob.subject_to(prob.W <= 0.3)
+        prob.minimize(prob.a)
+    elif case == "nan_objective":
+        prob.minimize(prob.a * float("nan"))
+    elif case == "unknown_option":
+        prob.minimize(prob.a)
+        options = {"no_such_option": 1}
+    else:
+        prob.subject_to(prob.R >= 1e6)
+        prob.minimize(prob.a)
+        budget = 1.0  # IPOPT stops at the budget, or earlier with a failure of its own: either way, a status
+    result = prob.solve(ipopt_options=options, budget_s=budget)
+    assert not result.success and isinstance(result.status, Status)
+    assert result.values == {} and result.hopper is None
+    expected = {"contradictory": (Status.NOT_CONVERGED, "Infeasible_Problem_Detected"),
+                "nan_objective": (Status.INVALID_INPUT, "NaN"),
+                "unknown_option": (Status.INVALID_INPUT, "no_such_option"),
+                "unreachable": (Status.NOT_CONVERGED, "IPOPT")}[case]
+    assert result.status is expected[0] and expected[1] in result.message, result.message
+    with pytest.raises(ValueError, match="budget_s"):
+        prob.solve(budget_s=0)

@@ -20,6 +20,7 @@ constraint must hold.
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import dataclass, field
 
@@ -37,11 +38,34 @@ from hoppercas.tasks.sizing import insert_geometry, sizing_solver
 from hoppercas.model.stages import sizing_stage_name, stage
 from hoppercas.methods.transcription import MultipleShooting
 
-__all__ = ["DesignProblem", "DesignResult", "DESIGN_VARIABLES", "QUANTITIES"]
+__all__ = ["DesignProblem", "DesignResult", "DESIGN_VARIABLES", "QUANTITIES", "DEFAULT_BUDGET_S"]
 
 DESIGN_VARIABLES = ("theta_w", "a")
 QUANTITIES = ("r_star", "R", "W", "W_over_R", "r_wall")
 _RECHECK_TOLERANCE = TOLERANCES["design_constraint"]
+#: Seconds IPOPT may run in a design solve, unless ``budget_s`` says otherwise.
+DEFAULT_BUDGET_S = 60.0
+#: IPOPT's return statuses of a converged run.
+_CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: IPOPT's failing return statuses → (Status, the likely cause, in words).
+_IPOPT_FAILURES = {
+    "Infeasible_Problem_Detected": (Status.NOT_CONVERGED, "no design satisfies the constraints near the start: "
+                                    "they are contradictory (e.g. W >= 0.4 and W <= 0.3) or cannot be met within "
+                                    "the free variables' bounds"),
+    "Restoration_Failed": (Status.NOT_CONVERGED, "IPOPT could not find a feasible point: a constraint is probably "
+                           "unreachable within the free variables' bounds (e.g. R >= 1e6 with a <= 10)"),
+    "Invalid_Number_Detected": (Status.INVALID_INPUT, "the objective or a constraint evaluates to NaN or inf "
+                                "(check the expressions given to minimize() and subject_to())"),
+    "Maximum_Iterations_Exceeded": (Status.NOT_CONVERGED, "IPOPT's iteration limit was reached"),
+    "Maximum_CpuTime_Exceeded": (Status.NOT_CONVERGED, "IPOPT's CPU-time limit was reached"),
+    "Maximum_WallTime_Exceeded": (Status.NOT_CONVERGED, "the budget ran out"),
+    "Search_Direction_Becomes_Too_Small": (Status.NOT_CONVERGED, "IPOPT's steps became too small"),
+    "Diverging_Iterates": (Status.NOT_CONVERGED, "IPOPT's iterates diverged: the objective is probably unbounded "
+                           "within the bounds"),
+    "Error_In_Step_Computation": (Status.NOT_CONVERGED, "IPOPT could not compute a step"),
+    "Invalid_Option": (Status.INVALID_INPUT, "an IPOPT option has an invalid value (ipopt_options)"),
+}
+_UNKNOWN_OPTION = re.compile(r"No such IPOPT option: (\S+)")
 
 
 @dataclass(frozen=True)
@@ -51,11 +75,15 @@ class DesignResult(StatusResult):
     Attributes
     ----------
     status : Status
-        0 optimum found and re-checked; 1 IPOPT did not converge; 4 the re-check failed.
+        OK (optimum found and re-checked); NOT_CONVERGED (IPOPT gave up: infeasible or unreachable
+        constraints, its restoration failed, the budget ran out; the message names IPOPT's return
+        status and the likely cause); INVALID_INPUT (an unknown IPOPT option, or an objective or
+        constraint that evaluates to NaN or inf); RECHECK_FAILED (the independent re-check rejected it).
     message : str
     values : dict
         Every named quantity at the optimum: ``theta_w`` (deg), ``a``, and ``r_star``, ``R``, ``W``,
-        ``W_over_R``, ``r_wall`` with suffixes ``_order0`` and ``_order1``.
+        ``W_over_R``, ``r_wall`` with suffixes ``_order0`` and ``_order1``; empty unless IPOPT
+        converged to a point within the free variables' bounds (never values outside them).
     objective : float
     hopper : Hopper
         The optimal geometry.
@@ -189,7 +217,7 @@ class DesignProblem:
         self.minimize(-expr)
 
     def solve(self, material: Material | None = None, *, check: bool = False, ipopt_options: dict | None = None,
-              method="auto") -> DesignResult:
+              method="auto", budget_s: float = DEFAULT_BUDGET_S) -> DesignResult:
         """Solve with IPOPT from the sizing solution of the starting design, then re-check.
 
         Parameters
@@ -206,9 +234,23 @@ class DesignProblem:
             resampled onto the design's grid.  Where they lack a state of the sizing stage (the
             shooting reference carries only the stresses), the sizing NLP on the design's own grid
             gives the start instead.
+        budget_s : float
+            Seconds IPOPT may run (its ``max_wall_time``; a constant, so that the built solver is
+            reused); the start's sizing and the re-check come on top.  Default :data:`DEFAULT_BUDGET_S`.
+
+        Returns
+        -------
+        DesignResult
+            ``success=False`` with a status and a message naming the cause where IPOPT fails; no
+            CasADi error escapes.
         """
         if self._objective is None:
             raise ValueError("set an objective with minimize() or maximize() before solve()")
+        if isinstance(budget_s, bool) or not isinstance(budget_s, (int, float)) or not budget_s > 0 \
+                or math.isnan(budget_s):
+            raise ValueError(f"budget_s must be a positive number of seconds, got {budget_s!r}")
+        if ipopt_options is not None and not isinstance(ipopt_options, dict):
+            raise ValueError(f"ipopt_options must be a dict of IPOPT options, got {type(ipopt_options).__name__}")
         material = self.material if material is None else material
         require_problem(material, self.hopper)
         start = self._start_design()
@@ -233,25 +275,58 @@ class DesignProblem:
         # the exact Hessian of the RK4 graph costs seconds to generate (measured: 12 s vs 4.7 s in all).
         # bound_relax_factor 0: the answer lies inside the bounds the user gave, not 1e-8 outside them
         ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 500, "bound_relax_factor": 0.0,
-                 "hessian_approximation": "limited-memory", **(ipopt_options or {})}
+                 "hessian_approximation": "limited-memory", **(ipopt_options or {}),
+                 "max_wall_time": float(min(budget_s, (ipopt_options or {}).get("max_wall_time", math.inf)))}
         opts = {"ipopt": ipopt,
                 "print_time": False, "expand": self.transcription.expandable, "error_on_fail": False}
         if opts != self._solver_options:  # set once: Opti then reuses its built solver for every material
             opti.solver("ipopt", opts)
             self._solver_options = opts
-        with quiet_stderr():
-            out = opti.solve_limited()
+        error = None
+        try:
+            with quiet_stderr():
+                out = opti.solve_limited()
+        except RuntimeError as exc:  # CasADi's own errors (an unknown option, a failed evaluation)
+            error, out = str(exc), None
+            self._solver_options = None  # rebuild the solver at the next call
         diag = {"build_and_guess_s": time.perf_counter() - t0}
-        stats = opti.stats()
+        try:  # after a failed solve too: IPOPT's return status says why
+            stats = opti.stats()
+        except RuntimeError:  # no solver ran (e.g. an unknown option)
+            stats = {}
         diag.update(ipopt_status=stats.get("return_status"), iterations=stats.get("iter_count"),
-                    solve_time_s=time.perf_counter() - t0)
-        values = {k: float(out.value(v)) for k, v in self._q.items()}
-        objective = float(out.value(self._objective))
-        hopper = _hopper_or_none(values)
-        result = self._recheck(material, values, objective, hopper, diag, out)
+                    solve_time_s=time.perf_counter() - t0, budget_s=budget_s)
+        if error is not None or diag["ipopt_status"] not in _CONVERGED:
+            result = self._ipopt_failure(diag, error, budget_s)
+        else:
+            values = {k: float(out.value(v)) for k, v in self._q.items()}
+            objective = float(out.value(self._objective))
+            result = self._recheck(material, values, objective, _hopper_or_none(values), diag, out)
         if check and not result.success:
             raise SolverError(f"design: {result.message}", result)
         return result
+
+    def _ipopt_failure(self, diag, error, budget_s) -> DesignResult:
+        """The result of an IPOPT run that did not converge: a status and the cause, no values."""
+        if error is not None and diag["ipopt_status"] not in _IPOPT_FAILURES:
+            option = _UNKNOWN_OPTION.search(error)
+            if option:
+                return self._fail(Status.INVALID_INPUT, f"ipopt_options: no such IPOPT option {option.group(1)!r}",
+                                  diag)
+            diag["error"] = error
+            return self._fail(Status.NOT_CONVERGED, f"IPOPT stopped with an error: {error.strip().splitlines()[-1]}",
+                              diag)
+        name = diag["ipopt_status"]
+        status, cause = _IPOPT_FAILURES.get(name, (Status.NOT_CONVERGED, "IPOPT did not converge"))
+        if name == "Maximum_WallTime_Exceeded":
+            cause = f"the budget of {budget_s:g} s ran out (budget_s=)"
+        return self._fail(status, f"{cause} (IPOPT: {name}, {diag['iterations']} iterations)", diag)
+
+    def _within_bounds(self, values) -> bool:
+        for name, (lo, hi) in self.free.items():
+            if not lo <= values[name] <= hi:
+                return False
+        return True
 
     def _start_design(self):
         theta = self.hopper.half_angle
@@ -264,16 +339,12 @@ class DesignProblem:
 
     def _recheck(self, material, values, objective, hopper, diag, out):
         """Independent re-check: re-size at the optimal design; user constraints must hold."""
-        status_ok = diag["ipopt_status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-        if hopper is None or not all(np.isfinite(v) for v in values.values()):
-            return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' with non-finite or invalid values",
-                              diag, values, objective)
+        if hopper is None or not all(np.isfinite(v) for v in values.values()) or not self._within_bounds(values):
+            return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' with non-finite values "
+                                                    f"or values outside the free variables' bounds", diag)
         # Independent: the shooting reference, not the NLP that produced the optimum.
         check = sizing_solver(self.characteristics, "shooting").solve(material, hopper)
         diag["recheck"] = check
-        if not status_ok:
-            return self._fail(Status.NOT_CONVERGED, f"IPOPT returned '{diag['ipopt_status']}' after {diag['iterations']} iterations",
-                              diag, values, objective, hopper)
         if check.r_star_order1 is None:
             return self._fail(Status.RECHECK_FAILED, f"re-check failed: sizing at the optimum: {check.message}", diag, values,
                               objective, hopper)
