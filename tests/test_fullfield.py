@@ -1,0 +1,190 @@
+"""The full stress field by a characteristic net: verifications that can fail (docs/fullfield.md)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from hoppercas import Hopper, Material, size_insert
+from hoppercas.cli import main
+from hoppercas.methods.net import local
+from hoppercas.methods.net.march import march
+from hoppercas.methods.net.series import solve_series
+from hoppercas.model.parameters import parameter_vector
+from hoppercas.tasks import fullfield as F
+
+PAPER = (Material(40, wall_friction=23), Hopper(35))
+CONVERGING = (Material(30, mu=0.2), Hopper(20))
+
+
+def _order(errors):
+    return [math.log2(a / b) for a, b in zip(errors[:-1], errors[1:])]
+
+
+def _top_from_field(field, P, N, refine=4, coef=None, extra=()):
+    """Nodes on the − characteristic of an exact field u(ρ, θ) from ρ = 0 on θ1 (Heun, fine steps)."""
+    coef = coef or local.functions()["coef"]
+    tw = P[local.THETA_W]
+    M = refine * N
+    th = np.linspace(-tw, tw, M + 1)
+    rho = np.zeros(M + 1)
+
+    def km(r, t):
+        s, p = field(r, t)
+        return float(coef(r, t, [s, p], P, *extra)[0])
+
+    for i in range(M):
+        h = th[i + 1] - th[i]
+        k1 = km(rho[i], th[i])
+        rho[i + 1] = rho[i] + h * (k1 + km(rho[i] + h * k1, th[i + 1])) / 2
+    idx = np.arange(0, M + 1, refine)
+    s, p = field(rho[idx], th[idx])
+    return np.vstack([th[idx], rho[idx], s, p])
+
+
+@pytest.mark.parametrize("regrid", [False, True])
+def test_planar_limit_is_the_radial_field_at_second_order(regrid):
+    """a → ∞, χ = 0: T = r T⁰(θ) solves the equations exactly; the net converges to it at order 2."""
+    m, h = PAPER
+    p = parameter_vector(m, h)
+    series = solve_series(p, 0, 0.0, 0.87)
+    P = np.array([p[0], p[1], p[2], p[3], 0.0, 0.0])
+
+    def exact(rho, th):
+        T = series.stress(np.exp(np.atleast_1d(rho)), np.atleast_1d(np.clip(th, -p[3], p[3])))
+        return F._in_plane(T)
+
+    errors = []
+    for N in (16, 32, 64):
+        net = march(_top_from_field(exact, P, N), P, -1.2, regrid=regrid)
+        assert net.ok, net.message
+        s, q = exact(net.rho.ravel(), net.theta.ravel())
+        errors.append(max(np.max(np.abs(net.sigma.ravel() / s - 1)), np.max(np.abs(net.psi.ravel() - q))))
+    orders = _order(errors)
+    assert all(1.7 < o < 2.4 for o in orders), (errors, orders)
+
+
+def test_manufactured_solution_converges_at_second_order():
+    """(2.6), (2.7) with a source that makes a chosen smooth field exact (a = 1, χ = 0): order 2."""
+    tw, d, mu = math.radians(35), math.radians(40), math.tan(math.radians(23))
+    P = np.array([d, mu, mu, tw, 1.0, 0.0])
+    S = np.array([1.0, 0.2, 0.1, 0.1, 1.0, 0.0])
+    coef = local.functions(True)["coef"]
+
+    def exact(rho, th):
+        return local.manufactured_field(rho, th, P, S)
+
+    errors = []
+    for N in (8, 16, 32):
+        net = march(_top_from_field(exact, P, N, coef=coef, extra=(S,)), P, -1.0, source=S, regrid=False)
+        assert net.ok, net.message
+        s, q = exact(net.rho, np.clip(net.theta, -tw, tw))
+        errors.append(max(np.max(np.abs(net.sigma / s - 1)), np.max(np.abs(net.psi - q))))
+    orders = _order(errors)
+    assert all(1.8 < o < 2.3 for o in orders), (errors, orders)
+
+
+def test_planar_characteristics_are_the_slip_lines():
+    """With χ = 0 the full system's characteristics are the slip lines (4.6); with χ = r sin θ / a they
+    differ by O(r/a)."""
+    d, tw = math.radians(40), math.radians(35)
+    eps = math.pi / 4 - d / 2
+    u = [0.7, 0.3]
+    for c_chi, tol in ((0.0, 1e-12), (1.0, None)):
+        P = np.array([d, 0.4, 0.4, tw, 1.0, c_chi])
+        diffs = []
+        for rho in (math.log(0.2), math.log(0.1)):
+            k = F._net_slopes(np.array([rho]), np.array([0.2]), np.array([u[0]]), np.array([u[1]]), P)
+            diffs.append(max(abs(k[0][0] + math.tan(eps + u[1])), abs(k[1][0] - math.tan(eps - u[1]))))
+        if tol is not None:
+            assert max(diffs) < tol
+        else:
+            assert 1.7 < diffs[0] / diffs[1] < 2.3  # O(r/a): halves with r
+
+
+def test_closure_series_is_the_project_series_through_order1():
+    """χ = r sin θ / a reproduces (2.9) through order 1: W/R of orders 0, 1 equal size_insert's; χ = 0
+    does not at order 1 (its T¹φφ = p¹)."""
+    m, h = PAPER
+    ref = size_insert(m, h).W_over_R_by_order
+    got = [F.series_W_over_R(m, h, k) for k in (0, 1)]
+    assert got == pytest.approx(ref[:2], rel=1e-7)
+    assert F.series_W_over_R(m, h, 1, closure="mean") == pytest.approx(0.4787, abs=1e-3)
+
+
+def _wall_deviation(K, rc, N, frac=0.4):
+    m, h = CONVERGING
+    ff = F.solve_full(m, h, top=F.TopDatum("series", K), N=N, r_c=rc / h.r_top, r_end=rc * frac * 0.8)
+    assert ff.success, ff.message
+    n = ff.net
+    rho = n.rho[:, -1][::-1]
+    ratio = (n.sigma[:, -1] / n.r[:, -1])[::-1]
+    s_net = float(CubicSpline(rho, ratio)(math.log(rc * frac)))
+    s_ser = float(ff.datum(np.array([rc * frac]), np.array([n.theta[0, -1]]))[0][0]) / (rc * frac)
+    return s_net / s_ser - 1
+
+
+@pytest.mark.parametrize("K", [0, 1])
+def test_series_limit_deviation_falls_like_rc_to_the_K_plus_1(K):
+    """Series data of order K at r_c: the net's deviation from the series at r = 0.4 r_c (hopper wall,
+    Richardson-extrapolated over N = 16, 32) falls like r_c^(K+1)."""
+    devs = []
+    for rc in (0.4, 0.2, 0.1):
+        a, b = _wall_deviation(K, rc, 16), _wall_deviation(K, rc, 32)
+        devs.append(abs((4 * b - a) / 3))
+    slope = np.polyfit(np.log([0.4, 0.2, 0.1]), np.log(devs), 1)[0]
+    assert abs(slope - (K + 1)) < 0.3, (devs, slope)
+
+
+@pytest.mark.slow
+def test_series_limit_order2_falls_like_rc_cubed():
+    """As above for K = 2 (finer nets, N = 32, 64, and r_c = 0.8 … 0.2: the deviation is small)."""
+    rcs = (0.8, 0.4, 0.2)
+    devs = [abs((4 * _wall_deviation(2, rc, 64) - _wall_deviation(2, rc, 32)) / 3) for rc in rcs]
+    slope = np.polyfit(np.log(rcs), np.log(devs), 1)[0]
+    assert abs(slope - 3) < 0.3, (devs, slope)
+
+
+def test_converging_case_agrees_with_the_series_within_its_truncation():
+    """δ 30°, μ 0.2, θW 20°: the full-field W/R (series top data) is within the series' last change plus
+    the grid estimate of the series' W/R (same closure)."""
+    m, h = CONVERGING
+    res = F._size_one(m, h, F.TopDatum("series", 2), "curvature", 0.4, 12)
+    assert res.status is F.Status.OK, res.message
+    series = [F.series_W_over_R(m, h, k) for k in (1, 2)]
+    truncation = abs(series[1] - series[0])
+    assert abs(res.W_over_R["slip"] - series[1]) <= truncation + 3 * res.grid_error["slip"]
+
+
+def test_solve_full_result_and_invalid_input():
+    m, h = PAPER
+    ff = F.solve_full(m, h, N=8, r_c=0.4)
+    assert ff.success and ff.answered_by == "net" and ff.net.rows > 3
+    assert ff.attempts[0].method == "net"
+    s, p = ff.field([0.3, 0.3], [0.0, 10.0])
+    assert np.all(np.isfinite(s)) and np.all(s > 0)
+    T = ff.stress([0.3], [0.0])
+    assert T.shape == (4, 1)
+    with pytest.raises(ValueError, match="closure"):
+        F.solve_full(m, h, closure="bogus")
+    with pytest.raises(ValueError, match="r_c"):
+        F.solve_full(m, h, r_c=1.2)
+    with pytest.raises(ValueError, match="N must"):
+        F.solve_full(m, h, N=2)
+    with pytest.raises(ValueError, match="top kind"):
+        F.TopDatum("nothing")
+
+
+def test_cli_full_json(capsys):
+    code = main(["full", "--delta", "40", "--wall-friction", "23", "--half-angle", "35", "--N", "8", "--json",
+                 "--no-exponents", "--tops", "series1,series2"])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0
+    for key in ("status", "status_name", "answered_by", "attempts", "W_over_R", "W_over_R_net", "grid_error",
+                "spread_percent", "verdict", "by_top"):
+        assert key in out
+    assert [t["top"] for t in out["by_top"]] == ["series1", "series2"]
+    assert main(["full", "--delta", "40", "--wall-friction", "23", "--half-angle", "35", "--rc", "1.5"]) == 2
+    assert "r_c" in capsys.readouterr().err
