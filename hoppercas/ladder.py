@@ -17,9 +17,14 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
    passed their re-check.
-4. No rung, and no step of a continuation, is started that would end after ``budget_s`` seconds (a
-   rung is expected to take as long as the longest try so far, a step as long as the last), except
-   the reference; the trail says what was not started.
+4. A time budget (``budget_s``, None: none) is a deadline passed into each rung
+   (:mod:`hoppercas.methods.deadline`): IPOPT stops at it, the reference starts no integration past
+   it, a continuation no step.  The rungs before the reference end ``reserve_s`` before it (the time
+   kept for the reference); no rung or step is started that would end past its deadline (a rung is
+   expected to take as long as the longest try so far, a step as long as the last).  A rung that runs
+   out, or is not started, says so in its attempt.  The reference stops at the budget too, unless
+   ``past_budget`` lets it finish (its attempt then says by how much it ran past).  Building solvers
+   is never charged: it moves the deadline by as long, and attempts' times exclude it.
 
 Before all of it: a design with a wall on the stress singularity (Φ = δ; ``Material.wall_on_stress_singularity``)
 has no order-0 solution, a fact of the equations known before any solve; the climb starts at the
@@ -36,9 +41,9 @@ is the fast path alone, for throughput (atlases, the bench): where it declines i
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, replace
 
+from hoppercas.methods import deadline
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import GRADED_CVODES_TRANSCRIPTION, GRADED_TRANSCRIPTION, IpoptNLP
 from hoppercas.methods.shooting import Shooting
@@ -46,6 +51,7 @@ from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
 __all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
+           "AUTO_RESERVE_S", "LADDER_BUDGET",
            "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
 #: The method names, with one meaning everywhere (README "Methods").
@@ -61,8 +67,13 @@ _MAX_HALVINGS = 4
 #: The hopper half-angle (degrees) the nlp ladder's half-angle continuation starts from: where IPOPT
 #: converges from the boundary-value guess on the designs of problems/ (docs/nlp.md, "Wide hoppers").
 HALF_ANGLE_FROM = 30.0
-#: Seconds after which ``auto`` starts no rung and no continuation step but the reference.
-AUTO_BUDGET_S = 1.5
+#: ``auto``'s time budget, seconds (``size_insert(..., budget=...)``, ``--budget``): a deadline for every
+#: rung, building excluded (IPOPT on CVODES intervals answers the Φ → δ designs in 1–3 s warm).
+AUTO_BUDGET_S = 3.0
+#: The part of ``auto``'s budget kept for the reference (its proof of NO_SOLUTION takes about 0.15 s warm).
+AUTO_RESERVE_S = 0.5
+#: ``Ladder.climb(..., budget_s=LADDER_BUDGET)``: the ladder's own budget.
+LADDER_BUDGET = "ladder"
 
 
 @dataclass(frozen=True)
@@ -108,20 +119,32 @@ class Ladder:
     ----------
     rungs : tuple of Rung
         Tried in order; the last one is the reference that confirms physical verdicts.
-    budget_s : float
-        No rung is started after this many seconds (the running one finishes).
+    budget_s : float or None
+        The time budget in seconds (building excluded), a deadline for every rung; None or
+        ``math.inf``: none (each method's own iteration and step limits alone).
+    reserve_s : float
+        Of the budget, the seconds kept for the last rung, the reference (>= 0).
+    past_budget : bool
+        Let the reference finish past the budget (it alone proves NO_SOLUTION, and answers where the
+        other rungs did not); its attempt says by how much.  False: it stops at the budget too.
     """
 
     rungs: tuple
-    budget_s: float = 2.0
+    budget_s: float | None = None
+    reserve_s: float = 0.0
+    past_budget: bool = False
 
     def __post_init__(self):
         if not self.rungs or not all(isinstance(r, Rung) for r in self.rungs):
             raise ValueError("rungs must be a non-empty tuple of Rung")
-        if not (isinstance(self.budget_s, (int, float)) and self.budget_s > 0):
-            raise ValueError(f"budget_s must be a number > 0, got {self.budget_s!r}")
+        _validate_budget(self.budget_s)
+        if isinstance(self.reserve_s, bool) or not (isinstance(self.reserve_s, (int, float)) and self.reserve_s >= 0):
+            raise ValueError(f"reserve_s must be a number >= 0, got {self.reserve_s!r}")
+        if not isinstance(self.past_budget, bool):
+            raise ValueError(f"past_budget must be True or False, got {self.past_budget!r}")
 
-    def climb(self, solve, material, hopper, initial_guess=None, finish=None):
+    def climb(self, solve, material, hopper, initial_guess=None, finish=None, budget_s=LADDER_BUDGET,
+              past_budget=None):
         """Climb the ladder for one design.
 
         Parameters
@@ -134,57 +157,66 @@ class Ladder:
         finish : callable, optional
             ``finish(result) -> dict`` of more fields to set on the reported result (the task's
             timings), in the same copy as ``answered_by`` and ``attempts``.
+        budget_s : float or None, optional
+            This climb's time budget instead of the ladder's (None: none).
+        past_budget : bool, optional
+            Instead of the ladder's ``past_budget``.
 
         Returns
         -------
         The answering (or the reporting) rung's result, with ``answered_by`` and ``attempts`` set.
         """
-        t_start = time.perf_counter()
-        deadline = t_start + self.budget_s
+        budget = self.budget_s if budget_s == LADDER_BUDGET else _validate_budget(budget_s)
+        budget = math.inf if budget is None else float(budget)
+        past = self.past_budget if past_budget is None else past_budget
+        if not isinstance(past, bool):
+            raise ValueError(f"past_budget must be None, True or False, got {past_budget!r}")
+        with deadline.within(deadline.now() + budget):
+            return self._climb(solve, material, hopper, initial_guess, finish, budget, past)
+
+    def _climb(self, solve, material, hopper, initial_guess, finish, budget, past_budget):
         attempts, verdict, last = [], None, None
         rungs = list(self.rungs)
+        reference = len(rungs) - 1
+        reserve = min(self.reserve_s, budget) if budget < math.inf else 0.0
         # A wall on the stress singularity (Φ = δ) has no order-0 solution, known before any solve:
         # the reference says so at once (rule 0).
-        i = len(rungs) - 1 if getattr(material, "wall_on_stress_singularity", "") else 0
+        i = reference if getattr(material, "wall_on_stress_singularity", "") else 0
         while i < len(rungs):
             rung = rungs[i]
+            last_rung = i == reference
             # (a rung is expected to take about as long as the longest try so far: one that would end
-            # past the budget is not started)
-            if attempts and i < len(rungs) - 1 and time.perf_counter() + max(a.time_s for a in attempts) > deadline:
+            # past its deadline is not started)
+            if (attempts and not last_rung
+                    and deadline.time_left() - reserve < max(a.time_s for a in attempts)):
                 for skipped in rungs[i:-1]:
                     attempts.append(Attempt(skipped.method, skipped.describe(), Status.NOT_CONVERGED,
-                                            f"not started: it would end past the ladder's time budget of "
-                                            f"{self.budget_s:g} s", 0.0))
-                i = len(rungs) - 1  # the reference still decides
+                                            f"not started: it would end past the time budget of {budget:g} s", 0.0))
+                i = reference  # the reference still decides
                 continue
             guess = initial_guess if last is None else _warm(last, initial_guess)
-            t0 = time.perf_counter()
-            result = solve(rung, material, hopper, guess)
-            if (rung.continuation and initial_guess is None and result.status is Status.NOT_CONVERGED
-                    and float(material.mu) + float(material.insert_mu) > 0):
-                cold_s = time.perf_counter() - t0
-                attempts.append(Attempt(rung.method, rung.describe(), result.status,
-                                        f"{result.message} (from the boundary-value guess)", cold_s))
-                t0 = time.perf_counter()
-                result = _continue_in_friction(solve, rung, material, hopper, result, deadline, cold_s)
-                attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
-                                        result.status, result.message, time.perf_counter() - t0))
-                if (result.status is Status.NOT_CONVERGED and rung.half_angle_from is not None
-                        and hopper.half_angle != rung.half_angle_from):
-                    t0 = time.perf_counter()
-                    result = _continue_in_half_angle(solve, rung, material, hopper, result, deadline, cold_s)
-                    attempts.append(Attempt(rung.method, f"{rung.describe()}, continued in the half-angle from "
-                                            f"{rung.half_angle_from:g} deg", result.status, result.message,
-                                            time.perf_counter() - t0))
+            if last_rung:
+                within = math.inf if past_budget else deadline.now() + deadline.time_left()
             else:
-                attempts.append(Attempt(rung.method, rung.describe(), result.status, result.message,
-                                        time.perf_counter() - t0))
+                within = deadline.now() + deadline.time_left() - reserve
+            with deadline.within(within):
+                result, tried = self._run_rung(solve, rung, material, hopper, guess, initial_guess, budget)
+                out_of_time = deadline.expired()
+            if budget < math.inf and out_of_time and result.status in (Status.NOT_CONVERGED, Status.RECHECK_FAILED):
+                tried[-1] = replace(tried[-1], reason=f"{tried[-1].reason}; out of time: the time budget of "
+                                                      f"{budget:g} s ran out")
+            over = -deadline.time_left()
+            if last_rung and past_budget and over > 0:
+                tried[-1] = replace(tried[-1], reason=f"{tried[-1].reason} (ran {over:.2g} s past the time budget of "
+                                                      f"{budget:g} s, as the caller allows: the reference alone "
+                                                      f"proves NO_SOLUTION and answers where the other rungs did not)")
+            attempts.extend(tried)
             if result.status is Status.OK or result.status is Status.VELOCITY_SINGULAR:
                 return _finish(result, rung.method, attempts, finish)
             if result.status.physical:
                 verdict = result
-                if i < len(rungs) - 1:
-                    i = len(rungs) - 1  # the reference confirms (or overrules) a physical verdict
+                if i < reference:
+                    i = reference  # the reference confirms (or overrules) a physical verdict
                     last = result
                     continue
             last = result
@@ -192,6 +224,42 @@ class Ladder:
         if verdict is not None:  # a physical verdict: reported by the method that found it
             return _finish(verdict, verdict.method, attempts, finish)
         return _finish(last, "", attempts, finish)
+
+    @staticmethod
+    def _run_rung(solve, rung, material, hopper, guess, initial_guess, budget):
+        """One rung (with its continuations): (result, its attempts); times exclude building."""
+        tried = []
+        t0, b0 = deadline.now(), deadline.built_s()
+
+        def elapsed():
+            return (deadline.now() - t0) - (deadline.built_s() - b0)
+
+        result = solve(rung, material, hopper, guess)
+        if (rung.continuation and initial_guess is None and result.status is Status.NOT_CONVERGED
+                and float(material.mu) + float(material.insert_mu) > 0):
+            cold_s = elapsed()
+            tried.append(Attempt(rung.method, rung.describe(), result.status,
+                                 f"{result.message} (from the boundary-value guess)", cold_s))
+            t0, b0 = deadline.now(), deadline.built_s()
+            result = _continue_in_friction(solve, rung, material, hopper, result, cold_s)
+            tried.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
+                                 result.status, result.message, elapsed()))
+            if (result.status is Status.NOT_CONVERGED and rung.half_angle_from is not None
+                    and hopper.half_angle != rung.half_angle_from):
+                t0, b0 = deadline.now(), deadline.built_s()
+                result = _continue_in_half_angle(solve, rung, material, hopper, result, cold_s)
+                tried.append(Attempt(rung.method, f"{rung.describe()}, continued in the half-angle from "
+                                     f"{rung.half_angle_from:g} deg", result.status, result.message, elapsed()))
+        else:
+            tried.append(Attempt(rung.method, rung.describe(), result.status, result.message, elapsed()))
+        return result, tried
+
+
+def _validate_budget(budget):
+    if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, float))
+                               or not budget > 0):
+        raise ValueError(f"budget must be None or a number of seconds > 0, got {budget!r}")
+    return budget
 
 
 def _warm(previous, initial_guess):
@@ -205,14 +273,14 @@ def _finish(result, answered_by, attempts, finish=None):
     return replace(result, answered_by=answered_by, attempts=tuple(attempts), **more)
 
 
-def _continue_in_friction(solve, rung, material, hopper, failed, deadline=math.inf, expected_s=0.0):
+def _continue_in_friction(solve, rung, material, hopper, failed, expected_s=0.0):
     """Solve at frictionless walls, then step the friction up to its value (:func:`_continue`)."""
     return _continue(solve, rung, lambda t: (material.with_friction_scaled(t), hopper), failed, "wall friction",
                      "failed at frictionless walls", lambda t: f"reached {t:.3g} of the wall friction",
-                     carry=(Status.RECHECK_FAILED,), deadline=deadline, expected_s=expected_s)
+                     carry=(Status.RECHECK_FAILED,), expected_s=expected_s)
 
 
-def _continue_in_half_angle(solve, rung, material, hopper, failed, deadline=math.inf, expected_s=0.0):
+def _continue_in_half_angle(solve, rung, material, hopper, failed, expected_s=0.0):
     """Solve in a hopper of half-angle ``rung.half_angle_from``, then open (or close) it to θW (:func:`_continue`).
 
     Wide hoppers (θW ≥ 50°) and some narrow ones fail from the boundary-value guess while the same
@@ -226,11 +294,10 @@ def _continue_in_half_angle(solve, rung, material, hopper, failed, deadline=math
 
     return _continue(solve, rung, at, failed, f"the half-angle from {start:g} deg",
                      f"failed at {start:g} deg", lambda t: f"reached {start + t * (end - start):.4g} deg",
-                     carry=(Status.RECHECK_FAILED, Status.BREAKDOWN), deadline=deadline, expected_s=expected_s)
+                     carry=(Status.RECHECK_FAILED, Status.BREAKDOWN), expected_s=expected_s)
 
 
-def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=(), deadline=math.inf,
-              expected_s=0.0):
+def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=(), expected_s=0.0):
     """Step a parameter along :data:`FRICTION_SCHEDULE` (t = 0: the easy problem ``at(0)``, t = 1: the
     design), each step warm-started from the last, a failed step halved up to ``_MAX_HALVINGS`` times
     (not one with a physical verdict: it stops there).
@@ -241,21 +308,22 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
     1.2e-8 … 3e-8); at t = 1 that result hands its iterate on to the ladder's next rung.  ``BREAKDOWN``
     (the half-angle only): the path may cross a band of hoppers where the corrected curves break down
     (shooting confirms it) while they are admissible again at θW; its fields still seed the next step.
-    No step is started that would end after ``deadline`` (``time.perf_counter()`` seconds: the ladder's
-    budget), a step taking about as long as the last (the first: ``expected_s``, the failed try's).
+    No step is started that would end past the running deadline (:mod:`hoppercas.methods.deadline`: the
+    ladder's budget), a step taking about as long as the last (the first: ``expected_s``, the failed
+    try's; building excluded).
     Returns the result at t = 1, or ``failed`` (with how far it got in its message) if it stalls.
     """
     fractions = list(FRICTION_SCHEDULE)
     reached, guess, halvings, ran = None, None, 0, 0
     out_of_time = False
     while fractions:
-        if time.perf_counter() + expected_s > deadline:
+        if expected_s > deadline.time_left():
             out_of_time = True
             break
         t = fractions[0]
-        t0 = time.perf_counter()
+        t0, b0 = deadline.now(), deadline.built_s()
         result = solve(rung, *at(t), guess)
-        expected_s, ran = time.perf_counter() - t0, ran + 1
+        expected_s, ran = (deadline.now() - t0) - (deadline.built_s() - b0), ran + 1
         carried = (result.status in carry and (getattr(result, "last_iterate", None) is not None
                                                or getattr(result, "fields", None) is not None))
         if result.status is Status.OK or carried:
@@ -269,28 +337,31 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
     if reached == 1.0:
         return guess
     if out_of_time and not ran:
-        where = "not started: it would end past the ladder's time budget"
+        where = "not started: it would end past the time budget"
     else:
         where = failed_at_start if reached is None else reached_at(reached)
         if out_of_time:
-            where += ", then stopped: the next step would end past the ladder's time budget"
+            where += ", then stopped: the next step would end past the time budget"
     return replace(failed, message=f"{failed.message}; continuation in {what} {where}")
 
 
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
-    nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True,
-               half_angle_from=HALF_ANGLE_FROM)
-    nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    # (no wall-time limits: IPOPT's iterations bound a solve, and under a budget its deadline)
+    nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION), continuation=True, half_angle_from=HALF_ANGLE_FROM)
+    nlp_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION))
     shooting = Rung("shooting", Shooting())
-    # auto: the same graded IPOPT rungs, without the half-angle continuation (a failing design must be
-    # reported within 2 s; the reference answers those designs).  Its budget leaves the reference half
-    # a second (its proof of NO_SOLUTION takes about 0.15 s).
+    # auto: the same graded IPOPT rungs, without the half-angle continuation (the reference answers
+    # those designs), within AUTO_BUDGET_S, of which the reference keeps AUTO_RESERVE_S; the reference
+    # finishes past it (one status per design: only it proves NO_SOLUTION).
+    # Its IPOPT rungs keep a wall-time limit per stage (0.5 s, 1 s): a failing RK4 solve hands on soon.
     auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
-    return {"auto": Ladder((fast, auto_nlp, nlp_cvodes, shooting), budget_s=AUTO_BUDGET_S),
+    auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S, reserve_s=AUTO_RESERVE_S,
+                           past_budget=True),
             "fast": Ladder((fast, shooting)),
-            "nlp": Ladder((nlp, nlp_cvodes, shooting), budget_s=math.inf),
-            "shooting": Ladder((shooting,), budget_s=math.inf),
+            "nlp": Ladder((nlp, nlp_cvodes, shooting)),
+            "shooting": Ladder((shooting,)),
             "fast-only": Ladder((fast,))}
 
 
@@ -317,5 +388,5 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
         if method in FAST_METHODS:
             raise ValueError(f"method={method!r} is available for insert sizing only; use 'auto', 'nlp' or 'shooting'")
         if method == "auto":
-            return Ladder(tuple(r for r in LADDERS["auto"].rungs if r.method != "fast"), LADDERS["auto"].budget_s)
+            return replace(LADDERS["auto"], rungs=tuple(r for r in LADDERS["auto"].rungs if r.method != "fast"))
     return LADDERS[method]

@@ -4,15 +4,19 @@ same status from every method; every answer passes the independent re-check and 
 Every method ends with the reference (hoppercas.ladder), so every one must give the declared
 status; only ``fast-only`` (the fast path alone, for throughput) may give up (NOT_CONVERGED,
 RECHECK_FAILED), and then it must say why.
+
+``auto`` runs without its time budget here (``budget_s=None``: no wall-clock limit, the methods' own
+iteration and step limits alone), so that no outcome depends on the machine's load.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from hoppercas import Status, size_insert, solve
-from hoppercas.ladder import ANSWER_METHODS
+from hoppercas.ladder import ANSWER_METHODS, LADDERS
 from hoppercas.testing import family, rel_error
 from hoppercas.verification import recheck_fields, recheck_sizing
 
@@ -38,11 +42,20 @@ def _expected(scenario, task):
     return Status[scenario.expect[task]]
 
 
+def _untimed(method, task):
+    """``method``, with ``auto`` as its ladder without a time budget (for fields, without its fast rung)."""
+    if method != "auto":
+        return method
+    ladder = LADDERS["auto"]
+    rungs = ladder.rungs if task == "size" else tuple(r for r in ladder.rungs if r.method != "fast")
+    return dataclasses.replace(ladder, rungs=rungs, budget_s=None)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ("auto", "nlp", "shooting"))
 @pytest.mark.parametrize("scenario", HARD, ids=lambda s: s.name)
 def test_fields(scenario, method):
-    res = solve(*scenario.build(), method=method)
+    res = solve(*scenario.build(), method=_untimed(method, "fields"))
     check_outcome(res, _expected(scenario, "fields"), method)
     if res.stages:  # whatever is returned as solved must be right
         assert np.all(np.isfinite(res.states))
@@ -55,7 +68,7 @@ def test_fields(scenario, method):
 @pytest.mark.parametrize("scenario", HARD, ids=lambda s: s.name)
 def test_sizing(scenario, method):
     m, h = scenario.build()
-    res = size_insert(m, h, method=method)
+    res = size_insert(m, h, method=_untimed(method, "size"))
     ref = size_insert(m, h, method="shooting")
     check_outcome(res, _expected(scenario, "size"), method, ref)
     if res.r_star_order0 is not None and res.method != "fast":

@@ -1,12 +1,17 @@
-"""The fallback policy of hoppercas.ladder, on scripted rungs (no solver runs): every rule of its docstring."""
+"""The fallback policy of hoppercas.ladder, on scripted rungs (no solver runs): every rule of its docstring.
+
+Budgets run on a clock of steps (:data:`hoppercas.methods.deadline.clock` replaced): a scripted rung
+advances it by its cost, so no outcome here depends on the machine's load.
+"""
 
 import dataclasses
-import time
+import math
 
 import pytest
 
 from hoppercas import Hopper, Material, Status
 from hoppercas.ladder import ANSWER_METHODS, LADDERS, FRICTION_SCHEDULE, Ladder, Rung, ladder_for
+from hoppercas.methods import deadline
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import IpoptNLP
 from hoppercas.methods.shooting import Shooting
@@ -24,17 +29,43 @@ class Outcome:
     last_iterate: object = None
 
 
-def _ladder(*methods, continuation=(), budget_s=60.0):
+def _ladder(*methods, continuation=(), budget_s=None, **kwargs):
     options = {"fast": FixedStepShooting(), "nlp": IpoptNLP(), "shooting": Shooting()}
-    return Ladder(tuple(Rung(m, options[m], i in continuation) for i, m in enumerate(methods)), budget_s)
+    return Ladder(tuple(Rung(m, options[m], i in continuation) for i, m in enumerate(methods)), budget_s, **kwargs)
 
 
-def _script(outcomes, calls, sleep=0.0):
-    """solve() that returns the scripted status of each rung in turn (by the rung's method)."""
+class StepClock:
+    """A clock that moves only when a scripted rung says it worked (``advance``)."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+    def advance(self, units):
+        self.t += units
+
+
+@pytest.fixture(autouse=True)
+def clock(monkeypatch):
+    steps = StepClock()
+    monkeypatch.setattr(deadline, "clock", steps)
+    return steps
+
+
+def _script(outcomes, calls, cost=0.0, build=0.0, seen=None):
+    """solve() that returns the scripted status of each rung in turn (by the rung's method), after
+    ``build`` units of building and ``cost`` units of work on the step clock; ``seen`` collects
+    (method, time left) at each start."""
 
     def solve(rung, material, hopper, guess):
         calls.append((rung.method, float(material.mu), guess))
-        time.sleep(sleep)
+        if seen is not None:
+            seen.append((rung.method, deadline.time_left()))
+        with deadline.building():
+            deadline.clock.advance(build)
+        deadline.clock.advance(cost)
         status = outcomes[rung.method]
         status = status(material) if callable(status) else status
         return Outcome(status, f"{rung.method} says {status.name}", method=rung.method,
@@ -116,34 +147,72 @@ def test_velocity_singular_is_final_at_once():
 
 def test_after_the_budget_only_the_reference_runs():
     calls = []
-    res = _ladder("fast", "nlp", "nlp", "shooting", budget_s=0.01).climb(
+    res = _ladder("fast", "nlp", "nlp", "shooting", budget_s=1.0).climb(
         _script({"fast": Status.NOT_CONVERGED, "nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION},
-                calls, sleep=0.02), M, H)
+                calls, cost=2.0), M, H)
     assert [c[0] for c in calls] == ["fast", "shooting"] and res.status is Status.NO_SOLUTION
-    skipped = [a for a in res.attempts if "time budget" in a.reason]
+    skipped = [a for a in res.attempts if "not started" in a.reason]
     assert len(skipped) == 2 and all(a.method == "nlp" for a in skipped)
+    assert "out of time: the time budget of 1 s ran out" in res.attempts[0].reason
 
 
 def test_a_rung_or_step_that_would_end_past_the_budget_is_not_started():
-    """Each try is expected to take as long as the longest so far: with 0.2 s tries and a 0.3 s budget,
-    the second rung (0.2 + 0.2 > 0.3) and the continuation's first step are not started."""
+    """Each try is expected to take as long as the longest so far: with tries of 2 and a budget of 3,
+    the second rung (2 + 2 > 3) and the continuation's first step are not started."""
     calls = []
-    res = _ladder("nlp", "nlp", "shooting", continuation=(0,), budget_s=0.3).climb(
-        _script({"nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION}, calls, sleep=0.2), M, H)
+    res = _ladder("nlp", "nlp", "shooting", continuation=(0,), budget_s=3.0).climb(
+        _script({"nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION}, calls, cost=2.0), M, H)
     assert [c[0] for c in calls] == ["nlp", "shooting"] and res.status is Status.NO_SOLUTION
     assert "continuation in wall friction not started" in res.attempts[1].reason
-    assert "would end past the ladder's time budget" in res.attempts[2].reason
+    assert "would end past the time budget" in res.attempts[2].reason
 
 
 def test_a_continuation_stops_where_its_next_step_would_end_past_the_budget():
     calls = []
     outcomes = {"nlp": lambda m: Status.OK if float(m.mu) < 0.2 - 1e-12 else Status.NOT_CONVERGED,
                 "shooting": Status.OK}
-    res = _ladder("nlp", "shooting", continuation=(0,), budget_s=0.25).climb(_script(outcomes, calls, sleep=0.06),
-                                                                             M, H)
+    res = _ladder("nlp", "shooting", continuation=(0,), budget_s=2.5).climb(_script(outcomes, calls, cost=0.6), M, H)
     steps = [c for c in calls if c[0] == "nlp"][1:]
     assert 1 <= len(steps) < len(FRICTION_SCHEDULE) and res.answered_by == "shooting"
-    assert "then stopped: the next step would end past the ladder's time budget" in res.attempts[1].reason
+    assert "then stopped: the next step would end past the time budget" in res.attempts[1].reason
+
+
+def test_building_is_not_charged_to_the_budget_or_the_trail():
+    """A fresh process builds (here 10 units per rung), a warm one does not: the same trail and times."""
+    trails = []
+    for build in (10.0, 0.0):
+        res = _ladder("fast", "nlp", "shooting", budget_s=3.0).climb(
+            _script({"fast": Status.NOT_CONVERGED, "nlp": Status.NOT_CONVERGED, "shooting": Status.OK}, [],
+                    cost=1.0, build=build), M, H)
+        trails.append([(a.method, a.status, a.reason, a.time_s) for a in res.attempts])
+    assert trails[0] == trails[1] and [t[3] for t in trails[0]] == [1.0, 1.0, 1.0]
+
+
+def test_the_budget_is_a_deadline_inside_each_rung_and_the_reference_keeps_its_reserve():
+    seen = []
+    res = _ladder("fast", "nlp", "shooting", budget_s=4.0, reserve_s=1.0).climb(
+        _script({"fast": Status.NOT_CONVERGED, "nlp": Status.NOT_CONVERGED, "shooting": Status.OK}, [], cost=1.0,
+                seen=seen), M, H)
+    assert seen == [("fast", 3.0), ("nlp", 2.0), ("shooting", 2.0)] and res.answered_by == "shooting"
+    # without a budget, no deadline anywhere
+    seen.clear()
+    _ladder("fast", "shooting").climb(_script({"fast": Status.NOT_CONVERGED, "shooting": Status.OK}, [], cost=5.0,
+                                              seen=seen), M, H)
+    assert seen == [("fast", math.inf), ("shooting", math.inf)]
+
+
+@pytest.mark.parametrize("past", [False, True])
+def test_the_reference_runs_past_the_budget_only_where_the_caller_allows_it(past):
+    seen = []
+    res = _ladder("nlp", "shooting", budget_s=1.0, past_budget=past).climb(
+        _script({"nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION}, [], cost=0.8, seen=seen), M, H)
+    assert seen[1] == ("shooting", math.inf if past else pytest.approx(0.2))
+    assert ("ran 0.6 s past the time budget of 1 s, as the caller allows" in res.attempts[-1].reason) is past
+    # the caller's choice per climb
+    again = _ladder("nlp", "shooting", budget_s=1.0).climb(
+        _script({"nlp": Status.NOT_CONVERGED, "shooting": Status.NO_SOLUTION}, [], cost=0.8), M, H,
+        past_budget=past, budget_s=1.0)
+    assert ("as the caller allows" in again.attempts[-1].reason) is past
 
 
 @pytest.mark.parametrize("task", ["size", "fields"])
@@ -153,10 +222,9 @@ def test_phi_equal_delta_goes_to_the_reference_at_once(task):
 
     m = Material(30, wall_friction=30)
     assert "stress singularity" in m.wall_on_stress_singularity and not Material(30, wall_friction=29.9).wall_on_stress_singularity
-    t0 = time.perf_counter()
     res = size_insert(m, Hopper(30)) if task == "size" else solve(m, Hopper(30))
     assert res.status is Status.NO_SOLUTION and "stress singularity" in res.message
-    assert [a.method for a in res.attempts] == ["shooting"] and time.perf_counter() - t0 < 0.5
+    assert [a.method for a in res.attempts] == ["shooting"]
 
 
 def test_nobody_answers():

@@ -126,7 +126,8 @@ def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS) -> Compi
 
 #: The package's sources that define the compiled Functions, relative to the package directory: a
 #: change in any of them changes :func:`source_fingerprint`, hence every :func:`keyed_library` key.
-SOURCE_PATHS = ("model", "methods", "tolerances.py", "status.py", "codegen/cache.py", "codegen/compiler.py")
+SOURCE_PATHS = ("__init__.py", "model", "methods", "tolerances.py", "status.py", "codegen/cache.py",
+                "codegen/compiler.py")
 #: The sidecar's format; another format is a miss.
 SIDECAR_FORMAT = 1
 
@@ -164,11 +165,10 @@ class KeyedLibrary:
 
 @functools.lru_cache(maxsize=1)
 def source_fingerprint() -> str:
-    """sha256 of the package version, CasADi's version and every file of :data:`SOURCE_PATHS` (path and bytes)."""
-    from hoppercas import __version__
-
+    """sha256 of CasADi's version and every file of :data:`SOURCE_PATHS` (path and bytes; the package's
+    version is in ``__init__.py``)."""
     root = Path(__file__).resolve().parent.parent
-    digest = hashlib.sha256(f"hoppercas {__version__}\0casadi {ca.__version__}\0".encode())
+    digest = hashlib.sha256(f"casadi {ca.__version__}\0".encode())
     for entry in SOURCE_PATHS:
         path = root / entry
         files = sorted(path.rglob("*.py")) if path.is_dir() else [path]

@@ -14,11 +14,13 @@ import numpy as np
 
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import HoppercasError
+from hoppercas.methods import deadline
+from hoppercas.methods.deadline import OutOfTime
 from hoppercas.model import equations
 from hoppercas.model.stages import stage
 from hoppercas.model.equations import DELTA, THETA_W
 
-__all__ = ["IntegrationFailure", "integrate", "last_reached", "interval_defects", "locate_failure",
+__all__ = ["IntegrationFailure", "OutOfTime", "integrate", "last_reached", "interval_defects", "locate_failure",
            "chunk_integrator", "call_integrator", "stage_dae", "cvodes_options", "validate_tolerance", "DEFAULT_RTOL"]
 
 #: CVODES relative tolerance of the reference (absolute: a tenth of it).
@@ -50,6 +52,7 @@ def stage_dae(st):
 
 
 @functools.lru_cache(maxsize=None)
+@deadline.builder
 def chunk_integrator(stage_name: str, rtol: float) -> ca.Function:
     """Integrates s0 → s0 + ds (parameters p, s0, ds): used only to locate an IVP failure."""
     st = stage(stage_name)
@@ -61,8 +64,14 @@ def chunk_integrator(stage_name: str, rtol: float) -> ca.Function:
     return ca.integrator(f"{stage_name}_chunk", "cvodes", dae, 0.0, 1.0, cvodes_options(rtol))
 
 
-def call_integrator(evaluate):
-    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into IntegrationFailure."""
+def call_integrator(evaluate, timed: bool = True):
+    """Run ``evaluate()`` (CasADi calls), turning integration failures and non-finite output into IntegrationFailure.
+
+    ``timed``: raise :class:`OutOfTime` instead of starting past the running deadline
+    (:mod:`hoppercas.methods.deadline`); False for a final re-check, which may end past it.
+    """
+    if timed and deadline.expired():
+        raise OutOfTime("the time budget ran out before this integration")
     try:
         with quiet_stderr():
             out = evaluate()
@@ -112,7 +121,7 @@ def interval_defects(stage_name: str, node_states, p, rtol: float = DEFAULT_RTOL
         raise ValueError(f"s_nodes must have {N + 1} entries (one per node), got shape {s_nodes.shape}")
     ps = np.vstack([np.repeat(np.asarray(p, dtype=float)[:, None], N, axis=1),
                     s_nodes[None, :N], np.diff(s_nodes)[None, :]])
-    ends = call_integrator(lambda: F(x0=node_states[:, :N], p=ps)["xf"])[0]
+    ends = call_integrator(lambda: F(x0=node_states[:, :N], p=ps)["xf"], timed=False)[0]
     return np.abs(ends - node_states[:, 1:]) / np.maximum(1.0, np.abs(node_states[:, 1:]))
 
 
@@ -128,6 +137,7 @@ def locate_failure(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL) -> str:
 
 
 @functools.lru_cache(maxsize=None)
+@deadline.builder
 def _grid_integrator(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     st = stage(stage_name)
     grid = np.linspace(0.0, 1.0, nodes)

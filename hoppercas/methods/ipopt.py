@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas._quiet import quiet_stderr
+from hoppercas.methods import deadline
 from hoppercas.methods.integrate import IntegrationFailure, interval_defects
 from hoppercas.methods.transcription import MultipleShooting, Transcription
 from hoppercas.model import equations
@@ -61,8 +62,11 @@ class IpoptNLP:
     transcription : MultipleShooting
     max_iter : int
         IPOPT's iteration limit (>= 1).
-    max_wall_time_s : float
-        IPOPT's wall-time limit per stage, seconds (> 0): a failing design is reported fast.
+    max_wall_time_s : float or None
+        A wall-time limit per stage, seconds (> 0); None (default): none, the iterations alone bound
+        a solve.  Either way IPOPT stops at the deadline of a ladder's budget
+        (:mod:`hoppercas.methods.deadline`); in a climb without a budget this limit does not apply
+        either (no wall-clock limit at all: the outcome does not depend on the machine's load).
     recheck : bool
         Re-integrate every interval by CVODES (``TOLERANCES["recheck"]``); False only for the bench's
         bare-discretisation rows.
@@ -70,7 +74,7 @@ class IpoptNLP:
 
     transcription: MultipleShooting = DEFAULT_TRANSCRIPTION
     max_iter: int = 100
-    max_wall_time_s: float = 5.0
+    max_wall_time_s: float | None = None
     recheck: bool = True
 
     def __post_init__(self):
@@ -78,9 +82,10 @@ class IpoptNLP:
             raise ValueError(f"transcription must be a MultipleShooting, got {type(self.transcription).__name__}")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if not (isinstance(self.max_wall_time_s, (int, float)) and not isinstance(self.max_wall_time_s, bool)
-                and math.isfinite(self.max_wall_time_s) and self.max_wall_time_s > 0):
-            raise ValueError(f"max_wall_time_s must be a finite number > 0, got {self.max_wall_time_s!r}")
+        wall = self.max_wall_time_s
+        if wall is not None and not (isinstance(wall, (int, float)) and not isinstance(wall, bool)
+                                     and math.isfinite(wall) and wall > 0):
+            raise ValueError(f"max_wall_time_s must be None or a finite number > 0, got {wall!r}")
         if not isinstance(self.recheck, bool):
             raise ValueError(f"recheck must be True or False, got {self.recheck!r}")
 
@@ -121,6 +126,42 @@ class _StageOutcome:
     time_s: float
 
 
+class _StopAt(ca.Callback):
+    """IPOPT's iteration callback: stops the solve after the time given to :meth:`arm` (IPOPT's own
+    ``max_wall_time`` is fixed when the solver is built; a deadline is not)."""
+
+    def __init__(self, nlp):
+        ca.Callback.__init__(self)
+        self._sizes = {"x": nlp["x"].numel(), "lam_x": nlp["x"].numel(), "g": nlp["g"].numel(),
+                       "lam_g": nlp["g"].numel(), "lam_p": nlp["p"].numel(), "f": 1}
+        self.until, self.why = math.inf, ""
+        self.construct("stop_at", {})
+
+    def arm(self, seconds, why):
+        """Stop the next solve after ``seconds`` (inf: never), saying ``why``."""
+        self.until = time.perf_counter() + seconds if seconds < math.inf else math.inf
+        self.why = why
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "stop"
+
+    def get_sparsity_in(self, i):
+        n = self._sizes.get(ca.nlpsol_out(i), 0)
+        return ca.Sparsity.dense(n, 1) if n else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        return [1 if time.perf_counter() > self.until else 0]
+
+
 class FieldSolver:
     """IPOPT solver for the fields of one task, built once.
 
@@ -153,17 +194,18 @@ class FieldSolver:
         self.transcription = options.transcription
         self.chain = ("monolithic",) if monolithic else stages_for(task)
         t0 = time.perf_counter()
-        self._built = {name: self._build(name) for name in self.chain}
+        with deadline.building():
+            self._built = {name: self._build(name) for name in self.chain}
         self.build_time_s = time.perf_counter() - t0
 
     def _build(self, name: str):
         tr = self.transcription.transcribe(stage(name))
-        ipopt = {**_IPOPT_DEFAULTS, "max_iter": self.options.max_iter,
-                 "max_wall_time": float(self.options.max_wall_time_s)}
-        opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False}
+        ipopt = {**_IPOPT_DEFAULTS, "max_iter": self.options.max_iter}
+        stop = _StopAt(tr.nlp)
+        opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "iteration_callback": stop}
         if self.transcription.expandable:
             opts["expand"] = True
-        return tr, ca.nlpsol(f"{name}_nlp", "ipopt", tr.nlp, opts)
+        return tr, (ca.nlpsol(f"{name}_nlp", "ipopt", tr.nlp, opts), stop)
 
     def _guess(self, tr: Transcription, p, initial_guess: FieldSolution | None):
         """Unknown states at the nodes (n_unknown, N + 1), free scalars and IPOPT multipliers (or None)."""
@@ -186,11 +228,16 @@ class FieldSolver:
         return values, free, None
 
     def _run(self, name, p, known, guess, free, lam) -> _StageOutcome:
-        tr, solver = self._built[name]
+        tr, (solver, stop) = self._built[name]
         args = {"x0": tr.pack_unknowns(guess, free), "p": tr.pack_parameters(p, known), "lbg": 0.0, "ubg": 0.0}
         if lam is not None:
             args.update(lam_g0=lam["lam_g"], lam_x0=lam["lam_x"])
         t0 = time.perf_counter()
+        wall, left = self.options.max_wall_time_s, deadline.time_left()
+        if wall is not None and wall < left and not deadline.untimed():
+            stop.arm(wall, f"stopped: the wall-time limit of {wall:g} s per stage")
+        else:
+            stop.arm(left, "stopped: out of time (the time budget's deadline)")
         try:
             with quiet_stderr():
                 out = solver(**args)
@@ -201,6 +248,8 @@ class FieldSolver:
                                  f"evaluation failed: {last}", 0, time.perf_counter() - t0)
         elapsed = time.perf_counter() - t0
         stats = solver.stats()
+        if stats.get("return_status") == "User_Requested_Stop":
+            stats = {**stats, "return_status": stop.why}
         states, g = (m.full() for m in tr.dense(out["x"].full().ravel(), args["p"]))
         finite = bool(np.all(np.isfinite(states)) and np.all(np.isfinite(g)))
         x_opt = out["x"].full().ravel()

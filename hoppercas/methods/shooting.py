@@ -32,12 +32,13 @@ from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.stages import initial_guess, stage, stages_for
-from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, IntegrationFailure, call_integrator,
+from hoppercas.methods import deadline
+from hoppercas.methods.integrate import (DEFAULT_NODES, DEFAULT_RTOL, IntegrationFailure, OutOfTime, call_integrator,
                                          cvodes_options, locate_failure, stage_dae, validate_tolerance)
 from hoppercas.model.equations import DELTA, MU_INSERT, THETA_W
 
 __all__ = ["solve_shooting", "newton_stage", "assemble_fields", "Shooting", "DEFAULT_RTOL", "DEFAULT_NODES",
-           "BC_TOLERANCE", "IntegrationFailure"]
+           "BC_TOLERANCE", "IntegrationFailure", "OutOfTime"]
 
 #: A converged shooting solution must meet every boundary condition to this.
 BC_TOLERANCE = TOLERANCES["shooting_bc"]
@@ -69,6 +70,7 @@ _TASKS = ("order0", "order1", "velocity")
 
 
 @functools.lru_cache(maxsize=None)
+@deadline.builder
 def _newton_function(stage_name: str, rtol: float, nodes: int) -> ca.Function:
     """(u, known, p) → (bc residual, d residual / du, states on the node grid) for one stage.
 
@@ -249,11 +251,15 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         raise ValueError(f"nodes must be an integer >= 17, got {nodes!r}")
 
     t_start = time.perf_counter()
-    result = _solve(material, hopper, task, rtol, nodes)
-    # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
-    # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
-    while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5e-14:
-        result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
+    try:
+        result = _solve(material, hopper, task, rtol, nodes)
+        # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
+        # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
+        while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5e-14:
+            result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
+    except OutOfTime as exc:
+        result = assemble_fields(material, hopper, [], None, parameter_vector(material, hopper),
+                                 (Status.NOT_CONVERGED, f"out of time: {exc}"), {"rtol": rtol, "nodes": nodes})
     result.diagnostics["solve_time_s"] = time.perf_counter() - t_start
     if check and not result.success:
         raise SolverError(f"shooting: {result.message}", result)

@@ -31,8 +31,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import Ladder, ladder_for
-from hoppercas.methods import shooting
+from hoppercas.ladder import LADDER_BUDGET, Ladder, ladder_for
+from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
 from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
@@ -304,10 +304,11 @@ class _FastRung:
         key = (options, order)
         if key not in self._solvers:
             t0 = time.perf_counter()
-            fast = FastSizing(self.kind, options, order=order)
-            # One warm-up call, counted as building: the first call of a freshly loaded library pays
-            # its page faults and allocations (measured: 7 ms, against 0.6 ms for every later call).
-            fast.solve(parameter_vector(Material(40.0, mu=0.2), Hopper(30.0)))
+            with deadline.building():
+                fast = FastSizing(self.kind, options, order=order)
+                # One warm-up call, counted as building: the first call of a freshly loaded library pays
+                # its page faults and allocations (measured: 7 ms, against 0.6 ms for every later call).
+                fast.solve(parameter_vector(Material(40.0, mu=0.2), Hopper(30.0)))
             self._solvers[key] = fast
             self.build_time_s += time.perf_counter() - t0
         return self._solvers[key]
@@ -527,7 +528,10 @@ def _size_shooting(material, hopper, kind, options: shooting.Shooting):
     integration is tightened (twice at most, to rtol 1e-14) rather than the check loosened."""
     rtol = options.rtol
     while True:
-        result = _size_shooting_at(material, hopper, kind, rtol)
+        try:
+            result = _size_shooting_at(material, hopper, kind, rtol)
+        except shooting.OutOfTime as exc:
+            return _failed("shooting", kind, material, hopper, Status.NOT_CONVERGED, f"out of time: {exc}")
         stalled = result.status is Status.NOT_CONVERGED and "Newton did not converge" in result.message
         if not stalled or rtol <= 1.5e-14:
             return result
@@ -633,13 +637,17 @@ class SizingSolver:
         return _size_shooting(material, hopper, self.characteristics, rung.options)
 
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
-              check: bool = False, order: int = 1) -> SizingResult:
+              check: bool = False, order: int = 1, budget=LADDER_BUDGET, past_budget: bool | None = None
+              ) -> SizingResult:
         """Size the insert for ``material`` and ``hopper``.
 
         Parameters
         ----------
         initial_guess : SizingResult, optional
             A neighbouring answer (any method): warm-starts the first rung.
+        budget, past_budget : optional
+            The time budget and whether the reference may finish past it, instead of the ladder's
+            (:func:`size_insert`).
         check : bool
             Raise :class:`SolverError` (carrying the result) unless both orders were found.
         order : {1, 2}
@@ -656,13 +664,14 @@ class SizingSolver:
             return self._solve_rung(rung, material, hopper, guess, order)
 
         def timings(result):
-            building = self.build_time_s - built
+            building = deadline.built_s() - built
             return {"solve_time_s": time.perf_counter() - t0 - building, "build_time_s": building}
 
         with self._lock:
-            built = self.build_time_s
+            built = deadline.built_s()
             t0 = time.perf_counter()
-            result = self.ladder.climb(solve_rung, material, hopper, initial_guess, finish=timings)
+            result = self.ladder.climb(solve_rung, material, hopper, initial_guess, finish=timings, budget_s=budget,
+                                       past_budget=past_budget)
         if check and not result.success:
             raise SolverError(f"sizing ({self.characteristics}): {result.message}", result)
         return result
@@ -683,7 +692,8 @@ def sizing_solver(characteristics: str = "stress", method="auto") -> SizingSolve
 
 
 def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "stress", method="auto",
-                order: int = 1, initial_guess: SizingResult | None = None, check: bool = False) -> SizingResult:
+                order: int = 1, initial_guess: SizingResult | None = None, check: bool = False,
+                budget=LADDER_BUDGET, past_budget: bool | None = None) -> SizingResult:
     """Size the insert by the characteristics criterion, with and without the first-order correction.
 
     Parameters
@@ -704,6 +714,14 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     initial_guess : SizingResult, optional
     check : bool
         Raise :class:`SolverError` unless both orders were found.
+    budget : float or None, optional
+        Seconds (building excluded): a deadline for every rung of the ladder
+        (:mod:`hoppercas.ladder`, rule 4); None: none, the methods' own iteration and step limits
+        alone.  Default: the ladder's, ``auto`` :data:`~hoppercas.ladder.AUTO_BUDGET_S` = 2 s (the
+        reference finishing past it), the other methods none.
+    past_budget : bool, optional
+        Let the reference finish past ``budget`` (it alone proves NO_SOLUTION); default: the
+        ladder's (``auto``: True) where ``budget`` is not given, else False, a budget that holds.
 
     Returns
     -------
@@ -716,8 +734,10 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         raise ValueError(f"order must be an integer in [1, {MAX_ORDER}], got {order!r}")
     solver = sizing_solver(characteristics, method)
     # Orders 2 … K by the fast rung come with orders 0 and 1 from one compiled call (result.expansion).
+    if past_budget is None and budget != LADDER_BUDGET:
+        past_budget = False
     result = solver.solve(material, hopper, initial_guess=initial_guess, check=check,
-                          order=order if order in FAST_ORDERS else 1)
+                          order=order if order in FAST_ORDERS else 1, budget=budget, past_budget=past_budget)
     fast_only = all(rung.method == "fast" for rung in solver.ladder.rungs)
     if order >= 2 and not fast_only and (result.expansion is None or not result.expansion.success):
         # Orders >= 2 not answered by the fast path (or not by it alone): IPOPT or the reference.
