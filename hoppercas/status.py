@@ -1,6 +1,11 @@
 """What happened: one :class:`Status` for every solver, result, CLI exit code and exported C function,
 and the :class:`Attempt` record a result keeps of each method that was tried.
 
+``Detail`` (an ``IntEnum`` built on first use from the fast path's own table,
+:data:`hoppercas.methods.fast.FAST_STATUS`) names the fast path's finer reasons; ``Detail.status``
+is the :class:`Status` it reports (:data:`hoppercas.methods.fast.AS_STATUS`).  The exported C
+function returns both: ``status`` (``int(Status)``) and ``detail`` (``int(Detail)``).
+
 A status is either an answer (``OK``), a property of the equations for these parameters (``physical``:
 no order-0 solution, the velocity equations singular, the corrected characteristics breaking down),
 or a solver that gave up (``NOT_CONVERGED``, ``RECHECK_FAILED``).  The fallback ladder
@@ -12,6 +17,7 @@ status from every method.
 from __future__ import annotations
 
 import enum
+import functools
 from dataclasses import dataclass
 
 __all__ = ["Status", "StatusResult", "Attempt", "EXIT_CODES"]
@@ -94,6 +100,38 @@ class Attempt:
     def as_dict(self) -> dict:
         return {"method": self.method, "settings": self.settings, "status": int(self.status),
                 "status_name": self.status.name, "reason": self.reason, "time_s": self.time_s}
+
+
+class _DetailBase(enum.IntEnum):
+    """Base of :data:`Detail`: a fast-path code with its meaning and its :class:`Status`."""
+
+    @property
+    def message(self) -> str:
+        from hoppercas.methods.fast import FAST_STATUS
+
+        return FAST_STATUS[int(self)][1]
+
+    @property
+    def status(self) -> Status:
+        """The :class:`Status` the fast path reports for this reason."""
+        from hoppercas.methods.fast import AS_STATUS
+
+        return AS_STATUS[int(self)]
+
+
+@functools.lru_cache(maxsize=None)
+def _detail():
+    from hoppercas.methods.fast import FAST_STATUS
+
+    return _DetailBase("Detail", [(name, code) for code, (name, _) in sorted(FAST_STATUS.items())], module=__name__,
+                       qualname="Detail")
+
+
+def __getattr__(name):
+    # Detail is built from the fast path's table on first use (hoppercas.methods.fast imports this module).
+    if name == "Detail":
+        return _detail()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class StatusResult:

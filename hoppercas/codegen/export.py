@@ -1,19 +1,23 @@
 """Export CasADi functions to C: right-hand sides, multiple-shooting residuals, and the fast sizing.
 
 Everything exported is built from code-generable parts only.  ``hoppercas_sizing.c`` holds
-``hoppercas_fast_w_over_r``: the library's fast path itself (:class:`hoppercas.methods.fast.FastSizing`,
+``hoppercas_fast_w_over_r`` (orders 0 and 1; ``hoppercas_fast_w_over_r_order{K}`` for
+``export(..., order=K)``): the library's fast path itself (:class:`hoppercas.methods.fast.FastSizing`,
 the same CasADi Function: block-by-block RK6 shooting, its refinement on regraded grids and its
-homotopy in wall friction inside), with one status output from :data:`FAST_STATUS`.  No exported
-function returns a number without a status.
+homotopy in wall friction inside).  Its ``status`` output is ``int(Status)``, the library's one
+status; ``detail`` is the fast path's finer reason (:data:`FAST_STATUS`,
+:data:`hoppercas.status.Detail`).  No exported function returns a number without a status.
 
-:func:`export` also writes a Makefile, ``main.c`` (sizes the paper's example and prints W/R and
-the status) and ``hoppercas_loader.py`` (ctypes, no CasADi needed) next to the sources, from the
-templates in ``codegen/templates``.
+:func:`export` also writes a Makefile, ``main.c`` (sizes the paper's example and prints W/R, the
+status and the detail) and ``hoppercas_loader.py`` (ctypes, no CasADi needed) next to the sources,
+from the templates in ``codegen/templates``; the header, ``main.c``, the loader and the README get
+both code tables from the Python enums.
 """
 
 from __future__ import annotations
 
 import functools
+import math
 import os
 import textwrap
 
@@ -23,10 +27,14 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.model.stages import stage
+from hoppercas.methods import fast as _fast
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.codegen.compiler import compile_shared, find_c_compiler
+from hoppercas.status import Status
 
 __all__ = ["export", "find_c_compiler", "compile_shared", "fast_sizing_function", "FAST_STATUS", "FAST_OUTPUTS",
+           "EXPORT_ORDERS", "C_ADVICE", "sizing_function_name", "output_sizes", "as_status", "valid_parameters",
+           "status_tables_c",
            "compiled_fast_sizing_function", "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT",
            "STAGE_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES", "PAPER_EXAMPLE"]
 
@@ -68,51 +76,135 @@ def residual_functions(transcription: MultipleShooting = STAGE_TRANSCRIPTION) ->
     return out
 
 
-def _fast_status_table():
-    from hoppercas.methods.fast import FAST_STATUS
+#: The exported fast function's finer reasons (its ``detail`` output): the fast path's own table
+#: (one place: :data:`hoppercas.methods.fast.FAST_STATUS`), code → (name, meaning).
+FAST_STATUS = _fast.FAST_STATUS
+#: The orders the exported fast function can be built for (``export(..., order=K)``).
+EXPORT_ORDERS = _fast.ORDERS
+#: The exported function's outputs, in order (``detail`` last, so that the first five keep their places).
+FAST_OUTPUTS = ("status", "W_over_R", "r_star", "r_wall", "estimate", "detail")
+#: What a C user does with each status of the exported function.
+C_ADVICE = {
+    Status.OK: "use the numbers of that order",
+    Status.NOT_CONVERGED: "the fast path declined (a property of the solver): size the design with the library "
+                          "(`hoppercas size`, method auto), which answers it or proves why not "
+                          "(e.g. NO_SOLUTION)",
+    Status.NO_SOLUTION: "no order-0 solution exists: no insert for these parameters (the exported function "
+                        "never proves this itself; its declines are NOT_CONVERGED or RECHECK_FAILED)",
+    Status.VELOCITY_SINGULAR: "orders >= 2 are undefined here (a stagnant zone); orders 0 and 1 keep their own "
+                              "status",
+    Status.RECHECK_FAILED: "declined: the error estimate stayed too large; as NOT_CONVERGED, use the library",
+    Status.BREAKDOWN: "that order's insert size is undefined for these parameters (the corrected "
+                      "characteristics break down); the lower orders keep their own status",
+    Status.INVALID_INPUT: "p is outside the model's valid range (0 < delta < pi/2, 0 <= mu <= tan delta on both "
+                          "walls, 0 < theta_W < pi/2, a > 0, all finite): fix the input",
+}
 
-    return FAST_STATUS
+
+def sizing_function_name(order: int = 1) -> str:
+    """The exported fast function's name at ``order``: ``hoppercas_fast_w_over_r`` (order 1), else
+    ``hoppercas_fast_w_over_r_order{K}`` (a different signature: a different name)."""
+    return "hoppercas_fast_w_over_r" if order == 1 else f"hoppercas_fast_w_over_r_order{order}"
 
 
-#: The exported fast function's status codes: the fast path's own table (one place:
-#: :data:`hoppercas.methods.fast.FAST_STATUS`), code → (name, meaning).
-FAST_STATUS = _fast_status_table()
-#: The exported function's outputs, in order.
-FAST_OUTPUTS = ("status", "W_over_R", "r_star", "r_wall", "estimate")
+def output_sizes(order: int = 1) -> dict:
+    """Output name → length at ``order`` K: status and detail K (orders 0 and 1 share the first
+    entry, order k >= 2 has entry k − 1), the numbers K + 1 (one per order)."""
+    return {name: order if name in ("status", "detail") else order + 1 for name in FAST_OUTPUTS}
+
+
+def _validate_export_order(order):
+    if isinstance(order, bool) or not isinstance(order, int) or order not in EXPORT_ORDERS:
+        raise ValueError(f"order must be one of {EXPORT_ORDERS}, got {order!r}")
+
+
+def as_status(code):
+    """``int(Status)`` of a :data:`FAST_STATUS` code, as a CasADi expression (nested ``if_else`` built
+    from :data:`hoppercas.methods.fast.AS_STATUS`; an unknown code is NOT_CONVERGED)."""
+    out = ca.MX(int(Status.NOT_CONVERGED)) if isinstance(code, ca.MX) else int(Status.NOT_CONVERGED)
+    for fast_code, status in sorted(_fast.AS_STATUS.items()):
+        out = ca.if_else(code == fast_code, int(status), out)
+    return out
+
+
+def valid_parameters(p):
+    """1 where ``p`` = (δ, μ_insert, μ_hopper, θW, a) is in the model's valid range (as
+    :class:`~hoppercas.model.parameters.Material` and ``Hopper`` require; NaN and inf are not), as a
+    CasADi expression."""
+    delta, mu_insert, mu_hopper, theta_w, a = (p[i] for i in range(5))
+    half_pi = math.pi / 2
+    checks = [delta > 0, delta < half_pi, theta_w > 0, theta_w < half_pi, a > 0, a < math.inf]
+    for mu in (mu_insert, mu_hopper):
+        # wall friction angle <= delta (1e-12 rad: the rounding of tan and atan)
+        checks += [mu >= 0, ca.atan(mu) <= delta + 1e-12]
+    valid = checks[0]
+    for check in checks[1:]:
+        valid = ca.logic_and(valid, check)
+    return valid
 
 
 @functools.lru_cache(maxsize=None)
 def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: float | None = None,
-                         atol: float | None = None) -> ca.Function:
-    """``hoppercas_fast_w_over_r(p[5]) → (status, W_over_R[2], r_star[2], r_wall[2], estimate[2])``.
+                         atol: float | None = None, order: int = 1) -> ca.Function:
+    """The exported fast sizing: ``p[5] → (status, W_over_R, r_star, r_wall, estimate, detail)``.
 
-    The Python fast path's Function itself (:class:`hoppercas.methods.fast.FastSizing`: the
-    homotopy and the refinement inside), called from the boundary-value guess on the uniform grid
-    with the tolerances fixed, so the C needs nothing but ``p`` = (δ, μ_insert, μ_hopper, θW, a)
-    in radians and coefficients (:func:`hoppercas.model.parameters.parameter_vector`).  Use the
-    numbers only where ``status == 0`` (:data:`FAST_STATUS`); elsewhere they are NaN.  Index 0 is
-    without, 1 with the first-order correction; ``estimate`` is the relative error estimate of
-    W/R (≤ rtol where status is 0, with atol/|W/R| added).
+    The Python fast path's Function itself (:class:`hoppercas.methods.fast.FastSizing` at
+    ``order``: the homotopy and the refinement inside), called from the boundary-value guess on the
+    uniform grid with the tolerances fixed, so the C needs nothing but ``p`` = (δ, μ_insert,
+    μ_hopper, θW, a) in radians and coefficients (:func:`hoppercas.model.parameters.parameter_vector`).
+
+    Parameters
+    ----------
+    kind : {"stress", "velocity"}
+    steps : int, optional
+    rtol, atol : float, optional
+    order : int
+        K, 1 … :data:`EXPORT_ORDERS`; named :func:`sizing_function_name`.
+
+    Notes
+    -----
+    ``status`` [K] is ``int(Status)``: entry 0 for orders 0 and 1, entry k − 1 for order k >= 2
+    (which may be undefined where orders 0 and 1 are answered); INVALID_INPUT where ``p`` is outside
+    the valid range (:func:`valid_parameters`).  ``detail`` [K] is the fast path's own code
+    (:data:`FAST_STATUS`, :data:`hoppercas.status.Detail`), which maps onto ``status``
+    (:data:`hoppercas.methods.fast.AS_STATUS`) except for invalid input, where it is not meaningful.
+    ``W_over_R``, ``r_star``, ``r_wall``, ``estimate`` [K + 1], one per order 0 … K; the first
+    three are NaN unless that order's status is 0; ``estimate`` is the relative error estimate of
+    W/R (<= rtol where status is 0, with atol/|W/R| added).
     """
-    from hoppercas.methods import fast
-
-    steps = fast.DEFAULT_STEPS if steps is None else steps
-    rtol = fast.DEFAULT_RTOL if rtol is None else rtol
-    atol = fast.DEFAULT_ATOL if atol is None else atol
-    fn, layout = fast.fast_path_function(kind, steps)
+    _validate_export_order(order)
+    steps = _fast.DEFAULT_STEPS if steps is None else steps
+    rtol = _fast.DEFAULT_RTOL if rtol is None else rtol
+    atol = _fast.DEFAULT_ATOL if atol is None else atol
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
-    packed = fn(fast.default_guess(p), fast.uniform_grid(steps), p, ca.DM([rtol, atol]))
+    if order == 1:
+        fn, layout = _fast.fast_path_function(kind, steps)
+        u0 = _fast.default_guess(p)
+    else:
+        fn, layout = _fast._fast_path_orders(kind, steps, order)
+        u0 = ca.vertcat(_fast.default_guess(p), ca.DM.nan(order - 1))  # ln r*_k from the order below
+    packed = fn(u0, _fast.uniform_grid(steps), p, ca.DM([rtol, atol]))
 
     def out(name):
         offset, size, _ = layout[name]
         return packed[offset:offset + size]
 
-    status = out("status")
-    ok = status == fast.OK
-    nan = ca.DM.nan(2)
-    values = [ca.if_else(ok, out(name), nan) for name in ("W_over_R", "r_star", "r_wall")]
-    name = "hoppercas_fast_w_over_r" if kind == "stress" else f"hoppercas_fast_w_over_r_{kind}"
-    return ca.Function(name, [p], [status, *values, out("relative_estimate")], ["p"], list(FAST_OUTPUTS))
+    prefixes = [""] + [_fast.order_prefix(k) for k in range(2, order + 1)]
+    valid = valid_parameters(p)
+    codes, statuses, columns = [], [], {"W_over_R": [], "r_star": [], "r_wall": [], "estimate": []}
+    for prefix in prefixes:
+        code = out(prefix + "status")
+        ok = ca.logic_and(valid, code == _fast.OK)
+        nan = ca.DM.nan(out(prefix + "W_over_R").numel())
+        for name in ("W_over_R", "r_star", "r_wall"):
+            columns[name].append(ca.if_else(ok, out(prefix + name), nan))
+        columns["estimate"].append(out(prefix + "relative_estimate"))
+        codes.append(code)
+        statuses.append(ca.if_else(valid, as_status(code), int(Status.INVALID_INPUT)))
+    outputs = [ca.vertcat(*statuses)] + [ca.vertcat(*columns[name]) for name in FAST_OUTPUTS[1:5]] + \
+              [ca.vertcat(*codes)]
+    name = sizing_function_name(order) + ("" if kind == "stress" else f"_{kind}")
+    return ca.Function(name, [p], outputs, ["p"], list(FAST_OUTPUTS))
 
 
 # ---------------------------------------------------------------------------
@@ -127,7 +219,7 @@ def _generate(functions, name, directory):
     return [os.path.join(directory, f"{name}.c"), os.path.join(directory, f"{name}.h")]
 
 
-def export(out_dir: str, what=WHAT) -> list:
+def export(out_dir: str, what=WHAT, order: int = 1) -> list:
     """Write C sources, headers, a README and (for "sizing") a Makefile, main.c and
     hoppercas_loader.py into ``out_dir``; returns the paths.
 
@@ -136,11 +228,15 @@ def export(out_dir: str, what=WHAT) -> list:
     out_dir : str
         Created if missing.
     what : str or sequence of {"rhs", "stages", "sizing"}
+    order : int
+        K of the exported fast sizing (1 … :data:`EXPORT_ORDERS`): orders 0 … K, in
+        :func:`sizing_function_name` (order).
     """
     what = (what,) if isinstance(what, str) else tuple(what)
     bad = [w for w in what if w not in WHAT]
     if bad or not what:
         raise ValueError(f"what must be among {WHAT}, got {what!r}")
+    _validate_export_order(order)
     os.makedirs(out_dir, exist_ok=True)
     files = []
     if "rhs" in what:
@@ -148,15 +244,17 @@ def export(out_dir: str, what=WHAT) -> list:
     if "stages" in what:
         files += _generate(residual_functions(), "hoppercas_stages", out_dir)
     if "sizing" in what:
-        files += _generate([fast_sizing_function()], "hoppercas_sizing", out_dir)
-        for name, text in (("Makefile", _makefile()), ("main.c", _main_c()), ("hoppercas_loader.py", _loader())):
+        fn = fast_sizing_function(order=order)
+        files += _generate([fn], "hoppercas_sizing", out_dir)
+        _add_status_tables(files[-1], order)
+        for name, text in (("Makefile", _makefile()), ("main.c", _main_c(order)), ("hoppercas_loader.py", _loader(order))):
             path = os.path.join(out_dir, name)
             with open(path, "w") as fh:
                 fh.write(text)
             files.append(path)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
-        fh.write(_readme(what))
+        fh.write(_readme(what, order))
     return files + [readme]
 
 
@@ -166,6 +264,58 @@ def _paper_parameters():
     ex = PAPER_EXAMPLE
     return parameter_vector(Material(ex["delta"], wall_friction=ex["wall_friction"]),
                             Hopper(ex["half_angle"], a=ex["a"]))
+
+
+def _details():
+    from hoppercas.status import Detail
+
+    return list(Detail)
+
+
+def _c_text(text: str) -> str:
+    """``text`` safe inside a C comment and a C string."""
+    return text.replace("*/", "* /").replace("\\", "/").replace('"', "'")
+
+
+def status_tables_c(order: int = 1) -> str:
+    """The C of both tables (``enum hoppercas_status`` from :class:`Status`, ``enum hoppercas_detail``
+    from :data:`hoppercas.status.Detail`), with their meanings and what to do, for the header."""
+    name = sizing_function_name(order)
+    sizes = output_sizes(order)
+    lines = ["", f"/* {name}(p[5]) -> ({', '.join(f'{k}[{n}]' for k, n in sizes.items())}), orders 0 ... {order}.",
+             " * status[0], detail[0]: orders 0 and 1; status[k - 1], detail[k - 1]: order k >= 2.",
+             " * status is hoppercas.Status; use an order's numbers only where its status is HOPPERCAS_STATUS_OK.",
+             " * detail is the fast path's finer reason (hoppercas.status.Detail); it maps onto status",
+             " * (except for INVALID_INPUT, where it is not meaningful). Written by hoppercas export from the",
+             " * Python enums. */",
+             "#ifndef HOPPERCAS_STATUS_CODES", "#define HOPPERCAS_STATUS_CODES"]
+    lines.append("enum hoppercas_status {")
+    for status in Status:
+        lines.append(f"  /* {_c_text(status.message)}. In C: {_c_text(C_ADVICE[status])} */")
+        lines.append(f"  HOPPERCAS_STATUS_{status.name} = {int(status)},")
+    lines.append("};")
+    lines.append("enum hoppercas_detail {")
+    for detail in _details():
+        lines.append(f"  /* {_c_text(detail.message)} (status {detail.status.name}) */")
+        lines.append(f"  HOPPERCAS_DETAIL_{detail.name} = {int(detail)},")
+    lines.append("};")
+    lines.append("#endif")
+    lines.append(f"#define {name}_ORDER {order}")
+    for key, n in sizes.items():
+        lines.append(f"#define {name}_SIZE_{key.upper()} {n}")
+    return "\n".join(lines) + "\n"
+
+
+def _add_status_tables(header: str, order: int):
+    """Insert :func:`status_tables_c` into a generated header, before its closing ``extern "C"``."""
+    with open(header) as fh:
+        text = fh.read()
+    closing = '#ifdef __cplusplus\n} /* extern "C" */'
+    at = text.rfind(closing)
+    if at < 0:
+        raise RuntimeError(f"unexpected layout of the generated header {header}")
+    with open(header, "w") as fh:
+        fh.write(text[:at] + status_tables_c(order) + "\n" + text[at:])
 
 
 _TEMPLATES = os.path.join(os.path.dirname(os.path.abspath(__file__)), "templates")
@@ -183,24 +333,34 @@ def _makefile() -> str:
     return _template("Makefile")
 
 
-def _main_c() -> str:
-    ex, fn = PAPER_EXAMPLE, fast_sizing_function()
+def _main_c(order: int = 1) -> str:
+    ex, fn = PAPER_EXAMPLE, fast_sizing_function(order=order)
     return _template("main.c", P=", ".join(repr(float(v)) for v in _paper_parameters()),
                      DELTA=f"{ex['delta']:g}", PHI=f"{ex['wall_friction']:g}", THETA_W=f"{ex['half_angle']:g}",
-                     A=f"{ex['a']:g}", W_SIZE=max(1, fn.sz_w()), IW_SIZE=max(1, fn.sz_iw()),
+                     A=f"{ex['a']:g}", NAME=sizing_function_name(order), ORDER=order,
+                     W_SIZE=max(1, fn.sz_w()), IW_SIZE=max(1, fn.sz_iw()),
                      ARG_SIZE=max(1, fn.sz_arg()), RES_SIZE=max(1, fn.sz_res()),
-                     STATUS_CASES="\n".join(f'    case {code}: return "{name}";'
-                                            for code, (name, _) in FAST_STATUS.items()))
+                     STATUS_CASES="\n".join(f'    case HOPPERCAS_STATUS_{s.name}: return "{s.name}";' for s in Status),
+                     DETAIL_CASES="\n".join(f'    case HOPPERCAS_DETAIL_{d.name}: return "{d.name}";'
+                                            for d in _details()))
 
 
-def _loader() -> str:
-    return _template("hoppercas_loader.py",
-                     STATUS_TEXT="; ".join(f"{c} {n}" for c, (n, _) in FAST_STATUS.items()),
-                     STATUS_TABLE=repr({c: tuple(v) for c, v in FAST_STATUS.items()}),
+def _loader(order: int = 1) -> str:
+    return _template("hoppercas_loader.py", NAME=sizing_function_name(order), ORDER=order,
+                     STATUS_TEXT="; ".join(f"{int(s)} {s.name}" for s in Status),
+                     DETAIL_TEXT="; ".join(f"{int(d)} {d.name} ({d.status.name})" for d in _details()),
+                     STATUS_TABLE=repr({int(s): (s.name, s.message, C_ADVICE[s]) for s in Status}),
+                     DETAIL_TABLE=repr({int(d): (d.name, d.message, int(d.status)) for d in _details()}),
+                     OUTPUTS=repr(tuple(output_sizes(order).items())),
                      EXAMPLE=repr([float(v) for v in _paper_parameters()]))
 
 
-def _readme(what) -> str:
+def _cell(text: str) -> str:
+    """``text`` inside a Markdown table cell."""
+    return text.replace("|", "\\|")
+
+
+def _readme(what, order: int = 1) -> str:
     tr = STAGE_TRANSCRIPTION
     parts = [textwrap.dedent("""\
         # hoppercas: generated C
@@ -239,26 +399,48 @@ def _readme(what) -> str:
             Solve g = 0 with Newton's method (the system is square).
             """))
     if "sizing" in what:
-        from hoppercas.methods import fast
-
-        codes = "\n".join(f"    {code}  {name:<14} {text}" for code, (name, text) in FAST_STATUS.items())
+        name = sizing_function_name(order)
+        signature = ", ".join(f"{k}[{n}]" for k, n in output_sizes(order).items())
+        statuses = "\n".join(f"| {int(s)} | {s.name} | {_cell(s.message)} | {_cell(C_ADVICE[s])} |" for s in Status)
+        details = "\n".join(f"| {int(d)} | {d.name} | {_cell(d.message)} | {d.status.name} |" for d in _details())
         parts.append(textwrap.dedent("""\
             ## hoppercas_sizing.c
-            `hoppercas_fast_w_over_r(p[5]) -> (status[1], W_over_R[2], r_star[2], r_wall[2], estimate[2])`,
-            p = (delta, mu_insert, mu_hopper, theta_W, a) in radians and coefficients. Index 0 is without,
-            1 with the first-order correction (stress characteristics). It is the library's fast path,
-            the same CasADi Function as `hoppercas.methods.fast.FastSizing`: block-by-block shooting on
-            {steps} RK6 steps from the boundary-value guess, a homotopy in wall friction where Newton does
-            not converge, refinement (regraded grids, then twice the steps) where the error estimate is
-            too large. `estimate` is the relative error estimate of W/R. Use the numbers only where
-            status == 0 (they are NaN elsewhere):
+            `{name}(p[5]) -> ({signature})`, orders 0 ... {order}
+            (`hoppercas export --order K`), p = (delta, mu_insert, mu_hopper, theta_W, a) in radians and
+            coefficients. `W_over_R`, `r_star`, `r_wall`, `estimate` hold one entry per order 0 ... {order}
+            (stress characteristics; 1 is the first-order correction). `status` and `detail` hold
+            one entry for orders 0 and 1 together, then one per order k >= 2 (entry k - 1): order k
+            can be undefined where the orders below are answered. It is the library's fast path, the
+            same CasADi Function as `hoppercas.methods.fast.FastSizing(order={order})`: block-by-block
+            shooting on {steps} RK6 steps from the boundary-value guess, a homotopy in wall friction where
+            Newton does not converge, refinement (regraded grids, then twice the steps) where the error
+            estimate is too large. `estimate` is the relative error estimate of W/R. Use an order's
+            numbers only where its status is 0 (they are NaN elsewhere).
 
-            """).format(steps=fast.DEFAULT_STEPS) + codes + textwrap.dedent("""
+            `status` is the library's one status, `hoppercas.Status` (`enum hoppercas_status` in
+            hoppercas_sizing.h), the same code as the library's fast path (`method="fast-only"`) gives:
+
+            | code | name | meaning | what to do in C |
+            |---|---|---|---|
+            """).format(name=name, signature=signature, order=order, steps=_fast.DEFAULT_STEPS) + statuses
+            + textwrap.dedent("""
+
+            `detail` is the fast path's finer reason (`hoppercas.status.Detail`, `enum hoppercas_detail`),
+            which maps onto `status` (not meaningful where status is INVALID_INPUT):
+
+            | code | name | meaning | status |
+            |---|---|---|---|
+            """) + details + textwrap.dedent("""
+
+            The fast path never proves that no solution exists: where the library's reference does
+            (NO_SOLUTION), the exported function declines (NOT_CONVERGED). BREAKDOWN and
+            VELOCITY_SINGULAR are verdicts on the equations; the library (method auto) confirms a
+            BREAKDOWN with its reference before it reports one.
 
             `make` builds `libhoppercas_sizing.so` and `hoppercas_main` (main.c: sizes the paper's example,
-            delta = 40 deg, Phi = 23 deg, theta_W = 35 deg, and prints W/R and the status).
-            `python hoppercas_loader.py [delta mu_insert mu_hopper theta_W a]` calls the library through
-            ctypes (no CasADi needed); `FastSizingLibrary().w_over_r(p)` from Python.
+            delta = 40 deg, Phi = 23 deg, theta_W = 35 deg, and prints W/R, the status and the detail of
+            every order). `python hoppercas_loader.py [delta mu_insert mu_hopper theta_W a]` calls the
+            library through ctypes (no CasADi needed); `FastSizingLibrary().w_over_r(p)` from Python.
             """))
     return "\n".join(parts)
 

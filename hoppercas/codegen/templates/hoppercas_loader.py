@@ -3,17 +3,26 @@
     from hoppercas_loader import FastSizingLibrary
     lib = FastSizingLibrary()            # ./libhoppercas_sizing.so (build it with make)
     out = lib.w_over_r([delta, mu_insert, mu_hopper, theta_w, a])   # radians, coefficients
-    out["status"], out["W_over_R"]      # use the numbers only where status == 0
+    out["status"], out["W_over_R"]      # use an order's numbers only where its status is 0
+
+@NAME@ sizes orders 0 ... @ORDER@. ``status`` is hoppercas.Status (orders 0 and 1; ``status_by_order``
+has one per order), ``detail`` the fast path's finer reason (hoppercas.status.Detail).
 
 Status codes: @STATUS_TEXT@
+Detail codes: @DETAIL_TEXT@
 """
 
 import ctypes
 import os
 import sys
 
+NAME = "@NAME@"
+ORDER = @ORDER@
+#: code -> (name, meaning, what to do), from hoppercas.Status
 STATUS = @STATUS_TABLE@
-OUTPUTS = (("status", 1), ("W_over_R", 2), ("r_star", 2), ("r_wall", 2), ("estimate", 2))
+#: code -> (name, meaning, Status code), from hoppercas.status.Detail
+DETAIL = @DETAIL_TABLE@
+OUTPUTS = @OUTPUTS@
 EXAMPLE = @EXAMPLE@
 _casadi_int = ctypes.c_longlong  # CasADi's default casadi_int
 _real = ctypes.c_double
@@ -25,17 +34,16 @@ class FastSizingLibrary:
     def __init__(self, path=None):
         path = path or os.path.join(os.path.dirname(os.path.abspath(__file__)), "libhoppercas_sizing.so")
         self._lib = ctypes.CDLL(path)
-        name = "hoppercas_fast_w_over_r"
-        self._f = getattr(self._lib, name)
+        self._f = getattr(self._lib, NAME)
         self._f.restype = ctypes.c_int
         self._f.argtypes = [ctypes.POINTER(ctypes.POINTER(_real)), ctypes.POINTER(ctypes.POINTER(_real)),
                             ctypes.POINTER(_casadi_int), ctypes.POINTER(_real), ctypes.c_int]
-        self._checkout = getattr(self._lib, name + "_checkout")
+        self._checkout = getattr(self._lib, NAME + "_checkout")
         self._checkout.restype = ctypes.c_int
-        self._release = getattr(self._lib, name + "_release")
+        self._release = getattr(self._lib, NAME + "_release")
         self._release.argtypes = [ctypes.c_int]
         sizes = [_casadi_int() for _ in range(4)]
-        getattr(self._lib, name + "_work")(*[ctypes.byref(s) for s in sizes])
+        getattr(self._lib, NAME + "_work")(*[ctypes.byref(s) for s in sizes])
         n_arg, n_res, n_iw, n_w = (max(1, s.value) for s in sizes)
         self._arg = (ctypes.POINTER(_real) * n_arg)()
         self._res = (ctypes.POINTER(_real) * n_res)()
@@ -48,7 +56,9 @@ class FastSizingLibrary:
             self._res[i] = ctypes.cast(self._out[key], ctypes.POINTER(_real))
 
     def w_over_r(self, p):
-        """dict: status (int), status_name, W_over_R, r_star, r_wall, estimate (lists of 2) for p (5,)."""
+        """dict for p (5,): ``status``, ``status_name``, ``detail``, ``detail_name`` (ints and names of
+        orders 0 and 1), ``status_by_order``, ``detail_by_order`` (one per order 0 ... ORDER), and
+        ``W_over_R``, ``r_star``, ``r_wall``, ``estimate`` (lists, one per order)."""
         values = [float(v) for v in p]
         if len(values) != 5:
             raise ValueError(f"p must hold 5 numbers (delta, mu_insert, mu_hopper, theta_w, a), got {len(values)}")
@@ -60,16 +70,21 @@ class FastSizingLibrary:
         finally:
             self._release(mem)
         if flag:
-            raise RuntimeError(f"hoppercas_fast_w_over_r returned {flag}")
+            raise RuntimeError(f"{NAME} returned {flag}")
         out = {key: list(self._out[key]) for key, _ in OUTPUTS}
-        out["status"] = int(out["status"][0])
-        out["status_name"] = STATUS.get(out["status"], ("UNKNOWN", ""))[0]
+        status, detail = [int(v) for v in out.pop("status")], [int(v) for v in out.pop("detail")]
+        out["status_by_order"] = status[:1] + status
+        out["detail_by_order"] = detail[:1] + detail
+        out["status"], out["detail"] = status[0], detail[0]
+        out["status_name"] = STATUS.get(status[0], ("UNKNOWN",))[0]
+        out["detail_name"] = DETAIL.get(detail[0], ("UNKNOWN",))[0]
         return out
 
 
 if __name__ == "__main__":
     args = [float(a) for a in sys.argv[1:]] or EXAMPLE
     out = FastSizingLibrary().w_over_r(args)
-    print(f"status {out['status']} {out['status_name']}")
-    print(f"W/R order0 {out['W_over_R'][0]!r}")
-    print(f"W/R order1 {out['W_over_R'][1]!r}")
+    for k in range(ORDER + 1):
+        s, d = out["status_by_order"][k], out["detail_by_order"][k]
+        print(f"order{k} status {s} {STATUS.get(s, ('UNKNOWN',))[0]} detail {d} {DETAIL.get(d, ('UNKNOWN',))[0]} "
+              f"W/R {out['W_over_R'][k]!r}")
