@@ -25,13 +25,14 @@ from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model.parameters import Hopper, Material
 from hoppercas.results import FieldSolution
 from hoppercas.status import Attempt, Status
+from hoppercas.tasks.batch import size_many
 from hoppercas.tasks.design import DesignProblem, DesignResult
 from hoppercas.tasks.fields import solve
 from hoppercas.tasks.fullfield import FullField, FullSizing, TopDatum, size_full, solve_full
 from hoppercas.tasks.sizing import SizingResult, SizingSolver, size_insert
 from hoppercas.tasks.stagnant import StagnantResult, stagnant_zone
 
-__all__ = ["Material", "Hopper", "solve", "size_insert", "stagnant_zone", "DesignProblem", "export_c", "Status",
+__all__ = ["Material", "Hopper", "solve", "size_insert", "size_many", "stagnant_zone", "DesignProblem", "export_c", "Status",
            "Attempt", "FieldSolution", "SizingResult", "SizingSolver", "StagnantResult", "DesignResult",
            "Ladder", "Rung", "LADDERS", "METHODS", "FixedStepShooting", "IpoptNLP", "Shooting", "MultipleShooting",
            "solve_shooting", "HoppercasError", "SolverError", "solve_full", "size_full", "FullField", "FullSizing",

@@ -65,8 +65,17 @@ def _build_parser():
                                                  "list over k of lists over the grid; docs/expansion.md)")
     solve.add_argument("--json", action="store_true", help="print one JSON object")
 
-    size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R)")
-    _add_material_arguments(size)
+    size = subs.add_parser("size", help="insert size by the characteristics criterion (r*, R, W, W/R); "
+                                        "--from sizes a table of designs")
+    _add_material_arguments(size, required=False)
+    batch = size.add_argument_group("a batch of designs (instead of the material and geometry flags)")
+    batch.add_argument("--from", dest="designs", metavar="DESIGNS.csv",
+                       help="size every row of this CSV (columns among name, delta, wall_friction, mu, "
+                            "insert_wall_friction, insert_mu, half_angle, a); one output row each, with its status")
+    batch.add_argument("--out", help="with --from: the output CSV, every row written as it finishes")
+    batch.add_argument("--workers", type=int, default=1, help="with --from: local processes (default 1: in process)")
+    batch.add_argument("--no-progress", dest="progress", action="store_false",
+                       help="no progress bar (it is shown on a terminal only, on stderr)")
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     size.add_argument("--order", type=int, default=2,
                       help="expansion order K (default 2: W/R of orders 0, 1, 2, the error bar of the corrected "
@@ -74,6 +83,13 @@ def _build_parser():
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")
+    # --- size: time budget -----------------------------------------------------------------------
+    size.add_argument("--budget", type=float, metavar="SECONDS",
+                      help="a time budget that holds for every method of the ladder, the reference included "
+                           "(building excluded); default: auto's 3 s, the reference finishing past it")
+    size.add_argument("--past-budget", action="store_true",
+                      help="with --budget: let the reference finish past it (it alone proves NO_SOLUTION)")
+    # --- end size: time budget -------------------------------------------------------------------
 
     stagnant = subs.add_parser("stagnant", help="stagnant-zone boundary theta* (psi0 reaches 45 deg)")
     _add_material_arguments(stagnant)
@@ -121,7 +137,20 @@ def _build_parser():
     exp.add_argument("--what", choices=("rhs", "stages", "sizing"), action="append",
                      help="what to export (repeatable; default all)")
     exp.add_argument("--compile", action="store_true", help="also compile each file into a shared library")
+    exp.add_argument("--order", type=int, default=1, help="the exported sizing's highest order K (1-6; default 1)")
+    # --- build (compile the fast path up front) --------------------------------------------------
+    subs.add_parser("build", help="compile the fast path of every setting once (later runs load it)")
+    # --- end build -------------------------------------------------------------------------------
     return parser
+
+
+def _build(args):
+    from hoppercas.tasks.sizing import prebuild
+
+    for kind, order, compiled, seconds in prebuild():
+        state = "compiled C" if compiled else "CasADi's VM (no C compiler)"
+        print(f"fast path, {kind} characteristics, orders 0-{order}: {state}, {seconds:.1f} s")
+    return EXIT_OK
 
 
 def _inputs(args):
@@ -221,9 +250,18 @@ def _solve(args):
 def _size(args):
     from hoppercas.tasks.sizing import size_insert
 
+    if args.designs is not None:
+        return _size_batch(args)
+    for flag in ("out", "workers"):
+        if getattr(args, flag) != {"out": None, "workers": 1}[flag]:
+            raise ValueError(f"--{flag} is for a batch: give it with --from DESIGNS.csv")
+    for flag in ("delta", "half_angle"):
+        if getattr(args, flag) is None:
+            raise ValueError(f"--{flag.replace('_', '-')} is required (or --from DESIGNS.csv)")
     material, hopper = _inputs(args)
+    budget = {} if args.budget is None else {"budget": args.budget, "past_budget": args.past_budget}
     result = size_insert(material, hopper, characteristics=args.characteristics, method=args.method,
-                         order=args.order)
+                         order=args.order, **budget)
     out = result.as_dict()
     if args.json:
         print(json.dumps(_json_safe(out)))
@@ -249,7 +287,7 @@ def _size(args):
                 series += (" on one ratio of corrections (weak evidence: --order 3)" if e.order == 2 else
                            f" on {e.order - 1} ratios of corrections")
             print(f"expansion error of the corrected W/R: {'undefined' if error is None else f'{error:.3g}'}; "
-                  f"verdict: {_order1_trust(hopper.half_angle)}; series of orders 0..{e.order} (by {e.method}): "
+                  f"verdict: {order1_trust(hopper.half_angle)}; series of orders 0..{e.order} (by {e.method}): "
                   f"{series}")
             for k, why in enumerate(e.reasons_by_order):
                 if not why:
@@ -277,13 +315,50 @@ ORDER1_TRUST = ((20.0, "order 1 trusted to a few per cent (half angle <= 20 deg 
 ORDER1_STUDY_RANGE = (10.0, 40.0)
 
 
-def _order1_trust(half_angle: float) -> str:
+def order1_trust(half_angle: float) -> str:
     """The printed verdict on order 1: never more than the convergence study in docs/expansion.md supports."""
     verdict = next(text for top, text in ORDER1_TRUST if half_angle <= top)
     lo, hi = ORDER1_STUDY_RANGE
     if not lo <= half_angle <= hi:
         verdict += f", extrapolated: the study covers {lo:g}-{hi:g} deg"
     return verdict
+
+
+def _size_batch(args):
+    """``size --from DESIGNS.csv --out SIZED.csv``: one row per design, each with its status and reason."""
+    import collections
+
+    from hoppercas.files import check_output_path
+    from hoppercas.tasks.batch import read_designs, size_many
+    from hoppercas.tasks.sweep import positive_int
+
+    given = [f"--{k.replace('_', '-')}" for k in ("delta", "wall_friction", "mu", "insert_wall_friction", "insert_mu",
+                                                  "half_angle") if getattr(args, k) is not None]
+    if given or args.a != 1.0:
+        raise ValueError(f"--from sizes the designs of the file: give {', '.join(given) or '--a'} as its columns")
+    if args.json:
+        raise ValueError("--json is for one design; with --from the rows go to --out (CSV)")
+    if args.out is None:
+        raise ValueError("--from needs --out SIZED.csv")
+    positive_int("--workers", args.workers, allow_none=False)
+    check_output_path(args.out, (".csv",), "--out")
+    designs = read_designs(args.designs)
+    if not designs:
+        raise ValueError(f"--from {args.designs!r}: no designs (only a header)")
+    _make_folders(_folder_of(args.out))
+    try:
+        result = size_many(designs, method=args.method, order=args.order, characteristics=args.characteristics,
+                           out=args.out, workers=args.workers, progress=args.progress)
+    except KeyboardInterrupt:
+        print(f"hoppercas: interrupted; the designs finished so far are in {args.out}", file=sys.stderr)
+        return 130
+    counts = collections.Counter(row.status for row in result.rows)
+    print(f"hoppercas size: {len(result.rows)} designs from {args.designs}, method {args.method}, order {args.order}, "
+          f"{result.wall_time_s:.3g} s")
+    for status, n in sorted(counts.items()):
+        print(f"  status {int(status)} ({status.name}): {n}")
+    print(f"wrote {args.out}")
+    return EXIT_OK if counts.get(Status.OK) else EXIT_FAILED
 
 
 def _stagnant(args):
@@ -407,7 +482,7 @@ def _export(args):
 
     check_output_directory(args.out, "--out")
     _make_folders(args.out)
-    files = export(args.out, tuple(args.what) if args.what else WHAT)
+    files = export(args.out, tuple(args.what) if args.what else WHAT, order=args.order)
     for f in files:
         print(f)
     if args.compile:
@@ -756,9 +831,12 @@ def _full(args):
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script; returns the exit code."""
     args = _build_parser().parse_args(argv)
+    from hoppercas.codegen.cache import announce_compiles
+
+    announce_compiles(sys.stderr)  # a first run says that it compiles the fast path, once
     handlers = {"solve": _solve, "size": _size, "stagnant": _stagnant, "sweep": _sweep, "bench": _bench,
                 "export": _export, "design": _design, "massflow": _massflow, "atlas": _atlas,
-                "full": _full}
+                "full": _full, "build": _build}
     try:
         return handlers[args.command](args)
     except ValueError as exc:

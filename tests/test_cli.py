@@ -116,9 +116,9 @@ def test_size_table(capsys):
 @pytest.mark.parametrize("half_angle, trust", [(15, "trusted to a few per cent"), (30, "marginal"),
                                                (40, "not to be trusted"), (5, "extrapolated")])
 def test_printed_verdict_follows_the_study(half_angle, trust):
-    from hoppercas.cli import _order1_trust
+    from hoppercas.cli import order1_trust
 
-    assert trust in _order1_trust(half_angle) and "converging" not in _order1_trust(half_angle)
+    assert trust in order1_trust(half_angle) and "converging" not in order1_trust(half_angle)
 
 
 def test_stagnant_without_a_zone_prints_no_theta_star(capsys):
