@@ -25,6 +25,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.methods.net import local
+from hoppercas.methods.net.fastcall import Buffered
 from hoppercas.methods.net.march import Net, march
 from hoppercas.methods.net.series import SeriesField, solve_series
 from hoppercas.model import equations
@@ -43,7 +44,9 @@ DEFAULT_RC = 0.4
 #: A spread of W/R over the top data above ±this (percent) means "depends on the flow above the insert".
 VERDICT_PERCENT = 5.0
 #: RK4 steps per net interval when tracing Johanson's curves through the field.
-TRACE_STEPS_PER_INTERVAL = 2
+TRACE_STEPS_PER_INTERVAL = 1
+#: Columns per net interval of the net's resampled grid (:attr:`FullField._grid`).
+COLUMNS_PER_INTERVAL = 4
 
 
 @dataclass(frozen=True)
@@ -111,9 +114,28 @@ def _in_plane(T):
 
 
 class _SeriesDatum:
+    #: Points of the table behind :meth:`scalar` (linear interpolation: relative error ~ 1e-7).
+    TABLE = 2049
+
     def __init__(self, series: SeriesField, order: int, amplitude=0.0, mode=1):
         self.series, self.order, self.amplitude, self.mode = series, order, amplitude, mode
         self.theta_w = float(series.p[equations.THETA_W])
+        th = np.linspace(-self.theta_w, self.theta_w, self.TABLE)
+        self._th0, self._dth = th[0], th[1] - th[0]
+        self._C = series._table(th).reshape(4, series.order + 1, th.size)[:, :order + 1, :]
+        self._powers = np.arange(order + 1) + 1.0
+
+    def scalar(self, r, theta):
+        """(σ, ψ) at one point (floats): the table, linearly interpolated."""
+        x = (theta - self._th0) / self._dth
+        i = min(max(int(x), 0), self.TABLE - 2)
+        w = x - i
+        C = self._C[:, :, i] * (1 - w) + self._C[:, :, i + 1] * w
+        T = C @ (r ** self._powers)
+        psi = 0.5 * math.atan2(-T[1], -0.5 * (T[0] - T[2]))
+        if self.amplitude:
+            psi += self.amplitude * math.sin(self.mode * math.pi * (theta + self.theta_w) / (2 * self.theta_w))
+        return 0.5 * (T[0] + T[2]), psi
 
     def __call__(self, r, theta):
         sigma, psi = _in_plane(self.series.stress(r, theta, self.order))
@@ -126,6 +148,10 @@ class _SeriesDatum:
 class _JenikeDatum:
     def __init__(self, jenike, a, theta_w):
         self.j, self.a, self.theta_w = jenike, a, theta_w
+
+    def scalar(self, r, theta):
+        s, p = self(np.array([r]), np.array([theta]))
+        return float(s[0]), float(p[0])
 
     def __call__(self, r, theta):
         r, theta = np.atleast_1d(np.asarray(r, float)), np.atleast_1d(np.asarray(theta, float))
@@ -161,6 +187,11 @@ def _order0_start(p):
     delta, mu1, mu2, tw, a = p
     m = Material(math.degrees(delta), mu=mu2, insert_mu=mu1)
     h = Hopper(math.degrees(tw), a)
+    from hoppercas.tasks.sizing import size_insert
+
+    fast = size_insert(m, h, method="fast-only")  # its fields hold σ⁰(θ1) (about 1 ms once compiled)
+    if fast.fields is not None and fast.fields.has("sigma0"):
+        return float(fast.fields.states[fast.fields.state_names.index("sigma0"), 0])
     sol = shooting.solve_shooting(m, h, "order0")
     if not sol.success:
         raise _DatumError(sol.status, f"order-0 stresses: {sol.message}")
@@ -181,6 +212,12 @@ class _DatumError(Exception):
 
 
 def _datum(top: TopDatum, material, hopper, c_chi):
+    """The datum's field (cached per datum, problem and closure)."""
+    return _datum_cached(top, material, hopper, float(c_chi))
+
+
+@functools.lru_cache(maxsize=128)
+def _datum_cached(top: TopDatum, material, hopper, c_chi):
     p = parameter_vector(material, hopper)
     if top.kind == "jenike":
         j = _jenike_cached(float(p[0]), float(p[2]), float(p[3]))
@@ -224,7 +261,15 @@ def _slip_slopes(psi, delta):
 # The field
 # ---------------------------------------------------------------------------
 
-def _top_curve(datum, P, r_c, theta_w, N, refine=8):
+@functools.lru_cache(maxsize=None)
+def _buffered(name):
+    """Buffered (low-overhead) numeric versions of the net's Functions."""
+    if name == "slopes":
+        return Buffered(_slopes_fn())
+    return Buffered(local.functions()[name])
+
+
+def _top_curve(datum, P, r_c, theta_w, N, refine=4):
     """Nodes (4, N+1) on the downstream characteristic from (r_c, θ1), with the top data on it.
 
     Data on a characteristic carry one free function: ψ is the datum's (corrected linearly in θ so that
@@ -233,45 +278,47 @@ def _top_curve(datum, P, r_c, theta_w, N, refine=8):
     ``refine`` N steps in θ.  The nodes are placed uniformly in μ = ∫ (κ₊ − κ₋) dθ along the curve, the
     spacing that makes the net of the planar radial field exactly self-similar (docs/fullfield.md).
     """
-    fns = local.functions()
-    coef = fns["coef"]
+    coef = _buffered("coef")
     M = refine * N
     th = np.linspace(-theta_w, theta_w, M + 1)
     s_of = (th + theta_w) / (2 * theta_w)
     rho, sig, psi, gap = (np.empty(M + 1) for _ in range(4))
+    G, H = np.empty((M, 2)), np.empty(M)
     rho[0] = math.log(r_c)
 
     def psi_at(rh, i):
-        """The datum's ψ at (ρ, θ_i), corrected at the walls: exact (2.12) at both ends of the curve."""
         return float(datum(np.exp([rh]), th[i:i + 1])[1][0])
 
-    d1 = psi_at(rho[0], 0)
-    w1 = float(fns["insert_psi"](rho[0], P))
+    w1 = float(_buffered("insert_psi")(rho[0], P)[0][0, 0])
+    shift1 = w1 - psi_at(rho[0], 0)
     sig[0] = float(datum(np.exp(rho[:1]), th[:1])[0][0])
-
-    def corrected(rh, i, end_shift):
-        return psi_at(rh, i) + (1 - s_of[i]) * (w1 - d1) + s_of[i] * end_shift
-
-    # the hopper end's correction is known only at the end: trace once without it, then with it
-    for end_shift in (0.0, None):
-        if end_shift is None:
-            end_shift = float(fns["hopper_psi"](rho[M], P)) - psi_at(rho[M], M)
-        psi[0] = w1
-        for i in range(M):
-            d = th[i + 1] - th[i]
-            c0 = coef(rho[i], th[i], [sig[i], psi[i]], P)
-            km0, kp0, g0, h0 = float(c0[0]), float(c0[1]), c0[2].full().ravel(), float(c0[3])
-            gap[i] = kp0 - km0
-            rp = rho[i] + d * km0
-            pp = corrected(rp, i + 1, end_shift)
-            sp = sig[i] - (g0[1] * (pp - psi[i]) + h0 * d) / g0[0]
-            c1 = coef(rp, th[i + 1], [sp, pp], P)
-            km, g, h = (km0 + float(c1[0])) / 2, (g0 + c1[2].full().ravel()) / 2, (h0 + float(c1[3])) / 2
-            rho[i + 1] = rho[i] + d * km
-            psi[i + 1] = corrected(rho[i + 1], i + 1, end_shift)
-            sig[i + 1] = sig[i] - (g[1] * (psi[i + 1] - psi[i]) + h * d) / g[0]
-    cM = coef(rho[M], th[M], [sig[M], psi[M]], P)
-    gap[M] = float(cM[1]) - float(cM[0])
+    psi[0] = w1
+    u = np.empty(2)
+    for i in range(M):
+        d = th[i + 1] - th[i]
+        u[0], u[1] = sig[i], psi[i]
+        km0, kp0, g0, h0 = coef(rho[i], th[i], u, P)[:4]
+        km0, kp0, h0, g0 = km0[0, 0], kp0[0, 0], h0[0, 0], g0.ravel()
+        gap[i] = kp0 - km0
+        rp = rho[i] + d * km0
+        pp = psi_at(rp, i + 1) + (1 - s_of[i + 1]) * shift1
+        u[0], u[1] = sig[i] - (g0[1] * (pp - psi[i]) + h0 * d) / g0[0], pp
+        km1, _, g1, h1 = coef(rp, th[i + 1], u, P)[:4]
+        km, g, h = (km0 + km1[0, 0]) / 2, (g0 + g1.ravel()) / 2, (h0 + h1[0, 0]) / 2
+        rho[i + 1] = rho[i] + d * km
+        psi[i + 1] = psi_at(rho[i + 1], i + 1) + (1 - s_of[i + 1]) * shift1
+        sig[i + 1] = sig[i] - (g[1] * (psi[i + 1] - psi[i]) + h * d) / g[0]
+        G[i], H[i] = g, h
+    # the hopper end: ψ to its wall root, the correction spread linearly in θ, σ re-summed from the
+    # stored compatibility coefficients (their change with the correction is second order)
+    shift2 = float(_buffered("hopper_psi")(rho[M], P)[0][0, 0]) - psi[M]
+    if shift2:
+        psi = psi + s_of * shift2
+        dpsi = np.diff(psi)
+        sig[1:] = sig[0] - np.cumsum((G[:, 1] * dpsi + H * np.diff(th)) / G[:, 0])
+    u[0], u[1] = sig[M], psi[M]
+    out = coef(rho[M], th[M], u, P)
+    gap[M] = out[1][0, 0] - out[0][0, 0]
     mu = np.concatenate([[0.0], np.cumsum(0.5 * (gap[1:] + gap[:-1]) * np.diff(th))])
     targets = np.linspace(0.0, mu[-1], N + 1)
     th_n = np.interp(targets, mu, th)
@@ -322,12 +369,45 @@ class FullField(StatusResult):
     datum: object = field(default=None, repr=False, compare=False)
 
     @functools.cached_property
-    def _interp(self):
-        from scipy.interpolate import LinearNDInterpolator
-
+    def _grid(self):
+        """The net resampled on COLUMNS_PER_INTERVAL N + 1 equally spaced θ per row (linear along each row):
+        ρ, σ/r and ψ of shape (rows, M).  A point between two rows is interpolated linearly across them:
+        second order, like the net."""
         n = self.net
-        pts = np.column_stack([n.theta.ravel(), n.rho.ravel()])
-        return LinearNDInterpolator(pts, np.column_stack([n.sigma.ravel() / n.r.ravel(), n.psi.ravel()]))
+        tw = self.hopper.theta_w_rad
+        M = COLUMNS_PER_INTERVAL * n.N + 1
+        th = np.linspace(-tw, tw, M)
+        out = np.empty((3, n.rows, M))
+        for j in range(n.rows):
+            x = n.theta[j]
+            out[0, j] = np.interp(th, x, n.rho[j])
+            out[1, j] = np.interp(th, x, n.sigma[j] / n.r[j])
+            out[2, j] = np.interp(th, x, n.psi[j])
+        return th, out
+
+    def _net_at(self, rho, theta):
+        """(σ, ψ) from the net at points below the top curve ((m,) each; NaN below the last row)."""
+        th, g = self._grid
+        M = th.size
+        x = (theta - th[0]) / (th[1] - th[0])
+        m = np.clip(np.floor(x).astype(int), 0, M - 2)
+        w = x - m
+        prof = g[:, :, m] * (1 - w) + g[:, :, m + 1] * w  # (3, rows, npts)
+        rows = prof.shape[1]
+        sigma = np.full(rho.shape, np.nan)
+        psi = np.full(rho.shape, np.nan)
+        for k in range(rho.size):
+            col = prof[0, :, k]
+            # rows descend: col decreasing; find j with col[j] >= ρ > col[j+1]
+            j = int(np.searchsorted(-col, -rho[k], side="right")) - 1
+            if j < 0:
+                j = 0
+            if j >= rows - 1:
+                continue
+            t = (col[j] - rho[k]) / (col[j] - col[j + 1])
+            sigma[k] = (prof[1, j, k] * (1 - t) + prof[1, j + 1, k] * t) * math.exp(rho[k])
+            psi[k] = prof[2, j, k] * (1 - t) + prof[2, j + 1, k] * t
+        return sigma, psi
 
     def _below_top(self, rho, theta):
         top = self.net
@@ -346,12 +426,30 @@ class FullField(StatusResult):
         sigma = np.full(rho.shape, np.nan)
         psi = np.full(rho.shape, np.nan)
         if np.any(below):
-            v = self._interp(np.column_stack([theta[below], rho[below]]))
-            sigma[below], psi[below] = v[:, 0] * np.exp(rho[below]), v[:, 1]
+            sigma[below], psi[below] = self._net_at(rho[below], theta[below])
         if np.any(~below):
             s, p = self.datum(np.exp(rho[~below]), theta[~below])
             sigma[~below], psi[~below] = s, p
         return sigma, psi
+
+    def _scalar(self, rho, theta):
+        """(σ, ψ) at one point (floats; NaN outside the net): the fast path of :meth:`field` for tracing."""
+        top = self.net
+        if rho > np.interp(theta, top.theta[0], top.rho[0]):
+            return self.datum.scalar(math.exp(rho), theta)
+        th, g = self._grid
+        x = (theta - th[0]) / (th[1] - th[0])
+        m = min(max(int(x), 0), th.size - 2)
+        w = x - m
+        prof = g[:, :, m] * (1 - w) + g[:, :, m + 1] * w
+        col = prof[0]
+        j = int(np.searchsorted(-col, -rho, side="right")) - 1
+        j = max(j, 0)
+        if j >= col.size - 1:
+            return math.nan, math.nan
+        t = (col[j] - rho) / (col[j] - col[j + 1])
+        return ((prof[1, j] * (1 - t) + prof[1, j + 1] * t) * math.exp(rho),
+                prof[2, j] * (1 - t) + prof[2, j + 1] * t)
 
     def stress(self, r, theta_deg):
         """(T_rr, T_rθ, T_θθ, T_φφ) (4, m) at points (r, θ°) under the closure."""
@@ -452,14 +550,19 @@ def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
     P = ff.net.P
     delta = float(P[local.DELTA])
     idx = 0 if family == "down" else 1
+    slopes = _buffered("slopes")
+    u = np.empty(2)
+
+    eps = math.pi / 4 - delta / 2
 
     def slope(rh, th):
-        s, p = ff._field_rad(np.array([rh]), np.array([th]))
-        if not np.isfinite(s[0]):
+        s, p = ff._scalar(rh, th)
+        if not math.isfinite(s):
             return math.nan
-        if kind == "slip":
-            return float(_slip_slopes(p, delta)[idx][0])
-        return float(_net_slopes(np.array([rh]), np.array([th]), s, p, P)[idx][0])
+        if kind == "slip":  # (4.6)
+            return -math.tan(eps + p) if idx == 0 else math.tan(eps - p)
+        u[0], u[1] = s, p
+        return float(slopes(rh, th, u, P)[0][idx, 0])
 
     h = (theta_to - theta_from) / steps
     rh, th = rho0, theta_from
@@ -733,6 +836,9 @@ class _DatumOnly:
 
     def _field_rad(self, rho, theta):
         return self.datum(np.exp(rho), theta)
+
+    def _scalar(self, rho, theta):
+        return self.datum.scalar(math.exp(rho), theta)
 
 
 def series_W_over_R(material: Material, hopper: Hopper, order: int, *, closure: str = "curvature",

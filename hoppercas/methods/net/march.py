@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.methods.net import local
+from hoppercas.methods.net.fastcall import Buffered
 
 __all__ = ["Net", "march", "MAX_ROWS"]
 
@@ -80,9 +81,8 @@ def _regrid(row, P):
     from scipy.interpolate import CubicSpline
 
     th = row[0]
-    coef = _mapped_coef(th.size)
-    k = coef(row[1][None, :], th[None, :], row[2:4], P)
-    gap = (k[1] - k[0]).full().ravel()
+    k = _mapped_coef(th.size)(row[1], th, row[2:4], np.repeat(np.asarray(P, dtype=float)[:, None], th.size, axis=1))
+    gap = (k[1] - k[0]).ravel()
     mu = np.concatenate([[0.0], np.cumsum(0.5 * (gap[1:] + gap[:-1]) * np.diff(th))])
     if not np.all(np.diff(mu) > 0):
         return row
@@ -100,7 +100,7 @@ _COEF: dict = {}
 
 def _mapped_coef(n):
     if n not in _COEF:
-        _COEF[n] = local.functions()["coef"].map(n)
+        _COEF[n] = Buffered(local.functions()["coef"].map(n))
     return _COEF[n]
 
 
@@ -121,14 +121,15 @@ def march(top: np.ndarray, P: np.ndarray, rho_stop: float, *, chunk: int | None 
     if regrid:
         chunk = 1
     chunk = chunk or max(4, N // 2)
-    fn = local.march_function(N, chunk, source is not None) if chunk > 1 else local.row_function(N, source is not None)
+    fn = Buffered(local.march_function(N, chunk, source is not None) if chunk > 1
+                  else local.row_function(N, source is not None))
     extra = [np.asarray(source, dtype=float)] if source is not None else []
     rows = [top]
     message = ""
     theta_w = float(P[local.THETA_W])
     while rows[-1][1, 0] > rho_stop and len(rows) < MAX_ROWS:
         # mapaccum stacks the rows horizontally, N + 1 columns per row
-        block = np.stack(np.split(fn(rows[-1], P, *extra).full(), chunk, axis=1), axis=1)
+        block = np.stack(np.split(fn(rows[-1], P, *extra)[0], chunk, axis=1), axis=1)
         for j in range(chunk):
             why = _check(block[:, j], theta_w, rows[-1][1, 0])
             if why:

@@ -13,6 +13,7 @@ fixed RK4 grid (shooting: a secant on σ⁰(θ1), then one linear solve per orde
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -175,11 +176,21 @@ class SeriesField:
         T = fn(theta[None, :], x, self.p).full()  # (4, (K+1) m), blocks of K+1 per point
         return T.reshape(4, theta.size, self.order + 1).transpose(0, 2, 1)
 
+    @functools.cached_property
+    def _table(self):
+        """Cubic splines of T^k(θ) (4 (K+1) rows) through the RK4 nodes: evaluated without CasADi."""
+        from scipy.interpolate import CubicSpline
+
+        C = self.coefficients(self.theta)  # (4, K+1, n+1)
+        return CubicSpline(self.theta, C.reshape(-1, self.theta.size), axis=1)
+
     def stress(self, r, theta, order=None):
-        """T = Σ_{k ≤ order} r^(k+1) T^k at points (r, θ) ((m,) each): (4, m)."""
+        """T = Σ_{k ≤ order} r^(k+1) T^k at points (r, θ) ((m,) each): (4, m).  T^k from cubic splines
+        through the RK4 nodes (error O(h⁴), h = 2θW / RK4_STEPS)."""
         K = self.order if order is None else order
         r = np.atleast_1d(np.asarray(r, dtype=float))
-        C = self.coefficients(theta)
+        theta = np.clip(np.atleast_1d(np.asarray(theta, dtype=float)), self.theta[0], self.theta[-1])
+        C = self._table(theta).reshape(4, self.order + 1, theta.size)
         powers = r[None, :] ** (np.arange(K + 1)[:, None] + 1)  # (K+1, m)
         return np.einsum("ikm,km->im", C[:, :K + 1, :], powers)
 

@@ -1,0 +1,33 @@
+"""Low-overhead numeric calls of CasADi Functions (``Function.buffer``): about 6 µs a call instead of
+about 120 µs through ``Function.__call__`` (measured on the net's coefficient Function), which matters in
+the net's Python loops (top curve, regridding, tracing)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["Buffered"]
+
+
+class Buffered:
+    """``fn`` with preallocated dense argument and result arrays; ``f(*args)`` returns the results as
+    arrays of the outputs' shapes (copies).  All inputs and outputs must be dense."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self._buf, self._eval = fn.buffer()
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._shapes = [(fn.size1_out(i), fn.size2_out(i)) for i in range(fn.n_out())]
+        for i, a in enumerate(self._args):
+            if a.size != fn.size1_in(i) * fn.size2_in(i):
+                raise ValueError(f"input {i} of {fn.name()} is sparse: Buffered needs dense inputs")
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args):
+        for a, x in zip(self._args, args):
+            a[:] = np.ravel(x, order="F") if np.ndim(x) else x
+        self._eval()
+        return [r.reshape(s, order="F").copy() for r, s in zip(self._res, self._shapes)]
