@@ -124,12 +124,17 @@ def march(top: np.ndarray, P: np.ndarray, rho_stop: float, *, chunk: int | None 
     fn = Buffered(local.march_function(N, chunk, source is not None) if chunk > 1
                   else local.row_function(N, source is not None))
     extra = [np.asarray(source, dtype=float)] if source is not None else []
+    if chunk > 1:  # mapaccum maps the other inputs over the rows: one column each
+        P_in = np.repeat(np.asarray(P, dtype=float)[:, None], chunk, axis=1)
+        extra = [np.repeat(e[:, None], chunk, axis=1) for e in extra]
+    else:
+        P_in = np.asarray(P, dtype=float)
     rows = [top]
     message = ""
     theta_w = float(P[local.THETA_W])
     while rows[-1][1, 0] > rho_stop and len(rows) < MAX_ROWS:
         # mapaccum stacks the rows horizontally, N + 1 columns per row
-        block = np.stack(np.split(fn(rows[-1], P, *extra)[0], chunk, axis=1), axis=1)
+        block = np.stack(np.split(fn(rows[-1], P_in, *extra)[0], chunk, axis=1), axis=1)
         for j in range(chunk):
             why = _check(block[:, j], theta_w, rows[-1][1, 0])
             if why:
