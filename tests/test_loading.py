@@ -95,3 +95,29 @@ def test_fresh_process_loads_the_fast_path_without_its_graph(order):
     assert fresh["compiled"] and fresh["graphs"] == 0 and fresh["stages"] == []
     assert fresh["layout"] == len(warm.layout)
     assert tuple(fresh["state_names"]) == tuple(warm.state_names)
+
+
+def test_a_compile_is_announced_in_one_line(cache_dir):
+    import io
+
+    stream = io.StringIO()
+    cache.announce_compiles(stream)
+    try:
+        keyed_library("tiny", {"n": 7}, lambda: ([_tiny()], {}), what="the tiny function")
+        keyed_library("tiny", {"n": 7}, lambda: ([_tiny()], {}), what="the tiny function")  # loaded: silent
+    finally:
+        cache.announce_compiles(None)
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("hoppercas: compiling the tiny function once (about 30 s;")
+    # the next notice estimates from the measured time
+    assert json.loads(open(os.path.join(cache_dir, "compile_times.json")).read())["tiny"] < 30
+
+
+def test_build_command_compiles_up_front(monkeypatch, capsys):
+    from hoppercas import cli
+    from hoppercas.tasks import sizing
+
+    calls = []
+    monkeypatch.setattr(sizing, "prebuild", lambda: calls.append(1) or [("stress", 1, True, 0.5)])
+    assert cli.main(["build"]) == 0 and calls == [1]
+    assert "fast path, stress characteristics, orders 0-1: compiled C" in capsys.readouterr().out

@@ -35,7 +35,7 @@ import casadi as ca
 from hoppercas.codegen.compiler import compile_shared, compiler_available, find_c_compiler
 
 __all__ = ["CompiledLibrary", "KeyedLibrary", "compile_functions", "keyed_library", "cached_library",
-           "source_fingerprint", "cache_directory", "compiler_available", "SOURCE_PATHS"]
+           "source_fingerprint", "cache_directory", "compiler_available", "announce_compiles", "SOURCE_PATHS"]
 
 #: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
 #: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
@@ -96,8 +96,10 @@ def cache_directory() -> str:
     return fallback
 
 
-def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS) -> CompiledLibrary:
+def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS, what: str | None = None) -> CompiledLibrary:
     """Generate C for ``functions`` (sequence of ``casadi.Function``), compile once, load.
+
+    ``what``: how :func:`announce_compiles` names it (default ``name``).
 
     Raises ``RuntimeError`` (with the compiler's message) if no compiler is found or
     compilation fails.
@@ -118,7 +120,8 @@ def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS) -> Compi
         if not cached:
             # compile next to the final path, then rename: another process never loads a half-written file
             partial = f"{library}.{os.getpid()}.tmp"
-            compile_shared(source_path, partial, flags)
+            with _Announced(name, what or name):
+                compile_shared(source_path, partial, flags)
             os.replace(partial, library)
     loaded = {f.name(): ca.external(f.name(), library) for f in functions}
     return CompiledLibrary(functions=loaded, path=library, cached=cached, build_time_s=time.perf_counter() - t0)
@@ -234,7 +237,8 @@ def cached_library(name: str, settings: dict, flags: str = DEFAULT_FLAGS) -> Key
                         compiled=False, build_time_s=time.perf_counter() - t0)
 
 
-def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS) -> KeyedLibrary:
+def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS, what: str | None = None
+                  ) -> KeyedLibrary:
     """Functions compiled once per source key, loaded without building their graph where cached.
 
     Parameters
@@ -248,6 +252,8 @@ def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS) 
         dict stored beside it; called only on a miss.
     flags : str
         The compiler's flags.
+    what : str, optional
+        How :func:`announce_compiles` names it.
 
     Raises ``RuntimeError`` (with the compiler's message) if no compiler is found or compilation fails.
     """
@@ -256,7 +262,7 @@ def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS) 
     if hit is not None:
         return hit
     functions, metadata = build()
-    lib = compile_functions(functions, name, flags)
+    lib = compile_functions(functions, name, flags, what)
     key = source_key(name, settings, flags)
     entry = {"format": SIDECAR_FORMAT, "key": key, "name": name, "settings": settings, "flags": flags,
              "casadi": ca.__version__, "library": os.path.basename(lib.path),
@@ -266,3 +272,85 @@ def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS) 
     _write_atomically(_sidecar_path(name, key), json.dumps(entry, indent=1))
     return KeyedLibrary(functions=lib.functions, metadata=json.loads(json.dumps(metadata)), path=lib.path, key=key,
                         cached=False, compiled=not lib.cached, build_time_s=time.perf_counter() - t0)
+
+
+#: Where :func:`announce_compiles` writes (None: compile silently, the library's default).
+_ANNOUNCE = {"stream": None}
+#: The compile time said when none has been measured on this machine yet, seconds.
+TYPICAL_COMPILE_S = 30.0
+
+
+def announce_compiles(stream) -> None:
+    """Say on ``stream`` (e.g. ``sys.stderr``; None: nothing) when a library is compiled, in one line,
+    with dots while it compiles where ``stream`` is a terminal (the command line's choice)."""
+    _ANNOUNCE["stream"] = stream
+
+
+def _timings_path():
+    return os.path.join(cache_directory(), "compile_times.json")
+
+
+def _expected_compile_s(name):
+    try:
+        with open(_timings_path(), encoding="utf-8") as fh:
+            return float(json.load(fh).get(name, TYPICAL_COMPILE_S))
+    except (OSError, ValueError, TypeError, AttributeError):
+        return TYPICAL_COMPILE_S
+
+
+def _record_compile_s(name, seconds):
+    try:
+        with open(_timings_path(), encoding="utf-8") as fh:
+            times = json.load(fh)
+        if not isinstance(times, dict):
+            times = {}
+    except (OSError, ValueError):
+        times = {}
+    times[name] = round(seconds, 1)
+    try:
+        _write_atomically(_timings_path(), json.dumps(times, indent=1, sort_keys=True))
+    except OSError:
+        pass  # (only the next notice's estimate is lost)
+
+
+class _Announced:
+    """The one-line notice (and the dots on a terminal) around one compilation."""
+
+    def __init__(self, name, what):
+        self.name, self.what, self.stream = name, what, _ANNOUNCE["stream"]
+        self._stop, self._thread, self._t0 = None, None, 0.0
+
+    def __enter__(self):
+        self._t0 = time.perf_counter()
+        if self.stream is None:
+            return self
+        import threading
+
+        expected = _expected_compile_s(self.name)
+        tty = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.stream.write(f"hoppercas: compiling {self.what} once (about {expected:.0f} s; later runs load it from "
+                          f"{cache_directory()}; 'hoppercas build' compiles everything up front)"
+                          + (" " if tty else "\n"))
+        self.stream.flush()
+        if tty:
+            self._stop = threading.Event()
+
+            def dots():
+                while not self._stop.wait(1.0):
+                    self.stream.write(".")
+                    self.stream.flush()
+
+            self._thread = threading.Thread(target=dots, daemon=True)
+            self._thread.start()
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        seconds = time.perf_counter() - self._t0
+        if self._thread is not None:
+            self._stop.set()
+            self._thread.join()
+            self.stream.write(f" done in {seconds:.0f} s\n" if kind is None else " failed\n")
+            self.stream.flush()
+        if kind is None:
+            _record_compile_s(self.name, seconds)
+        return False

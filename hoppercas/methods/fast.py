@@ -2016,7 +2016,8 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
 
         try:
             lib = keyed_library(f"hoppercas_fast_sizing_{kind}_N{steps}_order{order}",
-                                {"kind": kind, "steps": steps, "order": order}, build)
+                                {"kind": kind, "steps": steps, "order": order}, build,
+                                what=f"the fast path ({kind} characteristics, {steps} steps, orders 0-{order})")
         except RuntimeError as exc:
             if compiled is True:
                 raise

@@ -51,7 +51,7 @@ from hoppercas.model.equations import THETA_W
 #: The sizes of one order, in the order of :meth:`SizingResult.sizes_by_order`.
 SIZE_KEYS = ("r_star", "W_over_R", "R", "W", "r_wall")
 
-__all__ = ["SIZE_KEYS", "SizingResult", "SizingSolver", "size_insert", "insert_geometry", "FastWarmStart"]
+__all__ = ["SIZE_KEYS", "SizingResult", "SizingSolver", "size_insert", "prebuild", "insert_geometry", "FastWarmStart"]
 
 
 @dataclass(frozen=True)
@@ -678,6 +678,21 @@ class SizingSolver:
 
 
 _SOLVERS: dict = {}
+
+
+def prebuild(kinds=("stress", "velocity"), orders=(1, 2), settings: FixedStepShooting | None = None) -> list:
+    """Compile (or load) the fast path of every kind and order up front (``hoppercas build``).
+
+    Returns ``[(kind, order, compiled, seconds)]``.
+    """
+    settings = FixedStepShooting() if settings is None else settings
+    done = []
+    for kind in kinds:
+        for order in orders:
+            t0 = time.perf_counter()
+            fast = FastSizing(kind, settings, order=order)
+            done.append((kind, order, fast.compiled, time.perf_counter() - t0))
+    return done
 
 
 def sizing_solver(characteristics: str = "stress", method="auto") -> SizingSolver:
