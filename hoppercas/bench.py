@@ -188,7 +188,7 @@ def _sweep_row(repeats):
 
 
 def _distribution(quick, repeats):
-    """Issue 14's distribution over problems/ and seeded random designs (hoppercas.bench_fast), with the
+    """The fast path's distribution over problems/ and seeded random designs (hoppercas.bench_fast), with the
     time of the scipy shooting peer (rtol 1e-8, its fastest setting) on every design the fast path
     answered: the ratio's median and worst over the set (designs where scipy fails are counted apart)."""
     import importlib.util
@@ -217,7 +217,7 @@ def _distribution(quick, repeats):
 
 
 def _failure_rows(repeats):
-    """The time to report a failing design on the default method, over the hard family (issue 18)."""
+    """The time to report a failing design on the default method, over the hard family."""
     from hoppercas.tasks.sizing import SizingSolver
     from hoppercas.testing import family
 
@@ -443,25 +443,48 @@ def _peer_rows(case, m, h, ref, repeats, quick):
 # ---------------------------------------------------------------------------
 
 def run_bench(quick: bool = False, repeats: int | None = None, include_stages: bool = True,
-              distribution: bool = True) -> list:
-    """All rows; ``quick`` keeps it to about a minute (fewer settings and designs, no hard-case peers)."""
+              distribution: bool = True, progress=False) -> list:
+    """All rows; ``quick`` keeps it to about a minute (fewer settings and designs, no hard-case peers).
+
+    ``progress``: a bar on stderr counting the bench's parts (True: on a terminal only; ``"always"``).
+    """
     from hoppercas.tasks.sizing import size_insert
+    from hoppercas.tasks.sweep import progress_bar
 
     repeats = repeats or (3 if quick else 7)
+    cases = [c for c in CASES if not (quick and c == "hard")]
+    bar = progress_bar(len(cases) + 2 + (0 if quick else 3) + int(distribution), progress, "bench")
+
+    def done(part):
+        if bar is not None:
+            bar.set_postfix_str(part, refresh=False)
+            bar.update(1)
+
+    try:
+        return _run_parts(quick, repeats, include_stages, distribution, cases, size_insert, done)
+    finally:
+        if bar is not None:
+            bar.close()
+
+
+def _run_parts(quick, repeats, include_stages, distribution, cases, size_insert, done) -> list:
     rows = []
-    for case, (mkw, hkw) in CASES.items():
-        if quick and case == "hard":
-            continue
+    for case in cases:
+        mkw, hkw = CASES[case]
         m, h = Material(**mkw), Hopper(**hkw)
         ref = size_insert(m, h, method="shooting")  # shooting at its default rtol 1e-12: the reference
         rows += _sizing_rows(case, m, h, ref, repeats, quick)
         rows += _peer_rows(case, m, h, ref, repeats, quick)
         if include_stages and case == "typical":
             rows += _stage_rows(case, m, h, repeats, quick)
+        done(f"{case} design")
     rows.append(_sweep_row(repeats))
+    done("sweep")
     rows += _compiled_rows(repeats)
+    done("compiled C")
     if not quick:
         rows += _failure_rows(repeats)
+        done("failing designs")
     if not quick:
         from hoppercas.bench_atlas import bench_atlas
 
@@ -470,6 +493,7 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
                              None, None, "; ".join(f"{r['engine']}: {r['points_per_s']:.0f} points/s"
                                                    for r in a["rows"]) + f"; load average {a['load_average_before'][0]:.2f}",
                              extra=a))
+        done("atlas")
     if not quick:
         from hoppercas.bench_fast import order2_cost
 
@@ -480,6 +504,16 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
                              "; ".join(f"{key}: median {s['median_ratio']:.2f}x, worst {s['worst_ratio']:.2f}x "
                                        f"({s['worst_design']}), {s['above']} above 2x"
                                        for key, s in cost["settings"].items()), extra=cost))
+        done("order-2 cost")
+    if not quick:
+        from hoppercas.bench_fast import order_cost
+
+        cost = order_cost(repeats=10)
+        rows.append(BenchRow("order_cost", "fast", f"orders {', '.join(map(str, cost['orders']))}", "set", 0.0,
+                             min(e["warm"]["orderK_s"] for e in cost["by_order"].values()), None, None,
+                             "; ".join(f"order {K}: cold {e['cold']['ratio']:.2f}x, warm {e['warm']['ratio']:.2f}x "
+                                       f"({len(e['designs'])} designs)" for K, e in cost["by_order"].items()),
+                             extra=cost))
     if distribution:
         d = _distribution(quick, repeats)
         rows.append(BenchRow("distribution", "fast", f"{d['counted']} designs", "set", 0.0, d["median_s"],
@@ -488,6 +522,7 @@ def run_bench(quick: bool = False, repeats: int | None = None, include_stages: b
                              f" ms, p95 {d['p95_s'] * 1e3:.3f} ms, worst {d['worst_s'] * 1e3:.3f} ms, worst relative "
                              f"error {d['worst_error']:.2g}; error above estimate: {d['dishonest'] or 'none'}"
                              + _ratio_note(d), extra=d))
+        done("distribution")
     return rows
 
 
@@ -517,14 +552,14 @@ def _compiled_rows(repeats):
                      f"Python")]
 
 
-#: Issue 6's performance targets (checked by the bench, never by a timed unit test).
+#: The performance targets of one sizing and of a sweep (checked by the bench, never by a timed unit test).
 TARGET_SOLVE_S, TARGET_ERROR, TARGET_SPEEDUP, TARGET_SWEEP_S = 10e-3, 1e-8, 50.0, 1.0
-#: Issue 18's target: the default method reports a failing design within this, warm.
+#: The default method reports a failing design within this, warm.
 TARGET_FAILURE_S = 2.0
 
 
 def _single_design_targets(f, rows) -> list:
-    """Issue 6's targets on the typical design: time and error, and the speed-up over scipy."""
+    """The targets on the typical design: time and error, and the speed-up over scipy."""
     out = []
     out.append({"target": f"one sizing to <= {TARGET_ERROR:g} (relative) in W/R in <= {TARGET_SOLVE_S * 1e3:g} ms warm",
                 "measured": f"{f.solve_s * 1e3:.2f} ms at {f.error_W_over_R:.2e} ({f.settings}, {f.method})",
@@ -546,7 +581,7 @@ def _single_design_targets(f, rows) -> list:
 
 
 def _order2_targets(cost) -> list:
-    """Issue 15's cost target from :func:`hoppercas.bench_fast.order2_cost`: at the median of every
+    """The order-2 cost target from :func:`hoppercas.bench_fast.order2_cost`: at the median of every
     setting, and per design (every design of every setting)."""
     from hoppercas.bench_fast import ORDER2_RATIO
 
@@ -556,10 +591,10 @@ def _order2_targets(cost) -> list:
     worst = settings[worst_key]
     above = ", ".join(f"{key} {s['above']} ({s['above_solved_again']} with the order-0/1 stress solved again)"
                       for key, s in settings.items())
-    return [{"target": f"an order-2 sizing within {ORDER2_RATIO:g}x of an order-1 one, at the median (issue 15, "
+    return [{"target": f"an order-2 sizing within {ORDER2_RATIO:g}x of an order-1 one, at the median ("
                        f"fast path, {len(cost['designs'])} designs)", "measured": medians,
              "met": all(s["median_ratio"] <= ORDER2_RATIO for s in settings.values())},
-            {"target": "... for every design (issue 15)",
+            {"target": "... for every design",
              "measured": f"designs above {ORDER2_RATIO:g}x: {above}; worst {worst['worst_ratio']:.2f}x "
                          f"({worst_key}, {worst['worst_design']})",
              "met": all(s["above"] == 0 for s in settings.values())}]
@@ -595,44 +630,59 @@ def targets(rows) -> list:
             goal = FAST_TARGETS[key]
             value = d[key]
             met = value >= goal if key == "share" else value <= goal
-            out.append({"target": f"{name} {'>=' if key == 'share' else '<='} {goal:g} (issue 14, "
+            out.append({"target": f"{name} {'>=' if key == 'share' else '<='} {goal:g} ("
                                   f"{d['counted']} designs)", "measured": fmt.format(value), "met": bool(met)})
         ratio = d.get("scipy_ratio")
         if ratio:
             out.append({"target": f"median ratio to scipy solve_ivp+brentq over the set >= {TARGET_SPEEDUP:g}x "
-                                  f"(issue 14, {ratio['designs']} designs)",
+                                  f"({ratio['designs']} designs)",
                         "measured": f"median {ratio['median']:.0f}x, worst {ratio['worst']:.0f}x; scipy failed on "
                                     f"{ratio['scipy_failed']} more", "met": ratio["median"] >= TARGET_SPEEDUP})
     for atlas_row in (r for r in rows if r.task == "atlas"):
-        out += [{**t, "target": f"{t['target']} (issue 17, atlas)"} for t in atlas_row.extra["targets"]]
+        out += [{**t, "target": f"{t['target']} (atlas)"} for t in atlas_row.extra["targets"]]
+    for cost_row in (r for r in rows if r.task == "order_cost"):
+        for K, e in cost_row.extra["by_order"].items():
+            out.append({"target": f"the median fast sizing of orders 0..{K} within {K}x of an order-1 one "
+                                  f"({len(e['designs'])} designs answered to order {K})",
+                        "measured": f"cold {e['cold']['ratio']:.2f}x, warm {e['warm']['ratio']:.2f}x",
+                        "met": e["cold"]["met"] and e["warm"]["met"]})
     for cost_row in (r for r in rows if r.task == "order2_cost"):
         out += _order2_targets(cost_row.extra)
     failures = [r for r in rows if r.task == "size_failure"]
     if failures:
         worst = max(failures, key=lambda r: r.solve_s)
-        out.append({"target": f"a failing design reported in <= {TARGET_FAILURE_S:g} s warm (issue 18, hard family)",
+        out.append({"target": f"a failing design reported in <= {TARGET_FAILURE_S:g} s warm (hard family)",
                     "measured": f"worst {worst.solve_s:.3g} s ({worst.settings}: {worst.note})",
                     "met": worst.solve_s <= TARGET_FAILURE_S})
     return out
 
 
 def format_targets(rows) -> str:
-    lines = ["targets (issues 6, 14, 15, 17, 18):"]
+    lines = ["targets:"]
     for t in targets(rows):
         lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
     return "\n".join(lines)
 
 
 def format_table(rows) -> str:
-    head = f"{'task':<12}{'method':<24}{'settings':<28}{'case':<9}{'build_s':>9}{'solve_ms':>10}" \
-           f"{'err W/R':>11}{'err fields':>11}  note"
-    lines = [f"reference: {REFERENCE}", head, "-" * len(head)]
-    for r in rows:
-        fmt = lambda v: f"{v:11.2e}" if isinstance(v, float) else f"{'-':>11}"  # noqa: E731
-        solve = f"{r.solve_s * 1e3:10.2f}" if math.isfinite(r.solve_s) else f"{'-':>10}"
-        lines.append(f"{r.task:<12}{r.method:<24}{r.settings:<28}{r.case:<9}{r.build_s:9.2f}{solve}"
-                     f"{fmt(r.error_W_over_R)}{fmt(r.error_fields)}  {r.note}")
-    return "\n".join(lines)
+    """The rows as a table whose columns are as wide as their widest cell (never run together)."""
+    def cells(r):
+        fmt = lambda v: f"{v:.2e}" if isinstance(v, float) else "-"  # noqa: E731
+        solve = f"{r.solve_s * 1e3:.2f}" if math.isfinite(r.solve_s) else "-"
+        return [r.task, r.method, r.settings, r.case, f"{r.build_s:.2f}", solve, fmt(r.error_W_over_R),
+                fmt(r.error_fields), r.note]
+
+    head = ["task", "method", "settings", "case", "build_s", "solve_ms", "err W/R", "err fields", "note"]
+    body = [cells(r) for r in rows]
+    widths = [max(len(row[i]) for row in [head] + body) for i in range(len(head) - 1)]
+    right = {4, 5, 6, 7}  # numbers right-aligned
+
+    def line(row):
+        parts = [f"{c:>{w}}" if i in right else f"{c:<{w}}" for i, (c, w) in enumerate(zip(row, widths))]
+        return "  ".join(parts + [row[-1]]).rstrip()
+
+    header = line(head)
+    return "\n".join([f"reference: {REFERENCE}", header, "-" * len(header)] + [line(row) for row in body])
 
 
 def rows_json(rows) -> str:

@@ -22,7 +22,7 @@ import numpy as np
 
 __all__ = ["bench_atlas", "format_atlas_bench", "bench_grid", "TARGET_POINTS_PER_S_PER_CORE", "TARGET_SPEEDUP"]
 
-#: Issue 17's targets (checked by this bench, never by a timed unit test).
+#: The atlas's throughput targets (checked by this bench, never by a timed unit test).
 TARGET_POINTS_PER_S_PER_CORE = 2000.0
 TARGET_SPEEDUP = 1.7
 #: The extrapolation: an atlas of this many points on this many cores.
@@ -203,7 +203,7 @@ def format_atlas_bench(result: dict) -> str:
               "idle speed-up: in-process CPU / max(workers' CPU / workers, parent CPU), a projection",
               f"extrapolated: {ex['points']:.0e} points on {ex['cores']} cores: {ex['ideal_s']:.0f} s ideal, "
               f"{ex['at_measured_efficiency_s']:.0f} s at the measured efficiency {ex['efficiency']:.2f}",
-              "targets (issue 17):"]
+              "targets:"]
     for t in result["targets"]:
         lines.append(f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}")
     return "\n".join(lines)

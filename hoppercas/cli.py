@@ -20,6 +20,8 @@ from hoppercas.status import Status
 __all__ = ["main"]
 
 EXIT_OK, EXIT_INPUT, EXIT_FAILED = Status.OK.exit_code, Status.INVALID_INPUT.exit_code, Status.NOT_CONVERGED.exit_code
+#: Ctrl-C: the shell's code for SIGINT (128 + 2), on every command.
+EXIT_INTERRUPTED = 130
 #: --method: one meaning on every command (README "Methods"); a command offers only the methods it has.
 _METHOD_HELP = ("auto (default): the fast path, then IPOPT, then the shooting reference; fast: the fast path, then "
                 "the reference; nlp: IPOPT on multiple shooting, then the reference; shooting: the reference; "
@@ -52,6 +54,13 @@ def _add_material_arguments(sub, required=True):
     g.add_argument("--a", type=float, default=1.0, help="distance of the origin O from the axis (default 1)")
 
 
+def _add_progress_arguments(group):
+    """The progress bar of the long commands: on by default, shown on a terminal only (stderr)."""
+    group.add_argument("--progress", dest="progress", action="store_true", default=True,
+                       help="progress bar on stderr (the default; tqdm, shown on a terminal only)")
+    group.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+
+
 def _build_parser():
     parser = _Parser(prog="hoppercas", description=__doc__.splitlines()[0])
     subs = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -74,8 +83,7 @@ def _build_parser():
                             "insert_wall_friction, insert_mu, half_angle, a); one output row each, with its status")
     batch.add_argument("--out", help="with --from: the output CSV, every row written as it finishes")
     batch.add_argument("--workers", type=int, default=1, help="with --from: local processes (default 1: in process)")
-    batch.add_argument("--no-progress", dest="progress", action="store_false",
-                       help="no progress bar (it is shown on a terminal only, on stderr)")
+    _add_progress_arguments(batch)
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     size.add_argument("--order", type=int, default=2,
                       help="expansion order K (default 2: W/R of orders 0, 1, 2, the error bar of the corrected "
@@ -108,7 +116,7 @@ def _build_parser():
     sw.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     sw.add_argument("--out", help="write the rows to this .csv or .json file")
     sw.add_argument("--plot", help="write a plot of the main outputs to this PNG")
-    sw.add_argument("--progress", action="store_true", help="progress bar on stderr (tqdm; on a terminal only)")
+    _add_progress_arguments(sw)
     _add_atlas_parser(subs)  # the atlas block below
 
     bench = subs.add_parser("bench", help="speed against error: hoppercas' methods and scipy peers")
@@ -116,6 +124,7 @@ def _build_parser():
     bench.add_argument("--json", action="store_true", help="print the rows as JSON")
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
+    _add_progress_arguments(bench)
 
     _add_design_parser(subs)
     # --- massflow (Jenike's mass-flow limit of a bare cone) -------------------------------------
@@ -351,7 +360,7 @@ def _size_batch(args):
                            out=args.out, workers=args.workers, progress=args.progress)
     except KeyboardInterrupt:
         print(f"hoppercas: interrupted; the designs finished so far are in {args.out}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     counts = collections.Counter(row.status for row in result.rows)
     print(f"hoppercas size: {len(result.rows)} designs from {args.designs}, method {args.method}, order {args.order}, "
           f"{result.wall_time_s:.3g} s")
@@ -426,7 +435,7 @@ def _sweep(args):
                        progress=args.progress)
     except KeyboardInterrupt:
         print("hoppercas: interrupted; nothing written", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     columns = _SWEEP_COLUMNS[args.task]
     print(f"hoppercas sweep: task {args.task}, {args.param} from {args.start:g} to {args.stop:g} "
           f"({args.steps} values), method {args.method}, {result.wall_time_s:.3g} s")
@@ -458,7 +467,7 @@ def _bench(args):
     if args.plot:
         check_output_path(args.plot, (".png",), "--plot")  # before the bench, not after it
         _make_folders(_folder_of(args.plot))
-    rows = run_bench(quick=args.quick, repeats=args.repeats)
+    rows = run_bench(quick=args.quick, repeats=args.repeats, progress=args.progress)
     print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.plot:
         plot_pareto(rows, args.plot)
@@ -658,7 +667,7 @@ def _add_atlas_parser(subs):
                                         "LocalCluster of --workers processes")
     at.add_argument("--resume", action="store_true", help="reuse the chunks finished by an interrupted run "
                                                           "(kept in OUT.parts/ until the output is written)")
-    at.add_argument("--progress", action="store_true", help="progress bar on stderr (tqdm; on a terminal only)")
+    _add_progress_arguments(at)
 
 
 def _parse_grid(specs):
@@ -738,7 +747,7 @@ def _run_atlas(args, grid, base, total):
                    scheduler=args.scheduler, workers=args.workers, progress=args.progress, resume=parts)
     except KeyboardInterrupt:
         print(f"hoppercas: interrupted; finished chunks are kept in {parts}: rerun with --resume", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     write_atlas(ds, out)
     remove_resume_store(parts)
     counts = collections.Counter(int(s) for s in ds["status"].values.ravel())
@@ -842,6 +851,9 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"hoppercas: invalid input: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:  # sweep, atlas and size --from say what they kept; the rest keep nothing
+        print(f"hoppercas: interrupted ({args.command})", file=sys.stderr)
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # the reader stopped early (`| head`): no traceback, and no second error at exit
         import os
 

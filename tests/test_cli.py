@@ -269,3 +269,33 @@ def test_missing_output_folders_are_created_and_said(tmp_path, capsys):
     code = main(["export", "--out", str(tmp_path / "x" / "y"), "--what", "rhs"])
     assert code == 0 and (tmp_path / "x" / "y").is_dir()
     assert f"hoppercas: created directory {tmp_path / 'x'}" in capsys.readouterr().err
+
+
+def test_ctrl_c_is_one_line_and_exit_130(monkeypatch, capsys):
+    import hoppercas.tasks.sizing as sizing
+    import hoppercas.tasks.sweep as sweep_module
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sweep_module, "sweep", interrupt)
+    assert main(["sweep", "--task", "size", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+                 "--half-angle", "30"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "interrupted" in err[0]
+    monkeypatch.setattr(sizing, "size_insert", interrupt)
+    assert main(["size", "--delta", "40", "--wall-friction", "23", "--half-angle", "35"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["hoppercas: interrupted (size)"]
+
+
+def test_method_is_offered_only_where_it_applies(capsys):
+    """--method has one meaning; a command without the fast path does not offer it."""
+    for command in ("solve", "stagnant"):
+        with pytest.raises(SystemExit) as stop:
+            main([command, "--delta", "40", "--wall-friction", "20", "--half-angle", "30", "--method", "fast"])
+        assert stop.value.code == 2 and "invalid choice: 'fast'" in capsys.readouterr().err
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "fast: the fast path" not in text and "exists for sizing only" in text
