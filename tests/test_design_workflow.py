@@ -313,7 +313,7 @@ def test_missing_file_and_bad_output_directory_exit_2_before_any_work(tmp_path, 
     blocker.write_text("x")
     assert main(["design", SAMPLE, "--out", str(blocker)]) == 2
     err = capsys.readouterr().err
-    assert "exists and is not a directory" in err and len(err.strip().splitlines()) == 1
+    assert "--out must be a directory" in err and len(err.strip().splitlines()) == 1
     with pytest.raises(ValueError, match="is a directory"):
         (tmp_path / "o").mkdir()
         (tmp_path / "o" / OUTPUT_FILES["png"]).mkdir()
