@@ -1703,17 +1703,20 @@ def _order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Func
     return ca.Function(f"{kind}_{tag}_first_attempt", [A, warm, p, tol], [A_k, which])
 
 
-def _refined(kind: str, k: int, steps: int, export: bool, A, A_prev, prev_layout, prev_double, p, tol):
+def _refined(kind: str, k: int, steps: int, export: bool, A, below, p, tol):
     """Order k's refinement after its first attempt A (k >= 2): where its estimate is too large, up to
     REGRADES attempts on regraded grids (none where the order-(k − 1) answer was found on twice the
-    steps: order k will need them too) and then one on twice the steps, as at order 1.  A grid
-    regraded from the order-(k − 1) answer's equidistributes the local errors of both orders' states
-    (the lower orders' curves are not in the order-k attempt), so that a warm start from this answer
-    meets both tolerances there and can reuse the fields.  Returns (A, regrades, double)."""
+    steps: order k will need them too) and then one on twice the steps, as at order 1.  ``below`` =
+    (local errors of the orders below on their grid [steps // 2], that grid [steps + 1], whether
+    order k − 1 was answered on twice the steps), from :func:`_errors_below`.  A grid regraded
+    from the orders below equidistributes the local errors of every order's states (the lower
+    orders' curves are not in the order-k attempt), so that a warm start from this answer meets
+    every order's tolerance there and can reuse the fields.  Returns (A, regrades, double)."""
+    below_errors, below_grid, prev_double = below
     attempt, layout = attempt_function_order(kind, k, steps, export=export)
     n_out = attempt.size1_out(0)
     x = "_x" if export else ""
-    A_in, e_in = ca.MX.sym("A", n_out), ca.MX.sym(f"order{k - 1}_local_error", steps // 2)
+    A_in, e_in = ca.MX.sym("A", n_out), ca.MX.sym("local_error_below", steps // 2)
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     args = [A_in, e_in, p_in, tol_in]
     keep = ca.Function(f"{kind}_keep_order{k}_N{steps}{x}", args, [A_in])
@@ -1728,11 +1731,10 @@ def _refined(kind: str, k: int, steps: int, export: bool, A, A_prev, prev_layout
     after_double = ca.Function.conditional(f"{kind}_after_double_order{k}_N{steps}{x}", [keep], doubled)
 
     def previous_errors(A):
-        # The order-(k - 1) answer's local errors where A is on its grid on `steps` (the regrade a warm
-        # start can begin on; not after a doubled order k - 1) and they are finite, else none.
-        errors = _field(A_prev, prev_layout, "local_error")
-        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - _field(A_prev, prev_layout, "grid"))) == 0
-        return ca.if_else(ca.logic_and(ca.logic_and(same, ca.logic_not(prev_double)), _finite(errors)), errors, 0)
+        # The lower orders' local errors where A is on their grid on `steps` (the regrade a warm start
+        # can begin on; not after a doubled order k - 1), else none.
+        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - below_grid)) == 0
+        return ca.if_else(ca.logic_and(same, ca.logic_not(prev_double)), below_errors, 0)
 
     regrades = ca.MX(0)
     for _ in range(REGRADES):
@@ -1742,6 +1744,19 @@ def _refined(kind: str, k: int, steps: int, export: bool, A, A_prev, prev_layout
     double = _field(A, layout, "status") == ESTIMATE
     A = after_double(double, A, previous_errors(A), p, tol)
     return A, regrades, double
+
+
+def _errors_below(A, layout, twice, below=None):
+    """What :func:`_refined` takes of the orders up to the one answered in A (its column, ``layout``):
+    (their local errors on A's grid, the larger of each interval's, finite or zero; A's grid;
+    ``twice``: A was answered on twice the steps).  ``below``: the same of the orders under A's,
+    merged where they are on A's grid (the orders below A that were not refined on a grid of A's own)."""
+    errors, grid = _field(A, layout, "local_error"), _field(A, layout, "grid")
+    errors = ca.if_else(_finite(errors), errors, 0)
+    if below is not None:
+        same = ca.mmax(ca.fabs(grid - below[1])) == 0
+        errors = ca.if_else(ca.logic_and(same, ca.logic_not(below[2])), ca.fmax(errors, below[0]), errors)
+    return errors, grid, twice
 
 
 def order_prefix(k: int) -> str:
@@ -1797,14 +1812,14 @@ def _fast_path_orders(kind: str, steps: int, K: int):
     combined = dict(public_layout)
     parts = [A1[:n_attempt1], *counts1.values()]
     offset = n_public
-    prev, prev_layout, prev_double = A1, first_layout, double1
+    prev, below = A1, _errors_below(A1, first_layout, double1)
     for k in range(2, K + 1):
         export = k < K
         layout = attempt_function_order(kind, k, steps, export=export)[1]
         if k > 2:
             A, which = _order_first_attempt(kind, k, steps, export)(prev, ca.vertcat(u0[5 + k - 2], u0[5 + k - 3]),
                                                                     p, tol)
-        A, regrades, double = _refined(kind, k, steps, export, A, prev, prev_layout, prev_double, p, tol)
+        A, regrades, double = _refined(kind, k, steps, export, A, below, p, tol)
         # After a first attempt on twice the steps (which == 2), a "double" is a regrade on them: counted
         # as a refinement, the steps those of the answering attempt either way.
         twice = ca.logic_or(which == 2, double)
@@ -1818,7 +1833,7 @@ def _fast_path_orders(kind: str, steps: int, K: int):
             combined[prefix + name] = (offset, 1, (1,))
             offset += 1
         parts += [A, *extra.values()]
-        prev, prev_layout, prev_double = A, layout, twice
+        prev, below = A, _errors_below(A, layout, twice, below)
     packed = ca.vertcat(*parts)
     fn = ca.Function(f"hoppercas_fast_sizing_{kind}_N{steps}_order{K}", [u0, grid0, p, tol], [packed],
                      ["u0", "grid0", "p", "tol"], ["packed"])
@@ -2302,8 +2317,8 @@ class FastSizing:
             (δ, μ_insert, μ_hopper, θW, a), radians and coefficients
             (:func:`hoppercas.model.parameters.parameter_vector`).
         guess : FastOutcome or array_like or None
-            A neighbouring outcome (its unknowns and grid; above order 1 also its ln r*_k, and its
-            order-2 grid instead where order 2 answered on as many steps), the shooting unknowns
+            A neighbouring outcome (its unknowns and grid; above order 1 also its ln r*_k, and the
+            grid of its highest order answered on as many steps instead), the shooting unknowns
             alone (5, or 5 + order − 1: the ones after the fifth a neighbour's ln r*_k, which move
             with ln r*_(k−1) to this answer's), or None (the boundary-value guess; above order 1,
             r*_k starts from the answer of order k − 1).
@@ -2323,11 +2338,12 @@ class FastSizing:
                 starts = [part.unknowns[-1] if part.success else math.nan for part in guess.higher]
                 starts += [math.nan] * (self.order - 1 - len(starts))
                 u0 = np.concatenate((u0, starts[:self.order - 1]))
-                two = guess.order2
-                if two is not None and two.success and two.steps == self.steps and two.grid.size == self.steps + 1:
-                    # Order 1 starts on order 2's grid too: where order 2 refined order 1's, its regrade
-                    # balanced both orders' local errors, and order 2 can then reuse order 1's stress.
-                    grid = two.grid
+                # Order 1 starts on the grid of the highest order answered on as many steps: where an
+                # order refined the grid of the orders below, its regrade balanced every order's local
+                # errors, and each order can then reuse the fields of the order below.
+                for part in guess.higher[:self.order - 1]:
+                    if part.success and part.steps == self.steps and part.grid.size == self.steps + 1:
+                        grid = part.grid
         else:
             u0 = np.asarray(guess, dtype=float).ravel()
             if self.order >= 2 and u0.size == 5:
