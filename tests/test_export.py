@@ -26,10 +26,11 @@ ORDER = 2
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """The right-hand sides and the stages' residuals, exported and compiled."""
+    """The right-hand sides and the stages' residuals, exported and compiled at -O0: the same IEEE
+    arithmetic as -O2 (no -ffast-math), and 10 s instead of 80 s for the 2.8 MB of the residuals."""
     d = str(tmp_path_factory.mktemp("c"))
     files = ex.export(d, what=("rhs", "stages"))
-    libs = {name: ex.compile_shared(os.path.join(d, f"{name}.c"), os.path.join(d, f"lib{name}.so"))
+    libs = {name: ex.compile_shared(os.path.join(d, f"{name}.c"), os.path.join(d, f"lib{name}.so"), "-O0")
             for name in ("hoppercas_rhs", "hoppercas_stages")}
     return d, files, libs
 
