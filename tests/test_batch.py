@@ -118,3 +118,10 @@ def test_cli_size_from_refuses_bad_tables_before_any_work(tmp_path, capsys, monk
         assert main(["size", *argv]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and needle in err[0], (argv, err)
+
+
+def test_worker_processes_give_the_same_rows(sized):
+    again = size_many(DESIGNS, method="fast", workers=2)
+    assert [r.status for r in again.rows] == [r.status for r in sized.rows]
+    for a, b in zip(again.rows, sized.rows):
+        assert a.outputs.get("W_over_R_order1", 0.0) == pytest.approx(b.outputs.get("W_over_R_order1", 0.0), rel=1e-12)

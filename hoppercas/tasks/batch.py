@@ -287,7 +287,8 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
     workers : int
         1 (default): in process.
     chunk_size : int, optional
-        Designs per task on an executor (default :data:`DESIGNS_PER_CHUNK`).
+        Designs per task on an executor (default: at most :data:`DESIGNS_PER_CHUNK`, and at least
+        four tasks a worker).
     progress : bool or "always"
         A tqdm bar on stderr (True: only on a terminal).
 
@@ -318,7 +319,9 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
     t0 = time.perf_counter()
     parallel = executor is not None or workers > 1
     items = list(enumerate(designs))
-    per = (chunk_size or DESIGNS_PER_CHUNK) if parallel else len(items)
+    # on an executor: at most DESIGNS_PER_CHUNK a task, and at least 4 tasks a worker (as the atlas)
+    per = (chunk_size or max(1, min(DESIGNS_PER_CHUNK, math.ceil(len(items) / (4 * workers))))) if parallel \
+        else len(items)
     chunks = [(method, order, characteristics, items[k:k + per]) for k in range(0, len(items), per)]
     bar = progress_bar(len(items), progress, "size")
     writer = _RowWriter(out, order) if out is not None else None
