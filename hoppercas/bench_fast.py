@@ -18,7 +18,8 @@ import numpy as np
 
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 
-__all__ = ["bench_rows", "designs", "neighbour", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO"]
+__all__ = ["bench_rows", "designs", "neighbour", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO",
+           "order_cost", "format_order_cost", "COST_ORDERS"]
 
 #: Issue 14's targets for the fast path.
 TARGETS = {"share": 0.95, "median_s": 0.3e-3, "p95_s": 1e-3, "worst_s": 2e-3, "worst_error": 1e-8}
@@ -227,4 +228,71 @@ def format_order2_cost(cost: dict) -> str:
     lines.append("solved again: order 2 needed a grid of its own and solved the order-0/1 stress again on it; "
                  "worst reused: the largest ratio where order 2 ran on the order-1 answer's stress")
     lines.append(f"counted apart ({len(cost['apart'])}): {', '.join(cost['apart'])}")
+    return "\n".join(lines)
+
+
+#: The orders :func:`order_cost` times against order 1.
+COST_ORDERS = (2, 3, 4)
+
+
+def order_cost(orders=COST_ORDERS, repeats: int = 10, kind: str = "stress") -> dict:
+    """The cost of a fast sizing of orders 0 … K against one of orders 0 and 1, for each K in ``orders``.
+
+    For each K, over the sizing designs of problems/ (families "sizing" and "design_grid") whose
+    orders 0 … K the fast path answers from the boundary-value guess, the minimum of ``repeats``
+    calls of ``FastSizing(order=K).solve`` and of ``FastSizing(order=1).solve`` (in alternating
+    blocks of calls, :func:`timed`: both minima from the same stretch of time), cold
+    (boundary-value guess) and warm (from the outcome at a wall friction 0.2° off, as in a
+    sweep).  The target: the median order-K sizing costs at most K times the median order-1 one,
+    over the same designs.
+
+    Returns
+    -------
+    dict
+        ``orders``; ``by_order``: K → {``designs`` (names timed), ``apart`` (names with the first order
+        not answered), and per setting "cold" / "warm" {``order1_s``, ``orderK_s`` (medians),
+        ``ratio`` (their quotient), ``met`` (ratio <= K)}}.
+    """
+    from hoppercas.methods.fast import FastSizing
+
+    orders = tuple(orders)
+    one = FastSizing(kind)
+    by_order = {}
+    for K in orders:
+        fast = FastSizing(kind, order=K)
+        times = {setting: ([], []) for setting in ("cold", "warm")}
+        names, apart = [], []
+        for name, material, hopper in designs(0):
+            p = parameter_vector(material, hopper)
+            missing = [k for k, code in enumerate(fast.solve(p).status_by_order) if code != 0]
+            if missing:
+                apart.append(f"{name} (order {missing[0]})")
+                continue
+            q = parameter_vector(neighbour(material), hopper)
+            g1, gK = one.solve(q), fast.solve(q)
+            names.append(name)
+            for setting, (t1, tK) in times.items():
+                warm = setting == "warm"
+                (b1, _), (bK, _) = timed(lambda: one.solve(p, g1 if warm else None),
+                                         lambda: fast.solve(p, gK if warm else None), repeats=repeats)
+                t1.append(b1)
+                tK.append(bK)
+        entry = {"designs": names, "apart": apart}
+        for setting, (t1, tK) in times.items():
+            m1 = float(np.median(t1)) if t1 else math.nan
+            mK = float(np.median(tK)) if tK else math.nan
+            entry[setting] = {"order1_s": m1, "orderK_s": mK, "ratio": mK / m1, "met": bool(mK <= K * m1)}
+        by_order[K] = entry
+    return {"orders": orders, "by_order": by_order}
+
+
+def format_order_cost(cost: dict) -> str:
+    """The table of :func:`order_cost`: one line per order K and setting."""
+    lines = [f"{'order K':>7s} {'setting':8s} {'designs':>7s} {'order 1 (ms)':>13s} {'order K (ms)':>13s} "
+             f"{'ratio':>6s} {'limit':>6s}  met"]
+    for K, entry in cost["by_order"].items():
+        for setting in ("cold", "warm"):
+            s = entry[setting]
+            lines.append(f"{K:7d} {setting:8s} {len(entry['designs']):7d} {1e3 * s['order1_s']:13.3f} "
+                         f"{1e3 * s['orderK_s']:13.3f} {s['ratio']:6.2f} {K:6d}  {'yes' if s['met'] else 'no'}")
     return "\n".join(lines)
