@@ -21,7 +21,7 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector
 __all__ = ["bench_rows", "designs", "neighbour", "TARGETS", "order2_cost", "format_order2_cost", "ORDER2_RATIO",
            "order_cost", "format_order_cost", "COST_ORDERS"]
 
-#: Issue 14's targets for the fast path.
+#: The targets of the fast path's distribution (checked by the bench, never by a timed unit test).
 TARGETS = {"share": 0.95, "median_s": 0.3e-3, "p95_s": 1e-3, "worst_s": 2e-3, "worst_error": 1e-8}
 
 
@@ -137,7 +137,7 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
             "targets": dict(TARGETS)}
 
 
-#: Issue 15's target: an order-2 sizing on the fast path within this factor of an order-1 one.
+#: The order-2 cost target: an order-2 sizing on the fast path within this factor of an order-1 one.
 ORDER2_RATIO = 2.0
 #: The settings :func:`order2_cost` times, in its output's order.
 ORDER2_SETTINGS = ("FastSizing cold", "FastSizing warm", "size_insert warm")
