@@ -59,6 +59,8 @@ def test_outputs(tmp_path, size_sweep):
         size_sweep.points[2].outputs["W_over_R_order1"])
     data = json.loads(size_sweep.to_json(tmp_path / "s.json"))
     assert data["parameter"] == "mu" and len(data["points"]) == len(MUS)
+    first = data["points"][0]
+    assert first["status"] == 0 and first["status_name"] == "OK" and first["answered_by"]
 
 
 def test_bad_arguments():

@@ -106,7 +106,9 @@ class SweepResult:
     def to_json(self, path=None) -> str:
         text = json.dumps({"task": self.task, "parameter": self.parameter, "method": self.method, "base": self.base,
                            "limits": list(self.limits), "wall_time_s": self.wall_time_s,
-                           "points": [asdict(p) for p in self.points]}, default=_json_default)
+                           "points": [{**asdict(p), "status_name": Status(p.status).name,
+                                       "answered_by": p.outputs.get("answered_by", "")} for p in self.points]},
+                          default=_json_default)
         if path is not None:
             write_text(path, text)
         return text
