@@ -44,7 +44,7 @@ DESIGN_VARIABLES = ("theta_w", "a")
 QUANTITIES = ("r_star", "R", "W", "W_over_R", "r_wall")
 _RECHECK_TOLERANCE = TOLERANCES["design_constraint"]
 #: Seconds IPOPT may run in a design solve, unless ``budget_s`` says otherwise.
-DEFAULT_BUDGET_S = 60.0
+DEFAULT_BUDGET_S = 30.0
 #: IPOPT's return statuses of a converged run.
 _CONVERGED = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 #: IPOPT's failing return statuses → (Status, the likely cause, in words).
