@@ -1,10 +1,10 @@
 """What happened: one :class:`Status` for every solver, result, CLI exit code and exported C function,
 and the :class:`Attempt` record a result keeps of each method that was tried.
 
-``Detail`` (an ``IntEnum`` built on first use from the fast path's own table,
-:data:`hoppercas.methods.fast.FAST_STATUS`) names the fast path's finer reasons; ``Detail.status``
-is the :class:`Status` it reports (:data:`hoppercas.methods.fast.AS_STATUS`).  The exported C
-function returns both: ``status`` (``int(Status)``) and ``detail`` (``int(Detail)``).
+A method with finer codes of its own (the fast path: :data:`hoppercas.methods.fast.FAST_STATUS`,
+mapped by :data:`~hoppercas.methods.fast.AS_STATUS`) gets them as a :class:`Reason` enum from
+:func:`reason_enum` (:data:`hoppercas.codegen.export.Detail`); the exported C function returns both,
+``status`` (``int(Status)``) and ``detail`` (that code).
 
 A status is either an answer (``OK``), a property of the equations for these parameters (``physical``:
 no order-0 solution, the velocity equations singular, the corrected characteristics breaking down),
@@ -17,10 +17,9 @@ status from every method.
 from __future__ import annotations
 
 import enum
-import functools
 from dataclasses import dataclass
 
-__all__ = ["Status", "StatusResult", "Attempt", "EXIT_CODES"]
+__all__ = ["Status", "StatusResult", "Attempt", "EXIT_CODES", "Reason", "reason_enum"]
 
 
 class Status(enum.IntEnum):
@@ -102,36 +101,40 @@ class Attempt:
                 "status_name": self.status.name, "reason": self.reason, "time_s": self.time_s}
 
 
-class _DetailBase(enum.IntEnum):
-    """Base of :data:`Detail`: a fast-path code with its meaning and its :class:`Status`."""
+class Reason(enum.IntEnum):
+    """Base of a method's finer codes (:func:`reason_enum`): each has a ``message`` and the
+    :class:`Status` it reports."""
 
     @property
     def message(self) -> str:
-        from hoppercas.methods.fast import FAST_STATUS
-
-        return FAST_STATUS[int(self)][1]
+        return type(self)._reasons[int(self)][0]
 
     @property
     def status(self) -> Status:
-        """The :class:`Status` the fast path reports for this reason."""
-        from hoppercas.methods.fast import AS_STATUS
-
-        return AS_STATUS[int(self)]
+        """The :class:`Status` this reason is reported as."""
+        return type(self)._reasons[int(self)][1]
 
 
-@functools.lru_cache(maxsize=None)
-def _detail():
-    from hoppercas.methods.fast import FAST_STATUS
+def reason_enum(name: str, table: dict, as_status: dict, module: str | None = None) -> type:
+    """An :class:`Reason` enum from a method's code table.
 
-    return _DetailBase("Detail", [(name, code) for code, (name, _) in sorted(FAST_STATUS.items())], module=__name__,
-                       qualname="Detail")
-
-
-def __getattr__(name):
-    # Detail is built from the fast path's table on first use (hoppercas.methods.fast imports this module).
-    if name == "Detail":
-        return _detail()
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    Parameters
+    ----------
+    name : str
+    table : dict
+        code → (member name, meaning), e.g. :data:`hoppercas.methods.fast.FAST_STATUS`.
+    as_status : dict
+        code → :class:`Status`, e.g. :data:`hoppercas.methods.fast.AS_STATUS`; every code of ``table``.
+    module : str, optional
+        Where the enum is defined (for pickling and its repr).
+    """
+    missing = sorted(set(table) - set(as_status))
+    if missing:
+        raise ValueError(f"codes {missing} of {name} have no Status")
+    cls = Reason(name, [(member, code) for code, (member, _) in sorted(table.items())], module=module,
+                 qualname=name)
+    cls._reasons = {code: (text, Status(as_status[code])) for code, (_, text) in table.items()}
+    return cls
 
 
 class StatusResult:

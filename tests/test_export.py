@@ -12,12 +12,12 @@ import pytest
 
 from hoppercas import testing as problems
 from hoppercas.codegen import export as ex
+from hoppercas.codegen.export import Detail
 from hoppercas.cli import main
 from hoppercas import Hopper, Material, Status
 from hoppercas.methods.fast import AS_STATUS, FAST_STATUS, FastSizing
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.model.stages import stage
-from hoppercas.status import Detail
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 #: The order of the exported sizing the compiled tests build (one build covers every outcome).

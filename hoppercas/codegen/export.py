@@ -5,8 +5,8 @@ Everything exported is built from code-generable parts only.  ``hoppercas_sizing
 ``export(..., order=K)``): the library's fast path itself (:class:`hoppercas.methods.fast.FastSizing`,
 the same CasADi Function: block-by-block RK6 shooting, its refinement on regraded grids and its
 homotopy in wall friction inside).  Its ``status`` output is ``int(Status)``, the library's one
-status; ``detail`` is the fast path's finer reason (:data:`FAST_STATUS`,
-:data:`hoppercas.status.Detail`).  No exported function returns a number without a status.
+status; ``detail`` is the fast path's finer reason (:data:`FAST_STATUS`, :data:`Detail`).  No
+exported function returns a number without a status.
 
 :func:`export` also writes a Makefile, ``main.c`` (sizes the paper's example and prints W/R, the
 status and the detail) and ``hoppercas_loader.py`` (ctypes, no CasADi needed) next to the sources,
@@ -30,11 +30,11 @@ from hoppercas.model.stages import stage
 from hoppercas.methods import fast as _fast
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.codegen.compiler import compile_shared, find_c_compiler
-from hoppercas.status import Status
+from hoppercas.status import Status, reason_enum
 
 __all__ = ["export", "find_c_compiler", "compile_shared", "fast_sizing_function", "FAST_STATUS", "FAST_OUTPUTS",
-           "EXPORT_ORDERS", "C_ADVICE", "sizing_function_name", "output_sizes", "as_status", "valid_parameters",
-           "status_tables_c",
+           "Detail", "EXPORT_ORDERS", "C_ADVICE", "sizing_function_name", "output_sizes", "as_status",
+           "valid_parameters", "status_tables_c",
            "compiled_fast_sizing_function", "evaluate_sizing", "rhs_functions", "residual_functions", "WHAT",
            "STAGE_TRANSCRIPTION", "RHS_STAGES", "RESIDUAL_STAGES", "PAPER_EXAMPLE"]
 
@@ -79,6 +79,9 @@ def residual_functions(transcription: MultipleShooting = STAGE_TRANSCRIPTION) ->
 #: The exported fast function's finer reasons (its ``detail`` output): the fast path's own table
 #: (one place: :data:`hoppercas.methods.fast.FAST_STATUS`), code → (name, meaning).
 FAST_STATUS = _fast.FAST_STATUS
+#: :data:`FAST_STATUS` as an enum (:class:`hoppercas.status.Reason`): ``Detail(code).name``,
+#: ``.message`` and ``.status`` (the :class:`Status` it maps onto, :data:`hoppercas.methods.fast.AS_STATUS`).
+Detail = reason_enum("Detail", FAST_STATUS, _fast.AS_STATUS, module=__name__)
 #: The orders the exported fast function can be built for (``export(..., order=K)``).
 EXPORT_ORDERS = _fast.ORDERS
 #: The exported function's outputs, in order (``detail`` last, so that the first five keep their places).
@@ -166,7 +169,7 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     ``status`` [K] is ``int(Status)``: entry 0 for orders 0 and 1, entry k − 1 for order k >= 2
     (which may be undefined where orders 0 and 1 are answered); INVALID_INPUT where ``p`` is outside
     the valid range (:func:`valid_parameters`).  ``detail`` [K] is the fast path's own code
-    (:data:`FAST_STATUS`, :data:`hoppercas.status.Detail`), which maps onto ``status``
+    (:data:`FAST_STATUS`, :data:`hoppercas.codegen.export.Detail`), which maps onto ``status``
     (:data:`hoppercas.methods.fast.AS_STATUS`) except for invalid input, where it is not meaningful.
     ``W_over_R``, ``r_star``, ``r_wall``, ``estimate`` [K + 1], one per order 0 … K; the first
     three are NaN unless that order's status is 0; ``estimate`` is the relative error estimate of
@@ -177,12 +180,11 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     rtol = _fast.DEFAULT_RTOL if rtol is None else rtol
     atol = _fast.DEFAULT_ATOL if atol is None else atol
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
-    if order == 1:
-        fn, layout = _fast.fast_path_function(kind, steps)
-        u0 = _fast.default_guess(p)
-    else:
-        fn, layout = _fast._fast_path_orders(kind, steps, order)
-        u0 = ca.vertcat(_fast.default_guess(p), ca.DM.nan(order - 1))  # ln r*_k from the order below
+    graph = _fast.fast_sizing_function(kind, steps, compiled=False, order=order)  # the graph, not compiled
+    fn, layout = graph.function, graph.layout
+    u0 = _fast.default_guess(p)
+    if order > 1:
+        u0 = ca.vertcat(u0, ca.DM.nan(order - 1))  # ln r*_k from the order below
     packed = fn(u0, _fast.uniform_grid(steps), p, ca.DM([rtol, atol]))
 
     def out(name):
@@ -247,7 +249,8 @@ def export(out_dir: str, what=WHAT, order: int = 1) -> list:
         fn = fast_sizing_function(order=order)
         files += _generate([fn], "hoppercas_sizing", out_dir)
         _add_status_tables(files[-1], order)
-        for name, text in (("Makefile", _makefile()), ("main.c", _main_c(order)), ("hoppercas_loader.py", _loader(order))):
+        for name, text in (("Makefile", _makefile()), ("main.c", _main_c(order)),
+                           ("hoppercas_loader.py", _loader(order))):
             path = os.path.join(out_dir, name)
             with open(path, "w") as fh:
                 fh.write(text)
@@ -267,8 +270,6 @@ def _paper_parameters():
 
 
 def _details():
-    from hoppercas.status import Detail
-
     return list(Detail)
 
 
@@ -279,13 +280,13 @@ def _c_text(text: str) -> str:
 
 def status_tables_c(order: int = 1) -> str:
     """The C of both tables (``enum hoppercas_status`` from :class:`Status`, ``enum hoppercas_detail``
-    from :data:`hoppercas.status.Detail`), with their meanings and what to do, for the header."""
+    from :data:`hoppercas.codegen.export.Detail`), with their meanings and what to do, for the header."""
     name = sizing_function_name(order)
     sizes = output_sizes(order)
     lines = ["", f"/* {name}(p[5]) -> ({', '.join(f'{k}[{n}]' for k, n in sizes.items())}), orders 0 ... {order}.",
              " * status[0], detail[0]: orders 0 and 1; status[k - 1], detail[k - 1]: order k >= 2.",
              " * status is hoppercas.Status; use an order's numbers only where its status is HOPPERCAS_STATUS_OK.",
-             " * detail is the fast path's finer reason (hoppercas.status.Detail); it maps onto status",
+             " * detail is the fast path's finer reason (hoppercas.codegen.export.Detail); it maps onto status",
              " * (except for INVALID_INPUT, where it is not meaningful). Written by hoppercas export from the",
              " * Python enums. */",
              "#ifndef HOPPERCAS_STATUS_CODES", "#define HOPPERCAS_STATUS_CODES"]
@@ -425,7 +426,7 @@ def _readme(what, order: int = 1) -> str:
             """).format(name=name, signature=signature, order=order, steps=_fast.DEFAULT_STEPS) + statuses
             + textwrap.dedent("""
 
-            `detail` is the fast path's finer reason (`hoppercas.status.Detail`, `enum hoppercas_detail`),
+            `detail` is the fast path's finer reason (`hoppercas.codegen.export.Detail`, `enum hoppercas_detail`),
             which maps onto `status` (not meaningful where status is INVALID_INPUT):
 
             | code | name | meaning | status |

@@ -6,7 +6,7 @@
     out["status"], out["W_over_R"]      # use an order's numbers only where its status is 0
 
 @NAME@ sizes orders 0 ... @ORDER@. ``status`` is hoppercas.Status (orders 0 and 1; ``status_by_order``
-has one per order), ``detail`` the fast path's finer reason (hoppercas.status.Detail).
+has one per order), ``detail`` the fast path's finer reason (hoppercas.codegen.export.Detail).
 
 Status codes: @STATUS_TEXT@
 Detail codes: @DETAIL_TEXT@
@@ -20,7 +20,7 @@ NAME = "@NAME@"
 ORDER = @ORDER@
 #: code -> (name, meaning, what to do), from hoppercas.Status
 STATUS = @STATUS_TABLE@
-#: code -> (name, meaning, Status code), from hoppercas.status.Detail
+#: code -> (name, meaning, Status code), from hoppercas.codegen.export.Detail
 DETAIL = @DETAIL_TABLE@
 OUTPUTS = @OUTPUTS@
 EXAMPLE = @EXAMPLE@

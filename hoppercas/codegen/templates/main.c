@@ -1,6 +1,6 @@
 /* Sizes the paper's example (delta = @DELTA@ deg, Phi = @PHI@ deg on both walls, theta_W = @THETA_W@ deg,
    a = @A@) with @NAME@ (orders 0 ... @ORDER@) and prints W/R, the status and the detail of every order.
-   Status codes: hoppercas.Status; detail codes: the fast path's (hoppercas.status.Detail); both
+   Status codes: hoppercas.Status; detail codes: the fast path's (hoppercas.codegen.export.Detail); both
    tables are in hoppercas_sizing.h (written by hoppercas export). */
 #include <stdio.h>
 #include "hoppercas_sizing.h"
