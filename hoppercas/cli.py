@@ -83,6 +83,8 @@ def _build_parser():
                             "insert_wall_friction, insert_mu, half_angle, a); one output row each, with its status")
     batch.add_argument("--out", help="with --from: the output CSV, every row written as it finishes")
     batch.add_argument("--workers", type=int, default=1, help="with --from: local processes (default 1: in process)")
+    batch.add_argument("--scheduler", help="with --from: a dask scheduler address (tcp://host:8786), or 'local' for a "
+                                           "dask LocalCluster of --workers processes")
     _add_progress_arguments(batch)
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
     size.add_argument("--order", type=int, default=2,
@@ -261,8 +263,8 @@ def _size(args):
 
     if args.designs is not None:
         return _size_batch(args)
-    for flag in ("out", "workers"):
-        if getattr(args, flag) != {"out": None, "workers": 1}[flag]:
+    for flag in ("out", "workers", "scheduler"):
+        if getattr(args, flag) != {"out": None, "workers": 1, "scheduler": None}[flag]:
             raise ValueError(f"--{flag} is for a batch: give it with --from DESIGNS.csv")
     for flag in ("delta", "half_angle"):
         if getattr(args, flag) is None:
@@ -357,7 +359,10 @@ def _size_batch(args):
     _make_folders(_folder_of(args.out))
     try:
         result = size_many(designs, method=args.method, order=args.order, characteristics=args.characteristics,
-                           out=args.out, workers=args.workers, progress=args.progress)
+                           out=args.out, workers=args.workers, scheduler=args.scheduler, progress=args.progress)
+    except ImportError as exc:  # hoppercas.tasks.sweep.MissingDependency: names the extra to install
+        print(f"hoppercas: {exc}", file=sys.stderr)
+        return EXIT_INPUT
     except KeyboardInterrupt:
         print(f"hoppercas: interrupted; the designs finished so far are in {args.out}", file=sys.stderr)
         return EXIT_INTERRUPTED

@@ -125,3 +125,10 @@ def test_worker_processes_give_the_same_rows(sized):
     assert [r.status for r in again.rows] == [r.status for r in sized.rows]
     for a, b in zip(again.rows, sized.rows):
         assert a.outputs.get("W_over_R_order1", 0.0) == pytest.approx(b.outputs.get("W_over_R_order1", 0.0), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_gives_the_same_rows(sized):
+    pytest.importorskip("distributed")
+    again = size_many(DESIGNS, method="fast", scheduler="local", workers=1)
+    assert [r.status for r in again.rows] == [r.status for r in sized.rows]

@@ -7,7 +7,8 @@ batch goes on; with ``out=`` every finished row is written (and flushed) as soon
 it are done, so an interrupted batch keeps what it finished.
 
 The executors and the progress bar are the atlas's and the sweep's (:mod:`hoppercas.tasks.sweep`):
-in process, on any :class:`concurrent.futures.Executor`, or on a pool of ``workers`` processes.
+in process, on any :class:`concurrent.futures.Executor`, on a pool of ``workers`` processes, or on a
+dask cluster (``scheduler=``).
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ from hoppercas.files import check_output_path
 from hoppercas.model.expansion import MAX_ORDER
 from hoppercas.status import Status
 from hoppercas.tasks.points import by_order, prepare
-from hoppercas.tasks.sweep import (HOPPER_KEYS, MATERIAL_KEYS, check_supported, positive_int, process_pool,
-                                   progress_bar, run_chunks, validate_method)
+from hoppercas.tasks.sweep import (HOPPER_KEYS, MATERIAL_KEYS, check_supported, client_threads, close_client,
+                                   dask_client, positive_int, process_pool, progress_bar, run_chunks, validate_method)
 
 __all__ = ["size_many", "read_designs", "BatchRow", "BatchResult", "INPUT_COLUMNS", "MAX_DESIGNS"]
 
@@ -265,7 +266,8 @@ class _RowWriter:
 # ---------------------------------------------------------------------------
 
 def size_many(designs, *, method: str = "auto", order: int = 1, characteristics: str = "stress", out=None,
-              executor=None, workers: int = 1, chunk_size: int | None = None, progress=False) -> BatchResult:
+              executor=None, scheduler=None, workers: int = 1, chunk_size: int | None = None,
+              progress=False) -> BatchResult:
     """Size every design of ``designs``: one row each, with its status and reason.
 
     Parameters
@@ -284,6 +286,9 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
     executor : concurrent.futures.Executor, optional
         Runs chunks of designs (the atlas's executors); else ``workers`` > 1 starts a pool of that
         many spawned processes, each building its solver once.
+    scheduler : distributed.Client or str, optional
+        A dask client, a scheduler address ``"tcp://host:8786"``, or ``"local"`` (a LocalCluster of
+        ``workers`` processes), as :func:`hoppercas.tasks.atlas.atlas`.
     workers : int
         1 (default): in process.
     chunk_size : int, optional
@@ -316,16 +321,15 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
         raise ValueError(f"designs: {len(designs)} designs, more than the maximum {MAX_DESIGNS}")
     if out is not None:
         check_output_path(out, (".csv",), "out")
+    if executor is not None and scheduler is not None:
+        raise ValueError("give executor or scheduler, not both")
     t0 = time.perf_counter()
-    parallel = executor is not None or workers > 1
+    parallel = executor is not None or scheduler is not None or workers > 1
     items = list(enumerate(designs))
     # on an executor: at most DESIGNS_PER_CHUNK a task, and at least 4 tasks a worker (as the atlas)
-    per = (chunk_size or max(1, min(DESIGNS_PER_CHUNK, math.ceil(len(items) / (4 * workers))))) if parallel \
-        else len(items)
-    chunks = [(method, order, characteristics, items[k:k + per]) for k in range(0, len(items), per)]
     bar = progress_bar(len(items), progress, "size")
     writer = _RowWriter(out, order) if out is not None else None
-    rows, own_executor = {}, False
+    rows, own_executor, client, own_client = {}, False, None, False
 
     def finished(row):
         rows[row.index] = row
@@ -335,11 +339,18 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
             bar.update(1)
 
     try:
-        if parallel and executor is None:
+        if scheduler is not None:
+            client, own_client = dask_client(scheduler, workers)
+        elif parallel and executor is None:
             executor, own_executor = process_pool(workers, "size", method), True
+        parallelism = client_threads(client) if client is not None else workers
+        # on an executor: at most DESIGNS_PER_CHUNK a task, and at least 4 tasks a worker (as the atlas)
+        per = (chunk_size or max(1, min(DESIGNS_PER_CHUNK, math.ceil(len(items) / (4 * parallelism))))) \
+            if parallel else len(items)
+        chunks = [(method, order, characteristics, items[k:k + per]) for k in range(0, len(items), per)]
         local = None if parallel else {"on_row": finished}
         for _, chunk_rows in run_chunks(_size_chunk, chunks, executor=executor if parallel else None,
-                                        local_kwargs=local):
+                                        client=client, local_kwargs=local):
             if parallel:
                 for row in chunk_rows:
                     finished(row)
@@ -348,6 +359,8 @@ def size_many(designs, *, method: str = "auto", order: int = 1, characteristics:
             bar.close()
         if own_executor:
             executor.shutdown(cancel_futures=True)
+        if own_client:
+            close_client(client)
         if writer is not None:
             writer.close()
     return BatchResult(rows=tuple(rows[i] for i in sorted(rows)), method=method, order=order,
