@@ -781,11 +781,13 @@ def _add_full_parser(subs):
                       help="hoop stress: T_phiphi - p = chi (T_thetatheta - p) with chi = r sin(theta)/a "
                            "(curvature, default) or chi = 0 (mean)")
     full.add_argument("--rc", type=float, default=None, help="start of the top curve on the insert wall, as a "
-                                                            "fraction of r_top (default 0.4)")
+                                                            "fraction of r_top (default: the largest of 0.9, "
+                                                            "0.8, ... 0.3 whose net reaches the insert's edge)")
     full.add_argument("--N", type=int, default=None, help="intervals along each characteristic (answers on N "
                                                           "and 2N; default 16)")
-    full.add_argument("--tops", default=None, help="comma-separated top data: seriesK, jenike, perturbed "
-                                                   "(default series1,series2,series3,jenike,perturbed)")
+    full.add_argument("--tops", default=None, help="comma-separated top data: seriesK, jenike, perturbed (default "
+                                                   "series2,series1,series3,jenike,perturbed; the first is the "
+                                                   "reference)")
     full.add_argument("--no-exponents", action="store_true", help="skip the growth exponents of top perturbations")
     full.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -809,11 +811,11 @@ def _full_tops(text):
 
 
 def _full(args):
-    from hoppercas.tasks.fullfield import DEFAULT_N, DEFAULT_RC, size_full
+    from hoppercas.tasks.fullfield import DEFAULT_N, size_full
 
     material, hopper = _inputs(args)
     result = size_full(material, hopper, tops=_full_tops(args.tops), closure=args.closure,
-                       r_c=DEFAULT_RC if args.rc is None else args.rc, N=DEFAULT_N if args.N is None else args.N,
+                       r_c="auto" if args.rc is None else args.rc, N=DEFAULT_N if args.N is None else args.N,
                        exponents=not args.no_exponents)
     out = result.as_dict()
     if args.json:
@@ -822,7 +824,8 @@ def _full(args):
         print(_describe("full", material, hopper))
         print(f"full field (closure {result.closure}, top curve from r_c = {result.r_c:g} r_top, N = {result.N} "
               f"and {2 * result.N}); status {int(result.status)} ({result.status.name}): {result.message}")
-        print(f"{'top datum':28s}{'W/R slip (4.6)':>16s}{'grid est.':>11s}{'W/R net chars':>15s}{'grid est.':>11s}")
+        print(f"{'top datum':28s}{'W/R slip (4.6)':>16s}{'grid est.':>11s}{'W/R net chars':>15s}{'grid est.':>11s}"
+              f"{'in net':>8s}{'r_c':>6s}")
         for d in result.by_datum:
             cells = []
             for kind in ("slip", "net"):
@@ -830,6 +833,9 @@ def _full(args):
                 cells.append(f"{v:16.5g}" if v is not None else f"{'undefined':>16s}")
                 cells.append(f"{e:11.2g}" if e is not None else f"{'':>11s}")
             cells[2] = cells[2][1:]
+            share = d.net_share.get("slip")
+            cells.append(f"{share:8.0%}" if share is not None else f"{'':>8s}")
+            cells.append(f"{d.r_c:6.2g}" if d.r_c == d.r_c else f"{'':>6s}")
             print(f"{d.top.name:28s}" + "".join(cells) + ("" if d.status is Status.OK else f"  ({d.message})"))
         spread = "undefined" if result.spread_percent is None else f"+-{result.spread_percent:.3g} %"
         print(f"spread of W/R over the top data: {spread}; verdict: W/R is {result.verdict}")

@@ -41,6 +41,8 @@ CLOSURES = {"curvature": 1.0, "mean": 0.0}
 DEFAULT_N = 16
 #: Default r_c / r_top of the top curve's start on the insert wall (docs/fullfield.md: how close it may go).
 DEFAULT_RC = 0.4
+#: The r_c / r_top tried by ``size_full(r_c="auto")``, in order.
+RC_LADDER = (0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3)
 #: A spread of W/R over the top data above ±this (percent) means "depends on the flow above the insert".
 VERDICT_PERCENT = 5.0
 #: RK4 steps per net interval when tracing Johanson's curves through the field.
@@ -98,7 +100,7 @@ class TopDatum:
 
 
 #: The top data of the sensitivity study (W/R under each and its spread).
-DEFAULT_TOPS = (TopDatum("series", 1), TopDatum("series", 2), TopDatum("series", 3), TopDatum("jenike"),
+DEFAULT_TOPS = (TopDatum("series", 2), TopDatum("series", 1), TopDatum("series", 3), TopDatum("jenike"),
                 TopDatum("perturbed", 2, 0.05, 1))
 
 
@@ -566,7 +568,11 @@ def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
 
     h = (theta_to - theta_from) / steps
     rh, th = rho0, theta_from
+    inside = 0
+    top = ff.net if isinstance(ff, FullField) else None
     for _ in range(steps):
+        if top is not None and rh <= np.interp(th, top.theta[0], top.rho[0]):
+            inside += 1
         k1 = slope(rh, th)
         k2 = slope(rh + h / 2 * k1, th + h / 2)
         k3 = slope(rh + h / 2 * k2, th + h / 2)
@@ -574,21 +580,24 @@ def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
         rh = rh + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         th = th + h
         if not math.isfinite(rh):
-            return math.nan
-    return rh
+            return math.nan, inside / steps
+    return rh, inside / steps
 
 
 def _johanson(ff: FullField, kind: str):
-    """(r*, r_wall) by curves of ``kind`` ("net" or "slip") through the field, or (None, None)."""
+    """(r*, r_wall, net share) by curves of ``kind`` ("net" or "slip") through the field; r*, r_wall None
+    where undefined.  The net share is the fraction of the two curves' θ-steps that start below the top
+    curve (in the net; the rest run through the datum)."""
     tw = ff.hopper.theta_w_rad
     steps = TRACE_STEPS_PER_INTERVAL * ff.net.N if isinstance(ff, FullField) else ff.net.N
-    rho_w = _trace(ff, math.log(ff.hopper.r_top), -tw, tw, "down", kind, steps)
+    rho_w, share_w = _trace(ff, math.log(ff.hopper.r_top), -tw, tw, "down", kind, steps)
     if not math.isfinite(rho_w):
-        return None, None
-    rho_s = _trace(ff, rho_w, tw, -tw, "up", kind, steps)
+        return None, None, share_w / 2
+    rho_s, share_s = _trace(ff, rho_w, tw, -tw, "up", kind, steps)
+    share = (share_w + share_s) / 2
     if not math.isfinite(rho_s):
-        return None, math.exp(rho_w)
-    return math.exp(rho_s), math.exp(rho_w)
+        return None, math.exp(rho_w), share
+    return math.exp(rho_s), math.exp(rho_w), share
 
 
 @dataclass(frozen=True)
@@ -606,6 +615,11 @@ class FullSizingByDatum:
         Definition → W/R on N intervals.
     grid_error : dict
         Definition → |W/R(2N) − W/R(N)| / 3 (second-order Richardson estimate of the 2N error).
+    net_share : dict
+        Definition → fraction of Johanson's two curves (in θ) that runs through the net (the rest runs
+        through the datum above the top curve): 0 means W/R is the datum's own.
+    r_c : float
+        r_c / r_top of the top curve.
     """
 
     top: TopDatum
@@ -616,12 +630,14 @@ class FullSizingByDatum:
     W_over_R: dict = field(default_factory=dict)
     W_over_R_coarse: dict = field(default_factory=dict)
     grid_error: dict = field(default_factory=dict)
+    net_share: dict = field(default_factory=dict)
+    r_c: float = math.nan
 
     def as_dict(self) -> dict:
         return {"top": self.top.name, "top_description": self.top.describe(), "status": int(self.status),
                 "status_name": self.status.name, "message": self.message, "r_star": self.r_star,
                 "r_wall": self.r_wall, "W_over_R": self.W_over_R, "W_over_R_coarse": self.W_over_R_coarse,
-                "grid_error": self.grid_error}
+                "grid_error": self.grid_error, "net_share": self.net_share, "r_c": self.r_c}
 
 
 @dataclass(frozen=True)
@@ -656,8 +672,8 @@ class FullSizing(StatusResult):
     verdict : str
         "determined by the model to ±p %" or "depends on the flow above the insert".
     exponents : dict
-        "smooth" / "oscillating" → λ of the relative size of a small top perturbation, ∝ (r / r_c)^λ,
-        measured on the net (λ > 0: it decays going down).
+        "smooth" / "oscillating" → λ of the size of a small top perturbation of ψ (1e-4 sin(m π s), m = 1
+        and m = N/2), ∝ (r / r_c)^λ, measured on the 2N net below 0.7 r_c (λ < 0: it grows going down).
     answered_by : str
     attempts : tuple of Attempt
     solve_time_s : float
@@ -713,31 +729,32 @@ def _W_over_R(r_star, hopper):
     return float(WR) if R > 0 and r_star > 0 else None
 
 
-def _size_one(material, hopper, top, closure, r_c, N):
-    """FullSizingByDatum for one datum (nets on N and 2N)."""
+def _size_one(material, hopper, top, closure, r_c, N, refine=True):
+    """FullSizingByDatum for one datum (nets on N and 2N; on N alone without ``refine``)."""
     results = {}
-    for n in (N, 2 * N):
-        ff0 = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n, r_end=r_c * hopper.r_top / 4)
-        if ff0.status is not Status.OK and ff0.net is None:
-            return FullSizingByDatum(top=top, status=ff0.status, message=ff0.message)
-        ff = ff0
+    grids = (N, 2 * N) if refine else (N,)
+    for n in grids:
+        ff = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n, r_end=r_c * hopper.r_top / 4)
+        if ff.net is None:
+            return FullSizingByDatum(top=top, status=ff.status, message=ff.message, r_c=r_c)
         out = {}
         for kind in ("net", "slip"):
-            r_star, r_wall = _johanson(ff, kind)
+            r_star, r_wall, share = _johanson(ff, kind)
             # the upstream curve may end below the net: march deeper once
             if r_star is None and r_wall is not None and ff.net.ok:
                 ff = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n,
                                 r_end=r_c * hopper.r_top / 40)
-                r_star, r_wall = _johanson(ff, kind)
-            out[kind] = (r_star, r_wall)
+                r_star, r_wall, share = _johanson(ff, kind)
+            out[kind] = (r_star, r_wall, share)
         results[n] = (ff, out)
-    ff, fine = results[2 * N]
-    coarse = results[N][1]
+    ff, fine = results[grids[-1]]
+    coarse = results[N][1] if refine else None
     r_star = {k: fine[k][0] for k in fine}
     r_wall = {k: fine[k][1] for k in fine}
+    share = {k: fine[k][2] for k in fine}
     WR = {k: _W_over_R(fine[k][0], hopper) for k in fine}
-    WRc = {k: _W_over_R(coarse[k][0], hopper) for k in coarse}
-    err = {k: (abs(WR[k] - WRc[k]) / 3 if WR[k] is not None and WRc[k] is not None else None) for k in WR}
+    WRc = {k: _W_over_R(coarse[k][0], hopper) for k in coarse} if refine else {}
+    err = {k: (abs(WR[k] - WRc[k]) / 3 if WR[k] is not None and WRc.get(k) is not None else None) for k in WR}
     if all(v is not None for v in WR.values()):
         status, message = Status.OK, "both definitions reached the insert wall"
     else:
@@ -747,25 +764,26 @@ def _size_one(material, hopper, top, closure, r_c, N):
         if not ff.net.ok:
             message += f" (net: {ff.net.message})"
     return FullSizingByDatum(top=top, status=status, message=message, r_star=r_star, r_wall=r_wall, W_over_R=WR,
-                             W_over_R_coarse=WRc, grid_error=err)
+                             W_over_R_coarse=WRc, grid_error=err, net_share=share, r_c=r_c)
 
 
-def mode_exponent(base: FullField, perturbed: FullField) -> float | None:
-    """λ with |Δ| ∝ r^λ: the least-squares slope of ln max_i |ψ' − ψ| against ρ over the rows both nets share."""
+def mode_exponent(base: FullField, perturbed: FullField, *, below: float = 0.7) -> float | None:
+    """λ in |Δ| ∝ r^λ for the difference of two nets (a small top perturbation): the least-squares slope
+    of ln max_i (|Δψ|, |Δσ/σ|) per row against ln r, over the rows with r ≤ ``below`` r_c (the first rows
+    carry the perturbation's own shape).  λ < 0: the perturbation grows on the way down."""
     a, b = base.net, perturbed.net
     rows = min(a.rows, b.rows)
-    if rows < 4:
-        return None
-    d = np.max(np.abs(b.psi[:rows] - a.psi[:rows]), axis=1)
-    rho = a.rho[:rows, 0]
-    ok = d > 0
+    d = np.maximum(np.max(np.abs(b.psi[:rows] - a.psi[:rows]), axis=1),
+                   np.max(np.abs(b.sigma[:rows] / a.sigma[:rows] - 1), axis=1))
+    r = a.r[:rows, 0] / a.r[0, 0]
+    ok = (d > 0) & (r <= below)
     if ok.sum() < 4:
         return None
-    return float(np.polyfit(rho[ok][1:], np.log(d[ok][1:]), 1)[0])
+    return float(np.polyfit(np.log(r[ok]), np.log(d[ok]), 1)[0])
 
 
 def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure: str = "curvature",
-              r_c: float = DEFAULT_RC, N: int = DEFAULT_N, exponents: bool = True) -> FullSizing:
+              r_c="auto", N: int = DEFAULT_N, exponents: bool = True, refine: bool = True) -> FullSizing:
     """Johanson's criterion on the full field under each top datum, its spread and a verdict.
 
     Parameters
@@ -774,12 +792,17 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     tops : sequence of TopDatum
         The first is the reference (the result's r_star, W_over_R).
     closure : {"curvature", "mean"}
-    r_c : float
-        Start of the top curves, fraction of r_top, in (0, 1).
+    r_c : float or "auto"
+        Start of the top curves, fraction of r_top, in (0, 1).  "auto": the first of :data:`RC_LADDER`
+        (from 0.9 down) for which the reference datum's nets give W/R by both definitions: the largest
+        share of Johanson's construction in the net (near the apex the nets of series data fold, §6 of
+        docs/fullfield.md).
     N : int
         The coarse net (answers on 2N, grid estimate from N).
     exponents : bool
         Also measure the growth of a smooth and an oscillating top perturbation (two more nets).
+    refine : bool
+        False: the net of N intervals alone (no grid estimate; the fast sizing).
 
     Returns
     -------
@@ -789,13 +812,32 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     tops = tuple(tops)
     if not tops or not all(isinstance(t, TopDatum) for t in tops):
         raise ValueError("tops must be a non-empty sequence of TopDatum")
-    base = dict(order="full", material=material, hopper=hopper, closure=closure, r_c=r_c, N=N)
+    ladder = RC_LADDER if isinstance(r_c, str) and r_c == "auto" else None
+    if ladder is None and (isinstance(r_c, str) or isinstance(r_c, bool)):
+        raise ValueError(f"r_c must be a fraction of r_top in (0, 1) or 'auto', got {r_c!r}")
+    base = dict(order="full", material=material, hopper=hopper, closure=closure, N=N)
     try:
-        _check_common(material, hopper, closure, r_c, N)
+        _check_common(material, hopper, closure, ladder[-1] if ladder else r_c, N)
     except _DatumError as exc:
-        return FullSizing(status=exc.status, message=exc.message, **base)
-    by = tuple(_size_one(material, hopper, t, closure, r_c, N) for t in tops)
-    ref = by[0]
+        return FullSizing(status=exc.status, message=exc.message, r_c=math.nan, **base)
+    tried = []
+
+    def down_from(t, rungs):
+        """The datum's sizing at the first rung where it gives W/R by both definitions (or the last)."""
+        for rc in rungs:
+            b = _size_one(material, hopper, t, closure, rc, N, refine)
+            if b.status in (Status.OK, Status.NO_SOLUTION):
+                return b
+            if t is tops[0]:
+                tried.append(f"{rc:g}: {b.message}")
+        return b
+
+    rungs = ladder or (r_c,)
+    ref = down_from(tops[0], rungs)
+    r_c = ref.r_c
+    rest = rungs[rungs.index(r_c):]
+    by = (ref,) + tuple(down_from(t, rest) for t in tops[1:])
+    base["r_c"] = r_c
     values = [d.W_over_R["slip"] for d in by if d.status is Status.OK]
     spread = None
     if len(values) >= 2:
@@ -809,15 +851,20 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     lam = {}
     if exponents and ref.status is Status.OK:
         t_ref = ref.top if ref.top.kind != "jenike" else TopDatum("series", 2)
-        f0 = solve_full(material, hopper, top=TopDatum("series", t_ref.order), closure=closure, r_c=r_c, N=2 * N)
+        deep = r_c * hopper.r_top / 10
+        f0 = solve_full(material, hopper, top=TopDatum("series", t_ref.order), closure=closure, r_c=r_c, N=2 * N,
+                        r_end=deep)
         for name, mode in (("smooth", 1), ("oscillating", max(2, N // 2))):
             f1 = solve_full(material, hopper, top=TopDatum("perturbed", t_ref.order, 1e-4, mode), closure=closure,
-                            r_c=r_c, N=2 * N)
+                            r_c=r_c, N=2 * N, r_end=deep)
             lam[name] = mode_exponent(f0, f1) if f0.net is not None and f1.net is not None else None
     status = ref.status
     message = ref.message if status is Status.OK else f"reference top datum {ref.top.name}: {ref.message}"
+    if ladder and tried:
+        message += f" at r_c = {r_c:g} r_top (larger r_c: " + "; ".join(t.split(" (net:")[0] for t in tried) + ")"
     dt = time.perf_counter() - t0
-    attempt = Attempt(method="net", settings=f"Massau(N={N} and {2 * N}, closure={closure}, r_c={r_c:g} r_top)",
+    attempt = Attempt(method="net", settings=f"Massau(N={N}{f' and {2 * N}' if refine else ''}, closure={closure}, "
+                                                      f"r_c={r_c:g} r_top)",
                       status=status, reason=message, time_s=dt)
     return FullSizing(status=status, message=message, by_datum=by, r_star=ref.r_star.get("slip"),
                       r_wall=ref.r_wall.get("slip"), W_over_R=ref.W_over_R.get("slip"),
@@ -853,5 +900,5 @@ def series_W_over_R(material: Material, hopper: Hopper, order: int, *, closure: 
         raise ValueError(f"characteristics must be 'slip' or 'net', got {characteristics!r}")
     datum = _datum(TopDatum("series", order), material, hopper, CLOSURES[closure])
     view = _DatumOnly(datum, hopper, _net_parameters(material, hopper, CLOSURES[closure]), steps)
-    r_star, _ = _johanson(view, characteristics)
+    r_star = _johanson(view, characteristics)[0]
     return _W_over_R(r_star, hopper)

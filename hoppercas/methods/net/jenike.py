@@ -2,7 +2,8 @@
 
 The cone equations are :mod:`hoppercas.model.cone`'s (spherical coordinates about the hopper's apex,
 Haar–von Kármán hoop stress); the radial field is the *falling* crossing of ψ(θW) = ψ_w
-(docs/massflow.md §5), found here by a scan over σ(0) on a fixed RK4 grid in ln θ and a secant.
+(docs/massflow.md §5) where the scan over σ(0) finds one, else the rising one (below the angle where the
+two join, the field continues there), on a fixed RK4 grid in ln θ and bisection.
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def solve_jenike(delta: float, mu_wall: float, theta_w: float) -> JenikeField | 
         _, xs = _run(float(s0), delta, theta_w)
         vals.append(xs[1, -1] - psi_w if np.all(np.isfinite(xs)) else math.nan)
     vals = np.array(vals)
-    # the falling crossing: ψ(θW) − ψ_w changes sign with ψ'(θW) < 0 at the root
+    roots = []
     for i in range(len(SCAN) - 1):
         fa, fb = vals[i], vals[i + 1]
         if not (np.isfinite(fa) and np.isfinite(fb)) or fa * fb > 0:
@@ -97,8 +98,13 @@ def solve_jenike(delta: float, mu_wall: float, theta_w: float) -> JenikeField | 
             if b - a < 1e-13:
                 break
         thetas, xs = _run(math.exp(0.5 * (a + b)), delta, theta_w)
-        dpsi = float(cone.functions()["rhs"](thetas[-1], xs[:, -1], delta)[1])
-        if dpsi < 0 and np.all(np.isfinite(xs)):
-            t = equations.mapped(cone.functions()["stress"], xs.shape[1])(xs, delta).full()
-            return JenikeField(theta=thetas, t=t, sigma_axis=math.exp(0.5 * (a + b)))
-    return None
+        if np.all(np.isfinite(xs)):
+            dpsi = float(cone.functions()["rhs"](thetas[-1], xs[:, -1], delta)[1])
+            roots.append((dpsi >= 0, math.exp(0.5 * (a + b)), thetas, xs))
+    if not roots:
+        return None
+    # the falling crossing where there is one (docs/massflow.md §5); below the angle where the branches
+    # join (the peak of ψ at ψ_w) the field continues on the rising crossing
+    _, s0, thetas, xs = sorted(roots, key=lambda t: t[0])[0]
+    t = equations.mapped(cone.functions()["stress"], xs.shape[1])(xs, delta).full()
+    return JenikeField(theta=thetas, t=t, sigma_axis=s0)
