@@ -26,7 +26,6 @@ FIG = ROOT / "docs" / "img" / "fullfield_wr.png"
 DELTAS = (30, 35, 40, 45)
 HALF_ANGLES = (10, 20, 30, 40)
 N = 16
-RC = F.DEFAULT_RC
 
 
 def fmt(x, digits=3):
@@ -41,26 +40,31 @@ def case(material, hopper):
     t0 = time.perf_counter()
     series = [F.series_W_over_R(material, hopper, k) for k in range(4)]
     project = size_insert(material, hopper, order=2).W_over_R_by_order
-    full = F.size_full(material, hopper, N=N, r_c=RC)
+    full = F.size_full(material, hopper, N=N)  # r_c: the ladder from 0.9 r_top down
     ref = full.by_datum[0]
     return {"series": series, "project": project, "full": full, "ref": ref, "time": time.perf_counter() - t0}
 
 
 def table_rows(results):
-    head = ("| δ | θW | order 0 | order 1 | order 2 | order 3 | (2.9) order 2 | full, slip (4.6) ± grid | full, net chars | "
-            "spread over top data | within 5 % of full | verdict |")
-    rule = "|" + "---|" * 12
-    lines = [head, rule]
+    head = ("| δ | θW | order 0 | order 1 | order 2 | order 3 | (2.9) order 2 | full, slip (4.6) ± grid | "
+            "full, net chars | r_c / r_top | in net | spread over top data (series data alone) | within 5 % of full | "
+            "verdict |")
+    lines = [head, "|" + "---|" * 14]
     for (d, tw, label), res in results:
         s, full, ref = res["series"], res["full"], res["ref"]
         wr, wn, ge = ref.W_over_R.get("slip"), ref.W_over_R.get("net"), ref.grid_error.get("slip")
+        share = ref.net_share.get("slip")
         ok = [k for k in (1, 2) if within(s[k], wr)]
-        verdict = ("model leaves W/R open" if full.spread_percent is not None and full.spread_percent > F.VERDICT_PERCENT
-                   else "determined" if full.spread_percent is not None else "undetermined")
-        lines.append(f"| {d:g}{label} | {tw:g} | {fmt(s[0])} | {fmt(s[1])} | {fmt(s[2])} | {fmt(s[3])} | "
-                     f"{fmt(res['project'][2])} | {fmt(wr)}" + (f" ± {ge:.1e}" if ge is not None else "") +
-                     f" | {fmt(wn)} | " + ("—" if full.spread_percent is None else f"±{full.spread_percent:.1f} %") +
-                     f" | {', '.join(f'order {k}' for k in ok) or 'neither'} | {verdict} |")
+        spread = full.spread_percent
+        verdict = ("undetermined" if spread is None else
+                   "model leaves W/R open" if spread > F.VERDICT_PERCENT else f"determined to ±{spread:.1f} %")
+        cells = [f"{d:g}{label}", f"{tw:g}", *(fmt(x) for x in s), fmt(res["project"][2]),
+                 fmt(wr) + (f" ± {ge:.1e}" if ge is not None else ""), fmt(wn), f"{full.r_c:g}",
+                 "—" if share is None else f"{share:.0%}",
+                 ("—" if spread is None else f"±{spread:.1f} %") + ("" if full.spread_percent_series is None else
+                                                                    f" (±{full.spread_percent_series:.1f} %)"),
+                 ", ".join(f"order {k}" for k in ok) or "neither", verdict]
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
@@ -69,10 +73,11 @@ def datum_rows(results):
     lines = ["| δ | θW | " + " | ".join(names) + " | λ smooth | λ oscillating |", "|" + "---|" * (len(names) + 4)]
     for (d, tw, label), res in results:
         full = res["full"]
-        cells = [fmt(b.W_over_R.get("slip")) if b.status is F.Status.OK else "—" for b in full.by_datum]
+        cells = [f"{fmt(b.W_over_R.get('slip'))} ({b.r_c:g})" if b.status is F.Status.OK else "—"
+                 for b in full.by_datum]
         lam = [full.exponents.get(k) for k in ("smooth", "oscillating")]
-        lines.append(f"| {d:g}{label} | {tw:g} | " + " | ".join(cells) + " | " +
-                     " | ".join("—" if x is None else f"{x:.2f}" for x in lam) + " |")
+        lines.append(f"| {d:g}{label} | {tw:g} | " + " | ".join(cells) + " | "
+                     + " | ".join("—" if x is None else f"{x:.2f}" for x in lam) + " |")
     return lines
 
 
@@ -136,8 +141,8 @@ def main():
         material = Material(d, wall_friction=23) if label else Material(d, mu=0.2)
         res = case(material, Hopper(tw))
         results.append(((d, tw, label), res))
-        print(f"delta {d} thetaW {tw}{label}: {res['ref'].W_over_R} spread {res['full'].spread_percent} "
-              f"({res['time']:.1f} s)", file=sys.stderr)
+        print(f"delta {d} thetaW {tw}{label}: r_c {res['full'].r_c} {res['ref'].W_over_R} "
+              f"spread {res['full'].spread_percent} ({res['time']:.1f} s)", file=sys.stderr)
     text = DOC.read_text()
     text = replace_block(text, "fullfield-table", table_rows(results))
     text = replace_block(text, "fullfield-data", datum_rows(results))

@@ -838,7 +838,10 @@ def _full(args):
             cells.append(f"{d.r_c:6.2g}" if d.r_c == d.r_c else f"{'':>6s}")
             print(f"{d.top.name:28s}" + "".join(cells) + ("" if d.status is Status.OK else f"  ({d.message})"))
         spread = "undefined" if result.spread_percent is None else f"+-{result.spread_percent:.3g} %"
-        print(f"spread of W/R over the top data: {spread}; verdict: W/R is {result.verdict}")
+        series = ("undefined" if result.spread_percent_series is None else
+                  f"+-{result.spread_percent_series:.3g} %")
+        print(f"spread of W/R over the top data: {spread} (series data alone: {series}); verdict: W/R is "
+              f"{result.verdict}")
         if result.exponents:
             print("growth of a small top perturbation (relative size ~ (r/r_c)^lambda): " + ", ".join(
                 f"{k} lambda = {v:.3g}" if v is not None else f"{k} undefined" for k, v in result.exponents.items()))

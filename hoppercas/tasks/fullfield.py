@@ -109,7 +109,8 @@ DEFAULT_TOPS = (TopDatum("series", 2), TopDatum("series", 1), TopDatum("series",
 # ---------------------------------------------------------------------------
 
 def _in_plane(T):
-    """(σ, ψ) of stress components T (4, m): σ = (T_rr + T_θθ)/2, τ cos 2ψ = −(T_rr − T_θθ)/2, τ sin 2ψ = −T_rθ."""
+    """(σ, ψ) of stress components T (4, m): σ = (T_rr + T_θθ)/2, τ cos 2ψ = −(T_rr − T_θθ)/2,
+    τ sin 2ψ = −T_rθ."""
     sigma = 0.5 * (T[0] + T[2])
     psi = 0.5 * np.arctan2(-T[1], -0.5 * (T[0] - T[2]))
     return sigma, psi
@@ -172,13 +173,9 @@ class _JenikeDatum:
 
 @functools.lru_cache(maxsize=64)
 def _series_cached(key):
+    """The closure series of order K for (p, K, c_χ) (cached: data of several nets share it)."""
     p, K, c_chi = np.array(key[0]), key[1], key[2]
-    from hoppercas.methods import shooting
-    from hoppercas.model.parameters import Hopper as _H, Material as _M
-
-    delta, mu1, mu2, tw, a = p
-    start = _order0_start(tuple(p))
-    return solve_series(p, K, c_chi, start)
+    return solve_series(p, K, c_chi, _order0_start(tuple(p)))
 
 
 @functools.lru_cache(maxsize=64)
@@ -289,11 +286,11 @@ def _top_curve(datum, P, r_c, theta_w, N, refine=4):
     rho[0] = math.log(r_c)
 
     def psi_at(rh, i):
-        return float(datum(np.exp([rh]), th[i:i + 1])[1][0])
+        return datum.scalar(math.exp(rh), th[i])[1]
 
     w1 = float(_buffered("insert_psi")(rho[0], P)[0][0, 0])
     shift1 = w1 - psi_at(rho[0], 0)
-    sig[0] = float(datum(np.exp(rho[:1]), th[:1])[0][0])
+    sig[0] = datum.scalar(r_c, th[0])[0]
     psi[0] = w1
     u = np.empty(2)
     for i in range(M):
@@ -548,7 +545,8 @@ def solve_full(material: Material, hopper: Hopper, *, top: TopDatum | str = "ser
 # ---------------------------------------------------------------------------
 
 def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
-    """ρ at θ_to of the curve of ``family`` ("down"/"up") from (ρ0, θ_from): RK4 in θ (NaN if it leaves the field)."""
+    """(ρ at θ_to, net share) of the curve of ``family`` ("down"/"up") from (ρ0, θ_from): RK4 in θ (ρ NaN
+    if the curve leaves the field); the share is the fraction of steps starting below the top curve."""
     P = ff.net.P
     delta = float(P[local.DELTA])
     idx = 0 if family == "down" else 1
@@ -669,6 +667,8 @@ class FullSizing(StatusResult):
         Of W_over_R.
     spread_percent : float or None
         Half the range of W/R (slip) over the data that gave one, in percent of their mean.
+    spread_percent_series : float or None
+        The same over the series data alone (series and perturbed series, without Jenike's field).
     verdict : str
         "determined by the model to ±p %" or "depends on the flow above the insert".
     exponents : dict
@@ -695,6 +695,7 @@ class FullSizing(StatusResult):
     W_over_R_net: float | None = None
     grid_error: float | None = None
     spread_percent: float | None = None
+    spread_percent_series: float | None = None
     verdict: str = ""
     exponents: dict = field(default_factory=dict)
     answered_by: str = "net"
@@ -717,7 +718,8 @@ class FullSizing(StatusResult):
                 "N": self.N, "N_fine": 2 * self.N, "characteristics": self.characteristics, "r_star": self.r_star,
                 "r_wall": self.r_wall, "R": self.R, "W": self.W, "W_over_R": self.W_over_R,
                 "W_over_R_net": self.W_over_R_net, "grid_error": self.grid_error,
-                "spread_percent": self.spread_percent, "verdict": self.verdict, "exponents": self.exponents,
+                "spread_percent": self.spread_percent, "spread_percent_series": self.spread_percent_series,
+                "verdict": self.verdict, "exponents": self.exponents,
                 "by_top": [d.as_dict() for d in self.by_datum], "answered_by": self.answered_by,
                 "attempts": [a.as_dict() for a in self.attempts], "solve_time_s": self.solve_time_s}
 
@@ -838,10 +840,14 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     rest = rungs[rungs.index(r_c):]
     by = (ref,) + tuple(down_from(t, rest) for t in tops[1:])
     base["r_c"] = r_c
-    values = [d.W_over_R["slip"] for d in by if d.status is Status.OK]
-    spread = None
-    if len(values) >= 2:
-        spread = 100 * (max(values) - min(values)) / 2 / (sum(values) / len(values))
+    def spread_of(data):
+        values = [d.W_over_R["slip"] for d in data if d.status is Status.OK]
+        if len(values) < 2:
+            return None
+        return 100 * (max(values) - min(values)) / 2 / (sum(values) / len(values))
+
+    spread = spread_of(by)
+    spread_series = spread_of([d for d in by if d.top.kind != "jenike"])
     if spread is None:
         verdict = "undetermined: fewer than two top data gave a W/R"
     elif spread <= VERDICT_PERCENT:
@@ -869,7 +875,7 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     return FullSizing(status=status, message=message, by_datum=by, r_star=ref.r_star.get("slip"),
                       r_wall=ref.r_wall.get("slip"), W_over_R=ref.W_over_R.get("slip"),
                       W_over_R_net=ref.W_over_R.get("net"), grid_error=ref.grid_error.get("slip"),
-                      spread_percent=spread, verdict=verdict, exponents=lam, attempts=(attempt,), solve_time_s=dt,
+                      spread_percent=spread, spread_percent_series=spread_series, verdict=verdict, exponents=lam, attempts=(attempt,), solve_time_s=dt,
                       **base)
 
 

@@ -77,7 +77,8 @@ def _check(rows_block, theta_w, rho_prev_wall):
 
 
 def _regrid(row, P):
-    """The nodes of one − characteristic moved along it to uniform μ = ∫ (κ₊ − κ₋) dθ (cubic in θ)."""
+    """The nodes of one − characteristic moved along it to (nearly) uniform μ = ∫ (κ₊ − κ₋) dθ: the new
+    positions from μ linearly, the values there from a cubic spline in θ along the characteristic."""
     from scipy.interpolate import CubicSpline
 
     th = row[0]
@@ -87,7 +88,7 @@ def _regrid(row, P):
     if not np.all(np.diff(mu) > 0):
         return row
     targets = np.linspace(0.0, mu[-1], th.size)
-    theta_new = CubicSpline(mu, th)(targets)
+    theta_new = np.interp(targets, mu, th)  # where the nodes go need not be exact, only the values there
     theta_new[0], theta_new[-1] = th[0], th[-1]
     if not np.all(np.diff(theta_new) > 0):
         return row
