@@ -25,7 +25,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.methods.net import local
-from hoppercas.methods.net.fastcall import Buffered
+from hoppercas.methods.net.fastcall import Buffered, compiled
 from hoppercas.methods.net.march import Net, march
 from hoppercas.methods.net.series import SeriesField, solve_series
 from hoppercas.model import equations
@@ -264,8 +264,8 @@ def _slip_slopes(psi, delta):
 def _buffered(name):
     """Buffered (low-overhead) numeric versions of the net's Functions."""
     if name == "slopes":
-        return Buffered(_slopes_fn())
-    return Buffered(local.functions()[name])
+        return Buffered(compiled(_slopes_fn()))
+    return Buffered(compiled(local.functions()[name]))
 
 
 def _top_curve(datum, P, r_c, theta_w, N, refine=4):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.methods.net import local
-from hoppercas.methods.net.fastcall import Buffered
+from hoppercas.methods.net.fastcall import Buffered, compiled
 
 __all__ = ["Net", "march", "MAX_ROWS"]
 
@@ -101,7 +101,7 @@ _COEF: dict = {}
 
 def _mapped_coef(n):
     if n not in _COEF:
-        _COEF[n] = Buffered(local.functions()["coef"].map(n))
+        _COEF[n] = Buffered(compiled(local.functions()["coef"].map(f"net_coef_map{n}", "serial", n, [], [])))
     return _COEF[n]
 
 
@@ -123,7 +123,7 @@ def march(top: np.ndarray, P: np.ndarray, rho_stop: float, *, chunk: int | None 
         chunk = 1
     chunk = chunk or max(4, N // 2)
     fn = Buffered(local.march_function(N, chunk, source is not None) if chunk > 1
-                  else local.row_function(N, source is not None))
+                  else compiled(local.row_function(N)) if source is None else local.row_function(N, True))
     extra = [np.asarray(source, dtype=float)] if source is not None else []
     if chunk > 1:  # mapaccum maps the other inputs over the rows: one column each
         P_in = np.repeat(np.asarray(P, dtype=float)[:, None], chunk, axis=1)

@@ -136,7 +136,8 @@ def closure_series_functions(K: int, c_chi: float) -> dict:
     k3 = f(th + h / 2, x0 + h / 2 * k2, p)
     k4 = f(th + h, x0 + h * k3, p)
     step = ca.Function("rk4", [x0, th, h, p], [x0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
-    acc = ca.Function("rk4acc", [x0, th, h, p], [step(x0, th, h, p)]).mapaccum("rk4sweep", n, [0], [0])
+    acc = ca.Function("rk4acc", [x0, th, h, p], [step(x0, th, h, p)]).mapaccum(
+        f"closure{c_chi:g}_sweep{K}".replace(".", "_"), n, [0], [0])
     out["sweep"] = acc
     _FUNCTIONS[key] = out
     return out
@@ -209,7 +210,9 @@ def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int 
     """
     p = np.asarray(p, dtype=float)
     fns = closure_series_functions(K, c_chi)
-    sweep, Tfun = fns["sweep"], fns["T"]
+    from hoppercas.methods.net.fastcall import compiled
+
+    sweep, Tfun = compiled(fns["sweep"]), fns["T"]
     tw = float(p[THETA_W])
     n = RK4_STEPS
     h = 2 * tw / n
