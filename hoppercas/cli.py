@@ -446,8 +446,11 @@ def _sweep(args):
           f"({args.steps} values), method {args.method}, {result.wall_time_s:.3g} s")
     print(f"{args.param:>14s}{'status':>8s}" + "".join(f"{c:>18s}" for c in columns))
     for p in result.points:
-        cells = "".join(f"{p.outputs.get(c):18.8g}" if isinstance(p.outputs.get(c), (int, float))
-                        and p.outputs.get(c) is not None else f"{'-':>18s}" for c in columns)
+        shown = dict(p.outputs)
+        if shown.get("has_stagnant_zone") is False:
+            shown["theta_star_deg"] = "none"  # no theta*: the CSV/JSON keep the half angle there
+        cells = "".join(f"{shown.get(c):18.8g}" if isinstance(shown.get(c), (int, float))
+                        else f"{shown.get(c) or '-':>18s}" for c in columns)
         print(f"{p.value:14.6g}{p.status:8d}{cells}")
     for lim in result.limits:
         print(f"existence limit: {lim['message']}")

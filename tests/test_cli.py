@@ -299,3 +299,10 @@ def test_method_is_offered_only_where_it_applies(capsys):
             main([command, "--help"])
         text = " ".join(capsys.readouterr().out.split())
         assert "fast: the fast path" not in text and "exists for sizing only" in text
+
+
+def test_sweep_table_prints_no_theta_star_without_a_zone(capsys):
+    assert main(["sweep", "--task", "stagnant", "--param", "wall_friction", "--from", "30", "--to", "38", "--steps",
+                 "2", "--delta", "40", "--half-angle", "30"]) == 0
+    rows = capsys.readouterr().out.splitlines()[2:4]
+    assert rows[0].split()[2] == "none" and float(rows[1].split()[2]) < 30
