@@ -65,7 +65,8 @@ def main():
             exp3.value = size_insert(m, hopper, order=3).W_over_R_by_order[3]
         t = best(exp3, repeats=1)
         v = exp3.value
-        rows.append(f"| {label} | expansion order 3 (size_insert, shooting reference) | {1e3 * t:.0f} | "
+        rows.append(f"| {label} | expansion order 3 (size_insert: the fast path where it answers, else the shooting "
+                    f"reference) | {1e3 * t:.0f} | "
                     f"{'undefined' if v is None else f'{v:.4f}'} |")
 
         def series3(k):

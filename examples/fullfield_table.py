@@ -81,18 +81,21 @@ def datum_rows(results):
     return lines
 
 
-def rc_rows(material, hopper):
-    lines = ["| r_c / r_top | W/R slip, N = 16 | 32 | 64 | W/R net chars, N = 16 | 32 | 64 | status at 64 |",
-             "|---|---|---|---|---|---|---|---|"]
-    for rc in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9):
-        slip, net, status = [], [], ""
-        for n in (16, 32, 64):
-            b = F._size_one(material, hopper, F.TopDatum("series", 2), "curvature", rc, n // 2)
-            slip.append(b.W_over_R.get("slip"))
-            net.append(b.W_over_R.get("net"))
-            status = "OK" if b.status is F.Status.OK else b.message
-        lines.append(f"| {rc:g} | " + " | ".join(fmt(x, 4) for x in slip) + " | " + " | ".join(fmt(x, 4) for x in net)
-                     + f" | {status} |")
+def rc_rows(cases):
+    lines = ["| case | r_c / r_top | W/R slip, N = 16 | 32 | 64 | W/R net chars, N = 16 | 32 | 64 | in net (64) | "
+             "status at 64 |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for label, material, hopper in cases:
+        for rc in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95):
+            slip, net, status, share = [], [], "", None
+            for n in (16, 32, 64):
+                b = F._size_one(material, hopper, F.TopDatum("series", 2), "curvature", rc, n // 2)
+                slip.append(b.W_over_R.get("slip"))
+                net.append(b.W_over_R.get("net"))
+                share = b.net_share.get("slip")
+                status = "OK" if b.status is F.Status.OK else b.message.split(" (net: ")[-1].rstrip(")")
+            lines.append(f"| {label} | {rc:g} | " + " | ".join(fmt(x, 4) for x in slip) + " | "
+                         + " | ".join(fmt(x, 4) for x in net) + " | " + ("—" if share is None else f"{share:.0%}")
+                         + f" | {status} |")
     return lines
 
 
@@ -146,7 +149,9 @@ def main():
     text = DOC.read_text()
     text = replace_block(text, "fullfield-table", table_rows(results))
     text = replace_block(text, "fullfield-data", datum_rows(results))
-    text = replace_block(text, "fullfield-rc", rc_rows(Material(40, wall_friction=23), Hopper(35)))
+    rc_cases = [("paper (δ 40°, Φ 23°, θW 35°)", Material(40, wall_friction=23), Hopper(35)),
+                ("δ 30°, μ 0.2, θW 20°", Material(30, mu=0.2), Hopper(20))]
+    text = replace_block(text, "fullfield-rc", rc_rows(rc_cases))
     DOC.write_text(text)
     figure(results)
     print(f"wrote {DOC} and {FIG}", file=sys.stderr)
