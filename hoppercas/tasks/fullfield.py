@@ -133,8 +133,7 @@ class _SeriesDatum:
         x = (theta - self._th0) / self._dth
         i = min(max(int(x), 0), self.TABLE - 2)
         w = x - i
-        C = self._C[:, :, i] * (1 - w) + self._C[:, :, i + 1] * w
-        T = C @ (r ** self._powers)
+        T = (self._C[:, :, i] * (1 - w) + self._C[:, :, i + 1] * w) @ (r ** self._powers)
         psi = 0.5 * math.atan2(-T[1], -0.5 * (T[0] - T[2]))
         if self.amplitude:
             psi += self.amplitude * math.sin(self.mode * math.pi * (theta + self.theta_w) / (2 * self.theta_w))
@@ -442,8 +441,7 @@ class FullField(StatusResult):
         w = x - m
         prof = g[:, :, m] * (1 - w) + g[:, :, m + 1] * w
         col = prof[0]
-        j = int(np.searchsorted(-col, -rho, side="right")) - 1
-        j = max(j, 0)
+        j = max(int(np.searchsorted(-col, -rho, side="right")) - 1, 0)
         if j >= col.size - 1:
             return math.nan, math.nan
         t = (col[j] - rho) / (col[j] - col[j + 1])
