@@ -193,3 +193,23 @@ def test_cli_full_json(capsys):
     assert all(0 <= t["net_share"]["slip"] <= 1 for t in out["by_top"])
     assert main(["full", "--delta", "40", "--wall-friction", "23", "--half-angle", "35", "--rc", "1.5"]) == 2
     assert "r_c" in capsys.readouterr().err
+
+
+def test_jenike_datum_meets_the_hopper_wall_condition():
+    """On the hopper wall e_r is e_R (the wall is a ray from O and from the hopper's apex), so the rotated
+    Jenike field has ψ = ψ_w of (3.6) there; and its radial field satisfies the cone's wall condition."""
+    m, h = Material(30, mu=0.2), Hopper(10)
+    datum = F._datum(F.TopDatum("jenike"), m, h, 1.0)
+    _, psi = datum(np.array([0.5, 2.0]), np.array([h.theta2, h.theta2]))
+    assert psi == pytest.approx([m.psi_w_hopper] * 2, abs=1e-6)
+
+
+def test_size_full_reports_exponents_verdict_and_no_solution():
+    m, h = PAPER
+    res = F.size_full(m, h, tops=(F.TopDatum("series", 2), F.TopDatum("series", 1)), N=8)
+    assert res.order == "full" and res.success, res.message
+    assert set(res.exponents) == {"smooth", "oscillating"} and all(np.isfinite(list(res.exponents.values())))
+    assert res.spread_percent is not None and res.verdict
+    assert res.R is not None and res.W == pytest.approx(2 * res.r_star * math.sin(h.theta_w_rad))
+    none = F.size_full(Material(30, wall_friction=30), Hopper(20), N=8)
+    assert none.status is F.Status.NO_SOLUTION and none.W_over_R is None
