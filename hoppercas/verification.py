@@ -3,7 +3,7 @@
 The truncated expansion T = r T⁰ + r² T¹, v = v⁰/r + v¹ is put into the full
 equations at a fixed θ and shrinking r; each equation's relative residual
 |Σ terms| / max |term| must fall off at the order docs/notation.md gives.  This is the
-arbiter of every derived equation in :mod:`hoppercas.model.equations`.
+arbiter of every derived equation (:mod:`hoppercas.model.expansion`).
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ __all__ = ["expansion_residuals", "fitted_slopes", "recheck_fields", "recheck_si
 RECHECK_TOLERANCE = 1e-8
 
 
-def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, with_order1: bool = True) -> dict:
+def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, with_order1: bool = True,
+                        terms=None) -> dict:
     """Relative residuals of (2.6)–(2.11) for the truncated fields.
 
     Parameters
@@ -33,6 +34,9 @@ def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, wit
         Distances from O (same length unit as ``a``).
     with_order1 : bool
         Use order 0 + 1 fields (True) or order-0 fields alone.
+    terms : casadi.Function, optional
+        (r, θ, x0, x1, xv, p) → the terms of each equation: another derivation's fields to test
+        (default: the library's, ``equations.functions()["full_terms_order01"]`` or ``"..._order0"``).
 
     Returns
     -------
@@ -42,7 +46,8 @@ def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, wit
     if not solution.has("v_r0"):
         raise ValueError("expansion_residuals needs a solution that includes the velocity stage")
     x = solution.state([theta_deg])[:, 0]
-    fn = equations.functions()["full_terms_order01" if with_order1 else "full_terms_order0"]
+    fn = terms if terms is not None else equations.functions()["full_terms_order01" if with_order1 else
+                                                               "full_terms_order0"]
     p = parameter_vector(solution.material, solution.hopper)
     out = {name: [] for name in equations.FULL_EQUATIONS}
     for r in np.asarray(r_values, dtype=float):

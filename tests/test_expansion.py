@@ -1,4 +1,4 @@
-"""The expansion to any order: orders 0/1 equal today's, residual orders to K = 3, sizing and fields by order."""
+"""The expansion to any order: orders 0/1 equal the hand-derived oracle's, residual orders to K = 3, sizing and fields by order."""
 
 import math
 import time
@@ -9,6 +9,7 @@ import pytest
 from hoppercas.status import Status
 from hoppercas import testing as problems
 from hoppercas.model import equations, expansion
+import oracle_order01 as oracle
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.tasks import expansion as tasks
 from hoppercas.tasks.sizing import size_insert
@@ -32,11 +33,11 @@ def _close(a, b, rtol=1e-12):
 
 
 # ---------------------------------------------------------------------------
-# 1. Orders 0 and 1 of the generic derivation are today's equations
+# 1. Orders 0 and 1 of the generic derivation are the hand-derived equations (the oracle)
 # ---------------------------------------------------------------------------
 
 def test_generic_orders_0_and_1_equal_the_hand_derived_ones():
-    fn = equations.functions()
+    fn = oracle.functions()
     s0, s1 = expansion.functions("stress", 0), expansion.functions("stress", 1)
     v0, v1 = expansion.functions("velocity", 0), expansion.functions("velocity", 1)
     for theta, x0, x1, xv, p in _random_points():
@@ -52,13 +53,28 @@ def test_generic_orders_0_and_1_equal_the_hand_derived_ones():
         _close(v1["rhs"](theta, x0, x1, u0, u1, p), today[[1, 2]])
 
 
-def test_generic_order1_wall_condition_is_today_s():
+def test_generic_order1_wall_condition_is_the_hand_derived_one():
     import casadi as ca
 
     for theta, x0, x1, _, p in _random_points(5):
         xa = {("stress", 0): ca.DM(x0), ("stress", 1): ca.DM(x1)}
         xb = {("stress", 0): ca.DM(x0[::-1]), ("stress", 1): ca.DM(x1[::-1])}
-        _close(expansion.order_bc("stress", 1, xa, xb, p), equations.order1_bc(x0, x1, x0[::-1], x1[::-1], p))
+        _close(expansion.order_bc("stress", 1, xa, xb, p), oracle.order1_bc(x0, x1, x0[::-1], x1[::-1], p))
+
+
+def test_the_named_order_0_1_functions_are_the_oracle_s():
+    """equations.functions() (what the stages, the curves and the residual test use) against the
+    hand-derived oracle, every Function of it, including the full equations' terms."""
+    mine, theirs = equations.functions(), oracle.functions()
+    for theta, x0, x1, xv, p in _random_points(8):
+        for name, args in (("order0_rhs", (theta, x0, p)), ("order1_rhs", (theta, x0, x1, p)),
+                           ("velocity_rhs", (theta, x0, x1, xv, p)), ("stress", (theta, x0, x1, p)),
+                           ("order1_bc", (x0, x1, x0[::-1], x1[::-1], p)),
+                           ("full_terms_order0", (0.2, theta, x0, x1, xv, p)),
+                           ("full_terms_order01", (0.2, theta, x0, x1, xv, p))):
+            a, b = mine[name](*args), theirs[name](*args)
+            for u, v in zip(a if isinstance(a, (list, tuple)) else [a], b if isinstance(b, (list, tuple)) else [b]):
+                _close(u, v)
 
 
 def test_order_k_stress_depends_on_velocities_only_through_ratios():

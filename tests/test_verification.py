@@ -40,26 +40,21 @@ def test_residual_order(scenario, with_order1, theta_fraction):
                 assert np.max(res[eq]) > 1e3 * ROUND_OFF, "a slope fitted to round-off proves nothing"
 
 
-def test_residual_test_catches_the_misprinted_T1phiphi(monkeypatch):
-    """With the Appendix's T¹φφ (1/3 instead of 3/2) the test fails: (2.9) drops to slope 0, (2.8) to 1."""
-    import hoppercas.model.equations as eq
+def test_residual_test_catches_the_misprinted_T1phiphi():
+    """With the Appendix's T¹φφ (1/3 instead of 3/2) the test fails: (2.9) drops to slope 0, (2.8) to 1.
+    The misprinted fields are the hand-derived oracle's (tests/oracle_order01.py), put into the library's
+    one statement of the full equations; the correct oracle passes the same test."""
+    import oracle_order01
 
     scenario = SCENARIOS[1]
     good = problems.reference(scenario)
-    original = eq.stress_order1
-
-    def misprinted(theta, x0, x1, delta, a):
-        T1 = original(theta, x0, x1, delta, a)
-        s1 = eq.sigma1(theta, x0, x1, delta, a)
-        excess = eq.excess_phiphi1(theta, x0, delta, a)
-        return eq.ca.vertcat(T1[0], T1[1], T1[2], s1 + excess / 3)
-
-    monkeypatch.setattr(eq, "stress_order1", misprinted)
-    monkeypatch.setattr(eq, "_FUNCTIONS", {})
-    res = expansion_residuals(good, 0.25 * scenario.hopper["half_angle"], R, True)
-    slopes = fitted_slopes(R, res)
+    oracle = oracle_order01.functions()
+    theta = 0.25 * scenario.hopper["half_angle"]
+    slopes = fitted_slopes(R, expansion_residuals(good, theta, R, True, terms=oracle["full_terms_order01_misprinted"]))
     assert abs(slopes["2.9"]) < 0.2
     assert abs(slopes["2.8"] - 1) < 0.2
+    right = fitted_slopes(R, expansion_residuals(good, theta, R, True, terms=oracle["full_terms_order01"]))
+    assert abs(right["2.9"] - 1) < 0.2 and abs(right["2.8"] - 2) < 0.2
 
 
 def test_field_recheck_sees_every_node_and_no_interpolation():

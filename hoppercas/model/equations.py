@@ -1,23 +1,21 @@
-"""The equations, once: CasADi SX expressions every solver in hoppercas uses.
+"""What every order shares: parameters, wall conditions, characteristic slopes, geometry, and the
+order-0/1 equations by name.
 
-Nothing here solves anything.  The module holds
+Nothing here solves anything, and no order's equations are typed here: every order's right-hand
+sides, closures and the full equations (2.6)–(2.11) come from the one generic derivation in
+:mod:`hoppercas.model.expansion` (the hand-derived order-0/1 forms of the paper's appendix are a
+test oracle, ``tests/oracle_order01.py``).  The module holds
 
-* the closure of the expansion T = r T⁰ + r² T¹, v = v⁰/r + v¹ (3.1): the
-  stress components T⁰, T¹ from the state variables (σ⁰, ψ⁰, w, z) — yield
-  condition (2.8) and flow rule (2.9) order by order;
-* the equilibrium equations (2.6), (2.7) expanded to order r⁰ and r¹, written
-  in stress *components*; the ODE right-hand sides (3.5) and rows 3–4 of
-  (3.15) are obtained from them by CasADi's chain rule and a 2×2 solve, so the
-  Sokolovskii algebra is never typed by hand;
-* the velocity equations (3.12), (3.14) and the first-order flow rule derived
-  from (2.10) (the printed (3.13) is wrong, see docs/derivation.md);
-* boundary residuals (3.16)–(3.18) and the flux normalisation of v_r⁰;
-* the full equations (2.6)–(2.11) as lists of terms, for the residual test;
-* the characteristic slopes (4.4)–(4.6).
+* the parameter vector ``p = (delta, mu_insert, mu_hopper, theta_w, a)`` (:data:`PARAMETER_NAMES`)
+  and its positions;
+* the wall value ψ_w of (3.6), the order-0 condition (3.16), the friction condition (2.12) and the
+  velocity conditions (3.18) with the flux normalisation of v_r⁰;
+* the characteristic slopes (4.4)–(4.6) of a stress at a point;
+* the insert's geometry (r_top, R, W, W/R from r*);
+* :func:`functions`: orders 0 and 1 as named CasADi Functions in the stages' state layout, taken
+  from the generic derivation.
 
-Units: ρ = g = 1 (stresses are in units of ρ g × length).  All angles are
-radians.  The numeric parameter vector is ``p = (delta, mu_insert, mu_hopper,
-theta_w, a)`` (:data:`PARAMETER_NAMES`).
+Units: ρ = g = 1 (stresses are in units of ρ g × length).  All angles are radians.
 """
 
 from __future__ import annotations
@@ -38,17 +36,11 @@ __all__ = [
     "ORDER1_STATES",
     "VELOCITY_STATES",
     "psi_wall",
-    "stress_order0",
-    "sigma1",
-    "stress_order1",
-    "order0_rhs",
-    "order1_rhs",
-    "velocity_rhs",
     "order0_bc",
-    "order1_bc",
     "velocity_bc",
-    "full_equation_terms",
-    "truncated_stress",
+    "wall_traction",
+    "total_derivative",
+    "solve_affine2",
     "characteristic_slopes",
     "r_top",
     "insert_geometry",
@@ -90,80 +82,13 @@ def psi_wall(delta, mu):
     return 0.5 * (phi + ca.asin(ca.sin(phi) / ca.sin(delta)))
 
 
-# ---------------------------------------------------------------------------
-# Closure: stress components from the state variables
-# ---------------------------------------------------------------------------
-
-def stress_order0(x0, delta):
-    """T⁰ = (T⁰rr, T⁰rθ, T⁰θθ, T⁰φφ) from x0 = (σ⁰, ψ⁰).
-
-    (3.2) with τ⁰ = σ⁰ sin δ (yield (2.8) at order r²) and T⁰φφ = p⁰ = σ⁰
-    ((2.9) at order r: its left side is O(r)).
-    """
-    sigma0, psi0 = x0[0], x0[1]
-    tau0 = sigma0 * ca.sin(delta)
-    return ca.vertcat(
-        sigma0 - tau0 * ca.cos(2 * psi0),
-        -tau0 * ca.sin(2 * psi0),
-        sigma0 + tau0 * ca.cos(2 * psi0),
-        sigma0,
-    )
-
-
-def excess_phiphi1(theta, x0, delta, a):
-    """T¹φφ − p¹ from (2.9) at order r²: (sin θ / a)(T⁰θθ − p⁰)."""
-    sigma0, psi0 = x0[0], x0[1]
-    return ca.sin(theta) / a * sigma0 * ca.sin(delta) * ca.cos(2 * psi0)
-
-
-def sigma1(theta, x0, x1, delta, a):
-    """σ¹ from (3.8): the yield condition (2.8) at order r³.
-
-    With T¹φφ − p¹ = 2/3 (T¹φφ − σ¹) this gives
-    σ¹ = (w cos 2ψ⁰ + z sin 2ψ⁰)/sin δ − (sin θ / 2a) σ⁰ sin δ cos 2ψ⁰.
-    """
-    psi0 = x0[1]
-    w, z = x1[0], x1[1]
-    p1_minus_sigma1 = 0.5 * excess_phiphi1(theta, x0, delta, a)
-    return (w * ca.cos(2 * psi0) + z * ca.sin(2 * psi0)) / ca.sin(delta) - p1_minus_sigma1
-
-
-def stress_order1(theta, x0, x1, delta, a):
-    """T¹ = (T¹rr, T¹rθ, T¹θθ, T¹φφ) from x0 = (σ⁰, ψ⁰), x1 = (w, z).
-
-    T¹rr = σ¹ − w, T¹rθ = −z, T¹θθ = σ¹ + w, and from (2.9)
-    T¹φφ = p¹ + (sin θ/a) σ⁰ sin δ cos 2ψ⁰ = σ¹ + (3 sin θ / 2a) σ⁰ sin δ cos 2ψ⁰
-    (the Appendix prints 1/3 instead of 3/2: a misprint).
-    """
-    w, z = x1[0], x1[1]
-    s1 = sigma1(theta, x0, x1, delta, a)
-    return ca.vertcat(s1 - w, -z, s1 + w, s1 + 1.5 * excess_phiphi1(theta, x0, delta, a))
-
-
 def _mean(T):
     return (T[0] + T[2] + T[3]) / 3
 
 
 # ---------------------------------------------------------------------------
-# Equilibrium (2.6), (2.7) order by order, in stress components
+# Chain rule and 2x2 affine solves (the derivations' tools)
 # ---------------------------------------------------------------------------
-
-def _equilibrium_order0(theta, T0, dT0):
-    """(2.6), (2.7) at order r⁰ with ρg = 1; dT0 = dT⁰/dθ."""
-    return ca.vertcat(
-        2 * T0[0] + dT0[1] - T0[2] + ca.cos(theta),
-        dT0[2] + 3 * T0[1] - ca.sin(theta),
-    )
-
-
-def _equilibrium_order1(theta, T0, T1, dT1, a):
-    """(2.6), (2.7) at order r¹ (curvature terms s/(a + r s) expanded to 1/a)."""
-    s, c = ca.sin(theta), ca.cos(theta)
-    return ca.vertcat(
-        3 * T1[0] + dT1[1] - T1[2] + s / a * (T0[0] - T0[3]) + c / a * T0[1],
-        dT1[2] + 4 * T1[1] + s / a * T0[1] + c / a * (T0[2] - T0[3]),
-    )
-
 
 def total_derivative(expr, theta, states_and_rates):
     """d(expr)/dθ by the chain rule; states_and_rates = [(x, dx/dθ), ...]."""
@@ -181,53 +106,6 @@ def solve_affine2(residual, unknown):
     return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / (-det)
 
 
-def order0_rhs(theta, x0, p):
-    """dx0/dθ of the order-0 stress system (3.5); x0 = (σ⁰, ψ⁰)."""
-    delta = p[DELTA]
-    dx0 = ca.SX.sym("dx0", 2)
-    T0 = stress_order0(x0, delta)
-    residual = _equilibrium_order0(theta, T0, total_derivative(T0, theta, [(x0, dx0)]))
-    return solve_affine2(residual, dx0)
-
-
-def order1_rhs(theta, x0, x1, p):
-    """dx1/dθ of the order-1 stress system (rows 3–4 of (3.15)); x1 = (w, z)."""
-    delta, a = p[DELTA], p[A_SCALE]
-    dx0 = order0_rhs(theta, x0, p)
-    dx1 = ca.SX.sym("dx1", 2)
-    T0 = stress_order0(x0, delta)
-    T1 = stress_order1(theta, x0, x1, delta, a)
-    dT1 = total_derivative(T1, theta, [(x0, dx0), (x1, dx1)])
-    return solve_affine2(_equilibrium_order1(theta, T0, T1, dT1, a), dx1)
-
-
-def flow_rule_ratio(theta, x0, x1, p):
-    """k⁰, k¹ in T_rθ/(T_θθ − p) = k⁰ + r k¹ + O(r²)."""
-    delta, a = p[DELTA], p[A_SCALE]
-    T0 = stress_order0(x0, delta)
-    T1 = stress_order1(theta, x0, x1, delta, a)
-    d0 = T0[2] - _mean(T0)
-    k0 = T0[1] / d0
-    k1 = T1[1] / d0 - T0[1] * (T1[2] - _mean(T1)) / d0**2
-    return k0, k1
-
-
-def velocity_rhs(theta, x0, x1, xv, p):
-    """dxv/dθ of the velocity system; xv = (v_r⁰, v_r¹, v_θ¹, flux⁰).
-
-    (2.10) at order r⁻²:  v_r⁰' = 2 k⁰ v_r⁰                (= (3.12), k⁰ = −tan 2ψ⁰)
-    (2.11) at order r⁻¹:  v_θ¹' = −v_r¹ − (sin θ/a) v_r⁰   (= (3.14))
-    (2.10) at order r⁻¹:  v_r¹' = v_θ¹ + 2 k⁰ (v_θ¹' + v_r¹) + 2 k¹ v_r⁰   (replaces (3.13))
-    flux⁰' = v_r⁰.
-    """
-    a = p[A_SCALE]
-    k0, k1 = flow_rule_ratio(theta, x0, x1, p)
-    v_r0, v_r1, v_theta1 = xv[0], xv[1], xv[2]
-    dv_theta1 = -v_r1 - ca.sin(theta) / a * v_r0
-    dv_r1 = v_theta1 + 2 * k0 * (dv_theta1 + v_r1) + 2 * k1 * v_r0
-    return ca.vertcat(2 * k0 * v_r0, dv_r1, dv_theta1, v_r0)
-
-
 # ---------------------------------------------------------------------------
 # Boundary conditions
 # ---------------------------------------------------------------------------
@@ -243,66 +121,9 @@ def wall_traction(theta, T, mu, side):
     return T[1] + side * mu * T[2]
 
 
-def order1_bc(x0a, x1a, x0b, x1b, p):
-    """(3.17): T¹rθ = μ T¹θθ at θ1 and T¹rθ = −μ T¹θθ at θ2."""
-    delta, mu1, mu2, theta_w, a = unpack_parameters(p)
-    T1a = stress_order1(-theta_w, x0a, x1a, delta, a)
-    T1b = stress_order1(theta_w, x0b, x1b, delta, a)
-    return ca.vertcat(wall_traction(-theta_w, T1a, mu1, -1), wall_traction(theta_w, T1b, mu2, +1))
-
-
 def velocity_bc(xva, xvb):
     """(3.18) v_θ¹ = 0 on both walls, plus flux⁰(θ1) = 0 and flux⁰(θ2) = −1 (the normalisation of docs/notation.md)."""
     return ca.vertcat(xva[2], xvb[2], xva[3], xvb[3] + 1)
-
-
-# ---------------------------------------------------------------------------
-# The full equations (2.6)–(2.11), term by term (for the residual test)
-# ---------------------------------------------------------------------------
-
-def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True):
-    """Terms of (2.6)–(2.11) for the truncated fields at (r, θ).
-
-    The fields are T = r T⁰ + r² T¹ and v = v⁰/r + v¹ (order 0 alone when
-    ``with_order1`` is False); θ-derivatives follow the coded ODEs.  The flow
-    rule ratios (2.9), (2.10) are cross-multiplied.  Each equation's terms
-    sum to zero for an exact solution.  Returns a dict name → SX column.
-    """
-    delta, _, _, _, a = unpack_parameters(p)
-    dx0 = order0_rhs(theta, x0, p)
-    rates = [(x0, dx0)]
-    T = r * stress_order0(x0, delta)
-    v_r = xv[0] / r
-    v_theta = ca.SX(0)
-    if with_order1:
-        rates += [(x1, order1_rhs(theta, x0, x1, p)), (xv, velocity_rhs(theta, x0, x1, xv, p))]
-        T = T + r**2 * stress_order1(theta, x0, x1, delta, a)
-        v_r = v_r + xv[1]
-        v_theta = xv[2]
-    else:
-        rates += [(xv, ca.vertcat(2 * flow_rule_ratio(theta, x0, x1, p)[0] * xv[0], 0, 0, xv[0]))]
-    Trr, Trt, Ttt, Tpp = T[0], T[1], T[2], T[3]
-    mean = _mean(T)
-
-    def d_theta(e):
-        return total_derivative(e, theta, rates)
-
-    def d_r(e):
-        return ca.jacobian(e, r)
-
-    s, c = ca.sin(theta), ca.cos(theta)
-    h = a + r * s
-    return {
-        "2.6": ca.vertcat(d_r(Trr), d_theta(Trt) / r, Trr / r, s / h * Trr, c / h * Trt, -Ttt / r, -s / h * Tpp, c),
-        "2.7": ca.vertcat(d_r(Trt), d_theta(Ttt) / r, 2 * Trt / r, s / h * Trt, c / h * Ttt, -c / h * Tpp, -s),
-        "2.8": ca.vertcat((Trr - mean) ** 2, (Ttt - mean) ** 2, (Tpp - mean) ** 2, 2 * Trt**2,
-                          -2 * ca.sin(delta) ** 2 * mean**2),
-        "2.9": ca.vertcat(s / h * v_r * (Ttt - mean), c / h * v_theta * (Ttt - mean),
-                          -d_theta(v_theta) / r * (Tpp - mean), -v_r / r * (Tpp - mean)),
-        "2.10": ca.vertcat(0.5 * d_r(v_theta) * (Ttt - mean), 0.5 * d_theta(v_r) / r * (Ttt - mean),
-                           -0.5 * v_theta / r * (Ttt - mean), -d_theta(v_theta) / r * Trt, -v_r / r * Trt),
-        "2.11": ca.vertcat(d_r(v_r), d_theta(v_theta) / r, v_r / r, s / h * v_r, c / h * v_theta),
-    }
 
 
 # ---------------------------------------------------------------------------
@@ -311,15 +132,6 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True):
 
 CHARACTERISTIC_KINDS = ("stress", "velocity")
 FAMILIES = ("downstream", "upstream")
-
-
-def truncated_stress(r, theta, x0, x1, p, order):
-    """T = r T⁰ (order 0) or r T⁰ + r² T¹ (order 1) at (r, θ), components (rr, rθ, θθ, φφ)."""
-    delta, a = p[DELTA], p[A_SCALE]
-    T = r * stress_order0(x0, delta)
-    if order == 1:
-        T = T + r**2 * stress_order1(theta, x0, x1, delta, a)
-    return T
 
 
 def r_top(theta_w_rad, a):
@@ -361,14 +173,12 @@ def characteristic_slopes(r, theta, x0, x1, p, kind, order):
         raise ValueError(f"kind must be one of {CHARACTERISTIC_KINDS}, got {kind!r}")
     if order not in (0, 1):
         raise ValueError(f"order must be 0 or 1, got {order!r}")
-    if kind == "stress":
-        # ψ depends on T only up to a positive factor: use T/r = T⁰ + r T¹ (r > 0), so the
-        # order-0 slopes do not depend on r at all.
-        S = stress_order0(x0, p[DELTA])
-        if order == 1:
-            S = S + r * stress_order1(theta, x0, x1, p[DELTA], p[A_SCALE])
-        return characteristic_slopes_of(S, p[DELTA], kind)
-    return characteristic_slopes_of(truncated_stress(r, theta, x0, x1, p, order), p[DELTA], kind)
+    from hoppercas.model import expansion  # the derivation of every order (it imports this module)
+
+    # Both kinds of slope depend on T only up to a positive factor: use T/r = T⁰ + r T¹ (r > 0), so
+    # the order-0 slopes do not depend on r at all.
+    S = expansion.truncated_scaled_stress(order, r, theta, {("stress", 0): x0, ("stress", 1): x1}, p)
+    return characteristic_slopes_of(S, p[DELTA], kind)
 
 
 def characteristic_slopes_of(S, delta, kind):
@@ -414,44 +224,52 @@ _FUNCTIONS: dict[str, ca.Function] = {}
 
 
 def _build_functions() -> dict[str, ca.Function]:
-    theta = ca.SX.sym("theta")
-    r = ca.SX.sym("r")
+    """Orders 0 and 1 by name, every one taken from the generic derivation
+    (:mod:`hoppercas.model.expansion`), with this module's state layout: x0 = (σ⁰, ψ⁰), x1 = (w, z),
+    xv = (v_r⁰, v_r¹, v_θ¹, flux⁰)."""
+    from hoppercas.model import expansion  # the derivation of every order (it imports this module)
+
+    theta, r, lnr = ca.SX.sym("theta"), ca.SX.sym("r"), ca.SX.sym("ln_r")
     p = ca.SX.sym("p", len(PARAMETER_NAMES))
-    x0 = ca.SX.sym("x0", 2)
-    x1 = ca.SX.sym("x1", 2)
-    xv = ca.SX.sym("xv", 4)
+    x0, x1, xv = ca.SX.sym("x0", 2), ca.SX.sym("x1", 2), ca.SX.sym("xv", 4)
     x0b, x1b, xvb = ca.SX.sym("x0b", 2), ca.SX.sym("x1b", 2), ca.SX.sym("xvb", 4)
-    delta, a = p[DELTA], p[A_SCALE]
+    s0, s1 = expansion.functions("stress", 0), expansion.functions("stress", 1)
+    xv0, xv1 = ca.vertcat(xv[0], xv[3]), ca.vertcat(xv[1], xv[2])  # (v_r⁰, flux⁰), (v_r¹, v_θ¹)
+    dv0 = expansion.functions("velocity", 0)["rhs"](theta, x0, xv0, p)
+    dv1 = expansion.functions("velocity", 1)["rhs"](theta, x0, x1, xv0, xv1, p)
+    closure1 = s1["closure"](theta, x0, x1, p)
+
+    def blocks(xa0, xa1):
+        return {("stress", 0): xa0, ("stress", 1): xa1}
+
     fns = {
-        "order0_rhs": ca.Function("order0_rhs", [theta, x0, p], [order0_rhs(theta, x0, p)],
-                                  ["theta", "x0", "p"], ["dx0"]),
-        "order1_rhs": ca.Function("order1_rhs", [theta, x0, x1, p], [order1_rhs(theta, x0, x1, p)],
+        "order0_rhs": ca.Function("order0_rhs", [theta, x0, p], [s0["rhs"](theta, x0, p)], ["theta", "x0", "p"],
+                                  ["dx0"]),
+        "order1_rhs": ca.Function("order1_rhs", [theta, x0, x1, p], [s1["rhs"](theta, x0, x1, p)],
                                   ["theta", "x0", "x1", "p"], ["dx1"]),
         "velocity_rhs": ca.Function("velocity_rhs", [theta, x0, x1, xv, p],
-                                    [velocity_rhs(theta, x0, x1, xv, p)],
+                                    [ca.vertcat(dv0[0], dv1[0], dv1[1], dv0[1])],
                                     ["theta", "x0", "x1", "xv", "p"], ["dxv"]),
-        "stress": ca.Function("stress", [theta, x0, x1, p],
-                              [stress_order0(x0, delta), stress_order1(theta, x0, x1, delta, a),
-                               sigma1(theta, x0, x1, delta, a)],
+        "stress": ca.Function("stress", [theta, x0, x1, p], [s0["closure"](theta, x0, p)[0], closure1[0], closure1[1]],
                               ["theta", "x0", "x1", "p"], ["T0", "T1", "sigma1"]),
         "order0_bc": ca.Function("order0_bc", [x0, x0b, p], [order0_bc(x0, x0b, p)],
                                  ["x0a", "x0b", "p"], ["residual"]),
-        "order1_bc": ca.Function("order1_bc", [x0, x1, x0b, x1b, p], [order1_bc(x0, x1, x0b, x1b, p)],
+        "order1_bc": ca.Function("order1_bc", [x0, x1, x0b, x1b, p],
+                                 [expansion.order_bc("stress", 1, blocks(x0, x1), blocks(x0b, x1b), p)],
                                  ["x0a", "x1a", "x0b", "x1b", "p"], ["residual"]),
         "velocity_bc": ca.Function("velocity_bc", [xv, xvb], [velocity_bc(xv, xvb)],
                                    ["xva", "xvb"], ["residual"]),
     }
-    lnr = ca.SX.sym("ln_r")
     for kind in CHARACTERISTIC_KINDS:
         for order in (0, 1):
             fns[f"characteristic_{kind}_order{order}"] = ca.Function(
                 f"characteristic_{kind}_order{order}", [lnr, theta, x0, x1, p],
                 list(characteristic_slopes(ca.exp(lnr), theta, x0, x1, p, kind, order)),
                 ["ln_r", "theta", "x0", "x1", "p"], ["down", "up", "margin_down", "margin_up"])
-    for with_order1, tag in ((False, "order0"), (True, "order01")):
-        terms = full_equation_terms(r, theta, x0, x1, xv, p, with_order1)
+    for K, tag, states in ((0, "order0", [x0, xv0]), (1, "order01", [x0, x1, xv0, xv1])):
+        terms = expansion.full_terms_function(K)(r, theta, *states, p)
         fns[f"full_terms_{tag}"] = ca.Function(
-            f"full_terms_{tag}", [r, theta, x0, x1, xv, p], [terms[k] for k in FULL_EQUATIONS],
+            f"full_terms_{tag}", [r, theta, x0, x1, xv, p], list(terms),
             ["r", "theta", "x0", "x1", "xv", "p"], [f"eq{k.replace('.', '_')}" for k in FULL_EQUATIONS])
     return fns
 

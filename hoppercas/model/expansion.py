@@ -29,8 +29,11 @@ function of the ratios v^j / v_r⁰, and at k = 1 of none).
 Blocks are named ``("stress", k)`` and ``("velocity", k)``; their states are
 :func:`stress_state_names` and :func:`velocity_state_names`.  Each block's rhs is a
 CasADi Function of θ, the states of the blocks it depends on (:func:`dependencies`)
-and p.  Orders 0 and 1 reproduce :mod:`hoppercas.model.equations` to round-off
-(``tests/test_expansion.py``).
+and p.  This is the library's only statement of every order's equations, orders 0 and 1
+included (:func:`hoppercas.model.equations.functions` names them); they reproduce the
+hand-derived forms of the paper's appendix to round-off (the test oracle
+``tests/oracle_order01.py``, ``tests/test_expansion.py``).  :func:`full_terms_function` puts the
+truncated fields of any order into the full equations for the residual test.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THET
 
 __all__ = ["MAX_ORDER", "Series", "equation_terms", "LEADING_POWER", "stress_state_names",
            "velocity_state_names", "dependencies", "block_sequence", "functions", "order_bc",
-           "coefficients_function", "truncated_scaled_stress", "truncated_scaled_deviator"]
+           "coefficients_function", "truncated_scaled_stress", "truncated_scaled_deviator", "full_terms_function"]
 
 #: Highest order the stages register (the derivation itself has no limit; cost grows with k).
 MAX_ORDER = 6
@@ -390,8 +393,12 @@ class _Derivation:
         Tk, pk, Dk = closure(sig, e_k)
         c8 = self._coefficient(self._terms(k, cap, self._stress_series(k, cap, Tk, pk, Dk), velocity), "2.8", k)
         if k == 0:
-            # Homogeneous quadratic in (τ⁰, σ⁰): τ⁰ = κ σ⁰ with κ the positive root at σ⁰ = 1.
-            q = ca.substitute(c8, sig, 1)
+            # Homogeneous quadratic in (τ⁰, σ⁰): τ⁰ = κ σ⁰ with κ the positive root at σ⁰ = 1.  The yield
+            # condition is isotropic in the (r, θ) plane: it depends on (w₀, z₀) = τ⁰ (cos 2ψ⁰, sin 2ψ⁰) only
+            # through τ⁰, so κ is read off at ψ⁰ = 0 (where CasADi does not need cos² + sin² = 1); the
+            # isotropy is checked numerically.
+            self._check_isotropic(ca.substitute(c8, sig, 1), tau, xk[1])
+            q = ca.substitute(ca.substitute(c8, sig, 1), xk[1], 0)
             A = ca.substitute(ca.hessian(q, tau)[0], tau, 0) / 2
             B = ca.substitute(ca.jacobian(q, tau), tau, 0)
             if not B.is_zero():
@@ -440,6 +447,14 @@ class _Derivation:
             rate = _solve_affine(res, duk)
         self.rate[("velocity", k)] = rate
         self.velocity_done = k
+
+    def _check_isotropic(self, q, tau, psi):
+        """Raise unless q(τ, ψ) = q(τ, 0) at sample points (q the order-0 yield condition at σ⁰ = 1)."""
+        f = ca.Function("yield0", [tau, psi, self.p], [q - ca.substitute(q, psi, 0)])
+        for t, angle, delta in ((0.3, 0.4, 0.7), (1.1, -0.9, 0.3), (0.7, 1.3, 1.1)):
+            value = float(f(t, angle, [delta, 0.2, 0.3, 0.5, 1.0]))
+            if abs(value) > 1e-12:
+                raise RuntimeError(f"the order-0 yield condition depends on psi0 beyond tau0 ({value:g})")
 
     @staticmethod
     def _check_free_of(expr, symbols, what):
@@ -568,5 +583,42 @@ def coefficients_function(K: int) -> ca.Function:
         dv.append(ca.vertcat(r[0], 0) if k == 0 else r)
     fn = ca.Function(f"exp_coefficients{K}", _inputs(d, blocks), [T, dT, ca.horzcat(*v), ca.horzcat(*dv)],
                      _input_names(blocks), ["T", "dT", "v", "dv"])
+    _FUNCTIONS[key] = fn
+    return fn
+
+
+def full_terms_function(K: int) -> ca.Function:
+    """(r, θ, states of every block up to order K in :func:`block_sequence` order, p) → the terms of
+    (2.6)–(2.11) (:func:`equation_terms`, one column per equation in
+    :data:`hoppercas.model.equations.FULL_EQUATIONS` order) for the truncated fields
+    T = Σ_{k≤K} r^(k+1) T^k, v = Σ_{k≤K} r^(k−1) v^k at a numeric r (> 0).
+
+    Each equation's terms sum to zero up to the truncation: the residual-order test
+    (:func:`hoppercas.verification.expansion_residuals`) measures how fast.
+    """
+    key = ("full_terms", K)
+    if key in _FUNCTIONS:
+        return _FUNCTIONS[key]
+    d = _derivation()
+    d.derive_velocity(K)
+    blocks = block_sequence(K)
+    inputs, names = _inputs(d, blocks), _input_names(blocks)
+    T, dT, v, dv = coefficients_function(K)(*inputs)
+    r, theta, p = ca.SX.sym("r"), d.theta, d.p
+    orders = range(K + 1)
+    Tf = sum(r ** (k + 1) * T[:, k] for k in orders)
+    dT_dr = sum((k + 1) * r ** k * T[:, k] for k in orders)
+    dT_dtheta = sum(r ** (k + 1) * dT[:, k] for k in orders)
+    vf = sum(r ** (k - 1) * v[:, k] for k in orders)
+    dv_dr = sum((k - 1) * r ** (k - 2) * v[:, k] for k in orders)
+    dv_dtheta = sum(r ** (k - 1) * dv[:, k] for k in orders)
+    mean = (Tf[0] + Tf[2] + Tf[3]) / 3
+    h = p[A_SCALE] + r * ca.sin(theta)
+    terms = equation_terms(theta, 1 / r, ca.sin(theta) / h, ca.cos(theta) / h, [Tf[i] for i in range(4)], mean,
+                           [Tf[0] - mean, Tf[2] - mean, Tf[3] - mean], [dT_dr[i] for i in range(4)],
+                           [dT_dtheta[i] for i in range(4)], [vf[0], vf[1]], [dv_dr[0], dv_dr[1]],
+                           [dv_dtheta[0], dv_dtheta[1]], p[DELTA])
+    fn = ca.Function(f"exp_full_terms{K}", [r] + inputs, [ca.vertcat(*terms[eq]) for eq in equations.FULL_EQUATIONS],
+                     ["r"] + names, [f"eq{eq.replace('.', '_')}" for eq in equations.FULL_EQUATIONS])
     _FUNCTIONS[key] = fn
     return fn
