@@ -10,6 +10,7 @@ from hoppercas import Hopper, Material, size_insert
 from hoppercas import testing as problems
 from hoppercas.methods import fast as F
 from hoppercas.methods.fast import FastSizing
+from hoppercas.methods.fast import unknowns as fast_unknowns
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.tasks.expansion import size_by_order
 
@@ -36,8 +37,8 @@ def test_shooting_unknowns_are_derived_from_the_boundary_rows():
                 "velocity1": ("v_r0", "v_r1"), "order2": ("w2", "z2"), "sizing_order2_stress": ("ln_r_up2",),
                 "velocity2": ("v_r2",), "order3": ("w3", "z3"), "sizing_order3_velocity": ("ln_r_up3",)}
     for name, unknowns in expected.items():
-        assert F._shooting_unknowns(name) == unknowns, name
-    assert [F._linear(n) for n in ("order0", "order1", "velocity1", "order2", "velocity2", "sizing_stress")] == \
+        assert fast_unknowns.shooting_unknowns(name) == unknowns, name
+    assert [fast_unknowns.is_linear(n) for n in ("order0", "order1", "velocity1", "order2", "velocity2", "sizing_stress")] == \
         [False, True, True, True, True, False]
 
 
