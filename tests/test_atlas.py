@@ -277,10 +277,12 @@ def test_cli_grid_errors(grid, message, capsys, tmp_path):
 def test_cli_checks_the_output_before_any_work(tmp_path, capsys, monkeypatch):
     calls = []
     _counting(monkeypatch, calls)
-    for out, message in ((tmp_path / "missing" / "a.nc", "does not exist"), (tmp_path / "a.txt", "must end in")):
+    # a folder that cannot be created (missing folders elsewhere are created), and a wrong extension
+    for out, message in (("/proc/missing/a.nc", "cannot write into"), (tmp_path / "a.txt", "must end in")):
         code = main(["atlas", "--task", "size", "--grid", "half_angle=20:30:2", "--delta", "40",
                      "--wall-friction", "10", "--out", str(out)])
-        assert code == 2 and message in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert main(["atlas", "--task", "size", "--grid", "delta=30:40:2", "--delta", "40", "--half-angle", "30",
                  "--wall-friction", "10", "--out", str(tmp_path / "a.csv")]) == 2
     assert "both given" in capsys.readouterr().err
