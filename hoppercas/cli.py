@@ -165,13 +165,9 @@ def _build(args):
 
 
 def _inputs(args):
-    from hoppercas.tasks.sweep import check_supported
-
     material = Material(args.delta, wall_friction=args.wall_friction, mu=args.mu,
                         insert_wall_friction=args.insert_wall_friction, insert_mu=args.insert_mu)
-    hopper = Hopper(args.half_angle, a=args.a)
-    check_supported(hopper)
-    return material, hopper
+    return material, Hopper(args.half_angle, a=args.a)  # Hopper checks SUPPORTED_RANGES
 
 
 def _describe(command, material, hopper):

@@ -95,10 +95,40 @@ def test_numpy_scalars_accepted():
     assert isinstance(m.delta, float)
 
 
-@pytest.mark.parametrize("half_angle", [0, 90, -5, 100])
+@pytest.mark.parametrize("half_angle", [0, 90, -5, 100, 1e-9, 0.999, 89.001])
 def test_half_angle_out_of_range(half_angle):
-    with pytest.raises(ValueError, match=r"half_angle must lie in \(0, 90\) deg"):
+    with pytest.raises(ValueError, match=r"^half_angle must lie in \[1, 89\] deg \(the range the solvers answer "
+                                         r"reliably\), got "):
         Hopper(half_angle)
+
+
+@pytest.mark.parametrize("a", [1e300, 1e6 * (1 + 1e-12), 9.99e-5, 1e-9])
+def test_a_out_of_the_supported_range(a):
+    with pytest.raises(ValueError, match=r"^a must lie in \[0\.0001, 1e\+06\] \(the range the solvers answer "
+                                         r"reliably\), got "):
+        Hopper(35, a=a)
+
+
+def test_supported_range_ends_are_included():
+    for half_angle, a in ((1.0, 1e-4), (89.0, 1e6), (1, 1), (89, 1)):
+        h = Hopper(half_angle, a=a)
+        assert (h.half_angle, h.a) == (float(half_angle), float(a))
+
+
+def test_supported_ranges_have_one_source():
+    from hoppercas.model import parameters
+    from hoppercas.tasks import sweep
+
+    assert sweep.SUPPORTED_RANGES is parameters.SUPPORTED_RANGES
+    assert sweep.check_supported is parameters.check_supported
+    assert parameters.SUPPORTED_RANGES == {"half_angle": (1.0, 89.0, " deg"), "a": (1e-4, 1e6, "")}
+
+
+def test_replace_checks_the_supported_range():
+    import dataclasses
+
+    with pytest.raises(ValueError, match="^a must lie in"):
+        dataclasses.replace(Hopper(30), a=1e9)
 
 
 @pytest.mark.parametrize("a", [0, -1])

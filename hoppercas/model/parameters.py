@@ -3,6 +3,10 @@
 Angles are given in degrees at this interface and kept in radians inside
 (the ``*_rad`` properties).  Every invalid value raises :class:`ValueError`
 naming the parameter, the value received and the allowed range.
+
+The model's stated range, :data:`SUPPORTED_RANGES`, is checked here, where a
+:class:`Hopper` is constructed, and nowhere else: the Python API, the command
+line and the drivers (sweeps, atlases, batches) all reject the same values.
 """
 
 from __future__ import annotations
@@ -15,10 +19,20 @@ import numpy as np
 
 from hoppercas.model import equations
 
-__all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES", "require_problem"]
+__all__ = ["Material", "Hopper", "parameter_vector", "PARAMETER_NAMES", "require_problem", "SUPPORTED_RANGES",
+           "check_supported"]
 
 #: Order of the numeric parameter vector ``p`` every CasADi function takes.
 PARAMETER_NAMES = equations.PARAMETER_NAMES
+
+#: The geometry the model answers for, name → (lowest, highest, unit), both ends included; a
+#: :class:`Hopper` outside it is refused.  Outside it the answers were found wrong or meaningless:
+#: below θW = 1° the gap is too narrow for the solvers (at θW = 1e-9° W/R = 5e10 where no order-0
+#: solution is found independently, and from 1e-4° the order-1 correction vanishes); for a outside
+#: [1e-4, 1e6] the absolute tolerances of the re-checks and of the expansion no longer match the
+#: scale (a = 1e-6: the re-check rejects answers; a = 1e9: an expansion error twice the one at
+#: a = 1; a = 1e300: an overflow), while r*/a and W/R do not depend on a.
+SUPPORTED_RANGES = {"half_angle": (1.0, 89.0, " deg"), "a": (1e-4, 1e6, "")}
 
 
 def _real(name: str, value, *, allow_none: bool = False):
@@ -40,6 +54,14 @@ def _in_range(name: str, value: float, lo: float, hi: float, *, lo_open: bool, h
         left = "(" if lo_open else "["
         right = ")" if hi_open else "]"
         raise ValueError(f"{name} must lie in {left}{lo:g}, {hi:g}{right}{unit}, got {value:g}{unit}")
+
+
+def _supported(name: str, value: float) -> None:
+    """ValueError naming ``name``, its value and its :data:`SUPPORTED_RANGES` entry where ``value`` is outside it."""
+    lo, hi, unit = SUPPORTED_RANGES[name]
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}]{unit} (the range the solvers answer reliably), "
+                         f"got {value:g}{unit}")
 
 
 class _Derived(float):
@@ -176,10 +198,23 @@ class Material:
 
 @dataclass(frozen=True)
 class Hopper:
-    """Geometry: hopper half opening angle θW (degrees, in (0, 90)) and scale a > 0.
+    """Geometry: hopper half opening angle θW and scale a.
 
     The hopper wall is the ray θ2 = +θW, the insert wall the ray θ1 = −θW
     (docs/notation.md, geometry); ``a`` is the distance of the origin O from the axis.
+
+    Parameters
+    ----------
+    half_angle : float
+        Half opening angle θW, degrees, in [1, 89] (:data:`SUPPORTED_RANGES`).
+    a : float, optional
+        Distance of O from the axis, > 0 and in [1e-4, 1e6] (:data:`SUPPORTED_RANGES`); default 1.
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter, the value received and the range, for a value that is not a finite
+        real number or lies outside its range.
     """
 
     half_angle: float
@@ -187,10 +222,11 @@ class Hopper:
 
     def __post_init__(self):
         half_angle = _real("half_angle", self.half_angle)
-        _in_range("half_angle", half_angle, 0.0, 90.0, lo_open=True, hi_open=True, unit=" deg")
+        _supported("half_angle", half_angle)
         a = _real("a", self.a)
         if a <= 0:
             raise ValueError(f"a must be > 0 (a length), got {a:g}")
+        _supported("a", a)
         object.__setattr__(self, "half_angle", half_angle)
         object.__setattr__(self, "a", a)
 
@@ -217,6 +253,16 @@ class Hopper:
 def parameter_vector(material: Material, hopper: Hopper) -> np.ndarray:
     """Numeric parameter vector ``p`` in the order :data:`PARAMETER_NAMES`, shape (5,)."""
     return np.array([material.delta_rad, material.insert_mu, material.mu, hopper.theta_w_rad, hopper.a])
+
+
+def check_supported(hopper: Hopper) -> None:
+    """ValueError naming the parameter, its value and :data:`SUPPORTED_RANGES` where ``hopper`` is outside it.
+
+    A :class:`Hopper` checks this when it is constructed; this re-check is for an object whose
+    fields were set around the constructor.
+    """
+    for name in SUPPORTED_RANGES:
+        _supported(name, getattr(hopper, name))
 
 
 def require_problem(material, hopper) -> None:

@@ -30,7 +30,7 @@ import numpy as np
 
 from hoppercas.files import atomic_path, check_output_path
 from hoppercas.ladder import FAST_METHODS, METHODS as LADDER_METHODS
-from hoppercas.model.parameters import Hopper, Material
+from hoppercas.model.parameters import SUPPORTED_RANGES, Hopper, Material, check_supported  # re-exported
 from hoppercas.status import Status
 from hoppercas.tasks import points as adapter  # (the name "points" is the sweeps' results)
 
@@ -175,24 +175,6 @@ class MissingDependency(ImportError):
 
 MATERIAL_KEYS = ("delta", "wall_friction", "mu", "insert_wall_friction", "insert_mu")
 HOPPER_KEYS = ("half_angle", "a")
-#: The range the command line and the drivers (sweeps, atlases, batches) accept beyond
-#: ``Hopper``'s own (0 < θW < 90°, a > 0): name → (lowest, highest, unit).  Outside it the answers
-#: were found wrong or meaningless: below θW = 1° the gap is too narrow for the solvers (at
-#: θW = 1e-9° W/R = 5e10 where no order-0 solution is found independently, and from 1e-4° the
-#: order-1 correction vanishes); for a outside [1e-4, 1e6] the absolute tolerances of the
-#: re-checks and of the expansion no longer match the scale (a = 1e-6: the re-check rejects
-#: answers; a = 1e9: an expansion error twice the one at a = 1; a = 1e300: an overflow), while
-#: r*/a and W/R do not depend on a.
-SUPPORTED_RANGES = {"half_angle": (1.0, 89.0, " deg"), "a": (1e-4, 1e6, "")}
-
-
-def check_supported(hopper: Hopper) -> None:
-    """ValueError naming the parameter, its value and :data:`SUPPORTED_RANGES` where ``hopper`` is outside it."""
-    for name, (lo, hi, unit) in SUPPORTED_RANGES.items():
-        value = getattr(hopper, name)
-        if not lo <= value <= hi:
-            raise ValueError(f"{name} must lie in [{lo:g}, {hi:g}]{unit} (the range the solvers answer reliably), "
-                             f"got {value:g}{unit}")
 
 
 def point_inputs(base: dict, parameter: str, value: float):
