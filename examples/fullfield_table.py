@@ -17,7 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from hoppercas import Hopper, Material
+from hoppercas.status import Status
 from hoppercas.tasks import fullfield as F
+from hoppercas.tasks.fullfield.sizing import size_one
 from hoppercas.tasks.sizing import size_insert
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,7 +75,7 @@ def datum_rows(results):
     lines = ["| δ | θW | " + " | ".join(names) + " | λ smooth | λ oscillating |", "|" + "---|" * (len(names) + 4)]
     for (d, tw, label), res in results:
         full = res["full"]
-        cells = [f"{fmt(b.W_over_R.get('slip'))} ({b.r_c:g})" if b.status is F.Status.OK else "—"
+        cells = [f"{fmt(b.W_over_R.get('slip'))} ({b.r_c:g})" if b.status is Status.OK else "—"
                  for b in full.by_datum]
         lam = [full.exponents.get(k) for k in ("smooth", "oscillating")]
         lines.append(f"| {d:g}{label} | {tw:g} | " + " | ".join(cells) + " | "
@@ -88,11 +90,11 @@ def rc_rows(cases):
         for rc in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95):
             slip, net, status, share = [], [], "", None
             for n in (16, 32, 64):
-                b = F._size_one(material, hopper, F.TopDatum("series", 2), "curvature", rc, n // 2)
+                b = size_one(material, hopper, F.TopDatum("series", 2), "curvature", rc, n // 2)
                 slip.append(b.W_over_R.get("slip"))
                 net.append(b.W_over_R.get("net"))
                 share = b.net_share.get("slip")
-                status = "OK" if b.status is F.Status.OK else b.message.split(" (net: ")[-1].rstrip(")")
+                status = "OK" if b.status is Status.OK else b.message.split(" (net: ")[-1].rstrip(")")
             lines.append(f"| {label} | {rc:g} | " + " | ".join(fmt(x, 4) for x in slip) + " | "
                          + " | ".join(fmt(x, 4) for x in net) + " | " + ("—" if share is None else f"{share:.0%}")
                          + f" | {status} |")
@@ -122,7 +124,7 @@ def figure(results):
         full = [r["ref"].W_over_R.get("slip") for _, r in rows]
         lo, hi = [], []
         for _, r in rows:
-            vals = [b.W_over_R.get("slip") for b in r["full"].by_datum if b.status is F.Status.OK]
+            vals = [b.W_over_R.get("slip") for b in r["full"].by_datum if b.status is Status.OK]
             lo.append(min(vals) if vals else np.nan)
             hi.append(max(vals) if vals else np.nan)
         full = np.array([np.nan if v is None else v for v in full], dtype=float)

@@ -13,7 +13,11 @@ from hoppercas.methods.net import local
 from hoppercas.methods.net.march import march
 from hoppercas.methods.net.series import solve_series
 from hoppercas.model.parameters import parameter_vector
+from hoppercas.status import Status
 from hoppercas.tasks import fullfield as F
+from hoppercas.tasks.fullfield.data import datum, in_plane
+from hoppercas.tasks.fullfield.field import net_slopes
+from hoppercas.tasks.fullfield.sizing import size_one
 
 PAPER = (Material(40, wall_friction=23), Hopper(35))
 CONVERGING = (Material(30, mu=0.2), Hopper(20))
@@ -54,7 +58,7 @@ def test_planar_limit_is_the_radial_field_at_second_order(regrid):
 
     def exact(rho, th):
         T = series.stress(np.exp(np.atleast_1d(rho)), np.atleast_1d(np.clip(th, -p[3], p[3])))
-        return F._in_plane(T)
+        return in_plane(T)
 
     errors = []
     for N in (16, 32, 64):
@@ -96,7 +100,7 @@ def test_planar_characteristics_are_the_slip_lines():
         P = np.array([d, 0.4, 0.4, tw, 1.0, c_chi])
         diffs = []
         for rho in (math.log(0.2), math.log(0.1)):
-            k = F._net_slopes(np.array([rho]), np.array([0.2]), np.array([u[0]]), np.array([u[1]]), P)
+            k = net_slopes(np.array([rho]), np.array([0.2]), np.array([u[0]]), np.array([u[1]]), P)
             diffs.append(max(abs(k[0][0] + math.tan(eps + u[1])), abs(k[1][0] - math.tan(eps - u[1]))))
         if tol is not None:
             assert max(diffs) < tol
@@ -155,8 +159,8 @@ def test_converging_case_agrees_with_the_series_within_its_truncation(K, bar):
     1.399 ± 0.030); the project's error bar of W/R_K (K, K + 1), docs/expansion.md, which holds for K = 2
     (± 0.069) and fails for K = 1 (1.430 against 1.369 ± 0.030).  The passing cases are asserted."""
     m, h = CONVERGING
-    res = F._size_one(m, h, F.TopDatum("series", K), "curvature", 0.9, 12)
-    assert res.status is F.Status.OK, res.message
+    res = size_one(m, h, F.TopDatum("series", K), "curvature", 0.9, 12)
+    assert res.status is Status.OK, res.message
     assert res.net_share["slip"] > 0.3
     truncation = abs(F.series_W_over_R(m, h, bar[1]) - F.series_W_over_R(m, h, bar[0]))
     assert abs(res.W_over_R["slip"] - F.series_W_over_R(m, h, K)) <= truncation + 3 * res.grid_error["slip"]
@@ -199,8 +203,8 @@ def test_jenike_datum_meets_the_hopper_wall_condition():
     """On the hopper wall e_r is e_R (the wall is a ray from O and from the hopper's apex), so the rotated
     Jenike field has ψ = ψ_w of (3.6) there; and its radial field satisfies the cone's wall condition."""
     m, h = Material(30, mu=0.2), Hopper(10)
-    datum = F._datum(F.TopDatum("jenike"), m, h, 1.0)
-    _, psi = datum(np.array([0.5, 2.0]), np.array([h.theta2, h.theta2]))
+    jenike = datum(F.TopDatum("jenike"), m, h, 1.0)
+    _, psi = jenike(np.array([0.5, 2.0]), np.array([h.theta2, h.theta2]))
     assert psi == pytest.approx([m.psi_w_hopper] * 2, abs=1e-6)
 
 
@@ -212,4 +216,4 @@ def test_size_full_reports_exponents_verdict_and_no_solution():
     assert res.spread_percent is not None and res.verdict
     assert res.R is not None and res.W == pytest.approx(2 * res.r_star * math.sin(h.theta_w_rad))
     none = F.size_full(Material(30, wall_friction=30), Hopper(20), N=8)
-    assert none.status is F.Status.NO_SOLUTION and none.W_over_R is None
+    assert none.status is Status.NO_SOLUTION and none.W_over_R is None

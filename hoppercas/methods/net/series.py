@@ -21,7 +21,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas.model import equations
-from hoppercas.model.expansion import Series, _solve_affine, _sum, equation_terms
+from hoppercas.model.expansion import Series, equation_terms
 from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 from hoppercas.results import hermite_interpolate
 
@@ -29,6 +29,23 @@ __all__ = ["closure_series_functions", "solve_series", "SeriesField", "RK4_STEPS
 
 #: RK4 steps over the gap for the series' coefficients (error ~ (2θW/steps)⁴: 1e-9 relative at θW 35°).
 RK4_STEPS = 240
+
+
+def _sum(terms):
+    total = terms[0]
+    for t in terms[1:]:
+        total = total + t
+    return total
+
+
+def _solve_affine(residual, unknown):
+    """Solve residual(unknown) = 0 (1 or 2 unknowns, affine) by Cramer's rule."""
+    A = ca.jacobian(residual, unknown)
+    b = ca.substitute(residual, unknown, ca.DM.zeros(unknown.numel()))
+    if unknown.numel() == 1:
+        return -b / A
+    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / (-det)
 
 
 class _ClosureDerivation:
@@ -178,7 +195,7 @@ class SeriesField:
         return T.reshape(4, theta.size, self.order + 1).transpose(0, 2, 1)
 
     @functools.cached_property
-    def _table(self):
+    def table(self):
         """Cubic splines of T^k(θ) (4 (K+1) rows) through the RK4 nodes: evaluated without CasADi."""
         from scipy.interpolate import CubicSpline
 
@@ -191,15 +208,9 @@ class SeriesField:
         K = self.order if order is None else order
         r = np.atleast_1d(np.asarray(r, dtype=float))
         theta = np.clip(np.atleast_1d(np.asarray(theta, dtype=float)), self.theta[0], self.theta[-1])
-        C = self._table(theta).reshape(4, self.order + 1, theta.size)
+        C = self.table(theta).reshape(4, self.order + 1, theta.size)
         powers = r[None, :] ** (np.arange(K + 1)[:, None] + 1)  # (K+1, m)
         return np.einsum("ikm,km->im", C[:, :K + 1, :], powers)
-
-
-def _bc_rows(K, c_chi, p):
-    """Functions (θ, X, p) → the order-k wall tractions (2.12) at order r^(k+1), k = 1 … K."""
-    T = closure_series_functions(K, c_chi)["T"]
-    return T
 
 
 def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int = 30) -> SeriesField:
