@@ -30,6 +30,8 @@ _METHOD_HELP_FIELDS = ("auto (default): IPOPT on multiple shooting, then the sho
                        "continuations), then the reference; shooting: the reference (the fast path, and with it "
                        "fast and fast-only, exists for sizing only)")
 _METHOD_HELP_DRIVERS = _METHOD_HELP + " (fast and fast-only: task size only)"
+_METHOD_HELP_DESIGN = _METHOD_HELP + " (the insert sizing's, as hoppercas size; the stagnant zone and the wall " \
+                                     "stresses by their defaults)"
 _METHOD_HELP_MASSFLOW = ("auto (default): the shooting (CVODES + Newton on the fold), then IPOPT where its checks "
                          "fail; nlp: IPOPT, re-checked by CVODES; shooting: the shooting alone (no fast path here)")
 FIELD_KEYS = ("theta_deg", "sigma0", "psi0_deg", "w", "z", "sigma1", "v_r0", "v_r1", "v_theta1")
@@ -403,8 +405,9 @@ def _sweep(args):
     import numpy as np
 
     from hoppercas.files import check_output_path
-    from hoppercas.tasks.sweep import point_inputs, sweep
+    from hoppercas.tasks.sweep import point_inputs, sweep, validate_method
 
+    validate_method(args.task, args.method)  # fast and fast-only: task size only
     if not 1 <= args.steps <= MAX_SWEEP_STEPS:
         raise ValueError(f"--steps must lie in [1, {MAX_SWEEP_STEPS}], got {args.steps}")
     for flag, value in (("--from", args.start), ("--to", args.stop)):
@@ -522,6 +525,7 @@ def _add_design_parser(subs):
     for section, name, unit, flag, meaning in FIELDS:
         g.add_argument(flag, dest=f"design_{section}_{name}", type=float, metavar=unit.upper().replace("/", "_"),
                        help=f"{section}.{name}: {meaning}, {unit}")
+    design.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP_DESIGN)
     design.add_argument("--out", help="write design_report.md, design_drawing.png/.svg, design_result.json here")
     design.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -562,7 +566,7 @@ def _design(args):
         check_output_directory(args.out, "--out")
         _make_folders(args.out)
     paths = output_paths(args.out) if args.out else None  # checked before any work starts
-    check = check_design(design)
+    check = check_design(design, method=args.method)
     written = write_outputs(check, paths) if paths else None
     if args.json:
         out = check.as_dict()
@@ -705,7 +709,9 @@ def _parse_grid(specs):
 
 def _atlas(args):
     from hoppercas.tasks.atlas import MAX_POINTS
+    from hoppercas.tasks.sweep import validate_method
 
+    validate_method(args.task, args.method)  # fast and fast-only: task size only
     grid = _parse_grid(args.grid)
     total = 1
     for v in grid.values():

@@ -209,6 +209,10 @@ BAD_INPUTS = [
     (["size", "--delta", "40", "--wall-friction", "20", "--half-angle", "30", "--order", "9"], "order"),
     (["size", "--delta", "40", "--wall-friction", "20", "--mu", "0.3", "--half-angle", "30"], "mu"),
     (["massflow", "--delta", "40", "--wall-friction", "20", "--chart", "/proc/c.png"], "--chart"),
+    (["sweep", "--task", "solve", "--param", "mu", "--from", "0", "--to", "0.3", "--delta", "40",
+      "--half-angle", "30", "--method", "fast", "--out", "OUT/new/x.csv"], "method 'fast'"),
+    (["atlas", "--task", "stagnant", "--grid", "half_angle=20:30:2", "--delta", "40", "--wall-friction", "10",
+      "--method", "fast-only", "--out", "OUT/new/a.csv"], "method 'fast-only'"),
 ]
 
 
@@ -306,3 +310,57 @@ def test_sweep_table_prints_no_theta_star_without_a_zone(capsys):
                  "2", "--delta", "40", "--half-angle", "30"]) == 0
     rows = capsys.readouterr().out.splitlines()[2:4]
     assert rows[0].split()[2] == "none" and float(rows[1].split()[2]) < 30
+
+
+DESIGN = ["--delta", "40", "--wall-friction", "23", "--half-angle", "35"]
+JSON_COMMANDS = {
+    "size": ["size", *DESIGN, "--method", "fast", "--order", "1"],
+    "solve": ["solve", *DESIGN, "--points", "5"],
+    "stagnant": ["stagnant", *DESIGN],
+    "massflow": ["massflow", "--delta", "40", "--wall-friction", "23", "--half-angle", "35"],
+    "design": ["design", "--delta", "40", "--wall-friction", "20", "--density", "800", "--half-angle", "30",
+               "--outlet-diameter", "0.3", "--height", "2", "--insert-height", "0.5", "--method", "fast"],
+    "full": ["full", *DESIGN, "--N", "8", "--tops", "series1,jenike", "--no-exponents"],
+}
+
+
+@pytest.mark.parametrize("command", sorted(JSON_COMMANDS))
+def test_every_json_output_carries_the_status_keys(command, capsys):
+    """status, status_name, answered_by and attempts on every command's --json, with their types."""
+    code = main(JSON_COMMANDS[command] + ["--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert {"status", "status_name", "answered_by", "attempts"} <= set(out), sorted(out)
+    assert code == 0 and out["status"] == 0 and out["status_name"] == "OK"
+    assert isinstance(out["answered_by"], str) and out["answered_by"]
+    assert isinstance(out["attempts"], list) and out["attempts"]
+
+
+def test_design_method_is_the_sizing_method(capsys):
+    """design --method has size's choices and meaning: it is the insert sizing's method."""
+    assert main(JSON_COMMANDS["design"][:-2] + ["--method", "shooting", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["answered_by"] == "shooting" and out["sizing"]["method"] == "shooting"
+    with pytest.raises(SystemExit) as stop:
+        main(["design", "--method", "bogus"])
+    assert stop.value.code == 2 and "invalid choice: 'bogus'" in capsys.readouterr().err
+
+
+def test_method_choices_agree_with_what_each_command_accepts(capsys):
+    """Each command's --method offers what its task accepts, and its help names every choice it offers."""
+    from hoppercas.ladder import METHODS
+    from hoppercas.tasks.massflow import METHODS as MASSFLOW_METHODS
+
+    offered = {"size": METHODS, "design": METHODS, "sweep": METHODS, "atlas": METHODS,
+               "solve": ("auto", "nlp", "shooting"), "stagnant": ("auto", "nlp", "shooting"),
+               "massflow": MASSFLOW_METHODS}
+    for command, methods in offered.items():
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "--method {" + ",".join(methods) + "}" in text, command
+        for method in methods:
+            assert f"{method}:" in text or f"{method} (default)" in text, (command, method)
+    for command in ("bench", "export", "build", "full"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        assert "--method" not in capsys.readouterr().out, command

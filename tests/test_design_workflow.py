@@ -393,3 +393,16 @@ def test_command_line_only_names_the_missing_flag(capsys):
     assert "give a TOML design file or the design's flags" in capsys.readouterr().err
     assert main(["design", "--delta", "40", "--density", "800"]) == 2
     assert "material.wall_friction (deg; flag --wall-friction) is required" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["bogus", None, 3, "FAST"])
+def test_check_design_refuses_an_unknown_method_before_any_work(method, monkeypatch):
+    monkeypatch.setattr(design_check, "mass_flow_check", lambda design: pytest.fail("work started"))
+    with pytest.raises(ValueError, match="^method must be one of auto, fast, nlp, shooting, fast-only"):
+        check_design(load_design(SAMPLE), method=method)
+
+
+def test_check_design_sizes_by_the_given_method():
+    check = check_design(load_design(SAMPLE), method="shooting")
+    assert check.status == Status.OK and check.sizing.answered_by == "shooting"
+    assert check.insert.base_diameter == pytest.approx(0.5082, rel=1e-3)

@@ -1,6 +1,6 @@
 """The designer's check of a hopper with an insert, in physical units.
 
-``check_design(design)`` answers, for a :class:`~hoppercas.model.si.Design`:
+``check_design(design, method="auto")`` answers, for a :class:`~hoppercas.model.si.Design`:
 
 1. does the bare hopper discharge in mass flow (θW against the mass-flow limit θ_max)?
 2. the insert by Johanson's criterion, without and with the first-order correction, in metres:
@@ -8,6 +8,10 @@
    the wall;
 3. whether the flow between insert and wall has a stagnant zone (θ*);
 4. normal and shear stress on the insert and the hopper wall, in kPa, at a few heights.
+
+``method`` is the insert sizing's method, with the meaning it has in
+:func:`hoppercas.tasks.sizing.size_insert` (and ``hoppercas size --method``); the stagnant zone and
+the wall stresses are solved by their own defaults.
 
 Everything is computed by the library in its scaled units, through the one conversion
 :func:`hoppercas.model.si.to_paper`; docs/design.md derives the geometry and the scaling.
@@ -241,11 +245,11 @@ class DesignCheck(StatusResult):
         }
 
 
-def _size(material, hopper):
-    """The one call into the sizing task: the default ladder, with the expansion to order 2 (its error bar)."""
+def _size(material, hopper, method):
+    """The one call into the sizing task: ``method``'s ladder, with the expansion to order 2 (its error bar)."""
     from hoppercas.tasks.sizing import size_insert
 
-    return size_insert(material, hopper, method="auto", order=2)
+    return size_insert(material, hopper, method=method, order=2)
 
 
 def _r_star(result, order):
@@ -259,27 +263,43 @@ def _best_order(result):
     return None
 
 
-def check_design(design: Design) -> DesignCheck:
+def check_design(design: Design, method: str = "auto") -> DesignCheck:
     """Run the designer's whole check on ``design`` (module docstring).
+
+    Parameters
+    ----------
+    design : Design
+        The design in physical units.
+    method : {"auto", "fast", "nlp", "shooting", "fast-only"}, optional
+        The insert sizing's method (:data:`hoppercas.ladder.METHODS`), as in
+        :func:`hoppercas.tasks.sizing.size_insert`; default ``"auto"``.
+
+    Returns
+    -------
+    DesignCheck
 
     Raises
     ------
     ValueError
-        For a design whose insert does not fit the hopper (its apex above the top, or its bottom
-        edge below the outlet).
+        For a design that is not a :class:`~hoppercas.model.si.Design`, an unknown ``method``, or a
+        design whose insert does not fit the hopper (its apex above the top, or its bottom edge below
+        the outlet).
     """
+    from hoppercas.ladder import METHODS
     from hoppercas.methods.shooting import solve_shooting
     from hoppercas.tasks.stagnant import stagnant_zone
 
     if not isinstance(design, Design):
         raise ValueError(f"design must be a hoppercas.model.si.Design, got {type(design).__name__}")
+    if not isinstance(method, str) or method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     mass_flow = mass_flow_check(design)
     warnings, diagnostics = [], {}
     if design.insert.a is not None:
         problem = to_paper(design)
     else:
         # r*/a does not depend on a: size the dimensionless problem, then place the insert.
-        unit = _size(*unit_scale_problem(design))
+        unit = _size(*unit_scale_problem(design), method)
         diagnostics["unit_scale_sizing"] = unit
         order = _best_order(unit)
         if order is None:
@@ -291,7 +311,7 @@ def check_design(design: Design) -> DesignCheck:
                             f"undefined ({unit.message})")
         problem = to_paper(design, _r_star(unit, order) / unit.hopper.a)
         diagnostics["placement_order"] = order
-    sizing = _size(problem.material, problem.hopper)
+    sizing = _size(problem.material, problem.hopper, method)
     inserts = {}
     for order in (0, 1):
         r_star, r_wall = _r_star(sizing, order), getattr(sizing, f"r_wall_order{order}")
