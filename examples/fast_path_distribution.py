@@ -3,9 +3,11 @@
 For every design the reference (shooting, CVODES rtol 1e-12) is computed, then the fast path
 (hoppercas.methods.fast.FastSizing, one compiled call) from a neighbouring design's solution
 (Phi - 0.2 deg): min-of-repeats time per warm sizing on one core (the machine may be shared),
-the status, and the relative W/R error.  Prints one line per design, the summary against
-issue 14's targets, and (with --plot out.png) the sorted time distribution.  Takes a few minutes
-(the references).  docs/sizing.md quotes its output.
+the status, and the relative W/R error.  Prints one line per design, the summary against the
+fast path's targets (hoppercas.bench_fast.TARGETS: at least 95 % of the designs answered by the fast
+path, warm time per sizing at most 0.3 ms median, 1 ms at the 95th percentile and 2 ms worst, and a
+relative W/R error of at most 1e-8), and (with --plot out.png) the sorted time distribution.  Takes
+a few minutes (the references).  docs/sizing.md quotes its output.
 """
 
 import argparse

@@ -14,8 +14,10 @@ CasADi's own ``jit`` option recompiles in every process.  Here two keys find a c
   key: the old sidecar is never read again, the graph is rebuilt, and its C is compiled unless the
   content-addressed library of the same C exists already.
 
-The cache directory is ``$HOPPERCAS_CACHE_DIR``, else ``~/.cache/hoppercas`` (a temporary
-directory if neither is writable).  Libraries and sidecars are written next to their final path
+The cache directory (:func:`cache_directory`) is ``$HOPPERCAS_CACHE_DIR``, else
+``$XDG_CACHE_HOME/hoppercas``, else ``~/.cache/hoppercas``: the first of them that is set (an unset
+or empty variable is skipped, and ``$XDG_CACHE_HOME`` must be an absolute path) and writable, else a
+temporary directory.  Libraries and sidecars are written next to their final path
 and renamed into place, so another process never reads a half-written file.
 """
 
