@@ -161,3 +161,101 @@ def test_order2_cost_measures_every_answered_design():
     assert np.mean(cost["settings"]["FastSizing warm"]["reused"]) > 0.8
     assert not cost["settings"]["FastSizing cold"]["reused"][cost["designs"].index("grid_delta40_mu0.3_tw40")]
     assert format_order2_cost(cost).splitlines()[0].startswith("setting")
+
+
+def test_hard_designs_are_seeded_and_hold_the_near_delta_ones():
+    from hoppercas.bench_hard import hard_designs, problem_designs
+
+    designs = hard_designs(n_random=12, near_delta=3, seed=5, problems=False)
+    assert [n for n, *_ in designs] == [n for n, *_ in hard_designs(n_random=12, near_delta=3, seed=5, problems=False)]
+    near = [(m, h) for name, m, h in designs if name.startswith("near")]
+    assert len(designs) == 12 and len(near) == 3
+    assert all(0.01 <= m.delta - m.wall_friction <= 0.2 for m, _ in near)
+    assert all(20 <= m.delta <= 55 and 0 <= m.wall_friction <= m.delta and 10 <= h.half_angle <= 50
+               for _, m, h in designs)
+    problems = problem_designs()
+    names = {n for n, *_ in problems}
+    assert len(problems) >= 40 and {"hard_small_delta", "grid_delta40_mu0.3_tw40"} <= names
+    assert len({(repr(m), repr(h)) for _, m, h in problems}) == len(problems)  # each design once
+    with pytest.raises(ValueError, match="near_delta"):
+        hard_designs(n_random=2, near_delta=3)
+
+
+def test_hard_distribution_rows_targets_and_report_on_three_designs():
+    """Three designs (a typical one, a failing one, one near Phi = delta): the rows, the summary, the
+    targets and the list of designs the fast path did not answer (no time is asserted)."""
+    from hoppercas.bench_hard import (format_hard, hard_distribution, hard_markdown, hard_targets, not_fast_rows,
+                                      summarize)
+    from hoppercas.model.parameters import Hopper, Material
+
+    designs = [("typical", Material(40, mu=0.2), Hopper(30)), ("none", Material(5, wall_friction=2), Hopper(30)),
+               ("near", Material(30, wall_friction=29.95), Hopper(30))]
+    d = hard_distribution(designs, repeats=1)
+    by = {r["name"]: r for r in d["rows"]}
+    assert d["designs"] == 3 and set(by) == {"typical", "none", "near"}
+    assert by["typical"]["status"] == "OK" and by["typical"]["answered_by"] == "fast"
+    assert by["typical"]["error"] is not None and by["typical"]["error"] <= 1e-8
+    assert by["none"]["status"] == by["none"]["reference"] == "NO_SOLUTION" and by["none"]["error"] is None
+    assert all(r["cpu_s"] >= 0 and r["agrees"] for r in d["rows"])
+    assert d["solvable"] == 2 and d["statuses"]["NO_SOLUTION"] == 1 and sum(d["statuses"].values()) == 3
+    assert d["fast_share"] == d["fast_answered"] / 2
+    assert d["worst_cpu_s"] == max(r["cpu_s"] for r in d["rows"]) >= d["p99_cpu_s"] >= d["median_cpu_s"]
+    rest = not_fast_rows(d)
+    assert "none" in [r["name"] for r in rest] and "typical" not in [r["name"] for r in rest]
+    text, md = format_hard(d), hard_markdown(d)
+    assert all(r["name"] in text and f"`{r['name']}`" in md for r in rest)
+    verdicts = [t["met"] for t in hard_targets(d)]
+    assert len(verdicts) == 3
+    # the verdicts follow the numbers
+    slow = summarize([{**r, "cpu_s": 1.5} for r in d["rows"]])
+    assert not hard_targets(slow)[0]["met"] and "1.500 s" in hard_targets(slow)[0]["measured"]
+    off = summarize([{**r, "answered_by": "nlp"} if r["name"] == "typical" else r for r in d["rows"]])
+    assert off["fast_share"] <= 0.5 and not hard_targets(off)[1]["met"]
+
+
+def test_fresh_process_cpu_row_and_target():
+    """The fresh-process CPU of a cheap command (``--help``), one run: the difference of the medians;
+    the target's verdict follows it (no time is asserted)."""
+    from hoppercas.bench_hard import fresh_process_cpu, fresh_targets, format_fresh
+
+    d = fresh_process_cpu(repeats=1, command=("--help",))
+    assert d["command"] == "hoppercas --help" and len(d["command_cpu_s"]) == len(d["import_cpu_s"]) == 1
+    assert d["cpu_s"] == d["command_median_s"] - d["import_median_s"] and d["import_median_s"] > 0
+    assert "hoppercas --help" in format_fresh(d)
+    [t] = fresh_targets({**d, "cpu_s": 0.5, "met": False})
+    assert not t["met"] and "0.500 s" in t["measured"] and "<= 0.3 s" in t["target"]
+
+
+def test_markdown_report_has_its_header_and_keeps_the_prose_around_its_markers(tmp_path):
+    from hoppercas.bench import format_targets, write_markdown
+    from hoppercas.bench_hard import summarize
+    from hoppercas.bench_report import BEGIN, END, BenchRun, machine_info
+
+    rows_in = [{"name": "a", "delta": 40.0, "phi": 23.0, "theta_w": 35.0, "a": 1.0, "status": "OK",
+                "answered_by": "fast", "reference": "OK", "cpu_s": 2e-4, "calls": 3, "error": 1e-11, "agrees": True},
+               {"name": "b_near", "delta": 30.0, "phi": 29.9, "theta_w": 30.0, "a": 1.0, "status": "OK",
+                "answered_by": "nlp", "reference": "OK", "cpu_s": 0.8, "calls": 1, "error": 2e-10, "agrees": True}]
+    d = summarize(rows_in)
+    fresh = {"command": "hoppercas size", "command_cpu_s": [0.4], "import_cpu_s": [0.35], "command_median_s": 0.4,
+             "import_median_s": 0.35, "cpu_s": 0.05, "cold_runs": [], "target_s": 0.3, "met": True, "repeats": 1}
+    rows = BenchRun([_row("auto", 1e-3, 1e-9, "fast path (method='auto')"),
+                     BenchRow("fresh_process", "auto", "hoppercas size", "typical", 0.0, 0.05, None, None, extra=fresh),
+                     BenchRow("hard_distribution", "auto", "2 designs", "set", 0.0, d["median_cpu_s"], d["worst_error"],
+                              None, extra=d)], machine_info(), "a test", 60.0, 50.0)
+    text = format_targets(rows)
+    assert "[met] hoppercas size in a fresh process" in text
+    assert "[NOT met] share answered by the fast path itself >= 99%" in text and "b_near" in text
+    path = tmp_path / "bench.md"
+    path.write_text(f"# Title\n\nprose before\n\n{BEGIN}\nstale\n{END}\n\nprose after\n")
+    write_markdown(rows, path)
+    out = path.read_text()
+    assert out.startswith("# Title\n\nprose before\n") and out.rstrip().endswith("prose after")
+    assert "stale" not in out and out.count(BEGIN) == out.count(END) == 1
+    m = machine_info()
+    assert " UTC" in out and m["cpu"] in out and f"Python {m['python']}" in out and f"CasADi {m['casadi']}" in out
+    assert "load average at the start" in out and "a test" in out
+    assert "| `b_near` | 30.000 | 29.900 | 30.00 | OK | nlp | OK | 800.0 |" in out and "`a`" not in out
+    assert "issue" not in out.lower()
+    fresh_file = tmp_path / "new.md"  # no markers: the file is the report
+    write_markdown(list(rows), fresh_file)
+    assert fresh_file.read_text().startswith(BEGIN) and "unknown" in fresh_file.read_text()

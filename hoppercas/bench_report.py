@@ -1,0 +1,112 @@
+"""The bench's rows as a markdown report: when and where they were measured, the targets, the table.
+
+:func:`write_markdown` writes the report to a file.  Where the file already holds the markers
+:data:`BEGIN` … :data:`END`, only the text between them is replaced, so that hand-written prose
+around them stays; otherwise the file becomes the report.
+"""
+
+from __future__ import annotations
+
+import datetime
+import os
+import platform
+
+__all__ = ["BEGIN", "END", "machine_info", "format_machine", "bench_markdown", "write_markdown", "BenchRun"]
+
+#: The markers around the generated part of a markdown file.
+BEGIN = "<!-- generated: hoppercas.bench.write_markdown; the text up to the closing marker is overwritten -->"
+END = "<!-- /generated -->"
+
+
+class BenchRun(list):
+    """The rows of one bench run (a list of :class:`~hoppercas.bench.BenchRow`) with what the
+    report's header says of it: ``machine`` (:func:`machine_info` at the start), ``kind`` (which
+    bench), ``wall_s`` and ``cpu_s`` (of the whole run, this process)."""
+
+    def __init__(self, rows=(), machine=None, kind="", wall_s=None, cpu_s=None):
+        super().__init__(rows)
+        self.machine, self.kind, self.wall_s, self.cpu_s = machine, kind, wall_s, cpu_s
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.lower().startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine() or "unknown"
+
+
+def _version(module) -> str:
+    import importlib
+
+    try:
+        return importlib.import_module(module).__version__
+    except ImportError:
+        return "not installed"
+
+
+def machine_info() -> dict:
+    """Where and when: UTC date-time, CPU model, cores, OS, Python and library versions, load average."""
+    try:
+        load = tuple(round(v, 2) for v in os.getloadavg())
+    except OSError:
+        load = None
+    return {"utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
+            "cpu": _cpu_model(), "cores": os.cpu_count(), "os": f"{platform.system()} {platform.release()}",
+            "python": platform.python_version(), "casadi": _version("casadi"), "numpy": _version("numpy"),
+            "scipy": _version("scipy"), "load_average": load}
+
+
+def format_machine(m: dict) -> str:
+    load = ", ".join(f"{v:.2f}" for v in m["load_average"]) if m.get("load_average") else "unknown"
+    return (f"{m['cpu']}, {m['cores']} cores, {m['os']}; Python {m['python']}, CasADi {m['casadi']}, numpy "
+            f"{m['numpy']}, scipy {m['scipy']}; load average at the start {load} (1, 5, 15 min)")
+
+
+def bench_markdown(rows) -> str:
+    """The report of ``rows`` (a :class:`BenchRun` or a plain list), between the markers."""
+    from hoppercas.bench import format_table, format_targets
+    from hoppercas.bench_hard import format_fresh, hard_markdown
+
+    machine = getattr(rows, "machine", None)
+    kind = getattr(rows, "kind", "") or "a bench run"
+    when = machine["utc"] if machine else "unknown"
+    wall, cpu = getattr(rows, "wall_s", None), getattr(rows, "cpu_s", None)
+    took = f"; it took {wall / 60:.1f} min wall, {cpu / 60:.1f} min CPU in the bench's process" if wall and cpu else ""
+    lines = [BEGIN, "", "## Measured", "",
+             f"- **What**: {kind}{took}.",
+             f"- **When**: {when} (the start of the run).",
+             f"- **Where**: {format_machine(machine) if machine else 'unknown'}.",
+             "- Times on a shared machine are noisy; CPU times (the fresh-process and hard-design rows) less "
+             "so than wall times (the other rows).", "",
+             "### Targets", "", "```text", format_targets(rows, with_lists=False), "```", ""]
+    fresh = [r for r in rows if r.task == "fresh_process"]
+    if fresh:
+        lines += ["### A fresh process", "", format_fresh(fresh[0].extra) + ".", ""]
+    hard = [r for r in rows if r.task == "hard_distribution"]
+    if hard:
+        lines += ["### The hard-design distribution", "", hard_markdown(hard[0].extra), ""]
+    lines += ["### The table", "", "```text", format_table(rows), "```", "", END]
+    return "\n".join(lines) + "\n"
+
+
+def write_markdown(rows, path) -> str:
+    """Write :func:`bench_markdown` of ``rows`` to ``path`` (between the markers where the file has them)."""
+    from hoppercas.files import atomic_write
+
+    path = os.fspath(path)
+    block = bench_markdown(rows)
+    text = block
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as fh:
+            old = fh.read()
+        start, end = old.find(BEGIN), old.find(END)
+        if start >= 0 and end > start:
+            text = old[:start] + block.rstrip("\n") + old[end + len(END):]
+            if not text.endswith("\n"):
+                text += "\n"
+    atomic_write(path, text)
+    return path
