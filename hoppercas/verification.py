@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 
@@ -86,7 +86,7 @@ def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: floa
     theta = np.asarray(solution.theta, dtype=float)
     states = solution.states[[solution.state_names.index(k) for k in names]]
     theta_w = solution.hopper.theta_w_rad
-    s_all = (theta + theta_w) / (2 * theta_w)
+    s_all = geometry.s_of_theta(theta, theta_w)
     picked = np.unique(np.round(np.linspace(0, theta.size - 1, min(intervals, theta.size - 1) + 1)).astype(int))
     p = parameter_vector(solution.material, solution.hopper)
     try:
@@ -118,8 +118,8 @@ def _trace_piecewise(fields: FieldSolution, r0, family, order, kind):
     names = ("sigma0", "psi0", "w", "z")[:4 if order == 1 else 2]
     stress = fields.states[[fields.state_names.index(n) for n in names]]
     theta_w = fields.hopper.theta_w_rad
-    s_nodes = (np.asarray(fields.theta) + theta_w) / (2 * theta_w)
-    F = chunk_integrator(name, 1e-12)
+    s_nodes = geometry.s_of_theta(np.asarray(fields.theta), theta_w)
+    F = chunk_integrator(name, TOLERANCES["cvodes_rtol"])
     p = parameter_vector(fields.material, fields.hopper)
     ln_r = float(np.log(r0))
     for j in range(s_nodes.size - 1):

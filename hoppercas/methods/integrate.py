@@ -16,7 +16,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import HoppercasError
 from hoppercas.methods import deadline
 from hoppercas.methods.deadline import OutOfTime
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.model.stages import stage
 from hoppercas.model.equations import DELTA, THETA_W
 
@@ -94,7 +94,7 @@ def last_reached(stage_name: str, xa, p, rtol: float = DEFAULT_RTOL, pieces: int
         try:
             x = call_integrator(lambda: F(x0=x, p=np.concatenate([p, [k * ds, ds]]))["xf"])[0].ravel()
         except IntegrationFailure:
-            return math.degrees(-theta_w + 2 * theta_w * k * ds), x
+            return math.degrees(geometry.theta_of_s(k * ds, theta_w)), x
     return None
 
 

@@ -23,7 +23,7 @@ from hoppercas._quiet import quiet_stderr
 from hoppercas.methods import deadline
 from hoppercas.methods.integrate import IntegrationFailure, interval_defects
 from hoppercas.methods.transcription import MultipleShooting, Transcription
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import STAGE_NAMES, initial_guess as stage_initial_guess, stage, stages_for
 from hoppercas.results import FieldSolution, velocity_singularity
@@ -336,7 +336,7 @@ def _assemble(material, hopper, solved, states, tr, p, free, failure, diag, warm
     st = tr.stage
     s = tr.s_at(p)
     theta_w = float(p[THETA_W])
-    rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / (2 * theta_w)
+    rates = equations.mapped(st.rhs, s.size)(s[None, :], states, p).full() / geometry.dtheta_ds(theta_w)
     stages_solved = ("order0", "order1", "velocity") if st.name == "monolithic" else tuple(solved)
     bc = {}
     for name in stages_solved:
@@ -345,7 +345,7 @@ def _assemble(material, hopper, solved, states, tr, p, free, failure, diag, warm
         bc[name] = sub.bc(states[:n, 0], states[:n, -1], p, free.get(name, np.zeros(sub.n_free))).full().ravel()
     status, message = (Status.OK, "converged") if failure is None else failure
     return FieldSolution(method="nlp", status=status, message=message, material=material, hopper=hopper,
-                         stages=stages_solved, theta=-theta_w + 2 * theta_w * s, states=states, rates=rates,
+                         stages=stages_solved, theta=geometry.theta_of_s(s, theta_w), states=states, rates=rates,
                          state_names=st.states, bc_residuals=bc, diagnostics=diag,
                          free={k: np.asarray(v, dtype=float) for k, v in free.items()}, warm_start=warm,
                          last_iterate=last_iterate)

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.results import FieldSolution, velocity_singularity
@@ -311,8 +311,8 @@ def assemble_fields(material, hopper, solved, states, p, failure, diagnostics):
     nodes = states.shape[1]
     s_nodes = np.linspace(0.0, 1.0, nodes)
     theta_w = float(p[THETA_W])
-    theta = -theta_w + 2 * theta_w * s_nodes
-    rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / (2 * theta_w)
+    theta = geometry.theta_of_s(s_nodes, theta_w)
+    rates = equations.mapped(last.rhs, nodes)(s_nodes[None, :], states, p).full() / geometry.dtheta_ds(theta_w)
     bc = {}
     for name in solved:
         n = stage(name).n_states

@@ -11,7 +11,8 @@ test oracle, ``tests/oracle_order01.py``).  The module holds
 * the wall value ψ_w of (3.6), the order-0 condition (3.16), the friction condition (2.12) and the
   velocity conditions (3.18) with the flux normalisation of v_r⁰;
 * the characteristic slopes (4.4)–(4.6) of a stress at a point;
-* the insert's geometry (r_top, R, W, W/R from r*);
+* the insert's geometry (r_top, R, W, W/R from r*) re-exported from :mod:`hoppercas.model.geometry`,
+  where it is stated;
 * :func:`functions`: orders 0 and 1 as named CasADi Functions in the stages' state layout, taken
   from the generic derivation.
 
@@ -20,9 +21,9 @@ Units: ρ = g = 1 (stresses are in units of ρ g × length).  All angles are rad
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
+
+from hoppercas.model.geometry import insert_geometry, r_top  # noqa: F401 (re-exported)
 
 __all__ = [
     "PARAMETER_NAMES",
@@ -132,24 +133,6 @@ def velocity_bc(xva, xvb):
 
 CHARACTERISTIC_KINDS = ("stress", "velocity")
 FAMILIES = ("downstream", "upstream")
-
-
-def r_top(theta_w_rad, a):
-    """Distance from O of the insert's top (its vertex, on the axis) along θ1: a / sin θW (floats or CasADi)."""
-    if isinstance(theta_w_rad, (ca.SX, ca.MX, ca.DM)) or isinstance(a, (ca.SX, ca.MX, ca.DM)):
-        return a / ca.sin(theta_w_rad)
-    return float(a) / math.sin(float(theta_w_rad))
-
-
-def insert_geometry(r_star, theta_w_rad, a):
-    """(R, W, W/R) of the insert whose bottom edge is at r* on θ1: floats or CasADi expressions.
-
-    R = a − r* sin θW (base radius), W = 2 r* sin θW (horizontal gap to the wall).
-    """
-    s = ca.sin(theta_w_rad)
-    R = a - r_star * s
-    W = 2 * r_star * s
-    return R, W, W / R
 
 
 def characteristic_slopes(r, theta, x0, x1, p, kind, order):

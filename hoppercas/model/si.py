@@ -21,6 +21,8 @@ import numbers
 import tomllib
 from dataclasses import MISSING, dataclass, fields
 
+from hoppercas.model import geometry
+from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.parameters import Hopper, Material
 
 __all__ = ["Design", "DesignMaterial", "DesignHopper", "InsertPlacement", "PaperProblem", "InsertPosition",
@@ -338,7 +340,7 @@ def to_paper(design: Design, r_star_over_a: float | None = None) -> PaperProblem
         if r_star_over_a is None:
             raise ValueError("r_star_over_a is needed to place an insert given by its bottom-edge height")
         if isinstance(r_star_over_a, bool) or not isinstance(r_star_over_a, numbers.Real) or \
-                not 0 < r_star_over_a < 1 / math.sin(h.theta_w_rad):
+                not 0 < r_star_over_a < geometry.r_top(h.theta_w_rad, 1.0):
             raise ValueError(f"r_star_over_a must lie in (0, 1/sin(half_angle)), got {r_star_over_a!r}")
         a = (design.insert.height + h.outlet_diameter / (2 * tan)) / (r_star_over_a * cos + 1 / tan)
         _check_apex(h, a)
@@ -393,9 +395,9 @@ def insert_position(problem: PaperProblem, r_star: float, r_wall: float) -> Inse
     """Place the insert of a sizing (r*, r_w in metres along the rays from O) in the hopper."""
     tw = problem.hopper.theta_w_rad
     s, c, a, z0 = math.sin(tw), math.cos(tw), problem.a, problem.o_height
-    radius, gap = a - r_star * s, 2 * r_star * s
-    return InsertPosition(r_star=r_star, r_wall=r_wall, base_radius=radius, gap=gap, W_over_R=gap / radius,
-                          bottom_height=z0 + r_star * c, apex_height=z0 + a / s * c,
+    radius, gap, ratio = geometry.insert_geometry(r_star, tw, a)
+    return InsertPosition(r_star=r_star, r_wall=r_wall, base_radius=radius, gap=gap, W_over_R=ratio,
+                          bottom_height=z0 + r_star * c, apex_height=z0 + geometry.r_top(tw, a) * c,
                           wall_point_height=z0 + r_wall * c, wall_point_radius=a + r_wall * s)
 
 

@@ -12,7 +12,8 @@ alongside), but only its own blocks are unknown.  Monolithic variants make
 every block unknown.
 
 All stages use the normalised angle ``s ∈ [0, 1]``, θ = θ1 + s (θ2 − θ1) with
-θ1 = −θW, θ2 = θW, so that θW may be a parameter or even a decision variable.
+θ1 = −θW, θ2 = θW (:func:`hoppercas.model.geometry.theta_of_s`), so that θW may be a parameter
+or even a decision variable.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from hoppercas.model import equations, expansion
+from hoppercas.model import equations, expansion, geometry
 from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top",
@@ -86,13 +87,9 @@ class Stage:
 # Blocks: states, free scalars, right-hand side and boundary conditions
 # ---------------------------------------------------------------------------
 
-def _theta_of_s(s, p):
-    return -p[THETA_W] + 2 * p[THETA_W] * s
-
-
 def r_top(p):
-    """Distance of the insert's top (its vertex, on the axis) from O along θ1: a / sin θW (floats or CasADi)."""
-    return equations.r_top(p[THETA_W], p[A_SCALE])
+    """:func:`hoppercas.model.geometry.r_top` of a parameter vector ``p`` (floats or CasADi)."""
+    return geometry.r_top(p[THETA_W], p[A_SCALE])
 
 
 def _blocks():
@@ -330,14 +327,14 @@ def _build(name: str) -> Stage:
     p = ca.SX.sym("p", N_PARAMETERS)
     x, xa, xb = ca.SX.sym("x", n), ca.SX.sym("xa", n), ca.SX.sym("xb", n)
     v = ca.SX.sym("v", len(free))
-    theta = _theta_of_s(s, p)
+    theta = geometry.theta_of_s(s, p[THETA_W])
 
     def split(vec):
         return {b: vec[sl] for b, sl in slices.items()}
 
     # The equation Functions are called (not the expression builders): their
     # arguments here are expressions (θ(s), slices of x), not pure symbols.
-    dx_ds = 2 * p[THETA_W] * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
+    dx_ds = geometry.dtheta_ds(p[THETA_W]) * ca.vertcat(*[blocks[b]["rhs"](theta, split(x), p) for b in block_names])
     # Blocks repeat sub-expressions (the order-1 rhs needs the order-0 rhs, the slopes the stresses):
     # common-subexpression elimination makes every integrator step cheaper.
     dx_ds = ca.cse(dx_ds)
@@ -410,7 +407,7 @@ def initial_guess(st: Stage, s, p) -> tuple:
             psi1, psi2 = equations.psi_wall(p[DELTA], p[MU_INSERT]), equations.psi_wall(p[DELTA], p[MU_HOPPER])
             values[i] = -psi1 + (psi1 + psi2) * s
         elif name == "v_r0":
-            values[i] = -1.0 / (2 * p[THETA_W])
+            values[i] = -1.0 / geometry.dtheta_ds(p[THETA_W])  # unit inflow, uniform over the gap
         elif name == "flux0":
             values[i] = -s
         elif name.startswith("ln_r_down"):

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from hoppercas.model import equations, expansion
+from hoppercas.model import equations, expansion, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, sizing_upto_stage_name, stage,
                                     stages_for)
@@ -347,7 +347,7 @@ def _check_order(st, states, theta, p, kind, k, r_star, hopper):
     ln_r = states[rows]
     if not np.all(np.isfinite(ln_r)):
         return None, f"the order-{k} characteristics are not finite"
-    s = (np.asarray(theta) + p[THETA_W]) / (2 * p[THETA_W])
+    s = geometry.s_of_theta(np.asarray(theta), p[THETA_W])
     margins = equations.mapped(st.margins, s.size)(s[None, :], states, p).full()
     margins = margins[[st.margin_states.index(n) for n in names]]
     for i, family in enumerate(("downstream", "upstream")):
@@ -355,7 +355,7 @@ def _check_order(st, states, theta, p, kind, k, r_star, hopper):
         if np.any(bad):
             j = int(np.argmax(bad))
             return None, describe_breakdown(kind, family, k, math.degrees(theta[j]), math.exp(ln_r[i, j]))
-    R = hopper.a - r_star * math.sin(hopper.theta_w_rad)
+    R = geometry.base_radius(r_star, hopper.theta_w_rad, hopper.a)
     if not (r_star > 0 and R > 0):
         return None, f"no admissible insert at order {k}: r* = {r_star:.6g}, R = a - r* sin thetaW = {R:.6g}"
     return float(math.exp(ln_r[0, -1])), None
@@ -391,13 +391,13 @@ def _trace_downstream(name, known, p, kind, k, pieces=64):
     st = stage(name)
     row = st.states.index(f"ln_r_down{k}")
     margin_row = st.margin_states.index(f"ln_r_down{k}")
-    ln_top = math.log(float(p[A_SCALE]) / math.sin(float(p[THETA_W])))
+    ln_top = math.log(geometry.r_top(float(p[THETA_W]), float(p[A_SCALE])))
     x = np.concatenate([known, [ln_top, ln_top]])
     F = _tracer(name, f"ln_r_up{k}")
     theta_w = float(p[THETA_W])
     for j in range(pieces + 1):
         s = j / pieces
-        theta_deg = math.degrees(-theta_w + 2 * theta_w * s)
+        theta_deg = math.degrees(geometry.theta_of_s(s, theta_w))
         margin = float(st.margins(s, x, p)[margin_row])
         if not margin > ADMISSIBLE_MARGIN:
             return "breakdown", describe_breakdown(kind, "downstream", k, theta_deg, math.exp(x[row]))
@@ -420,7 +420,7 @@ def _trace_downstream(name, known, p, kind, k, pieces=64):
 def _stress_term_ratios(fields, hopper, orders, K):
     """max_θ r_top^k |T^k| / |T^0| per order (None where the order's stress is unavailable)."""
     theta_deg = np.degrees(fields.theta)
-    r_top = hopper.a / math.sin(hopper.theta_w_rad)
+    r_top = hopper.r_top
 
     def norm(T):
         return np.sqrt(T[0] ** 2 + 2 * T[1] ** 2 + T[2] ** 2 + T[3] ** 2)
@@ -445,7 +445,7 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
             return [(None, None, None, undefined)] * (K + 1), fields, diag
     stress_orders, _ = _blocks_available(fields, K)
     p = parameter_vector(material, hopper)
-    ln_top = math.log(hopper.a / math.sin(hopper.theta_w_rad))
+    ln_top = math.log(hopper.r_top)
     guess_r = math.exp(ln_top - 1.0)
     per_order = []
     for k in range(K + 1):

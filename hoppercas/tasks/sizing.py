@@ -36,8 +36,8 @@ from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
 from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
-from hoppercas.model import equations
-from hoppercas.model.equations import insert_geometry
+from hoppercas.model import equations, geometry
+from hoppercas.model.geometry import insert_geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import initial_guess, sizing_stage_name, stage
 from hoppercas.results import FieldSolution
@@ -229,7 +229,7 @@ def _check_curves(states, st, theta, p, kind, orders, margins=None):
     curve_names = [f"ln_r_{short}{order}" for order in orders for _, short in families]
     ln_r = states[[st.states.index(n) for n in curve_names]]
     if margins is None:
-        s = (np.asarray(theta) + p[THETA_W]) / (2 * p[THETA_W])
+        s = geometry.s_of_theta(np.asarray(theta), p[THETA_W])
         margins = equations.mapped(st.margins, s.size)(s[None, :], states, p).full()
     margins = margins[[st.margin_states.index(n) for n in curve_names]]
     theta_deg = np.degrees(theta)

@@ -8,7 +8,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import geometry
 from hoppercas.model.equations import A_SCALE, THETA_W
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 from hoppercas.tolerances import TOLERANCES
@@ -43,7 +43,7 @@ def _attempt_checks(st, nodes, nodes_coarse, rates_ds, p):
     node_estimate = ca.vertcat(*[ca.mmax(ca.fabs(difference[i, :])) for i in range(st.n_states)]) / ESTIMATE_DIVISOR
     growth = ca.fabs(difference[:, 1:] - difference[:, :-1])
     local_error = ca.vertcat(*[ca.mmax(growth[:, j]) for j in range(growth.shape[1])]).T / ESTIMATE_DIVISOR
-    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / (2 * p[THETA_W])
+    rates = ca.horzcat(rates_ds, st.rhs(1, nodes[:, -1], p)) / geometry.dtheta_ds(p[THETA_W])
     return node_estimate, local_error, rates
 
 
@@ -93,8 +93,8 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     wall_coarse = nodes_coarse[walls, -1]
     node_estimate, local_error, rates = _attempt_checks(st, nodes, nodes_coarse, rates_ds, p)
     theta_w, a = p[THETA_W], p[A_SCALE]
-    R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
-    ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
+    R_fine, _, ratio_fine = geometry.insert_geometry(r_fine, theta_w, a)
+    ratio_coarse = geometry.w_over_r(r_coarse, theta_w, a)
     estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
     # The curves' estimate: the largest |Δ ln r|/15 of either curve of an order anywhere along it,
     # times d(W/R)/d ln r* = (W/R) a / R — how far W/R would move if r* were off by that much.
@@ -103,7 +103,7 @@ def attempt_function(kind: str, steps: int, export: bool = False):
             for order in (0, 1) for family, short in (("downstream", "down"), ("upstream", "up"))}
     curve_estimate = ca.vertcat(*[ca.fmax(node_estimate[rows[(order, "downstream")]],
                                           node_estimate[rows[(order, "upstream")]]) for order in (0, 1)])
-    curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
+    curve_estimate = curve_estimate * ca.fabs(geometry.w_over_r_log_derivative(ratio_fine, R_fine, a))
     # The fine grid's values are returned: their error is what the estimates estimate (Richardson
     # extrapolation is usually better, but not on a grid whose half-step solve is pre-asymptotic).
     r_star, ratio = r_fine, ratio_fine
@@ -221,7 +221,7 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
         res_fine = ca.vertcat(one("residual_fine")[:n_rows_in], res_rest)
         it_fine = ca.vertcat(iterations1[:first], it_rest)
         nodes, all_stages = _stack_rows(nodes1, nodes_rest), _stack_rows(stages1, stages_rest)
-        rates_ds = _stack_rows(one("rates")[:n_in, :steps] * (2 * p[THETA_W]), rates_rest)
+        rates_ds = _stack_rows(one("rates")[:n_in, :steps] * geometry.dtheta_ds(p[THETA_W]), rates_rest)
         again = _chain_solve_from(kind, steps // 2, "coarse", k, first)
         symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
         previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
@@ -244,11 +244,11 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     psi = st.states.index("psi0")
     max_abs_psi0 = ca.fmax(ca.mmax(ca.fabs(nodes[psi, :])), ca.mmax(ca.fabs(all_stages[psi, :])))
     theta_w, a = p[THETA_W], p[A_SCALE]
-    R_fine, _, ratio_fine = equations.insert_geometry(r_fine, theta_w, a)
-    ratio_coarse = equations.insert_geometry(r_coarse, theta_w, a)[2]
+    R_fine, _, ratio_fine = geometry.insert_geometry(r_fine, theta_w, a)
+    ratio_coarse = geometry.w_over_r(r_coarse, theta_w, a)
     estimate = ca.fabs(ratio_fine - ratio_coarse) / ESTIMATE_DIVISOR
     curve_estimate = ca.fmax(node_estimate[rows["downstream"]], node_estimate[rows["upstream"]])
-    curve_estimate = curve_estimate * ca.fabs(ratio_fine * a / R_fine)
+    curve_estimate = curve_estimate * ca.fabs(geometry.w_over_r_log_derivative(ratio_fine, R_fine, a))
     # The downstream curve starts at the insert's top and does not depend on r*_k (an initial-value
     # problem, integrated once): where it leaves its admissible range, order k is undefined
     # whatever Newton on r*_k did, so this is checked before that Newton's convergence.

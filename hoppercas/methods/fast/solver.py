@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.model.equations import THETA_W
 from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.methods.fast.codes import OK
@@ -121,7 +121,7 @@ class FastSizing:
         if out["homotopy"]:
             reason += " (after the homotopy in wall friction)"
         ok = status == OK
-        theta = -p[THETA_W] + 2 * p[THETA_W] * out["grid"]
+        theta = geometry.theta_of_s(out["grid"], p[THETA_W])
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (NAN2, NAN2)
         W_over_R = out["W_over_R"] if ok else NAN2
         higher = ()
@@ -163,7 +163,7 @@ class FastSizing:
             status=status, reason=reason, r_star=r_star if ok else math.nan, r_wall=r_wall if ok else math.nan,
             W_over_R=W_over_R if ok else math.nan, estimate=max(estimate, curve_estimate), relative_estimate=relative,
             unknowns=unknowns, grid=grid,
-            theta=theta_below.copy() if reused else -p[THETA_W] + 2 * p[THETA_W] * grid,
+            theta=theta_below.copy() if reused else geometry.theta_of_s(grid, p[THETA_W]),
             nodes=nodes, rates=rates, curves_r=curves_r,
             iterations=dict(zip(names["iteration_names"], iterations.astype(int).tolist())),
             steps=steps, regrades=regrades, attempts=int(attempts), residual=residual, min_margin=min_margin,

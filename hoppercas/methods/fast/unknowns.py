@@ -6,6 +6,7 @@ import functools
 
 import casadi as ca
 
+from hoppercas.model import geometry
 from hoppercas.model.equations import A_SCALE, THETA_W
 from hoppercas.model.stages import N_PARAMETERS, sizing_order_stage_name, sizing_stage_name, stage, stages_for
 from hoppercas.methods.fast.settings import MAX_ITERATIONS
@@ -181,7 +182,7 @@ def default_guess(p):
     σ⁰(θ1) = 1 (ρ g a units); order 1 zero (linear: any start); the upstream curves of both
     orders from one e-fold below the insert's top.
     """
-    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
+    ln_top = ca.log(geometry.r_top(p[THETA_W], p[A_SCALE]))
     return ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)
 
 
@@ -189,6 +190,6 @@ def _default_unknowns(chain: tuple, p):
     """The shooting unknowns of ``chain`` from the boundary values alone (:func:`default_guess`, for any
     chain): ln σ⁰(θ1) = 0, the linear blocks' zero (one step solves them from any start), every
     upstream curve from one e-fold below the insert's top."""
-    ln_top = ca.log(p[A_SCALE] / ca.sin(p[THETA_W]))
+    ln_top = ca.log(geometry.r_top(p[THETA_W], p[A_SCALE]))
     return ca.vertcat(*[ln_top - 1 if state.startswith("ln_r_up") else 0
                         for name in chain for state in shooting_unknowns(name)])
