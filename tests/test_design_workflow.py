@@ -308,7 +308,7 @@ def test_bad_design_files_exit_2_with_one_line(tmp_path, capsys, case):
 def test_missing_file_and_bad_output_directory_exit_2_before_any_work(tmp_path, capsys, monkeypatch):
     assert main(["design", str(tmp_path / "none.toml")]) == 2
     assert "cannot read the design file" in capsys.readouterr().err
-    monkeypatch.setattr(design_check, "check_design", lambda design: pytest.fail("work started"))
+    monkeypatch.setattr(design_check, "check_design", lambda design, **kw: pytest.fail("work started"))
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert main(["design", SAMPLE, "--out", str(blocker)]) == 2
