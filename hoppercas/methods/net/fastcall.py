@@ -11,7 +11,10 @@ __all__ = ["Buffered", "compiled"]
 
 class Buffered:
     """``fn`` with preallocated dense argument and result arrays; ``f(*args)`` returns the results as
-    arrays of the outputs' shapes (copies).  All inputs and outputs must be dense."""
+    arrays of the outputs' shapes (copies).  All inputs and outputs must be dense.
+
+    The lowest-overhead use (a scalar loop): write into :attr:`inputs` (flat, column-major), call
+    :meth:`evaluate`, read :attr:`outputs` (flat; overwritten by the next evaluation)."""
 
     def __init__(self, fn):
         self.fn = fn
@@ -25,6 +28,17 @@ class Buffered:
             self._buf.set_arg(i, memoryview(a))
         for i, r in enumerate(self._res):
             self._buf.set_res(i, memoryview(r))
+
+    @property
+    def inputs(self):
+        return self._args
+
+    @property
+    def outputs(self):
+        return self._res
+
+    def evaluate(self):
+        self._eval()
 
     def __call__(self, *args):
         for a, x in zip(self._args, args):

@@ -143,7 +143,8 @@ _FUNCTIONS: dict = {}
 
 
 def functions(with_source: bool = False) -> dict:
-    """Named SX Functions: ``coef`` (ρ, θ, u, P[, s]) → coefficients; ``interior`` (L, U, P) → node;
+    """Named SX Functions: ``coef`` (ρ, θ, u, P[, s]) → coefficients; ``slopes`` (ρ, θ, u, P[, s]) →
+    (κ₋, κ₊); ``interior`` (L, U, P) → node;
     ``insert`` (U, P) → node on θ1; ``hopper`` (L, P) → node on θ2; ``stress`` (ρ, θ, u, P) → T (4),
     ``residual`` (ρ, θ, u, u_ρ, u_θ, P) → E (2).  With ``with_source`` every Function takes the
     manufactured-solution source's parameters ``S`` (6,) after P (see :func:`manufactured_source`)."""
@@ -163,8 +164,12 @@ def functions(with_source: bool = False) -> dict:
     coef = ca.Function("net_coef", [rho, theta, u, P] + extra,
                        list(coefficients(rho, theta, u, P, src(rho, theta))),
                        ["rho", "theta", "u", "P"] + ["S"] * with_source, ["km", "kp", "gm", "hm", "gp", "hp"])
+    km_, kp_ = coefficients(rho, theta, u, P, src(rho, theta))[:2]
     T, _, _ = stress(u, ca.exp(rho), theta, P)
     fns = {"coef": coef,
+           "slopes": ca.Function("net_slopes" + "_s" * with_source, [rho, theta, u, P] + extra,
+                                 [ca.vertcat(km_, kp_)], ["rho", "theta", "u", "P"] + ["S"] * with_source,
+                                 ["k"]),
            "stress": ca.Function("net_stress", [rho, theta, u, P], [ca.vertcat(*T)], ["rho", "theta", "u", "P"],
                                  ["T"]),
            "residual": ca.Function("net_residual", [rho, theta, u, ur, ut, P] + extra,

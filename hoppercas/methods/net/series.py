@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from hoppercas.methods.net.fastcall import Buffered, compiled
 from hoppercas.model import equations
 from hoppercas.model.expansion import Series, equation_terms
 from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
@@ -176,6 +177,8 @@ class SeriesField:
     p : (5,) ndarray, the project's parameter vector
     bc_residual : float
         Largest boundary residual (3.16), (2.12) at θ2 over the orders.
+    T_nodes : (4, K+1, n+1) ndarray or None
+        T^k at the nodes (:meth:`coefficients` there), computed by :func:`solve_series`.
     """
 
     order: int
@@ -185,6 +188,7 @@ class SeriesField:
     dX: np.ndarray = field(repr=False)
     p: np.ndarray = field(repr=False)
     bc_residual: float = math.nan
+    T_nodes: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def coefficients(self, theta):
         """T^k (4, K+1, m) at θ (radians, (m,))."""
@@ -199,7 +203,7 @@ class SeriesField:
         """Cubic splines of T^k(θ) (4 (K+1) rows) through the RK4 nodes: evaluated without CasADi."""
         from scipy.interpolate import CubicSpline
 
-        C = self.coefficients(self.theta)  # (4, K+1, n+1)
+        C = self.coefficients(self.theta) if self.T_nodes is None else self.T_nodes  # (4, K+1, n+1)
         return CubicSpline(self.theta, C.reshape(-1, self.theta.size), axis=1)
 
     def stress(self, r, theta, order=None):
@@ -213,29 +217,49 @@ class SeriesField:
         return np.einsum("ikm,km->im", C[:, :K + 1, :], powers)
 
 
+_NUMERIC: dict = {}
+
+
+def _numeric(K: int, c_chi: float):
+    """Compiled, buffered numeric Functions of order K: the RK4 sweep (its inputs mapped over the steps),
+    T at one point, and T and the rates on the n + 1 nodes of the sweep."""
+    key = (int(K), float(c_chi))
+    if key not in _NUMERIC:
+        fns = closure_series_functions(K, c_chi)
+        tag = f"{c_chi:g}".replace(".", "_")
+        nodes = RK4_STEPS + 1
+        _NUMERIC[key] = {
+            "sweep": Buffered(compiled(fns["sweep"])),
+            "T": Buffered(compiled(fns["T"])),
+            "T_nodes": Buffered(compiled(fns["T"].map(f"closure{tag}_T{K}_nodes", "serial", nodes, [2], []))),
+            "rhs_nodes": Buffered(compiled(fns["rhs"].map(f"closure{tag}_rhs{K}_nodes", "serial", nodes, [2], []))),
+        }
+    return _NUMERIC[key]
+
+
 def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int = 30) -> SeriesField:
     """Solve the closure series to order K for the project's parameter vector ``p``.
 
     ``sigma0_start``: a start for σ⁰(θ1) (the order-0 problem is closure-independent).  Raises
-    ``RuntimeError`` if the order-0 secant does not converge.
+    ``RuntimeError`` if the order-0 secant does not converge.  The trial sweeps of order k integrate
+    orders 0 … k only (the equations of order k involve no higher order).
     """
     p = np.asarray(p, dtype=float)
-    fns = closure_series_functions(K, c_chi)
-    from hoppercas.methods.net.fastcall import compiled
-
-    sweep, Tfun = compiled(fns["sweep"]), fns["T"]
     tw = float(p[THETA_W])
     n = RK4_STEPS
     h = 2 * tw / n
     grid = -tw + h * np.arange(n)
+    steps_h, steps_p = np.full(n, h), np.repeat(p[:, None], n, axis=1)
     delta, mu1, mu2 = float(p[DELTA]), float(p[MU_INSERT]), float(p[MU_HOPPER])
     psi1 = -float(equations.psi_wall(delta, mu1))
     psi2 = float(equations.psi_wall(delta, mu2))
     nx = 2 * K + 2
 
-    def run(x0):
-        xs = sweep(x0, grid[None, :], h, p).full()
-        return np.hstack([np.asarray(x0).reshape(-1, 1), xs])
+    def run(x0, k=K):
+        """States of orders 0 … k on the n + 1 nodes from x0 (their first 2k + 2 entries)."""
+        x0 = np.asarray(x0[:2 * k + 2], dtype=float)
+        xs = _numeric(k, c_chi)["sweep"](x0, grid, steps_h, steps_p)[0]
+        return np.hstack([x0.reshape(-1, 1), xs])
 
     # order 0: secant on σ⁰(θ1) so that ψ⁰(θ2) = ψ_w (3.16)
     x0 = np.zeros(nx)
@@ -243,7 +267,7 @@ def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int 
 
     def f0(s):
         x0[0] = s
-        xs = run(x0)
+        xs = run(x0, 0)
         return xs[1, -1] - psi2
 
     a, fa = sigma0_start, f0(sigma0_start)
@@ -262,8 +286,10 @@ def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int 
     # orders 1 … K: the wall traction at θ1 is affine in (w_k, z_k); one free scalar per order, fixed at θ2.
     resid_max = abs(fb)
     for k in range(1, K + 1):
+        Tk_of = _numeric(k, c_chi)["T"]
+
         def traction(x, theta, mu, side):
-            Tk = Tfun(theta, x, p).full()[:, k]
+            Tk = Tk_of(theta, x[:2 * k + 2], p)[0][:, k]
             return Tk[1] + side * mu * Tk[2]
 
         xa = x0.copy()
@@ -281,13 +307,16 @@ def solve_series(p, K: int, c_chi: float, sigma0_start: float, *, max_iter: int 
         for t in (0.0, 1.0):
             xa = x0.copy()
             xa[2 * k:2 * k + 2] = base + t * direction
-            ends.append(traction(run(xa)[:, -1], tw, mu2, +1))
+            ends.append(traction(run(xa, k)[:, -1], tw, mu2, +1))
         t = -ends[0] / (ends[1] - ends[0])
         x0[2 * k:2 * k + 2] = base + t * direction
     xs = run(x0)
-    dX = equations.mapped(fns["rhs"], n + 1)(np.append(grid, tw)[None, :], xs, p).full()
+    num = _numeric(K, c_chi)
+    nodes = np.append(grid, tw)
+    dX = num["rhs_nodes"](nodes, xs, p)[0]
+    T_nodes = num["T_nodes"](nodes, xs, p)[0].reshape(4, n + 1, K + 1).transpose(0, 2, 1)
     for k in range(1, K + 1):
-        Tk = Tfun(tw, xs[:, -1], p).full()[:, k]
+        Tk = T_nodes[:, k, -1]
         resid_max = max(resid_max, abs(Tk[1] + mu2 * Tk[2]) / max(1e-300, np.max(np.abs(Tk))))
-    return SeriesField(order=K, c_chi=float(c_chi), theta=np.append(grid, tw), X=xs, dX=dX, p=p,
-                       bc_residual=float(resid_max))
+    return SeriesField(order=K, c_chi=float(c_chi), theta=nodes, X=xs, dX=dX, p=p, bc_residual=float(resid_max),
+                       T_nodes=T_nodes)

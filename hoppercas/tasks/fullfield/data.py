@@ -118,6 +118,30 @@ class SeriesDatum:
             psi += self.amplitude * math.sin(self.mode * math.pi * (theta + self.theta_w) / (2 * self.theta_w))
         return 0.5 * (T[0] + T[2]), psi
 
+    def polynomial_at(self, theta, powers):
+        """At each θ of ``theta`` ((m,)), the coefficients of T_rr, T_rθ, T_θθ in r^1 … r^powers ((3, powers,
+        m); zero above the order) and the additive ψ perturbation ((m,)), by :meth:`scalar`'s table."""
+        x = (theta - self._th0) / self._dth
+        i = np.clip(x.astype(int), 0, self.TABLE - 2)
+        w = x - i
+        C = np.zeros((3, powers, theta.size))
+        C[:, :self.order + 1] = self._C[:3, :, i] * (1 - w) + self._C[:3, :, i + 1] * w
+        add = (self.amplitude * np.sin(self.mode * math.pi * (theta + self.theta_w) / (2 * self.theta_w))
+               if self.amplitude else np.zeros(theta.size))
+        return C, add
+
+    def points(self, r, theta):
+        """(σ, ψ) at points ((m,) arrays): :meth:`scalar` vectorised (the same table and arithmetic)."""
+        x = (theta - self._th0) / self._dth
+        i = np.clip(x.astype(int), 0, self.TABLE - 2)
+        w = x - i
+        powers = r[None, :] ** self._powers[:, None]  # (K+1, m)
+        T = np.einsum("ikm,km->im", self._C[:, :, i] * (1 - w) + self._C[:, :, i + 1] * w, powers)
+        psi = 0.5 * np.arctan2(-T[1], -0.5 * (T[0] - T[2]))
+        if self.amplitude:
+            psi = psi + self.amplitude * np.sin(self.mode * math.pi * (theta + self.theta_w) / (2 * self.theta_w))
+        return 0.5 * (T[0] + T[2]), psi
+
     def __call__(self, r, theta):
         sigma, psi = in_plane(self.series.stress(r, theta, self.order))
         if self.amplitude:
@@ -135,6 +159,9 @@ class JenikeDatum:
     def scalar(self, r, theta):
         s, p = self(np.array([r]), np.array([theta]))
         return float(s[0]), float(p[0])
+
+    def points(self, r, theta):
+        return self(r, theta)
 
     def __call__(self, r, theta):
         r, theta = np.atleast_1d(np.asarray(r, float)), np.atleast_1d(np.asarray(theta, float))

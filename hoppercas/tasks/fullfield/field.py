@@ -9,15 +9,16 @@ docs/fullfield.md §3–§4.
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 
 from hoppercas.methods.net import local
+from hoppercas.methods.net import top as net_top
 from hoppercas.methods.net.fastcall import Buffered, compiled
 from hoppercas.methods.net.march import Net, march
 from hoppercas.model import equations
@@ -36,31 +37,27 @@ DEFAULT_RC = 0.4
 COLUMNS_PER_INTERVAL = 4
 
 
-@functools.lru_cache(maxsize=1)
-def _slopes_fn():
-    rho, theta, u, P = ca.SX.sym("rho"), ca.SX.sym("theta"), ca.SX.sym("u", 2), ca.SX.sym("P", local.N_P)
-    km, kp = local.coefficients(rho, theta, u, P)[:2]
-    return ca.Function("net_slopes", [rho, theta, u, P], [ca.vertcat(km, kp)])
-
-
 def net_slopes(rho, theta, sigma, psi, P):
     """(κ₋, κ₊) of the full system at points (arrays)."""
     rho, theta = np.atleast_1d(rho), np.atleast_1d(theta)
-    fn = equations.mapped(_slopes_fn(), rho.size)
+    fn = equations.mapped(local.functions()["slopes"], rho.size)
     k = fn(rho[None, :], theta[None, :], np.vstack([sigma, psi]), P).full()
     return k[0], k[1]
 
 
 @functools.lru_cache(maxsize=None)
+def _top_steps(chunk):
+    return Buffered(compiled(net_top.series_top_steps(chunk)))
+
+
+@functools.lru_cache(maxsize=None)
 def buffered(name):
-    """Buffered (low-overhead), compiled numeric versions of the net's Functions (``"slopes"`` or a name
-    of :func:`hoppercas.methods.net.local.functions`)."""
-    if name == "slopes":
-        return Buffered(compiled(_slopes_fn()))
+    """Buffered (low-overhead), compiled numeric versions of the net's Functions (a name of
+    :func:`hoppercas.methods.net.local.functions`)."""
     return Buffered(compiled(local.functions()[name]))
 
 
-def _top_curve(data, P, r_c, theta_w, N, refine=4):
+def _top_curve(data, P, r_c, theta_w, N, refine=4, compiled_steps=True):
     """Nodes (4, N+1) on the downstream characteristic from (r_c, θ1), with the top data on it.
 
     Data on a characteristic carry one free function: ψ is the datum's (corrected linearly in θ so that
@@ -68,6 +65,8 @@ def _top_curve(data, P, r_c, theta_w, N, refine=4):
     the − compatibility relation g₋·du + h₋ dθ = 0; the curve itself from dρ/dθ = κ₋.  Heun's method on
     ``refine`` N steps in θ.  The nodes are placed uniformly in μ = ∫ (κ₊ − κ₋) dθ along the curve, the
     spacing that makes the net of the planar radial field exactly self-similar (docs/fullfield.md).
+    ``compiled_steps``: with a series datum the steps run in compiled chunks (:mod:`hoppercas.methods.net.top`),
+    the same arithmetic as the Python loop that serves every other datum.
     """
     coef = buffered("coef")
     M = refine * N
@@ -85,21 +84,35 @@ def _top_curve(data, P, r_c, theta_w, N, refine=4):
     sig[0] = data.scalar(r_c, th[0])[0]
     psi[0] = w1
     u = np.empty(2)
-    for i in range(M):
-        d = th[i + 1] - th[i]
-        u[0], u[1] = sig[i], psi[i]
-        km0, kp0, g0, h0 = coef(rho[i], th[i], u, P)[:4]
-        km0, kp0, h0, g0 = km0[0, 0], kp0[0, 0], h0[0, 0], g0.ravel()
-        gap[i] = kp0 - km0
-        rp = rho[i] + d * km0
-        pp = psi_at(rp, i + 1) + (1 - s_of[i + 1]) * shift1
-        u[0], u[1] = sig[i] - (g0[1] * (pp - psi[i]) + h0 * d) / g0[0], pp
-        km1, _, g1, h1 = coef(rp, th[i + 1], u, P)[:4]
-        km, g, h = (km0 + km1[0, 0]) / 2, (g0 + g1.ravel()) / 2, (h0 + h1[0, 0]) / 2
-        rho[i + 1] = rho[i] + d * km
-        psi[i + 1] = psi_at(rho[i + 1], i + 1) + (1 - s_of[i + 1]) * shift1
-        sig[i + 1] = sig[i] - (g[1] * (psi[i + 1] - psi[i]) + h * d) / g[0]
-        G[i], H[i] = g, h
+    if compiled_steps and hasattr(data, "polynomial_at"):
+        # the datum is a polynomial in r at each θ: the steps in compiled chunks (methods/net/top.py)
+        chunk = 16 if M % 16 == 0 else refine
+        fn = _top_steps(chunk)
+        C, add = data.polynomial_at(th[1:], net_top.POWERS)
+        cols = np.vstack([th[:-1], th[1:], C.reshape(3 * net_top.POWERS, M, order="F"), add + (1 - s_of[1:]) * shift1])
+        P_in = np.repeat(np.asarray(P, dtype=float)[:, None], chunk, axis=1)
+        x = np.array([rho[0], sig[0], psi[0]])
+        for c in range(0, M, chunk):
+            states, extra = fn(x, cols[:, c:c + chunk], P_in)
+            rho[c + 1:c + chunk + 1], sig[c + 1:c + chunk + 1], psi[c + 1:c + chunk + 1] = states
+            gap[c:c + chunk], G[c:c + chunk], H[c:c + chunk] = extra[0], extra[1:3].T, extra[3]
+            x = states[:, -1]
+    else:
+        for i in range(M):
+            d = th[i + 1] - th[i]
+            u[0], u[1] = sig[i], psi[i]
+            km0, kp0, g0, h0 = coef(rho[i], th[i], u, P)[:4]
+            km0, kp0, h0, g0 = km0[0, 0], kp0[0, 0], h0[0, 0], g0.ravel()
+            gap[i] = kp0 - km0
+            rp = rho[i] + d * km0
+            pp = psi_at(rp, i + 1) + (1 - s_of[i + 1]) * shift1
+            u[0], u[1] = sig[i] - (g0[1] * (pp - psi[i]) + h0 * d) / g0[0], pp
+            km1, _, g1, h1 = coef(rp, th[i + 1], u, P)[:4]
+            km, g, h = (km0 + km1[0, 0]) / 2, (g0 + g1.ravel()) / 2, (h0 + h1[0, 0]) / 2
+            rho[i + 1] = rho[i] + d * km
+            psi[i + 1] = psi_at(rho[i + 1], i + 1) + (1 - s_of[i + 1]) * shift1
+            sig[i + 1] = sig[i] - (g[1] * (psi[i + 1] - psi[i]) + h * d) / g[0]
+            G[i], H[i] = g, h
     # the hopper end: ψ to its wall root, the correction spread linearly in θ, σ re-summed from the
     # stored compatibility coefficients (their change with the correction is second order)
     shift2 = float(buffered("hopper_psi")(rho[M], P)[0][0, 0]) - psi[M]
@@ -179,26 +192,21 @@ class FullField(StatusResult):
     def _net_at(self, rho, theta):
         """(σ, ψ) from the net at points below the top curve ((m,) each; NaN below the last row)."""
         th, g = self._grid
-        M = th.size
         x = (theta - th[0]) / (th[1] - th[0])
-        m = np.clip(np.floor(x).astype(int), 0, M - 2)
+        m = np.clip(np.floor(x).astype(int), 0, th.size - 2)
         w = x - m
         prof = g[:, :, m] * (1 - w) + g[:, :, m + 1] * w  # (3, rows, npts)
-        rows = prof.shape[1]
-        sigma = np.full(rho.shape, np.nan)
-        psi = np.full(rho.shape, np.nan)
-        for k in range(rho.size):
-            col = prof[0, :, k]
-            # rows descend: col decreasing; find j with col[j] >= ρ > col[j+1]
-            j = int(np.searchsorted(-col, -rho[k], side="right")) - 1
-            if j < 0:
-                j = 0
-            if j >= rows - 1:
-                continue
-            t = (col[j] - rho[k]) / (col[j] - col[j + 1])
-            sigma[k] = (prof[1, j, k] * (1 - t) + prof[1, j + 1, k] * t) * math.exp(rho[k])
-            psi[k] = prof[2, j, k] * (1 - t) + prof[2, j + 1, k] * t
-        return sigma, psi
+        rows, cols = prof.shape[1], np.arange(rho.size)
+        col = prof[0]
+        # rows descend (ρ decreasing down each column): j with col[j] >= ρ > col[j+1]
+        j = np.maximum(np.count_nonzero(col >= rho[None, :], axis=0) - 1, 0)
+        inside = j < rows - 1
+        j = np.minimum(j, rows - 2)
+        c0, c1 = col[j, cols], col[j + 1, cols]
+        t = (c0 - rho) / (c0 - c1)
+        sigma = (prof[1, j, cols] * (1 - t) + prof[1, j + 1, cols] * t) * np.exp(rho)
+        psi = prof[2, j, cols] * (1 - t) + prof[2, j + 1, cols] * t
+        return np.where(inside, sigma, np.nan), np.where(inside, psi, np.nan)
 
     def _below_top(self, rho, theta):
         top = self.net
@@ -213,34 +221,51 @@ class FullField(StatusResult):
 
     def at_log(self, rho, theta):
         """(σ, ψ) at points (ρ = ln r, θ in radians) ((m,) each): :meth:`field` without the conversions."""
-        rho, theta = np.atleast_1d(rho), np.atleast_1d(theta)
-        below = self._below_top(rho, theta)
-        sigma = np.full(rho.shape, np.nan)
-        psi = np.full(rho.shape, np.nan)
-        if np.any(below):
-            sigma[below], psi[below] = self._net_at(rho[below], theta[below])
-        if np.any(~below):
-            s, p = self.datum(np.exp(rho[~below]), theta[~below])
-            sigma[~below], psi[~below] = s, p
-        return sigma, psi
+        return self.points(np.atleast_1d(rho), np.atleast_1d(theta))[:2]
 
-    def at_point(self, rho, theta):
-        """(σ, ψ) at one point (floats; NaN outside the net): the fast path of :meth:`field` for tracing."""
-        top = self.net
-        if rho > np.interp(theta, top.theta[0], top.rho[0]):
-            return self.datum.scalar(math.exp(rho), theta)
+    def points(self, rho, theta):
+        """(σ, ψ, below) at points (ρ = ln r, θ in radians) ((m,) arrays): the net below the top curve, the
+        datum above it (``below``: in the net), NaN below the net.  What Johanson's curves are traced through."""
+        below = self._below_top(rho, theta)
+        if below.all():
+            return (*self._net_at(rho, theta), below)
+        sigma, psi = self.datum.points(np.exp(rho), theta)
+        if below.any():
+            s, p = self._net_at(rho[below], theta[below])
+            sigma, psi = sigma.copy(), psi.copy()
+            sigma[below], psi[below] = s, p
+        return sigma, psi, below
+
+    @functools.cached_property
+    def _point_tables(self):
         th, g = self._grid
-        x = (theta - th[0]) / (th[1] - th[0])
-        m = min(max(int(x), 0), th.size - 2)
+        grid = np.ascontiguousarray(g.transpose(2, 0, 1))  # (M, 3, rows): one column per θ
+        grid[:, 0, :] *= -1  # −ρ, ascending down the rows
+        return th[0], th[1] - th[0], th.size, grid, self.net.theta[0].tolist(), self.net.rho[0].tolist()
+
+    def point(self, rho, theta):
+        """(σ, ψ, below) at one point (floats): :meth:`points` for the tracer's scalar loop."""
+        th0, dth, M, grid, top_th, top_rho = self._point_tables
+        i = bisect.bisect_right(top_th, theta) - 1
+        if i < 0:
+            top = top_rho[0]
+        elif i >= len(top_th) - 1:
+            top = top_rho[-1]
+        else:
+            top = top_rho[i] + (theta - top_th[i]) * (top_rho[i + 1] - top_rho[i]) / (top_th[i + 1] - top_th[i])
+        if rho > top:
+            return (*self.datum.scalar(math.exp(rho), theta), False)
+        x = (theta - th0) / dth
+        m = min(max(int(x), 0), M - 2)
         w = x - m
-        prof = g[:, :, m] * (1 - w) + g[:, :, m + 1] * w
+        prof = grid[m] * (1 - w) + grid[m + 1] * w
         col = prof[0]
-        j = max(int(np.searchsorted(-col, -rho, side="right")) - 1, 0)
+        j = max(int(col.searchsorted(-rho, side="right")) - 1, 0)
         if j >= col.size - 1:
-            return math.nan, math.nan
-        t = (col[j] - rho) / (col[j] - col[j + 1])
+            return math.nan, math.nan, True
+        t = (rho + col[j]) / (col[j] - col[j + 1])
         return ((prof[1, j] * (1 - t) + prof[1, j + 1] * t) * math.exp(rho),
-                prof[2, j] * (1 - t) + prof[2, j + 1] * t)
+                prof[2, j] * (1 - t) + prof[2, j + 1] * t, True)
 
     def stress(self, r, theta_deg):
         """(T_rr, T_rθ, T_θθ, T_φφ) (4, m) at points (r, θ°) under the closure."""

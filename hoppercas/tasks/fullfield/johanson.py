@@ -18,7 +18,7 @@ from hoppercas.methods.net.march import Net
 from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, require_problem
 from hoppercas.tasks.fullfield.data import CLOSURES, TopDatum, datum
-from hoppercas.tasks.fullfield.field import FullField, buffered, net_parameters
+from hoppercas.tasks.fullfield.field import buffered, net_parameters
 
 __all__ = ["johanson", "W_over_R_of", "series_W_over_R", "CHARACTERISTICS", "TRACE_STEPS_PER_INTERVAL"]
 
@@ -28,37 +28,43 @@ CHARACTERISTICS = ("net", "slip")
 TRACE_STEPS_PER_INTERVAL = 1
 
 
-def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
-    """(ρ at θ_to, net share) of the curve of ``family`` ("down"/"up") from (ρ0, θ_from): RK4 in θ (ρ NaN
-    if the curve leaves the field); the share is the fraction of steps starting below the top curve."""
-    P = ff.net.P
-    delta = float(P[local.DELTA])
+def _trace(view, rho0, theta_from, theta_to, family, kind, steps):
+    """(ρ at θ_to, net share) of the curve of ``family`` ("down"/"up") and definition ``kind`` from
+    (ρ0, θ_from): RK4 in θ (ρ NaN if the curve leaves the field); the share is the fraction of steps
+    starting below the top curve."""
+    P = view.net.P
+    eps = math.pi / 4 - float(P[local.DELTA]) / 2
     idx = 0 if family == "down" else 1
-    slopes = buffered("slopes")
-    u = np.empty(2)
+    point = view.point
+    if kind == "slip":  # (4.6)
+        def slope(rh, th):
+            s, p, below = point(rh, th)
+            if s != s:
+                return math.nan, below
+            return (-math.tan(eps + p) if idx == 0 else math.tan(eps - p)), below
+    else:
+        fn = buffered("slopes")
+        a_rho, a_theta, a_u, a_P = fn.inputs
+        a_P[:] = P
+        k = fn.outputs[0]
 
-    eps = math.pi / 4 - delta / 2
-
-    def slope(rh, th):
-        s, p = ff.at_point(rh, th)
-        if not math.isfinite(s):
-            return math.nan
-        if kind == "slip":  # (4.6)
-            return -math.tan(eps + p) if idx == 0 else math.tan(eps - p)
-        u[0], u[1] = s, p
-        return float(slopes(rh, th, u, P)[0][idx, 0])
+        def slope(rh, th):
+            s, p, below = point(rh, th)
+            if s != s:
+                return math.nan, below
+            a_rho[0], a_theta[0], a_u[0], a_u[1] = rh, th, s, p
+            fn.evaluate()
+            return float(k[idx]), below
 
     h = (theta_to - theta_from) / steps
     rh, th = rho0, theta_from
     inside = 0
-    top = ff.net if isinstance(ff, FullField) else None
     for _ in range(steps):
-        if top is not None and rh <= np.interp(th, top.theta[0], top.rho[0]):
-            inside += 1
-        k1 = slope(rh, th)
-        k2 = slope(rh + h / 2 * k1, th + h / 2)
-        k3 = slope(rh + h / 2 * k2, th + h / 2)
-        k4 = slope(rh + h * k3, th + h)
+        k1, below = slope(rh, th)
+        inside += below
+        k2 = slope(rh + h / 2 * k1, th + h / 2)[0]
+        k3 = slope(rh + h / 2 * k2, th + h / 2)[0]
+        k4 = slope(rh + h * k3, th + h)[0]
         rh = rh + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         th = th + h
         if not math.isfinite(rh):
@@ -66,20 +72,22 @@ def _trace(ff: FullField, rho0, theta_from, theta_to, family, kind, steps):
     return rh, inside / steps
 
 
-def johanson(ff: FullField, kind: str):
-    """(r*, r_wall, net share) by curves of ``kind`` ("net" or "slip") through the field; r*, r_wall None
+def johanson(view, kinds=CHARACTERISTICS) -> dict:
+    """Definition → (r*, r_wall, net share) by curves of each of ``kinds`` ("net", "slip") through the field
+    of ``view`` (a :class:`~hoppercas.tasks.fullfield.field.FullField`, or a datum alone); r*, r_wall None
     where undefined.  The net share is the fraction of the two curves' θ-steps that start below the top
     curve (in the net; the rest run through the datum)."""
-    tw = ff.hopper.theta_w_rad
-    steps = TRACE_STEPS_PER_INTERVAL * ff.net.N if isinstance(ff, FullField) else ff.net.N
-    rho_w, share_w = _trace(ff, math.log(ff.hopper.r_top), -tw, tw, "down", kind, steps)
-    if not math.isfinite(rho_w):
-        return None, None, share_w / 2
-    rho_s, share_s = _trace(ff, rho_w, tw, -tw, "up", kind, steps)
-    share = (share_w + share_s) / 2
-    if not math.isfinite(rho_s):
-        return None, math.exp(rho_w), share
-    return math.exp(rho_s), math.exp(rho_w), share
+    tw = view.hopper.theta_w_rad
+    steps = TRACE_STEPS_PER_INTERVAL * view.net.N
+    out = {}
+    for kind in kinds:
+        rho_w, share_w = _trace(view, math.log(view.hopper.r_top), -tw, tw, "down", kind, steps)
+        if not math.isfinite(rho_w):
+            out[kind] = (None, None, share_w / 2)
+            continue
+        rho_s, share_s = _trace(view, rho_w, tw, -tw, "up", kind, steps)
+        out[kind] = (math.exp(rho_s) if math.isfinite(rho_s) else None, math.exp(rho_w), (share_w + share_s) / 2)
+    return out
 
 
 def W_over_R_of(r_star, hopper):
@@ -98,11 +106,8 @@ class _DatumOnly:
         self.net = Net(N=N, theta=np.zeros((1, 1)), rho=np.zeros((1, 1)), sigma=np.zeros((1, 1)),
                        psi=np.zeros((1, 1)), P=P)
 
-    def at_log(self, rho, theta):
-        return self.datum(np.exp(rho), theta)
-
-    def at_point(self, rho, theta):
-        return self.datum.scalar(math.exp(rho), theta)
+    def point(self, rho, theta):
+        return (*self.datum.scalar(math.exp(rho), theta), False)
 
 
 def series_W_over_R(material: Material, hopper: Hopper, order: int, *, closure: str = "curvature",
@@ -117,5 +122,5 @@ def series_W_over_R(material: Material, hopper: Hopper, order: int, *, closure: 
         raise ValueError(f"characteristics must be 'slip' or 'net', got {characteristics!r}")
     data = datum(TopDatum("series", order), material, hopper, CLOSURES[closure])
     view = _DatumOnly(data, hopper, net_parameters(material, hopper, CLOSURES[closure]), steps)
-    r_star = johanson(view, characteristics)[0]
+    r_star = johanson(view, (characteristics,))[characteristics][0]
     return W_over_R_of(r_star, hopper)

@@ -19,7 +19,7 @@ from hoppercas.model.parameters import Hopper, Material
 from hoppercas.status import Attempt, Status, StatusResult
 from hoppercas.tasks.fullfield.data import DEFAULT_TOPS, DatumError, TopDatum
 from hoppercas.tasks.fullfield.field import DEFAULT_N, FullField, check_common, solve_full
-from hoppercas.tasks.fullfield.johanson import CHARACTERISTICS, W_over_R_of, johanson
+from hoppercas.tasks.fullfield.johanson import W_over_R_of, johanson
 
 __all__ = ["FullSizing", "FullSizingByDatum", "size_full", "size_one", "mode_exponent", "RC_LADDER",
            "VERDICT_PERCENT"]
@@ -164,15 +164,11 @@ def size_one(material, hopper, top, closure, r_c, N, refine=True):
         ff = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n, r_end=r_c * hopper.r_top / 4)
         if ff.net is None:
             return FullSizingByDatum(top=top, status=ff.status, message=ff.message, r_c=r_c)
-        out = {}
-        for kind in CHARACTERISTICS:
-            r_star, r_wall, share = johanson(ff, kind)
-            # the upstream curve may end below the net: march deeper once
-            if r_star is None and r_wall is not None and ff.net.ok:
-                ff = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n,
-                                r_end=r_c * hopper.r_top / 40)
-                r_star, r_wall, share = johanson(ff, kind)
-            out[kind] = (r_star, r_wall, share)
+        out = johanson(ff)
+        # an upstream curve may end below the net: march deeper once (the rows above are the same)
+        if ff.net.ok and any(r_star is None and r_wall is not None for r_star, r_wall, _ in out.values()):
+            ff = solve_full(material, hopper, top=top, closure=closure, r_c=r_c, N=n, r_end=r_c * hopper.r_top / 40)
+            out = johanson(ff)
         results[n] = (ff, out)
     ff, fine = results[grids[-1]]
     coarse = results[N][1] if refine else None
