@@ -205,25 +205,26 @@ def _wr_error(res, ref):
 
 
 def _cpu_of(fn):
-    t0 = time.process_time()
+    t0, w0 = time.process_time(), time.perf_counter()
     out = fn()
-    return time.process_time() - t0, out
+    return time.process_time() - t0, out, time.perf_counter() - w0
 
 
 def _time_design(material, hopper, repeats):
-    """(CPU s, result, calls) of ``size_insert(material, hopper)``, builds excluded."""
+    """(CPU s, result, calls, wall s) of ``size_insert(material, hopper)``, builds excluded."""
     from hoppercas.tasks.sizing import size_insert
 
     call = lambda: size_insert(material, hopper)  # noqa: E731
-    cpu, res = _cpu_of(call)
+    cpu, res, wall = _cpu_of(call)
     calls = 1
     while res.build_time_s > 0 and calls < 3:  # it built a solver: that call is not a warm one
-        cpu, res = _cpu_of(call)
+        cpu, res, wall = _cpu_of(call)
         calls += 1
     if cpu < REPEAT_BELOW_S and repeats > 1:
-        times = [cpu] + [_cpu_of(call)[0] for _ in range(repeats - 1)]
-        cpu, calls = statistics.median(times), calls + repeats - 1
-    return cpu, res, calls
+        timed = [(cpu, wall)] + [_cpu_of(call)[::2] for _ in range(repeats - 1)]
+        cpu, wall = statistics.median(t[0] for t in timed), statistics.median(t[1] for t in timed)
+        calls += repeats - 1
+    return cpu, res, calls, wall
 
 
 def hard_distribution(designs=None, repeats: int = 3, progress=None) -> dict:
@@ -241,11 +242,12 @@ def hard_distribution(designs=None, repeats: int = 3, progress=None) -> dict:
     -------
     dict
         ``rows``: per design ``name``, ``delta``, ``phi``, ``theta_w``, ``a``, ``status`` (name),
-        ``answered_by``, ``reference`` (the reference's status name), ``cpu_s``, ``error``
+        ``answered_by``, ``reference`` (the reference's status name), ``cpu_s``, ``wall_s``, ``calls``, ``error``
         (relative W/R, over the orders both give; None without), ``agrees`` (same status as the
         reference); ``designs``, ``median_cpu_s``, ``p99_cpu_s``, ``worst_cpu_s``, ``worst_design``,
         ``solvable`` (designs the reference solves), ``fast_share`` (answered by ``fast`` of them),
-        ``answered_by`` and ``statuses`` (counts), ``worst_error`` (over answers with status OK),
+        ``answered_by`` and ``statuses`` (counts), ``worst_error`` (over answers with status OK) and
+        ``worst_error_design``,
         ``disagreements`` (names whose status is not the reference's), ``targets``.
     """
     from hoppercas.tasks.sizing import size_insert
@@ -256,10 +258,10 @@ def hard_distribution(designs=None, repeats: int = 3, progress=None) -> dict:
     rows = []
     for name, material, hopper in designs:
         ref = _reference(material, hopper)
-        cpu, res, calls = _time_design(material, hopper, repeats)
+        cpu, res, calls, wall = _time_design(material, hopper, repeats)
         row = {"name": name, "delta": float(material.delta), "phi": float(material.wall_friction),
                "theta_w": float(hopper.half_angle), "a": float(hopper.a), "status": res.status.name,
-               "answered_by": res.answered_by or "none", "reference": ref.status.name, "cpu_s": cpu,
+               "answered_by": res.answered_by or "none", "reference": ref.status.name, "cpu_s": cpu, "wall_s": wall,
                "calls": calls, "error": _wr_error(res, ref) if res.success and ref.success else None,
                "agrees": res.status == ref.status}
         rows.append(row)
@@ -274,14 +276,16 @@ def summarize(rows) -> dict:
     worst = int(np.argmax(cpu)) if rows else 0
     solvable = [r for r in rows if r["reference"] == "OK"]
     fast = [r for r in solvable if r["answered_by"] == "fast"]
-    errors = [r["error"] for r in rows if r["status"] == "OK" and r["error"] is not None]
+    accepted = [r for r in rows if r["status"] == "OK" and r["error"] is not None]
+    worst_error = max(accepted, key=lambda r: r["error"]) if accepted else None
     return {"rows": list(rows), "designs": len(rows), "median_cpu_s": float(np.median(cpu)),
             "p99_cpu_s": float(np.percentile(cpu, 99)), "worst_cpu_s": float(np.max(cpu)),
             "worst_design": rows[worst]["name"] if rows else None, "solvable": len(solvable),
             "fast_answered": len(fast), "fast_share": len(fast) / len(solvable) if solvable else math.nan,
             "answered_by": dict(Counter(r["answered_by"] for r in rows)),
             "statuses": dict(Counter(r["status"] for r in rows)),
-            "worst_error": max(errors, default=math.nan),
+            "worst_error": worst_error["error"] if worst_error else math.nan,
+            "worst_error_design": f"{worst_error['name']}, by {worst_error['answered_by']}" if worst_error else None,
             "disagreements": [r["name"] for r in rows if not r["agrees"]], "targets": dict(HARD_TARGETS)}
 
 
@@ -300,13 +304,14 @@ def hard_targets(d: dict) -> list:
             {"target": f"share answered by the fast path itself >= {t['fast_share']:.0%} (hard designs, {n})",
              "measured": f"{d['fast_share']:.1%} ({share_note})", "met": bool(d["fast_share"] >= t["fast_share"])},
             {"target": f"worst relative W/R error of an accepted answer <= {t['worst_error']:g} (hard designs, {n})",
-             "measured": f"{d['worst_error']:.2g}; status as the reference's on {n - len(d['disagreements'])}/{n}",
+             "measured": f"{d['worst_error']:.2g} ({d['worst_error_design']}); status as the reference's on "
+                         f"{n - len(d['disagreements'])}/{n}",
              "met": bool(d["worst_error"] <= t["worst_error"])}]
 
 
 def _row_line(r) -> str:
     return (f"{r['name']:<48} {r['delta']:7.3f} {r['phi']:8.3f} {r['theta_w']:7.2f}  {r['status']:<17} "
-            f"{r['answered_by']:<9} {r['reference']:<17} {r['cpu_s'] * 1e3:10.2f}")
+            f"{r['answered_by']:<9} {r['reference']:<17} {r['cpu_s'] * 1e3:10.2f} {r.get('wall_s', math.nan) * 1e3:10.2f}")
 
 
 def format_hard(d: dict) -> str:
@@ -317,13 +322,14 @@ def format_hard(d: dict) -> str:
              f"median {d['median_cpu_s'] * 1e3:.2f} ms, p99 {d['p99_cpu_s'] * 1e3:.1f} ms, worst "
              f"{d['worst_cpu_s'] * 1e3:.1f} ms ({d['worst_design']})",
              f"  answered by the fast path: {d['fast_answered']}/{d['solvable']} of the designs the reference "
-             f"solves ({d['fast_share']:.1%}); worst relative W/R error of an OK answer {d['worst_error']:.2g}",
+             f"solves ({d['fast_share']:.1%}); worst relative W/R error of an OK answer {d['worst_error']:.2g} "
+             f"({d['worst_error_design']})",
              f"  statuses: {statuses}; answered by: {by}",
              f"  status other than the reference's: {', '.join(d['disagreements']) or 'none'}"]
     rest = not_fast_rows(d)
     lines.append(f"  not answered by the fast path ({len(rest)}):")
     lines.append(f"    {'name':<48} {'delta':>7} {'phi':>8} {'theta_W':>7}  {'status':<17} {'answered':<9} "
-                 f"{'reference':<17} {'CPU ms':>10}")
+                 f"{'reference':<17} {'CPU ms':>10} {'wall ms':>10}")
     lines += ["    " + _row_line(r) for r in rest]
     return "\n".join(lines)
 
@@ -337,14 +343,15 @@ def hard_markdown(d: dict) -> str:
              f"{d['worst_cpu_s'] * 1e3:.1f} ms (`{d['worst_design']}`)",
              f"- answered by the fast path itself: {d['fast_answered']} of the {d['solvable']} designs the "
              f"reference solves ({d['fast_share']:.1%})",
-             f"- worst relative W/R error of an OK answer: {d['worst_error']:.2g}",
+             f"- worst relative W/R error of an OK answer: {d['worst_error']:.2g} ({d['worst_error_design']})",
              f"- statuses: {statuses}; answered by: {by}",
              f"- status other than the reference's: {', '.join(d['disagreements']) or 'none'}", "",
              "Designs not answered by the fast path itself, slowest first:", "",
-             "| design | δ (°) | Φ (°) | θW (°) | status | answered by | reference | CPU (ms) |",
-             "|---|---:|---:|---:|---|---|---|---:|"]
+             "| design | δ (°) | Φ (°) | θW (°) | status | answered by | reference | CPU (ms) | wall (ms) |",
+             "|---|---:|---:|---:|---|---|---|---:|---:|"]
     lines += [f"| `{r['name']}` | {r['delta']:.3f} | {r['phi']:.3f} | {r['theta_w']:.2f} | {r['status']} | "
-              f"{r['answered_by']} | {r['reference']} | {r['cpu_s'] * 1e3:.1f} |" for r in not_fast_rows(d)]
+              f"{r['answered_by']} | {r['reference']} | {r['cpu_s'] * 1e3:.1f} | {r.get('wall_s', math.nan) * 1e3:.1f} |"
+              for r in not_fast_rows(d)]
     return "\n".join(lines)
 
 

@@ -234,7 +234,7 @@ def test_markdown_report_has_its_header_and_keeps_the_prose_around_its_markers(t
     rows_in = [{"name": "a", "delta": 40.0, "phi": 23.0, "theta_w": 35.0, "a": 1.0, "status": "OK",
                 "answered_by": "fast", "reference": "OK", "cpu_s": 2e-4, "calls": 3, "error": 1e-11, "agrees": True},
                {"name": "b_near", "delta": 30.0, "phi": 29.9, "theta_w": 30.0, "a": 1.0, "status": "OK",
-                "answered_by": "nlp", "reference": "OK", "cpu_s": 0.8, "calls": 1, "error": 2e-10, "agrees": True}]
+                "answered_by": "nlp", "reference": "OK", "cpu_s": 0.8, "wall_s": 0.9, "calls": 1, "error": 2e-10, "agrees": True}]
     d = summarize(rows_in)
     fresh = {"command": "hoppercas size", "command_cpu_s": [0.4], "import_cpu_s": [0.35], "command_median_s": 0.4,
              "import_median_s": 0.35, "cpu_s": 0.05, "cold_runs": [], "target_s": 0.3, "met": True, "repeats": 1}
@@ -254,7 +254,7 @@ def test_markdown_report_has_its_header_and_keeps_the_prose_around_its_markers(t
     m = machine_info()
     assert " UTC" in out and m["cpu"] in out and f"Python {m['python']}" in out and f"CasADi {m['casadi']}" in out
     assert "load average at the start" in out and "a test" in out
-    assert "| `b_near` | 30.000 | 29.900 | 30.00 | OK | nlp | OK | 800.0 |" in out and "`a`" not in out
+    assert "| `b_near` | 30.000 | 29.900 | 30.00 | OK | nlp | OK | 800.0 | 900.0 |" in out and "`a`" not in out
     assert "issue" not in out.lower()
     fresh_file = tmp_path / "new.md"  # no markers: the file is the report
     write_markdown(list(rows), fresh_file)
