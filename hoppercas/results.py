@@ -20,6 +20,9 @@ __all__ = ["FieldSolution", "hermite_interpolate", "velocity_singularity", "MAX_
 
 #: The largest output grid (``on_grid``, ``hoppercas solve --points``): 100,001 points are a few MB.
 MAX_GRID_POINTS = 100_001
+#: How far outside the walls (relative to the gap's width, radians) a query angle may lie and still be
+#: taken as on the wall: the rounding of degrees → radians, a local numeric.
+_WALL_SLACK = 1e-12
 
 
 def velocity_singularity(psi0, theta_deg):
@@ -52,7 +55,7 @@ def hermite_interpolate(x_nodes, y_nodes, dy_nodes, x):
     """
     x = np.atleast_1d(np.asarray(x, dtype=float))
     lo, hi = x_nodes[0], x_nodes[-1]
-    tol = 1e-12 * max(1.0, abs(hi - lo))
+    tol = _WALL_SLACK * max(1.0, abs(hi - lo))
     if np.any(~np.isfinite(x)) or np.any(x < lo - tol) or np.any(x > hi + tol):
         raise ValueError(
             f"theta must lie between the walls [{math.degrees(lo):.6g}, {math.degrees(hi):.6g}] deg, "

@@ -13,11 +13,15 @@ import numpy as np
 from hoppercas.model import equations, geometry
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["expansion_residuals", "fitted_slopes", "recheck_fields", "recheck_sizing", "RECHECK_TOLERANCE"]
 
-#: Independent re-check tolerance (issue: BCs and the wall-intersection condition within 1e-8).
-RECHECK_TOLERANCE = 1e-8
+#: Independent re-check tolerance: interval defects relative to max(1, |x|), the BCs, and the re-traced
+#: curves' ln r on the wall (``TOLERANCES["recheck"]``).
+RECHECK_TOLERANCE = TOLERANCES["recheck"]
+#: Residuals exactly zero (round-off) are floored at this before their logarithm is taken (a guard).
+_LOG_FLOOR = 1e-300
 
 
 def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, with_order1: bool = True,
@@ -61,11 +65,11 @@ def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, wit
 def fitted_slopes(r_values, residuals: dict) -> dict:
     """Least-squares slope of log(residual) against log(r) for each equation."""
     logr = np.log(np.asarray(r_values, dtype=float))
-    return {k: float(np.polyfit(logr, np.log(np.maximum(v, 1e-300)), 1)[0]) for k, v in residuals.items()}
+    return {k: float(np.polyfit(logr, np.log(np.maximum(v, _LOG_FLOOR)), 1)[0]) for k, v in residuals.items()}
 
 
 def recheck_fields(solution: FieldSolution, intervals: int = 32, tolerance: float = RECHECK_TOLERANCE):
-    """Independent re-check of any solver's fields: CVODES (rtol 1e-12) from node to node, and the BCs.
+    """Independent re-check of any solver's fields: CVODES (``TOLERANCES["cvodes_rtol"]``) from node to node, and the BCs.
 
     The pieces end at about ``intervals`` + 1 of the solution's own nodes, spread evenly over its
     node index (all of them where it has fewer): each piece is re-integrated from the solution's own

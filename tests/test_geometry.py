@@ -62,7 +62,8 @@ def test_insert_geometry_from_the_bottom_edge(theta_w_deg, fraction):
     assert geometry.w_over_r(r_star * 3.0, tw, a * 3.0) == pytest.approx(ratio, rel=1e-14)
     # d(W/R)/d ln r* by a central difference
     h = 1e-6
-    numeric = (geometry.w_over_r(r_star * math.exp(h), tw, a) - geometry.w_over_r(r_star * math.exp(-h), tw, a)) / (2 * h)
+    numeric = (geometry.w_over_r(r_star * math.exp(h), tw, a)
+               - geometry.w_over_r(r_star * math.exp(-h), tw, a)) / (2 * h)
     assert geometry.w_over_r_log_derivative(ratio, R, a) == pytest.approx(numeric, rel=1e-7)
 
 

@@ -19,12 +19,13 @@ from hoppercas.methods.deadline import OutOfTime
 from hoppercas.model import equations, geometry
 from hoppercas.model.stages import stage
 from hoppercas.model.equations import DELTA, THETA_W
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["IntegrationFailure", "OutOfTime", "integrate", "last_reached", "interval_defects", "locate_failure",
            "chunk_integrator", "call_integrator", "stage_dae", "cvodes_options", "validate_tolerance", "DEFAULT_RTOL"]
 
-#: CVODES relative tolerance of the reference (absolute: a tenth of it).
-DEFAULT_RTOL = 1e-12
+#: CVODES relative tolerance of the reference (absolute: a tenth of it): ``TOLERANCES["cvodes_rtol"]``.
+DEFAULT_RTOL = TOLERANCES["cvodes_rtol"]
 DEFAULT_NODES = 321
 
 

@@ -49,8 +49,8 @@ GRADED_TRANSCRIPTION = MultipleShooting(N=30, integrator="rk4", substeps=8, grad
 GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", substeps=64, grading=True)
 # The field NLPs are square (as many equations as unknowns, no objective): IPOPT's step is then
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
-_IPOPT_DEFAULTS = {"tol": 1e-12, "constr_viol_tol": 1e-12, "print_level": 0, "sb": "yes",
-                   "mu_strategy": "adaptive", "hessian_approximation": "limited-memory"}
+_IPOPT_DEFAULTS = {"tol": TOLERANCES["ipopt_tol"], "constr_viol_tol": TOLERANCES["ipopt_tol"], "print_level": 0,
+                   "sb": "yes", "mu_strategy": "adaptive", "hessian_approximation": "limited-memory"}
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,19 @@ __all__ = ["solve_shooting", "newton_stage", "assemble_fields", "Shooting", "DEF
 
 #: A converged shooting solution must meet every boundary condition to this.
 BC_TOLERANCE = TOLERANCES["shooting_bc"]
+#: Where the reference tightens CVODES to (tenfold steps; 1.5: the steps' rounding) before it gives up.
+RTOL_TIGHTEST = TOLERANCES["cvodes_rtol_tightest"]
+#: The order-0 search's range of σ⁰(θ1) (ρ g a units), beyond which no solution is taken to exist: σ⁰(θ1)
+#: ranges from about 1 to 12 on the designs of problems/, so these are many decades outside it.
+SIGMA0_RANGE = (1e-12, 1e12)
+#: The order-0 bracket [lo, hi] in σ⁰(θ1) is exhausted where hi / lo − 1 falls to this (rounding of σ⁰).
+BRACKET_RTOL = 1e-13
+#: The order-0 Newton inside the bracket stops at rounding level: |ψ⁰(θ2) − ψ_w| (radians) at most
+#: ROUNDING_RESIDUAL, or the bracket narrower than ROUNDING_WIDTH times its upper end.
+ROUNDING_RESIDUAL, ROUNDING_WIDTH = 1e-14, 1e-15
+#: A stage's Newton has converged where its largest residual is at most this times max(1, |u|): the
+#: rounding level of the map u → residual (its BC tolerance is BC_TOLERANCE, far above).
+NEWTON_ROUNDING = 1e-13
 
 
 @dataclass(frozen=True)
@@ -125,7 +138,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         hi = (sig, R, dR)
         while lo is None:
             sig /= factor
-            if sig < 1e-12:
+            if sig < SIGMA0_RANGE[0]:
                 return None, evaluations, (Status.NO_SOLUTION, f"psi0(theta2) - psi_w stays negative down to sigma0(theta1) = "
                                                f"{sig:.3g}: no order-0 solution")
             R, dR = residual(sig)
@@ -137,7 +150,7 @@ def _order0(p, rtol, nodes, max_iter=200):
         lo = (sig, R, dR)
         while hi is None:
             sig *= factor
-            if sig > 1e12:
+            if sig > SIGMA0_RANGE[1]:
                 what = ("the initial-value problem fails" if lo[1] is None
                         else f"psi0(theta2) - psi_w stays positive ({lo[1]:.3g} rad)")
                 return None, evaluations, (Status.NO_SOLUTION, f"{what} for all sigma0(theta1) up to {sig:.3g}: "
@@ -150,7 +163,7 @@ def _order0(p, rtol, nodes, max_iter=200):
     # Phase 2: while the lower end is a failure, bisect (in log σ) towards the
     # edge of the failing range, looking for R ≥ 0.
     while lo[1] is None:
-        if hi[0] / lo[0] - 1 < 1e-13:
+        if hi[0] / lo[0] - 1 < BRACKET_RTOL:
             why = locate_failure("order0", [lo[0], -psi1], p, rtol)
             return None, evaluations, (
                 Status.NO_SOLUTION, f"no order-0 solution for these parameters: for sigma0(theta1) >= {hi[0]:.10g} the "
@@ -166,7 +179,7 @@ def _order0(p, rtol, nodes, max_iter=200):
     a, b = lo[0], hi[0]
     x, R, dR = lo if abs(lo[1]) < abs(hi[1]) else hi
     for _ in range(max_iter):
-        if abs(R) <= 1e-14 or (b - a) <= 1e-15 * b:
+        if abs(R) <= ROUNDING_RESIDUAL or (b - a) <= ROUNDING_WIDTH * b:
             return last[x], evaluations, None
         x_new = x - R / dR if dR != 0 else math.inf
         if not (a < x_new < b):
@@ -210,7 +223,7 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
         scale = max(1.0, float(np.max(np.abs(u))))
         # Converged, or stalled at the integrator's noise floor well inside the BC tolerance
         # (adaptive steps make the map u → residual smooth only to about rtol).
-        if worst <= 1e-13 * scale or (worst > 0.5 * previous and worst <= 0.1 * BC_TOLERANCE * scale):
+        if worst <= NEWTON_ROUNDING * scale or (worst > 0.5 * previous and worst <= 0.1 * BC_TOLERANCE * scale):
             return xs, u[st.n_unknown:], it, None
         previous = worst
         step = np.linalg.solve(jac, res.ravel())
@@ -230,7 +243,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         The last stage to solve; the stages before it are solved first.
         ``"order1"`` gives the stresses only (no velocity equations are built).
     rtol : float
-        CVODES relative tolerance (absolute tolerance rtol/10), default 1e-12.
+        CVODES relative tolerance (absolute tolerance rtol/10), default ``TOLERANCES["cvodes_rtol"]``.
     nodes : int
         Nodes of the dense output used by the interpolants, ≥ 17.
     check : bool
@@ -255,7 +268,7 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
         result = _solve(material, hopper, task, rtol, nodes)
         # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
         # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
-        while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5e-14:
+        while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5 * RTOL_TIGHTEST:
             result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
     except OutOfTime as exc:
         result = assemble_fields(material, hopper, [], None, parameter_vector(material, hopper),

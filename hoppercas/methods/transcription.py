@@ -30,6 +30,7 @@ import numpy as np
 
 from hoppercas.model import equations
 from hoppercas.model.stages import Stage
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["MultipleShooting", "Transcription", "INTEGRATORS", "graded_s", "grading_strength"]
 
@@ -51,6 +52,10 @@ def _wall_determinant(p):
     return ca.fmin(d1, d2)
 
 
+#: acosh's argument is floored just above 1, where its derivative is infinite (a guard, not a tolerance).
+_ACOSH_FLOOR = 1 + 1e-9
+
+
 def grading_strength(p):
     """λ of the graded map: acosh(max(1, D_ref / max(D_w, D_min))); 0 (uniform nodes) where D_w ≥ D_ref.
 
@@ -60,7 +65,7 @@ def grading_strength(p):
     """
     ratio = GRADING_D_REF / ca.fmax(_wall_determinant(p), GRADING_D_MIN)
     # acosh' is infinite at 1: the floor keeps derivatives with respect to p finite (zero) where λ = 0.
-    return ca.if_else(ratio > 1, ca.acosh(ca.fmax(ratio, 1 + 1e-9)), 0.0)
+    return ca.if_else(ratio > 1, ca.acosh(ca.fmax(ratio, _ACOSH_FLOOR)), 0.0)
 
 
 @functools.lru_cache(maxsize=1)
@@ -87,6 +92,11 @@ def _positive_int(name, value, minimum):
     return int(value)
 
 
+#: The collocation rootfinder's absolute tolerance: a collocation interval's equations are solved to
+#: rounding level (the discretisation's error, far larger, is what the re-check measures).
+_COLLOCATION_ABSTOL = 1e-14
+
+
 @dataclass(frozen=True)
 class MultipleShooting:
     """Multiple shooting with N intervals on (θ1, θ2).
@@ -102,7 +112,7 @@ class MultipleShooting:
     degree : int
         Collocation polynomial degree (Legendre points), 1…9.
     rtol : float
-        CVODES relative tolerance (absolute: rtol/10).
+        CVODES relative tolerance (absolute: rtol/10); default ``TOLERANCES["cvodes_rtol"]``.
     grading : bool
         Nodes graded towards singular walls (:func:`graded_s`); False: equally spaced in s.
     """
@@ -111,7 +121,7 @@ class MultipleShooting:
     integrator: str = "rk4"
     substeps: int = 4
     degree: int = 4
-    rtol: float = 1e-12
+    rtol: float = TOLERANCES["cvodes_rtol"]
     grading: bool = False
 
     def __post_init__(self):
@@ -166,7 +176,7 @@ class MultipleShooting:
         else:
             opts = {"number_of_finite_elements": 1, "interpolation_order": self.degree,
                     "collocation_scheme": "legendre", "rootfinder": "fast_newton",
-                    "rootfinder_options": {"abstol": 1e-14, "max_iter": 50}}
+                    "rootfinder_options": {"abstol": _COLLOCATION_ABSTOL, "max_iter": 50}}
         F = ca.integrator(f"{st.name}_{self.integrator}", self.integrator, dae, 0.0, grid, opts)
         xm, s0m, pm = ca.MX.sym("x", n), ca.MX.sym("s0"), ca.MX.sym("p", N_PARAMETERS)
         xs = F(x0=xm, p=ca.vertcat(pm, s0m))["xf"]

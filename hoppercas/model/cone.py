@@ -46,6 +46,8 @@ CONE_PARAMETER_NAMES = ("delta", "unused", "mu_wall", "theta_w", "theta0")
 SERIES_EPSILON = 1e-2
 #: Largest θ0 (radians) when ψ1 is small.
 THETA0_MAX = 1e-2
+#: A division guard for ψ1 = 0 (θ0 is then THETA0_MAX), not a tolerance.
+_PSI1_FLOOR = 1e-12
 
 
 def stress(x, delta):
@@ -107,7 +109,7 @@ def series_start(sigma_axis, theta, delta):
 def start_angle(sigma_axis, delta):
     """θ0 = min(ε/|ψ1|, THETA0_MAX): small against the scale 1/ψ1 of the axis layer (floats)."""
     psi1 = float(series_coefficients(sigma_axis, delta)[0])
-    return min(SERIES_EPSILON / max(abs(psi1), 1e-12), THETA0_MAX)
+    return min(SERIES_EPSILON / max(abs(psi1), _PSI1_FLOOR), THETA0_MAX)
 
 
 def theta_of_s(s, theta0, theta_w):

@@ -52,6 +52,9 @@ MAX_ORDER = 6
 #: Lowest power of r in each full equation for T ~ r, v ~ 1/r: order k is the coefficient of
 #: r^(LEADING_POWER + k).
 LEADING_POWER = {"2.6": 0, "2.7": 0, "2.8": 2, "2.9": -1, "2.10": -1, "2.11": -2}
+#: The derivation's self-check that the order-0 yield condition depends on ψ⁰ through τ⁰ only: its
+#: difference at sample points of order one must be at rounding level (a local numeric).
+_ISOTROPY_ROUNDING = 1e-12
 
 
 def stress_state_names(k: int) -> tuple:
@@ -453,7 +456,7 @@ class _Derivation:
         f = ca.Function("yield0", [tau, psi, self.p], [q - ca.substitute(q, psi, 0)])
         for t, angle, delta in ((0.3, 0.4, 0.7), (1.1, -0.9, 0.3), (0.7, 1.3, 1.1)):
             value = float(f(t, angle, [delta, 0.2, 0.3, 0.5, 1.0]))
-            if abs(value) > 1e-12:
+            if abs(value) > _ISOTROPY_ROUNDING:
                 raise RuntimeError(f"the order-0 yield condition depends on psi0 beyond tau0 ({value:g})")
 
     @staticmethod

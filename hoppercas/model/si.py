@@ -32,8 +32,11 @@ __all__ = ["Design", "DesignMaterial", "DesignHopper", "InsertPlacement", "Paper
 #: Standard gravity, m/s² (the library's stresses are in units of ρ g × length).
 G_STANDARD = 9.80665
 #: Height and top diameter may both be given if they agree to this relative tolerance
-#: (drawings are rounded to the millimetre); the height is then the one used.
-HEIGHT_TOP_RTOL = 1e-3
+#: (drawings are rounded to the millimetre); the height is then the one used (``TOLERANCES["drawing"]``).
+HEIGHT_TOP_RTOL = TOLERANCES["drawing"]
+#: The apex may lie this far (relative) above the hopper's top and still fit: the rounding of the
+#: heights computed from the drawing, a local numeric.
+_FIT_ROUNDING = 1e-12
 
 #: (section, field, unit, CLI flag, meaning) of every design input: one table for the
 #: dataclasses, the TOML reader and the CLI.
@@ -273,7 +276,7 @@ def _check_apex(hopper: DesignHopper, a: float):
     if not z > 0:
         raise ValueError(f"the insert does not fit: with insert.a = {a:g} m its apex would be {-z:.4g} m below the "
                          f"outlet (insert.a must be > outlet_diameter/4 = {hopper.outlet_diameter / 4:g} m)")
-    if z > hopper.height * (1 + 1e-12):
+    if z > hopper.height * (1 + _FIT_ROUNDING):
         a_max = (hopper.height * math.tan(hopper.theta_w_rad) + hopper.outlet_diameter / 2) / 2
         raise ValueError(f"the insert does not fit: with insert.a = {a:g} m its apex would be at {z:.4g} m above the "
                          f"outlet, above the top of the hopper (hopper.height = {hopper.height:g} m); "

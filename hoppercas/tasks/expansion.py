@@ -51,6 +51,10 @@ DEFAULT_ORDER = 3
 NLP_TRANSCRIPTION = MultipleShooting(N=10, integrator="cvodes", substeps=8)
 #: Newton iterations on (ln r_down, ln r_up)(θ1), r*_k per order (it converges in 3–6 where a solution exists).
 NEWTON_MAX_ITER = 15
+#: (reltol, abstol) of the loose CVODES tracer that finds where a downstream curve breaks down: loose on
+#: purpose, since it only locates the breakdown (the answer's curves are the reference's, at
+#: ``TOLERANCES["cvodes_rtol"]``).
+TRACER_TOLERANCES = (1e-8, 1e-9)
 #: Largest θ grid :func:`fields_by_order` accepts.
 MAX_POINTS = 100001
 
@@ -373,7 +377,8 @@ def _tracer(stage_name: str, frozen: str):
     mask = np.ones(st.n_states)
     mask[st.states.index(frozen)] = 0.0
     dae = {"t": tau, "x": x, "p": ca.vertcat(p, s0, ds), "ode": ds * mask * st.rhs(s0 + tau * ds, x, p)}
-    opts = {"abstol": 1e-9, "reltol": 1e-8, "max_num_steps": 2000, "linear_multistep_method": "adams",
+    opts = {"abstol": TRACER_TOLERANCES[1], "reltol": TRACER_TOLERANCES[0], "max_num_steps": 2000,
+            "linear_multistep_method": "adams",
             "disable_internal_warnings": True, "show_eval_warnings": False}
     return ca.integrator(f"{stage_name}_tracer", "cvodes", dae, 0.0, 1.0, opts)
 
@@ -549,7 +554,8 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
     transcription : MultipleShooting, optional
         For ``method="nlp"``; default :data:`NLP_TRANSCRIPTION`.
     rtol : float, optional
-        For ``method="shooting"``: CVODES' relative tolerance (default that of the reference, 1e-12).
+        For ``method="shooting"``: CVODES' relative tolerance (default that of the reference,
+        ``TOLERANCES["cvodes_rtol"]``).
 
     Returns
     -------

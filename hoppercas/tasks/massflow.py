@@ -33,6 +33,7 @@ from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model import cone, equations
 from hoppercas.model.parameters import Hopper, Material
 from hoppercas.status import Attempt, Status, StatusResult
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form_deg", "METHODS",
            "NLP_TRANSCRIPTION", "RTOL"]
@@ -40,14 +41,16 @@ __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form
 METHODS = ("auto", "nlp", "shooting")
 #: The NLP's grid: 40 intervals × 8 RK4 steps in s (ln θ); measured θ_max error ~6e-9 relative.
 NLP_TRANSCRIPTION = MultipleShooting(N=40, integrator="rk4", substeps=8)
-#: CVODES tolerance of the shooting reference and of the NLP's re-check.
-RTOL = 1e-12
+#: CVODES tolerance of the shooting reference and of the NLP's re-check (``TOLERANCES["cvodes_rtol"]``).
+RTOL = TOLERANCES["cvodes_rtol"]
 #: Output points (in s) of the shooting field at the limit.
 FIELD_POINTS = 161
-#: The NLP's answer must satisfy ψ(θW) = ψ_w to this when re-integrated by CVODES (its RK4 error is ~1e-9).
-RECHECK_TOLERANCE = 1e-7
-#: |dθW/d ln σ0| (radians) accepted as "on the fold" by the shooting (the NLP's RK4 grid: 1e-5).
-FOLD_TOLERANCE = 1e-9
+#: The NLP's answer must satisfy ψ(θW) = ψ_w to this when re-integrated by CVODES (its RK4 error is ~1e-9):
+#: ``TOLERANCES["massflow_recheck"]``.
+RECHECK_TOLERANCE = TOLERANCES["massflow_recheck"]
+#: |dθW/d ln σ0| (radians) accepted as "on the fold" by the shooting (``TOLERANCES["massflow_fold"]``) and
+#: by the NLP's RK4 grid (``TOLERANCES["massflow_fold_nlp"]``).
+FOLD_TOLERANCE, FOLD_TOLERANCE_NLP = TOLERANCES["massflow_fold"], TOLERANCES["massflow_fold_nlp"]
 
 #: The methods' outcome names as the library's Status ("singular": an integration failure).
 _STATUS = {"ok": Status.OK, "not_converged": Status.NOT_CONVERGED, "no_solution": Status.NO_SOLUTION,
@@ -160,14 +163,21 @@ def closed_form_deg(delta: float, wall_friction: float) -> float | None:
 #: Scan: σ(0) candidates (geometric) and RK4 steps in ln θ up to THETA_SCAN_END.
 SCAN_CANDIDATES = 64
 SCAN_STEPS = 240
+#: The scanned σ(0) as fractions of sigma_upper (geometric): down to where the crossing angle has reached
+#: the closed form's branch end, up to just below the pole.
+SCAN_SIGMA_RANGE = (1e-6, 0.98)
 THETA_SCAN_END = math.radians(89.0)
 #: An IVP is abandoned where cos 2ψ + sin δ (the determinant's factor, the stress singularity) falls below this.
 SINGULAR_MARGIN = 1e-3
 
 
+#: sigma_upper's guard against its pole at 5S = 1 (S = sin δ; a division guard, not a tolerance).
+_POLE_GUARD = 1e-9
+
+
 def sigma_upper(S: float) -> float:
     """Largest useful σ(0): above 1/(5S − 1) the series slope ψ1 is ≤ 0 and ψ never rises to ψ_w."""
-    return 1.0 / (5 * S - 1) if 5 * S > 1 + 1e-9 else 1e3
+    return 1.0 / (5 * S - 1) if 5 * S > 1 + _POLE_GUARD else 1e3
 
 
 @functools.lru_cache(maxsize=None)
@@ -225,7 +235,7 @@ def _bracket(material: Material):
     """(σ(0), θW, θ0) near the maximum of the scanned crossing angle, or None if no candidate crosses."""
     delta, psi_w = material.delta_rad, material.psi_w_hopper
     hi = sigma_upper(math.sin(delta))
-    sigmas = hi * np.geomspace(1e-6, 0.98, SCAN_CANDIDATES)
+    sigmas = hi * np.geomspace(*SCAN_SIGMA_RANGE, SCAN_CANDIDATES)
     crossing, theta0 = _scan(delta, psi_w, sigmas)
     if not np.any(np.isfinite(crossing)):
         return None
@@ -298,6 +308,15 @@ def fold_residual(theta_w, zeta, q):
     return r, J, X
 
 
+#: The fold Newton in (θW, ln σ0) stops at rounding level: a step of at most FOLD_STEP[0] + FOLD_STEP[1] |u|
+#: componentwise, or a residual norm at most FOLD_ROUNDING (CVODES at RTOL resolves no more).
+FOLD_STEP = (1e-14, 1e-12)
+FOLD_ROUNDING = 1e-13
+#: :func:`branch_angle`'s Newton in θW stops at a step of at most BRANCH_STEP[0] + BRANCH_STEP[1] |θW|
+#: (CVODES' noise in θW is about 1e-11 relative at tiny σ(0)).
+BRANCH_STEP = (1e-13, 1e-10)
+
+
 def _damped_step(u, du, r, q, theta0, halvings: int = 12):
     """(t, (u, r, J, X)) for the first t = 1, 1/2, … keeping θW in (θ0, 90°) and reducing |r|."""
     t = 1.0
@@ -309,7 +328,7 @@ def _damped_step(u, du, r, q, theta0, halvings: int = 12):
             except _IntegrationError:
                 rc = None
             if rc is not None and (np.linalg.norm(rc) < (1 - 1e-4 * t) * np.linalg.norm(r)
-                                   or np.linalg.norm(rc) <= 1e-13):  # or already at rounding level
+                                   or np.linalg.norm(rc) <= FOLD_ROUNDING):  # or already at rounding level
                 return t, (cand, rc, Jc, Xc)
         t *= 0.5
     return None
@@ -338,7 +357,7 @@ def _shooting(material: Material, bracket, max_iter: int = 25):
                     return {"status": "not_converged", "message": "fold Newton: no step reduces the residual",
                             "iterations": iterations}
                 t, (u, r, J, X) = step
-                if np.all(np.abs(t * du) <= 1e-14 + 1e-12 * np.abs(u)):
+                if np.all(np.abs(t * du) <= FOLD_STEP[0] + FOLD_STEP[1] * np.abs(u)):
                     break
             else:
                 return {"status": "not_converged", "message": f"fold Newton did not converge in {max_iter} steps",
@@ -382,7 +401,7 @@ def branch_angle(material: Material, sigma_axis: float, theta_guess: float, max_
         r, J, _ = fold_residual(theta, zeta, q)
         step = -r[0] / J[0, 0]
         theta += step
-        if abs(step) <= 1e-13 + 1e-10 * abs(theta):  # CVODES noise in θW is ~1e-11 relative at tiny σ(0)
+        if abs(step) <= BRANCH_STEP[0] + BRANCH_STEP[1] * abs(theta):
             r, J, _ = fold_residual(theta, zeta, q)
             return theta, float(J[0, 0])
     raise RuntimeError(f"Newton in thetaW did not converge for sigma(0) = {sigma_axis:g}")
@@ -415,7 +434,8 @@ def _nlp_solver(transcription: MultipleShooting = NLP_TRANSCRIPTION):
     # No inequality constraints: barrier terms on many nodes swamp the unit objective gradient at
     # IPOPT's initial barrier parameter and drove early tries off the solution curve.
     opts = {"expand": False, "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
-            "ipopt.tol": 1e-12, "ipopt.constr_viol_tol": 1e-12, "ipopt.max_iter": 200}
+            "ipopt.tol": TOLERANCES["ipopt_tol"], "ipopt.constr_viol_tol": TOLERANCES["ipopt_tol"],
+            "ipopt.max_iter": 200}
     solver = ca.nlpsol("cone_mass_flow", "ipopt", {"x": w, "p": q, "f": -theta_w, "g": g}, opts)
     return solver, interval, s_nodes, int(g.numel())
 
@@ -460,7 +480,7 @@ def _nlp(material: Material, bracket):
     slope, curvature, dpsi = _fold_checks(r, J)
     out.update(states=X, fold_slope=float(slope), fold_curvature=float(curvature), wall_psi_slope=float(dpsi),
                bc_residual=float(abs(r[0])))
-    problem = _fold_problem(out, 1e-5)
+    problem = _fold_problem(out, FOLD_TOLERANCE_NLP)
     out.update(status="recheck_failed" if problem else "ok",
                message=problem or "IPOPT optimum re-checked by CVODES")
     return out
@@ -488,8 +508,9 @@ def _field(out):
 
 #: σ(0)/σ_hi at which the branch end is checked against the closed form.
 BRANCH_END_SIGMA = 1e-7
-#: The branch end must match θ_c to this (relative) at BRANCH_END_SIGMA (measured: ≤ 1e-10).
-BRANCH_END_RTOL = 1e-8
+#: The branch end must match θ_c to this (relative) at BRANCH_END_SIGMA (measured: ≤ 1e-10):
+#: ``TOLERANCES["massflow_branch_end"]``.
+BRANCH_END_RTOL = TOLERANCES["massflow_branch_end"]
 #: Height (radians) of a fold above θ_c that the scan cannot resolve (its RK4 noise, ~4e-5 measured).
 SCAN_RESOLUTION = 1e-4
 

@@ -525,7 +525,7 @@ def _fields_or_none(guess):
 
 def _size_shooting(material, hopper, kind, options: shooting.Shooting):
     """The reference sizing; where Newton stalls at CVODES' noise floor (steep fields near Φ = δ), the
-    integration is tightened (twice at most, to rtol 1e-14) rather than the check loosened."""
+    integration is tightened (twice at most, to ``shooting.RTOL_TIGHTEST``) rather than the check loosened."""
     rtol = options.rtol
     while True:
         try:
@@ -533,7 +533,7 @@ def _size_shooting(material, hopper, kind, options: shooting.Shooting):
         except shooting.OutOfTime as exc:
             return _failed("shooting", kind, material, hopper, Status.NOT_CONVERGED, f"out of time: {exc}")
         stalled = result.status is Status.NOT_CONVERGED and "Newton did not converge" in result.message
-        if not stalled or rtol <= 1.5e-14:
+        if not stalled or rtol <= 1.5 * shooting.RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
             return result
         rtol /= 10
 

@@ -25,6 +25,8 @@ from hoppercas.tasks.fields import solve
 __all__ = ["StagnantResult", "stagnant_zone", "stagnant_from_fields", "theta_star_from_fields"]
 
 _QUARTER = math.pi / 4
+#: The bisection for θ* stops at this width (radians): the rounding of θ (|θ| < π/2), a local numeric.
+_BISECTION_WIDTH = 1e-15
 
 
 @dataclass(frozen=True)
@@ -92,7 +94,7 @@ def theta_star_from_fields(solution: FieldSolution) -> float | None:
         mid = 0.5 * (lo + hi)
         value = hermite_interpolate(theta, solution.states[row], solution.rates[row], [mid])[0, 0]
         lo, hi = (mid, hi) if value < _QUARTER else (lo, mid)
-        if hi - lo < 1e-15:
+        if hi - lo < _BISECTION_WIDTH:
             break
     return 0.5 * (lo + hi)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from hoppercas.status import Status
+from hoppercas.tolerances import TOLERANCES
 
 __all__ = ["FAST_STATUS", "OK", "AS_STATUS", "status_name", "NOT_CONVERGED", "BREAKDOWN", "NO_INSERT", "ESTIMATE", "NON_FINITE", "VELOCITY_SINGULAR"]
 
@@ -11,7 +12,8 @@ __all__ = ["FAST_STATUS", "OK", "AS_STATUS", "status_name", "NOT_CONVERGED", "BR
 #: code → (name, what it means).  :func:`status_name` maps a code to its name.
 FAST_STATUS = {
     0: ("OK", "answer accepted: converged, curves admissible, error estimates within tolerance"),
-    1: ("NOT_CONVERGED", "Newton did not converge (a boundary residual above 1e-10), after the homotopy too"),
+    1: ("NOT_CONVERGED", f"Newton did not converge (a boundary residual above {TOLERANCES['fast_residual']:g}), "
+                         "after the homotopy too"),
     2: ("BREAKDOWN", "a characteristic leaves its admissible range (a property of the equations)"),
     3: ("NO_INSERT", "no admissible insert: r* <= 0 or W/R <= 0"),
     4: ("ESTIMATE", "an error estimate stays above rtol*|W/R| + atol after the refinement"),

@@ -21,6 +21,10 @@ from hoppercas.methods.fast.attempt import FIELD_EXPORTS, _fields, attempt_funct
 
 __all__ = []
 
+#: Added to the local errors before their fifth root: an interval without error (exactly zero) keeps a
+#: finite density (the floor REGRADE_FLOOR then gives it steps), a guard, not a tolerance.
+_ERROR_FLOOR = 1e-300
+
 
 @functools.lru_cache(maxsize=None)
 def _regrade(steps: int) -> ca.Function:
@@ -39,7 +43,7 @@ def _regrade(steps: int) -> ca.Function:
     grid, errors = ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("local_error", 1, m)
     nodes = grid[:, ::2]
     H = nodes[:, 1:] - nodes[:, :-1]
-    rho = (errors + 1e-300) ** 0.2 / H
+    rho = (errors + _ERROR_FLOOR) ** 0.2 / H
     rho = ca.fmax(rho, REGRADE_FLOOR * ca.sum2(rho * H))
     at_nodes = ca.horzcat(rho[:, :1], ca.fmax(rho[:, :-1], rho[:, 1:]), rho[:, -1:])  # [1, m + 1]
     r0, r1 = at_nodes[:, :-1], at_nodes[:, 1:]

@@ -5,17 +5,21 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from hoppercas.tolerances import ATOL, TOLERANCES
+
 __all__ = ["STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "MAX_FAST_ORDER", "ORDERS", "MAX_STEP", "CONTINUATION", "SIGMA0_CANDIDATES", "HOMOTOPY_STEPS", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "CURVE_KEYS", "FixedStepShooting", "REFINE_STEP", "REGRADE_FLOOR", "DEFAULT_ATOL"]
 
 
 #: A block stops iterating after a Newton step of max-norm at most this (relative to max(1, |u|)):
 #: Newton's convergence is quadratic, so what is left after such a step is of the order of its
 #: square; the residuals returned (:data:`RESIDUAL_TOLERANCE`) say whether that was so.
-STEP_TOLERANCE = 1e-6
+#: ``TOLERANCES["fast_step"]`` (hoppercas/tolerances.py).
+STEP_TOLERANCE = TOLERANCES["fast_step"]
 
 
-#: The boundary residuals of every block must end below this, else the solve has not converged.
-RESIDUAL_TOLERANCE = 1e-10
+#: The boundary residuals of every block must end below this, else the solve has not converged
+#: (``TOLERANCES["fast_residual"]``).
+RESIDUAL_TOLERANCE = TOLERANCES["fast_residual"]
 
 
 #: Newton iterations allowed per nonlinear block: on the fine grid of an attempt, on its coarse grid
@@ -61,7 +65,9 @@ REGRADES = 1
 DEFAULT_STEPS = 48
 
 
-DEFAULT_RTOL, DEFAULT_ATOL = 1e-8, 1e-12
+#: The acceptance of an answer: estimates <= DEFAULT_RTOL |W/R| + DEFAULT_ATOL (``TOLERANCES["fast_estimate"]``
+#: and the library's absolute floor :data:`~hoppercas.tolerances.ATOL`).
+DEFAULT_RTOL, DEFAULT_ATOL = TOLERANCES["fast_estimate"], ATOL
 
 
 #: The curves, in the order of the ``curves_r`` output.

@@ -26,8 +26,8 @@ class FastSizing:
     kind : {"stress", "velocity"}
         The characteristics.
     settings : FixedStepShooting, optional
-        Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol 1e-8,
-        atol 1e-12).
+        Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol and atol
+        ``TOLERANCES["fast_estimate"]`` and ``ATOL`` of hoppercas/tolerances.py).
     order : int
         The highest order of the expansion sized, 1 … :data:`MAX_FAST_ORDER`: 1 (orders 0 and 1,
         the default), K >= 2 also the sizes of orders 2 … K, each with its own status in
