@@ -121,3 +121,45 @@ def test_build_command_compiles_up_front(monkeypatch, capsys):
     monkeypatch.setattr(sizing, "prebuild", lambda: calls.append(1) or [("stress", 1, True, 0.5)])
     assert cli.main(["build"]) == 0 and calls == [1]
     assert "fast path, stress characteristics, orders 0-1: compiled C" in capsys.readouterr().out
+
+
+@pytest.fixture
+def background(cache_dir):
+    cache.compile_in_background(True)
+    yield cache_dir
+    cache.compile_in_background(False)
+    cache.wait_for_background()
+
+
+def test_a_background_compile_answers_at_once_and_fills_the_cache(background):
+    lib = keyed_library("tiny", {"n": 1}, lambda: ([_tiny()], {"names": ["a"]}))
+    assert lib.pending and not lib.cached and not lib.compiled
+    # until the compiler is done, the built Function itself answers (CasADi's virtual machine)
+    assert float(lib.functions["hoppercas_test_tiny"](0.5)) == pytest.approx(np.sin(0.5) + 1.0, rel=1e-15)
+    assert cache.wait_for_background() == [0]
+    hit = cached_library("tiny", {"n": 1})
+    assert hit is not None and hit.path == lib.path and hit.metadata == {"names": ["a"]}
+    assert float(hit.functions["hoppercas_test_tiny"](0.5)) == pytest.approx(np.sin(0.5) + 1.0, rel=1e-15)
+    # the lock, the generated C and its scratch directory are gone; the sidecar names a complete library
+    assert sorted(os.listdir(background)) == sorted([os.path.basename(lib.path), "pending",
+                                                     f"tiny_{lib.key}.json"])
+    assert os.listdir(background / "pending") == []
+
+
+@pytest.mark.slow
+def test_a_first_run_answers_while_the_fast_path_compiles(tmp_path):
+    """An empty cache: `hoppercas size` answers by the fast path at once (virtual machine) and says so."""
+    env = dict(os.environ, HOPPERCAS_CACHE_DIR=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-m", "hoppercas", "size", "--delta", "40", "--wall-friction", "23",
+                           "--half-angle", "35", "--json"], capture_output=True, text=True, env=env)
+    locks = [p for p in os.listdir(tmp_path) if p.endswith(".lock")]
+    for lock in locks:  # the background compile is not this test's business: stop it
+        try:
+            os.killpg(int((tmp_path / lock).read_text()), 9)
+        except (ValueError, ProcessLookupError):
+            pass
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["answered_by"] == "fast"
+    notice = [line for line in proc.stderr.splitlines() if "compiling" in line]
+    assert len(notice) == 1 and "in the background" in notice[0], proc.stderr
+    assert len(locks) == 1

@@ -32,6 +32,10 @@ COMMANDS = {"solve": run_solve, "size": run_size, "stagnant": run_stagnant, "swe
             "full": run_full, "build": run_build}
 
 
+#: The commands that solve one design (or a handful): they never wait for a compilation.
+FEW_DESIGNS = ("solve", "size", "stagnant", "design", "full")
+
+
 def main(argv=None) -> int:
     """Entry point of the ``hoppercas`` console script and of ``python -m hoppercas``.
 
@@ -46,7 +50,15 @@ def main(argv=None) -> int:
         The exit code (module docstring). A usage error exits with 2 from the parser itself.
     """
     args = build_parser().parse_args(argv)
-    from hoppercas.codegen.cache import announce_compiles
+    from hoppercas.codegen.cache import announce_compiles, compile_in_background
 
     announce_compiles(sys.stderr)  # a first run says that it compiles the fast path, once
-    return run(args.command, COMMANDS[args.command], args)
+    # A command on a few designs answers on a first run at once (CasADi's virtual machine) while the
+    # fast path compiles in the background for the next run; a batch, sweep, atlas or benchmark,
+    # whose many calls the compiled code pays for, waits for the compiler.
+    compile_in_background(args.command in FEW_DESIGNS and not getattr(args, "designs", None))
+    try:
+        return run(args.command, COMMANDS[args.command], args)
+    finally:  # (main may be called in a longer-lived process: leave the library's defaults behind)
+        announce_compiles(None)
+        compile_in_background(False)

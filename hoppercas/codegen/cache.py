@@ -27,6 +27,7 @@ import functools
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 import time
 from dataclasses import dataclass, field
@@ -34,10 +35,11 @@ from pathlib import Path
 
 import casadi as ca
 
-from hoppercas.codegen.compiler import compile_shared, compiler_available, find_c_compiler
+from hoppercas.codegen.compiler import compile_command, compile_shared, compiler_available, find_c_compiler
 
 __all__ = ["CompiledLibrary", "KeyedLibrary", "compile_functions", "keyed_library", "cached_library",
-           "source_fingerprint", "cache_directory", "compiler_available", "announce_compiles", "SOURCE_PATHS"]
+           "source_fingerprint", "cache_directory", "compiler_available", "announce_compiles", "compile_in_background",
+           "wait_for_background", "SOURCE_PATHS"]
 
 #: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
 #: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
@@ -98,6 +100,20 @@ def cache_directory() -> str:
     return fallback
 
 
+def _generate(functions, name, flags, directory):
+    """Write the C of ``functions`` into ``directory``: (its path, the content-addressed library's path)."""
+    compiler = find_c_compiler()
+    cg = ca.CodeGenerator(f"{name}.c")
+    for f in functions:
+        cg.add(f)
+    cg.generate(os.path.join(directory, ""))
+    source_path = os.path.join(directory, f"{name}.c")
+    with open(source_path, "rb") as fh:
+        source = fh.read()
+    key = hashlib.sha256(source + compiler.encode() + flags.encode() + ca.__version__.encode()).hexdigest()[:20]
+    return source_path, os.path.join(cache_directory(), f"{name}_{key}.so")
+
+
 def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS, what: str | None = None) -> CompiledLibrary:
     """Generate C for ``functions`` (sequence of ``casadi.Function``), compile once, load.
 
@@ -107,17 +123,8 @@ def compile_functions(functions, name: str, flags: str = DEFAULT_FLAGS, what: st
     compilation fails.
     """
     t0 = time.perf_counter()
-    compiler = find_c_compiler()
     with tempfile.TemporaryDirectory(prefix="hoppercas_gen_") as tmp:
-        cg = ca.CodeGenerator(f"{name}.c")
-        for f in functions:
-            cg.add(f)
-        cg.generate(os.path.join(tmp, ""))
-        source_path = os.path.join(tmp, f"{name}.c")
-        with open(source_path, "rb") as fh:
-            source = fh.read()
-        key = hashlib.sha256(source + compiler.encode() + flags.encode() + ca.__version__.encode()).hexdigest()[:20]
-        library = os.path.join(cache_directory(), f"{name}_{key}.so")
+        source_path, library = _generate(functions, name, flags, tmp)
         cached = os.path.exists(library)
         if not cached:
             # compile next to the final path, then rename: another process never loads a half-written file
@@ -157,6 +164,10 @@ class KeyedLibrary:
         True if this call ran the C compiler.
     build_time_s : float
         Seconds of this call (loading only, when ``cached``).
+    pending : bool
+        True if the library is being compiled in a detached process (:func:`compile_in_background`):
+        ``functions`` are then the built Functions, evaluated by CasADi's virtual machine (the same
+        numbers, slower per call), and ``path`` is where the library will be.
     """
 
     functions: dict
@@ -166,6 +177,7 @@ class KeyedLibrary:
     cached: bool
     compiled: bool
     build_time_s: float
+    pending: bool = False
 
 
 @functools.lru_cache(maxsize=1)
@@ -264,16 +276,97 @@ def keyed_library(name: str, settings: dict, build, flags: str = DEFAULT_FLAGS, 
     if hit is not None:
         return hit
     functions, metadata = build()
-    lib = compile_functions(functions, name, flags, what)
     key = source_key(name, settings, flags)
-    entry = {"format": SIDECAR_FORMAT, "key": key, "name": name, "settings": settings, "flags": flags,
-             "casadi": ca.__version__, "library": os.path.basename(lib.path),
-             "library_sha256": _file_sha256(lib.path), "functions": [f.name() for f in functions],
-             "metadata": metadata}
+    if _BACKGROUND["on"]:
+        pending = _compile_detached(functions, name, flags, key, _entry(key, name, settings, flags, functions, metadata),
+                                    what or name, t0)
+        if pending is not None:
+            return pending
+    lib = compile_functions(functions, name, flags, what)
+    entry = dict(_entry(key, name, settings, flags, functions, metadata), library=os.path.basename(lib.path),
+                 library_sha256=_file_sha256(lib.path))
     # (the library is in place before its sidecar: a sidecar always names a complete library)
     _write_atomically(_sidecar_path(name, key), json.dumps(entry, indent=1))
     return KeyedLibrary(functions=lib.functions, metadata=json.loads(json.dumps(metadata)), path=lib.path, key=key,
                         cached=False, compiled=not lib.cached, build_time_s=time.perf_counter() - t0)
+
+
+def _entry(key, name, settings, flags, functions, metadata):
+    """The sidecar of :func:`keyed_library` without its library's name and sha256."""
+    return {"format": SIDECAR_FORMAT, "key": key, "name": name, "settings": settings, "flags": flags,
+            "casadi": ca.__version__, "functions": [f.name() for f in functions], "metadata": metadata}
+
+
+#: Whether :func:`keyed_library` compiles a miss in a detached process (:func:`compile_in_background`).
+_BACKGROUND = {"on": False}
+#: The detached compiles this process started: library path → ``subprocess.Popen``.
+_DETACHED: dict = {}
+#: A lock file older than this (seconds) is a compile that died without removing it.
+STALE_LOCK_S = 900.0
+
+
+def compile_in_background(on: bool) -> None:
+    """On a miss, let :func:`keyed_library` start the compilation in a detached process and answer at
+    once with the built Functions, evaluated by CasADi's virtual machine (the same numbers, slower per
+    call), instead of waiting for the compiler (the library's default, ``on=False``).  The command
+    line's choice for commands that size a few designs: their first run answers within seconds and a
+    later process loads the compiled library."""
+    _BACKGROUND["on"] = bool(on)
+
+
+def wait_for_background(timeout_s: float | None = None) -> list:
+    """Wait for the detached compiles this process started; returns their exit codes (0: compiled)."""
+    return [proc.wait(timeout=timeout_s) for proc in _DETACHED.values()]
+
+
+def _compile_detached(functions, name, flags, key, entry, what, t0):
+    """Start compiling ``functions`` in a detached process (:mod:`hoppercas.codegen.background`);
+    the pending :class:`KeyedLibrary`, or None where the library exists already (content-addressed:
+    the caller loads it at once)."""
+    import subprocess
+    import sys
+
+    directory = cache_directory()
+    os.makedirs(os.path.join(directory, "pending"), exist_ok=True)
+    scratch = tempfile.mkdtemp(prefix=f"{name}_", dir=os.path.join(directory, "pending"))
+    source, library = _generate(functions, name, flags, scratch)
+    if os.path.exists(library):
+        shutil.rmtree(scratch, ignore_errors=True)
+        return None
+    lock = f"{library}.lock"
+    try:
+        if time.time() - os.path.getmtime(lock) > STALE_LOCK_S:
+            os.remove(lock)
+    except OSError:
+        pass
+    try:
+        os.close(os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        started = True
+    except FileExistsError:  # another process compiles the same C: use the virtual machine meanwhile
+        started = False
+        shutil.rmtree(scratch, ignore_errors=True)
+    if started:
+        partial = f"{library}.{os.getpid()}.tmp"
+        spec = os.path.join(scratch, "spec.json")
+        _write_atomically(spec, json.dumps({
+            "command": compile_command(source, partial, flags), "partial": partial, "library": library,
+            "sidecar": _sidecar_path(name, key), "entry": dict(entry, library=os.path.basename(library)),
+            "source": source, "lock": lock}))
+        script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "background.py")
+        _DETACHED[library] = subprocess.Popen([sys.executable, script, spec], stdin=subprocess.DEVNULL,
+                                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                              start_new_session=True, close_fds=True)
+        with open(lock, "w", encoding="utf-8") as fh:  # who compiles (the process leads its own group)
+            fh.write(str(_DETACHED[library].pid))
+    stream = _ANNOUNCE["stream"]
+    if stream is not None:
+        stream.write(f"hoppercas: compiling {what} once, in the background (about {_expected_compile_s(name):.0f} s; "
+                     f"until then it runs in CasADi's virtual machine: the same numbers, slower per call; "
+                     f"'hoppercas build' compiles everything and waits)\n")
+        stream.flush()
+    return KeyedLibrary(functions={f.name(): f for f in functions}, metadata=json.loads(json.dumps(entry["metadata"])),
+                        path=library, key=key, cached=False, compiled=False, build_time_s=time.perf_counter() - t0,
+                        pending=True)
 
 
 #: Where :func:`announce_compiles` writes (None: compile silently, the library's default).

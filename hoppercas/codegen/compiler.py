@@ -10,7 +10,7 @@ import os
 import shutil
 import subprocess
 
-__all__ = ["find_c_compiler", "compile_shared", "compiler_available"]
+__all__ = ["find_c_compiler", "compile_command", "compile_shared", "compiler_available"]
 
 
 def find_c_compiler() -> str:
@@ -24,10 +24,14 @@ def find_c_compiler() -> str:
                        f"(e.g. 'apt-get install gcc') or set CC to its path")
 
 
+def compile_command(source: str, output: str, optimisation: str = "-O3") -> list:
+    """The command line that compiles the generated C file ``source`` into the shared library ``output``."""
+    return [find_c_compiler(), *optimisation.split(), "-fPIC", "-shared", source, "-o", output, "-lm"]
+
+
 def compile_shared(source: str, output: str, optimisation: str = "-O3") -> str:
     """Compile a generated C file into a shared library; returns ``output``."""
-    cc = find_c_compiler()
-    cmd = [cc, *optimisation.split(), "-fPIC", "-shared", source, "-o", output, "-lm"]
+    cmd = compile_command(source, output, optimisation)
     proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"compilation failed ({' '.join(cmd)}):\n{proc.stderr[-2000:]}")

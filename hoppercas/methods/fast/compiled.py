@@ -210,7 +210,7 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
                 raise
             error = str(exc).splitlines()[0]
         else:
-            (fn,), meta, is_compiled = lib.functions.values(), lib.metadata, True
+            (fn,), meta, is_compiled = lib.functions.values(), lib.metadata, not lib.pending
     if fn is None:  # CasADi's VM (no compiler, or compiled=False)
         meta = build()[1]
         fn = built["function"]
