@@ -10,13 +10,13 @@ from scipy.interpolate import CubicSpline
 from hoppercas import Hopper, Material, size_insert
 from hoppercas.cli import main
 from hoppercas.methods.net import local
-from hoppercas.methods.net.march import march
+from hoppercas.methods.net.march import march, regrid_function, regrid_reference
 from hoppercas.methods.net.series import solve_series
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.status import Status
 from hoppercas.tasks import fullfield as F
 from hoppercas.tasks.fullfield.data import datum, in_plane
-from hoppercas.tasks.fullfield.field import net_slopes
+from hoppercas.tasks.fullfield.field import net_parameters, net_slopes, top_curve
 from hoppercas.tasks.fullfield.sizing import size_one
 
 PAPER = (Material(40, wall_friction=23), Hopper(35))
@@ -150,20 +150,62 @@ def test_series_limit_order2_falls_like_rc_cubed():
     assert abs(slope - 3) < 0.3, (devs, slope)
 
 
-@pytest.mark.parametrize("K, bar", [(1, (0, 1)), (3, (2, 3)), (2, (2, 3))])
-def test_converging_case_agrees_with_the_series_within_its_truncation(K, bar):
+#: |W/R_full − W/R_K| against |W/R_(K+1) − W/R_K| + 3 × grid at δ 30°, μ 0.2, θW 20°, r_c = 0.9 r_top, N = 12
+#: and 24 (docs/fullfield.md §7): within for K = 2, 3, 6, 7, 8; outside for K = 1, 4, 5.
+_AGREES = (2, 3, 6, 7, 8)
+_DISAGREES = (1, 4, 5)
+
+
+@pytest.mark.parametrize("K", [*_AGREES, *(pytest.param(k, marks=pytest.mark.xfail(
+    strict=True, reason="the full field with low-order series data is outside the series' next correction "
+                        "(docs/fullfield.md §7)")) for k in _DISAGREES)])
+def test_converging_case_agrees_with_the_series_within_its_truncation(K):
     """δ 30°, μ 0.2, θW 20°, top curve at 0.9 r_top (over 40 % of Johanson's curves in the net): the
-    full-field W/R with series-K data is within the series' truncation |W/R_j − W/R_i| (``bar`` = (i, j))
-    plus 3 × the grid estimate of the series' W/R_K (same closure).  Two conventions for the bar: the
-    last order's own change (K − 1, K), which holds for K = 1, 3 and fails for K = 2 (1.452 against
-    1.399 ± 0.030); the project's error bar of W/R_K (K, K + 1), docs/expansion.md, which holds for K = 2
-    (± 0.069) and fails for K = 1 (1.430 against 1.369 ± 0.030).  The passing cases are asserted."""
+    full-field W/R with series-K data is within the series' truncation, estimated by the next order's
+    change |W/R_(K+1) − W/R_K| (the project's error bar of W/R_K, docs/expansion.md), plus 3 × the grid
+    estimate (same closure).  One rule for every K; it holds for K = 2, 3, 6, 7, 8 and not for K = 1, 4, 5
+    (strict xfail: a change in either direction fails the suite)."""
     m, h = CONVERGING
     res = size_one(m, h, F.TopDatum("series", K), "curvature", 0.9, 12)
     assert res.status is Status.OK, res.message
     assert res.net_share["slip"] > 0.3
-    truncation = abs(F.series_W_over_R(m, h, bar[1]) - F.series_W_over_R(m, h, bar[0]))
-    assert abs(res.W_over_R["slip"] - F.series_W_over_R(m, h, K)) <= truncation + 3 * res.grid_error["slip"]
+    series = F.series_W_over_R(m, h, K)
+    truncation = abs(F.series_W_over_R(m, h, K + 1) - series)
+    assert abs(res.W_over_R["slip"] - series) <= truncation + 3 * res.grid_error["slip"]
+
+
+def test_converging_case_full_field_and_series_approach_each_other():
+    """The gap between the full field with series-K data and the series of order K closes as K grows:
+    over 3 % at K = 1, 2, under 1 % at K = 6, 7, 8."""
+    m, h = CONVERGING
+    gap = {K: abs(size_one(m, h, F.TopDatum("series", K), "curvature", 0.9, 12).W_over_R["slip"]
+                  / F.series_W_over_R(m, h, K) - 1) for K in (1, 2, 6, 7, 8)}
+    assert min(gap[1], gap[2]) > 0.03 and max(gap[6], gap[7], gap[8]) < 0.01, gap
+
+
+def test_compiled_regridding_equals_the_scipy_reference():
+    """The march's compiled regridding (casadi.low, a Thomas solve of the not-a-knot spline) gives SciPy's
+    CubicSpline regridding to rounding, on rows of a net moved off uniform μ."""
+    m, h = PAPER
+    ff = F.solve_full(m, h, N=16, r_c=0.5)
+    fn = regrid_function(16)
+    worst = 0.0
+    for j in range(1, ff.net.rows, 3):
+        row = np.vstack([ff.net.theta[j], ff.net.rho[j], ff.net.sigma[j], ff.net.psi[j]])
+        row[0, 1:-1] += 0.2 * np.diff(row[0])[1:] * np.sin(np.arange(1, 16))
+        worst = max(worst, np.max(np.abs(fn(row, ff.net.P).full() - regrid_reference(row, ff.net.P))))
+    assert worst < 1e-12
+
+
+@pytest.mark.parametrize("top", [F.TopDatum("series", 2), F.TopDatum("perturbed", 3, 0.05, 2),
+                                 F.TopDatum("series", 6)])
+def test_compiled_top_curve_equals_the_python_steps(top):
+    """A series datum's top curve in compiled chunks equals the step-by-step loop that serves other data."""
+    m, h = PAPER
+    data, P = datum(top, m, h, 1.0), net_parameters(m, h, 1.0)
+    a = top_curve(data, P, 0.7 * h.r_top, h.theta_w_rad, 12)
+    b = top_curve(data, P, 0.7 * h.r_top, h.theta_w_rad, 12, compiled_steps=False)
+    assert np.max(np.abs(a - b)) < 1e-12
 
 
 def test_solve_full_result_and_invalid_input():

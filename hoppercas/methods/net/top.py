@@ -14,34 +14,39 @@ import casadi as ca
 
 from hoppercas.methods.net import local
 
-__all__ = ["series_top_steps", "POWERS", "STEP_INPUTS"]
+__all__ = ["series_top_steps", "POWERS", "step_inputs"]
 
-#: Powers r^1 … r^POWERS of the datum's polynomial (series orders 0 … POWERS − 1; higher coefficients zero).
+#: Powers r^1 … r^POWERS of the datum's polynomial for series orders 0 … POWERS − 1 (higher coefficients
+#: zero); a higher order K has its own Function with K + 1 powers.
 POWERS = 5
-#: Rows of a step's input column: θ_i, θ_(i+1), C (3 × POWERS: T_rr, T_rθ, T_θθ at θ_(i+1), column-major),
-#: the additive ψ correction at θ_(i+1).
-STEP_INPUTS = 3 + 3 * POWERS
+
+
+def step_inputs(powers: int = POWERS) -> int:
+    """Rows of a step's input column: θ_i, θ_(i+1), C (3 × powers: T_rr, T_rθ, T_θθ at θ_(i+1),
+    column-major), the additive ψ correction at θ_(i+1)."""
+    return 3 + 3 * powers
 
 _STEPS: dict = {}
 
 
 def _psi_datum(rho, C, add):
     r = ca.exp(rho)
-    powers = ca.vertcat(*[r ** (k + 1) for k in range(POWERS)])
+    powers = ca.vertcat(*[r ** (k + 1) for k in range(C.shape[1])])
     T = C @ powers  # (3,)
     return 0.5 * ca.atan2(-T[1], -0.5 * (T[0] - T[2])) + add
 
 
-def series_top_steps(chunk: int) -> ca.Function:
-    """``chunk`` Heun steps of the top curve: (x (3: ρ, σ, ψ at node i), step inputs (STEP_INPUTS, chunk),
-    P (6, chunk)) → (x at the nodes i + 1 …, (4, chunk): κ₊ − κ₋ at the step's start, g (2) and h of the
-    averaged − compatibility relation)."""
-    if chunk not in _STEPS:
-        x, col, P = ca.MX.sym("x", 3), ca.MX.sym("col", STEP_INPUTS), ca.MX.sym("P", local.N_P)
+def series_top_steps(chunk: int, powers: int = POWERS) -> ca.Function:
+    """``chunk`` Heun steps of the top curve: (x (3: ρ, σ, ψ at node i), step inputs (:func:`step_inputs`,
+    chunk), P (6, chunk)) → (x at the nodes i + 1 …, (4, chunk): κ₊ − κ₋ at the step's start, g (2) and h
+    of the averaged − compatibility relation)."""
+    key = (chunk, powers)
+    if key not in _STEPS:
+        x, col, P = ca.MX.sym("x", 3), ca.MX.sym("col", step_inputs(powers)), ca.MX.sym("P", local.N_P)
         coef = local.functions()["coef"]
         th0, th1 = col[0], col[1]
-        C = ca.reshape(col[2:2 + 3 * POWERS], 3, POWERS)
-        add = col[2 + 3 * POWERS]
+        C = ca.reshape(col[2:2 + 3 * powers], 3, powers)
+        add = col[2 + 3 * powers]
         rho, sig, psi = x[0], x[1], x[2]
         d = th1 - th0
         km0, kp0, g0, h0 = coef(rho, th0, ca.vertcat(sig, psi), P)[:4]
@@ -53,6 +58,8 @@ def series_top_steps(chunk: int) -> ca.Function:
         rho1 = rho + d * km
         psi1 = _psi_datum(rho1, C, add)
         sig1 = sig - (g[1] * (psi1 - psi) + h * d) / g[0]
-        step = ca.Function("net_top_step", [x, col, P], [ca.vertcat(rho1, sig1, psi1), ca.vertcat(kp0 - km0, g, h)])
-        _STEPS[chunk] = step.mapaccum(f"net_top_steps{chunk}", chunk, [0], [0])
-    return _STEPS[chunk]
+        step = ca.Function(f"net_top_step{powers}", [x, col, P],
+                           [ca.vertcat(rho1, sig1, psi1), ca.vertcat(kp0 - km0, g, h)])
+        _STEPS[key] = step.mapaccum(f"net_top_steps{chunk}" + (f"_{powers}" if powers != POWERS else ""), chunk,
+                                    [0], [0])
+    return _STEPS[key]

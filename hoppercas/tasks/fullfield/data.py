@@ -18,8 +18,11 @@ from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.status import Status
 
-__all__ = ["TopDatum", "DEFAULT_TOPS", "CLOSURES", "DatumError", "datum", "in_plane", "SeriesDatum", "JenikeDatum"]
+__all__ = ["TopDatum", "DEFAULT_TOPS", "CLOSURES", "MAX_ORDER", "DatumError", "datum", "in_plane", "SeriesDatum", "JenikeDatum"]
 
+#: Highest series order of a top datum (the closure series is derived to any order; each new order costs a
+#: derivation and, once per machine, the compilation of its sweep).
+MAX_ORDER = 12
 #: Closure name → c_χ in χ = c_χ r sin θ / a (T_φφ − p = χ (T_θθ − p)).
 CLOSURES = {"curvature": 1.0, "mean": 0.0}
 
@@ -48,8 +51,8 @@ class TopDatum:
     def __post_init__(self):
         if self.kind not in ("series", "jenike", "perturbed"):
             raise ValueError(f"top kind must be 'series', 'jenike' or 'perturbed', got {self.kind!r}")
-        if isinstance(self.order, bool) or not isinstance(self.order, int) or not 0 <= self.order <= 4:
-            raise ValueError(f"top order must be an integer in [0, 4], got {self.order!r}")
+        if isinstance(self.order, bool) or not isinstance(self.order, int) or not 0 <= self.order <= MAX_ORDER:
+            raise ValueError(f"top order must be an integer in [0, {MAX_ORDER}], got {self.order!r}")
         if not (isinstance(self.mode, int) and self.mode >= 1):
             raise ValueError(f"top mode must be an integer >= 1, got {self.mode!r}")
         if not (math.isfinite(self.amplitude) and abs(self.amplitude) < 1):

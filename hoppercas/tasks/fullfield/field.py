@@ -26,7 +26,7 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector, requi
 from hoppercas.status import Attempt, Status, StatusResult
 from hoppercas.tasks.fullfield.data import CLOSURES, DatumError, TopDatum, datum
 
-__all__ = ["FullField", "solve_full", "DEFAULT_N", "DEFAULT_RC", "COLUMNS_PER_INTERVAL", "net_parameters",
+__all__ = ["FullField", "solve_full", "top_curve", "DEFAULT_N", "DEFAULT_RC", "COLUMNS_PER_INTERVAL", "net_parameters",
            "check_common", "net_slopes", "buffered"]
 
 #: Default intervals along each characteristic (the answer is given on N and 2N).
@@ -46,8 +46,8 @@ def net_slopes(rho, theta, sigma, psi, P):
 
 
 @functools.lru_cache(maxsize=None)
-def _top_steps(chunk):
-    return Buffered(compiled(net_top.series_top_steps(chunk)))
+def _top_steps(chunk, powers):
+    return Buffered(compiled(net_top.series_top_steps(chunk, powers)))
 
 
 @functools.lru_cache(maxsize=None)
@@ -57,7 +57,7 @@ def buffered(name):
     return Buffered(compiled(local.functions()[name]))
 
 
-def _top_curve(data, P, r_c, theta_w, N, refine=4, compiled_steps=True):
+def top_curve(data, P, r_c, theta_w, N, refine=4, compiled_steps=True):
     """Nodes (4, N+1) on the downstream characteristic from (r_c, θ1), with the top data on it.
 
     Data on a characteristic carry one free function: ψ is the datum's (corrected linearly in θ so that
@@ -87,9 +87,10 @@ def _top_curve(data, P, r_c, theta_w, N, refine=4, compiled_steps=True):
     if compiled_steps and hasattr(data, "polynomial_at"):
         # the datum is a polynomial in r at each θ: the steps in compiled chunks (methods/net/top.py)
         chunk = 16 if M % 16 == 0 else refine
-        fn = _top_steps(chunk)
-        C, add = data.polynomial_at(th[1:], net_top.POWERS)
-        cols = np.vstack([th[:-1], th[1:], C.reshape(3 * net_top.POWERS, M, order="F"), add + (1 - s_of[1:]) * shift1])
+        powers = max(net_top.POWERS, data.order + 1)
+        fn = _top_steps(chunk, powers)
+        C, add = data.polynomial_at(th[1:], powers)
+        cols = np.vstack([th[:-1], th[1:], C.reshape(3 * powers, M, order="F"), add + (1 - s_of[1:]) * shift1])
         P_in = np.repeat(np.asarray(P, dtype=float)[:, None], chunk, axis=1)
         x = np.array([rho[0], sig[0], psi[0]])
         for c in range(0, M, chunk):
@@ -345,7 +346,7 @@ def solve_full(material: Material, hopper: Hopper, *, top: TopDatum | str = "ser
         return FullField(status=exc.status, message=exc.message, r_c=r_c * hopper.r_top, r_end=math.nan,
                          solve_time_s=time.perf_counter() - t0, **common)
     P = net_parameters(material, hopper, c_chi)
-    curve = _top_curve(data, P, rc, hopper.theta_w_rad, N)
+    curve = top_curve(data, P, rc, hopper.theta_w_rad, N)
     net = march(curve, P, math.log(end))
     status = Status.OK if net.ok else Status.NOT_CONVERGED
     message = (f"marched {net.rows - 1} rows from the top curve at r_c = {rc:.4g} to r = {net.r[-1, 0]:.4g} "
