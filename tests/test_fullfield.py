@@ -257,5 +257,8 @@ def test_size_full_reports_exponents_verdict_and_no_solution():
     assert set(res.exponents) == {"smooth", "oscillating"} and all(np.isfinite(list(res.exponents.values())))
     assert res.spread_percent is not None and res.verdict
     assert res.R is not None and res.W == pytest.approx(2 * res.r_star * math.sin(h.theta_w_rad))
+    ref = res.by_datum[0]
+    assert ref.r_net_end < min(ref.r_star.values())  # the field reaches below the insert's edge
+    assert ref.field.stress([ref.r_star["slip"]], [0.0]).shape == (4, 1)
     none = F.size_full(Material(30, wall_friction=30), Hopper(20), N=8)
     assert none.status is Status.NO_SOLUTION and none.W_over_R is None

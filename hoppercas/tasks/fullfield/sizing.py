@@ -50,6 +50,10 @@ class FullSizingByDatum:
         through the datum above the top curve): 0 means W/R is the datum's own.
     r_c : float
         r_c / r_top of the top curve.
+    r_net_end : float
+        r on the insert wall of the fine net's last row: the field reaches down to it (below r*).
+    field : FullField or None
+        The fine net's field (σ, ψ, the four stress components), from the top down to ``r_net_end``.
     """
 
     top: TopDatum
@@ -62,12 +66,15 @@ class FullSizingByDatum:
     grid_error: dict = field(default_factory=dict)
     net_share: dict = field(default_factory=dict)
     r_c: float = math.nan
+    r_net_end: float = math.nan
+    field: FullField | None = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict:
         return {"top": self.top.name, "top_description": self.top.describe(), "status": int(self.status),
                 "status_name": self.status.name, "message": self.message, "r_star": self.r_star,
                 "r_wall": self.r_wall, "W_over_R": self.W_over_R, "W_over_R_coarse": self.W_over_R_coarse,
-                "grid_error": self.grid_error, "net_share": self.net_share, "r_c": self.r_c}
+                "grid_error": self.grid_error, "net_share": self.net_share, "r_c": self.r_c,
+                "r_net_end": self.r_net_end}
 
 
 @dataclass(frozen=True)
@@ -187,7 +194,8 @@ def size_one(material, hopper, top, closure, r_c, N, refine=True):
         if not ff.net.ok:
             message += f" (net: {ff.net.message})"
     return FullSizingByDatum(top=top, status=status, message=message, r_star=r_star, r_wall=r_wall, W_over_R=WR,
-                             W_over_R_coarse=WRc, grid_error=err, net_share=share, r_c=r_c)
+                             W_over_R_coarse=WRc, grid_error=err, net_share=share, r_c=r_c,
+                             r_net_end=float(ff.net.r[-1, 0]), field=ff)
 
 
 def mode_exponent(base: FullField, perturbed: FullField, *, below: float = 0.7) -> float | None:
