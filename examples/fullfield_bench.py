@@ -1,17 +1,24 @@
-"""Speed of a full-field sizing against the expansion at orders 1-3 (one core, warm processes).
+"""Speed of a full-field sizing against the expansion at orders 1-3: time against error, in one run.
 
 Writes the table between ``<!-- fullfield-bench -->`` markers of docs/fullfield.md; run from the root:
 
     python examples/fullfield_bench.py
 
-Each time is the fastest of ``REPEATS`` calls (after one warm-up call).  "fresh parameters": every call
-has a new wall friction (μ + k·1e-6), so the top datum (the closure series and the order-0 start) is
-recomputed; "same parameters": the datum is cached and only the net and Johanson's curves are computed.
+The process is pinned to one core.  Every time is CPU time (``time.process_time``) of one call, over
+``REPEATS`` calls after a warm-up call (compiled Functions loaded, caches of other parameters warm); the
+median and the worst are reported.  Every call has fresh parameters (a new wall friction, μ + k·1e-6), so
+the top datum (the closure series and its order-0 start) is recomputed each time.
+
+Error columns: for the full field, its grid estimate |W/R(2N) − W/R(N)| / 3 (the value is 2N's; the
+table's accuracy is N = 16 and 32); for the expansion, its deviation from the full field (series-2 datum,
+N = 16 and 32) — on the same closure for the closure series, on (2.9) for ``size_insert``.
 """
 
 from __future__ import annotations
 
+import os
 import re
+import statistics
 import sys
 import time
 from pathlib import Path
@@ -20,61 +27,72 @@ from hoppercas import Hopper, Material, size_insert
 from hoppercas.tasks import fullfield as F
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "fullfield.md"
-REPEATS = 7
+REPEATS = 21
 CASES = ((Material(40, wall_friction=23), Hopper(35), 0.7, "paper example"),
-         (Material(30, mu=0.2), Hopper(20), 0.9, "delta 30, mu 0.2, thetaW 20"))
+         (Material(30, mu=0.2), Hopper(20), 0.9, "δ 30°, μ 0.2, θW 20°"))
 
 
-def best(fn, repeats=REPEATS):
+def fresh(material, k):
+    return Material(material.delta, mu=float(material.mu) + k * 1e-6)
+
+
+def timed(fn, repeats=REPEATS):
+    """(median, worst) CPU seconds of ``fn(k)``, k = 1 … repeats, after ``fn(0)``; fn's last value."""
     fn(0)
     times = []
     for k in range(1, repeats + 1):
-        t0 = time.perf_counter()
-        fn(k)
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        t0 = time.process_time()
+        value = fn(k)
+        times.append(time.process_time() - t0)
+    return statistics.median(times), max(times), value
+
+
+def pct(x):
+    return "—" if x is None else f"{100 * x:.2g} %"
 
 
 def main():
-    rows = ["| case | method | time (ms) | W/R |", "|---|---|---|---|"]
+    try:
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+        pinned = "one core"
+    except (AttributeError, OSError):
+        pinned = "not pinned"
+    rows = ["| case | method | CPU median (ms) | worst (ms) | W/R | error (estimate) |", "|---|---|---|---|---|---|"]
+    worst_table = 0.0
     for material, hopper, rc, label in CASES:
-        def full(N, fresh):
-            def run(k):
-                m = Material(material.delta, mu=float(material.mu) + (k * 1e-6 if fresh else 0.0))
-                out = F.size_full(m, hopper, tops=(F.TopDatum("series", 2),), r_c=rc, N=N, exponents=False,
-                                  refine=False)
-                run.value = out.W_over_R
-            return run
-
-        for N in (16, 32):
-            for fresh in (False, True):
-                fn = full(N, fresh)
-                t = best(fn)
-                rows.append(f"| {label} | full field, series-2 datum, r_c {rc} r_top, N = {N}, both definitions, "
-                            f"{'fresh' if fresh else 'same'} parameters | {1e3 * t:.1f} | {fn.value:.4f} |")
-        for order in (1, 2):
-            def exp(k, order=order):
-                m = Material(material.delta, mu=float(material.mu) + k * 1e-6)
-                exp.value = size_insert(m, hopper, order=order).W_over_R_by_order[order]
-            t = best(exp)
-            rows.append(f"| {label} | expansion order {order} (size_insert, fast path) | {1e3 * t:.2f} | "
-                        f"{exp.value:.4f} |")
-
-        def exp3(k):
-            m = Material(material.delta, mu=float(material.mu) + k * 1e-6)
-            exp3.value = size_insert(m, hopper, order=3).W_over_R_by_order[3]
-        t = best(exp3, repeats=1)
-        v = exp3.value
-        rows.append(f"| {label} | expansion order 3 (size_insert: the fast path where it answers, else the shooting "
-                    f"reference) | {1e3 * t:.0f} | "
-                    f"{'undefined' if v is None else f'{v:.4f}'} |")
-
-        def series3(k):
-            m = Material(material.delta, mu=float(material.mu) + k * 1e-6)
-            series3.value = F.series_W_over_R(m, hopper, 3)
-        t = best(series3, repeats=3)
-        rows.append(f"| {label} | closure series order 3 (series_W_over_R) | {1e3 * t:.1f} | {series3.value:.4f} |")
+        ref = None
+        for N, refine, what in ((16, True, "N = 16 and 32 (the table's accuracy), grid estimate"),
+                                (32, False, "N = 32 alone"), (16, False, "N = 16 alone")):
+            def full(k, N=N, refine=refine):
+                return F.size_full(fresh(material, k), hopper, tops=(F.TopDatum("series", 2),), r_c=rc, N=N,
+                                   exponents=False, refine=refine)
+            med, worst, out = timed(full)
+            if refine:
+                ref, err = out, out.grid_error / out.W_over_R
+                worst_table = max(worst_table, worst)
+            else:
+                # the value on N alone against the reference's 2N: N = 32 is the reference's own value
+                err = (ref.grid_error / ref.W_over_R if N == 2 * ref.N
+                       else abs(out.W_over_R / ref.W_over_R - 1) + ref.grid_error / ref.W_over_R)
+            rows.append(f"| {label} | full field, series-2 datum, r_c {rc} r_top, both definitions, {what} | "
+                        f"{1e3 * med:.1f} | {1e3 * worst:.1f} | {out.W_over_R:.4f} | {pct(err)} |")
+        full_wr = ref.W_over_R
+        for order in (1, 2, 3):
+            def expansion(k, order=order):
+                return size_insert(fresh(material, k), hopper, order=order).W_over_R_by_order[order]
+            med, worst, v = timed(expansion, REPEATS if order < 3 else 3)
+            rows.append(f"| {label} | expansion order {order} (size_insert: the fast path, else the shooting "
+                        f"reference) | {1e3 * med:.2f} | {1e3 * worst:.2f} | {'undefined' if v is None else f'{v:.4f}'}"
+                        f" | {'—' if v is None else pct(abs(v / full_wr - 1))} |")
+        for order in (1, 2, 3):
+            def series(k, order=order):
+                return F.series_W_over_R(fresh(material, k), hopper, order)
+            med, worst, v = timed(series, 5)
+            rows.append(f"| {label} | closure series order {order} (series_W_over_R, same closure) | {1e3 * med:.1f} | "
+                        f"{1e3 * worst:.1f} | {v:.4f} | {pct(abs(v / full_wr - 1))} |")
         print("\n".join(rows[-9:]), file=sys.stderr)
+    rows.append("")
+    rows.append(f"Process {pinned}; worst full-field sizing at the table's accuracy: {1e3 * worst_table:.1f} ms CPU.")
     text = DOC.read_text()
     pattern = re.compile(r"(<!-- fullfield-bench -->\n).*?(<!-- /fullfield-bench -->)", re.S)
     DOC.write_text(pattern.sub(lambda m: m.group(1) + "\n".join(rows) + "\n" + m.group(2), text))
