@@ -10,9 +10,9 @@ Inside it (docs/sizing.md, "The fast path", derives and measures each part):
   their error estimate.  The RK solution of a block-triangular system is computed block by
   block, exactly: the stages of an RK step are block-triangular too, so each block is
   integrated with the earlier blocks' stage values as inputs.  The order-0 stress is solved by
-  Newton on its shooting unknown (:func:`_block_solver`), the linear blocks by one sweep with
-  their sensitivities (:func:`_affine_block_solver`), the curves by Newton on the upstream ones
-  with the downstream ones as an initial-value problem (:func:`_curves_block_solver`).
+  Newton on its shooting unknown (:func:`block_solver`), the linear blocks by one sweep with
+  their sensitivities (:func:`affine_block_solver`), the curves by Newton on the upstream ones
+  with the downstream ones as an initial-value problem (:func:`curves_block_solver`).
 * **Refinement by regrading.**  Where the estimates exceed the tolerance, the attempt is
   repeated on a graded grid of as many steps, which equidistributes the local errors the first
   attempt measured (:func:`_regrade`), then on twice the steps: the steep stretches of the

@@ -15,9 +15,9 @@ from hoppercas.tolerances import TOLERANCES
 from hoppercas.methods.fast.codes import BREAKDOWN, ESTIMATE, NON_FINITE, NOT_CONVERGED, NO_INSERT, OK, VELOCITY_SINGULAR
 from hoppercas.methods.fast.settings import CURVE_KEYS, RESIDUAL_TOLERANCE
 from hoppercas.methods.fast.scheme import ESTIMATE_DIVISOR, STAGES
-from hoppercas.methods.fast.columns import _finite, _pack, _stack_rows
-from hoppercas.methods.fast.unknowns import _chain, shooting_unknowns
-from hoppercas.methods.fast.chain import _chain_solve, _chain_solve_from
+from hoppercas.methods.fast.columns import all_finite, pack_outputs, stack_rows
+from hoppercas.methods.fast.unknowns import stage_chain, shooting_unknowns
+from hoppercas.methods.fast.chain import chain_solve, chain_solve_from
 
 __all__ = ["FIELD_EXPORTS", "attempt_function", "previous_attempt", "attempt_function_order", "attempt_function_order2"]
 
@@ -68,7 +68,7 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     n_u = sum(len(shooting_unknowns(n)) for n in chain)
     u0, grid = ca.MX.sym("u0", n_u), ca.MX.sym("grid", 1, steps + 1)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve(
+    u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = chain_solve(
         kind, steps, "fine", True)(u0, grid, p)
     margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
     # The downstream curves start at the insert's top and do not depend on r* (initial-value problems,
@@ -77,12 +77,12 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     # homotopy can change it (docs/sizing.md, "Breakdown").  The fine solve decides it, and the
     # half-step solve (the error estimate of an answer there is none) is not run.
     n_stress = sum(stage(name).n_unknown for name in chain[:2])
-    stress_converged = ca.logic_and(_finite(u_fine[:3], nodes[:n_stress, :]),
+    stress_converged = ca.logic_and(all_finite(u_fine[:3], nodes[:n_stress, :]),
                                     ca.mmax(ca.fabs(res_fine[:n_stress])) <= RESIDUAL_TOLERANCE)
     downstream = ca.vertcat(*[min_margin[st.margin_states.index(f"ln_r_down{order}")] for order in (0, 1)])
     downstream_breakdown = ca.logic_and(stress_converged, ca.mmin(downstream) <= ADMISSIBLE_MARGIN)
     coarse_grid = grid[:, ::2]
-    coarse_solve = _chain_solve(kind, steps // 2, "coarse")
+    coarse_solve = chain_solve(kind, steps // 2, "coarse")
     not_run = ca.Function(f"{coarse_solve.name()}_not_run", [u0, ca.MX.sym("grid", 1, steps // 2 + 1), p],
                           [ca.DM.zeros(coarse_solve.size_out(i)) if coarse_solve.name_out(i) == "iterations"
                            else ca.DM(np.full(coarse_solve.size_out(i), np.nan)) for i in range(coarse_solve.n_out())])
@@ -109,7 +109,7 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     r_star, ratio = r_fine, ratio_fine
     wall_fine = nodes[walls, -1]
     # The checks, in the order of FAST_STATUS.
-    finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_star)
+    finite = all_finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_star)
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
@@ -131,17 +131,17 @@ def attempt_function(kind: str, steps: int, export: bool = False):
     if export:
         outputs.update(dict(zip(FIELD_EXPORTS, (all_stages[:n_stress, :], nodes_coarse[:n_stress, :],
                                                 stages_coarse[:n_stress, :]))))
-    packed, layout = _pack(outputs)
+    packed, layout = pack_outputs(outputs)
     fn = ca.Function(f"{kind}_attempt_N{steps}{'_x' if export else ''}", [u0, grid, p, tol], [packed],
                      ["u0", "grid", "p", "tol"], ["packed"])
     return fn, layout
 
 
-def _fields(kind: str, k: int) -> dict:
+def attempt_fields(kind: str, k: int) -> dict:
     """What the order-k chain holds below its curves (the fields an order-(k + 1) attempt reuses):
     ``blocks`` (its stages but the last), ``states``, ``unknowns`` and ``rows`` (boundary rows) of
     those blocks, and ``chain`` (all its stages).  Order 1's curves are those of orders 0 and 1."""
-    chain = _chain(kind, k)
+    chain = stage_chain(kind, k)
     blocks = chain[:-1]
     return {"chain": chain, "blocks": blocks, "states": sum(stage(n).n_unknown for n in blocks),
             "unknowns": sum(len(shooting_unknowns(n)) for n in blocks),
@@ -175,9 +175,9 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     """
     ADMISSIBLE_MARGIN = TOLERANCES["margin"]
 
-    chain = _chain(kind, k)
+    chain = stage_chain(kind, k)
     st = stage(chain[-1])
-    inherited = _fields(kind, k - 1)
+    inherited = attempt_fields(kind, k - 1)
     first = len(inherited["blocks"])
     n_in, n_u_in, n_rows_in = inherited["states"], inherited["unknowns"], inherited["rows"]
     n_u = sum(len(shooting_unknowns(n)) for n in chain)
@@ -187,9 +187,9 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     inputs = [u0, grid, p, tol]
     if not reuse:
         empty, nothing = ca.MX(0, STAGES * steps), ca.MX(0, 1)
-        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = _chain_solve_from(
+        u_fine, res_fine, it_fine, nodes, all_stages, rates_ds, r_fine, stage_margins = chain_solve_from(
             kind, steps, "fine", k, 0, True)(u0, grid, empty, nothing, nothing, p)
-        u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = _chain_solve_from(
+        u_coarse, res_coarse, it_coarse, nodes_coarse, stages_coarse, _, r_coarse = chain_solve_from(
             kind, steps // 2, "coarse", k, 0)(u_fine, coarse_grid, ca.MX(0, STAGES * steps // 2), nothing, nothing, p)
     else:
         given, given_layout = previous_attempt(kind, k, steps)
@@ -211,18 +211,18 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
         # before: the fine solve from the start, the half-step one from its solution.
         rest0 = u0[n_u_in:]
         coarse_args = [coarse_grid, stages1c, nodes1c[:, 0], nodes1c[:, -1], p]
-        first_coarse = _chain_solve_from(kind, steps // 2, "fine", k, first)(rest0, *coarse_args)
-        coarse_ok = ca.logic_and(_finite(first_coarse[0], first_coarse[1]),
+        first_coarse = chain_solve_from(kind, steps // 2, "fine", k, first)(rest0, *coarse_args)
+        coarse_ok = ca.logic_and(all_finite(first_coarse[0], first_coarse[1]),
                                  ca.mmax(ca.fabs(first_coarse[1])) <= RESIDUAL_TOLERANCE)
         fine_start = ca.vertcat(rest0[:-1], ca.if_else(coarse_ok, first_coarse[0][-1], rest0[-1]))
-        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = _chain_solve_from(
+        u_rest, res_rest, it_rest, nodes_rest, stages_rest, rates_rest, r_fine, stage_margins = chain_solve_from(
             kind, steps, "fine", k, first, True, True)(fine_start, grid, stages1, nodes1[:, 0], nodes1[:, -1], p)
         u_fine = ca.vertcat(one("u_fine")[:n_u_in], u_rest)
         res_fine = ca.vertcat(one("residual_fine")[:n_rows_in], res_rest)
         it_fine = ca.vertcat(iterations1[:first], it_rest)
-        nodes, all_stages = _stack_rows(nodes1, nodes_rest), _stack_rows(stages1, stages_rest)
-        rates_ds = _stack_rows(one("rates")[:n_in, :steps] * geometry.dtheta_ds(p[THETA_W]), rates_rest)
-        again = _chain_solve_from(kind, steps // 2, "coarse", k, first)
+        nodes, all_stages = stack_rows(nodes1, nodes_rest), stack_rows(stages1, stages_rest)
+        rates_ds = stack_rows(one("rates")[:n_in, :steps] * geometry.dtheta_ds(p[THETA_W]), rates_rest)
+        again = chain_solve_from(kind, steps // 2, "coarse", k, first)
         symbols = [ca.MX.sym(f"a{i}", again.sparsity_in(i)) for i in range(again.n_in())]
         previous = [ca.MX.sym(f"c{i}", again.sparsity_out(i)) for i in range(again.n_out())]
         keep_coarse = ca.Function(f"{kind}_keep_coarse_order{k}_N{steps}", symbols + previous, previous)
@@ -233,8 +233,8 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
         u_coarse = ca.vertcat(one("u_coarse")[:n_u_in], uc_rest)
         res_coarse = ca.vertcat(one("residual_coarse")[:n_rows_in], resc_rest)
         it_coarse = ca.vertcat(iterations1[n_blocks_in:n_blocks_in + first], itc_rest)
-        nodes_coarse = _stack_rows(nodes1c, nodesc_rest)
-        stages_coarse = _stack_rows(stages1c, stagesc_rest)
+        nodes_coarse = stack_rows(nodes1c, nodesc_rest)
+        stages_coarse = stack_rows(stages1c, stagesc_rest)
     wall = st.states.index(f"ln_r_down{k}")
     rows = {"downstream": wall, "upstream": st.states.index(f"ln_r_up{k}")}
     margins, min_margin = _margin_checks(st, nodes, stage_margins, p)
@@ -255,9 +255,9 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     downstream_margin = min_margin[st.margin_states.index(f"ln_r_down{k}")]
     # The inherited fields (the blocks of order k - 1), then the rest.
     inherited_residual = ca.fmax(ca.mmax(ca.fabs(res_fine[:n_rows_in])), ca.mmax(ca.fabs(res_coarse[:n_rows_in])))
-    inherited_finite = _finite(u_fine[:n_u_in], u_coarse[:n_u_in], nodes[:n_in, :], nodes_coarse[:n_in, :],
+    inherited_finite = all_finite(u_fine[:n_u_in], u_coarse[:n_u_in], nodes[:n_in, :], nodes_coarse[:n_in, :],
                                all_stages[:n_in, :])
-    finite = _finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_fine)
+    finite = all_finite(u_fine, u_coarse, nodes, nodes_coarse, min_margin, estimate, curve_estimate, r_fine)
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio_fine) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
@@ -280,10 +280,10 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
                "r_star": r_fine, "r_wall": ca.exp(nodes[wall, -1]), "W_over_R": ratio_fine,
                "curves_r": ca.exp(nodes[[rows["downstream"], rows["upstream"]], :]), "residual": residual}
     if export:
-        n_out = _fields(kind, k)["states"]
+        n_out = attempt_fields(kind, k)["states"]
         outputs.update(dict(zip(FIELD_EXPORTS, (all_stages[:n_out, :], nodes_coarse[:n_out, :],
                                                 stages_coarse[:n_out, :]))))
-    packed, layout = _pack(outputs)
+    packed, layout = pack_outputs(outputs)
     fn = ca.Function(f"{kind}_attempt_order{k}_N{steps}{'_reuse' if reuse else ''}{'_x' if export else ''}",
                      inputs, [packed], ["u0", "grid", "p", "tol"] + (["A"] if reuse else []), ["packed"])
     return fn, layout

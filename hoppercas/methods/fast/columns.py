@@ -10,14 +10,14 @@ import numpy as np
 __all__ = ["uniform_grid"]
 
 
-def _stack_rows(*parts):
+def stack_rows(*parts):
     """``ca.vertcat(*parts)`` of MX matrices with the same number of columns, as one nonzero assignment
     per part: CasADi stacks matrices of several columns by transposing each part and the result
     (three passes and two temporaries), which for the stage values of a chain [rows, 7 steps] costs
     about as much as a block's boundary conditions."""
     columns = {x.size2() for x in parts}
     if len(columns) != 1:
-        raise RuntimeError(f"_stack_rows needs parts with one number of columns, got {sorted(columns)}")
+        raise RuntimeError(f"stack_rows needs parts with one number of columns, got {sorted(columns)}")
     n = columns.pop()
     parts = [x for x in parts if x.size1() > 0]
     if not parts:
@@ -32,13 +32,13 @@ def _stack_rows(*parts):
     return out
 
 
-def _field(packed, layout, name):
+def packed_field(packed, layout, name):
     """The entries of output ``name`` in a packed column (``layout``: name → (offset, size, shape))."""
     offset, size, _ = layout[name]
     return packed[offset:offset + size]
 
 
-def _finite(*values):
+def all_finite(*values):
     """1 if every entry is finite (NaN and inf compare false), as an MX scalar."""
     total = sum(ca.sum1(ca.vec(v)) for v in values)
     return ca.fabs(total) < math.inf
@@ -48,7 +48,7 @@ def uniform_grid(steps):
     return ca.DM(np.linspace(0.0, 1.0, steps + 1)).T
 
 
-def _pack(outputs: dict):
+def pack_outputs(outputs: dict):
     """(one packed column of the outputs, their layout: name → (offset, size, shape))."""
     layout, offset = {}, 0
     for name, value in outputs.items():

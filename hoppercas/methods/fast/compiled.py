@@ -9,14 +9,14 @@ import time
 import numpy as np
 
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
-from hoppercas.methods.fast.settings import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_STEPS, ORDERS, _validate_order, _validate_steps
-from hoppercas.methods.fast.unknowns import _chain, _unknown_names, default_guess
-from hoppercas.methods.fast.path import _fast_path_orders, fast_path_function, order_prefix
+from hoppercas.methods.fast.settings import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_STEPS, ORDERS, validate_order, validate_steps
+from hoppercas.methods.fast.unknowns import stage_chain, chain_unknown_names, default_guess
+from hoppercas.methods.fast.path import fast_path_orders, fast_path_function, order_prefix
 
 __all__ = ["OUTCOME_FIELDS", "FastSizingFunction", "higher_orders", "fast_sizing_function"]
 
 
-#: The outputs :meth:`FastSizing._outcome` (and :func:`_reason`) read, of every order.
+#: The outputs :meth:`FastSizing._outcome` (and :func:`status_reason`) read, of every order.
 OUTCOME_FIELDS = frozenset(prefix + name for prefix in ("",) + tuple(order_prefix(k) for k in ORDERS[1:]) for name in (
     "status", "estimate", "curve_estimate", "relative_estimate", "steps", "regrades", "homotopy", "grid", "r_star",
     "r_wall", "W_over_R", "u_fine", "nodes", "rates", "curves_r", "iterations", "attempts", "residual",
@@ -59,7 +59,7 @@ class FastSizingFunction:
     ``W_over_R`` (extrapolated) [2, one per order]; ``curves_r`` [4, steps + 1]
     (:data:`CURVE_KEYS` order); ``residual`` (the largest boundary residual); ``homotopy``,
     ``regrades``, ``attempts``.  At ``order=2`` (``u0`` [6]: the sixth a neighbour's ln r*₂, paired with
-    the fifth, its ln r*₁, or NaN; see :func:`_order2_first_attempt`) also
+    the fifth, its ln r*₁, or NaN; see :func:`order2_first_attempt`) also
     the order-2 attempt's outputs prefixed ``order2_`` (as above for the 12-state chain of
     ``order2_stage_names``, one order; plus ``order2_max_abs_psi0``), ``order2_regrades``,
     ``order2_steps``, ``order2_attempts`` and ``order2_reused_stress`` (1 if the answering order-2
@@ -161,8 +161,8 @@ def higher_orders(kind: str, order: int) -> dict:
     """k → {"stage_names", "unknown_names", "state_names"} of the order-k chain, k = 2 … ``order``."""
     out = {}
     for k in range(2, order + 1):
-        chain = _chain(kind, k)
-        out[k] = {"stage_names": chain, "unknown_names": _unknown_names(chain), "state_names": stage(chain[-1]).states}
+        chain = stage_chain(kind, k)
+        out[k] = {"stage_names": chain, "unknown_names": chain_unknown_names(chain), "state_names": stage(chain[-1]).states}
     return out
 
 
@@ -173,10 +173,10 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
                          order: int = 1) -> FastSizingFunction:
     """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 …
     :data:`MAX_FAST_ORDER`), built once per setting."""
-    _validate_steps(steps)
+    validate_steps(steps)
     if compiled not in (True, False, "auto"):
         raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
-    _validate_order(order)
+    validate_order(order)
     sizing_stage_name(kind)
     key = (kind, steps, compiled, order)
     if key in _CACHE:
@@ -187,9 +187,9 @@ def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compi
     def build():
         # The graph and everything FastSizingFunction reads besides it: stored beside the compiled
         # library (hoppercas.codegen.cache.keyed_library), so a process with a warm cache builds no graph.
-        fn, layout = fast_path_function(kind, steps) if order == 1 else _fast_path_orders(kind, steps, order)
+        fn, layout = fast_path_function(kind, steps) if order == 1 else fast_path_orders(kind, steps, order)
         chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
-        names = _unknown_names(chain) + tuple(f"ln_r_up{k}_theta1" for k in range(2, order + 1))
+        names = chain_unknown_names(chain) + tuple(f"ln_r_up{k}_theta1" for k in range(2, order + 1))
         built["function"] = fn
         return [fn], {"layout": {name: [offset, size, list(shape)] for name, (offset, size, shape) in layout.items()},
                       "stage_names": list(chain), "unknown_names": list(names),

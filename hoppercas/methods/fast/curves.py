@@ -10,8 +10,8 @@ from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.methods.fast.settings import MAX_STEP, REFINE_STEP
 from hoppercas.methods.fast.scheme import STAGES, TABLEAU_A, TABLEAU_B, TABLEAU_C
-from hoppercas.methods.fast.unknowns import _bc_functions, _parametrisation, _split
-from hoppercas.methods.fast.newton import BLOCK_INPUTS, BLOCK_OUTPUTS, _block_inputs, _newton_iterations
+from hoppercas.methods.fast.unknowns import bc_functions, parametrisation, split_unknowns
+from hoppercas.methods.fast.newton import BLOCK_INPUTS, BLOCK_OUTPUTS, block_inputs, newton_iterations
 
 __all__ = []
 
@@ -131,19 +131,19 @@ def _curve_refine_step(name: str, fixed: tuple, shot: tuple):
 
 
 @functools.lru_cache(maxsize=None)
-def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool, refine: bool = False):
+def curves_block_solver(name: str, steps: int, max_iterations: int, margins: bool, refine: bool = False):
     """The solve of a curves block (either family, any order: one shared parametric part,
-    :func:`_curve_steps`), the outputs of :func:`_block_solver`; with ``margins`` an eighth, the
+    :func:`_curve_steps`), the outputs of :func:`block_solver`; with ``margins`` an eighth, the
     curves' margins at every RK stage [n_curves, 7 steps] (margin_states order), and Newton on the
     upstream curves is not run where a downstream one is already inadmissible.  ``refine`` (with
     ``margins``; u0 the half-step solution): see :data:`REFINE_STEP`; the downstream curves then come
     from the same sweep (:func:`_curve_refine_step`)."""
     st = stage(name)
-    initial_values, rows = _parametrisation(name)
-    fixed, shot = _split(name, initial_values)
+    initial_values, rows = parametrisation(name)
+    fixed, shot = split_unknowns(name, initial_values)
     m, nk = len(rows), st.unknown.start
     parametric, ivp, nominal, sensitivity = _curve_steps(name, fixed, shot, m, margins)
-    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = block_inputs(m, nk, steps)
     block = tuple(range(nk, st.n_states))
     local = {j: i for i, j in enumerate(block)}
 
@@ -171,7 +171,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     nodes_fixed = ca.horzcat(rows_of(x0_all, fixed), X_fixed)
     xb_fixed = nodes_fixed[:, -1]
     sweep = sensitivity.mapaccum(f"{sensitivity.name()}_N{steps}", steps, 2)
-    bc, bc_all = _bc_functions(name, rows)
+    bc, bc_all = bc_functions(name, rows)
 
     u_s, q_s, g_s, K_s = (ca.MX.sym("u", m), ca.MX.sym("q", parametric.size1_out(0), steps),
                           ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("K", nk, STAGES * steps))
@@ -190,7 +190,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
     admissible = ca.mmin(ivp_out[3]) > TOLERANCES["margin"] if margins else None
     tag = f"{name}_curves_N{steps}{'_r' if refine else ''}"
     if not refine:
-        it_u, count = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+        it_u, count = newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
                                          max_iterations, [u, q, grid, K, xa_known, xb_known, xb_fixed, p], admissible)
         x0, v, _, _ = initial_values(it_u, xa_known, p)
         shot_out = nominal.mapaccum(f"{nominal.name()}_N{steps}", steps, 1)(rows_of(x0, shot), q, s_grid, h_grid,
@@ -200,7 +200,7 @@ def _curves_block_solver(name: str, steps: int, max_iterations: int, margins: bo
         sg_s, hg_s, P_s = g_s[:, :steps], g_s[:, 1:] - g_s[:, :steps], ca.repmat(p_s, 1, steps)
         # Newton as usual (the branch taken where the first step is large; its parametric part is
         # computed there only) ...
-        it_s, count_s = _newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
+        it_s, count_s = newton_iterations(tag, newton_in, u_s - ca.fmin(1, MAX_STEP / size) * du, size,
                                            max_iterations, newton_in, adm_s > 0)
         x0s = initial_values(it_s, xa_s, p_s)[0]
         usual = ca.Function(f"{tag}_usual", newton_in + [adm_s], [it_s, count_s] + list(nominal.mapaccum(

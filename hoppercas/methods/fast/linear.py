@@ -8,9 +8,9 @@ import casadi as ca
 
 from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.methods.fast.scheme import STAGES, TABLEAU_A, TABLEAU_B, TABLEAU_C
-from hoppercas.methods.fast.columns import _stack_rows
-from hoppercas.methods.fast.unknowns import _bc_functions, _parametrisation
-from hoppercas.methods.fast.newton import BLOCK_INPUTS, BLOCK_OUTPUTS, _block_inputs
+from hoppercas.methods.fast.columns import stack_rows
+from hoppercas.methods.fast.unknowns import bc_functions, parametrisation
+from hoppercas.methods.fast.newton import BLOCK_INPUTS, BLOCK_OUTPUTS, block_inputs
 
 __all__ = []
 
@@ -134,20 +134,20 @@ def _affine_step(name: str, own: tuple, known: tuple, n_unknowns: int):
 
 
 @functools.lru_cache(maxsize=None)
-def _affine_block_solver(name: str, steps: int):
-    """:func:`_block_solver` for a block whose equations are linear in its own states (:func:`is_linear`):
+def affine_block_solver(name: str, steps: int):
+    """:func:`block_solver` for a block whose equations are linear in its own states (:func:`is_linear`):
     one sweep from u0 with the sensitivities, one linear solve, and the nodes, stage values and rates
     at the solution as u0's plus their sensitivities times the step — exact, as the RK6 map is affine."""
     st = stage(name)
-    initial_values, rows = _parametrisation(name)
+    initial_values, rows = parametrisation(name)
     m, nk, nf = len(rows), st.unknown.start, st.n_free
     own = tuple(range(nk, st.n_states))
     known = tuple(range(nk))
     n = len(own)
     parametric, step = _affine_step(name, own, known, m)
     sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 2)
-    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
-    bc, bc_all = _bc_functions(name, rows)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = block_inputs(m, nk, steps)
+    bc, bc_all = bc_functions(name, rows)
     x0, v, dx0, dv = initial_values(u, xa_known, p)
     q = parametric.map(steps)(s_grid, h_grid, K, P)
     X, S, V, dV, R, dR = sweep(x0, dx0, q, s_grid, h_grid, K, P)
@@ -168,14 +168,14 @@ def _affine_block_solver(name: str, steps: int):
                        list(BLOCK_INPUTS), list(BLOCK_OUTPUTS))
 
 
-def _homogeneous(name: str) -> bool:
+def is_homogeneous(name: str) -> bool:
     """A linear block whose right-hand side has no inhomogeneous part (b ≡ 0, structurally) and whose
     initial values are linear in the shooting unknowns (x(θ1) = 0 at u = 0): the velocities.  Its RK6
-    solution is then the tangents times u, and :func:`_homogeneous_block_solver` sweeps the tangents
+    solution is then the tangents times u, and :func:`homogeneous_block_solver` sweeps the tangents
     alone, in their structural sparsity."""
     st = stage(name)
     nk = st.unknown.start
-    initial_values, _ = _parametrisation(name)
+    initial_values, _ = parametrisation(name)
     u = ca.SX.sym("u", initial_values.size1_in(0))
     x0 = initial_values(u, ca.SX.sym("k", initial_values.size1_in(1)), ca.SX.sym("p", N_PARAMETERS))[0]
     x = ca.SX.sym("x", st.n_states)
@@ -186,7 +186,7 @@ def _homogeneous(name: str) -> bool:
 
 @functools.lru_cache(maxsize=None)
 def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tuple):
-    """:func:`_affine_step` for a homogeneous block (:func:`_homogeneous`): (parametric, step) with step
+    """:func:`_affine_step` for a homogeneous block (:func:`is_homogeneous`): (parametric, step) with step
     (S, q, s, h, K, p) → (S⁺, stage tangents [7 nnz], dx/ds's tangent [nnz]), S and its images held as
     the nonzeros of the pattern ``tangent_triplet`` (n, m, rows, columns: which states depend on which
     unknown), and q the nonzeros of A at the 7 stages (b is zero)."""
@@ -220,12 +220,12 @@ def _homogeneous_step(name: str, own: tuple, known: tuple, tangent_triplet: tupl
 
 
 @functools.lru_cache(maxsize=None)
-def _homogeneous_block_solver(name: str, steps: int):
-    """:func:`_affine_block_solver` for a homogeneous block (:func:`_homogeneous`): one sweep of the
+def homogeneous_block_solver(name: str, steps: int):
+    """:func:`affine_block_solver` for a homogeneous block (:func:`is_homogeneous`): one sweep of the
     tangents alone (in their structural sparsity), the solution their combination with u — the same
     numbers as the affine solver's from u0 = 0 (its nominal sweep is zero there), in half the work."""
     st = stage(name)
-    initial_values, rows = _parametrisation(name)
+    initial_values, rows = parametrisation(name)
     m, nk, nf = len(rows), st.unknown.start, st.n_free
     own = tuple(range(nk, st.n_states))
     n = len(own)
@@ -242,8 +242,8 @@ def _homogeneous_block_solver(name: str, steps: int):
     nz_rows, nz_cols = tangent.get_triplet()
     parametric, step = _homogeneous_step(name, own, tuple(range(nk)), (n, m, tuple(nz_rows), tuple(nz_cols)))
     sweep = step.mapaccum(f"{step.name()}_N{steps}", steps, 1)
-    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
-    bc, bc_all = _bc_functions(name, rows)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = block_inputs(m, nk, steps)
+    bc, bc_all = bc_functions(name, rows)
     x0, v, dx0, dv = initial_values(u, xa_known, p)
     q = parametric.map(steps)(s_grid, h_grid, K, P)
     S0 = ca.vertcat(*[dx0[r, c] for r, c in zip(nz_rows, nz_cols)])
@@ -262,7 +262,7 @@ def _homogeneous_block_solver(name: str, steps: int):
     du = -ca.solve(jac, res)
     u_new = u + du
     # per step: the node after it, its 7 stage values and its first stage's rate
-    held = _stack_rows(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
+    held = stack_rows(S, dV, dR)  # (nnz (1 + 7 + 1)) × steps
     XVR = combine(u_new, ca.reshape(held, nnz, (STAGES + 2) * steps))
     XVR = ca.reshape(XVR, n * (STAGES + 2), steps)
     X = XVR[:n, :]

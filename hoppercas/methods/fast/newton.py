@@ -10,8 +10,8 @@ import casadi as ca
 
 from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.methods.fast.settings import MAX_STEP, STEP_TOLERANCE
-from hoppercas.methods.fast.scheme import STAGES, _hoist_parametric, _rk_stages
-from hoppercas.methods.fast.unknowns import _bc_functions, _parametrisation, _split
+from hoppercas.methods.fast.scheme import STAGES, hoist_parametric, rk_stages
+from hoppercas.methods.fast.unknowns import bc_functions, parametrisation, split_unknowns
 
 __all__ = ["BLOCK_INPUTS", "BLOCK_OUTPUTS"]
 
@@ -35,7 +35,7 @@ def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
     n = len(own)
     x, s, h, p = ca.SX.sym("x", n), ca.SX.sym("s"), ca.SX.sym("h"), ca.SX.sym("p", N_PARAMETERS)
     K = ca.SX.sym("K", len(known), STAGES)  # the known states at the RK stages of this step
-    x_next, values, rates = _rk_stages(st, own, known, x, s, h, K, p)
+    x_next, values, rates = rk_stages(st, own, known, x, s, h, K, p)
     k1 = rates[0]
     tag = f"{name}_{'_'.join(st.states[i] for i in own)}"
     # The derivative of the discrete step (not of the ODE): Newton then solves the RK equations
@@ -44,7 +44,7 @@ def _step(name: str, own: tuple, known: tuple, n_unknowns: int):
     S = ca.SX.sym("S", n, n_unknowns)
     tangent = min((ca.jtimes(x_next, x, S), ca.mtimes(ca.jacobian(x_next, x), S)),
                   key=lambda e: ca.Function("count", [x, S, s, h, K, p], [e]).n_instructions())
-    parts, q, q_exprs = _hoist_parametric([x_next, ca.horzcat(*values), k1, tangent], s, h, K, p)
+    parts, q, q_exprs = hoist_parametric([x_next, ca.horzcat(*values), k1, tangent], s, h, K, p)
     parametric = ca.Function(f"{tag}_parametric", [s, h, K, p], [q_exprs])
     step = ca.Function(f"{tag}_rk", [x, q, s, h, K, p], parts[:3])
     step_s = ca.Function(f"{tag}_rk_sens", [x, S, q, s, h, K, p], [parts[0], parts[3]])
@@ -63,7 +63,7 @@ def _block(name: str, steps: int, own: tuple, known: tuple, n_unknowns: int) -> 
                   sensitivity=step_s.mapaccum(f"{tag}_rk_sens_N{steps}", steps, 2))
 
 
-def _newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: int, args: list, allowed=None):
+def newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: int, args: list, allowed=None):
     """Up to ``max_iterations`` Newton steps as unrolled conditionals: (u, iterations run).
 
     ``newton_in`` are the step's symbols (the first the unknowns u), ``u_new`` and ``size`` (the
@@ -83,14 +83,14 @@ def _newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: i
     return u, count
 
 
-#: The input and output names of every block solver's Function (:func:`_block_inputs`).
+#: The input and output names of every block solver's Function (:func:`block_inputs`).
 BLOCK_INPUTS = ("u0", "grid", "K", "xa_known", "xb_known", "p")
 
 
 BLOCK_OUTPUTS = ("u", "residual", "nodes", "stages", "iterations", "rates_ds", "free")
 
 
-def _block_inputs(m: int, nk: int, steps: int) -> tuple:
+def block_inputs(m: int, nk: int, steps: int) -> tuple:
     """The symbols of a block solver on ``steps`` steps, m unknowns, nk known states: (u, grid
     [1, steps + 1], its step starts s and lengths h [1, steps], K [nk, 7 steps], xa_known, xb_known,
     p, P = p repeated per step)."""
@@ -104,7 +104,7 @@ def _block_inputs(m: int, nk: int, steps: int) -> tuple:
 
 
 @functools.lru_cache(maxsize=None)
-def _block_solver(name: str, steps: int, max_iterations: int):
+def block_solver(name: str, steps: int, max_iterations: int):
     """The solve of a nonlinear block without an initial-value part (the order-0 stress) on a grid of
     ``steps`` RK6 steps, as a Function.
 
@@ -114,14 +114,14 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     the conditions at θ2 through the RK steps' sensitivities, each step shortened to MAX_STEP.
     """
     st = stage(name)
-    initial_values, rows = _parametrisation(name)
-    fixed, shot = _split(name, initial_values)
+    initial_values, rows = parametrisation(name)
+    fixed, shot = split_unknowns(name, initial_values)
     if fixed:
-        raise RuntimeError(f"{name}: a block with an initial-value part is solved by _curves_block_solver")
+        raise RuntimeError(f"{name}: a block with an initial-value part is solved by curves_block_solver")
     m, nk = len(rows), st.unknown.start
-    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = _block_inputs(m, nk, steps)
+    u, grid, s_grid, h_grid, K, xa_known, xb_known, p, P = block_inputs(m, nk, steps)
     shooting = _block(name, steps, shot, tuple(range(nk)), m)
-    bc, bc_all = _bc_functions(name, rows)
+    bc, bc_all = bc_functions(name, rows)
 
     # One Newton step on the conditions left (at θ2), through the RK steps' sensitivities.
     q = shooting.parametric(s_grid, h_grid, K, P)
@@ -135,7 +135,7 @@ def _block_solver(name: str, steps: int, max_iterations: int):
     res, ja, jb, jv = bc(x0, X[:, -1], v, xa_s, xb_s, p_s)
     du = ca.solve(ca.mtimes(ja, dx0) + ca.mtimes(jb, S[:, -m:]) + ca.mtimes(jv, dv), res)
     size = ca.mmax(ca.fabs(du))
-    it_u, count = _newton_iterations(f"{name}_N{steps}", [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s],
+    it_u, count = newton_iterations(f"{name}_N{steps}", [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s],
                                      u_s - ca.fmin(1, MAX_STEP / size) * du, size, max_iterations,
                                      [u, q, grid, K, xa_known, xb_known, p])
     x0, v, _, _ = initial_values(it_u, xa_known, p)

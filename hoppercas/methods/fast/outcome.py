@@ -217,7 +217,7 @@ class FastOutcome:
         return curves
 
 
-def _order_keys(k: int) -> tuple:
+def order_keys(k: int) -> tuple:
     """The outputs :meth:`FastSizing._order_k` reads for order k, in its order."""
     return tuple(order_prefix(k) + name for name in (
         "status", "steps", "regrades", "attempts", "r_star", "r_wall", "W_over_R", "estimate", "curve_estimate",
@@ -225,7 +225,7 @@ def _order_keys(k: int) -> tuple:
         "max_abs_psi0", "reused_stress"))
 
 
-def _reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
+def status_reason(status, out, prefix, rtol, atol, steps, regrades, order=None) -> str:
     """The reason of a status in words, from the outputs ``prefix + name`` of one order's attempt (a
     float where the output has one entry, :meth:`FastSizingFunction.outcome_values`)."""
     def get(name):

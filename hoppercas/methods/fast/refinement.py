@@ -13,11 +13,11 @@ from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stages_for
 from hoppercas.methods.fast.codes import BREAKDOWN, ESTIMATE, NON_FINITE, NOT_CONVERGED
 from hoppercas.methods.fast.settings import CONTINUATION, HOMOTOPY_STEPS, REGRADES, REGRADE_FLOOR, RESIDUAL_TOLERANCE, SIGMA0_CANDIDATES
 from hoppercas.methods.fast.scheme import STAGES
-from hoppercas.methods.fast.columns import _field, _finite, uniform_grid
-from hoppercas.methods.fast.unknowns import _chain, _default_unknowns, shooting_unknowns, default_guess
-from hoppercas.methods.fast.newton import _block_solver
-from hoppercas.methods.fast.chain import _chain_solve
-from hoppercas.methods.fast.attempt import FIELD_EXPORTS, _fields, attempt_function, attempt_function_order, previous_attempt
+from hoppercas.methods.fast.columns import packed_field, all_finite, uniform_grid
+from hoppercas.methods.fast.unknowns import stage_chain, default_unknowns, shooting_unknowns, default_guess
+from hoppercas.methods.fast.newton import block_solver
+from hoppercas.methods.fast.chain import chain_solve
+from hoppercas.methods.fast.attempt import FIELD_EXPORTS, attempt_fields, attempt_function, attempt_function_order, previous_attempt
 
 __all__ = []
 
@@ -69,11 +69,11 @@ def _homotopy(kind: str) -> ca.Function:
     converge keeps the previous solution (the attempt after it reports the status)."""
     chain = stages_for(sizing_stage_name(kind, 1, monolithic=False))
     n_u = sum(len(shooting_unknowns(n)) for n in chain)
-    solve = _chain_solve(kind, HOMOTOPY_STEPS, "homotopy")
+    solve = chain_solve(kind, HOMOTOPY_STEPS, "homotopy")
     u, t, p = ca.MX.sym("u", n_u), ca.MX.sym("t"), ca.MX.sym("p", N_PARAMETERS)
     q = equations.scaled_friction(p, t)
     u_new, res, _, nodes, _, _, _ = solve(u, uniform_grid(HOMOTOPY_STEPS), q)
-    ok = ca.logic_and(_finite(u_new, nodes), ca.mmax(ca.fabs(res)) <= 1e3 * RESIDUAL_TOLERANCE)
+    ok = ca.logic_and(all_finite(u_new, nodes), ca.mmax(ca.fabs(res)) <= 1e3 * RESIDUAL_TOLERANCE)
     step = ca.Function(f"{kind}_homotopy_step", [u, t, p], [ca.if_else(ok, u_new, u)])
     n = len(CONTINUATION)
     path = step.mapaccum(f"{kind}_homotopy_path", n, 1)
@@ -83,7 +83,7 @@ def _homotopy(kind: str) -> ca.Function:
     # residual at θ2 is evaluated at SIGMA0_CANDIDATES (frictionless, where the homotopy starts)
     # and the best finite one starts the homotopy.
     n_c = len(SIGMA0_CANDIDATES)
-    scan = _block_solver("order0", HOMOTOPY_STEPS, 0).map(n_c, [False, True, True, True, True, True], [False] * 7)
+    scan = block_solver("order0", HOMOTOPY_STEPS, 0).map(n_c, [False, True, True, True, True, True], [False] * 7)
     frictionless = equations.scaled_friction(pp, 0)
     candidates = ca.DM(np.log(SIGMA0_CANDIDATES)).T
     residuals = scan(candidates, uniform_grid(HOMOTOPY_STEPS), ca.MX(0, STAGES * HOMOTOPY_STEPS), ca.MX(0, 1),
@@ -138,7 +138,7 @@ def _repacked_double(kind: str, steps: int, order: int = 1, export: bool = False
     return ca.Function(f"{kind}_double_attempt{tag}_N{steps}", inputs, outputs)
 
 
-def _until_doubled(kind: str, steps: int, export: bool, u0, grid0, p, tol):
+def until_doubled(kind: str, steps: int, export: bool, u0, grid0, p, tol):
     """The fast path up to its last step, on the symbols (u0, grid0, p, tol): (A, homotopy, regrades,
     double, keep, doubled) with A the column of the attempt reached (:func:`attempt_function`),
     ``double`` whether its estimates call for twice the steps, and the Functions (A, p, tol) → A
@@ -154,27 +154,27 @@ def _until_doubled(kind: str, steps: int, export: bool, u0, grid0, p, tol):
     again = ca.Function(f"{kind}_homotopy_attempt_N{steps}{x}", [A_in, p_in, tol_in],
                         [attempt(_homotopy(kind)(p_in), uniform, p_in, tol_in)])
     after_homotopy = ca.Function.conditional(f"{kind}_after_homotopy_N{steps}{x}", [keep], again)
-    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T, _field(A_in, layout, "local_error").T)
+    regraded_grid = _regrade(steps)(packed_field(A_in, layout, "grid").T, packed_field(A_in, layout, "local_error").T)
     regraded = ca.Function(f"{kind}_regraded_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
+                           [attempt(packed_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_N{steps}{x}", [keep], regraded)
     doubled = ca.Function(f"{kind}_doubled_attempt_N{steps}{x}", [A_in, p_in, tol_in],
-                          _repacked_double(kind, steps, 1, export).call([_field(A_in, layout, "u_fine"),
+                          _repacked_double(kind, steps, 1, export).call([packed_field(A_in, layout, "u_fine"),
                                                                          _halved(regraded_grid), p_in, tol_in]))
     A = attempt(u0, grid0, p, tol)
-    status = _field(A, layout, "status")
+    status = packed_field(A, layout, "status")
     homotopy = ca.logic_and(ca.logic_or(ca.logic_or(status == NOT_CONVERGED, status == NON_FINITE), status == BREAKDOWN),
-                            ca.logic_not(_field(A, layout, "downstream_breakdown")))
+                            ca.logic_not(packed_field(A, layout, "downstream_breakdown")))
     A = after_homotopy(homotopy, A, p, tol)
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = _field(A, layout, "status") == ESTIMATE
+        needed = packed_field(A, layout, "status") == ESTIMATE
         A = after_regrade(needed, A, p, tol)
         regrades = regrades + needed
-    return A, homotopy, regrades, _field(A, layout, "status") == ESTIMATE, keep, doubled
+    return A, homotopy, regrades, packed_field(A, layout, "status") == ESTIMATE, keep, doubled
 
 
-def _counts(steps: int, homotopy, regrades, double) -> dict:
+def output_counts(steps: int, homotopy, regrades, double) -> dict:
     """The fast path's counts after its attempts: ``homotopy``, ``regrades``, ``steps``, ``attempts``."""
     return {"homotopy": homotopy, "regrades": regrades + double, "steps": steps * (1 + double),
             "attempts": 1 + homotopy + regrades + double}
@@ -185,20 +185,20 @@ def _warm_ln_r(u_prev, warm, p, answered):
     neighbour's (``warm[1]``) to this answer's (the last entry of ``u_prev``): r*_k − r*_(k−1) is a
     correction, and changes less than either (not moved where either ln r*_(k−1) is not finite);
     where the neighbour's is NaN, this answer's ln r*_(k−1)."""
-    shift = ca.if_else(ca.logic_and(answered, _finite(warm[1])), u_prev[-1] - warm[1], 0)
-    return ca.if_else(_finite(warm[0]), warm[0] + shift, u_prev[-1])
+    shift = ca.if_else(ca.logic_and(answered, all_finite(warm[1])), u_prev[-1] - warm[1], 0)
+    return ca.if_else(all_finite(warm[0]), warm[0] + shift, u_prev[-1])
 
 
 def _fields_converged(column, table, n_rows):
     """1 where an attempt's exported fields (its first ``n_rows`` boundary rows, fine and coarse) are
     finite and converged: an attempt of the next order may reuse them."""
-    residual = ca.fmax(ca.mmax(ca.fabs(_field(column, table, "residual_fine")[:n_rows])),
-                       ca.mmax(ca.fabs(_field(column, table, "residual_coarse")[:n_rows])))
-    finite = _finite(*[_field(column, table, name) for name in FIELD_EXPORTS])
+    residual = ca.fmax(ca.mmax(ca.fabs(packed_field(column, table, "residual_fine")[:n_rows])),
+                       ca.mmax(ca.fabs(packed_field(column, table, "residual_coarse")[:n_rows])))
+    finite = all_finite(*[packed_field(column, table, name) for name in FIELD_EXPORTS])
     return ca.logic_and(finite, residual <= RESIDUAL_TOLERANCE)
 
 
-def _order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = False) -> ca.Function:
+def order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = False) -> ca.Function:
     """Order 2's first attempt after the order-1 answer: (A1, [A1_doubled,] warm, p, tol) →
     (its column (:func:`attempt_function_order` at order 2, the ``steps`` layout), which).
 
@@ -219,10 +219,10 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = F
     big = ca.MX.sym("A1_doubled", big_fn.size1_out(0))
     warm = ca.MX.sym("warm", 2)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    n_rows = _fields(kind, 1)["rows"]
+    n_rows = attempt_fields(kind, 1)["rows"]
 
-    u1 = _field(A1, first_layout, "u_fine")
-    answered = _finite(u1)
+    u1 = packed_field(A1, first_layout, "u_fine")
+    answered = all_finite(u1)
     u1 = ca.if_else(answered, u1, default_guess(p))  # whose ln r* is one e-fold below the insert's top
     # Velocities and the order-2 stress are linear: any start (zero) is solved by one step.
     start = ca.vertcat(u1[:3], ca.MX.zeros(4), _warm_ln_r(u1, warm, p, answered))
@@ -233,7 +233,7 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = F
     tag = f"{'_doubled' if doubled else ''}_N{steps}{'_x' if export else ''}"
     solve_all = ca.Function(f"{kind}_order2_first_solved{tag}", inputs, [attempt(s_in, g_in, p_in, tol_in)])
     if doubled:
-        reused = _repacked_double(kind, steps, 2, export, reuse=True)(s_in, _field(column, big_layout, "grid").T,
+        reused = _repacked_double(kind, steps, 2, export, reuse=True)(s_in, packed_field(column, big_layout, "grid").T,
                                                                       p_in, tol_in, column)
         which = 2 * _fields_converged(big, big_layout, n_rows)
     else:
@@ -241,12 +241,12 @@ def _order2_first_attempt(kind: str, steps: int, doubled: bool, export: bool = F
         which = _fields_converged(A1, first_layout, n_rows)
     reuse = ca.Function(f"{kind}_order2_first_reused{tag}", inputs, [reused])
     A2 = ca.Function.conditional(f"{kind}_order2_first{tag}", [solve_all], reuse)(
-        which > 0, start, _field(A1, first_layout, "grid").T, p, tol, given)
-    return ca.Function(f"{kind}_order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, p, tol],
+        which > 0, start, packed_field(A1, first_layout, "grid").T, p, tol, given)
+    return ca.Function(f"{kind}order2_first_attempt{tag}", [A1] + ([big] if doubled else []) + [warm, p, tol],
                        [A2, which])
 
 
-def _order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Function:
+def order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Function:
     """Order k's first attempt (k >= 3) after the order-(k − 1) answer: (A, warm, p, tol) → (its column
     (:func:`attempt_function_order`, the ``steps`` layout), which), on the grid of A, the order-(k − 1)
     answer's column (:func:`previous_attempt`'s layout).  ``which`` = 1 where order k reuses A's
@@ -255,14 +255,14 @@ def _order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Func
     :func:`_warm_ln_r`."""
     attempt = attempt_function_order(kind, k, steps, export=export)[0]
     given, given_layout = previous_attempt(kind, k, steps)
-    inherited = _fields(kind, k - 1)
-    chain = _chain(kind, k)
+    inherited = attempt_fields(kind, k - 1)
+    chain = stage_chain(kind, k)
     A = ca.MX.sym("A", given.size1_out(0))
     warm = ca.MX.sym("warm", 2)
     p, tol = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
-    u_prev = _field(A, given_layout, "u_fine")
-    answered = _finite(u_prev)
-    u_prev = ca.if_else(answered, u_prev, _default_unknowns(inherited["chain"], p))
+    u_prev = packed_field(A, given_layout, "u_fine")
+    answered = all_finite(u_prev)
+    u_prev = ca.if_else(answered, u_prev, default_unknowns(inherited["chain"], p))
     n_linear = sum(len(shooting_unknowns(n)) for n in chain[len(inherited["blocks"]):-1])
     start = ca.vertcat(u_prev[:inherited["unknowns"]], ca.MX.zeros(n_linear), _warm_ln_r(u_prev, warm, p, answered))
     s_in, g_in, column = ca.MX.sym("u0", start.numel()), ca.MX.sym("grid", 1, steps + 1), ca.MX.sym("A", A.numel())
@@ -274,16 +274,16 @@ def _order_first_attempt(kind: str, k: int, steps: int, export: bool) -> ca.Func
                         [attempt_function_order(kind, k, steps, True, export)[0](s_in, g_in, p_in, tol_in, column)])
     which = _fields_converged(A, given_layout, inherited["rows"])
     A_k = ca.Function.conditional(f"{kind}_{tag}_first", [solve_all], reuse)(
-        which > 0, start, _field(A, given_layout, "grid").T, p, tol, A)
+        which > 0, start, packed_field(A, given_layout, "grid").T, p, tol, A)
     return ca.Function(f"{kind}_{tag}_first_attempt", [A, warm, p, tol], [A_k, which])
 
 
-def _refined(kind: str, k: int, steps: int, export: bool, A, below, p, tol):
+def refined_order(kind: str, k: int, steps: int, export: bool, A, below, p, tol):
     """Order k's refinement after its first attempt A (k >= 2): where its estimate is too large, up to
     REGRADES attempts on regraded grids (none where the order-(k − 1) answer was found on twice the
     steps: order k will need them too) and then one on twice the steps, as at order 1.  ``below`` =
     (local errors of the orders below on their grid [steps // 2], that grid [steps + 1], whether
-    order k − 1 was answered on twice the steps), from :func:`_errors_below`.  A grid regraded
+    order k − 1 was answered on twice the steps), from :func:`errors_below`.  A grid regraded
     from the orders below equidistributes the local errors of every order's states (the lower
     orders' curves are not in the order-k attempt), so that a warm start from this answer meets
     every order's tolerance there and can reuse the fields.  Returns (A, regrades, double)."""
@@ -295,39 +295,39 @@ def _refined(kind: str, k: int, steps: int, export: bool, A, below, p, tol):
     p_in, tol_in = ca.MX.sym("p", N_PARAMETERS), ca.MX.sym("tol", 2)
     args = [A_in, e_in, p_in, tol_in]
     keep = ca.Function(f"{kind}_keep_order{k}_N{steps}{x}", args, [A_in])
-    regraded_grid = _regrade(steps)(_field(A_in, layout, "grid").T,
-                                    ca.fmax(_field(A_in, layout, "local_error"), e_in).T)
+    regraded_grid = _regrade(steps)(packed_field(A_in, layout, "grid").T,
+                                    ca.fmax(packed_field(A_in, layout, "local_error"), e_in).T)
     regraded = ca.Function(f"{kind}_regraded_attempt_order{k}_N{steps}{x}", args,
-                           [attempt(_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
+                           [attempt(packed_field(A_in, layout, "u_fine"), regraded_grid, p_in, tol_in)])
     after_regrade = ca.Function.conditional(f"{kind}_after_regrade_order{k}_N{steps}{x}", [keep], regraded)
     doubled = ca.Function(f"{kind}_doubled_attempt_order{k}_N{steps}{x}", args,
-                          [_repacked_double(kind, steps, k, export)(_field(A_in, layout, "u_fine"),
+                          [_repacked_double(kind, steps, k, export)(packed_field(A_in, layout, "u_fine"),
                                                                     _halved(regraded_grid), p_in, tol_in)])
     after_double = ca.Function.conditional(f"{kind}_after_double_order{k}_N{steps}{x}", [keep], doubled)
 
     def previous_errors(A):
         # The lower orders' local errors where A is on their grid on `steps` (the regrade a warm start
         # can begin on; not after a doubled order k - 1), else none.
-        same = ca.mmax(ca.fabs(_field(A, layout, "grid") - below_grid)) == 0
+        same = ca.mmax(ca.fabs(packed_field(A, layout, "grid") - below_grid)) == 0
         return ca.if_else(ca.logic_and(same, ca.logic_not(prev_double)), below_errors, 0)
 
     regrades = ca.MX(0)
     for _ in range(REGRADES):
-        needed = ca.logic_and(_field(A, layout, "status") == ESTIMATE, ca.logic_not(prev_double))
+        needed = ca.logic_and(packed_field(A, layout, "status") == ESTIMATE, ca.logic_not(prev_double))
         A = after_regrade(needed, A, previous_errors(A), p, tol)
         regrades = regrades + needed
-    double = _field(A, layout, "status") == ESTIMATE
+    double = packed_field(A, layout, "status") == ESTIMATE
     A = after_double(double, A, previous_errors(A), p, tol)
     return A, regrades, double
 
 
-def _errors_below(A, layout, twice, below=None):
-    """What :func:`_refined` takes of the orders up to the one answered in A (its column, ``layout``):
+def errors_below(A, layout, twice, below=None):
+    """What :func:`refined_order` takes of the orders up to the one answered in A (its column, ``layout``):
     (their local errors on A's grid, the larger of each interval's, finite or zero; A's grid;
     ``twice``: A was answered on twice the steps).  ``below``: the same of the orders under A's,
     merged where they are on A's grid (the orders below A that were not refined on a grid of A's own)."""
-    errors, grid = _field(A, layout, "local_error"), _field(A, layout, "grid")
-    errors = ca.if_else(_finite(errors), errors, 0)
+    errors, grid = packed_field(A, layout, "local_error"), packed_field(A, layout, "grid")
+    errors = ca.if_else(all_finite(errors), errors, 0)
     if below is not None:
         same = ca.mmax(ca.fabs(grid - below[1])) == 0
         errors = ca.if_else(ca.logic_and(same, ca.logic_not(below[2])), ca.fmax(errors, below[0]), errors)

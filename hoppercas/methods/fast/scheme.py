@@ -37,13 +37,13 @@ STAGES = len(TABLEAU_C)
 ESTIMATE_DIVISOR = 2 ** 4 - 1
 
 
-def _rk_stages(st, own: tuple, known: tuple, x, s, h, K, p):
+def rk_stages(st, own: tuple, known: tuple, x, s, h, K, p):
     """One explicit RK step (the TABLEAU_*) of the states ``own`` of stage ``st`` from s to s + h, the
     ``known`` ones' RK stage values given as the columns of K: (x after the step, stage values, rates)."""
     n = len(own)
 
     def f(i, y):
-        full = [ca.SX(0)] * st.n_states  # states neither own nor known do not enter (see _split)
+        full = [ca.SX(0)] * st.n_states  # states neither own nor known do not enter (see split_unknowns)
         for row, j in enumerate(known):
             full[j] = K[row, i]
         for row, j in enumerate(own):
@@ -59,7 +59,7 @@ def _rk_stages(st, own: tuple, known: tuple, x, s, h, K, p):
     return x_next, values, rates
 
 
-def _hoist_parametric(outputs, s, h, K, p):
+def hoist_parametric(outputs, s, h, K, p):
     """Everything of ``outputs`` that depends on s, h, K and p only (sin θ, the known blocks' stresses,
     tan ε, ...), computed once per solve of a block, not once per Newton iteration: (the outputs
     in terms of q, q's symbol, q's expressions)."""

@@ -99,7 +99,7 @@ class FixedStepShooting:
     compiled: object = "auto"
 
     def __post_init__(self):
-        _validate_steps(self.steps)
+        validate_steps(self.steps)
         for name in ("rtol", "atol", "tolerance"):
             value = getattr(self, name)
             if value is None and name == "tolerance":
@@ -122,7 +122,7 @@ class FixedStepShooting:
         return (0.0, float(self.tolerance)) if self.tolerance is not None else (float(self.rtol), float(self.atol))
 
 
-#: :func:`_curves_block_solver` with ``refine`` (the fine solve from the half-step solution): where its
+#: :func:`curves_block_solver` with ``refine`` (the fine solve from the half-step solution): where its
 #: first Newton step is at most this (relative to max(1, |u|)), the solution is the first sweep's
 #: nodes, stage values and rates plus their tangents times the step (exact to O(step²), below
 #: 1e-13), instead of a second sweep; else Newton as usual.
@@ -134,11 +134,11 @@ REFINE_STEP = 1e-7
 REGRADE_FLOOR = 0.3
 
 
-def _validate_order(order):
+def validate_order(order):
     if isinstance(order, bool) or not isinstance(order, int) or order not in ORDERS:
         raise ValueError(f"order must be one of {ORDERS}, got {order!r}")
 
 
-def _validate_steps(steps):
+def validate_steps(steps):
     if isinstance(steps, bool) or not isinstance(steps, int) or steps < 8 or steps % 2:
         raise ValueError(f"steps must be an even integer >= 8, got {steps!r}")

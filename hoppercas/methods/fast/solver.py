@@ -10,10 +10,10 @@ from hoppercas.model import equations, geometry
 from hoppercas.model.equations import THETA_W
 from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.methods.fast.codes import OK
-from hoppercas.methods.fast.settings import FixedStepShooting, _validate_order
+from hoppercas.methods.fast.settings import FixedStepShooting, validate_order
 from hoppercas.methods.fast.path import order_prefix
 from hoppercas.methods.fast.compiled import fast_sizing_function
-from hoppercas.methods.fast.outcome import FastOutcome, NAN2, OrderOutcome, _order_keys, _reason
+from hoppercas.methods.fast.outcome import FastOutcome, NAN2, OrderOutcome, order_keys, status_reason
 
 __all__ = ["FastSizing"]
 
@@ -51,12 +51,12 @@ class FastSizing:
             settings = FixedStepShooting()
         if not isinstance(settings, FixedStepShooting):
             raise ValueError(f"settings must be a FixedStepShooting or None, got {type(settings).__name__}")
-        _validate_order(order)
+        validate_order(order)
         self.kind, self.settings, self.order = kind, settings, order
         self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
         self.state_names = (self.function.state_names if self.function.state_names is not None
                             else stage(self.function.stage_names[-1]).states)
-        self._keys = {k: _order_keys(k) for k in self.function.higher}
+        self._keys = {k: order_keys(k) for k in self.function.higher}
 
     @property
     def compiled(self) -> bool:
@@ -117,7 +117,7 @@ class FastSizing:
         status, steps, regrades = int(out["status"]), int(out["steps"]), int(out["regrades"])
         estimates = np.maximum(out["estimate"], out["curve_estimate"])
         relative = out["relative_estimate"]
-        reason = _reason(status, out, "", rtol, atol, steps, regrades)
+        reason = status_reason(status, out, "", rtol, atol, steps, regrades)
         if out["homotopy"]:
             reason += " (after the homotopy in wall friction)"
         ok = status == OK
@@ -156,7 +156,7 @@ class FastSizing:
          grid, nodes, rates, curves_r, iterations, residual, min_margin, max_abs_psi0, reused) = map(
             out.__getitem__, self._keys[k])
         status, steps, regrades, reused = int(status), int(steps), int(regrades), bool(reused)
-        reason = _reason(status, out, order_prefix(k), rtol, atol, steps, regrades, order=k)
+        reason = status_reason(status, out, order_prefix(k), rtol, atol, steps, regrades, order=k)
         ok = status == OK
         names = self.function.higher[k]
         return OrderOutcome(

@@ -71,12 +71,12 @@ def _block_key(name):
     return "sizing" if name.startswith("sizing") else name
 
 
-def _iterations(name: str, limits: str) -> int:
+def iteration_limit(name: str, limits: str) -> int:
     """Newton iterations allowed to stage ``name`` under ``limits`` ("fine", "coarse", "homotopy")."""
     return 1 if is_linear(name) else MAX_ITERATIONS[limits][_block_key(name)]
 
 
-def _chain(kind: str, order: int = 1) -> tuple:
+def stage_chain(kind: str, order: int = 1) -> tuple:
     """The stages solved block by block: order0, order1, sizing_<kind> (order 1); order0, order1,
     velocity1, order2, sizing_order2_<kind> (order 2: the order-2 curves alone)."""
     if order == 1:
@@ -84,7 +84,7 @@ def _chain(kind: str, order: int = 1) -> tuple:
     return stages_for(sizing_order_stage_name(kind, order))
 
 
-def _parametrisation(name: str) -> tuple:
+def parametrisation(name: str) -> tuple:
     """(u, xa_known, p) → (x(θ1) of the block, free scalars v, dx(θ1)/du, dv/du) for the shooting unknowns u.
 
     Also returns the indices of the boundary residual rows left to Newton (those at θ2, and any
@@ -135,7 +135,7 @@ def _parametrisation(name: str) -> tuple:
     return fn, tuple(equations_left)
 
 
-def _split(name: str, initial_values) -> tuple:
+def split_unknowns(name: str, initial_values) -> tuple:
     """The stage's unknown block as (states fixed at θ1, states that depend on the shooting unknowns).
 
     A state whose initial value does not depend on the unknowns, and whose equation does not
@@ -155,7 +155,7 @@ def _split(name: str, initial_values) -> tuple:
     return tuple(fixed), tuple(shot)
 
 
-def _bc_functions(name: str, rows: tuple):
+def bc_functions(name: str, rows: tuple):
     """The boundary conditions of a stage's block, in SX: (bc, bc_all) with
     bc: (xa, xb, v, xa_known, xb_known, p) → (the ``rows`` left to Newton, their Jacobians in xa, xb, v)
     and bc_all: the same arguments → every boundary row (the caller's convergence check)."""
@@ -171,7 +171,7 @@ def _bc_functions(name: str, rows: tuple):
     return bc, ca.Function(f"{name}_bc", [sa, sb, sv, ska, skb, sp], [r_all])
 
 
-def _unknown_names(chain):
+def chain_unknown_names(chain):
     return tuple(("ln_" if state in _LOGARITHMIC else "") + f"{state}_theta1"
                  for name in chain for state in shooting_unknowns(name))
 
@@ -186,7 +186,7 @@ def default_guess(p):
     return ca.vertcat(0, 0, 0, ln_top - 1, ln_top - 1)
 
 
-def _default_unknowns(chain: tuple, p):
+def default_unknowns(chain: tuple, p):
     """The shooting unknowns of ``chain`` from the boundary values alone (:func:`default_guess`, for any
     chain): ln σ⁰(θ1) = 0, the linear blocks' zero (one step solves them from any start), every
     upstream curve from one e-fold below the insert's top."""
