@@ -12,17 +12,87 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import equations, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.status import Status, StatusResult
 
-__all__ = ["FieldSolution", "hermite_interpolate", "velocity_singularity", "MAX_GRID_POINTS"]
+__all__ = ["FieldSolution", "OrderSizing", "ORDER_SIZE_KEYS", "hermite_interpolate", "velocity_singularity",
+           "MAX_GRID_POINTS"]
 
 #: The largest output grid (``on_grid``, ``hoppercas solve --points``): 100,001 points are a few MB.
 MAX_GRID_POINTS = 100_001
 #: How far outside the walls (relative to the gap's width, radians) a query angle may lie and still be
 #: taken as on the wall: the rounding of degrees → radians, a local numeric.
 _WALL_SLACK = 1e-12
+
+
+#: The sizes of one order (:class:`OrderSizing`), in the order of ``SizingResult.sizes_by_order``.
+ORDER_SIZE_KEYS = ("r_star", "W_over_R", "R", "W", "r_wall")
+
+
+@dataclass(frozen=True, init=False)
+class OrderSizing:
+    """The insert's size by the criterion with the stress truncated at one order of the expansion.
+
+    Attributes
+    ----------
+    order : int
+        k: the characteristics of the stress ``Σ_{j≤k} r^(j+1) T^j`` (0: without correction, 1: with
+        the first-order correction).
+    status : Status
+        OK where this order's size is defined; otherwise why not (BREAKDOWN: its characteristics leave
+        their admissible range or there is no admissible insert; NO_SOLUTION, VELOCITY_SINGULAR,
+        NOT_CONVERGED, RECHECK_FAILED as for a whole result).
+    r_star : float or None
+        Distance of the insert's bottom edge from O along θ1 (None where undefined).
+    R, W, W_over_R : float or None
+        Base radius a − r* sin θW, horizontal gap 2 r* sin θW and their ratio
+        (:func:`hoppercas.model.geometry.insert_geometry`).
+    r_wall : float or None
+        Where the downstream characteristic from the insert's top meets the hopper wall.
+    reason : str or None
+        Why the order is undefined (None where it is defined).
+    """
+
+    order: int
+    status: Status
+    r_star: float | None = None
+    R: float | None = None
+    W: float | None = None
+    W_over_R: float | None = None
+    r_wall: float | None = None
+    reason: str | None = None
+
+    def __init__(self, order: int, status: Status, r_star=None, R=None, W=None, W_over_R=None, r_wall=None,
+                 reason: str | None = None):
+        # (frozen: set once, in the instance's dictionary; results are built per design in sweeps)
+        self.__dict__.update(order=order, status=status if isinstance(status, Status) else Status(status),
+                             r_star=r_star, R=R, W=W, W_over_R=W_over_R, r_wall=r_wall, reason=reason)
+
+    @property
+    def success(self) -> bool:
+        return self.status is Status.OK
+
+    @classmethod
+    def of(cls, order: int, r_star, r_wall, hopper: Hopper, status: Status = Status.OK, reason: str | None = None,
+           W_over_R=None) -> "OrderSizing":
+        """The order's size from r* and r_w (R, W and W/R from the geometry of ``hopper``; ``W_over_R``, if
+        given, instead of the one from r*).  Where ``r_star`` is None the order is undefined: ``status``
+        must then say why (not OK) and the sizes are None."""
+        if r_star is None:
+            return cls(order=order, status=Status.NOT_CONVERGED if status is Status.OK else status, reason=reason)
+        R, W, ratio = geometry.insert_geometry(r_star, hopper.theta_w_rad, hopper.a)
+        return cls(order=order, status=status, r_star=r_star, R=R, W=W, W_over_R=ratio if W_over_R is None else W_over_R,
+                   r_wall=r_wall, reason=reason)
+
+    def sizes(self) -> tuple:
+        """(r_star, W_over_R, R, W, r_wall) (:data:`ORDER_SIZE_KEYS`)."""
+        return (self.r_star, self.W_over_R, self.R, self.W, self.r_wall)
+
+    def as_dict(self) -> dict:
+        """The JSON form: ``order``, ``status``, ``status_name``, the sizes of :data:`ORDER_SIZE_KEYS`, ``reason``."""
+        return {"order": self.order, "status": int(self.status), "status_name": self.status.name,
+                **dict(zip(ORDER_SIZE_KEYS, self.sizes())), "reason": self.reason}
 
 
 def velocity_singularity(psi0, theta_deg):

@@ -151,8 +151,8 @@ def recheck_sizing(result, tolerance: float = RECHECK_TOLERANCE):
     if not ok:
         return False, worst, f"stress fields: {why}"
     notes = [f"stress fields: {why}"]
-    for order in (0, 1):
-        r_star = getattr(result, f"r_star_order{order}")
+    for order, size in enumerate(result.orders[:2]):  # the orders the result's own fields answer
+        r_star = size.r_star
         if r_star is None:
             continue
         try:
@@ -161,7 +161,7 @@ def recheck_sizing(result, tolerance: float = RECHECK_TOLERANCE):
         except IntegrationFailure as exc:
             return False, float("inf"), f"order {order}: re-tracing failed: {exc}"
         gap = abs(down - up)
-        wall = abs(down - np.log(getattr(result, f"r_wall_order{order}")))
+        wall = abs(down - np.log(size.r_wall))
         worst = max(worst, gap, wall)
         notes.append(f"order {order}: curves meet within {gap:.3g}, r_w within {wall:.3g}")
     return bool(worst <= tolerance), worst, "; ".join(notes) + f" (tolerance {tolerance:g})"

@@ -37,6 +37,8 @@ def _is_casadi(*values) -> bool:
 
 def _sin(theta_w):
     """sin θW with the library that suits the argument (the three agree bit for bit on floats)."""
+    if type(theta_w) is float:  # the common case first: results are built per design in sweeps
+        return math.sin(theta_w)
     if _is_casadi(theta_w):
         return ca.sin(theta_w)
     if np.ndim(theta_w):
@@ -49,6 +51,8 @@ def r_top(theta_w, a):
 
     Floats give a float; arrays and CasADi expressions give the same type.
     """
+    if type(theta_w) is float and type(a) in (float, int):
+        return float(a) / math.sin(theta_w)
     if _is_casadi(theta_w, a):
         return a / ca.sin(theta_w)
     if np.ndim(theta_w) or np.ndim(a):

@@ -34,7 +34,7 @@ from hoppercas.model.parameters import Hopper, Material, parameter_vector, requi
 from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, sizing_upto_stage_name, stage,
                                     stages_for)
 from hoppercas.methods.transcription import MultipleShooting
-from hoppercas.results import FieldSolution, velocity_singularity
+from hoppercas.results import FieldSolution, OrderSizing, velocity_singularity
 from hoppercas.status import Status, StatusResult
 from hoppercas.tasks.characteristics import ADMISSIBLE_MARGIN, describe_breakdown, velocity_characteristics_undefined
 from hoppercas.model.equations import A_SCALE, THETA_W
@@ -76,20 +76,20 @@ class ExpansionSizing(StatusResult):
 
     Attributes
     ----------
-    method : {"shooting", "nlp"}
+    method : {"shooting", "nlp", "fast"}
     characteristics : {"stress", "velocity"}
     order : int
         K, the highest order asked for.
-    status : int
-        0 every order 0 … K has a W/R; 3 some order is undefined (``reasons_by_order`` says why);
-        otherwise the stress solve's status (1 not converged, 2 no order-0 solution).
+    status : Status
+        OK every order 0 … K has a W/R; BREAKDOWN some order is undefined (``orders[k].status`` and
+        ``reason`` say why; for the fast path, the first undefined order's status); otherwise the
+        stress solve's status (NOT_CONVERGED, NO_SOLUTION).
     message : str
     material, hopper : Material, Hopper
-    r_star_by_order, r_wall_by_order, W_over_R_by_order : tuple of (float or None), index = order
-        r* (bottom edge of the insert on θ1), where the downstream curve from the top meets the
-        hopper wall, and W/R = 2 r* sin θW / (a − r* sin θW); None where the order is undefined.
-    reasons_by_order : tuple of (str or None)
-        Why an order is undefined (None where it is defined).
+    orders : tuple of OrderSizing, index = order
+        r* (bottom edge of the insert on θ1), R, W, W/R = 2 r* sin θW / (a − r* sin θW), r_w (where
+        the downstream curve from the top meets the hopper wall), the order's status and why it is
+        undefined (:class:`~hoppercas.results.OrderSizing`).
     stress_term_ratio_by_order : tuple of (float or None)
         max over the gap of r_top^k |T^k| / |T^0| (|·| the Frobenius norm of the stress tensor,
         r_top = a / sin θW): the size of the order-k stress term relative to order 0 at the
@@ -106,6 +106,10 @@ class ExpansionSizing(StatusResult):
         before). "not converging": otherwise — some ρ_k ≥ 1, or an order above 2 is undefined
         (the truncated construction broke down while the lower orders did not).
     diagnostics : dict
+
+    Aliases (properties, the names and JSON keys before ``orders``): ``r_star_by_order``,
+    ``r_wall_by_order``, ``W_over_R_by_order``, ``R_by_order``, ``W_by_order``, ``reasons_by_order``,
+    ``statuses_by_order``: the tuple of that entry of every ``orders[k]``.
     """
 
     method: str
@@ -115,38 +119,35 @@ class ExpansionSizing(StatusResult):
     message: str
     material: Material
     hopper: Hopper
-    r_star_by_order: tuple
-    r_wall_by_order: tuple
-    W_over_R_by_order: tuple
-    reasons_by_order: tuple
+    orders: tuple
     stress_term_ratio_by_order: tuple
     expansion_error_W_over_R: float | None
     correction_ratios: tuple
     verdict: str
     diagnostics: dict = field(default_factory=dict, repr=False)
 
+    r_star_by_order = property(lambda self: tuple(o.r_star for o in self.orders), doc="r* per order")
+    r_wall_by_order = property(lambda self: tuple(o.r_wall for o in self.orders), doc="r_w per order")
+    W_over_R_by_order = property(lambda self: tuple(o.W_over_R for o in self.orders), doc="W/R per order")
+    R_by_order = property(lambda self: tuple(o.R for o in self.orders),
+                          doc="Insert base radius R = a − r* sin θW per order")
+    W_by_order = property(lambda self: tuple(o.W for o in self.orders), doc="Horizontal gap W = 2 r* sin θW per order")
+    reasons_by_order = property(lambda self: tuple(o.reason for o in self.orders),
+                                doc="Why an order is undefined (None where it is defined)")
+    statuses_by_order = property(lambda self: tuple(o.status for o in self.orders), doc="Each order's Status")
+
     @property
     def defined_order(self) -> int:
         """m: the highest order such that orders 0 … m all have a W/R (−1 if order 0 has none)."""
         return _defined_prefix(self.W_over_R_by_order)
 
-    @property
-    def R_by_order(self) -> tuple:
-        """Insert base radius R = a − r* sin θW per order."""
-        return tuple(None if r is None else equations.insert_geometry(r, self.hopper.theta_w_rad, self.hopper.a)[0]
-                     for r in self.r_star_by_order)
-
-    @property
-    def W_by_order(self) -> tuple:
-        """Horizontal gap W = 2 r* sin θW per order."""
-        return tuple(None if r is None else equations.insert_geometry(r, self.hopper.theta_w_rad, self.hopper.a)[1]
-                     for r in self.r_star_by_order)
-
     def as_dict(self) -> dict:
-        """The JSON keys (``hoppercas size --order K --json``): lists indexed by order, None = undefined."""
+        """The JSON keys (``hoppercas size --order K --json``): ``orders`` (a list of
+        :meth:`OrderSizing.as_dict`), and lists indexed by order, None = undefined."""
         return {
             "order": self.order, "method": self.method, "characteristics": self.characteristics,
             "status": int(self.status), "success": self.success, "message": self.message,
+            "orders": [o.as_dict() for o in self.orders],
             "W_over_R_by_order": list(self.W_over_R_by_order), "r_star_by_order": list(self.r_star_by_order),
             "R_by_order": list(self.R_by_order), "W_by_order": list(self.W_by_order),
             "r_wall_by_order": list(self.r_wall_by_order), "reasons_by_order": list(self.reasons_by_order),
@@ -447,7 +448,7 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
     if kind == "velocity":
         undefined = velocity_characteristics_undefined(fields)
         if undefined:
-            return [(None, None, None, undefined)] * (K + 1), fields, diag
+            return [(None, None, None, undefined, Status.VELOCITY_SINGULAR)] * (K + 1), fields, diag
     stress_orders, _ = _blocks_available(fields, K)
     p = parameter_vector(material, hopper)
     ln_top = math.log(hopper.r_top)
@@ -455,35 +456,39 @@ def _size_shooting(material, hopper, K, kind, rtol=None):
     per_order = []
     for k in range(K + 1):
         if k not in stress_orders:
-            per_order.append((None, None, None, f"the order-{k} stress is undefined: {fields.message}"))
+            per_order.append((None, None, None, f"the order-{k} stress is undefined: {fields.message}",
+                              fields.status if not fields.success else _status("not_converged")))
             continue
         name = sizing_order_stage_name(kind, k)
         st = stage(name)
         known = fields.states[:st.unknown.start, 0]
         verdict, why = _trace_downstream(name, known, p, kind, k)
         if verdict == "breakdown":
-            per_order.append((None, None, None, why))
+            per_order.append((None, None, None, why, _status("breakdown")))
             continue
         try:
             states, free, its, failure = shooting.newton_stage(name, known, p, fields.diagnostics.get("rtol", rtol),
                                                                guess=[ln_top, math.log(guess_r), guess_r],
                                                                max_iter=NEWTON_MAX_ITER)
         except shooting.IntegrationFailure as exc:
+            # (where the tracer got stuck, its reason says the curve turns radial: a breakdown)
             per_order.append((None, None, None, why or f"order-{k} characteristics: the initial-value problem "
-                                                       f"failed: {exc}"))
+                                                       f"failed: {exc}",
+                              _status("breakdown") if why else _status("not_converged")))
             continue
         diag.setdefault("iterations", {})[name] = its
         if failure is not None:
-            per_order.append((None, None, None, why or f"order-{k} characteristics: {failure[1]}"))
+            per_order.append((None, None, None, why or f"order-{k} characteristics: {failure[1]}",
+                              _status("breakdown") if why else failure[0]))
             continue
         r_star = float(free[0])
         theta = np.linspace(-hopper.theta_w_rad, hopper.theta_w_rad, states.shape[1])
         r_wall, why = _check_order(st, states, theta, p, kind, k, r_star, hopper)
         if why is None:
             guess_r = r_star
-            per_order.append((r_star, r_wall, states, None))
+            per_order.append((r_star, r_wall, states, None, _status("ok")))
         else:
-            per_order.append((None, None, None, why))
+            per_order.append((None, None, None, why, _status("breakdown")))
     diag["solve_time_s"] = time.perf_counter() - t0
     return per_order, fields, diag
 
@@ -501,7 +506,8 @@ def _size_nlp(material, hopper, K, kind, transcription):
             return None, stress0, diag
         singular = velocity_singularity(stress0.states[1], np.degrees(stress0.theta))
         if kind == "velocity" and singular:
-            return [(None, None, None, velocity_characteristics_undefined(stress0))] * (K + 1), stress0, diag
+            return ([(None, None, None, velocity_characteristics_undefined(stress0), Status.VELOCITY_SINGULAR)]
+                    * (K + 1), stress0, diag)
         if singular and K >= 2:
             top, why_capped = 1, singular[1]
     p = parameter_vector(material, hopper)
@@ -518,20 +524,23 @@ def _size_nlp(material, hopper, K, kind, transcription):
             return None, sol, diag
     else:
         diag["field_solution"] = sol
-        return [(None, None, None, f"the characteristics NLP failed: {failures[0]}")] * (K + 1), sol, diag
+        return ([(None, None, None, f"the characteristics NLP failed: {failures[0]}",
+                  sol.status if not sol.success else _status("not_converged"))] * (K + 1), sol, diag)
     diag["field_solution"] = sol
     st = stage(name)
     free = sol.free[name]
     per_order = []
     for k in range(K + 1):
         if k > Kt:
-            why = (f"the order-{k} stress is undefined: {why_capped}" if why_capped is not None and k > top else
+            capped = why_capped is not None and k > top
+            why = (f"the order-{k} stress is undefined: {why_capped}" if capped else
                    f"the NLP for the characteristics of orders 0..{k} failed: {failures.get(k, failures.get(top))}")
-            per_order.append((None, None, None, why))
+            per_order.append((None, None, None, why, Status.VELOCITY_SINGULAR if capped else _status("not_converged")))
             continue
         r_star = float(free[k])
         r_wall, why = _check_order(st, sol.states, sol.theta, p, kind, k, r_star, hopper)
-        per_order.append((r_star, r_wall, sol.states, None) if why is None else (None, None, None, why))
+        per_order.append((r_star, r_wall, sol.states, None, _status("ok")) if why is None else
+                         (None, None, None, why, _status("breakdown")))
     diag["solve_time_s"] = time.perf_counter() - t0
     return per_order, sol, diag
 
@@ -576,14 +585,14 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
                   diagnostics=diag)
     if per_order is None:  # no stress field at all
         status = fields.status if fields.status else _status("not_converged")
-        return ExpansionSizing(status=status, message=fields.message, r_star_by_order=none, r_wall_by_order=none,
-                               W_over_R_by_order=none, reasons_by_order=(fields.message,) * (K + 1),
+        orders = tuple(OrderSizing.of(k, None, None, hopper, status, fields.message) for k in range(K + 1))
+        return ExpansionSizing(status=status, message=fields.message, orders=orders,
                                stress_term_ratio_by_order=none, expansion_error_W_over_R=None,
                                correction_ratios=(None,) * max(K - 1, 0), verdict="undefined", **common)
-    r_star = tuple(o[0] for o in per_order)
-    W_over_R = tuple(None if r is None else float(equations.insert_geometry(r, hopper.theta_w_rad, hopper.a)[2])
-                     for r in r_star)
-    reasons = tuple(o[3] for o in per_order)
+    orders = tuple(OrderSizing.of(k, r_star, r_wall, hopper, status, why)
+                   for k, (r_star, r_wall, _, why, status) in enumerate(per_order))
+    W_over_R = tuple(o.W_over_R for o in orders)
+    reasons = tuple(o.reason for o in orders)
     error, ratios, verdict = judge_series(W_over_R, K)
     stress_orders, _ = _blocks_available(fields, K)
     term_ratios = _stress_term_ratios(fields, hopper, stress_orders, K)
@@ -593,7 +602,5 @@ def size_by_order(material: Material, hopper: Hopper, order: int = DEFAULT_ORDER
     else:
         status = _status("breakdown")
         message = "; ".join(f"order {k}: {reasons[k]}" for k in undefined)
-    return ExpansionSizing(status=status, message=message, r_star_by_order=r_star,
-                           r_wall_by_order=tuple(o[1] for o in per_order), W_over_R_by_order=W_over_R,
-                           reasons_by_order=reasons, stress_term_ratio_by_order=term_ratios,
+    return ExpansionSizing(status=status, message=message, orders=orders, stress_term_ratio_by_order=term_ratios,
                            expansion_error_W_over_R=error, correction_ratios=ratios, verdict=verdict, **common)
