@@ -354,9 +354,11 @@ def _default_ladders():
     # auto: the same graded IPOPT rungs, without the half-angle continuation (the reference answers
     # those designs), within AUTO_BUDGET_S, of which the reference keeps AUTO_RESERVE_S; the reference
     # finishes past it (one status per design: only it proves NO_SOLUTION).
-    # Its IPOPT rungs keep a wall-time limit per stage (0.5 s, 1 s): a failing RK4 solve hands on soon.
+    # Its RK4 rung keeps a wall-time limit per stage (0.5 s): a failing RK4 solve hands on soon.  The
+    # CVODES rung has none but the budget's deadline: on the Φ → δ designs its sizing stage takes 1–2 s
+    # warm, and it is the rung that answers them.
     auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
-    auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_wall_time_s=1.0))
+    auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION))
     return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S, reserve_s=AUTO_RESERVE_S,
                            past_budget=True),
             "fast": Ladder((fast, shooting)),

@@ -32,7 +32,7 @@ from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.equations import THETA_W
 
 __all__ = ["IpoptNLP", "FieldSolver", "NLPWarmStart", "DEFAULT_TRANSCRIPTION", "CVODES_TRANSCRIPTION",
-           "GRADED_TRANSCRIPTION", "GRADED_CVODES_TRANSCRIPTION", "TASKS"]
+           "GRADED_TRANSCRIPTION", "GRADED_CVODES_TRANSCRIPTION", "TASKS", "NEAR_SINGULAR_D", "near_singular_wall"]
 
 TASKS = ("order0", "order1", "velocity")
 #: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
@@ -51,6 +51,22 @@ GRADED_CVODES_TRANSCRIPTION = MultipleShooting(N=20, integrator="cvodes", subste
 # fixed by the constraint Jacobian alone, so a quasi-Newton Hessian loses nothing and builds faster.
 _IPOPT_DEFAULTS = {"tol": TOLERANCES["ipopt_tol"], "constr_viol_tol": TOLERANCES["ipopt_tol"], "print_level": 0,
                    "sb": "yes", "mu_strategy": "adaptive", "hessian_approximation": "limited-memory"}
+# CVODES intervals carry the integrator's noise (about 1e-12 relative): IPOPT seldom meets tol 1e-12 there
+# and by default iterates 15 more times at the noise floor before it stops "acceptable".  Two acceptable
+# iterates in a row end the solve instead; the answer is still held to TOLERANCES["nlp_residual"] (1e-9)
+# and the CVODES re-check.  Measured on the Φ → δ designs warm from the RK4 rung's iterate: 16 → 9 and
+# 12 → 7 iterations of the sizing stage, 6.4 s → 2.3 s and 2.8 s → 2.0 s CPU for the rung.
+_CVODES_IPOPT = {"acceptable_iter": 2, "acceptable_tol": 1e-10, "acceptable_constr_viol_tol": 1e-10}
+#: Wall determinant D_w = min over the walls of cos 2ψ_w + sin δ below which a design is "near the stress
+#: singularity" (Φ → δ): the designs of problems/ have D_w ≤ 0.05 there and ≥ 0.2 elsewhere.
+NEAR_SINGULAR_D = 0.1
+
+
+def near_singular_wall(material) -> bool:
+    """True where a wall value ψ_w is near the stress singularity (3.20): D_w < :data:`NEAR_SINGULAR_D`
+    (the Φ → δ ends), from the parameters alone."""
+    sin_delta = math.sin(material.delta_rad)
+    return min(math.cos(2 * psi) + sin_delta for psi in (material.psi_w_hopper, material.psi_w_insert)) < NEAR_SINGULAR_D
 
 
 @dataclass(frozen=True)
@@ -201,6 +217,8 @@ class FieldSolver:
     def _build(self, name: str):
         tr = self.transcription.transcribe(stage(name))
         ipopt = {**_IPOPT_DEFAULTS, "max_iter": self.options.max_iter}
+        if self.transcription.integrator == "cvodes":
+            ipopt.update(_CVODES_IPOPT)
         stop = _StopAt(tr.nlp)
         opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False, "iteration_callback": stop}
         if self.transcription.expandable:

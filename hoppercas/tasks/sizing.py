@@ -35,7 +35,7 @@ from hoppercas.ladder import LADDER_BUDGET, Ladder, ladder_for
 from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
-from hoppercas.methods.ipopt import FieldSolver, IpoptNLP
+from hoppercas.methods.ipopt import FieldSolver, IpoptNLP, near_singular_wall
 from hoppercas.model import equations, geometry
 from hoppercas.model.geometry import insert_geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
@@ -423,7 +423,12 @@ class _NlpRung:
                 return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
         name = sizing_stage_name(self.kind, 1, monolithic=True)
         start = _fields_or_none(fields_guess)
-        if start is None or all(start.has(n) for n in stage(name).states):
+        if near_singular_wall(material):
+            # Near a singular wall (Φ → δ) the one NLP of all eight states does not converge on RK4 steps
+            # (100 iterations, 1.6 s at δ = 40°, Φ = 39.99°) and the staged chain answers or hands on a
+            # better iterate: it goes first, chosen from the design (docs/nlp.md, "Near Φ = δ").
+            result = _failed("nlp", self.kind, material, hopper, Status.NOT_CONVERGED, "not tried")
+        elif start is None or all(start.has(n) for n in stage(name).states):
             sol = self._solver(name, options).solve(material, hopper, initial_guess=start)
             result = self._from_solution(sol, name, material, hopper, (0, 1))
         else:  # a partial start (the stresses a failed staged chain reached) seeds the staged chain
