@@ -66,3 +66,19 @@ def test_budget_validation():
         size_insert(*RK4_DESIGN, budget=-1.0)
     with pytest.raises(ValueError, match="past_budget"):
         size_insert(*RK4_DESIGN, budget=1.0, past_budget="yes")
+
+
+def test_a_rung_that_runs_out_of_time_inside_reports_it(monkeypatch):
+    """The deadline may pass inside any CVODES call of a rung (a curve's tracing, say): the rung then
+    reports NOT_CONVERGED "out of time" in its attempt and the ladder goes on; nothing is raised."""
+    from hoppercas.methods import deadline
+    from hoppercas.methods.fast import FastSizing
+
+    def out_of_time(*args, **kwargs):
+        raise deadline.OutOfTime("the time budget ran out before this integration")
+
+    monkeypatch.setattr(FastSizing, "solve", out_of_time)
+    res = size_insert(Material(40, wall_friction=23), Hopper(35), method="fast")
+    assert res.status is Status.OK and res.answered_by == "shooting"
+    assert res.attempts[0].method == "fast" and res.attempts[0].status is Status.NOT_CONVERGED
+    assert "out of time" in res.attempts[0].reason

@@ -644,11 +644,15 @@ class SizingSolver:
         return self._fast.build_time_s + self._nlp.build_time_s
 
     def _solve_rung(self, rung, material, hopper, guess, order=1):
-        if rung.method == "fast":
-            return self._fast.solve(rung.options, material, hopper, guess, order)
-        if rung.method == "nlp":
-            return self._nlp.solve(rung.options, material, hopper, guess)
-        return _size_shooting(material, hopper, self.characteristics, rung.options)
+        try:
+            if rung.method == "fast":
+                return self._fast.solve(rung.options, material, hopper, guess, order)
+            if rung.method == "nlp":
+                return self._nlp.solve(rung.options, material, hopper, guess)
+            return _size_shooting(material, hopper, self.characteristics, rung.options)
+        except deadline.OutOfTime as exc:  # any CVODES call of a rung (its curves' tracing included)
+            return _failed(rung.method, self.characteristics, material, hopper, Status.NOT_CONVERGED,
+                           f"out of time: {exc}")
 
     def solve(self, material: Material, hopper: Hopper, *, initial_guess: SizingResult | None = None,
               check: bool = False, order: int = 1, budget=LADDER_BUDGET, past_budget: bool | None = None
