@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas.model import equations, geometry
+from hoppercas.model import equations, geometry, named
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.status import Status, StatusResult
 
@@ -258,7 +258,7 @@ class FieldSolution(StatusResult):
         """
         theta_deg = np.atleast_1d(np.asarray(theta_deg, dtype=float))
         x = self.state(theta_deg, ("sigma0", "psi0", "w", "z"))
-        fn = equations.mapped(equations.functions()["stress"], theta_deg.size)
+        fn = equations.mapped(named.functions()["stress"], theta_deg.size)
         T0, T1, s1 = fn(np.radians(theta_deg)[None, :], x[0:2], x[2:4],
                         parameter_vector(self.material, self.hopper))
         return {"T0": T0.full(), "T1": T1.full(), "sigma1": s1.full().ravel()}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hoppercas.model import equations, geometry
+from hoppercas.model import equations, geometry, named
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.tolerances import TOLERANCES
@@ -40,7 +40,7 @@ def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, wit
         Use order 0 + 1 fields (True) or order-0 fields alone.
     terms : casadi.Function, optional
         (r, θ, x0, x1, xv, p) → the terms of each equation: another derivation's fields to test
-        (default: the library's, ``equations.functions()["full_terms_order01"]`` or ``"..._order0"``).
+        (default: the library's, ``named.functions()["full_terms_order01"]`` or ``"..._order0"``).
 
     Returns
     -------
@@ -50,7 +50,7 @@ def expansion_residuals(solution: FieldSolution, theta_deg: float, r_values, wit
     if not solution.has("v_r0"):
         raise ValueError("expansion_residuals needs a solution that includes the velocity stage")
     x = solution.state([theta_deg])[:, 0]
-    fn = terms if terms is not None else equations.functions()["full_terms_order01" if with_order1 else
+    fn = terms if terms is not None else named.functions()["full_terms_order01" if with_order1 else
                                                                "full_terms_order0"]
     p = parameter_vector(solution.material, solution.hopper)
     out = {name: [] for name in equations.FULL_EQUATIONS}

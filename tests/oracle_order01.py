@@ -174,7 +174,7 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True, phiphi_factor
 
 def functions() -> dict:
     """The oracle's equations as CasADi Functions, named and shaped as the library's
-    (:func:`hoppercas.model.equations.functions`)."""
+    (:func:`hoppercas.model.named.functions`)."""
     theta, r, lnr = ca.SX.sym("theta"), ca.SX.sym("r"), ca.SX.sym("ln_r")
     p = ca.SX.sym("p", 5)
     x0, x1, xv = ca.SX.sym("x0", 2), ca.SX.sym("x1", 2), ca.SX.sym("xv", 4)

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from hoppercas.model import equations
+from hoppercas.model import named
 
 
 @pytest.fixture(scope="module")
 def fn():
-    return equations.functions()
+    return named.functions()
 
 
 def _p(delta=30.0, mu=0.2, theta_w=40.0, a=1.0):

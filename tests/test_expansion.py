@@ -8,7 +8,7 @@ import pytest
 
 from hoppercas.status import Status
 from hoppercas import testing as problems
-from hoppercas.model import equations, expansion
+from hoppercas.model import expansion, named
 import oracle_order01 as oracle
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.tasks import expansion as tasks
@@ -63,9 +63,9 @@ def test_generic_order1_wall_condition_is_the_hand_derived_one():
 
 
 def test_the_named_order_0_1_functions_are_the_oracle_s():
-    """equations.functions() (what the stages, the curves and the residual test use) against the
+    """named.functions() (what the stages, the curves and the residual test use) against the
     hand-derived oracle, every Function of it, including the full equations' terms."""
-    mine, theirs = equations.functions(), oracle.functions()
+    mine, theirs = named.functions(), oracle.functions()
     for theta, x0, x1, xv, p in _random_points(8):
         for name, args in (("order0_rhs", (theta, x0, p)), ("order1_rhs", (theta, x0, x1, p)),
                            ("velocity_rhs", (theta, x0, x1, xv, p)), ("stress", (theta, x0, x1, p)),

@@ -8,7 +8,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from hoppercas.model import equations, geometry, stages
+from hoppercas.model import equations, geometry, named, stages
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 
 ANGLES_DEG = (1.0, 12.5, 30.0, 45.0, 60.0, 89.0)
@@ -98,7 +98,7 @@ def test_the_stages_integrate_in_the_stretched_angle():
     """A stage's right-hand side in s is dθ/ds times the one in θ, at θ(s)."""
     p = parameter_vector(Material(40, mu=0.2), Hopper(30))
     st = stages.stage("order0")
-    fn = equations.functions()["order0_rhs"]
+    fn = named.functions()["order0_rhs"]
     x = [1.3, 0.1]
     for s in (0.0, 0.25, 0.8):
         theta = geometry.theta_of_s(s, p[equations.THETA_W])

@@ -12,7 +12,7 @@ import pytest
 
 from hoppercas.status import Status
 from hoppercas.cli import main
-from hoppercas.model import cone, equations
+from hoppercas.model import cone, named
 from hoppercas.model.parameters import Material
 from hoppercas.tasks import massflow as mf
 from hoppercas.tasks.massflow import closed_form_deg, mass_flow_limit, mass_flow_verdict
@@ -32,7 +32,7 @@ def test_planar_limit_is_the_papers_order0_system():
     """Without the hoop/cot θ terms the cone equations are (3.5): same θ, same ψ, no hoop closure left."""
     rng = np.random.default_rng(7)
     planar = cone.functions()["rhs_planar"]
-    order0 = equations.functions()["order0_rhs"]
+    order0 = named.functions()["order0_rhs"]
     for _ in range(50):
         theta, delta = rng.uniform(-1.2, 1.2), rng.uniform(0.2, 1.3)
         x = [rng.uniform(0.05, 5.0), rng.uniform(-0.7, 0.7)]

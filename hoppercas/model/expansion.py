@@ -30,7 +30,7 @@ Blocks are named ``("stress", k)`` and ``("velocity", k)``; their states are
 :func:`stress_state_names` and :func:`velocity_state_names`.  Each block's rhs is a
 CasADi Function of θ, the states of the blocks it depends on (:func:`dependencies`)
 and p.  This is the library's only statement of every order's equations, orders 0 and 1
-included (:func:`hoppercas.model.equations.functions` names them); they reproduce the
+included (:func:`hoppercas.model.named.functions` names them); they reproduce the
 hand-derived forms of the paper's appendix to round-off (the test oracle
 ``tests/oracle_order01.py``, ``tests/test_expansion.py``).  :func:`full_terms_function` puts the
 truncated fields of any order into the full equations for the residual test.

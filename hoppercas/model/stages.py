@@ -25,7 +25,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from hoppercas.model import equations, expansion, geometry
+from hoppercas.model import equations, expansion, geometry, named
 from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top",
@@ -57,7 +57,7 @@ class Stage:
         The characteristics (their ln r states) whose admissibility margins ``margins`` returns.
     margins : casadi.Function or None
         (s, x[n], p[5]) → margins[len(margin_states)]: a curve is admissible while its margin is
-        positive (:func:`hoppercas.model.equations.characteristic_slopes`); None if the stage has no curves.
+        positive (:func:`hoppercas.model.named.characteristic_slopes`); None if the stage has no curves.
     """
 
     name: str
@@ -93,7 +93,7 @@ def r_top(p):
 
 
 def _blocks():
-    fn = equations.functions()
+    fn = named.functions()
     zero2 = ca.DM.zeros(2)
 
     def stress_block(states, rhs, bc):

@@ -1,6 +1,6 @@
 """Stress and velocity characteristics traced from the insert wall to the hopper wall.
 
-The slopes d ln r/dθ are those of :func:`hoppercas.model.equations.characteristic_slopes`
+The slopes d ln r/dθ are those of :func:`hoppercas.model.named.characteristic_slopes`
 (docs/notation.md, Johanson's criterion): at order 0 they depend on θ through ψ⁰ only; with
 the first-order correction, ψ (or T_rθ/(T_θθ − p)) is that of the truncated stress
 ``r T⁰ + r² T¹`` at the point (r, θ) of the curve, so the curve depends on r/a.
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hoppercas.model import equations
+from hoppercas.model import equations, named
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status, StatusResult
@@ -78,7 +78,7 @@ def _validate(kind, family, order):
 def curve_margin(kind, family, order, theta, ln_r, x0, x1, p) -> np.ndarray:
     """Admissibility margin along a curve; arrays of shape (m,), x0 (2, m), x1 (2, m)."""
     _validate(kind, family, order)
-    fn = equations.mapped(equations.functions()[f"characteristic_{kind}_order{order}"], len(theta))
+    fn = equations.mapped(named.functions()[f"characteristic_{kind}_order{order}"], len(theta))
     out = fn(np.asarray(ln_r)[None, :], np.asarray(theta)[None, :], x0, x1, p)
     return out[2 if family == "downstream" else 3].full().ravel()
 
