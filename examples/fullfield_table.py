@@ -1,9 +1,11 @@
 """The full-field W/R over Fig. 4.7's grid and the paper's example, beside the expansion's orders 0..3.
 
-Regenerates the tables of docs/fullfield.md (between its ``<!-- fullfield-table -->`` and
-``<!-- fullfield-rc -->`` markers) and docs/img/fullfield_wr.png.  Run from the repository root:
+Regenerates the tables of docs/fullfield.md (between its ``<!-- fullfield-table -->``,
+``<!-- fullfield-data -->`` and ``<!-- fullfield-rc -->`` markers) and docs/img/fullfield_wr.png.  Run from
+the repository root:
 
-    python examples/fullfield_table.py            # about 3 minutes on one core
+    python examples/fullfield_table.py            # about 20 s on one core
+    python examples/fullfield_table.py out.png    # the figure to out.png, the tables printed, docs untouched
 """
 
 from __future__ import annotations
@@ -108,7 +110,7 @@ def replace_block(text, marker, lines):
     return pattern.sub(lambda m: m.group(1) + "\n".join(lines) + "\n" + m.group(2), text)
 
 
-def figure(results):
+def figure(results, path):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,8 +137,8 @@ def figure(results):
     axes[0].set_ylabel("W/R")
     axes[0].legend(fontsize=7)
     fig.tight_layout()
-    FIG.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(FIG, dpi=110)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
 
 
 def main():
@@ -148,14 +150,21 @@ def main():
         results.append(((d, tw, label), res))
         print(f"delta {d} thetaW {tw}{label}: r_c {res['full'].r_c} {res['ref'].W_over_R} "
               f"spread {res['full'].spread_percent} ({res['time']:.1f} s)", file=sys.stderr)
-    text = DOC.read_text()
-    text = replace_block(text, "fullfield-table", table_rows(results))
-    text = replace_block(text, "fullfield-data", datum_rows(results))
     rc_cases = [("paper (δ 40°, Φ 23°, θW 35°)", Material(40, wall_friction=23), Hopper(35)),
                 ("δ 30°, μ 0.2, θW 20°", Material(30, mu=0.2), Hopper(20))]
-    text = replace_block(text, "fullfield-rc", rc_rows(rc_cases))
+    blocks = {"fullfield-table": table_rows(results), "fullfield-data": datum_rows(results),
+              "fullfield-rc": rc_rows(rc_cases)}
+    if len(sys.argv) > 1:  # a figure elsewhere; the tables printed, the docs left alone
+        out = Path(sys.argv[1])
+        figure(results, out)
+        print("\n\n".join("\n".join(lines) for lines in blocks.values()))
+        print(f"wrote {out}", file=sys.stderr)
+        return
+    text = DOC.read_text()
+    for marker, lines in blocks.items():
+        text = replace_block(text, marker, lines)
     DOC.write_text(text)
-    figure(results)
+    figure(results, FIG)
     print(f"wrote {DOC} and {FIG}", file=sys.stderr)
 
 
