@@ -10,7 +10,6 @@ the repository root:
 
 from __future__ import annotations
 
-import math
 import re
 import sys
 import time

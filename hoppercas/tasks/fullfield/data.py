@@ -18,7 +18,8 @@ from hoppercas.model import equations
 from hoppercas.model.parameters import Hopper, Material, parameter_vector
 from hoppercas.status import Status
 
-__all__ = ["TopDatum", "DEFAULT_TOPS", "CLOSURES", "MAX_ORDER", "DatumError", "datum", "in_plane", "SeriesDatum", "JenikeDatum"]
+__all__ = ["TopDatum", "DEFAULT_TOPS", "CLOSURES", "MAX_ORDER", "DatumError", "datum", "in_plane", "SeriesDatum",
+           "JenikeDatum"]
 
 #: Highest series order of a top datum (the closure series is derived to any order; each new order costs a
 #: derivation and, once per machine, the compilation of its sweep).
