@@ -130,7 +130,7 @@ def run_full(args) -> int:
         spread = "undefined" if result.spread_percent is None else f"+-{result.spread_percent:.3g} %"
         series = ("undefined" if result.spread_percent_series is None else
                   f"+-{result.spread_percent_series:.3g} %")
-        print(f"spread of W/R over the top data: {spread} (series data alone: {series}); verdict: W/R is "
+        print(f"spread of W/R over the top data: {spread} (series data alone: {series}); verdict: "
               f"{result.verdict}")
         if result.exponents:
             print("growth of a small top perturbation (relative size ~ (r/r_c)^lambda): " + ", ".join(
