@@ -41,16 +41,13 @@ __all__ = ["CompiledLibrary", "KeyedLibrary", "compile_functions", "keyed_librar
            "source_fingerprint", "cache_directory", "compiler_available", "announce_compiles", "compile_in_background",
            "wait_for_background", "SOURCE_PATHS"]
 
-#: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic).  Measured on the
-#: order-1 fast path: 8-10 % faster calls than -O1 (0.191 against 0.207 ms on five designs) for about
-#: the same compile time (6.3 s; the order-2 Function 15 s against 12 s).  CasADi's helpers
-#: (casadi_sq, casadi_fmin, casadi_copy, ...) are global functions, called through the PLT: hidden
-#: (only the CASADI_SYMBOL_EXPORT entry points, which GCC_HASCLASSVISIBILITY marks, stay visible),
-#: the small ones are inlined.  Measured on the order-2 Function by examples/compile_flags.py (median
-#: over the sizing designs of problems/, warm, fastest of 60 calls each, alternating processes):
-#: 377–381 µs at -O3, 331–368 µs with these flags over six runs, identical numbers; with
-#: -finline-functions allowed as well no clear further gain (343–365 µs) for 24 s of compilation
-#: instead of about 17 s (-O3: 15 s).  The order-1 Function is unchanged in speed (195 µs).
+#: -O3 (no -ffast-math: the fast path's NaN and inf checks need IEEE arithmetic): measured faster
+#: fast-path calls than -O1 for about the same compile time.  CasADi's helpers (casadi_sq,
+#: casadi_fmin, casadi_copy, ...) are global functions, called through the PLT: hidden (only the
+#: CASADI_SYMBOL_EXPORT entry points, which GCC_HASCLASSVISIBILITY marks, stay visible), the small
+#: ones are inlined.  That measured faster order-2 calls with identical numbers, the order-1 Function
+#: unchanged; allowing -finline-functions as well gave no clear further gain for a longer compile.
+#: The numbers, and examples/compile_flags.py that reproduces them: docs/performance.md.
 DEFAULT_FLAGS = "-O3 -fvisibility=hidden -DGCC_HASCLASSVISIBILITY -fno-inline-functions"
 
 
