@@ -1,6 +1,6 @@
-"""Low-overhead numeric calls of CasADi Functions (``Function.buffer``): about 6 µs a call instead of
-about 120 µs through ``Function.__call__`` (measured on the net's coefficient Function), which matters in
-the net's Python loops (top curve, regridding, tracing)."""
+"""Low-overhead numeric calls of CasADi Functions (``Function.buffer``): a small fraction of the
+per-call overhead of ``Function.__call__`` (measured on the net's coefficient Function,
+docs/performance.md), which matters in the net's Python loops (top curve, regridding, tracing)."""
 
 from __future__ import annotations
 
@@ -52,9 +52,9 @@ _COMPILED: dict = {}
 
 def compiled(fn):
     """``fn`` compiled to C once (:func:`hoppercas.codegen.cache.compile_functions`, content-addressed disk
-    cache), or ``fn`` itself where no C compiler is available or compilation fails.  Measured: the net's
-    row Function (N = 16) 0.33 → 0.022 ms a call, the series' RK4 sweep (order 2) 5.2 → 0.70 ms; compiling
-    takes 0.6–2 s once per machine."""
+    cache), or ``fn`` itself where no C compiler is available or compilation fails.  Compiled, the net's
+    row Function and the series' RK4 sweep run many times faster a call than in CasADi's virtual machine,
+    for a compilation once per machine (the measurements: docs/performance.md)."""
     key = fn.name()
     if key not in _COMPILED:
         from hoppercas.codegen.cache import compile_functions, compiler_available
