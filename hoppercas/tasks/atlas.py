@@ -363,7 +363,7 @@ def atlas(task: str, grid, *, base=None, order: int = 1, method: str = "auto", e
                 executor, own_executor = process_pool(workers, task, method), True
         parallelism = client_threads(client) if client is not None else workers
         # A dask task costs the scheduler (in this process) more than an executor's submit: its chunks
-        # are larger (measured on 2 workers, docs/atlas.md).
+        # are larger (measured: docs/atlas.md, docs/performance.md).
         points_per_chunk = 1024 if client is not None else 256
         per = lines_per_chunk or (1 if not parallel else
                                   max(1, min(math.ceil(points_per_chunk / values.size),

@@ -32,7 +32,8 @@ __all__ = ["size_many", "read_designs", "BatchRow", "BatchResult", "INPUT_COLUMN
 INPUT_COLUMNS = ("name",) + MATERIAL_KEYS + HOPPER_KEYS
 #: The largest batch (memory: one row of results each in the parent process).
 MAX_DESIGNS = 10_000_000
-#: Designs per task on an executor (amortises the submit cost; measured per-design cost ~1 ms).
+#: Designs per task on an executor: enough that the per-task submit cost is small beside the designs'
+#: own (a fast-path sizing each; measured: docs/performance.md).
 DESIGNS_PER_CHUNK = 64
 
 

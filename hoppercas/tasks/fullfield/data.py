@@ -198,7 +198,7 @@ def _order0_start(p):
     delta, mu1, mu2, tw, a = p
     m = Material(math.degrees(delta), mu=mu2, insert_mu=mu1)
     h = Hopper(math.degrees(tw), a)
-    fast = size_insert(m, h, method="fast-only")  # its fields hold σ⁰(θ1) (about 1 ms once compiled)
+    fast = size_insert(m, h, method="fast-only")  # its fields hold σ⁰(θ1) (one compiled call)
     if fast.fields is not None and fast.fields.has("sigma0"):
         return float(fast.fields.states[fast.fields.state_names.index("sigma0"), 0])
     sol = shooting.solve_shooting(m, h, "order0")

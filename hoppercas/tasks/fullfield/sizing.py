@@ -112,7 +112,8 @@ class FullSizing(StatusResult):
         "determined by the model to ±p %" or "depends on the flow above the insert".
     exponents : dict
         "smooth" / "oscillating" → λ of the size of a small top perturbation of ψ (1e-4 sin(m π s), m = 1
-        and m = N/2), ∝ (r / r_c)^λ, measured on the 2N net below 0.7 r_c (λ < 0: it grows going down).
+        and m = N/2), ∝ (r / r_c)^λ, fitted (:func:`mode_exponent`) on the 2N net below 0.7 r_c (λ < 0: it
+        grows going down).
     answered_by : str
     attempts : tuple of Attempt
     solve_time_s : float
