@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from hoppercas.cli.errors import EXIT_INPUT
-from hoppercas.ladder import METHODS
+from hoppercas.ladder import AUTO_BUDGET_S, METHODS
 from hoppercas.results import MAX_GRID_POINTS
 
 __all__ = ["build_parser", "ATLAS_AXES", "FIELD_METHODS", "MASSFLOW_METHODS", "DESCRIPTION"]
@@ -108,7 +108,7 @@ def _add_size(subs):
     size.add_argument("--json", action="store_true", help="print one JSON object")
     size.add_argument("--budget", type=float, metavar="SECONDS",
                       help="a time budget that holds for every method of the ladder, the reference included "
-                           "(building excluded); default: auto's 3 s, the reference finishing past it")
+                           f"(building excluded); default: auto's {AUTO_BUDGET_S:g} s, the reference finishing past it")
     size.add_argument("--past-budget", action="store_true",
                       help="with --budget: let the reference finish past it (it alone proves NO_SOLUTION)")
 
@@ -157,7 +157,7 @@ def _add_atlas(subs):
 
 def _add_bench(subs):
     bench = subs.add_parser("bench", help="speed against error: hoppercas' methods and scipy peers")
-    bench.add_argument("--quick", action="store_true", help="fewer rows; under a minute on 2 cores")
+    bench.add_argument("--quick", action="store_true", help="fewer rows and repeats: a quick check")
     bench.add_argument("--json", action="store_true", help="print the rows as JSON")
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
