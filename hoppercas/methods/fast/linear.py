@@ -26,7 +26,8 @@ def _shared_reciprocals(fn: ca.Function) -> ca.Function:
     """``fn`` (an SX Function) with every division by a value that divides more than once replaced by a
     product with its reciprocal, computed once: the same expressions to rounding (the reciprocal is
     0.5 · (2 / d), which is fl(1/d) exactly and which CasADi does not fold back into a division).
-    The order-2 stress coefficients divide 258 times per step by about 50 values."""
+    The order-2 stress coefficients divide many times per step by far fewer distinct values (the counts:
+    docs/performance.md)."""
     inputs = fn.sx_in()
     ops = [fn.instruction_id(k) for k in range(fn.n_instructions())]
 

@@ -33,7 +33,7 @@ STAGES = len(TABLEAU_C)
 #: error falls as h⁴ between the two grids, a factor (2⁶ − 1)/(2⁴ − 1) = 4.2 on the safe side where
 #: it already falls as h⁶ (the scheme's order).  The safety is needed: on a grid regraded once the
 #: half-step solve is not always in its asymptotic regime (docs/sizing.md has a case where
-#: (y_N − y_{N/2})/63 is 3× below the true error).
+#: (y_N − y_{N/2})/63 is well below the true error).
 ESTIMATE_DIVISOR = 2 ** 4 - 1
 
 
