@@ -6,7 +6,10 @@ function, must go to the same floor or a lower one, and the import graph has no 
 """
 
 import ast
+import io
 import pathlib
+import re
+import tokenize
 
 import pytest
 
@@ -133,3 +136,52 @@ def test_docs_are_self_contained():
         if path.name == "test_architecture.py":
             continue
         assert "NOTES.md" not in text and "../shared" not in text, path
+
+
+#: Files not yet held to test_no_measured_numbers_in_comments (refactor in progress; scanned once it
+#: lands), relative to hoppercas/.
+MEASUREMENTS_NOT_SCANNED = ("ladder.py", "methods/ipopt.py", "tasks/design.py", "tasks/expansion.py",
+                            "tasks/massflow.py", "tasks/sizing.py")
+
+_NUMBER = r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+#: A timing (a number or range and a unit of time), "measured" followed by a number in the same clause,
+#: or a speed-up ("8 % faster", "3× slower").
+MEASURED_NUMBER = re.compile(
+    _NUMBER + r"(?:\s*[–-]\s*\d+(?:\.\d+)?)?\s*(?:ms|µs|μs|us|ns|s|secs?|seconds?|min|minutes?)(?!\w)"
+    r"|(?i:\bmeasured\b):?[^.;:()]{0,60}?(?<!-)" + _NUMBER + r"(?!\w)"
+    r"|\d\s*(?:×|x|times|%)\s*(?i:faster|slower|quicker)")
+
+
+def _comments_and_docstrings(path):
+    """(line, text) of every comment (tokenize) and every string that is a statement of its own: module,
+    class and function docstrings and the strings after an assignment (ast)."""
+    source = path.read_text()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            yield tok.start[0], tok.string
+    # The export's templates hold @NAME@ placeholders where values go: parse them as names.
+    tree = ast.parse(re.sub(r"@(\w+)@", r"\1", source))
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Expr) and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str):
+            yield node.lineno, node.value.value
+
+
+def test_measured_number_pattern():
+    for text in ("takes 1–2 s warm", "6.4 s → 2.3 s", "(about 30 s)", "0.191 against 0.207 ms", "~1 ms",
+                 "about 6 µs a call", "(measured on 2 workers)", "Measured: 12 seconds", "8-10 % faster"):
+        assert MEASURED_NUMBER.search(text), text
+    for text in ("measured faster calls than -O1", "θ is measured from the axis", "a 2×2 solve", "5S − 1",
+                 "measured on the order-2 Function", "sin(m π s), m = 1", "TYPICAL_COMPILE_S, seconds"):
+        assert not MEASURED_NUMBER.search(text), text
+
+
+@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_measured_numbers_in_comments(path):
+    """Comments and docstrings give reasons, not measured timings: those drift.  The numbers live in
+    the docs with when, where and how they were measured (docs/performance.md, docs/bench.md)."""
+    if path.relative_to(PACKAGE).as_posix() in MEASUREMENTS_NOT_SCANNED:
+        pytest.skip("refactor in progress; scanned once it lands")
+    found = [f"{path.relative_to(ROOT)}:{line + text[:m.start()].count(chr(10))}: {m.group(0)!r}"
+             for line, text in _comments_and_docstrings(path) for m in MEASURED_NUMBER.finditer(text)]
+    assert not found, ("measured numbers in comments or docstrings (move them to docs/performance.md "
+                       "or the bench report, keep the reason):\n" + "\n".join(found))
