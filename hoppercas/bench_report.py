@@ -48,8 +48,25 @@ def _version(module) -> str:
         return "not installed"
 
 
+def _source() -> str | None:
+    """The commit of the checkout hoppercas is imported from, and whether its package differs from it
+    (None outside a git checkout)."""
+    import subprocess
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    try:
+        commit = subprocess.run(["git", "-C", root, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                                timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", root, "status", "--porcelain", "--", "hoppercas"], capture_output=True,
+                               text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return f"commit {commit}" + (" with uncommitted changes to hoppercas/" if dirty else "") if commit else None
+
+
 def machine_info() -> dict:
-    """Where and when: UTC date-time, CPU model, cores, OS, Python and library versions, load average."""
+    """Where and when: UTC date-time, CPU model, cores, OS, Python and library versions, load average,
+    and the commit measured (``source``)."""
     try:
         load = tuple(round(v, 2) for v in os.getloadavg())
     except OSError:
@@ -57,7 +74,7 @@ def machine_info() -> dict:
     return {"utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
             "cpu": _cpu_model(), "cores": os.cpu_count(), "os": f"{platform.system()} {platform.release()}",
             "python": platform.python_version(), "casadi": _version("casadi"), "numpy": _version("numpy"),
-            "scipy": _version("scipy"), "load_average": load}
+            "scipy": _version("scipy"), "load_average": load, "source": _source()}
 
 
 def format_machine(m: dict) -> str:
@@ -79,6 +96,7 @@ def bench_markdown(rows) -> str:
     lines = [BEGIN, "", "## Measured", "",
              f"- **What**: {kind}{took}.",
              f"- **When**: {when} (the start of the run).",
+             f"- **Code**: {(machine or {}).get('source') or 'unknown'}.",
              f"- **Where**: {format_machine(machine) if machine else 'unknown'}.",
              "- Times on a shared machine are noisy; CPU times (the fresh-process and hard-design rows) less "
              "so than wall times (the other rows).", "",
