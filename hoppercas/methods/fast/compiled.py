@@ -9,6 +9,7 @@ import time
 import numpy as np
 
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
+from hoppercas.methods.fast.codes import NON_FINITE
 from hoppercas.methods.fast.settings import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_STEPS, ORDERS, validate_order, validate_steps
 from hoppercas.methods.fast.unknowns import stage_chain, chain_unknown_names, default_guess
 from hoppercas.methods.fast.path import fast_path_orders, fast_path_function, order_prefix
@@ -146,7 +147,23 @@ class FastSizingFunction:
             self._p[:] = p
             self._tol[:] = (rtol, atol)
             self._call()
+            if self._buffer.ret():
+                return self._failed_column()
             return self._out.copy()
+
+    def _failed_column(self) -> np.ndarray:
+        """The column of a call that failed (CasADi's VM stops where a linear solve meets a singular or
+        non-finite matrix; the generated C carries NaNs through instead): every output NaN, each
+        order's status NON_FINITE and its counts zero, as the C code's status would say."""
+        out = np.full(self._out.size, math.nan)
+        for name, (offset, size, _) in self.layout.items():
+            field = name.split("_", 1)[1] if name.startswith("order") and name[5:6].isdigit() else name
+            if field == "status":
+                out[offset:offset + size] = NON_FINITE
+            elif field in ("steps", "regrades", "homotopy", "attempts", "iterations", "reused_stress",
+                           "downstream_breakdown"):
+                out[offset:offset + size] = 0
+        return out
 
     def default_guess(self, p) -> np.ndarray:
         """Newton's starting point from the boundary values alone (no solution needed), shape (n_u,).

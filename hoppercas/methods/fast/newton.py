@@ -8,7 +8,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from hoppercas.model.equations import DELTA
 from hoppercas.model.stages import N_PARAMETERS, stage
+from hoppercas.methods.fast.columns import all_finite
 from hoppercas.methods.fast.settings import MAX_STEP, STEP_TOLERANCE
 from hoppercas.methods.fast.scheme import STAGES, hoist_parametric, rk_stages
 from hoppercas.methods.fast.unknowns import bc_functions, parametrisation, split_unknowns
@@ -83,6 +85,46 @@ def newton_iterations(tag: str, newton_in: list, u_new, size, max_iterations: in
     return u, count
 
 
+def _principal_band(st, nodes, p):
+    """1 where ψ⁰ stays inside the principal band |ψ⁰| < π/4 + δ/2 at every node (and every node is
+    finite): between the stress singularities (3.20), where D = cos 2ψ⁰ + sin δ > 0.  A sweep that
+    leaves the band has integrated through a singularity (its residual and Jacobian mean nothing)."""
+    psi = nodes[st.states.index("psi0"), :]
+    bound = ca.pi / 4 + p[DELTA] / 2
+    return ca.logic_and(all_finite(nodes), ca.mmax(ca.fabs(psi)) < bound)
+
+
+def _safeguarded_iterations(tag: str, newton_in: list, u_new, size, max_iterations: int, args: list, valid, du):
+    """:func:`newton_iterations` for the order-0 stress, safeguarded against the stress singularity.
+
+    Near Φ = δ the wall value ψ_w lies just inside the band of :func:`_principal_band`, and the
+    residual ψ⁰(θ2) − ψ_w, a decreasing function of ln σ⁰(θ1), exists only above a critical σ⁰(θ1),
+    below which the sweep reaches D = 0 before θ2; near that edge it behaves like a square root, and
+    a full Newton step from above lands below it.  So: where the sweep at the iterate stays in the
+    band, the usual (shortened) Newton step, and the iterate is remembered as the last valid one;
+    where it does not, the iterate goes halfway back to the last valid one, or, with none yet, up
+    by MAX_STEP (larger σ⁰(θ1) is the side where the sweep reaches θ2: docs/sizing.md, "Near Φ = δ").
+    Where every sweep stays in the band the iterates are exactly those of :func:`newton_iterations`.
+    Returns (u, iterations run)."""
+    u_s = newton_in[0]
+    uv_s, hv_s = ca.MX.sym("u_valid", u_s.sparsity()), ca.MX.sym("has_valid")
+    ok = ca.logic_and(valid, all_finite(du))
+    back = ca.if_else(hv_s > 0, (u_s + uv_s) / 2, u_s + MAX_STEP)
+    u_next = ca.if_else(ok, u_new, back)
+    step_size = ca.if_else(ok, size / ca.fmax(1, ca.mmax(ca.fabs(u_s))), math.inf)
+    inputs = [u_s, uv_s, hv_s] + newton_in[1:]
+    step = ca.Function(f"{tag}_safe_newton_step", inputs,
+                       [u_next, ca.if_else(ok, u_s, uv_s), ca.fmax(hv_s, ok), step_size])
+    stay = ca.Function(f"{tag}_safe_converged", inputs, [u_s, uv_s, hv_s, ca.MX(0)])
+    iterate = ca.Function.conditional(f"{tag}_safe_newton_iteration", [stay], step)
+    u, uv, hv, last, count = args[0], args[0], ca.MX(0), ca.MX(math.inf), ca.MX(0)
+    for _ in range(max_iterations):
+        go = last > STEP_TOLERANCE
+        u, uv, hv, last = iterate(go, u, uv, hv, *args[1:])
+        count = count + go
+    return u, count
+
+
 #: The input and output names of every block solver's Function (:func:`block_inputs`).
 BLOCK_INPUTS = ("u0", "grid", "K", "xa_known", "xb_known", "p")
 
@@ -135,9 +177,15 @@ def block_solver(name: str, steps: int, max_iterations: int):
     res, ja, jb, jv = bc(x0, X[:, -1], v, xa_s, xb_s, p_s)
     du = ca.solve(ca.mtimes(ja, dx0) + ca.mtimes(jb, S[:, -m:]) + ca.mtimes(jv, dv), res)
     size = ca.mmax(ca.fabs(du))
-    it_u, count = newton_iterations(f"{name}_N{steps}", [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s],
-                                     u_s - ca.fmin(1, MAX_STEP / size) * du, size, max_iterations,
-                                     [u, q, grid, K, xa_known, xb_known, p])
+    newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s]
+    newton_u = u_s - ca.fmin(1, MAX_STEP / size) * du
+    if name == "order0":
+        it_u, count = _safeguarded_iterations(f"{name}_N{steps}", newton_in, newton_u, size, max_iterations,
+                                              [u, q, grid, K, xa_known, xb_known, p],
+                                              _principal_band(st, ca.horzcat(x0, X), p_s), du)
+    else:
+        it_u, count = newton_iterations(f"{name}_N{steps}", newton_in, newton_u, size, max_iterations,
+                                         [u, q, grid, K, xa_known, xb_known, p])
     x0, v, _, _ = initial_values(it_u, xa_known, p)
     X, values, rates = shooting.nominal(x0, q, s_grid, h_grid, K, P)
     nodes = ca.horzcat(x0, X)
