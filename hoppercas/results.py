@@ -178,7 +178,8 @@ class FieldSolution(StatusResult):
     last_iterate : FieldSolution or None
         On failure: the failed stage's last iterate (a warm start for another grid).
     diagnostics : dict
-        Iterations and times per stage (informative only: nothing reads it to decide anything).
+        Iterations and times per stage (informative only: nothing reads it to decide anything; the
+        properties ``iterations`` and ``recheck_defect`` name what a caller may read).
 
     Field values at any θ (degrees, θ1 ≤ θ ≤ θ2) come from the methods
     ``sigma0``, ``psi0`` (radians), ``w``, ``z``, ``sigma1``, ``v_r0``,
@@ -203,6 +204,18 @@ class FieldSolution(StatusResult):
     warm_start: object = field(default=None, repr=False)
     last_iterate: "FieldSolution | None" = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
+
+    @property
+    def iterations(self) -> dict:
+        """Stage name → the solver's iterations on it (IPOPT's, or the reference's Newton steps); {}
+        where the method records none."""
+        return dict(self.diagnostics.get("iterations") or {})
+
+    @property
+    def recheck_defect(self) -> dict:
+        """Stage name → the largest defect of the CVODES re-check of an NLP's answer (relative to the
+        states' size); {} for methods without that re-check."""
+        return dict(self.diagnostics.get("recheck_defect") or {})
 
     @property
     def max_bc_residual(self) -> float:

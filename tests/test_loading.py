@@ -76,11 +76,13 @@ def test_damaged_entry_is_a_miss(cache_dir):
 
 _FRESH = """
 import json, sys
+from hoppercas import Hopper, Material
 from hoppercas.methods import fast
-from hoppercas.model import stages
+from hoppercas.model.parameters import parameter_vector
 f = fast.fast_sizing_function("stress", 48, order=int(sys.argv[1]))
+out = fast.FastSizing("stress", order=int(sys.argv[1])).solve(parameter_vector(Material(40, wall_friction=23), Hopper(35)))
 print(json.dumps({"compiled": f.compiled, "graphs": fast.fast_path_function.cache_info().currsize,
-                  "stages": sorted(stages._CACHE), "layout": len(f.layout), "state_names": f.state_names}))
+                  "W_over_R": [float(x) for x in out.W_over_R], "state_names": f.state_names}))
 """
 
 
@@ -92,8 +94,14 @@ def test_fresh_process_loads_the_fast_path_without_its_graph(order):
     assert warm.compiled
     out = subprocess.run([sys.executable, "-c", _FRESH, str(order)], capture_output=True, text=True, check=True)
     fresh = json.loads(out.stdout)
-    assert fresh["compiled"] and fresh["graphs"] == 0 and fresh["stages"] == []
-    assert fresh["layout"] == len(warm.layout)
+    assert fresh["compiled"] and fresh["graphs"] == 0
+    # the layout stored beside the library reads the same answer as the warm process's own
+    from hoppercas import Hopper, Material
+    from hoppercas.methods.fast import FastSizing
+    from hoppercas.model.parameters import parameter_vector
+
+    here = FastSizing("stress", order=order).solve(parameter_vector(Material(40, wall_friction=23), Hopper(35)))
+    assert fresh["W_over_R"] == [float(x) for x in here.W_over_R]
     assert tuple(fresh["state_names"]) == tuple(warm.state_names)
 
 

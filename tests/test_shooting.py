@@ -92,7 +92,7 @@ def test_wall_friction_near_delta_still_solves_stresses():
     sol = solve_shooting(Material(30, wall_friction=29.9), Hopper(30), "order1")
     assert sol.success, sol.message
     assert sol.max_bc_residual <= 1e-9
-    assert sol.diagnostics["iterations"]["order0"] > 5
+    assert sol.iterations["order0"] > 5
 
 
 def test_interpolant_rejects_out_of_range_theta():

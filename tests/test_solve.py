@@ -84,7 +84,7 @@ def test_one_solver_serves_a_sweep_and_typed_warm_starts_cut_iterations():
     warm = solver.solve(Material(30, mu=0.21), Hopper(40), initial_guess=cold[0])
     assert all(s.success for s in cold + [warm])
     assert isinstance(cold[0].warm_start, NLPWarmStart)
-    assert warm.diagnostics["iterations"]["order0"] < cold[1].diagnostics["iterations"]["order0"]
+    assert warm.iterations["order0"] < cold[1].iterations["order0"]
     np.testing.assert_allclose(warm.states, cold[1].states, rtol=1e-9, atol=1e-10)
 
 
@@ -92,7 +92,7 @@ def test_a_shooting_solution_seeds_the_nlp():
     m, h = Material(40, wall_friction=23), Hopper(35)
     seed = solve(m, h, "order1", method="shooting")
     sol = FieldSolver("order1").solve(m, h, initial_guess=seed)
-    assert sol.success and sol.diagnostics["iterations"]["order0"] <= 5
+    assert sol.success and sol.iterations["order0"] <= 5
 
 
 @pytest.mark.slow
@@ -119,7 +119,7 @@ def test_coarse_grid_is_rejected_by_the_recheck_then_the_ladder_answers():
     ref = problems.reference(scenario)
     plain = FieldSolver("order1", IpoptNLP(MultipleShooting(N=4, substeps=1))).solve(m, h)
     assert plain.status is Status.RECHECK_FAILED and "too coarse" in plain.message
-    assert plain.diagnostics["recheck_defect"]["order0"] > 1e-8
+    assert plain.recheck_defect["order0"] > 1e-8
     assert plain.last_iterate is not None and plain.last_iterate.has("sigma0")
     from hoppercas.ladder import Ladder, Rung
     from hoppercas.methods.ipopt import CVODES_TRANSCRIPTION
