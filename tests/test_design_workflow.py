@@ -186,7 +186,7 @@ def test_wall_shear_is_the_wall_friction_times_the_normal_stress(sample_check):
 
 def test_wall_stress_is_rho_g_times_the_library_stress(sample_check):
     c = sample_check
-    fields = c.diagnostics["fields"]
+    fields = c.fields
     T = fields.stress([30.0])
     w = next(w for w in c.wall_stresses if w.wall == "hopper")
     expected = 800 * G_STANDARD * (w.r_m * T["T0"][2, 0] + w.r_m ** 2 * T["T1"][2, 0]) / 1000

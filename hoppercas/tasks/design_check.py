@@ -192,6 +192,9 @@ class DesignCheck(StatusResult):
     wall_stresses : tuple of WallStress
     warnings : tuple of str
         Assumptions the design strains (points outside the hopper, large r/a, ...).
+    fields : FieldSolution or None
+        The stress fields (orders 0 and 1, by the reference) the wall stresses were computed from;
+        None where no insert was placed.
     diagnostics : dict
     """
 
@@ -208,6 +211,7 @@ class DesignCheck(StatusResult):
     stagnant: object = None
     wall_stresses: tuple = ()
     warnings: tuple = ()
+    fields: object = field(default=None, repr=False)
     diagnostics: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -286,7 +290,8 @@ def check_design(design: Design, method: str = "auto") -> DesignCheck:
         the outlet).
     """
     from hoppercas.ladder import METHODS
-    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.model.geometry import r_top as insert_top
+    from hoppercas.tasks.fields import solve
     from hoppercas.tasks.stagnant import stagnant_zone
 
     if not isinstance(design, Design):
@@ -328,14 +333,14 @@ def check_design(design: Design, method: str = "auto") -> DesignCheck:
         warnings.extend(_placement_warnings(design, problem, inserts, best))
     expansion_error, expansion_verdict = _expansion_estimate(sizing)
     stagnant = stagnant_zone(problem.material, problem.hopper)
-    wall_stresses = ()
+    wall_stresses, fields = (), None
     if best is not None:
-        fields = solve_shooting(problem.material, problem.hopper, "order1")
-        diagnostics["fields"] = fields
+        # the wall stresses from the reference's fields (through its ladder: one answer path)
+        fields = solve(problem.material, problem.hopper, "order1", method="shooting")
         if fields.success:
             pos = inserts[best]
-            r_top = problem.a / math.sin(problem.hopper.theta_w_rad)
-            wall_stresses = _wall_stresses(problem, fields, np.linspace(pos.r_star, r_top, WALL_POINTS))
+            top = insert_top(problem.hopper.theta_w_rad, problem.a)
+            wall_stresses = _wall_stresses(problem, fields, np.linspace(pos.r_star, top, WALL_POINTS))
             worst = max(w.correction_ratio for w in wall_stresses)
             if worst > 0.5:
                 warnings.append(f"the first-order stress term reaches {worst:.2g} of the leading one on the walls "
@@ -365,7 +370,7 @@ def check_design(design: Design, method: str = "auto") -> DesignCheck:
     return DesignCheck(design=design, problem=problem, status=status, message=message, mass_flow=mass_flow,
                        sizing=sizing, inserts=inserts, recommended_order=best, expansion_error=expansion_error,
                        expansion_verdict=expansion_verdict, stagnant=stagnant, wall_stresses=wall_stresses,
-                       warnings=tuple(warnings), diagnostics=diagnostics)
+                       warnings=tuple(warnings), fields=fields, diagnostics=diagnostics)
 
 
 def _expansion_estimate(sizing):
