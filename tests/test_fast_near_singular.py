@@ -1,0 +1,78 @@
+"""The fast path near Φ = δ, where a wall value of ψ⁰ lies next to the stress singularity (3.20):
+D_w = cos 2ψ_w + sin δ < 0.1 (docs/sizing.md, "Near Φ = δ").
+
+The fast path does not answer these designs: the stress has a wall layer, and the corrected
+downstream characteristic turns nearly radial just beyond the hopper wall, finer than its fixed RK6
+steps (48, refined to 96) resolve.  It declines them as NOT_CONVERGED with that reason, never with a
+physical verdict (a BREAKDOWN read off under-resolved fields would stop the ladder's IPOPT rungs,
+which answer these designs), and without changing any other design.
+"""
+
+import numpy as np
+import pytest
+
+from hoppercas import Hopper, Material, size_insert
+from hoppercas.methods.fast import FastSizing, FixedStepShooting
+from hoppercas.methods.fast.solver import wall_determinant
+from hoppercas.methods.ipopt import NEAR_SINGULAR_D
+from hoppercas.model.parameters import parameter_vector
+
+#: (δ, Φ, θW), degrees: Φ from 0.01° to 0.1° below δ.
+DESIGNS = ((40, 39.99, 30), (22.5, 22.49, 30), (40, 39.9, 30), (30, 29.95, 30), (50, 49.9, 40), (40, 39.95, 35))
+
+
+def _ids(design):
+    return "d{}_phi{}_tw{}".format(*design)
+
+
+@pytest.fixture(scope="module")
+def fast():
+    return FastSizing("stress")
+
+
+@pytest.mark.parametrize("design", DESIGNS, ids=_ids)
+def test_declined_near_the_singular_wall(fast, design):
+    delta, phi, theta_w = design
+    p = parameter_vector(Material(delta, wall_friction=phi), Hopper(theta_w))
+    d_w = wall_determinant(p)
+    assert 0 < d_w < NEAR_SINGULAR_D
+    out = fast.solve(p)
+    assert out.status_name == "NOT_CONVERGED", out.reason
+    assert out.reason.startswith("declined near the stress singularity (3.20) at a wall"), out.reason
+    assert f"D_w = cos 2psi_w + sin delta = {d_w:.3g}" in out.reason
+    assert np.all(np.isnan(out.W_over_R))
+
+
+@pytest.mark.parametrize("design", DESIGNS[:2], ids=_ids)
+def test_fast_only_reports_the_decline(design):
+    """``method="fast-only"`` gives the decline (not a breakdown): the status the ladder goes on from."""
+    delta, phi, theta_w = design
+    res = size_insert(Material(delta, wall_friction=phi), Hopper(theta_w), method="fast-only")
+    assert res.status.name == "NOT_CONVERGED", res.message
+    assert "stress singularity" in res.message
+
+
+def test_the_vm_reports_a_failed_call():
+    """In CasADi's VM (no compiler) a call stops where a linear solve meets a non-finite matrix; it is
+    reported NON_FINITE (before: a column of zeros, read as OK with W/R = 0)."""
+    vm = FastSizing("stress", FixedStepShooting(compiled=False))
+    p = parameter_vector(Material(40, wall_friction=39.99), Hopper(30))
+    values = vm.function.outcome_values(vm.function.default_guess(p), p, 1e-8, 1e-12)
+    assert values["status"] != 0
+    out = vm.solve(p)
+    assert out.status != 0 and np.all(np.isnan(out.W_over_R)), out.reason
+
+
+def test_outside_the_threshold_the_safeguarded_newton_answers(fast):
+    """Outside the threshold (D_w >= 0.1) no status is rewritten: δ = 22.5°, Φ = 21.5°, θW = 30°
+    (D_w = 0.30), declined before (order-0 Newton stepped below the critical σ⁰(θ1)), is answered by
+    the safeguarded order-0 Newton within 1e-8 of shooting, its estimate above its error."""
+    m, h = Material(22.5, wall_friction=21.5), Hopper(30)
+    p = parameter_vector(m, h)
+    assert wall_determinant(p) > NEAR_SINGULAR_D
+    out = fast.solve(p)
+    ref = size_insert(m, h, method="shooting")
+    exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
+    assert out.status == 0, out.reason
+    assert np.max(np.abs(out.W_over_R - exact) / exact) <= 1e-8
+    assert np.all(np.abs(out.W_over_R - exact) <= np.maximum(out.estimates, 1e-10 * exact))
