@@ -5,7 +5,9 @@ The fast path does not answer these designs: the stress has a wall layer, and th
 downstream characteristic turns nearly radial just beyond the hopper wall, finer than its fixed RK6
 steps (48, refined to 96) resolve.  It declines them as NOT_CONVERGED with that reason, never with a
 physical verdict (a BREAKDOWN read off under-resolved fields would stop the ladder's IPOPT rungs,
-which answer these designs), and without changing any other design.
+which answer these designs), and without changing any other design.  The safeguarded order-0
+Newton that lets the fast path answer a part of the band D_w = 0.1 … 0.5 is tested as a block here
+(it is off in the compiled path, settings.SAFEGUARD_ORDER0).
 """
 
 import numpy as np
@@ -63,16 +65,20 @@ def test_the_vm_reports_a_failed_call():
     assert out.status != 0 and np.all(np.isnan(out.W_over_R)), out.reason
 
 
-def test_outside_the_threshold_the_safeguarded_newton_answers(fast):
-    """Outside the threshold (D_w >= 0.1) no status is rewritten: δ = 22.5°, Φ = 21.5°, θW = 30°
-    (D_w = 0.30), declined before (order-0 Newton stepped below the critical σ⁰(θ1)), is answered by
-    the safeguarded order-0 Newton within 1e-8 of shooting, its estimate above its error."""
-    m, h = Material(22.5, wall_friction=21.5), Hopper(30)
-    p = parameter_vector(m, h)
-    assert wall_determinant(p) > NEAR_SINGULAR_D
-    out = fast.solve(p)
-    ref = size_insert(m, h, method="shooting")
-    exact = np.array([ref.W_over_R_order0, ref.W_over_R_order1])
-    assert out.status == 0, out.reason
-    assert np.max(np.abs(out.W_over_R - exact) / exact) <= 1e-8
-    assert np.all(np.abs(out.W_over_R - exact) <= np.maximum(out.estimates, 1e-10 * exact))
+def test_the_safeguarded_order0_newton(monkeypatch):
+    """The order-0 block with the safeguard (``SAFEGUARD_ORDER0``, off in the compiled path: see
+    settings.py) on δ = 40°, Φ = 39°, θW = 30° from the boundary-value guess (ln σ⁰(θ1) = 0), 48
+    uniform steps: plain Newton stops after one tiny step with the residual at 0.49 (its full steps
+    land below the critical σ⁰(θ1), where the sweep leaves the band |ψ⁰| < π/4 + δ/2); safeguarded,
+    it converges."""
+    from hoppercas.methods.fast import newton
+    from hoppercas.methods.fast.scheme import STAGES
+
+    p = parameter_vector(Material(40, wall_friction=39), Hopper(30))
+    args = ([0.0], np.linspace(0, 1, 49), np.zeros((0, STAGES * 48)), np.zeros((0, 1)), np.zeros((0, 1)), p)
+    monkeypatch.setattr(newton, "SAFEGUARD_ORDER0", False)
+    plain = newton.block_solver.__wrapped__("order0", 48, 10)(*args)
+    monkeypatch.setattr(newton, "SAFEGUARD_ORDER0", True)
+    safe = newton.block_solver.__wrapped__("order0", 48, 10)(*args)
+    assert np.abs(np.array(plain[1])).max() > 0.1
+    assert np.abs(np.array(safe[1])).max() <= 1e-10

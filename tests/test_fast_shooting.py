@@ -125,19 +125,15 @@ def test_hard_case_is_answered_after_refinement(fast):
     assert np.min(np.diff(out.grid)) < 0.5 / 48  # graded
 
 
-def test_psi_w_45_cold_and_through_the_homotopy():
-    """delta 30, mu 0.5 (psi_w = 45 deg), theta_W 40: the safeguarded order-0 Newton answers it from
-    the boundary-value guess (before it, only the homotopy did); from a NaN start, which only the
-    homotopy in friction inside the compiled call can leave, it is answered too, with the same value."""
+def test_homotopy_reaches_psi_w_45():
+    """delta 30, mu 0.5 (psi_w = 45 deg), theta_W 40: the cold Newton fails; the homotopy in friction
+    inside the compiled call reaches the design."""
     fast = FastSizing("stress")
     material, hopper = Material(30, mu=0.5), Hopper(40)
-    p = parameter_vector(material, hopper)
+    out = fast.solve(parameter_vector(material, hopper))
     ref = size_insert(material, hopper, method="shooting")
-    cold, through = fast.solve(p), fast.solve(p, np.full(5, np.nan))
-    assert cold.status == 0 and not cold.homotopy, cold.reason
-    assert through.status == 0 and through.homotopy, through.reason
-    for out in (cold, through):
-        assert out.W_over_R[1] == pytest.approx(ref.W_over_R_order1, rel=1e-8)
+    assert out.status == 0 and out.homotopy, out.reason
+    assert out.W_over_R[1] == pytest.approx(ref.W_over_R_order1, rel=1e-8)
 
 
 def test_statuses_breakdown_and_nan(fast):

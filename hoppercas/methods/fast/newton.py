@@ -11,7 +11,7 @@ import casadi as ca
 from hoppercas.model.equations import DELTA
 from hoppercas.model.stages import N_PARAMETERS, stage
 from hoppercas.methods.fast.columns import all_finite
-from hoppercas.methods.fast.settings import MAX_STEP, STEP_TOLERANCE
+from hoppercas.methods.fast.settings import MAX_STEP, SAFEGUARD_ORDER0, STEP_TOLERANCE
 from hoppercas.methods.fast.scheme import STAGES, hoist_parametric, rk_stages
 from hoppercas.methods.fast.unknowns import bc_functions, parametrisation, split_unknowns
 
@@ -179,7 +179,7 @@ def block_solver(name: str, steps: int, max_iterations: int):
     size = ca.mmax(ca.fabs(du))
     newton_in = [u_s, q_s, g_s, K_s, xa_s, xb_s, p_s]
     newton_u = u_s - ca.fmin(1, MAX_STEP / size) * du
-    if name == "order0":
+    if name == "order0" and SAFEGUARD_ORDER0:
         it_u, count = _safeguarded_iterations(f"{name}_N{steps}", newton_in, newton_u, size, max_iterations,
                                               [u, q, grid, K, xa_known, xb_known, p],
                                               _principal_band(st, ca.horzcat(x0, X), p_s), du)

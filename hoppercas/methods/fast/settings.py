@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from hoppercas.tolerances import ATOL, TOLERANCES
 
-__all__ = ["STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "MAX_FAST_ORDER", "ORDERS", "MAX_STEP", "CONTINUATION", "SIGMA0_CANDIDATES", "HOMOTOPY_STEPS", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "CURVE_KEYS", "FixedStepShooting", "REFINE_STEP", "REGRADE_FLOOR", "DEFAULT_ATOL"]
+__all__ = ["STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "MAX_FAST_ORDER", "ORDERS", "MAX_STEP", "CONTINUATION", "SIGMA0_CANDIDATES", "HOMOTOPY_STEPS", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "CURVE_KEYS", "FixedStepShooting", "REFINE_STEP", "REGRADE_FLOOR", "DEFAULT_ATOL", "SAFEGUARD_ORDER0"]
 
 
 #: A block stops iterating after a Newton step of max-norm at most this (relative to max(1, |u|)):
@@ -56,6 +56,14 @@ SIGMA0_CANDIDATES = (0.3, 1.0, 3.0, 10.0, 30.0)
 
 #: Steps of the homotopy's grid (coarse: it only has to lead Newton into the basin).
 HOMOTOPY_STEPS = 40
+
+
+#: Whether the order-0 Newton is safeguarded against the stress singularity (newton.py:
+#: ``_safeguarded_iterations``, docs/sizing.md "Near Φ = δ").  Off: on, it answers δ = 22.5°, Φ = 21.5°,
+#: θW = 30° and the ψ_w = 45° design from the boundary-value guess, leaves every answer of problems/ as
+#: it is, but turns the decline of edge_d19.48_phi18.98_tw37.27 from NOT_CONVERGED into ESTIMATE, which
+#: tests/test_orders01_regression.py (its recorded statuses) does not allow; switch it on with that record.
+SAFEGUARD_ORDER0 = False
 
 
 #: How often an attempt whose estimates are too large is repeated on a regraded grid.
