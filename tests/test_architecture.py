@@ -140,7 +140,7 @@ def test_docs_are_self_contained():
 
 #: Files not yet held to test_no_measured_numbers_in_comments (refactor in progress; scanned once it
 #: lands), relative to hoppercas/.
-MEASUREMENTS_NOT_SCANNED = ("ladder.py", "methods/ipopt.py", "tasks/design.py", "tasks/expansion.py",
+MEASUREMENTS_NOT_SCANNED = ("ladder.py", "tasks/design.py", "tasks/expansion.py",
                             "tasks/massflow.py", "tasks/sizing.py")
 
 _NUMBER = r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?"

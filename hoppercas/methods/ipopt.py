@@ -54,8 +54,8 @@ _IPOPT_DEFAULTS = {"tol": TOLERANCES["ipopt_tol"], "constr_viol_tol": TOLERANCES
 # CVODES intervals carry the integrator's noise (about 1e-12 relative): IPOPT seldom meets tol 1e-12 there
 # and by default iterates 15 more times at the noise floor before it stops "acceptable".  Two acceptable
 # iterates in a row end the solve instead; the answer is still held to TOLERANCES["nlp_residual"] (1e-9)
-# and the CVODES re-check.  Measured on the Φ → δ designs warm from the RK4 rung's iterate: 16 → 9 and
-# 12 → 7 iterations of the sizing stage, 6.4 s → 2.3 s and 2.8 s → 2.0 s CPU for the rung.
+# and the CVODES re-check.  On the Φ → δ designs this about halves the rung's iterations and CPU time
+# (docs/performance.md, "IPOPT on CVODES intervals").
 _CVODES_IPOPT = {"acceptable_iter": 2, "acceptable_tol": 1e-10, "acceptable_constr_viol_tol": 1e-10}
 #: Wall determinant D_w = min over the walls of cos 2ψ_w + sin δ below which a design is "near the stress
 #: singularity" (Φ → δ): the designs of problems/ have D_w ≤ 0.05 there and ≥ 0.2 elsewhere.
