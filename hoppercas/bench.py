@@ -568,6 +568,7 @@ def main(argv=None) -> int:
     parser.add_argument("--hard", action="store_true", help="the hard-design distribution in the quick bench too")
     parser.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
     parser.add_argument("--markdown", help="write the report (markdown) to this file, between its markers if any")
+    parser.add_argument("--note", default="", help="a line for the report's header")
     args = parser.parse_args(argv)
     if args.markdown:
         from hoppercas.files import check_output_path
@@ -576,7 +577,7 @@ def main(argv=None) -> int:
     rows = run_bench(quick=args.quick, repeats=args.repeats, hard=True if args.hard else None, progress=True)
     print(f"{format_table(rows)}\n\n{format_targets(rows)}")
     if args.markdown:
-        print(f"wrote {write_markdown(rows, args.markdown)}")
+        print(f"wrote {write_markdown(rows, args.markdown, note=args.note)}")
     return 0
 
 

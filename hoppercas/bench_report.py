@@ -83,8 +83,9 @@ def format_machine(m: dict) -> str:
             f"{m['numpy']}, scipy {m['scipy']}; load average at the start {load} (1, 5, 15 min)")
 
 
-def bench_markdown(rows) -> str:
-    """The report of ``rows`` (a :class:`BenchRun` or a plain list), between the markers."""
+def bench_markdown(rows, note: str = "") -> str:
+    """The report of ``rows`` (a :class:`BenchRun` or a plain list), between the markers; ``note``: a
+    line of the header (e.g. why this run is not the full bench)."""
     from hoppercas.bench import format_table, format_targets
     from hoppercas.bench_hard import format_fresh, hard_markdown
 
@@ -98,6 +99,7 @@ def bench_markdown(rows) -> str:
              f"- **When**: {when} (the start of the run).",
              f"- **Code**: {(machine or {}).get('source') or 'unknown'}.",
              f"- **Where**: {format_machine(machine) if machine else 'unknown'}.",
+             *([f"- **Note**: {note.rstrip('.')}."] if note else []),
              "- Times on a shared machine are noisy; CPU times (the fresh-process and hard-design rows) less "
              "so than wall times (the other rows).", "",
              "### Targets", "", "```text", format_targets(rows, with_lists=False), "```", ""]
@@ -111,12 +113,12 @@ def bench_markdown(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_markdown(rows, path) -> str:
+def write_markdown(rows, path, note: str = "") -> str:
     """Write :func:`bench_markdown` of ``rows`` to ``path`` (between the markers where the file has them)."""
     from hoppercas.files import atomic_write
 
     path = os.fspath(path)
-    block = bench_markdown(rows)
+    block = bench_markdown(rows, note)
     text = block
     if os.path.exists(path):
         with open(path, encoding="utf-8") as fh:

@@ -247,8 +247,9 @@ def test_markdown_report_has_its_header_and_keeps_the_prose_around_its_markers(t
     assert "[NOT met] share answered by the fast path itself >= 99%" in text and "b_near" in text
     path = tmp_path / "bench.md"
     path.write_text(f"# Title\n\nprose before\n\n{BEGIN}\nstale\n{END}\n\nprose after\n")
-    write_markdown(rows, path)
+    write_markdown(rows, path, note="the quick bench only")
     out = path.read_text()
+    assert "- **Note**: the quick bench only." in out
     assert out.startswith("# Title\n\nprose before\n") and out.rstrip().endswith("prose after")
     assert "stale" not in out and out.count(BEGIN) == out.count(END) == 1
     m = machine_info()
