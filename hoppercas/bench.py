@@ -3,9 +3,12 @@
 Error is measured against an accurate reference: hoppercas' shooting solver at rtol 1e-12
 (CVODES, Adams; Newton on the boundary conditions), for W/R (both orders) and for the
 fields (max over a 41-point θ grid).  Times are medians of repeats; build time is reported
-apart from solve time.  Peers (need scipy): ``scipy.integrate.solve_bvp`` on the whole sizing
-BVP, and ``scipy.integrate.solve_ivp`` + ``scipy.optimize.brentq`` shooting — both on the same
-equations (the CasADi Functions of :mod:`hoppercas.model.stages`, evaluated numerically).
+apart from solve time.  Peers (need scipy; :mod:`hoppercas.bench_peers`): ``scipy.integrate.solve_bvp``
+on the whole sizing BVP, and ``scipy.integrate.solve_ivp`` + ``scipy.optimize.brentq`` shooting — both
+on the same equations (the CasADi Functions of :mod:`hoppercas.model.stages`, evaluated numerically).
+Two rows are CPU times (:mod:`hoppercas.bench_hard`): a fresh process's ``hoppercas size``, and the
+default method over the hard designs (the full bench only).  :func:`write_markdown` writes the rows
+as a report (:mod:`hoppercas.bench_report`).
 """
 
 from __future__ import annotations
