@@ -15,19 +15,19 @@ from __future__ import annotations
 
 import json
 import math
-import statistics
 import time
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import numpy as np
 
 from hoppercas.bench_fast import TARGETS as FAST_TARGETS
 from hoppercas.bench_peers import peer_rows, python_function, scipy_shooting
-from hoppercas.bench_report import BenchRun, machine_info, write_markdown
+from hoppercas import bench_report
+from hoppercas.bench_report import BenchRun, machine_info
+from hoppercas.bench_rows import BenchRow, field_error, median_time, wr_error
 from hoppercas.model.parameters import Hopper, Material
 from hoppercas.methods.transcription import MultipleShooting
-from hoppercas.testing import rel_error
 
 __all__ = ["BenchRow", "run_bench", "CASES", "format_table", "format_targets", "targets", "plot_pareto",
            "write_markdown", "python_function", "main"]
@@ -38,48 +38,6 @@ CASES = {
     "hard": (dict(delta=45.0, mu=0.2), dict(half_angle=40.0)),
 }
 REFERENCE = "shooting, CVODES rtol 1e-12"
-
-
-@dataclass(frozen=True)
-class BenchRow:
-    task: str
-    method: str
-    settings: str
-    case: str
-    build_s: float
-    solve_s: float
-    error_W_over_R: float | None
-    error_fields: float | None
-    note: str = ""
-    extra: dict = field(default_factory=dict, repr=False, compare=False)
-
-
-def _median_time(fn, repeats, min_total_s=0.25, max_repeats=200):
-    """Median wall time of ``fn`` over at least ``repeats`` calls; fast calls are repeated until
-    ``min_total_s`` has passed (at most ``max_repeats``), so millisecond medians are stable too."""
-    times, out = [], None
-    while len(times) < repeats or (sum(times) < min_total_s and len(times) < max_repeats):
-        t0 = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), out
-
-
-def _wr_error(res, ref):
-    """Largest relative W/R error of both orders against the reference (docs/tolerances.md)."""
-    if res is None or res.W_over_R_order1 is None or res.W_over_R_order0 is None:
-        return None
-    return max(rel_error(res.W_over_R_order0, ref.W_over_R_order0), rel_error(res.W_over_R_order1,
-                                                                              ref.W_over_R_order1))
-
-
-def _field_error(sol, ref, names):
-    """Largest |x − x_ref| / max(1, |x_ref|) over a 41-point grid."""
-    if sol is None or not sol.success:
-        return None
-    th = np.linspace(-ref.hopper.half_angle, ref.hopper.half_angle, 41)
-    exact = ref.state(th, names)
-    return float(np.max(np.abs(sol.state(th, names) - exact) / np.maximum(1.0, np.abs(exact))))
 
 
 # ---------------------------------------------------------------------------
@@ -102,8 +60,8 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
     rows = []
     for rtol in ((1e-8, 1e-10) if quick else (1e-6, 1e-8, 1e-10)):
         solver = SizingSolver("stress", _one("shooting", Shooting(rtol=rtol)))
-        t, res = _median_time(lambda: solver.solve(m, h), repeats)
-        rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None))
+        t, res = median_time(lambda: solver.solve(m, h), repeats)
+        rows.append(BenchRow("size", "shooting", f"rtol={rtol:g}", case, 0.0, t, wr_error(res, ref), None))
     # (method label, ladder, settings label, note); the first is the default, method="auto"
     settings = [("auto", "auto", "the default ladder", "fast path (method='auto'): RK6 graded-step shooting "
                  "compiled, refinement and homotopy inside; hands on to IPOPT, then shooting"),
@@ -128,10 +86,10 @@ def _sizing_rows(case, m, h, ref, repeats, quick):
         neighbour = solver.solve(Material(m.delta, mu=m.mu - 0.01), h)
         build = time.perf_counter() - t0  # the solvers are built on first use: included here
         guess = neighbour if neighbour.r_star_order1 is not None else None
-        t, res = _median_time(lambda: solver.solve(m, h, initial_guess=guess), repeats)
-        t_cold, _ = _median_time(lambda: solver.solve(m, h), 1)
+        t, res = median_time(lambda: solver.solve(m, h, initial_guess=guess), repeats)
+        t_cold, _ = median_time(lambda: solver.solve(m, h), 1)
         answered = f"answered by {res.answered_by}" if res.answered_by else f"no answer ({res.status.name})"
-        rows.append(BenchRow("size", method, label, case, build, t, _wr_error(res, ref), None,
+        rows.append(BenchRow("size", method, label, case, build, t, wr_error(res, ref), None,
                              f"{note}; {answered}; warm from mu-0.01 (cold: {t_cold * 1e3:.2f} ms)"))
     return rows
 
@@ -148,14 +106,14 @@ def _stage_rows(case, m, h, repeats, quick):
             rows.append(BenchRow(task, "shooting", "rtol=1e-12", case, 0.0, math.nan, None, None, ref.message))
             continue
         names = names or ref.state_names
-        t, sol = _median_time(lambda: solve_shooting(m, h, task, rtol=1e-10), repeats)
-        rows.append(BenchRow(task, "shooting", "rtol=1e-10", case, 0.0, t, None, _field_error(sol, ref, names)))
+        t, sol = median_time(lambda: solve_shooting(m, h, task, rtol=1e-10), repeats)
+        rows.append(BenchRow(task, "shooting", "rtol=1e-10", case, 0.0, t, None, field_error(sol, ref, names)))
         t0 = time.perf_counter()
         solver = FieldSolver(task, IpoptNLP(recheck=False))
         build = time.perf_counter() - t0
         solver.solve(m, h)
-        t, sol = _median_time(lambda: solver.solve(m, h), repeats)
-        rows.append(BenchRow(task, "nlp", "rk4 N=30 M=8", case, build, t, None, _field_error(sol, ref, names),
+        t, sol = median_time(lambda: solver.solve(m, h), repeats)
+        rows.append(BenchRow(task, "nlp", "rk4 N=30 M=8", case, build, t, None, field_error(sol, ref, names),
                              "cold start, no re-check"))
     return rows
 
@@ -178,8 +136,8 @@ def _sweep_row(repeats):
     t0 = time.perf_counter()
     first = run()
     build = time.perf_counter() - t0
-    t, results = _median_time(run, max(1, repeats // 2))
-    errors = [_wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
+    t, results = median_time(run, max(1, repeats // 2))
+    errors = [wr_error(results[k], size_insert(Material(40, mu=float(mus[k])), h, method="shooting"))
               for k in (0, 50, 99)]
     answered = Counter(r.answered_by or "none" for r in first)
     how = ", ".join(f"{n} by {k}" for k, n in sorted(answered.items()))
@@ -207,7 +165,7 @@ def _distribution(quick, repeats):
             continue
         m, h = by_name[row["name"]]
         try:
-            t, _ = _median_time(lambda: scipy_shooting(m, h, 1e-8), 1, min_total_s=0.0)
+            t, _ = median_time(lambda: scipy_shooting(m, h, 1e-8), 1, min_total_s=0.0)
         except (ArithmeticError, ValueError):
             failed += 1
             continue
@@ -230,7 +188,7 @@ def _failure_rows(repeats):
             continue
         m, h = scenario.build()
         solver.solve(m, h)  # builds what the ladder needs for this design
-        t, res = _median_time(lambda: solver.solve(m, h), max(1, repeats // 3), min_total_s=0.0)
+        t, res = median_time(lambda: solver.solve(m, h), max(1, repeats // 3), min_total_s=0.0)
         rows.append(BenchRow("size_failure", "auto", scenario.name, "hard", 0.0, t, None, None,
                              f"{res.status.name} by {res.answered_by or 'none'}; declared {scenario.expect['size']}"))
     return rows
@@ -377,7 +335,7 @@ def _compiled_rows(repeats):
         return [BenchRow("size", "compiled C", "-", "typical", 0.0, math.nan, None, None, f"unavailable: {exc}")]
     m, h = Material(**CASES["typical"][0]), Hopper(**CASES["typical"][1])
     ref = size_insert(m, h, method="shooting")
-    t, (status, wr0, wr1) = _median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
+    t, (status, wr0, wr1) = median_time(lambda: evaluate_sizing(fn, m, h), repeats * 5)
     err = max(abs(wr0 - ref.W_over_R_order0), abs(wr1 - ref.W_over_R_order1)) if status == 0 else None
     return [BenchRow("size", "compiled C", "RK6 48 steps, refinement inside", "typical", build, t, err, None,
                      f"hoppercas_fast_w_over_r: the fast path with its checks, cold (status {status}), called from "
@@ -560,6 +518,13 @@ def plot_pareto(rows, out):
         fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)
     return out
+
+
+def write_markdown(rows, path, note: str = "") -> str:
+    """Write the report of ``rows`` to ``path`` (:func:`hoppercas.bench_report.write_markdown`, between
+    its markers), with this bench's targets and table."""
+    return bench_report.write_markdown(rows, path, note, targets=format_targets(rows, with_lists=False),
+                                       table=format_table(rows))
 
 
 def main(argv=None) -> int:

@@ -196,7 +196,7 @@ def _as_sizing(m, h, r_star):
 
 def peer_rows(case, m, h, ref, repeats, quick):
     """The peers' rows of one case (``ref``: the reference result; times by the bench's median)."""
-    from hoppercas.bench import BenchRow, _median_time, _wr_error
+    from hoppercas.bench_rows import BenchRow, median_time, wr_error
 
     rows = []
     import importlib.util
@@ -210,16 +210,16 @@ def peer_rows(case, m, h, ref, repeats, quick):
     shooting.append((1e-8, "casadi", "scipy ivp+brentq/casadi", "rhs by a CasADi Function call in every callback"))
     for rtol, callbacks, method, note in shooting:
         try:
-            t, res = _median_time(lambda: scipy_shooting(m, h, rtol, callbacks), repeats)
-            rows.append(BenchRow("size", method, f"DOP853 rtol={rtol:g}", case, 0.0, t, _wr_error(res, ref), None,
+            t, res = median_time(lambda: scipy_shooting(m, h, rtol, callbacks), repeats)
+            rows.append(BenchRow("size", method, f"DOP853 rtol={rtol:g}", case, 0.0, t, wr_error(res, ref), None,
                                  note))
         except (ArithmeticError, ValueError) as exc:
             rows.append(BenchRow("size", method, f"DOP853 rtol={rtol:g}", case, 0.0, math.nan, None, None,
                                  f"failed: {exc}"))
     for tol in ((1e-6,) if quick else (1e-4, 1e-6, 1e-8)):
         try:
-            t, res = _median_time(lambda: scipy_bvp(m, h, tol), max(1, repeats // 2))
-            rows.append(BenchRow("size", "scipy solve_bvp", f"tol={tol:g}", case, 0.0, t, _wr_error(res, ref), None))
+            t, res = median_time(lambda: scipy_bvp(m, h, tol), max(1, repeats // 2))
+            rows.append(BenchRow("size", "scipy solve_bvp", f"tol={tol:g}", case, 0.0, t, wr_error(res, ref), None))
         except (ArithmeticError, ValueError) as exc:
             rows.append(BenchRow("size", "scipy solve_bvp", f"tol={tol:g}", case, 0.0, math.nan, None, None,
                                  f"failed: {exc}"))

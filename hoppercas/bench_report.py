@@ -83,10 +83,10 @@ def format_machine(m: dict) -> str:
             f"{m['numpy']}, scipy {m['scipy']}; load average at the start {load} (1, 5, 15 min)")
 
 
-def bench_markdown(rows, note: str = "") -> str:
+def bench_markdown(rows, note: str = "", targets: str = "", table: str = "") -> str:
     """The report of ``rows`` (a :class:`BenchRun` or a plain list), between the markers; ``note``: a
-    line of the header (e.g. why this run is not the full bench)."""
-    from hoppercas.bench import format_table, format_targets
+    line of the header (e.g. why this run is not the full bench); ``targets`` and ``table``: the
+    bench's formatted targets and table (:func:`hoppercas.bench.write_markdown` gives them)."""
     from hoppercas.bench_hard import format_fresh, hard_markdown
 
     machine = getattr(rows, "machine", None)
@@ -102,23 +102,23 @@ def bench_markdown(rows, note: str = "") -> str:
              *([f"- **Note**: {note.rstrip('.')}."] if note else []),
              "- Times on a shared machine are noisy; CPU times (the fresh-process and hard-design rows) less "
              "so than wall times (the other rows).", "",
-             "### Targets", "", "```text", format_targets(rows, with_lists=False), "```", ""]
+             "### Targets", "", "```text", targets, "```", ""]
     fresh = [r for r in rows if r.task == "fresh_process"]
     if fresh:
         lines += ["### A fresh process", "", format_fresh(fresh[0].extra) + ".", ""]
     hard = [r for r in rows if r.task == "hard_distribution"]
     if hard:
         lines += ["### The hard-design distribution", "", hard_markdown(hard[0].extra), ""]
-    lines += ["### The table", "", "```text", format_table(rows), "```", "", END]
+    lines += ["### The table", "", "```text", table, "```", "", END]
     return "\n".join(lines) + "\n"
 
 
-def write_markdown(rows, path, note: str = "") -> str:
+def write_markdown(rows, path, note: str = "", targets: str = "", table: str = "") -> str:
     """Write :func:`bench_markdown` of ``rows`` to ``path`` (between the markers where the file has them)."""
     from hoppercas.files import atomic_write
 
     path = os.fspath(path)
-    block = bench_markdown(rows, note)
+    block = bench_markdown(rows, note, targets, table)
     text = block
     if os.path.exists(path):
         with open(path, encoding="utf-8") as fh:
