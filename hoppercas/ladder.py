@@ -13,6 +13,11 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    with ``half_angle_from`` is then continued in the hopper half-angle θW, from a hopper of that
    half-angle opened (or closed) to θW, on the same schedule (:func:`_continue`, one routine for both:
    a step rejected only by its re-check still seeds the next, a physical verdict on the way ends it).
+   Inside a rung, its :class:`Step` s (the rung's own, else the task's, :data:`TASK_STEPS`: the insert
+   sizing's IPOPT formulations, :data:`SIZING_NLP_STEPS`, the reference's tightened tolerances,
+   :func:`shooting_steps`) run in their declared order, each one tried recorded as an attempt; a step
+   that does not apply to what the rung reached is passed over; they end at an answer, a physical
+   verdict, a step that says no later one applies (:class:`StepOutcome`), or the running deadline.
 3. A physical verdict (no order-0 solution, breakdown of the corrected characteristics) is
    confirmed by the last rung, the reference, before it is reported: where methods disagree, the
    reference decides.  ``VELOCITY_SINGULAR`` is final at once: it is read off order-0 fields that
@@ -21,7 +26,8 @@ which applies the policy below and records every try as an :class:`~hoppercas.st
    (:mod:`hoppercas.methods.deadline`): IPOPT stops at it, the reference starts no integration past
    it, a continuation no step.  The rungs before the reference end ``reserve_s`` before it (the time
    kept for the reference); no rung or step is started that would end past its deadline (a rung is
-   expected to take as long as the longest try so far, a step as long as the last).  A rung that runs
+   expected to take as long as the longest try so far — a rung's try from the guess or a continuation,
+   with all its steps — a continuation's step as long as the last).  A rung that runs
    out, or is not started, says so in its attempt.  The reference stops at the budget too, unless
    ``past_budget`` lets it finish (its attempt then says by how much it ran past).  Building solvers
    is never charged: it moves the deadline by as long, and attempts' times exclude it.
@@ -46,11 +52,12 @@ from dataclasses import dataclass, replace
 from hoppercas.methods import deadline
 from hoppercas.methods.fast import FixedStepShooting
 from hoppercas.methods.ipopt import GRADED_CVODES_TRANSCRIPTION, GRADED_TRANSCRIPTION, IpoptNLP
-from hoppercas.methods.shooting import Shooting
+from hoppercas.methods.shooting import RTOL_TIGHTEST, Shooting
+from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Rung", "Ladder", "LADDERS", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
+__all__ = ["Step", "StepOutcome", "Rung", "Ladder", "LADDERS", "TASK_STEPS", "SIZING_NLP_STEPS", "steps_of", "shooting_steps", "MASSFLOW_LADDERS", "EXPANSION_LADDERS", "design_start_ladder", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
            "AUTO_RESERVE_S", "LADDER_BUDGET",
            "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
@@ -77,6 +84,43 @@ LADDER_BUDGET = "ladder"
 
 
 @dataclass(frozen=True)
+class Step:
+    """One try of a rung: a formulation of the task (``name``, which the task's solve interprets) and,
+    optionally, options of its own (``options``: instead of the rung's, e.g. a tighter tolerance).
+
+    ``what`` says in words what the step solves (its attempt's settings: the rung's options, then it).
+    """
+
+    name: str
+    what: str = ""
+    options: object = None
+
+    def options_of(self, rung):
+        """The options this step solves with: its own, else the rung's."""
+        return rung.options if self.options is None else self.options
+
+    def describe(self, rung) -> str:
+        text = self.options_of(rung).describe()
+        return f"{text}, {self.what}" if self.what else text
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """What a step returns where its own outcome and what the rung carries on differ.
+
+    ``result``: what this step found (its status and message are its attempt's); ``carried``: the rung's
+    result so far where it is not ``result`` (e.g. an earlier step's iterate that came closer);
+    ``last``: no later step of the rung applies to it (the rung ends with the carried result).
+    A task's step may also return a plain result (``StepOutcome(result)``), or None: the step does not
+    apply to what the rung reached so far (not tried, not recorded).
+    """
+
+    result: object
+    carried: object = None
+    last: bool = False
+
+
+@dataclass(frozen=True)
 class Rung:
     """One method of a ladder.
 
@@ -89,12 +133,16 @@ class Rung:
         Continue in wall friction when a cold start does not converge.
     half_angle_from : float, optional
         Where that fails too, continue in the hopper half-angle from this angle (degrees, in (0, 90)).
+    steps : tuple of Step, optional
+        The rung's tries in order (module docstring, rule 2); None: the task's declared steps
+        (:data:`TASK_STEPS`, :func:`steps_of`), one try where the task declares none.
     """
 
     method: str
     options: object
     continuation: bool = False
     half_angle_from: float | None = None
+    steps: tuple | None = None
 
     def __post_init__(self):
         if self.method not in _OPTIONS:
@@ -106,6 +154,13 @@ class Rung:
         if angle is not None and not (isinstance(angle, (int, float)) and not isinstance(angle, bool)
                                       and 0 < angle < 90):
             raise ValueError(f"half_angle_from must be None or an angle in (0, 90) degrees, got {angle!r}")
+        if self.steps is not None and not (isinstance(self.steps, tuple) and self.steps
+                                           and all(isinstance(step, Step) for step in self.steps)):
+            raise ValueError(f"steps must be None or a non-empty tuple of Step, got {self.steps!r}")
+        for step in self.steps or ():
+            if step.options is not None and not isinstance(step.options, _OPTIONS[self.method]):
+                raise ValueError(f"options of a step of a {self.method!r} rung must be a "
+                                 f"{_OPTIONS[self.method].__name__}, got {type(step.options).__name__}")
 
     def describe(self) -> str:
         return self.options.describe()
@@ -144,14 +199,17 @@ class Ladder:
             raise ValueError(f"past_budget must be True or False, got {self.past_budget!r}")
 
     def climb(self, solve, material, hopper, initial_guess=None, finish=None, budget_s=LADDER_BUDGET,
-              past_budget=None):
+              past_budget=None, task=None):
         """Climb the ladder for one design.
 
         Parameters
         ----------
         solve : callable
             ``solve(rung, material, hopper, guess) -> result``: the task's solve by one rung; the
-            result has ``status``, ``message`` and, on failure, may carry ``last_iterate``.
+            result has ``status``, ``message`` and, on failure, may carry ``last_iterate``.  For a rung
+            with steps (:func:`steps_of`) it is called once per step as ``solve(rung, material, hopper,
+            guess, step=step, so_far=result)`` (``so_far``: the rung's result so far, None at its first
+            step) and returns a result, a :class:`StepOutcome`, or None (the step does not apply).
         initial_guess : result, optional
             A neighbouring answer (typed warm start), passed to the first rung.
         finish : callable, optional
@@ -161,6 +219,8 @@ class Ladder:
             This climb's time budget instead of the ladder's (None: none).
         past_budget : bool, optional
             Instead of the ladder's ``past_budget``.
+        task : str, optional
+            The task whose declared steps the rungs take (:data:`TASK_STEPS`; None: none).
 
         Returns
         -------
@@ -172,10 +232,11 @@ class Ladder:
         if not isinstance(past, bool):
             raise ValueError(f"past_budget must be None, True or False, got {past_budget!r}")
         with deadline.within(deadline.now() + budget):
-            return self._climb(solve, material, hopper, initial_guess, finish, budget, past)
+            return self._climb(solve, material, hopper, initial_guess, finish, budget, past, task)
 
-    def _climb(self, solve, material, hopper, initial_guess, finish, budget, past_budget):
+    def _climb(self, solve, material, hopper, initial_guess, finish, budget, past_budget, task=None):
         attempts, verdict, last = [], None, None
+        spans = []  # each rung's tries (the one from the guess, a continuation) as wholes, building excluded
         rungs = list(self.rungs)
         reference = len(rungs) - 1
         reserve = min(self.reserve_s, budget) if budget < math.inf else 0.0
@@ -187,8 +248,8 @@ class Ladder:
             last_rung = i == reference
             # (a rung is expected to take about as long as the longest try so far: one that would end
             # past its deadline is not started)
-            if (attempts and not last_rung
-                    and deadline.time_left() - reserve < max(a.time_s for a in attempts)):
+            if (spans and not last_rung
+                    and deadline.time_left() - reserve < max(spans)):
                 for skipped in rungs[i:-1]:
                     attempts.append(Attempt(skipped.method, skipped.describe(), Status.NOT_CONVERGED,
                                             f"not started: it would end past the time budget of {budget:g} s", 0.0))
@@ -200,8 +261,10 @@ class Ladder:
             else:
                 within = deadline.now() + deadline.time_left() - reserve
             with deadline.within(within):
-                result, tried = self._run_rung(solve, rung, material, hopper, guess, initial_guess, budget)
+                result, tried, took = self._run_rung(solve, rung, steps_of(task, rung), material, hopper, guess,
+                                                     initial_guess, budget)
                 out_of_time = deadline.expired()
+            spans.extend(took)
             if budget < math.inf and out_of_time and result.status in (Status.NOT_CONVERGED, Status.RECHECK_FAILED):
                 tried[-1] = replace(tried[-1], reason=f"{tried[-1].reason}; out of time: the time budget of "
                                                       f"{budget:g} s ran out")
@@ -226,33 +289,68 @@ class Ladder:
         return _finish(last, "", attempts, finish)
 
     @staticmethod
-    def _run_rung(solve, rung, material, hopper, guess, initial_guess, budget):
-        """One rung (with its continuations): (result, its attempts); times exclude building."""
-        tried = []
+    def _run_rung(solve, rung, steps, material, hopper, guess, initial_guess, budget):
+        """One rung (its steps, its continuations): (result, its attempts, the seconds of each whole try:
+        the one from the guess and each continuation); times exclude building."""
         t0, b0 = deadline.now(), deadline.built_s()
 
         def elapsed():
             return (deadline.now() - t0) - (deadline.built_s() - b0)
 
-        result = solve(rung, material, hopper, guess)
+        def solve_steps(rung, material, hopper, guess):  # one whole try: every step, as the ladder runs them
+            return _run_steps(solve, rung, steps, material, hopper, guess)[0]
+
+        result, tried = _run_steps(solve, rung, steps, material, hopper, guess)
+        took = [elapsed()]
         if (rung.continuation and initial_guess is None and result.status is Status.NOT_CONVERGED
                 and float(material.mu) + float(material.insert_mu) > 0):
-            cold_s = elapsed()
-            tried.append(Attempt(rung.method, rung.describe(), result.status,
-                                 f"{result.message} (from the boundary-value guess)", cold_s))
+            cold_s = took[0]
+            tried = [replace(a, reason=f"{a.reason} (from the boundary-value guess)") for a in tried]
             t0, b0 = deadline.now(), deadline.built_s()
-            result = _continue_in_friction(solve, rung, material, hopper, result, cold_s)
+            result = _continue_in_friction(solve_steps, rung, material, hopper, result, cold_s)
+            took.append(elapsed())
             tried.append(Attempt(rung.method, f"{rung.describe()}, continued in wall friction",
-                                 result.status, result.message, elapsed()))
+                                 result.status, result.message, took[-1]))
             if (result.status is Status.NOT_CONVERGED and rung.half_angle_from is not None
                     and hopper.half_angle != rung.half_angle_from):
                 t0, b0 = deadline.now(), deadline.built_s()
-                result = _continue_in_half_angle(solve, rung, material, hopper, result, cold_s)
+                result = _continue_in_half_angle(solve_steps, rung, material, hopper, result, cold_s)
+                took.append(elapsed())
                 tried.append(Attempt(rung.method, f"{rung.describe()}, continued in the half-angle from "
-                                     f"{rung.half_angle_from:g} deg", result.status, result.message, elapsed()))
-        else:
-            tried.append(Attempt(rung.method, rung.describe(), result.status, result.message, elapsed()))
-        return result, tried
+                                     f"{rung.half_angle_from:g} deg", result.status, result.message, took[-1]))
+        return result, tried, took
+
+
+def _run_steps(solve, rung, steps, material, hopper, guess):
+    """A rung's steps in their declared order (rule 2): (the rung's result, one attempt per step tried).
+
+    Each step sees the rung's result so far; a step that does not apply (None) is passed over.  The
+    steps end at an answer or a physical verdict, where a step says no later one applies, or at the
+    running deadline (no step is started past it).
+    """
+    if not steps:
+        t0, b0 = deadline.now(), deadline.built_s()
+        result = solve(rung, material, hopper, guess)
+        return result, [Attempt(rung.method, rung.describe(), result.status, result.message,
+                                (deadline.now() - t0) - (deadline.built_s() - b0))]
+    carried, tried = None, []
+    for step in steps:
+        if tried and deadline.expired():
+            break  # (no step is started past the deadline: the rung ends with what it reached)
+        t0, b0 = deadline.now(), deadline.built_s()
+        out = solve(rung, material, hopper, guess, step=step, so_far=carried)
+        if out is None:
+            continue
+        if not isinstance(out, StepOutcome):
+            out = StepOutcome(out)
+        tried.append(Attempt(rung.method, step.describe(rung), out.result.status, out.result.message,
+                             (deadline.now() - t0) - (deadline.built_s() - b0)))
+        carried = out.result if out.carried is None else out.carried
+        if out.last or carried.status is Status.OK or carried.status.physical:
+            break
+    if carried is None:
+        raise ValueError(f"no step of the {rung.method!r} rung applies: {[s.name for s in steps]}")
+    return carried, tried
 
 
 def _validate_budget(budget):
@@ -345,6 +443,45 @@ def _continue(solve, rung, at, failed, what, failed_at_start, reached_at, carry=
     return replace(failed, message=f"{failed.message}; continuation in {what} {where}")
 
 
+#: The steps of an IPOPT rung of insert sizing (rule 2), in order; each applies only where the ones
+#: before it reached no order-0 size and no physical verdict (the task, :mod:`hoppercas.tasks.sizing`,
+#: states each step's condition): the one NLP of both orders (passed over near a singular wall, Φ → δ,
+#: where it does not converge on RK4 steps); the staged chain (the stresses first, then the curves through
+#: them; better conditioned where the fields are steep at a wall); the order-0 sizing alone (the one NLP,
+#: then staged); and, with order 0 found, the corrected curves traced through the rung's own stresses (a
+#: breakdown?) and order 1 re-solved from order 0 (docs/nlp.md).
+SIZING_NLP_STEPS = (Step("monolithic", "one NLP of both orders"),
+                    Step("staged", "staged chain: the stresses, then the curves"),
+                    Step("order0", "order 0 alone"),
+                    Step("order0-staged", "order 0 alone, staged"),
+                    Step("seeded", "order 1 re-solved from order 0"))
+
+
+def shooting_steps(options: Shooting) -> tuple:
+    """The reference's steps for insert sizing: at the rung's tolerance, then, where Newton on r* stalls at
+    CVODES' noise floor (steep fields near Φ = δ), tightened tenfold down to ``RTOL_TIGHTEST`` (twice from
+    the default), rather than the check loosened."""
+    steps, rtol = [Step("rtol")], options.rtol
+    while rtol > 1.5 * RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
+        rtol /= 10
+        steps.append(Step("tightened", "tightened: Newton stalled at the integrator's noise floor",
+                          replace(options, rtol=rtol)))
+    return tuple(steps)
+
+
+#: The steps each task declares for a method's rungs (a tuple, or a function of the rung's options);
+#: a rung's own ``steps`` override them; a method without an entry is one try.
+TASK_STEPS = {"size": {"nlp": SIZING_NLP_STEPS, "shooting": shooting_steps}}
+
+
+def steps_of(task, rung: Rung) -> tuple:
+    """The steps ``rung`` takes in ``task`` (``()``: one try, ``solve`` called without a step)."""
+    if rung.steps is not None:
+        return rung.steps
+    declared = TASK_STEPS.get(task, {}).get(rung.method, ())
+    return declared(rung.options) if callable(declared) else declared
+
+
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
     # (no wall-time limits: IPOPT's iterations bound a solve, and under a budget its deadline)
@@ -373,6 +510,52 @@ def _default_ladders():
 LADDERS = _default_ladders()
 
 
+#: Jenike's mass-flow limit (:func:`hoppercas.tasks.massflow.mass_flow_limit`): its own two routes to the
+#: fold of θW(σ(0)), one step each (:data:`TASK_STEPS` ``"massflow"``).  The NLP's grid: 40 intervals × 8
+#: RK4 steps in s (ln θ), measured θ_max error ~6e-9 relative; the shooting's CVODES at the reference's rtol.
+MASSFLOW_TRANSCRIPTION = MultipleShooting(N=40, integrator="rk4", substeps=8)
+
+
+def _massflow_ladders():
+    fold = Rung("shooting", Shooting())
+    nlp = Rung("nlp", IpoptNLP(MASSFLOW_TRANSCRIPTION))
+    # auto: the shooting first (about 5 Newton steps on one 4-state ODE, against an NLP of 40 intervals);
+    # IPOPT where its checks fail.  Neither proves more than the other here, so no reference is kept last.
+    return {"auto": Ladder((fold, nlp)), "shooting": Ladder((fold,)), "nlp": Ladder((nlp,))}
+
+
+#: The ladders of ``mass_flow_limit(..., method="auto" | "shooting" | "nlp")``.
+MASSFLOW_LADDERS = _massflow_ladders()
+TASK_STEPS["massflow"] = {
+    "shooting": (Step("fold", "an RK4 scan over sigma(0) brackets the maximum, then Newton on the fold"),),
+    "nlp": (Step("fold", "IPOPT maximises the wall angle over sigma(0) from the scan's bracket, then a CVODES "
+                         "re-check"),)}
+
+
+#: The expansion's NLP (:func:`hoppercas.tasks.expansion.size_by_order`, ``method="nlp"``): CVODES on 10
+#: intervals (RK4, N = 30, takes 21 s (K = 2) and 45 s (K = 3) to build; docs/expansion.md).
+EXPANSION_TRANSCRIPTION = MultipleShooting(N=10, integrator="cvodes", substeps=8)
+
+
+def _expansion_ladders():
+    reference = Ladder((Rung("shooting", Shooting()),))
+    return {"auto": reference, "fast": reference, "shooting": reference,
+            "nlp": Ladder((Rung("nlp", IpoptNLP(EXPANSION_TRANSCRIPTION)),))}
+
+
+#: Orders 2 … K of ``size_insert(..., order=K)`` where the fast rung did not answer them (or is not in the
+#: ladder), by the sizing's method name: the expansion by shooting, for ``nlp`` by its NLP alone; a
+#: Ladder passed as ``method`` takes the reference's; ``fast-only`` none (the fast path's orders alone).
+EXPANSION_LADDERS = _expansion_ladders()
+
+
+def design_start_ladder(transcription) -> Ladder:
+    """The ladder of a design problem's start (:meth:`hoppercas.tasks.design.DesignProblem.solve`) where
+    the sizing by the caller's method lacks a state of the design's sizing stage (the reference carries only
+    the stresses): the sizing NLP on the design's own grid, ``transcription``, alone and without a budget."""
+    return Ladder((Rung("nlp", IpoptNLP(transcription)),), budget_s=math.inf)
+
+
 def ladder_for(method, *, fast_available: bool = True) -> Ladder:
     """The :class:`Ladder` for a method name (or a Ladder itself), validated.
 
@@ -392,3 +575,34 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
         if method == "auto":
             return replace(LADDERS["auto"], rungs=tuple(r for r in LADDERS["auto"].rungs if r.method != "fast"))
     return LADDERS[method]
+
+
+def ladder_tables() -> str:
+    """The ladders every task climbs, as the Markdown table of docs/ladder.md ("The ladders"), generated
+    from :data:`LADDERS`, :data:`MASSFLOW_LADDERS` and :data:`TASK_STEPS` (a test keeps the doc equal to it)."""
+    lines = ["| task | method | # | rung: method, options | its steps, in order | continuation | budget |",
+             "|---|---|---|---|---|---|---|"]
+    tasks = [("size", "insert sizing", {m: LADDERS[m] for m in METHODS}),
+             ("fields", "fields, stagnant zone", {m: ladder_for(m, fast_available=False) for m in ANSWER_METHODS
+                                                  if m not in FAST_METHODS}),
+             ("expansion", "orders ≥ 2 of insert sizing (where the fast rung did not answer them)",
+              EXPANSION_LADDERS),
+             ("massflow", "mass-flow limit", MASSFLOW_LADDERS)]
+    for task, title, ladders in tasks:
+        for name, ladder in ladders.items():
+            if ladder.budget_s is None:
+                budget = "none"
+            else:
+                budget = f"{ladder.budget_s:g} s, {ladder.reserve_s:g} s kept for the reference"
+                budget += ", which may finish past it" if ladder.past_budget else ""
+            for i, rung in enumerate(ladder.rungs):
+                steps = " → ".join(step.what or step.name for step in steps_of(task, rung)) or "one try"
+                if rung.method == "shooting" and task == "size":
+                    steps = "rtol as set → tenfold tighter, to RTOL_TIGHTEST, where Newton stalls"
+                cont = ("wall friction" if rung.continuation else "") + (
+                    f", then the half-angle from {rung.half_angle_from:g}°" if rung.half_angle_from is not None else "")
+                lines.append(f"| {title if i == 0 else ''} | {f'`{name}`' if i == 0 else ''} | {i + 1} | "
+                             f"{rung.method}: {rung.describe()} | {steps} | {cont or '—'} | "
+                             f"{budget if i == 0 else ''} |")
+            title = ""
+    return "\n".join(lines) + "\n"

@@ -251,3 +251,134 @@ def test_method_names_and_validation():
         Rung("nlp", Shooting())
     with pytest.raises(ValueError, match="non-empty"):
         Ladder(())
+
+
+# ---------------------------------------------------------------------------
+# A rung's steps: each try of a rung is the ladder's, in the declared order, recorded in the trail
+# ---------------------------------------------------------------------------
+
+from hoppercas.ladder import SIZING_NLP_STEPS, TASK_STEPS, Step, StepOutcome, shooting_steps, steps_of  # noqa: E402
+
+
+def _stepped(script, calls):
+    """solve() for stepped rungs: ``script[step.name](so_far)`` gives the step's return value."""
+
+    def solve(rung, material, hopper, guess, step=None, so_far=None):
+        calls.append((rung.method, step.name if step else None, so_far))
+        deadline.clock.advance(1.0)
+        if step is None:
+            return Outcome(Status.OK, f"{rung.method} says OK", method=rung.method)
+        return script[step.name](so_far)
+
+    return solve
+
+
+def _says(status, what, **kwargs):
+    return Outcome(status, what, method="nlp", **kwargs)
+
+
+STEPS = (Step("a", "first try"), Step("b", "second try"), Step("c", "third try"))
+
+
+def test_a_rungs_steps_run_in_order_each_recorded_until_one_answers():
+    calls = []
+    script = {"a": lambda so_far: _says(Status.NOT_CONVERGED, "a failed"),
+              "b": lambda so_far: None,  # does not apply: passed over, not recorded
+              "c": lambda so_far: _says(Status.OK, f"c answered after {so_far.message}")}
+    ladder = Ladder((Rung("nlp", IpoptNLP(), steps=STEPS), Rung("shooting", Shooting())))
+    res = ladder.climb(_stepped(script, calls), M, H)
+    assert [c[1] for c in calls] == ["a", "b", "c"] and res.answered_by == "nlp"
+    assert [(a.settings.split(", ")[-1], a.status, a.reason) for a in res.attempts] == [
+        ("first try", Status.NOT_CONVERGED, "a failed"), ("third try", Status.OK, "c answered after a failed")]
+    assert [a.time_s for a in res.attempts] == [1.0, 1.0]  # each step's own time
+
+
+def test_a_step_may_carry_an_earlier_result_and_end_the_rung():
+    """StepOutcome: the attempt says what the step found; the rung carries on ``carried`` (to the next
+    step and, at its end, to the ladder, whose next rung starts from its iterate); ``last`` ends the steps."""
+    calls = []
+    first = _says(Status.NOT_CONVERGED, "a came closer", last_iterate="a's iterate")
+    script = {"a": lambda so_far: first,
+              "b": lambda so_far: StepOutcome(_says(Status.NOT_CONVERGED, "b failed"), so_far, last=True),
+              "c": lambda so_far: pytest.fail("not reached")}
+    ladder = Ladder((Rung("nlp", IpoptNLP(), steps=STEPS), Rung("shooting", Shooting())))
+    res = ladder.climb(_stepped(script, calls), M, H)
+    assert [c[1] for c in calls] == ["a", "b", None] and calls[1][2] is first
+    assert calls[2][0] == "shooting" and res.answered_by == "shooting"
+    assert [a.reason for a in res.attempts][:2] == ["a came closer", "b failed"]
+
+
+def test_a_physical_verdict_of_a_step_ends_the_steps_and_goes_to_the_reference():
+    calls = []
+    script = {"a": lambda so_far: _says(Status.BREAKDOWN, "a: the corrected curves break down"),
+              "b": lambda so_far: pytest.fail("not reached"), "c": lambda so_far: pytest.fail("not reached")}
+    ladder = Ladder((Rung("nlp", IpoptNLP(), steps=STEPS), Rung("nlp", IpoptNLP()), Rung("shooting", Shooting())))
+    res = ladder.climb(_stepped(script, calls), M, H)
+    assert [c[:2] for c in calls] == [("nlp", "a"), ("shooting", None)] and res.answered_by == "shooting"
+
+
+def test_no_step_is_started_past_the_deadline():
+    calls = []
+    script = {name: (lambda so_far: _says(Status.NOT_CONVERGED, "failed")) for name in "abc"}
+    ladder = Ladder((Rung("nlp", IpoptNLP(), steps=STEPS), Rung("shooting", Shooting())), budget_s=1.5)
+    res = ladder.climb(_stepped(script, calls), M, H)
+    assert [c[:2] for c in calls] == [("nlp", "a"), ("nlp", "b"), ("shooting", None)]
+    assert "out of time" in res.attempts[1].reason
+
+
+def test_a_continuation_runs_every_step_at_each_of_its_steps_as_one_attempt():
+    calls = []
+
+    def solve(rung, material, hopper, guess, step=None, so_far=None):
+        calls.append((step.name if step else None, float(material.mu)))
+        if rung.method == "shooting":
+            return Outcome(Status.OK, "shooting says OK", method="shooting")
+        ok = step.name == "b" and float(material.mu) < 0.2 - 1e-12
+        return _says(Status.OK if ok else Status.NOT_CONVERGED, f"{step.name} at {float(material.mu):g}")
+
+    ladder = Ladder((Rung("nlp", IpoptNLP(), continuation=True, steps=STEPS[:2]), Rung("shooting", Shooting())))
+    res = ladder.climb(solve, M, H)
+    assert [c[0] for c in calls[:4]] == ["a", "b", "a", "b"]  # the cold try, then frictionless walls
+    assert [a.settings.split(", ")[-1] for a in res.attempts][:3] == ["first try", "second try",
+                                                                      "continued in wall friction"]
+    assert [a.method for a in res.attempts] == ["nlp", "nlp", "nlp", "shooting"]
+    assert all("(from the boundary-value guess)" in a.reason for a in res.attempts[:2])
+    assert res.answered_by == "shooting"
+
+
+def test_the_tasks_declare_their_steps():
+    """Insert sizing: the IPOPT rungs take SIZING_NLP_STEPS, the reference its tolerance, then tightened
+    tenfold to RTOL_TIGHTEST; fields take none; a rung's own steps override them."""
+    from hoppercas.methods.shooting import DEFAULT_RTOL, RTOL_TIGHTEST
+
+    nlp, ref = LADDERS["auto"].rungs[1], LADDERS["auto"].rungs[-1]
+    assert steps_of("size", nlp) is SIZING_NLP_STEPS
+    assert [s.name for s in SIZING_NLP_STEPS] == ["monolithic", "staged", "order0", "order0-staged", "seeded"]
+    rtols = [s.options_of(ref).rtol for s in steps_of("size", ref)]
+    assert rtols == pytest.approx([DEFAULT_RTOL, DEFAULT_RTOL / 10, DEFAULT_RTOL / 100])
+    assert rtols[-1] == pytest.approx(RTOL_TIGHTEST)
+    assert [s.options.rtol for s in shooting_steps(Shooting(rtol=1e-13))[1:]] == pytest.approx([1e-14])
+    assert steps_of("fields", nlp) == () and steps_of(None, ref) == () and set(TASK_STEPS) == {"size", "massflow"}
+    own = Rung("nlp", IpoptNLP(), steps=(Step("staged"),))
+    assert steps_of("size", own) == (Step("staged"),)
+    with pytest.raises(ValueError, match="steps"):
+        Rung("nlp", IpoptNLP(), steps=("staged",))
+    with pytest.raises(ValueError, match="options of a step"):
+        Rung("nlp", IpoptNLP(), steps=(Step("x", options=Shooting()),))
+
+
+def test_the_doc_lists_exactly_the_ladders_the_code_declares():
+    """docs/ladder.md, "The ladders": the table between its markers is ladder_tables() (every rung of
+    LADDERS, of the fields' and the mass-flow limit's ladders, with the steps of TASK_STEPS)."""
+    import pathlib
+
+    from hoppercas.ladder import EXPANSION_LADDERS, MASSFLOW_LADDERS, ladder_tables
+
+    doc = (pathlib.Path(__file__).parents[1] / "docs" / "ladder.md").read_text()
+    table = doc.split("<!-- ladders:begin -->\n", 1)[1].split("<!-- ladders:end -->", 1)[0]
+    assert table == ladder_tables(), "docs/ladder.md is stale: paste hoppercas.ladder.ladder_tables() there"
+    rows = [r for r in table.splitlines()[2:]]
+    declared = sum(len(l.rungs) for ladders in (LADDERS, MASSFLOW_LADDERS, EXPANSION_LADDERS)
+                   for l in ladders.values()) \
+        + sum(len(ladder_for(m, fast_available=False).rungs) for m in ("auto", "nlp", "shooting"))
+    assert len(rows) == declared

@@ -212,3 +212,42 @@ def test_every_method_starts_from_the_stage_s_own_guess():
     np.testing.assert_allclose(np.asarray(default_guess(p), dtype=float).ravel(), expected, rtol=1e-15)
     assert at["psi0"] == pytest.approx(-math.degrees(0) - Material(40, mu=0.3).psi_w_insert)
     assert free == pytest.approx(Hopper(25, a=1.7).r_top / math.e)
+
+
+def test_each_ipopt_try_is_an_attempt_of_the_trail():
+    """The NLP rung's tries are the ladder's steps (hoppercas.ladder.SIZING_NLP_STEPS): each one tried is
+    in the trail with its own status, reason and time; the fast rung declines this design."""
+    import dataclasses
+
+    from hoppercas.ladder import LADDERS
+
+    untimed = dataclasses.replace(LADDERS["nlp"], budget_s=None)
+    res = size_insert(Material(30, wall_friction=29.2), Hopper(20), method=untimed)
+    assert res.success and res.answered_by == "nlp", res.message
+    assert [a.settings.rsplit(", ", 1)[-1] for a in res.attempts] == ["one NLP of both orders"]
+
+
+def test_the_reference_tightens_its_tolerance_as_declared_steps(monkeypatch):
+    """Where Newton stalls at CVODES' noise floor, the ladder runs the reference's next step (rtol tenfold
+    tighter, to RTOL_TIGHTEST) and records it; any other failure ends the rung."""
+    from types import SimpleNamespace
+
+    from hoppercas.methods import shooting
+
+    rtols = []
+
+    def scripted(material, hopper, task, rtol):
+        rtols.append(rtol)
+        why = "order0 Newton did not converge (max |residual| = 1e-9)" if rtol > 2e-14 else "the stresses failed"
+        return SimpleNamespace(success=False, status=Status.NOT_CONVERGED, message=why)
+
+    monkeypatch.setattr(shooting, "solve_shooting", scripted)
+    res = size_insert(Material(41, mu=0.2), Hopper(33), method="shooting")
+    assert rtols == pytest.approx([1e-12, 1e-13, 1e-14]) and res.status is Status.NOT_CONVERGED
+    assert [a.settings for a in res.attempts][1:] == [
+        f"CVODES shooting, rtol = {r:g}, tightened: Newton stalled at the integrator's noise floor" for r in (1e-13, 1e-14)]
+    rtols.clear()
+    monkeypatch.setattr(shooting, "solve_shooting", lambda m, h, task, rtol: rtols.append(rtol) or SimpleNamespace(
+        success=False, status=Status.NOT_CONVERGED, message="the stresses failed"))
+    res = size_insert(Material(41, mu=0.2), Hopper(33), method="shooting")
+    assert rtols == [1e-12] and len(res.attempts) == 1

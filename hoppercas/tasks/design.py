@@ -30,8 +30,7 @@ import numpy as np
 from hoppercas._quiet import quiet_stderr
 from hoppercas.errors import SolverError
 from hoppercas.model.parameters import Hopper, Material, require_problem
-from hoppercas.ladder import Ladder, Rung
-from hoppercas.methods.ipopt import IpoptNLP
+from hoppercas.ladder import design_start_ladder
 from hoppercas.status import Status, StatusResult
 from hoppercas.tolerances import TOLERANCES
 from hoppercas.tasks.sizing import insert_geometry, sizing_solver
@@ -259,8 +258,7 @@ class DesignProblem:
         names = stage(self._stage_name).states
         sizing = sizing_solver(self.characteristics, method).solve(material, start)
         if sizing.r_star_order1 is not None and not all(sizing.fields.has(n) for n in names):
-            nlp_only = Ladder((Rung("nlp", IpoptNLP(self.transcription)),), budget_s=math.inf)
-            sizing = sizing_solver(self.characteristics, nlp_only).solve(material, start)
+            sizing = sizing_solver(self.characteristics, design_start_ladder(self.transcription)).solve(material, start)
         if sizing.r_star_order1 is None:
             return self._fail(Status.NOT_CONVERGED, f"the sizing problem at the starting design failed: "
                                                     f"{sizing.message}", {})

@@ -33,6 +33,7 @@ from hoppercas.model import equations, expansion, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, sizing_upto_stage_name, stage,
                                     stages_for)
+from hoppercas.ladder import EXPANSION_TRANSCRIPTION
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.results import FieldSolution, OrderSizing, velocity_singularity
 from hoppercas.status import Status, StatusResult
@@ -48,7 +49,8 @@ DEFAULT_ORDER = 3
 #: The NLP's transcription: CVODES on 10 intervals. The project's default (RK4, N = 30, expanded to
 #: SX) takes 21 s (K = 2) and 45 s (K = 3) to build the stage chain's NLPs, CVODES 0.2 s; a solve
 #: costs 0.3 / 0.7 s (RK4) against 1.6 / 2.7 s (CVODES) (docs/expansion.md, measured once each).
-NLP_TRANSCRIPTION = MultipleShooting(N=10, integrator="cvodes", substeps=8)
+#: Declared with the ladders (:data:`hoppercas.ladder.EXPANSION_LADDERS`).
+NLP_TRANSCRIPTION = EXPANSION_TRANSCRIPTION
 #: Newton iterations on (ln r_down, ln r_up)(θ1), r*_k per order (it converges in 3–6 where a solution exists).
 NEWTON_MAX_ITER = 15
 #: (reltol, abstol) of the loose CVODES tracer that finds where a downstream curve breaks down: loose on
@@ -125,6 +127,8 @@ class ExpansionSizing(StatusResult):
     correction_ratios: tuple
     verdict: str
     diagnostics: dict = field(default_factory=dict, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
 
     r_star_by_order = property(lambda self: tuple(o.r_star for o in self.orders), doc="r* per order")
     r_wall_by_order = property(lambda self: tuple(o.r_wall for o in self.orders), doc="r_w per order")

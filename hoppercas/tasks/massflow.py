@@ -14,6 +14,9 @@ falls through the wall value ψ_w.  θ_max is the maximum of θW over σ(0)
 * ``"auto"``: shooting (cheaper: ~5 Newton steps on one 4-state ODE) with its checks;
   the NLP if it fails.
 
+The routes are the rungs of :data:`hoppercas.ladder.MASSFLOW_LADDERS`, climbed by the one policy
+(:class:`hoppercas.ladder.Ladder`); each try is an attempt of the result's trail.
+
 Statuses are the library's :class:`~hoppercas.status.Status`: OK, NOT_CONVERGED (including an
 integration failure), NO_SOLUTION (no radial field, or Φ_w = δ), RECHECK_FAILED.
 """
@@ -29,6 +32,7 @@ import casadi as ca
 import numpy as np
 
 from hoppercas._quiet import quiet_stderr
+from hoppercas.ladder import MASSFLOW_LADDERS, MASSFLOW_TRANSCRIPTION
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model import cone, equations
 from hoppercas.model.parameters import Hopper, Material
@@ -39,8 +43,9 @@ __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form
            "NLP_TRANSCRIPTION", "RTOL"]
 
 METHODS = ("auto", "nlp", "shooting")
-#: The NLP's grid: 40 intervals × 8 RK4 steps in s (ln θ); measured θ_max error ~6e-9 relative.
-NLP_TRANSCRIPTION = MultipleShooting(N=40, integrator="rk4", substeps=8)
+#: The NLP's grid: 40 intervals × 8 RK4 steps in s (ln θ); measured θ_max error ~6e-9 relative
+#: (declared with the ladders, :data:`hoppercas.ladder.MASSFLOW_TRANSCRIPTION`).
+NLP_TRANSCRIPTION = MASSFLOW_TRANSCRIPTION
 #: CVODES tolerance of the shooting reference and of the NLP's re-check (``TOLERANCES["cvodes_rtol"]``).
 RTOL = TOLERANCES["cvodes_rtol"]
 #: Output points (in s) of the shooting field at the limit.
@@ -440,9 +445,9 @@ def _nlp_solver(transcription: MultipleShooting = NLP_TRANSCRIPTION):
     return solver, interval, s_nodes, int(g.numel())
 
 
-def _nlp(material: Material, bracket):
+def _nlp(material: Material, bracket, transcription: MultipleShooting = NLP_TRANSCRIPTION):
     """IPOPT from the bracket (nodes integrated by the stage's RK4 from the guess), then a CVODES re-check."""
-    solver, interval, s_nodes, n_g = _nlp_solver()
+    solver, interval, s_nodes, n_g = _nlp_solver(transcription)
     sigma0, theta_w, theta0 = bracket
     delta, mu = material.delta_rad, material.mu
     p = [delta, 0.0, mu, theta_w, theta0]
@@ -543,9 +548,16 @@ def _branch_end(material: Material):
                        "sigma(0) -> 0 (not attained)"}
 
 
-#: The methods' settings, in words (an Attempt's ``settings``).
-_SETTINGS = {"shooting": f"RK4 scan of {SCAN_CANDIDATES} sigma(0), then CVODES + Newton on the fold (rtol {RTOL:g})",
-             "nlp": f"IPOPT on MultipleShooting(N={NLP_TRANSCRIPTION.N}, rk4, substeps={NLP_TRANSCRIPTION.substeps})"}
+@dataclass(frozen=True)
+class _FoldTry:
+    """One rung's outcome on the fold (what the ladder climbs): its status, message and the method's output."""
+
+    status: Status
+    message: str
+    method: str
+    out: dict = field(default_factory=dict, repr=False)
+    answered_by: str = ""
+    attempts: tuple = ()
 
 
 def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
@@ -585,11 +597,12 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
     common = {"delta": material.delta, "wall_friction": material.wall_friction,
               "closed_form_deg": closed_form_deg(material.delta, material.wall_friction),
               "psi_w_deg": math.degrees(material.psi_w_hopper), "half_angle": hopper.half_angle if hopper else None}
-    order = {"auto": ("shooting", "nlp"), "shooting": ("shooting",), "nlp": ("nlp",)}[method]
+    ladder = MASSFLOW_LADDERS[method]
+    first = ladder.rungs[0].method
 
     trail = []
 
-    def failed(status, message, diag=None, name=order[0]):
+    def failed(status, message, diag=None, name=first):
         return MassFlowLimit(theta_max_deg=None, status=_status(status), message=message, method=name,
                              solve_time_s=time.perf_counter() - t_start, diagnostics=diag or {},
                              attempts=tuple(trail), **common)
@@ -602,17 +615,18 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
     if bracket is None and end is None:
         return failed("no_solution", "no radial stress field: no start value sigma(0) on the axis gives "
                                      "psi = psi_w on a wall below 89 deg")
-    attempts, fold, name = {}, None, order[0]
+    attempts, fold, name = {}, None, first
     if bracket is not None:
-        for name in order:
-            t_try = time.perf_counter()
-            out = (_shooting if name == "shooting" else _nlp)(material, bracket)
-            attempts[name] = {k: out.get(k) for k in ("status", "message", "iterations", "theta_w")}
-            trail.append(Attempt(name, _SETTINGS[name], _status(out["status"]), out["message"],
-                                 time.perf_counter() - t_try))
-            if out["status"] == "ok":
-                fold = out
-                break
+        def solve_rung(rung, _material, _hopper, _guess, step=None, so_far=None):
+            out = _shooting(material, bracket) if rung.method == "shooting" else _nlp(
+                material, bracket, rung.options.transcription)
+            attempts[rung.method] = {k: out.get(k) for k in ("status", "message", "iterations", "theta_w")}
+            return _FoldTry(_status(out["status"]), out["message"], rung.method, out)
+
+        climbed = ladder.climb(solve_rung, material, hopper, task="massflow")
+        trail.extend(climbed.attempts)
+        name = climbed.method
+        fold = climbed.out if climbed.status is Status.OK else None
     diag = {"attempts": attempts, "bracket": None if bracket is None else
             {"sigma0": bracket[0], "theta_w_deg": math.degrees(bracket[1]), "theta0": bracket[2]},
             "branch_end_deg": None if end is None else end["branch_end_deg"]}

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import LADDER_BUDGET, Ladder, ladder_for
+from hoppercas.ladder import EXPANSION_LADDERS, LADDER_BUDGET, Ladder, StepOutcome, ladder_for
 from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
@@ -408,81 +408,102 @@ class _NlpRung:
             self.build_time_s += time.perf_counter() - t0
         return self._solvers[key]
 
-    def solve(self, options: IpoptNLP, material, hopper, guess):
+    def step(self, step, options: IpoptNLP, material, hopper, guess, so_far):
+        """One step of the NLP rung (:data:`hoppercas.ladder.SIZING_NLP_STEPS`, run by the ladder in that
+        order): a result, a :class:`~hoppercas.ladder.StepOutcome`, or None where the step does not apply
+        to what the rung reached so far (``so_far``)."""
         fields_guess = guess.fields if isinstance(guess, SizingResult) else guess
         if isinstance(guess, SizingResult) and guess.last_iterate is not None:
             fields_guess = guess.last_iterate
-        if self.kind == "velocity":
-            # (4.4) needs |ψ⁰| < 45° everywhere; a cheap stress solve says so before the big NLP.  It starts
-            # from the guess's stresses where there are any: a continuation's steps must reach this solve too.
-            stress = self._solver("order1", options).solve(material, hopper, initial_guess=_stress_start(fields_guess))
-            if not stress.success:
-                return _failed("nlp", self.kind, material, hopper, stress.status, stress.message)
-            undefined = velocity_characteristics_undefined(stress)
-            if undefined:
-                return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
-        name = sizing_stage_name(self.kind, 1, monolithic=True)
         start = _fields_or_none(fields_guess)
-        if near_singular_wall(material):
+        if step.name == "monolithic":
+            name = sizing_stage_name(self.kind, 1, monolithic=True)
             # Near a singular wall (Φ → δ) the one NLP of all eight states does not converge on RK4 steps
             # (100 iterations, 1.6 s at δ = 40°, Φ = 39.99°) and the staged chain answers or hands on a
-            # better iterate: it goes first, chosen from the design (docs/nlp.md, "Near Φ = δ").
-            result = _failed("nlp", self.kind, material, hopper, Status.NOT_CONVERGED, "not tried")
-        elif start is None or all(start.has(n) for n in stage(name).states):
+            # better iterate: it goes first, chosen from the design (docs/nlp.md, "Near Φ = δ").  A partial
+            # start (the stresses a failed staged chain reached) seeds the staged chain too.
+            if (so_far is not None or near_singular_wall(material)
+                    or not (start is None or all(start.has(n) for n in stage(name).states))):
+                return None
+            checked = self._velocity_check(options, material, hopper, fields_guess)
+            if checked is not None:
+                return checked
             sol = self._solver(name, options).solve(material, hopper, initial_guess=start)
-            result = self._from_solution(sol, name, material, hopper, (0, 1))
-        else:  # a partial start (the stresses a failed staged chain reached) seeds the staged chain
-            result = _failed("nlp", self.kind, material, hopper, Status.NOT_CONVERGED, "not tried")
-        stress_failed = False
-        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN:
-            # The one NLP failed: the staged chain (the stresses first, then the curves through them)
-            # is better conditioned where the fields are steep at a wall (Φ → δ, docs/nlp.md).
+            return self._from_solution(sol, name, material, hopper, (0, 1))
+        if step.name == "staged":
+            # The one NLP failed (or was passed over): the staged chain (the stresses first, then the
+            # curves through them) is better conditioned where the fields are steep at a wall (Φ → δ).
+            if so_far is None:
+                checked = self._velocity_check(options, material, hopper, fields_guess)
+                if checked is not None:
+                    return checked
             staged = sizing_stage_name(self.kind, 1, monolithic=False)
-            one = result
-            sol = self._solver(staged, options).solve(material, hopper, initial_guess=_fields_or_none(fields_guess))
+            sol = self._solver(staged, options).solve(material, hopper, initial_guess=start)
             result = self._from_solution(sol, staged, material, hopper, (0, 1))
             if result.r_star_order0 is not None or result.status is Status.BREAKDOWN:
                 return result
-            # Not even its first stage, the order-0 stress, was solved: the order-0 sizing below, which
-            # contains that stress, is not tried (it would fail too, at the same cost: failures stay fast).
-            stress_failed = not sol.stages
-            # the next rung starts from whichever iterate came closer (the smaller constraint violation)
-            if _violation(one.last_iterate) < _violation(result.last_iterate):
-                result = one
-        if result.r_star_order0 is None and result.status is not Status.BREAKDOWN and not stress_failed:
-            # The corrected problem failed as a whole: solve the order-0 problem alone, so that the
-            # order-0 size is given and the ladder's next rung decides about order 1.
-            name0 = sizing_stage_name(self.kind, 0, monolithic=True)
-            start = _fields_or_none(fields_guess)
+            # the rung goes on from whichever iterate came closer (the smaller constraint violation);
+            # where not even the chain's first stage, the order-0 stress, was solved, the order-0 sizing,
+            # which contains that stress, is not tried (it would fail too, at the same cost)
+            closer = so_far if so_far is not None and _violation(so_far.last_iterate) < _violation(
+                result.last_iterate) else result
+            return StepOutcome(result, closer, last=not sol.stages)
+        if step.name in ("order0", "order0-staged"):
+            # The corrected problem failed as a whole: the order-0 problem alone (the one NLP, then, where
+            # that fails, the staged chain), so that the order-0 size is given and the next rung decides
+            # about order 1.
+            if so_far is None or so_far.r_star_order0 is not None:
+                return None
+            name0 = sizing_stage_name(self.kind, 0, monolithic=step.name == "order0")
             sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
-            if not sol0.success:
-                # as for order 1: the staged chain (the order-0 stress, then its curves) where the one NLP fails
-                name0 = sizing_stage_name(self.kind, 0, monolithic=False)
-                sol0 = self._solver(name0, options).solve(material, hopper, initial_guess=start)
-            failure = (result.status, result.message)
-            order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=failure)
-            # (the stress fields only when order 0 was found: otherwise the next rung decides, sooner)
-            stress = (self._solver("order1", options).solve(material, hopper, initial_guess=start)
-                      if order0.r_star_order0 is not None else None)
-            if stress is not None and stress.success:
-                # Do the corrected curves break down?  Traced through this method's own stress fields,
-                # as the reference traces through its own.
-                why = _explain(stress, self.kind, 1, order0.r_star_order0)
-                if why:
-                    order0 = replace(order0, status=Status.BREAKDOWN, message=f"order 0 found; with correction: {why}")
-                else:
-                    # The corrected curves do not break down: solve order 1 again from order 0 (its curves
-                    # and r* as the order-1 ones, as the reference's Newton starts).  From the stage's own
-                    # guess (r* = r_top / e) IPOPT can settle on a spurious discrete solution whose upstream
-                    # curve crosses a turning point between RK4 steps (edge_d49.58…: r*₁ 0.47 against 0.043).
-                    seeded = self._seeded_order1(options, material, hopper, sol0, name0, stress)
-                    if seeded is not None and seeded.status is Status.OK:
-                        return seeded
-                    if seeded is not None and seeded.last_iterate is not None:
-                        result = seeded  # the next rung starts from this iterate (on the right branch)
+            order0 = self._from_solution(sol0, name0, material, hopper, (0,), failure=(so_far.status, so_far.message))
             if order0.r_star_order0 is not None:
-                return replace(order0, last_iterate=result.last_iterate)
-        return result
+                return StepOutcome(order0, replace(order0, last_iterate=so_far.last_iterate))
+            # (no order-0 size: the rung ends with the corrected problem's failure; the staged order-0
+            # chain only where the one order-0 NLP did not converge)
+            return StepOutcome(order0, so_far, last=sol0.success or step.name == "order0-staged")
+        if step.name == "seeded":
+            if so_far is None or so_far.r_star_order0 is None:
+                return None
+            # Do the corrected curves break down?  Traced through this method's own stress fields, as the
+            # reference traces through its own.
+            stress = self._solver("order1", options).solve(material, hopper, initial_guess=start)
+            if not stress.success:
+                return StepOutcome(_failed("nlp", self.kind, material, hopper, stress.status,
+                                           f"the stress fields for order 1: {stress.message}"), so_far, last=True)
+            why = _explain(stress, self.kind, 1, so_far.r_star_order0)
+            if why:
+                return replace(so_far, status=Status.BREAKDOWN, message=f"order 0 found; with correction: {why}")
+            # The corrected curves do not break down: solve order 1 again from order 0 (its curves and r*
+            # as the order-1 ones, as the reference's Newton starts).  From the stage's own guess (r* =
+            # r_top / e) IPOPT can settle on a spurious discrete solution whose upstream curve crosses a
+            # turning point between RK4 steps (edge_d49.58…: r*₁ 0.47 against 0.043).
+            sol0 = so_far.fields
+            name0 = next(n for n in (sizing_stage_name(self.kind, 0, monolithic=True),
+                                     sizing_stage_name(self.kind, 0, monolithic=False)) if n in sol0.free)
+            seeded = self._seeded_order1(options, material, hopper, sol0, name0, stress)
+            if seeded is None:
+                return None
+            if seeded.status is Status.OK:
+                return seeded
+            # the next rung starts from this iterate (on the right branch)
+            return StepOutcome(seeded, replace(so_far, last_iterate=seeded.last_iterate)
+                               if seeded.last_iterate is not None else so_far)
+        raise ValueError(f"unknown step of the sizing NLP rung: {step.name!r}")
+
+    def _velocity_check(self, options, material, hopper, fields_guess):
+        """For velocity characteristics, (4.4) needs |ψ⁰| < 45° everywhere: a cheap stress solve says so
+        before the big NLP (a result that ends the rung), else None.  It starts from the guess's stresses
+        where there are any: a continuation's steps must reach this solve too."""
+        if self.kind != "velocity":
+            return None
+        stress = self._solver("order1", options).solve(material, hopper, initial_guess=_stress_start(fields_guess))
+        if not stress.success:
+            return StepOutcome(_failed("nlp", self.kind, material, hopper, stress.status, stress.message), last=True)
+        undefined = velocity_characteristics_undefined(stress)
+        if undefined:
+            return _failed("nlp", self.kind, material, hopper, Status.VELOCITY_SINGULAR, undefined, stress)
+        return None
 
     def _seeded_order1(self, options, material, hopper, sol0, name0, stress):
         """The corrected sizing (one NLP) started from the order-0 sizing ``sol0`` and the stresses
@@ -537,19 +558,16 @@ def _fields_or_none(guess):
 # The shooting rung (the reference)
 # ---------------------------------------------------------------------------
 
-def _size_shooting(material, hopper, kind, options: shooting.Shooting):
-    """The reference sizing; where Newton stalls at CVODES' noise floor (steep fields near Φ = δ), the
-    integration is tightened (twice at most, to ``shooting.RTOL_TIGHTEST``) rather than the check loosened."""
-    rtol = options.rtol
-    while True:
-        try:
-            result = _size_shooting_at(material, hopper, kind, rtol)
-        except shooting.OutOfTime as exc:
-            return _failed("shooting", kind, material, hopper, Status.NOT_CONVERGED, f"out of time: {exc}")
-        stalled = result.status is Status.NOT_CONVERGED and "Newton did not converge" in result.message
-        if not stalled or rtol <= 1.5 * shooting.RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
-            return result
-        rtol /= 10
+def _size_shooting(material, hopper, kind, options: shooting.Shooting, so_far=None):
+    """One step of the reference (:func:`hoppercas.ladder.shooting_steps`): at the rung's tolerance, or
+    tightened where the step before stalled (Newton at CVODES' noise floor); None where it did not."""
+    if so_far is not None and not (so_far.status is Status.NOT_CONVERGED
+                                   and "Newton did not converge" in so_far.message):
+        return None
+    try:
+        return _size_shooting_at(material, hopper, kind, options.rtol)
+    except shooting.OutOfTime as exc:
+        return _failed("shooting", kind, material, hopper, Status.NOT_CONVERGED, f"out of time: {exc}")
 
 
 def _size_shooting_at(material, hopper, kind, rtol):
@@ -643,13 +661,17 @@ class SizingSolver:
         """Seconds spent so far building the rungs' solvers (not counted in ``solve_time_s``)."""
         return self._fast.build_time_s + self._nlp.build_time_s
 
-    def _solve_rung(self, rung, material, hopper, guess, order=1):
+    def _solve_rung(self, rung, material, hopper, guess, order=1, step=None, so_far=None):
+        """One rung, or one step of it (the ladder runs the steps, :data:`hoppercas.ladder.TASK_STEPS`)."""
+        options = rung.options if step is None else step.options_of(rung)
         try:
             if rung.method == "fast":
-                return self._fast.solve(rung.options, material, hopper, guess, order)
+                return self._fast.solve(options, material, hopper, guess, order)
             if rung.method == "nlp":
-                return self._nlp.solve(rung.options, material, hopper, guess)
-            return _size_shooting(material, hopper, self.characteristics, rung.options)
+                if step is None:
+                    raise ValueError("the sizing NLP rung runs by its steps (hoppercas.ladder.SIZING_NLP_STEPS)")
+                return self._nlp.step(step, options, material, hopper, guess, so_far)
+            return _size_shooting(material, hopper, self.characteristics, options, so_far)
         except deadline.OutOfTime as exc:  # any CVODES call of a rung (its curves' tracing included)
             return _failed(rung.method, self.characteristics, material, hopper, Status.NOT_CONVERGED,
                            f"out of time: {exc}")
@@ -678,8 +700,8 @@ class SizingSolver:
         if isinstance(order, bool) or order not in FAST_ORDERS:
             raise ValueError(f"order must be one of {FAST_ORDERS}, got {order!r}")
 
-        def solve_rung(rung, material, hopper, guess):
-            return self._solve_rung(rung, material, hopper, guess, order)
+        def solve_rung(rung, material, hopper, guess, step=None, so_far=None):
+            return self._solve_rung(rung, material, hopper, guess, order, step, so_far)
 
         def timings(result):
             building = deadline.built_s() - built
@@ -689,7 +711,7 @@ class SizingSolver:
             built = deadline.built_s()
             t0 = time.perf_counter()
             result = self.ladder.climb(solve_rung, material, hopper, initial_guess, finish=timings, budget_s=budget,
-                                       past_budget=past_budget)
+                                       past_budget=past_budget, task="size")
         if check and not result.success:
             raise SolverError(f"sizing ({self.characteristics}): {result.message}", result)
         return result
@@ -741,7 +763,8 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         1 (default): without and with the first-order correction.  K >= 2 adds the expansion to
         order K and with it the error bar of the corrected W/R: orders 2 … K by the fast path where
         the ladder has it and it answers every order, otherwise by
-        :func:`hoppercas.tasks.expansion.size_by_order` (IPOPT for ``method="nlp"``, else shooting);
+        :func:`hoppercas.tasks.expansion.size_by_order` through :data:`hoppercas.ladder.EXPANSION_LADDERS`
+        (IPOPT for ``method="nlp"``, else shooting);
         under ``method="fast-only"`` by the fast path alone, an order it does not answer reported
         with its status and reason in ``result.expansion``.
     initial_guess : SizingResult, optional
@@ -775,8 +798,15 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     if order >= 2 and not fast_only and (result.expansion is None or not result.expansion.success):
         # Orders >= 2 not answered by the fast path (or not by it alone): IPOPT or the reference.
         t0 = time.perf_counter()
-        expansion = size_by_order(material, hopper, order, characteristics,
-                                  method="nlp" if method == "nlp" else "shooting")
+        ladder = EXPANSION_LADDERS[method if isinstance(method, str) else "shooting"]
+
+        def by_order(rung, material, hopper, guess):
+            if rung.method == "nlp":
+                return size_by_order(material, hopper, order, characteristics, method="nlp",
+                                     transcription=rung.options.transcription)
+            return size_by_order(material, hopper, order, characteristics, method="shooting", rtol=rung.options.rtol)
+
+        expansion = ladder.climb(by_order, material, hopper, task="expansion")
         expansion = replace(expansion, diagnostics={**expansion.diagnostics, "solve_time_s": time.perf_counter() - t0})
         result = replace(result, expansion=expansion)
     return result

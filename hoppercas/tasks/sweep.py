@@ -382,7 +382,7 @@ def positive_int(name, value, allow_none=True):
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
 
 
-def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp", executor=None,
+def sweep(task: str, parameter: str, values, base: dict, *, method: str = "auto", executor=None,
           scheduler=None, workers: int | None = None, chunk_size: int | None = None, progress=False,
           max_halvings: int = 4) -> SweepResult:
     """Sweep ``parameter`` over ``values`` for ``task`` with continuation.
@@ -397,9 +397,10 @@ def sweep(task: str, parameter: str, values, base: dict, *, method: str = "nlp",
     base : dict
         The fixed parameters as Material/Hopper keyword arguments, e.g.
         ``{"delta": 40, "wall_friction": 23, "half_angle": 35}``.
-    method : {"nlp", "shooting", "auto", "fast", "fast-only"}
-        ``nlp`` reuses one built solver and warm-starts; ``shooting`` solves each point anew;
-        ``auto``/``fast`` (size): the fast path with its fallbacks, warm-started.
+    method : {"auto", "fast", "nlp", "shooting", "fast-only"}
+        The ladder of every point (:mod:`hoppercas.ladder`), as for one solve and as ``hoppercas sweep``:
+        ``auto`` (default) the task's ladder (for sizing the fast path first), each point warm-started from
+        its neighbour; ``nlp`` the IPOPT rungs, then the reference; ``shooting`` the reference alone.
     executor : concurrent.futures.Executor, optional
         Runs contiguous chunks in parallel (one continuation each); give ``workers`` (its
         parallelism) or ``chunk_size`` with it.
