@@ -364,3 +364,13 @@ def test_method_choices_agree_with_what_each_command_accepts(capsys):
         with pytest.raises(SystemExit):
             main([command, "--help"])
         assert "--method" not in capsys.readouterr().out, command
+
+
+def test_bench_report_flags_are_checked_before_the_run(capsys):
+    """--note belongs to --markdown; an unwritable --markdown path is refused before any measurement."""
+    from hoppercas.cli import main
+
+    assert main(["bench", "--note", "x"]) == 2
+    assert main(["bench", "--markdown", "/proc/missing/bench.md"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "--note" in err[0] and "--markdown" in err[1]

@@ -190,16 +190,23 @@ def _run_atlas(args, grid, base, total):
 
 def run_bench(args) -> int:
     """``hoppercas bench``: speed against error of the methods and scipy peers (a table, or JSON rows)."""
-    from hoppercas.bench import format_table, format_targets, plot_pareto, rows_json, run_bench
+    from hoppercas.bench import format_table, format_targets, plot_pareto, rows_json, run_bench, write_markdown
     from hoppercas.files import check_output_path
 
     if args.repeats is not None and not 1 <= args.repeats <= 1000:
         raise ValueError(f"--repeats must lie in [1, 1000], got {args.repeats}")
-    if args.plot:
-        check_output_path(args.plot, (".png",), "--plot")  # before the bench, not after it
-        make_folders(folder_of(args.plot))
-    rows = run_bench(quick=args.quick, repeats=args.repeats, progress=args.progress)
+    for flag, path, suffixes in (("--plot", args.plot, (".png",)), ("--markdown", args.markdown, (".md",))):
+        if path:
+            check_output_path(path, suffixes, flag)  # before the bench, not after it
+            make_folders(folder_of(path))
+    if args.note and not args.markdown:
+        raise ValueError("--note is a line of the --markdown report: give --markdown too")
+    rows = run_bench(quick=args.quick, repeats=args.repeats, progress=args.progress, hard=True if args.hard else None)
     print(rows_json(rows) if args.json else f"{format_table(rows)}\n\n{format_targets(rows)}")
+    if args.markdown:
+        written = write_markdown(rows, args.markdown, note=args.note)
+        if not args.json:
+            print(f"wrote {written}")
     if args.plot:
         plot_pareto(rows, args.plot)
         written = [args.plot]

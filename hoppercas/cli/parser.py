@@ -161,6 +161,12 @@ def _add_bench(subs):
     bench.add_argument("--json", action="store_true", help="print the rows as JSON")
     bench.add_argument("--plot", help="write a Pareto plot (time vs error, log-log) to this PNG")
     bench.add_argument("--repeats", type=int, help="timing repeats (median); default 3 quick, 7 full")
+    bench.add_argument("--hard", action="store_true",
+                       help="add the hard-design distribution to a quick bench (the full bench has it)")
+    bench.add_argument("--markdown", metavar="PATH.md",
+                       help="write the report (when, where, targets, the table) into this Markdown file, "
+                            "between its generated-part markers where it has them (e.g. docs/bench.md)")
+    bench.add_argument("--note", default="", help="a line for the report's header (with --markdown)")
     _add_progress_arguments(bench)
 
 
