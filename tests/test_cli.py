@@ -100,15 +100,19 @@ def test_size_json(capsys, method):
 
 
 def test_size_table(capsys):
-    assert main(SIZE) == 0
+    assert main(SIZE) == 0  # the default order is 1, as in Python; the verdict on order 1 is printed
     text = capsys.readouterr().out
     assert "without correction" in text and "with correction" in text and "W/R" in text
-    assert "order 2" in text and "expansion error of the corrected W/R" in text  # the default table shows it
+    assert not [line for line in text.splitlines() if line.startswith("order 2")]
+    assert "verdict: order 1 not to be trusted (half angle >= 35 deg" in text
+    assert main(SIZE + ["--order", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "order 2" in text and "expansion error of the corrected W/R" in text
     # the printed verdict never claims more than docs/expansion.md's study: at 35 deg order 1 is not trusted
     assert "verdict: order 1 not to be trusted (half angle >= 35 deg" in text
     assert "series of orders 0..2 (by fast): converging on one ratio of corrections (weak evidence" in text
     # no solution (Phi = delta): the series is undefined, without the hint about a firmer verdict
-    assert main(["size", "--delta", "40", "--wall-friction", "40", "--half-angle", "35"]) == 3
+    assert main(["size", "--delta", "40", "--wall-friction", "40", "--half-angle", "35", "--order", "2"]) == 3
     text = capsys.readouterr().out
     assert "series of orders 0..2 (by shooting): undefined" in text and "weak evidence" not in text
 
@@ -127,12 +131,16 @@ def test_stagnant_without_a_zone_prints_no_theta_star(capsys):
     assert "stagnant zone: none" in text and "theta*" not in text.splitlines()[-1]
 
 
-def test_size_default_json_answers_by_auto_with_the_expansion(capsys):
-    """Auto answers, with its trail, and W/R of orders 0..2 with the error bar;
-    orders 0 and 1 of the list are the answer's own."""
+def test_size_json_answers_by_auto_with_the_expansion(capsys):
+    """Auto answers, with its trail; by default orders 0 and 1, as size_insert; with --order 2 W/R of
+    orders 0..2 with the error bar, orders 0 and 1 of the list the answer's own."""
     from hoppercas import Hopper, Material, size_insert
 
     assert main(SIZE + ["--json"]) == 0
+    default = json.loads(capsys.readouterr().out)
+    assert len(default["orders"]) == 2 and "expansion_error_W_over_R" not in default
+    assert [o["W_over_R"] for o in default["orders"]] == [default["W_over_R_order0"], default["W_over_R_order1"]]
+    assert main(SIZE + ["--order", "2", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["status"] == 0 and out["answered_by"] == out["attempts"][-1]["method"] and out["attempts"]
     assert len(out["W_over_R_by_order"]) == 3 and out["W_over_R_by_order"][:2] == [out["W_over_R_order0"],

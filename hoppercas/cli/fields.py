@@ -27,8 +27,11 @@ def run_solve(args) -> int:
     if args.order is not None:
         from hoppercas.tasks.expansion import fields_by_order
 
-        by_order = fields_by_order(material, hopper, order=args.order, points=args.points,
-                                   method="nlp" if args.method == "nlp" else "shooting")
+        from hoppercas.ladder import EXPANSION_LADDERS
+
+        # the expansion's coefficients by the method its declared ladder names for this --method
+        method = EXPANSION_LADDERS[args.method].rungs[0].method
+        by_order = fields_by_order(material, hopper, order=args.order, points=args.points, method=method)
     t0 = time.perf_counter()
     result = solve(material, hopper, "velocity", method=args.method)
     solve_time = time.perf_counter() - t0

@@ -100,9 +100,9 @@ def _add_size(subs):
                                            "dask LocalCluster of --workers processes")
     _add_progress_arguments(batch)
     size.add_argument("--method", choices=METHODS, default="auto", help=_METHOD_HELP)
-    size.add_argument("--order", type=int, default=2,
-                      help="expansion order K (default 2: W/R of orders 0, 1, 2, the error bar of the corrected "
-                           "W/R and a verdict; up to 6; 1 for orders 0 and 1 only: docs/expansion.md)")
+    size.add_argument("--order", type=int, default=1,
+                      help="expansion order K (default 1, as in Python: W/R of orders 0 and 1; 2 adds order 2, "
+                           "the error bar of the corrected W/R and a verdict; up to 6: docs/expansion.md)")
     size.add_argument("--characteristics", choices=("stress", "velocity"), default="stress",
                       help="stress (Johanson's criterion, default) or velocity characteristics")
     size.add_argument("--json", action="store_true", help="print one JSON object")

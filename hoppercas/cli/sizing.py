@@ -64,7 +64,8 @@ def run_size(args) -> int:
                 else:
                     print(f"  order {k} undefined: {why}")
         else:
-            print("expansion error: not computed (--order 1; --order 2 or more adds it, docs/expansion.md)")
+            print(f"verdict: {order1_trust(hopper.half_angle)}; expansion error: not computed (--order 2 or more "
+                  f"adds it, docs/expansion.md)")
         extra = out.get("expansion_solve_time_s")  # None: the expansion came with orders 0-1 in one call
         print(f"solve time: {out['solve_time_s']:.3g} s"
               + (f" (+ {extra:.3g} s for the expansion)" if extra is not None else ""))
