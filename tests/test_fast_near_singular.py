@@ -13,10 +13,9 @@ Newton that lets the fast path answer a part of the band D_w = 0.1 … 0.5 is te
 import numpy as np
 import pytest
 
-from hoppercas import Hopper, Material, size_insert
-from hoppercas.methods.fast import FastSizing, FixedStepShooting
-from hoppercas.methods.fast.solver import wall_determinant
-from hoppercas.methods.ipopt import NEAR_SINGULAR_D
+from hoppercas import Hopper, Material, Status, size_insert
+from hoppercas.methods.fast import AS_STATUS, FastSizing, FixedStepShooting
+from hoppercas.model.equations import NEAR_SINGULAR_D, wall_determinant
 from hoppercas.model.parameters import parameter_vector
 
 #: (δ, Φ, θW), degrees: Φ from 0.01° to 0.1° below δ.
@@ -36,12 +35,12 @@ def fast():
 def test_declined_near_the_singular_wall(fast, design):
     delta, phi, theta_w = design
     p = parameter_vector(Material(delta, wall_friction=phi), Hopper(theta_w))
-    d_w = wall_determinant(p)
+    d_w = float(wall_determinant(*p[:3]))
     assert 0 < d_w < NEAR_SINGULAR_D
     out = fast.solve(p)
-    assert out.status_name == "NOT_CONVERGED", out.reason
+    assert out.status_name == "DECLINED" and AS_STATUS[out.status] is Status.NOT_CONVERGED, out.reason
     assert out.reason.startswith("declined near the stress singularity (3.20) at a wall"), out.reason
-    assert f"D_w = cos 2psi_w + sin delta = {d_w:.3g}" in out.reason
+    assert f"here D_w = {d_w:.3g}" in out.reason
     assert np.all(np.isnan(out.W_over_R))
 
 

@@ -28,6 +28,7 @@ from hoppercas.model import equations
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.model.stages import stage
 from hoppercas.methods import fast as _fast
+from hoppercas.methods.fast import near_singular_code
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.codegen.compiler import compile_shared, find_c_compiler
 from hoppercas.status import Status, reason_enum
@@ -195,7 +196,7 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     valid = valid_parameters(p)
     codes, statuses, columns = [], [], {"W_over_R": [], "r_star": [], "r_wall": [], "estimate": []}
     for prefix in prefixes:
-        code = out(prefix + "status")
+        code = near_singular_code(out(prefix + "status"), p)  # the Python fast path's rule, on the graph
         ok = ca.logic_and(valid, code == _fast.OK)
         nan = ca.DM.nan(out(prefix + "W_over_R").numel())
         for name in ("W_over_R", "r_star", "r_wall"):

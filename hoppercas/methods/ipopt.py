@@ -57,16 +57,14 @@ _IPOPT_DEFAULTS = {"tol": TOLERANCES["ipopt_tol"], "constr_viol_tol": TOLERANCES
 # and the CVODES re-check.  On the Φ → δ designs this about halves the rung's iterations and CPU time
 # (docs/performance.md, "IPOPT on CVODES intervals").
 _CVODES_IPOPT = {"acceptable_iter": 2, "acceptable_tol": 1e-10, "acceptable_constr_viol_tol": 1e-10}
-#: Wall determinant D_w = min over the walls of cos 2ψ_w + sin δ below which a design is "near the stress
-#: singularity" (Φ → δ): the designs of problems/ have D_w ≤ 0.05 there and ≥ 0.2 elsewhere.
-NEAR_SINGULAR_D = 0.1
+#: (re-exported: the model states it)
+NEAR_SINGULAR_D = equations.NEAR_SINGULAR_D
 
 
 def near_singular_wall(material) -> bool:
-    """True where a wall value ψ_w is near the stress singularity (3.20): D_w < :data:`NEAR_SINGULAR_D`
-    (the Φ → δ ends), from the parameters alone."""
-    sin_delta = math.sin(material.delta_rad)
-    return min(math.cos(2 * psi) + sin_delta for psi in (material.psi_w_hopper, material.psi_w_insert)) < NEAR_SINGULAR_D
+    """True where a wall value ψ_w is near the stress singularity (3.20): D_w <
+    :data:`~hoppercas.model.equations.NEAR_SINGULAR_D` (the Φ → δ ends), from the parameters alone."""
+    return float(equations.wall_determinant(material.delta_rad, material.insert_mu, material.mu)) < NEAR_SINGULAR_D
 
 
 @dataclass(frozen=True)

@@ -44,14 +44,6 @@ GRADING_D_REF = 1.0
 GRADING_D_MIN = 1e-3
 
 
-def _wall_determinant(p):
-    """min over both walls of D = cos 2ψ_w + sin δ, the determinant factor of (3.5) (zero at (3.20))."""
-    delta = p[equations.DELTA]
-    d1 = ca.cos(2 * equations.psi_wall(delta, p[equations.MU_INSERT])) + ca.sin(delta)
-    d2 = ca.cos(2 * equations.psi_wall(delta, p[equations.MU_HOPPER])) + ca.sin(delta)
-    return ca.fmin(d1, d2)
-
-
 #: acosh's argument is floored just above 1, where its derivative is infinite (a guard, not a tolerance).
 _ACOSH_FLOOR = 1 + 1e-9
 
@@ -63,7 +55,8 @@ def grading_strength(p):
     dθ/dx ∝ D² makes D, ψ⁰, σ⁰ and w ∝ 1/D smooth (exponential) in x.  The tanh map has
     dθ/dx ∝ sech²: its end-to-centre ratio 1/cosh²λ = (D_w/D_ref)² gives that at the walls.
     """
-    ratio = GRADING_D_REF / ca.fmax(_wall_determinant(p), GRADING_D_MIN)
+    ratio = GRADING_D_REF / ca.fmax(equations.wall_determinant(p[equations.DELTA], p[equations.MU_INSERT],
+                                                               p[equations.MU_HOPPER]), GRADING_D_MIN)
     # acosh' is infinite at 1: the floor keeps derivatives with respect to p finite (zero) where λ = 0.
     return ca.if_else(ratio > 1, ca.acosh(ca.fmax(ratio, _ACOSH_FLOOR)), 0.0)
 

@@ -38,6 +38,8 @@ __all__ = [
     "ORDER1_STATES",
     "VELOCITY_STATES",
     "psi_wall",
+    "wall_determinant",
+    "NEAR_SINGULAR_D",
     "order0_bc",
     "velocity_bc",
     "wall_traction",
@@ -80,6 +82,21 @@ def psi_wall(delta, mu):
     """
     phi = ca.atan(mu)
     return 0.5 * (phi + ca.asin(ca.sin(phi) / ca.sin(delta)))
+
+
+#: D_w below which a design is "near the stress singularity" (Φ → δ): the designs of problems/ have
+#: D_w ≤ 0.05 there and ≥ 0.2 elsewhere.  Where D_w is this small the fields have a wall layer that
+#: the fast path's fixed steps do not resolve (it declines), and the NLP rung starts with its staged
+#: chain (docs/nlp.md, docs/sizing.md "Near Φ = δ").
+NEAR_SINGULAR_D = 0.1
+
+
+def wall_determinant(delta, mu_insert, mu_hopper):
+    """D_w = min over both walls of D = cos 2ψ_w + sin δ, the determinant factor of (3.5) at the wall
+    values ψ_w of (3.6): zero on the stress singularity (3.20), small as Φ → δ.  Floats or CasADi."""
+    d_insert = ca.cos(2 * psi_wall(delta, mu_insert)) + ca.sin(delta)
+    d_hopper = ca.cos(2 * psi_wall(delta, mu_hopper)) + ca.sin(delta)
+    return ca.fmin(d_insert, d_hopper)
 
 
 def _mean(T):

@@ -53,8 +53,9 @@ block) · :mod:`~.linear` (the linear blocks) · :mod:`~.curves` (the characteri
 """
 
 from hoppercas.methods.fast.attempt import FIELD_EXPORTS, attempt_function, attempt_function_order, attempt_function_order2
-from hoppercas.methods.fast.codes import (AS_STATUS, BREAKDOWN, ESTIMATE, FAST_STATUS, NO_INSERT, NON_FINITE,
-                                          NOT_CONVERGED, OK, VELOCITY_SINGULAR, status_name)
+from hoppercas.methods.fast.codes import (AS_STATUS, BREAKDOWN, DECLINED, ESTIMATE, FAST_STATUS, NO_INSERT,
+                                          NON_FINITE, NOT_CONVERGED, OK, VELOCITY_SINGULAR, near_singular_code,
+                                          status_name)
 from hoppercas.methods.fast.columns import uniform_grid
 from hoppercas.methods.fast.compiled import FastSizingFunction, fast_sizing_function, higher_orders
 from hoppercas.methods.fast.outcome import FastOutcome, OrderOutcome, OrderTwoOutcome
@@ -72,5 +73,5 @@ __all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderOutcome", "Or
            "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS",
            "DEFAULT_RTOL", "DEFAULT_ATOL", "uniform_grid", "attempt_function", "attempt_function_order2",
            "fast_path_function", "FIELD_EXPORTS", "OK", "NOT_CONVERGED", "BREAKDOWN", "NO_INSERT", "ESTIMATE",
-           "NON_FINITE", "VELOCITY_SINGULAR", "TABLEAU_A", "TABLEAU_B", "TABLEAU_C", "ORDER", "STAGES",
+           "NON_FINITE", "VELOCITY_SINGULAR", "DECLINED", "near_singular_code", "TABLEAU_A", "TABLEAU_B", "TABLEAU_C", "ORDER", "STAGES",
            "ESTIMATE_DIVISOR"]

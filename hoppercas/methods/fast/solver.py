@@ -9,22 +9,19 @@ import numpy as np
 from hoppercas.model import equations, geometry
 from hoppercas.model.equations import THETA_W
 from hoppercas.model.stages import N_PARAMETERS, stage
-from hoppercas.methods.fast.codes import NOT_CONVERGED, OK
-from hoppercas.methods.ipopt import NEAR_SINGULAR_D
+from hoppercas.methods.fast.codes import DECLINED, FAST_STATUS, OK, near_singular_code
 from hoppercas.methods.fast.settings import FixedStepShooting, validate_order
 from hoppercas.methods.fast.path import order_prefix
 from hoppercas.methods.fast.compiled import fast_sizing_function
 from hoppercas.methods.fast.outcome import FastOutcome, NAN2, OrderOutcome, order_keys, status_reason
 
-__all__ = ["FastSizing", "wall_determinant"]
+__all__ = ["FastSizing"]
 
 
-def wall_determinant(p) -> float:
-    """D_w = min over both walls of cos 2ψ_w + sin δ, from the parameter vector alone: the distance of
-    the wall values of ψ⁰ from the stress singularity (3.20), small as Φ → δ (docs/sizing.md, "Near Φ = δ")."""
-    delta = float(p[equations.DELTA])
-    return min(math.cos(2 * float(equations.psi_wall(delta, float(p[i])))) + math.sin(delta)
-               for i in (equations.MU_INSERT, equations.MU_HOPPER))
+def _declined_reason(p, attempt: str) -> str:
+    """Why an attempt near a singular wall was declined (:func:`~hoppercas.methods.fast.codes.near_singular_code`)."""
+    d_w = float(equations.wall_determinant(p[equations.DELTA], p[equations.MU_INSERT], p[equations.MU_HOPPER]))
+    return f"{FAST_STATUS[DECLINED][1]}; here D_w = {d_w:.3g}; the attempt: {attempt}"
 
 
 class FastSizing:
@@ -129,15 +126,9 @@ class FastSizing:
         reason = status_reason(status, out, "", rtol, atol, steps, regrades)
         if out["homotopy"]:
             reason += " (after the homotopy in wall friction)"
-        d_w = wall_determinant(p)
-        if status != OK and d_w < NEAR_SINGULAR_D:
-            # Near a singular wall the fixed steps do not resolve the fields, so what the attempt found
-            # (a breakdown of a curve through under-resolved fields, say) is no verdict: declined.
-            reason = (f"declined near the stress singularity (3.20) at a wall: D_w = cos 2psi_w + sin delta = "
-                      f"{d_w:.3g} < {NEAR_SINGULAR_D:g}, where the stress has a wall layer and the corrected "
-                      f"downstream characteristic turns nearly radial at the hopper wall, finer than fixed RK6 "
-                      f"steps resolve; the attempt: {reason}")
-            status = NOT_CONVERGED
+        declined = near_singular_code(status, p)
+        if declined != status:
+            reason, status = _declined_reason(p, reason), declined
         ok = status == OK
         theta = geometry.theta_of_s(out["grid"], p[THETA_W])
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (NAN2, NAN2)
@@ -175,6 +166,9 @@ class FastSizing:
             out.__getitem__, self._keys[k])
         status, steps, regrades, reused = int(status), int(steps), int(regrades), bool(reused)
         reason = status_reason(status, out, order_prefix(k), rtol, atol, steps, regrades, order=k)
+        declined = near_singular_code(status, p)
+        if declined != status:
+            reason, status = _declined_reason(p, reason), declined
         ok = status == OK
         names = self.function.higher[k]
         return OrderOutcome(
