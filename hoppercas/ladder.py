@@ -482,6 +482,12 @@ def steps_of(task, rung: Rung) -> tuple:
     return declared(rung.options) if callable(declared) else declared
 
 
+#: auto's RK4 rung: IPOPT's wall-time limit per stage, seconds.
+AUTO_RK4_WALL_S = 0.5
+#: auto's CVODES rung: IPOPT's iteration limit per stage (a work limit, the same on any machine).
+AUTO_CVODES_ITERATIONS = 30
+
+
 def _default_ladders():
     fast = Rung("fast", FixedStepShooting())
     # (no wall-time limits: IPOPT's iterations bound a solve, and under a budget its deadline)
@@ -491,11 +497,13 @@ def _default_ladders():
     # auto: the same graded IPOPT rungs, without the half-angle continuation (the reference answers
     # those designs), within AUTO_BUDGET_S, of which the reference keeps AUTO_RESERVE_S; the reference
     # finishes past it (one status per design: only it proves NO_SOLUTION).
-    # Its RK4 rung keeps a wall-time limit per stage (0.5 s): a failing RK4 solve hands on soon.  The
-    # CVODES rung has none but the budget's deadline: on the Φ → δ designs its sizing stage takes 1–2 s
-    # warm, and it is the rung that answers them.
-    auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=0.5), continuation=True)
-    auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION))
+    # Its RK4 rung keeps a wall-time limit per stage: a failing RK4 solve hands on soon.  The CVODES
+    # rung has no wall-time limit but the budget's deadline (it is the rung that answers the Φ → δ
+    # designs), and a work limit instead: warm from the RK4 rung's iterate it answers within a few
+    # iterations where it answers at all, so AUTO_CVODES_ITERATIONS end a failing solve (a design
+    # without a solution) long before IPOPT's default limit (docs/ladder.md).
+    auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=AUTO_RK4_WALL_S), continuation=True)
+    auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_iter=AUTO_CVODES_ITERATIONS))
     return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S, reserve_s=AUTO_RESERVE_S,
                            past_budget=True),
             "fast": Ladder((fast, shooting)),

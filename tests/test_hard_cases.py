@@ -5,8 +5,8 @@ Every method ends with the reference (hoppercas.ladder), so every one must give 
 status; only ``fast-only`` (the fast path alone, for throughput) may give up (NOT_CONVERGED,
 RECHECK_FAILED), and then it must say why.
 
-``auto`` runs without its time budget here (``budget_s=None``: no wall-clock limit, the methods' own
-iteration and step limits alone), so that no outcome depends on the machine's load.
+``auto`` runs without its time budget here (``budget_s=None``, and no IPOPT wall-time limit per stage:
+the methods' own iteration and step limits alone), so that no outcome depends on the machine's load.
 """
 
 import dataclasses
@@ -17,7 +17,7 @@ import pytest
 
 from hoppercas import Status, size_insert, solve
 from hoppercas.ladder import ANSWER_METHODS, LADDERS
-from hoppercas.testing import family, rel_error
+from hoppercas.testing import family, reference, rel_error
 from hoppercas.verification import recheck_fields, recheck_sizing
 
 HARD = family("hard")
@@ -43,11 +43,14 @@ def _expected(scenario, task):
 
 
 def _untimed(method, task):
-    """``method``, with ``auto`` as its ladder without a time budget (for fields, without its fast rung)."""
+    """``method``, with ``auto`` as its ladder without a time budget and without its IPOPT rungs'
+    per-stage wall-time limit (their iteration limits alone), for fields without its fast rung."""
     if method != "auto":
         return method
     ladder = LADDERS["auto"]
     rungs = ladder.rungs if task == "size" else tuple(r for r in ladder.rungs if r.method != "fast")
+    rungs = tuple(dataclasses.replace(r, options=dataclasses.replace(r.options, max_wall_time_s=None))
+                  if r.method == "nlp" else r for r in rungs)
     return dataclasses.replace(ladder, rungs=rungs, budget_s=None)
 
 
@@ -69,7 +72,7 @@ def test_fields(scenario, method):
 def test_sizing(scenario, method):
     m, h = scenario.build()
     res = size_insert(m, h, method=_untimed(method, "size"))
-    ref = size_insert(m, h, method="shooting")
+    ref = reference(scenario, "size")  # the shooting reference, once per process
     check_outcome(res, _expected(scenario, "size"), method, ref)
     if res.r_star_order0 is not None and res.method != "fast":
         ok, worst, why = recheck_sizing(res)
