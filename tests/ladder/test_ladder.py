@@ -374,7 +374,7 @@ def test_the_doc_lists_exactly_the_ladders_the_code_declares():
 
     from hoppercas.ladder import EXPANSION_LADDERS, MASSFLOW_LADDERS, ladder_tables
 
-    doc = (pathlib.Path(__file__).parents[1] / "docs" / "ladder.md").read_text()
+    doc = (pathlib.Path(__file__).parents[2] / "docs" / "ladder.md").read_text()
     table = doc.split("<!-- ladders:begin -->\n", 1)[1].split("<!-- ladders:end -->", 1)[0]
     assert table == ladder_tables(), "docs/ladder.md is stale: paste hoppercas.ladder.ladder_tables() there"
     rows = [r for r in table.splitlines()[2:]]

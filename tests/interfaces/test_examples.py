@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
 # Scripts that print a table instead of drawing a figure (run by hand; docs/nlp.md, docs/hard_cases.md,
 # docs/ladder.md).
 NOT_FIGURES = {"nlp_settings_study.py", "hard_case_table.py", "fast_shooting_error_study.py",

@@ -19,7 +19,7 @@ from hoppercas.methods.fast import AS_STATUS, FAST_STATUS, FastSizing
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.model.stages import stage
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 #: The order of the exported sizing the compiled tests build (one build covers every outcome).
 ORDER = 2
 

@@ -10,7 +10,7 @@ import pytest
 from hoppercas import tolerances
 from hoppercas.tolerances import ATOL, RTOL, SCALES, TABLE, TOLERANCES
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def _number(text):

@@ -8,7 +8,7 @@ import pytest
 from hoppercas import Hopper, Material
 from hoppercas.tasks.design import DesignProblem
 
-EXAMPLES = pathlib.Path(__file__).resolve().parents[1] / "examples"
+EXAMPLES = pathlib.Path(__file__).resolve().parents[2] / "examples"
 
 
 def _example(name):

@@ -13,7 +13,7 @@ import tokenize
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 PACKAGE = ROOT / "hoppercas"
 
 FLOORS = [
@@ -99,7 +99,7 @@ def test_no_import_cycles():
         visit(m)
 
 
-@pytest.mark.parametrize("path", sorted([*_sources(), *(ROOT / "tests").glob("*.py"),
+@pytest.mark.parametrize("path", sorted([*_sources(), *(ROOT / "tests").rglob("*.py"),
                                          *(ROOT / "examples").glob("*.py")]), ids=lambda p: p.name)
 def test_no_private_reach_ins(path):
     """No module imports another module's private names or calls module._private(...)."""
@@ -131,7 +131,7 @@ def test_problems_is_data_not_a_package():
 def test_docs_are_self_contained():
     """No file of the repository points outside it (the paper's notes are restated in docs/notation.md)."""
     for path in [*ROOT.glob("*.md"), *(ROOT / "docs").glob("*.md"), *PACKAGE.rglob("*.py"),
-                 *(ROOT / "tests").glob("*.py"), *(ROOT / "examples").glob("*.py")]:
+                 *(ROOT / "tests").rglob("*.py"), *(ROOT / "examples").glob("*.py")]:
         text = path.read_text()
         if path.name == "test_architecture.py":
             continue

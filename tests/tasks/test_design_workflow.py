@@ -21,7 +21,7 @@ from hoppercas.report import OUTPUT_FILES, dimensions, markdown_report, mm, outp
 from hoppercas.tasks import design_check
 from hoppercas.tasks.design_check import check_design
 
-SAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "examples",
+SAMPLE = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))), "examples",
                       "design_sample.toml")
 RTOL = 1e-8
 

@@ -18,7 +18,7 @@ from hoppercas.methods.fast import AS_STATUS, FastSizing
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.tasks.sizing import size_insert
 
-BEFORE = json.loads((Path(__file__).parent / "data" / "orders01_before.json").read_text())["rows"]
+BEFORE = json.loads((Path(__file__).parents[1] / "data" / "orders01_before.json").read_text())["rows"]
 SCENARIOS = [s for s in problems.all_scenarios() if s.name in BEFORE]
 RTOL = 1e-12
 #: Well-conditioned designs whose shooting reference is compared too (near Φ = δ the reference's own
