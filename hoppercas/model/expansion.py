@@ -32,7 +32,7 @@ CasADi Function of θ, the states of the blocks it depends on (:func:`dependenci
 and p.  This is the library's only statement of every order's equations, orders 0 and 1
 included (:func:`hoppercas.model.named.functions` names them); they reproduce the
 hand-derived forms of the paper's appendix to round-off (the test oracle
-``tests/oracle_order01.py``, ``tests/test_expansion.py``).  :func:`full_terms_function` puts the
+``tests/oracle_order01.py``, ``tests/model/test_expansion.py``).  :func:`full_terms_function` puts the
 truncated fields of any order into the full equations for the residual test.
 """
 

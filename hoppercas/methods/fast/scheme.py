@@ -10,7 +10,7 @@ __all__ = ["TABLEAU_C", "TABLEAU_A", "TABLEAU_B", "ORDER", "STAGES", "ESTIMATE_D
 
 
 #: The fixed-step scheme: Butcher's seven-stage Runge-Kutta method of order 6 (Butcher 1964; the
-#: order conditions are checked numerically in tests/test_fast_shooting.py).  Its global error is
+#: order conditions are checked numerically in tests/methods/test_fast_shooting.py).  Its global error is
 #: C h⁶ + O(h⁷), so the half-step solve gives the estimate (y_N − y_{N/2}) / (2⁶ − 1).
 TABLEAU_C = (0, _F(1, 3), _F(2, 3), _F(1, 3), _F(1, 2), _F(1, 2), 1)
 

@@ -62,7 +62,7 @@ HOMOTOPY_STEPS = 40
 #: ``_safeguarded_iterations``, docs/sizing.md "Near Φ = δ").  Off: on, it answers δ = 22.5°, Φ = 21.5°,
 #: θW = 30° and the ψ_w = 45° design from the boundary-value guess, leaves every answer of problems/ as
 #: it is, but turns the decline of edge_d19.48_phi18.98_tw37.27 from NOT_CONVERGED into ESTIMATE, which
-#: tests/test_orders01_regression.py (its recorded statuses) does not allow; switch it on with that record.
+#: tests/methods/test_orders01_regression.py (its recorded statuses) does not allow; switch it on with that record.
 SAFEGUARD_ORDER0 = False
 
 
