@@ -458,10 +458,17 @@ SIZING_NLP_STEPS = (Step("monolithic", "one NLP of both orders"),
 
 
 def shooting_steps(options: Shooting) -> tuple:
-    """The reference's steps for insert sizing: at the rung's tolerance, then, where Newton on r* stalls at
-    CVODES' noise floor (steep fields near Φ = δ), tightened tenfold down to ``RTOL_TIGHTEST`` (twice from
-    the default), rather than the check loosened."""
+    """The reference's steps for insert sizing: near a singular wall at ``RTOL_TIGHTEST`` at once; else at
+    the rung's tolerance, then, where Newton on r* stalls at CVODES' noise floor (steep fields near
+    Φ = δ), tightened tenfold down to ``RTOL_TIGHTEST`` (twice from the default), rather than the check
+    loosened."""
     steps, rtol = [Step("rtol")], options.rtol
+    if rtol > 1.5 * RTOL_TIGHTEST:
+        # Near a singular wall (Φ → δ, D_w < NEAR_SINGULAR_D) CVODES at the default tolerance leaves the
+        # order-1 curves about 1e-8 apart (the independent re-check sees it), at 1e-14 well within: there
+        # the reference starts at its tightest tolerance (a step that applies to those designs alone).
+        steps.insert(0, Step("singular-wall", "at the tightest tolerance: a wall near the stress singularity",
+                             replace(options, rtol=RTOL_TIGHTEST)))
     while rtol > 1.5 * RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
         rtol /= 10
         steps.append(Step("tightened", "tightened: Newton stalled at the integrator's noise floor",

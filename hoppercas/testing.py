@@ -93,17 +93,21 @@ def reference(scenario: Scenario, task: str = "velocity"):
     """The shooting solution of ``scenario`` for ``task`` (computed once per process).
 
     ``task`` is a field task (``"order0"``, ``"order1"``, ``"velocity"``) or ``"size"`` /
-    ``"size_velocity"`` (a sizing result by the shooting method).
+    ``"size_velocity"`` (a sizing result by the shooting method at its tightest tolerance).
     """
-    from hoppercas.methods.shooting import solve_shooting
+    from hoppercas.ladder import Ladder, Rung
+    from hoppercas.methods.shooting import RTOL_TIGHTEST, Shooting, solve_shooting
     from hoppercas.tasks.sizing import size_insert
 
     key = (scenario.name, task)
     if key not in _REFERENCES:
         material, hopper = scenario.build()
         if task.startswith("size"):
+            # at the reference's tightest CVODES tolerance: at the default the sizing of a few edge designs
+            # (tiny W/R of velocity characteristics, Φ → δ) is itself off by 1e-8 relative (docs/hard_cases.md)
             kind = "velocity" if task == "size_velocity" else "stress"
-            _REFERENCES[key] = size_insert(material, hopper, characteristics=kind, method="shooting")
+            tightest = Ladder((Rung("shooting", Shooting(rtol=RTOL_TIGHTEST)),))
+            _REFERENCES[key] = size_insert(material, hopper, characteristics=kind, method=tightest)
         else:
             _REFERENCES[key] = solve_shooting(material, hopper, task)
     return _REFERENCES[key]

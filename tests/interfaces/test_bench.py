@@ -13,7 +13,7 @@ KEYS = {"task", "method", "settings", "build_s", "solve_s", "error_W_over_R", "e
 
 @pytest.fixture(scope="module")
 def rows():
-    return run_bench(quick=True, repeats=1)
+    return run_bench(quick=True, repeats=1, fresh=False)  # (the fresh-process row has its own test)
 
 
 @pytest.mark.slow

@@ -354,10 +354,14 @@ def test_the_tasks_declare_their_steps():
     nlp, ref = LADDERS["auto"].rungs[1], LADDERS["auto"].rungs[-1]
     assert steps_of("size", nlp) is SIZING_NLP_STEPS
     assert [s.name for s in SIZING_NLP_STEPS] == ["monolithic", "staged", "order0", "order0-staged", "seeded"]
-    rtols = [s.options_of(ref).rtol for s in steps_of("size", ref)]
-    assert rtols == pytest.approx([DEFAULT_RTOL, DEFAULT_RTOL / 10, DEFAULT_RTOL / 100])
+    steps = steps_of("size", ref)
+    rtols = [s.options_of(ref).rtol for s in steps]
+    # first, near a singular wall only, at the tightest tolerance; then the rung's, tightened tenfold
+    assert steps[0].name == "singular-wall" and [s.name for s in steps[1:]] == ["rtol", "tightened", "tightened"]
+    assert rtols == pytest.approx([RTOL_TIGHTEST, DEFAULT_RTOL, DEFAULT_RTOL / 10, DEFAULT_RTOL / 100])
     assert rtols[-1] == pytest.approx(RTOL_TIGHTEST)
-    assert [s.options.rtol for s in shooting_steps(Shooting(rtol=1e-13))[1:]] == pytest.approx([1e-14])
+    assert [s.options.rtol for s in shooting_steps(Shooting(rtol=1e-13))[2:]] == pytest.approx([1e-14])
+    assert [s.name for s in shooting_steps(Shooting(rtol=RTOL_TIGHTEST))] == ["rtol"]
     assert steps_of("fields", nlp) == () and steps_of(None, ref) == () and set(TASK_STEPS) == {"size", "massflow"}
     own = Rung("nlp", IpoptNLP(), steps=(Step("staged"),))
     assert steps_of("size", own) == (Step("staged"),)

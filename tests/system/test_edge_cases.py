@@ -93,7 +93,9 @@ def test_the_continued_designs_are_found():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", NLP_CONTINUED, ids=lambda s: s.name)
 def test_nlp_alone_agrees_with_shooting_after_continuation(scenario):
-    """IPOPT by itself (no shooting warm start) gives shooting's status and values (issue 18)."""
+    """IPOPT by itself (no shooting warm start) gives shooting's status and values; these designs are hard
+    for it: the first try from the boundary-value guess fails, and a continuation or the CVODES rung
+    answers."""
     from hoppercas import Status
     from hoppercas.verification import recheck_sizing
 
@@ -103,7 +105,8 @@ def test_nlp_alone_agrees_with_shooting_after_continuation(scenario):
     ref = reference(scenario, task)
     assert res.status is ref.status is Status.OK, (res.status.name, res.message, ref.status.name)
     assert res.answered_by == "nlp"
-    assert any("continued" in a.settings for a in res.attempts), [a.settings for a in res.attempts]
+    assert res.attempts[0].status is not Status.OK, [a.settings for a in res.attempts]
+    assert any("continued" in a.settings or "cvodes" in a.settings for a in res.attempts if a.status is Status.OK)
     for key in ("W_over_R_order0", "W_over_R_order1", "r_wall_order1"):
         assert rel_error(getattr(res, key), getattr(ref, key)) <= 1e-8, (key, getattr(res, key), getattr(ref, key))
     ok, _, why = recheck_sizing(res)
