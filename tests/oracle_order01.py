@@ -7,7 +7,7 @@ Units ρ = g = 1, angles in radians, ``p = (delta, mu_insert, mu_hopper, theta_w
 
 import casadi as ca
 
-from hoppercas.model.equations import (A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W, solve_affine2,
+from hoppercas.model.equations import (A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W, solve_affine,
                                        total_derivative, unpack_parameters, wall_traction)
 from hoppercas.model.expansion import equation_terms
 
@@ -87,7 +87,7 @@ def order0_rhs(theta, x0, p):
     dx0 = ca.SX.sym("dx0", 2)
     T0 = stress_order0(x0, delta)
     residual = _equilibrium_order0(theta, T0, total_derivative(T0, theta, [(x0, dx0)]))
-    return solve_affine2(residual, dx0)
+    return solve_affine(residual, dx0)
 
 
 def order1_rhs(theta, x0, x1, p):
@@ -98,7 +98,7 @@ def order1_rhs(theta, x0, x1, p):
     T0 = stress_order0(x0, delta)
     T1 = stress_order1(theta, x0, x1, delta, a)
     dT1 = total_derivative(T1, theta, [(x0, dx0), (x1, dx1)])
-    return solve_affine2(_equilibrium_order1(theta, T0, T1, dT1, a), dx1)
+    return solve_affine(_equilibrium_order1(theta, T0, T1, dT1, a), dx1)
 
 
 def flow_rule_ratio(theta, x0, x1, p):

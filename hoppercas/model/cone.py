@@ -34,7 +34,7 @@ import casadi as ca
 
 from hoppercas.model import equations
 # The chain-rule and Cramer helpers of the insert equations: the same derivation route.
-from hoppercas.model.equations import solve_affine2, total_derivative
+from hoppercas.model.equations import solve_affine, total_derivative
 from hoppercas.model.stages import Stage
 
 __all__ = ["CONE_STATES", "CONE_PARAMETER_NAMES", "SERIES_EPSILON", "stress", "equilibrium", "cone_rhs",
@@ -80,7 +80,7 @@ def cone_rhs(theta, x, delta, axisymmetric=1.0):
     dx = ca.SX.sym("dx", 2)
     t = stress(x, delta)
     residual = equilibrium(theta, t, total_derivative(t, theta, [(x, dx)]), axisymmetric)
-    return solve_affine2(residual, dx)
+    return solve_affine(residual, dx)
 
 
 def series_coefficients(sigma_axis, delta):

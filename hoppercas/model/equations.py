@@ -44,7 +44,8 @@ __all__ = [
     "velocity_bc",
     "wall_traction",
     "total_derivative",
-    "solve_affine2",
+    "solve_affine",
+    "sum_terms",
     "r_top",
     "insert_geometry",
     "characteristic_slopes_of",
@@ -115,12 +116,22 @@ def total_derivative(expr, theta, states_and_rates):
     return d
 
 
-def solve_affine2(residual, unknown):
-    """Solve residual(unknown) = 0 for a 2-vector on which it depends affinely (Cramer)."""
+def solve_affine(residual, unknown):
+    """Solve residual(unknown) = 0 for 1 or 2 unknowns on which it depends affinely (Cramer's rule)."""
     A = ca.jacobian(residual, unknown)
-    b = ca.substitute(residual, unknown, ca.DM.zeros(2))
+    b = ca.substitute(residual, unknown, ca.DM.zeros(unknown.numel()))
+    if unknown.numel() == 1:
+        return -b / A
     det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
     return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / (-det)
+
+
+def sum_terms(terms):
+    """terms[0] + terms[1] + … in that order (the terms of one equation, as its statement lists them)."""
+    total = terms[0]
+    for term in terms[1:]:
+        total = total + term
+    return total
 
 
 # ---------------------------------------------------------------------------

@@ -247,26 +247,9 @@ def equation_terms(theta, inv_r, s_over_h, c_over_h, T, p, D, dT_dr, dT_dtheta, 
     }
 
 
-def _sum(terms):
-    total = terms[0]
-    for t in terms[1:]:
-        total = total + t
-    return total
-
-
 # ---------------------------------------------------------------------------
 # The derivation, order by order
 # ---------------------------------------------------------------------------
-
-def _solve_affine(residual, unknown):
-    """Solve residual(unknown) = 0 (n = 1 or 2 unknowns, affine) by Cramer's rule."""
-    A = ca.jacobian(residual, unknown)
-    b = ca.substitute(residual, unknown, ca.DM.zeros(unknown.numel()))
-    if unknown.numel() == 1:
-        return -b / A
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / (-det)
-
 
 class _Derivation:
     """Symbols and derived expressions of all orders derived so far (grown on demand)."""
@@ -337,7 +320,7 @@ class _Derivation:
                               dv_dtheta, self.p[DELTA])
 
     def _coefficient(self, terms, eq, k):
-        return _sum(terms[eq]).coeff(LEADING_POWER[eq] + k)
+        return equations.sum_terms(terms[eq]).coeff(LEADING_POWER[eq] + k)
 
     def _velocity_rates(self, k):
         """Known velocity rates below order k, and placeholder symbols at order k (must drop out)."""
@@ -390,7 +373,7 @@ class _Derivation:
         velocity = self._velocity_series(k, cap, rates)
         c9 = self._coefficient(self._terms(k, cap, stress, velocity), "2.9", k)
         b = ca.substitute(c9, E, 0)
-        e_k = ca.SX(0) if b.is_zero() else self.velocity_ratio(_solve_affine(c9, E), k)
+        e_k = ca.SX(0) if b.is_zero() else self.velocity_ratio(equations.solve_affine(c9, E), k)
         self._check_free_of(e_k, placeholders + [sig, E] + ([tau] if k == 0 else []), f"e{k}")
         # σ^k (τ⁰ at order 0) from (2.8) at r^(k+2).
         Tk, pk, Dk = closure(sig, e_k)
@@ -410,7 +393,7 @@ class _Derivation:
             w, z = tau_k * ca.cos(2 * xk[1]), tau_k * ca.sin(2 * xk[1])
             sigma_k = sig
         else:
-            sigma_k = _solve_affine(c8, sig)
+            sigma_k = equations.solve_affine(c8, sig)
         self._check_free_of(sigma_k if k else tau_k, placeholders + [E, sig if k else tau], f"sigma{k}")
         Tk, pk, Dk = closure(sigma_k, e_k)
         # (x_k)' from (2.6), (2.7) at r^k, affine in the unknown rates.
@@ -419,7 +402,7 @@ class _Derivation:
         stress = self._stress_series(k, cap, Tk, pk, Dk, dTk)
         terms = self._terms(k, cap, stress, velocity)
         res = ca.vertcat(self._coefficient(terms, "2.6", k), self._coefficient(terms, "2.7", k))
-        rate = _solve_affine(res, dxk)
+        rate = equations.solve_affine(res, dxk)
         self._check_free_of(rate, placeholders, f"stress{k} rate")
         self.T[k], self.pm[k], self.D[k], self.sigma[k], self.e[k] = Tk, pk, Dk, sigma_k, e_k
         self.wz[k] = (w, z)
@@ -443,11 +426,11 @@ class _Derivation:
         stress = self._stress_series(k, cap)
         terms = self._terms(k, cap, stress, self._velocity_series(k, cap, rates))
         if k == 0:
-            dv_r0 = _solve_affine(self._coefficient(terms, "2.10", 0), duk[0])
+            dv_r0 = equations.solve_affine(self._coefficient(terms, "2.10", 0), duk[0])
             rate = ca.vertcat(dv_r0, uk[0])  # flux⁰' = v_r⁰
         else:
             res = ca.vertcat(self._coefficient(terms, "2.10", k), self._coefficient(terms, "2.11", k))
-            rate = _solve_affine(res, duk)
+            rate = equations.solve_affine(res, duk)
         self.rate[("velocity", k)] = rate
         self.velocity_done = k
 

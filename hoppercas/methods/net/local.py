@@ -59,19 +59,12 @@ def _terms(r, theta, T, p, D, dT_dr, dT_dtheta, P):
                           (zero, zero), (zero, zero), (zero, zero), P[DELTA])
 
 
-def _sum(terms):
-    out = terms[0]
-    for t in terms[1:]:
-        out = out + t
-    return out
-
-
 def tau_of(sigma, psi, r, theta, P):
     """τ (SX) from the yield condition (2.8) under the closure: the positive root of a quadratic in τ."""
     t = ca.SX.sym("tau_")
     T, p, D = _closure(sigma, psi, t, _chi(r, theta, P))
     four = [ca.SX(0)] * 4
-    q = _sum(_terms(r, theta, T, p, D, four, four, P)["2.8"])
+    q = equations.sum_terms(_terms(r, theta, T, p, D, four, four, P)["2.8"])
     C = ca.substitute(q, t, 0)
     B = ca.substitute(ca.jacobian(q, t), t, 0)
     A = ca.substitute(ca.hessian(q, t)[0], t, 0) / 2
@@ -93,7 +86,7 @@ def equilibrium(rho, theta, u, du_drho, du_dtheta, P, source=None):
     dT_dr = J @ (du_drho / r) + ca.jacobian(Tv, rho) / r
     dT_dt = J @ du_dtheta + ca.jacobian(Tv, theta)
     terms = _terms(r, theta, T, p, D, [dT_dr[i] for i in range(4)], [dT_dt[i] for i in range(4)], P)
-    E = r * ca.vertcat(_sum(terms["2.6"]), _sum(terms["2.7"]))
+    E = r * ca.vertcat(equations.sum_terms(terms["2.6"]), equations.sum_terms(terms["2.7"]))
     return E if source is None else E + source
 
 

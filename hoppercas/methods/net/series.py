@@ -32,23 +32,6 @@ __all__ = ["closure_series_functions", "solve_series", "SeriesField", "RK4_STEPS
 RK4_STEPS = 240
 
 
-def _sum(terms):
-    total = terms[0]
-    for t in terms[1:]:
-        total = total + t
-    return total
-
-
-def _solve_affine(residual, unknown):
-    """Solve residual(unknown) = 0 (1 or 2 unknowns, affine) by Cramer's rule."""
-    A = ca.jacobian(residual, unknown)
-    b = ca.substitute(residual, unknown, ca.DM.zeros(unknown.numel()))
-    if unknown.numel() == 1:
-        return -b / A
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return ca.vertcat(A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]) / (-det)
-
-
 class _ClosureDerivation:
     def __init__(self, c_chi: float):
         self.c_chi = float(c_chi)
@@ -107,7 +90,7 @@ class _ClosureDerivation:
         else:
             w, z = xk[0], xk[1]
         Tk, pk, Dk = closure(sig, w, z)
-        c8 = _sum(self._terms(k, cap, Tk, pk, Dk)["2.8"]).coeff(2 + k)
+        c8 = equations.sum_terms(self._terms(k, cap, Tk, pk, Dk)["2.8"]).coeff(2 + k)
         if k == 0:
             q = ca.substitute(c8, sig, 1)
             A = ca.substitute(ca.hessian(q, tau)[0], tau, 0) / 2
@@ -115,13 +98,13 @@ class _ClosureDerivation:
             w, z = tau_k * ca.cos(2 * xk[1]), tau_k * ca.sin(2 * xk[1])
             sigma_k = sig
         else:
-            sigma_k = _solve_affine(c8, sig)
+            sigma_k = equations.solve_affine(c8, sig)
         Tk, pk, Dk = closure(sigma_k, w, z)
         dxk = ca.SX.sym(f"dx{k}", 2)
         dTk = [self.d_theta(t, [(xk, dxk)]) for t in Tk]
         terms = self._terms(k, cap, Tk, pk, Dk, dTk)
-        res = ca.vertcat(_sum(terms["2.6"]).coeff(k), _sum(terms["2.7"]).coeff(k))
-        self.rate[k] = _solve_affine(res, dxk)
+        res = ca.vertcat(equations.sum_terms(terms["2.6"]).coeff(k), equations.sum_terms(terms["2.7"]).coeff(k))
+        self.rate[k] = equations.solve_affine(res, dxk)
         self.T[k], self.pm[k], self.D[k] = Tk, pk, Dk
         self.dT[k] = [self.d_theta(t) for t in Tk]
         self.done = k
