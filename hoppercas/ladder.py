@@ -75,9 +75,10 @@ _MAX_HALVINGS = 4
 #: converges from the boundary-value guess on the designs of problems/ (docs/nlp.md, "Wide hoppers").
 HALF_ANGLE_FROM = 30.0
 #: ``auto``'s time budget, seconds (``size_insert(..., budget=...)``, ``--budget``): a deadline for every
-#: rung, building excluded (IPOPT on CVODES intervals answers the Φ → δ designs in 1–3 s warm).
+#: rung, building excluded (room for IPOPT on CVODES intervals, the rung that answers the Φ → δ designs;
+#: docs/performance.md).
 AUTO_BUDGET_S = 3.0
-#: The part of ``auto``'s budget kept for the reference (its proof of NO_SOLUTION takes about 0.15 s warm).
+#: The part of ``auto``'s budget kept for the reference (more than its proof of NO_SOLUTION takes warm).
 AUTO_RESERVE_S = 0.5
 #: ``Ladder.climb(..., budget_s=LADDER_BUDGET)``: the ladder's own budget.
 LADDER_BUDGET = "ladder"
@@ -527,7 +528,8 @@ LADDERS = _default_ladders()
 
 #: Jenike's mass-flow limit (:func:`hoppercas.tasks.massflow.mass_flow_limit`): its own two routes to the
 #: fold of θW(σ(0)), one step each (:data:`TASK_STEPS` ``"massflow"``).  The NLP's grid: 40 intervals × 8
-#: RK4 steps in s (ln θ), measured θ_max error ~6e-9 relative; the shooting's CVODES at the reference's rtol.
+#: RK4 steps in s (ln θ), its θ_max error within the answer tolerance (docs/massflow.md); the shooting's CVODES
+#: at the reference's rtol.
 MASSFLOW_TRANSCRIPTION = MultipleShooting(N=40, integrator="rk4", substeps=8)
 
 
@@ -548,7 +550,7 @@ TASK_STEPS["massflow"] = {
 
 
 #: The expansion's NLP (:func:`hoppercas.tasks.expansion.size_by_order`, ``method="nlp"``): CVODES on 10
-#: intervals (RK4, N = 30, takes 21 s (K = 2) and 45 s (K = 3) to build; docs/expansion.md).
+#: intervals (the RK4 transcription takes far longer to build at K ≥ 2; docs/performance.md).
 EXPANSION_TRANSCRIPTION = MultipleShooting(N=10, integrator="cvodes", substeps=8)
 
 

@@ -270,7 +270,7 @@ class DesignProblem:
         for name, var in self._vars.items():
             opti.set_initial(var, math.radians(start.half_angle) if name == "theta_w" else start.a)
         # Quasi-Newton: beyond the square sizing system only the few design variables are free, and
-        # the exact Hessian of the RK4 graph costs seconds to generate (measured: 12 s vs 4.7 s in all).
+        # the exact Hessian of the RK4 graph costs seconds to generate (docs/performance.md).
         # bound_relax_factor 0: the answer lies inside the bounds the user gave, not 1e-8 outside them
         ipopt = {"print_level": 0, "sb": "yes", "tol": 1e-10, "max_iter": 500, "bound_relax_factor": 0.0,
                  "hessian_approximation": "limited-memory", **(ipopt_options or {}),

@@ -47,8 +47,8 @@ METHODS = ("shooting", "nlp")
 VERDICTS = ("converging", "not converging", "undefined")
 DEFAULT_ORDER = 3
 #: The NLP's transcription: CVODES on 10 intervals. The project's default (RK4, N = 30, expanded to
-#: SX) takes 21 s (K = 2) and 45 s (K = 3) to build the stage chain's NLPs, CVODES 0.2 s; a solve
-#: costs 0.3 / 0.7 s (RK4) against 1.6 / 2.7 s (CVODES) (docs/expansion.md, measured once each).
+#: SX) builds the stage chain's NLPs far more slowly at K ≥ 2 than it solves them faster
+#: (docs/performance.md, "The expansion's NLP").
 #: Declared with the ladders (:data:`hoppercas.ladder.EXPANSION_LADDERS`).
 NLP_TRANSCRIPTION = EXPANSION_TRANSCRIPTION
 #: Newton iterations on (ln r_down, ln r_up)(θ1), r*_k per order (it converges in 3–6 where a solution exists).

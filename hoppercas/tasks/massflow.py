@@ -43,7 +43,7 @@ __all__ = ["MassFlowLimit", "mass_flow_limit", "mass_flow_verdict", "closed_form
            "NLP_TRANSCRIPTION", "RTOL"]
 
 METHODS = ("auto", "nlp", "shooting")
-#: The NLP's grid: 40 intervals × 8 RK4 steps in s (ln θ); measured θ_max error ~6e-9 relative
+#: The NLP's grid: 40 intervals × 8 RK4 steps in s (ln θ); its θ_max error within the answer tolerance
 #: (declared with the ladders, :data:`hoppercas.ladder.MASSFLOW_TRANSCRIPTION`).
 NLP_TRANSCRIPTION = MASSFLOW_TRANSCRIPTION
 #: CVODES tolerance of the shooting reference and of the NLP's re-check (``TOLERANCES["cvodes_rtol"]``).
@@ -513,7 +513,7 @@ def _field(out):
 
 #: σ(0)/σ_hi at which the branch end is checked against the closed form.
 BRANCH_END_SIGMA = 1e-7
-#: The branch end must match θ_c to this (relative) at BRANCH_END_SIGMA (measured: ≤ 1e-10):
+#: The branch end must match θ_c to this (relative) at BRANCH_END_SIGMA (it does, well within):
 #: ``TOLERANCES["massflow_branch_end"]``.
 BRANCH_END_RTOL = TOLERANCES["massflow_branch_end"]
 #: Height (radians) of a fold above θ_c that the scan cannot resolve (its RK4 noise, ~4e-5 measured).

@@ -314,7 +314,7 @@ class _FastRung:
             with deadline.building():
                 fast = FastSizing(self.kind, options, order=order)
                 # One warm-up call, counted as building: the first call of a freshly loaded library pays
-                # its page faults and allocations (measured: 7 ms, against 0.6 ms for every later call).
+                # its page faults and allocations, many times a later call's time (docs/performance.md).
                 fast.solve(parameter_vector(Material(40.0, mu=0.2), Hopper(30.0)))
             self._solvers[key] = fast
             self.build_time_s += time.perf_counter() - t0
@@ -419,7 +419,7 @@ class _NlpRung:
         if step.name == "monolithic":
             name = sizing_stage_name(self.kind, 1, monolithic=True)
             # Near a singular wall (Φ → δ) the one NLP of all eight states does not converge on RK4 steps
-            # (100 iterations, 1.6 s at δ = 40°, Φ = 39.99°) and the staged chain answers or hands on a
+            # (it spends its whole iteration limit at δ = 40°, Φ = 39.99°) and the staged chain answers or hands on a
             # better iterate: it goes first, chosen from the design (docs/nlp.md, "Near Φ = δ").  A partial
             # start (the stresses a failed staged chain reached) seeds the staged chain too.
             if (so_far is not None or near_singular_wall(material)
@@ -778,7 +778,7 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
     budget : float or None, optional
         Seconds (building excluded): a deadline for every rung of the ladder
         (:mod:`hoppercas.ladder`, rule 4); None: none, the methods' own iteration and step limits
-        alone.  Default: the ladder's, ``auto`` :data:`~hoppercas.ladder.AUTO_BUDGET_S` = 2 s (the
+        alone.  Default: the ladder's, ``auto`` :data:`~hoppercas.ladder.AUTO_BUDGET_S` (the
         reference finishing past it), the other methods none.
     past_budget : bool, optional
         Let the reference finish past ``budget`` (it alone proves NO_SOLUTION); default: the

@@ -138,11 +138,6 @@ def test_docs_are_self_contained():
         assert "NOTES.md" not in text and "../shared" not in text, path
 
 
-#: Files not yet held to test_no_measured_numbers_in_comments (refactor in progress; scanned once it
-#: lands), relative to hoppercas/.
-MEASUREMENTS_NOT_SCANNED = ("ladder.py", "tasks/design.py", "tasks/expansion.py",
-                            "tasks/massflow.py", "tasks/sizing.py")
-
 _NUMBER = r"(?<![\w.])\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 #: A timing (a number or range and a unit of time), "measured" followed by a number in the same clause,
 #: or a speed-up ("8 % faster", "3× slower").
@@ -179,8 +174,6 @@ def test_measured_number_pattern():
 def test_no_measured_numbers_in_comments(path):
     """Comments and docstrings give reasons, not measured timings: those drift.  The numbers live in
     the docs with when, where and how they were measured (docs/performance.md, docs/bench.md)."""
-    if path.relative_to(PACKAGE).as_posix() in MEASUREMENTS_NOT_SCANNED:
-        pytest.skip("refactor in progress; scanned once it lands")
     found = [f"{path.relative_to(ROOT)}:{line + text[:m.start()].count(chr(10))}: {m.group(0)!r}"
              for line, text in _comments_and_docstrings(path) for m in MEASURED_NUMBER.finditer(text)]
     assert not found, ("measured numbers in comments or docstrings (move them to docs/performance.md "
