@@ -32,7 +32,7 @@ from hoppercas.tolerances import TOLERANCES
 from hoppercas.model.equations import THETA_W
 
 __all__ = ["IpoptNLP", "FieldSolver", "NLPWarmStart", "DEFAULT_TRANSCRIPTION", "CVODES_TRANSCRIPTION",
-           "GRADED_TRANSCRIPTION", "GRADED_CVODES_TRANSCRIPTION", "TASKS", "NEAR_SINGULAR_D", "near_singular_wall"]
+           "GRADED_TRANSCRIPTION", "GRADED_CVODES_TRANSCRIPTION", "TASKS", "near_singular_wall"]
 
 TASKS = ("order0", "order1", "velocity")
 #: Chosen by measurement (docs/nlp.md): 240 RK4 steps meet 1e-8 against shooting on every
@@ -57,14 +57,12 @@ _IPOPT_DEFAULTS = {"tol": TOLERANCES["ipopt_tol"], "constr_viol_tol": TOLERANCES
 # and the CVODES re-check.  On the Φ → δ designs this about halves the rung's iterations and CPU time
 # (docs/performance.md, "IPOPT on CVODES intervals").
 _CVODES_IPOPT = {"acceptable_iter": 2, "acceptable_tol": 1e-10, "acceptable_constr_viol_tol": 1e-10}
-#: (re-exported: the model states it)
-NEAR_SINGULAR_D = equations.NEAR_SINGULAR_D
 
 
 def near_singular_wall(material) -> bool:
     """True where a wall value ψ_w is near the stress singularity (3.20): D_w <
     :data:`~hoppercas.model.equations.NEAR_SINGULAR_D` (the Φ → δ ends), from the parameters alone."""
-    return float(equations.wall_determinant(material.delta_rad, material.insert_mu, material.mu)) < NEAR_SINGULAR_D
+    return float(equations.wall_determinant(material.delta_rad, material.insert_mu, material.mu)) < equations.NEAR_SINGULAR_D
 
 
 @dataclass(frozen=True)

@@ -674,8 +674,6 @@ class SizingSolver:
             if step is not None and step.name == "singular-wall":
                 return (_size_shooting(material, hopper, self.characteristics, options)
                         if near_singular_wall(material) else None)
-            if so_far is not None and so_far.status is Status.OK:  # (answered at the tightest already)
-                return None
             return _size_shooting(material, hopper, self.characteristics, options, so_far)
         except deadline.OutOfTime as exc:  # any CVODES call of a rung (its curves' tracing included)
             return _failed(rung.method, self.characteristics, material, hopper, Status.NOT_CONVERGED,

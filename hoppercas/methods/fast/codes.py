@@ -52,7 +52,9 @@ def near_singular_code(code, p):
 
     ``code`` and ``p`` (5,) numbers (the Python fast path) or CasADi expressions (the exported C): the same
     rule for both."""
+    if not isinstance(code, (ca.MX, ca.SX)) and int(code) == OK:
+        return OK  # (an answer is never rewritten: the fast path's hot path computes nothing more)
     d_w = equations.wall_determinant(p[equations.DELTA], p[equations.MU_INSERT], p[equations.MU_HOPPER])
     if isinstance(code, (ca.MX, ca.SX)):
         return ca.if_else(ca.logic_and(code != OK, d_w < equations.NEAR_SINGULAR_D), DECLINED, code)
-    return DECLINED if int(code) != OK and float(d_w) < equations.NEAR_SINGULAR_D else int(code)
+    return DECLINED if float(d_w) < equations.NEAR_SINGULAR_D else int(code)

@@ -18,10 +18,14 @@ from hoppercas.methods.fast.outcome import FastOutcome, NAN2, OrderOutcome, orde
 __all__ = ["FastSizing"]
 
 
-def _declined_reason(p, attempt: str) -> str:
-    """Why an attempt near a singular wall was declined (:func:`~hoppercas.methods.fast.codes.near_singular_code`)."""
+def _near_singular(status: int, reason: str, p) -> tuple:
+    """(status, reason) after the fast path's rule near a singular wall
+    (:func:`~hoppercas.methods.fast.codes.near_singular_code`): a declined attempt says why."""
+    declined = near_singular_code(status, p)
+    if declined == status:
+        return status, reason
     d_w = float(equations.wall_determinant(p[equations.DELTA], p[equations.MU_INSERT], p[equations.MU_HOPPER]))
-    return f"{FAST_STATUS[DECLINED][1]}; here D_w = {d_w:.3g}; the attempt: {attempt}"
+    return declined, f"{FAST_STATUS[DECLINED][1]}; here D_w = {d_w:.3g}; the attempt: {reason}"
 
 
 class FastSizing:
@@ -126,9 +130,7 @@ class FastSizing:
         reason = status_reason(status, out, "", rtol, atol, steps, regrades)
         if out["homotopy"]:
             reason += " (after the homotopy in wall friction)"
-        declined = near_singular_code(status, p)
-        if declined != status:
-            reason, status = _declined_reason(p, reason), declined
+        status, reason = _near_singular(status, reason, p)
         ok = status == OK
         theta = geometry.theta_of_s(out["grid"], p[THETA_W])
         r_star, r_wall = (out["r_star"], out["r_wall"]) if ok else (NAN2, NAN2)
@@ -166,9 +168,7 @@ class FastSizing:
             out.__getitem__, self._keys[k])
         status, steps, regrades, reused = int(status), int(steps), int(regrades), bool(reused)
         reason = status_reason(status, out, order_prefix(k), rtol, atol, steps, regrades, order=k)
-        declined = near_singular_code(status, p)
-        if declined != status:
-            reason, status = _declined_reason(p, reason), declined
+        status, reason = _near_singular(status, reason, p)
         ok = status == OK
         names = self.function.higher[k]
         return OrderOutcome(
