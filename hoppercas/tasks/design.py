@@ -86,8 +86,15 @@ class DesignResult(StatusResult):
     objective : float
     hopper : Hopper
         The optimal geometry.
+    recheck_r_star_gap : float or None
+        The re-check's largest |r*(re-check) − r*(optimum)| over orders 0 and 1, in units of a: the
+        sizing re-solved at the optimal design by the shooting reference against the design NLP's r*.
+        None where the re-check did not compare them (IPOPT failed, or the re-check's sizing did).
+    max_user_violation : float or None
+        The largest violation of a user constraint at the optimum, in the constraints' own units
+        (0 when all hold or none was given); None where the re-check did not compare the r*.
     diagnostics : dict
-        IPOPT status, iterations, times, the re-check's sizing result.
+        Free-form extras: IPOPT status, iterations, times, the re-check's sizing result.
     """
 
     status: Status
@@ -95,6 +102,8 @@ class DesignResult(StatusResult):
     values: dict
     objective: float
     hopper: Hopper | None
+    recheck_r_star_gap: float | None = None
+    max_user_violation: float | None = None
     diagnostics: dict = field(default_factory=dict, repr=False)
 
 
@@ -351,18 +360,19 @@ class DesignProblem:
         worst_user = 0.0
         for c in self._user_constraints:
             worst_user = max(worst_user, _violation(out, c))
-        diag["recheck_r_star_gap"] = max(gaps)
-        diag["max_user_violation"] = worst_user
+        recheck = {"recheck_r_star_gap": max(gaps), "max_user_violation": worst_user}
         if max(gaps) > _RECHECK_TOLERANCE or worst_user > _RECHECK_TOLERANCE:
             return self._fail(Status.RECHECK_FAILED, f"re-check failed: r* gap {max(gaps):.3g}, user-constraint violation "
                                  f"{worst_user:.3g} (tolerance {_RECHECK_TOLERANCE:g})",
-                              diag, values, objective, hopper)
+                              diag, values, objective, hopper, **recheck)
         return DesignResult(status=Status.OK, message="optimum found; re-checked by an independent sizing solve",
-                            values=values, objective=objective, hopper=hopper, diagnostics=diag)
+                            values=values, objective=objective, hopper=hopper, diagnostics=diag, **recheck)
 
-    def _fail(self, status, message, diag, values=None, objective=math.nan, hopper=None):
+    def _fail(self, status, message, diag, values=None, objective=math.nan, hopper=None, *,
+              recheck_r_star_gap=None, max_user_violation=None):
         return DesignResult(status=status, message=message, values=values or {}, objective=objective,
-                            hopper=hopper, diagnostics=diag)
+                            hopper=hopper, recheck_r_star_gap=recheck_r_star_gap,
+                            max_user_violation=max_user_violation, diagnostics=diag)
 
 
 def _violation(out, constraint) -> float:

@@ -100,7 +100,25 @@ class MassFlowLimit(StatusResult):
     limit : {"fold", "branch_end"} or None
         "fold": θ_max is the maximum of θW(σ(0)), two fields meet there; "branch_end": θ_max is the
         σ(0) → 0 end of the branch, θ_c exactly (a supremum, not attained).
+    theta0_deg : float or None
+        θ0, the angle where the field at the limit starts from the axis series (``theta_deg[0]``),
+        degrees; None on failure.
+    fold_slope_rad : float or None
+        dθW/d ln σ(0) at the fold, radians (per unit of ln σ(0)): zero at a fold, within the
+        method's fold tolerance.  None unless ``limit == "fold"``.
+    fold_curvature_rad : float or None
+        d²θW/d(ln σ(0))² at the fold, radians: negative at the maximum.  None unless
+        ``limit == "fold"``.
+    wall_psi_slope : float or None
+        ψ'(θW) = dψ/dθ of the field at the limit, at the wall (dimensionless): negative on the
+        falling branch, the radial field's.  None on failure.
+    branch_end_deg : float or None
+        θW of the branch end, where the field with σ(0) = 10⁻⁷ σ_hi meets the wall condition
+        (CVODES and Newton in θW), degrees: θ_c to within the branch-end tolerance.  Filled wherever
+        the branch end was checked, whichever limit is returned; None where θ_c is undefined or
+        not verified.
     diagnostics : dict
+        Free-form extras: the methods' outcomes, the scan's bracket, iteration counts, notes.
     answered_by : str
         The method whose answer this is ("shooting", "nlp"; "" on failure).
     attempts : tuple of Attempt
@@ -123,6 +141,11 @@ class MassFlowLimit(StatusResult):
     half_angle: float | None = None
     mass_flow: bool | None = None
     limit: str | None = None
+    theta0_deg: float | None = None
+    fold_slope_rad: float | None = None
+    fold_curvature_rad: float | None = None
+    wall_psi_slope: float | None = None
+    branch_end_deg: float | None = None
     diagnostics: dict = field(default_factory=dict, repr=False)
     answered_by: str = ""
     attempts: tuple = ()
@@ -139,7 +162,10 @@ class MassFlowLimit(StatusResult):
         """JSON-ready summary (no field arrays)."""
         return {"delta": self.delta, "wall_friction": self.wall_friction, "theta_max_deg": self.theta_max_deg,
                 "closed_form_deg": self.closed_form_deg, "half_angle": self.half_angle, "mass_flow": self.mass_flow,
-                "psi_w_deg": self.psi_w_deg, "limit": self.limit, "sigma_axis": self.sigma_axis, "status": int(self.status),
+                "psi_w_deg": self.psi_w_deg, "limit": self.limit, "sigma_axis": self.sigma_axis,
+                "theta0_deg": self.theta0_deg, "fold_slope_rad": self.fold_slope_rad,
+                "fold_curvature_rad": self.fold_curvature_rad, "wall_psi_slope": self.wall_psi_slope,
+                "branch_end_deg": self.branch_end_deg, "status": int(self.status),
                 "status_name": self.status.name, "success": self.success, "message": self.message,
                 "method": self.method, "answered_by": self.answered_by,
                 "attempts": [a.as_dict() for a in self.attempts], "solve_time_s": self.solve_time_s}
@@ -602,10 +628,10 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
 
     trail = []
 
-    def failed(status, message, diag=None, name=first):
+    def failed(status, message, diag=None, name=first, branch_end_deg=None):
         return MassFlowLimit(theta_max_deg=None, status=_status(status), message=message, method=name,
-                             solve_time_s=time.perf_counter() - t_start, diagnostics=diag or {},
-                             attempts=tuple(trail), **common)
+                             solve_time_s=time.perf_counter() - t_start, branch_end_deg=branch_end_deg,
+                             diagnostics=diag or {}, attempts=tuple(trail), **common)
 
     if math.cos(2 * material.psi_w_hopper) + math.sin(material.delta_rad) <= SINGULAR_MARGIN:
         return failed("no_solution", "the wall value psi_w lies on the stress singularity cos 2psi + sin delta = 0 "
@@ -627,13 +653,12 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
         trail.extend(climbed.attempts)
         name = climbed.method
         fold = climbed.out if climbed.status is Status.OK else None
+    branch_end = None if end is None else end["branch_end_deg"]
     diag = {"attempts": attempts, "bracket": None if bracket is None else
-            {"sigma0": bracket[0], "theta_w_deg": math.degrees(bracket[1]), "theta0": bracket[2]},
-            "branch_end_deg": None if end is None else end["branch_end_deg"]}
+            {"sigma0": bracket[0], "theta_w_deg": math.degrees(bracket[1]), "theta0": bracket[2]}}
     if fold is not None and (end is None or fold["theta_w"] >= end["theta_w"]):
         chosen, limit = fold, "fold"
-        diag.update({k: fold.get(k) for k in ("iterations", "ipopt_status", "fold_slope", "fold_curvature",
-                                               "wall_psi_slope", "bc_residual", "theta0")})
+        diag.update({k: fold.get(k) for k in ("iterations", "ipopt_status", "bc_residual")})
     elif end is not None and (fold is not None or bracket is None
                               or bracket[1] <= end["theta_w"] + SCAN_RESOLUTION):
         chosen, limit = end, "branch_end"
@@ -644,13 +669,18 @@ def mass_flow_limit(delta, wall_friction=None, *, mu=None, method: str = "auto",
                             f"theta_c, the value returned")
     else:
         last = attempts[name]
-        return failed(last["status"], f"the fold was not found ({name}): {last['message']}", diag, name)
+        return failed(last["status"], f"the fold was not found ({name}): {last['message']}", diag, name,
+                      branch_end)
     theta_max = math.degrees(chosen["theta_w"])
     th, sig, psi = _field(chosen)
+    on_fold = limit == "fold"
     return MassFlowLimit(
         theta_max_deg=theta_max, status=_status("ok"), message=chosen["message"], method=name,
         solve_time_s=time.perf_counter() - t_start, sigma_axis=chosen["sigma0"], theta_deg=_frozen(th),
-        sigma=_frozen(sig), psi_deg=_frozen(psi), limit=limit,
+        sigma=_frozen(sig), psi_deg=_frozen(psi), limit=limit, theta0_deg=math.degrees(chosen["theta0"]),
+        fold_slope_rad=chosen["fold_slope"] if on_fold else None,
+        fold_curvature_rad=chosen["fold_curvature"] if on_fold else None,
+        wall_psi_slope=float(chosen["wall_psi_slope"]), branch_end_deg=branch_end,
         mass_flow=None if hopper is None else bool(hopper.half_angle <= theta_max), diagnostics=diag,
         answered_by="shooting" if limit == "branch_end" else name, attempts=tuple(trail), **common)
 

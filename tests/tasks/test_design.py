@@ -29,7 +29,7 @@ def test_min_insert_example_matches_brute_force():
     # both constraints active at the optimum, within IPOPT's interior-point tolerance
     assert result.values["R_order1"] == pytest.approx(ex.R_MIN, abs=1e-7)
     assert result.values["W_order1"] == pytest.approx(ex.W_MIN, abs=1e-7)
-    assert result.diagnostics["recheck_r_star_gap"] <= 1e-7
+    assert result.recheck_r_star_gap <= 1e-7 and result.max_user_violation <= 1e-7
 
 
 @pytest.mark.slow

@@ -101,8 +101,8 @@ def test_known_value_and_fold_conditions(limit_40_20):
     r = limit_40_20
     assert r.success and r.limit == "fold"
     assert 25 < r.theta_max_deg < 30  # Jenike's conical chart, δ = 40°, Φ_w = 20°: roughly 25–30°
-    assert abs(r.diagnostics["fold_slope"]) <= 1e-9  # dθW/d ln σ(0) = 0
-    assert r.diagnostics["fold_curvature"] < 0 and r.diagnostics["wall_psi_slope"] < 0
+    assert abs(r.fold_slope_rad) <= 1e-9  # dθW/d ln σ(0) = 0
+    assert r.fold_curvature_rad < 0 and r.wall_psi_slope < 0
     # the field meets both boundary conditions and stays off the stress singularity
     assert abs(r.psi_deg[0]) < 1.0 and abs(r.psi_deg[-1] - r.psi_w_deg) < 1e-8
     assert np.all(np.cos(2 * np.radians(r.psi_deg)) + math.sin(math.radians(40)) > 0)
@@ -134,7 +134,8 @@ def test_stage_boundary_conditions_hold_at_the_limit(limit_40_20):
     """The cone Stage's bc (series start at θ0, ψ(θW) = ψ_w) vanishes on the shooting field at the limit."""
     st = cone.cone_stage()
     r = limit_40_20
-    theta0 = r.diagnostics["theta0"]
+    assert r.theta0_deg == pytest.approx(r.theta_deg[0], rel=1e-14)
+    theta0 = math.radians(r.theta0_deg)
     p = [math.radians(40), 0.0, math.tan(math.radians(20)), math.radians(r.theta_max_deg), theta0]
     xa = [r.sigma[0], math.radians(r.psi_deg[0])]
     xb = [r.sigma[-1], math.radians(r.psi_deg[-1])]
@@ -146,7 +147,7 @@ def test_series_start_angle_does_not_matter(monkeypatch, limit_40_20):
     monkeypatch.setattr(cone, "SERIES_EPSILON", 2e-3)
     r = mass_flow_limit(40, 20, method="shooting")
     assert r.theta_max_deg == pytest.approx(limit_40_20.theta_max_deg, rel=1e-9)
-    assert r.diagnostics["theta0"] < 0.5 * limit_40_20.diagnostics["theta0"]
+    assert r.theta0_deg < 0.5 * limit_40_20.theta0_deg
 
 
 def test_trend_and_closed_form_difference():
@@ -168,7 +169,8 @@ def test_branch_end_is_the_closed_form():
     r = mass_flow_limit(70, 30, method="shooting")
     assert r.success and r.limit == "branch_end"
     assert r.theta_max_deg == pytest.approx(r.closed_form_deg, rel=1e-14)
-    assert r.diagnostics["branch_end_deg"] == pytest.approx(r.closed_form_deg, rel=1e-8)
+    assert r.branch_end_deg == pytest.approx(r.closed_form_deg, rel=1e-8)
+    assert r.fold_slope_rad is None and r.fold_curvature_rad is None and r.wall_psi_slope < 0
     m = Material(40, wall_friction=20)
     theta, _ = mf.branch_angle(m, 1e-6 * mf.sigma_upper(math.sin(m.delta_rad)), math.radians(27.0))
     assert math.degrees(theta) == pytest.approx(closed_form_deg(40, 20), rel=1e-8)
@@ -216,7 +218,8 @@ def test_result_is_frozen(limit_40_20):
 def test_cli_json(capsys):
     assert main(["massflow", "--delta", "40", "--wall-friction", "20", "--half-angle", "25", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("theta_max_deg", "closed_form_deg", "mass_flow", "status", "method", "solve_time_s"):
+    for key in ("theta_max_deg", "closed_form_deg", "mass_flow", "status", "method", "solve_time_s",
+                "theta0_deg", "fold_slope_rad", "fold_curvature_rad", "wall_psi_slope", "branch_end_deg"):
         assert key in out
     assert out["mass_flow"] is True and out["status"] == 0
     assert out["theta_max_deg"] == pytest.approx(27.1506422, rel=1e-7)
