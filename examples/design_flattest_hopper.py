@@ -33,7 +33,8 @@ def solve():
 
 
 def w_over_r(theta_w):
-    return size_insert(MATERIAL, Hopper(float(theta_w)), method="shooting", check=True).W_over_R_order1
+    """W/R with correction at this half angle (the default method, as in design_min_insert.py)."""
+    return size_insert(MATERIAL, Hopper(float(theta_w)), check=True).W_over_R_order1
 
 
 def brute_force(tol=1e-9):

@@ -40,8 +40,9 @@ def solve():
 
 
 def smallest_a(theta_w):
-    """Brute force: the smallest a at this half angle, from one sizing (shooting) at a = 1."""
-    r = size_insert(MATERIAL, Hopper(float(theta_w)), method="shooting", check=True)
+    """Brute force: the smallest a at this half angle, from one sizing at a = 1 (the default method: the
+    fast path, checked against the shooting reference, which answers where it does not)."""
+    r = size_insert(MATERIAL, Hopper(float(theta_w)), check=True)
     return max(R_MIN / r.R_order1, W_MIN / r.W_order1)
 
 

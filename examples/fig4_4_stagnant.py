@@ -1,8 +1,9 @@
 """Fig. 4.4: stagnant-zone boundary theta* against the wall friction angle, theta_W = 30 deg.
 
 theta* = 30 deg means no stagnant zone. Each curve runs up to Phi = delta - 0.01 deg, where the
-order-0 problem is stiff; the robust shooting search solves it (the sweep reports the limit at
-Phi = delta, where no solution exists).
+order-0 problem is stiff; the default method solves it (IPOPT on graded multiple shooting, re-checked,
+with the shooting reference behind it; the sweep reports the limit at Phi = delta, where no solution
+exists).
 
 Run:  python examples/fig4_4_stagnant.py [out.png]
 """
@@ -23,7 +24,7 @@ DELTAS = (22.5, 25.0, 30.0, 35.0, 40.0)
 
 def curve(delta, points=16):
     phis = np.concatenate([np.linspace(0.5 * delta, delta - 0.5, points - 2), [delta - 0.1, delta - 0.01]])
-    return sweep("stagnant", "wall_friction", phis, {"delta": delta, "half_angle": 30.0}, method="shooting")
+    return sweep("stagnant", "wall_friction", phis, {"delta": delta, "half_angle": 30.0})
 
 
 def main(out="fig4_4_stagnant.png"):

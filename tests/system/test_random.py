@@ -57,10 +57,15 @@ def _check(designs):
     assert not problems, "\n".join(problems)
 
 
+#: The designs in chunks of this many, one test each (so that parallel workers share them).
+CHUNK = 10
+
+
 @pytest.mark.slow
-def test_random_designs_agree_with_shooting():
-    """All the designs (60 by default), every method: the full suite's randomised check."""
-    _check(DESIGNS)
+@pytest.mark.parametrize("start", range(0, N_DESIGNS, CHUNK))
+def test_random_designs_agree_with_shooting(start):
+    """All the designs (60 by default, in chunks), every method: the full suite's randomised check."""
+    _check(DESIGNS[start:start + CHUNK])
 
 
 def test_a_handful_of_random_designs_agree_with_shooting():

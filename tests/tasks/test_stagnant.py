@@ -35,18 +35,27 @@ def test_stagnant_zone_exactly_when_psi_w_exceeds_45():
             assert res.has_stagnant_zone == (res.psi_w_deg > 45), (delta, phi)
 
 
+def _critical_friction(delta, steps=8):
+    """The wall friction angle (deg) where a stagnant zone appears, by bisection of the solver's own
+    verdict over [δ/2, δ − 1°] (to (δ/2) / 2^steps; the verdict is monotone in Φ: Fig. 4.4)."""
+    def has(phi):
+        return stagnant_zone(Material(delta, wall_friction=phi), HOPPER, method="shooting").has_stagnant_zone
+
+    lo, hi = 0.5 * delta, delta - 1.0
+    assert not has(lo) and has(hi)
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if has(mid) else (mid, hi)
+    return hi
+
+
 @pytest.mark.slow
 def test_paper_trends():
     """Width of the stagnant part grows with wall friction; the critical friction grows with δ."""
     thetas = [stagnant_zone(Material(40, wall_friction=phi), HOPPER, method="shooting").theta_star_deg
               for phi in (34, 36, 38, 39.5)]
     assert np.all(np.diff(thetas) < 0)
-    critical = []
-    for delta in (22.5, 30, 40):
-        grid = np.linspace(0.5 * delta, delta - 0.01, 60)
-        has = [stagnant_zone(Material(delta, wall_friction=float(phi)), HOPPER, method="shooting").has_stagnant_zone
-               for phi in grid]
-        critical.append(grid[int(np.argmax(has))])
+    critical = [_critical_friction(delta) for delta in (22.5, 30, 40)]
     assert np.all(np.diff(critical) > 0)
 
 
