@@ -14,11 +14,21 @@ every block unknown.
 All stages use the normalised angle ``s ∈ [0, 1]``, θ = θ1 + s (θ2 − θ1) with
 θ1 = −θW, θ2 = θW (:func:`hoppercas.model.geometry.theta_of_s`), so that θW may be a parameter
 or even a decision variable.
+
+Every stage is registered once in :data:`CATALOGUE`, under a :class:`StageKey` (kind, order,
+characteristics, variant), together with its name; :func:`stage_name` and :func:`stage_key` are the
+two directions of that one table, and the name functions (:func:`order_stage_name`,
+:func:`sizing_order_stage_name`, :func:`sizing_upto_stage_name`, :func:`sizing_stage_name`,
+:func:`trace_stage_name`) are lookups in it.  The names themselves are fixed: they name the
+CasADi Functions (and so the generated and cached code).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import NamedTuple
 
 import math
 
@@ -29,7 +39,8 @@ from hoppercas.model import equations, expansion, geometry, named
 from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top",
-           "order_stage_name", "sizing_order_stage_name", "sizing_upto_stage_name"]
+           "order_stage_name", "sizing_order_stage_name", "sizing_upto_stage_name", "trace_stage_name",
+           "StageKey", "CATALOGUE", "STAGE_KINDS", "STAGE_VARIANTS", "stage_name", "stage_key"]
 
 N_PARAMETERS = len(equations.PARAMETER_NAMES)
 
@@ -223,23 +234,82 @@ def _characteristic_block(fn, kind, order, zero2):
             "margins": margins}
 
 
-# (blocks integrated, how many trailing blocks are unknown, required stage)
-_LAYOUT = {
-    "order0": (("order0",), 1, None),
-    "order1": (("order0", "order1"), 1, "order0"),
-    "velocity": (("order0", "order1", "velocity"), 1, "order1"),
-    "monolithic": (("order0", "order1", "velocity"), 3, None),
-}
+# ---------------------------------------------------------------------------
+# The stage catalogue: every stage once, under its key and its name
+# ---------------------------------------------------------------------------
+
+#: What a stage solves for (the ``kind`` of a :class:`StageKey`):
+#:
+#: * "stress": the stress field of order k (σ⁰, ψ⁰ at k = 0; w_k, z_k above);
+#: * "velocity": the velocity field of order k (v⁰ and v¹ together at k = 1);
+#: * "sizing_order": the two characteristics of order k alone, r*_k free, the fields known;
+#: * "sizing_upto": the characteristics of orders 0 … k in one stage, r*_0 … r*_k free;
+#: * "trace": one characteristic of order k, integration only (no boundary conditions).
+STAGE_KINDS = ("stress", "velocity", "sizing_order", "sizing_upto", "trace")
+
+#: Which of several stages with one (kind, order, characteristics) (the ``variant`` of a :class:`StageKey`):
+#:
+#: * "": the stage of the expansion's chain (order0 → order1 → velocity1 → order2 → …); the only
+#:   stage where there is one;
+#: * "named": built from the blocks of orders 0 and 1 by name (:mod:`hoppercas.model.named`), its
+#:   own blocks unknown and the blocks below from the stage it requires;
+#: * "monolithic": the same blocks as "named", every one of them unknown (no required stage);
+#: * "down", "up": the downstream or the upstream curve of a "trace".
+STAGE_VARIANTS = ("", "named", "monolithic", "down", "up")
+
+
+class StageKey(NamedTuple):
+    """The key of one stage in :data:`CATALOGUE`.
+
+    Attributes
+    ----------
+    kind : str
+        What the stage solves for, one of :data:`STAGE_KINDS`.
+    order : int
+        The expansion order k it solves for (the highest, for "sizing_upto"), 0 ≤ k ≤
+        :data:`hoppercas.model.expansion.MAX_ORDER`.
+    characteristics : {"stress", "velocity"} or None
+        The characteristics of a sizing or trace stage; None for the field stages.
+    variant : str
+        One of :data:`STAGE_VARIANTS`; "" where the (kind, order, characteristics) has one stage.
+    """
+
+    kind: str
+    order: int
+    characteristics: str | None = None
+    variant: str = ""
+
+
+# name → (blocks integrated, how many trailing blocks are unknown, required stage)
+_LAYOUT = {}
+_NAME_OF = {}
+
+
+def _register(key: StageKey, name: str, layout: tuple) -> None:
+    """Enter one stage in the catalogue: its key and name each at most once."""
+    if key in _NAME_OF or name in _LAYOUT:
+        raise RuntimeError(f"stage {name!r} or key {key} registered twice")
+    _NAME_OF[key] = name
+    _LAYOUT[name] = layout
+
+
+_register(StageKey("stress", 0), "order0", (("order0",), 1, None))
+_register(StageKey("stress", 1), "order1", (("order0", "order1"), 1, "order0"))
+_register(StageKey("velocity", 1, None, "named"), "velocity", (("order0", "order1", "velocity"), 1, "order1"))
+_register(StageKey("velocity", 1, None, "monolithic"), "monolithic", (("order0", "order1", "velocity"), 3, None))
 for _kind in equations.CHARACTERISTIC_KINDS:
-    _LAYOUT[f"sizing_{_kind}"] = (("order0", "order1", f"char_{_kind}0", f"char_{_kind}1"), 2, "order1")
-    _LAYOUT[f"sizing_{_kind}_monolithic"] = (("order0", "order1", f"char_{_kind}0", f"char_{_kind}1"), 4, None)
-    _LAYOUT[f"sizing0_{_kind}"] = (("order0", f"char_{_kind}0"), 1, "order0")
-    _LAYOUT[f"sizing0_{_kind}_monolithic"] = (("order0", f"char_{_kind}0"), 2, None)
+    _blocks01 = ("order0", "order1", f"char_{_kind}0", f"char_{_kind}1")
+    _register(StageKey("sizing_upto", 1, _kind, "named"), f"sizing_{_kind}", (_blocks01, 2, "order1"))
+    _register(StageKey("sizing_upto", 1, _kind, "monolithic"), f"sizing_{_kind}_monolithic", (_blocks01, 4, None))
+    _register(StageKey("sizing_upto", 0, _kind, "named"), f"sizing0_{_kind}",
+              (("order0", f"char_{_kind}0"), 1, "order0"))
+    _register(StageKey("sizing_upto", 0, _kind, "monolithic"), f"sizing0_{_kind}_monolithic",
+              (("order0", f"char_{_kind}0"), 2, None))
     for _order, _stress in ((0, ("order0",)), (1, ("order0", "order1"))):
         for _short in ("down", "up"):
             # Integration only (no boundary conditions): one curve with the stresses it needs.
-            _LAYOUT[f"trace_{_kind}{_order}_{_short}"] = (_stress + (f"curve_{_kind}{_order}{_short}",), 1,
-                                                           _stress[-1])
+            _register(StageKey("trace", _order, _kind, _short), f"trace_{_kind}{_order}_{_short}",
+                      (_stress + (f"curve_{_kind}{_order}{_short}",), 1, _stress[-1]))
 
 # ---------------------------------------------------------------------------
 # The expansion to any order (hoppercas.model.expansion): generic layouts, one function of k
@@ -258,56 +328,114 @@ def _exp_stress_prefix(k):
     return tuple(_exp_name(b) for b in expansion.dependencies("stress", k))
 
 
+for _k in range(expansion.MAX_ORDER + 1):
+    _vel = tuple(_exp_name(b) for b in expansion.dependencies("velocity", _k))
+    if _k == 0:
+        _register(StageKey("velocity", 0), "velocity0", (_vel, 1, "order0"))
+    elif _k == 1:
+        # v⁰ and v¹ together (order 1 does not need v⁰)
+        _register(StageKey("velocity", 1), "velocity1", (_vel, 2, "order1"))
+    else:
+        _register(StageKey("stress", _k), f"order{_k}", (_exp_stress_prefix(_k), 1, f"velocity{_k - 1}"))
+        _register(StageKey("velocity", _k), f"velocity{_k}", (_vel, 1, f"order{_k}"))
+    for _kind in equations.CHARACTERISTIC_KINDS:
+        _register(StageKey("sizing_order", _k, _kind), f"sizing_order{_k}_{_kind}",
+                  (_exp_stress_prefix(_k) + (f"exp_char_{_kind}{_k}",), 1, f"order{_k}"))
+        _chars = tuple(f"exp_char_{_kind}{j}" for j in range(_k + 1))
+        _register(StageKey("sizing_upto", _k, _kind), f"sizing_upto{_k}_{_kind}",
+                  (_exp_stress_prefix(_k) + _chars, len(_chars), f"order{_k}"))
+
+#: Every stage's name, in the order of registration.
+STAGE_NAMES = tuple(_LAYOUT)
+#: The one stage catalogue: :class:`StageKey` → stage name, one entry per stage of :data:`STAGE_NAMES`
+#: (a bijection; read-only).
+CATALOGUE: Mapping[StageKey, str] = MappingProxyType(_NAME_OF)
+_KEY_OF = MappingProxyType({name: key for key, name in _NAME_OF.items()})
+
+
+def stage_name(kind: str, order: int, characteristics: str | None = None, variant: str = "") -> str:
+    """The name of the stage with key ``StageKey(kind, order, characteristics, variant)``.
+
+    Raises
+    ------
+    ValueError
+        No stage has that key (the message names the keys of that kind).
+    """
+    key = StageKey(kind, order, characteristics, variant)
+    try:
+        return CATALOGUE[key]
+    except (KeyError, TypeError):
+        if kind not in STAGE_KINDS:
+            raise ValueError(f"kind must be one of {STAGE_KINDS}, got {kind!r}") from None
+        known = ", ".join(f"({k.order}, {k.characteristics!r}, {k.variant!r})" for k in CATALOGUE if k.kind == kind)
+        raise ValueError(f"no {kind!r} stage of order {order!r}, characteristics {characteristics!r}, "
+                         f"variant {variant!r}; the {kind!r} stages have (order, characteristics, variant) "
+                         f"among {known}") from None
+
+
+def stage_key(name: str) -> StageKey:
+    """The :class:`StageKey` of the stage called ``name`` (one of :data:`STAGE_NAMES`)."""
+    try:
+        return _KEY_OF[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"stage must be one of {STAGE_NAMES}, got {name!r}") from None
+
+
+def _check_order(k) -> None:
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= expansion.MAX_ORDER:
+        raise ValueError(f"order must be an integer in [0, {expansion.MAX_ORDER}], got {k!r}")
+
+
+def _check_characteristics(kind) -> None:
+    if kind not in equations.CHARACTERISTIC_KINDS:
+        raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {kind!r}")
+
+
 def order_stage_name(kind: str, k: int) -> str:
     """Name of the order-k field stage: ``kind`` "stress" → "order{k}", "velocity" → "velocity{k}".
 
     (The velocities of order 0 and 1 together are "velocity1"; "velocity" is today's stage with
-    the same fields.)
+    the same fields, key ``StageKey("velocity", 1, None, "named")``.)
     """
     if kind not in ("stress", "velocity"):
         raise ValueError(f"kind must be 'stress' or 'velocity', got {kind!r}")
-    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= expansion.MAX_ORDER:
-        raise ValueError(f"order must be an integer in [0, {expansion.MAX_ORDER}], got {k!r}")
-    return f"order{k}" if kind == "stress" else f"velocity{k}"
+    _check_order(k)
+    return stage_name(kind, k)
 
 
 def sizing_order_stage_name(kind: str, k: int) -> str:
     """The characteristics of order k alone (r*_k free), the fields of order ≤ k known."""
-    order_stage_name("stress", k)
-    if kind not in equations.CHARACTERISTIC_KINDS:
-        raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {kind!r}")
-    return f"sizing_order{k}_{kind}"
+    _check_order(k)
+    _check_characteristics(kind)
+    return stage_name("sizing_order", k, kind)
 
 
 def sizing_upto_stage_name(kind: str, K: int) -> str:
     """The characteristics of orders 0..K with r*_0 … r*_K free, in one stage (one NLP); the
     fields are known from the chain up to "order{K}"."""
-    sizing_order_stage_name(kind, K)
-    return f"sizing_upto{K}_{kind}"
-
-
-for _k in range(expansion.MAX_ORDER + 1):
-    _vel = tuple(_exp_name(b) for b in expansion.dependencies("velocity", _k))
-    if _k == 0:
-        _LAYOUT["velocity0"] = (_vel, 1, "order0")
-    elif _k == 1:
-        _LAYOUT["velocity1"] = (_vel, 2, "order1")  # v⁰ and v¹ together (order 1 does not need v⁰)
-    else:
-        _LAYOUT[f"order{_k}"] = (_exp_stress_prefix(_k), 1, f"velocity{_k - 1}")
-        _LAYOUT[f"velocity{_k}"] = (_vel, 1, f"order{_k}")
-    for _kind in equations.CHARACTERISTIC_KINDS:
-        _LAYOUT[f"sizing_order{_k}_{_kind}"] = (_exp_stress_prefix(_k) + (f"exp_char_{_kind}{_k}",), 1, f"order{_k}")
-        _chars = tuple(f"exp_char_{_kind}{j}" for j in range(_k + 1))
-        _LAYOUT[f"sizing_upto{_k}_{_kind}"] = (_exp_stress_prefix(_k) + _chars, len(_chars), f"order{_k}")
-STAGE_NAMES = tuple(_LAYOUT)
+    _check_order(K)
+    _check_characteristics(kind)
+    return stage_name("sizing_upto", K, kind)
 
 
 def sizing_stage_name(kind: str, orders: int = 1, monolithic: bool = True) -> str:
-    """Name of the sizing stage for characteristics ``kind`` up to order ``orders`` (0 or 1)."""
-    if kind not in equations.CHARACTERISTIC_KINDS:
-        raise ValueError(f"characteristics must be one of {equations.CHARACTERISTIC_KINDS}, got {kind!r}")
-    base = f"sizing_{kind}" if orders == 1 else f"sizing0_{kind}"
-    return base + ("_monolithic" if monolithic else "")
+    """Name of the sizing stage for characteristics ``kind`` up to order ``orders`` (0 or 1), built
+    from the blocks of orders 0 and 1 by name: every block unknown (``monolithic``) or only the curves."""
+    _check_characteristics(kind)
+    if orders not in (0, 1) or isinstance(orders, bool):
+        raise ValueError(f"orders must be 0 or 1, got {orders!r}")
+    return stage_name("sizing_upto", orders, kind, "monolithic" if monolithic else "named")
+
+
+def trace_stage_name(kind: str, order: int, curve: str) -> str:
+    """The stage that traces one characteristic (``curve`` "down" or "up") of order 0 or 1 for
+    characteristics ``kind``, with the stresses it needs known."""
+    _check_characteristics(kind)
+    if order not in (0, 1) or isinstance(order, bool):
+        raise ValueError(f"order must be 0 or 1, got {order!r}")
+    if curve not in ("down", "up"):
+        raise ValueError(f"curve must be 'down' or 'up', got {curve!r}")
+    return stage_name("trace", order, kind, curve)
 
 
 def _build(name: str) -> Stage:
