@@ -16,7 +16,7 @@ import numpy as np
 from hoppercas.model import equations
 from hoppercas.model.equations import DELTA, MU_HOPPER, MU_INSERT
 from hoppercas.model.parameters import parameter_vector
-from hoppercas.model.stages import sizing_stage_name, stage
+from hoppercas.model.stages import sizing_stage_name, stage, trace_stage_name
 
 __all__ = ["python_function", "peer_rows", "scipy_shooting", "scipy_bvp"]
 
@@ -151,8 +151,8 @@ def scipy_shooting(m, h, rtol, callbacks="python"):
     out = {}
     ln_top = math.log(h.a / math.sin(h.theta_w_rad))
     for order in (0, 1):
-        down = _StageCallables(f"trace_stress{order}_down", p, callbacks)
-        up = _StageCallables(f"trace_stress{order}_up", p, callbacks)
+        down = _StageCallables(trace_stage_name("stress", order, "down"), p, callbacks)
+        up = _StageCallables(trace_stage_name("stress", order, "up"), p, callbacks)
         stress0 = xa[:2] if order == 0 else xa
         ln_wall = end(down, np.concatenate([stress0, [ln_top]]))[-1]
         f = lambda ln_r: end(up, np.concatenate([stress0, [ln_r]]))[-1] - ln_wall  # noqa: E731

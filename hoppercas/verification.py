@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from hoppercas.model import equations, geometry, named
+from hoppercas.model.stages import trace_stage_name
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution
 from hoppercas.tolerances import TOLERANCES
@@ -117,8 +118,7 @@ def _trace_piecewise(fields: FieldSolution, r0, family, order, kind):
     """
     from hoppercas.methods.integrate import call_integrator, chunk_integrator
 
-    short = "down" if family == "downstream" else "up"
-    name = f"trace_{kind}{order}_{short}"
+    name = trace_stage_name(kind, order, "down" if family == "downstream" else "up")
     names = ("sigma0", "psi0", "w", "z")[:4 if order == 1 else 2]
     stress = fields.states[[fields.state_names.index(n) for n in names]]
     theta_w = fields.hopper.theta_w_rad

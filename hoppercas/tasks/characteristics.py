@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from hoppercas.model import equations, named
+from hoppercas.model.stages import trace_stage_name
 from hoppercas.model.parameters import parameter_vector
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status, StatusResult
@@ -113,8 +114,7 @@ def trace_characteristic(solution: FieldSolution, r_start: float, family: str = 
     if not solution.has("psi0") or (order == 1 and not solution.has("w")):
         raise ValueError(f"an order-{order} characteristic needs the order-{order} stress fields; "
                          f"this solution has stages {solution.stages}")
-    short = "down" if family == "downstream" else "up"
-    stage_name = f"trace_{kind}{order}_{short}"
+    stage_name = trace_stage_name(kind, order, "down" if family == "downstream" else "up")
     n_stress = 4 if order == 1 else 2
     x_stress = solution.state([-solution.hopper.half_angle], solution.state_names[:n_stress])[:, 0]
     xa = np.concatenate([x_stress, [math.log(r_start)]])
