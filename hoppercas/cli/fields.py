@@ -138,4 +138,14 @@ def run_full(args) -> int:
         if result.exponents:
             print("growth of a small top perturbation (relative size ~ (r/r_c)^lambda): " + ", ".join(
                 f"{k} lambda = {v:.3g}" if v is not None else f"{k} undefined" for k, v in result.exponents.items()))
+        modes = result.mode_exponents
+        if modes is not None:
+            def pair(fine, coarse):
+                return "undefined" if fine is None else (f"{fine:.3g}" + ("" if coarse is None else
+                                                                           f" (N = {modes.N}: {coarse:.3g})"))
+            hi, lo = modes.windows[0]
+            print(f"homogeneous modes of the linearised march (size ~ (r/r_c)^lambda, r = {hi:g}..{lo:g} r_c, "
+                  f"N = {2 * modes.N}): leading growing lambda = {pair(modes.growth, modes.growth_coarse)}, "
+                  f"decaying lambda = {pair(modes.decay, modes.decay_coarse)}"
+                  + ("" if modes.success else f" ({modes.message})"))
     return exit_code(result)

@@ -1,5 +1,6 @@
 """The full stress field by a characteristic net: verifications that can fail (docs/fullfield.md)."""
 
+import functools
 import json
 import math
 
@@ -233,8 +234,9 @@ def test_cli_full_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0
     for key in ("status", "status_name", "answered_by", "attempts", "W_over_R", "W_over_R_net", "grid_error",
-                "spread_percent", "verdict", "by_top"):
+                "spread_percent", "verdict", "by_top", "exponents", "mode_exponents"):
         assert key in out
+    assert out["mode_exponents"] is None  # --no-exponents
     assert [t["top"] for t in out["by_top"]] == ["series1", "series2"]
     assert all(0 <= t["net_share"]["slip"] <= 1 for t in out["by_top"])
     assert main(["full", "--delta", "40", "--wall-friction", "23", "--half-angle", "35", "--rc", "1.5"]) == 2
@@ -255,6 +257,11 @@ def test_size_full_reports_exponents_verdict_and_no_solution():
     res = F.size_full(m, h, tops=(F.TopDatum("series", 2), F.TopDatum("series", 1)), N=8)
     assert res.order == "full" and res.success, res.message
     assert set(res.exponents) == {"smooth", "oscillating"} and all(np.isfinite(list(res.exponents.values())))
+    modes = res.mode_exponents  # on N = 8 and 16, K = 2 ψ modes and the σ level
+    assert modes.success, modes.message
+    assert (modes.N, modes.coarse.N, modes.fine.N, modes.fine.modes) == (8, 8, 16, 2)
+    assert modes.growth == modes.fine.growth[0] and len(modes.fine.eigen[0]) == 3
+    assert res.as_dict()["mode_exponents"]["growth"] == modes.growth
     assert res.spread_percent is not None and res.verdict
     assert res.R is not None and res.W == pytest.approx(2 * res.r_star * math.sin(h.theta_w_rad))
     ref = res.by_datum[0]
@@ -262,3 +269,117 @@ def test_size_full_reports_exponents_verdict_and_no_solution():
     assert ref.field.stress([ref.r_star["slip"]], [0.0]).shape == (4, 1)
     none = F.size_full(Material(30, wall_friction=30), Hopper(20), N=8)
     assert none.status is Status.NO_SOLUTION and none.W_over_R is None
+
+
+# -- the homogeneous modes of the linearised march (docs/fullfield.md §9) --------------------------------
+
+@functools.lru_cache(maxsize=None)
+def _mode_estimate(case):
+    m, h, rc = {"paper": (*PAPER, 0.7), "converging": (*CONVERGING, 0.9)}[case]
+    return F.estimate_modes(m, h, F.TopDatum("series", 2), "curvature", rc, 16)
+
+
+@pytest.mark.parametrize("case", ["paper", "converging"])
+def test_mode_exponents_converge_between_N_and_2N(case):
+    """The leading growing and decaying exponents (0.9 → 0.6 r_c) on N = 16 and 32 agree to 5 % (relative)."""
+    est = _mode_estimate(case)
+    assert est.success, est.message
+    assert est.fine.modes == est.coarse.modes == 6
+    for fine, coarse in ((est.growth, est.growth_coarse), (est.decay, est.decay_coarse)):
+        assert abs(fine - coarse) <= 0.05 * abs(fine), (fine, coarse)
+    assert est.grid_error["growth"] == pytest.approx(abs(est.growth - est.growth_coarse))
+
+
+#: The leading exponents on N = 32 as docs/fullfield.md §9 gives them (series-2 data, r_c 0.7 / 0.9 r_top).
+_DOCUMENTED_MODES = {"paper": (-2.30, 4.17), "converging": (-0.95, 2.60)}
+
+
+@pytest.mark.parametrize("case", ["paper", "converging"])
+def test_leading_mode_exponents_are_the_documented_ones(case):
+    """Going down a top perturbation grows (the leading λ < 0) at the rate the docs state; the least
+    growing of the measured modes decays (λ > 0)."""
+    est = _mode_estimate(case)
+    growth, decay = _DOCUMENTED_MODES[case]
+    assert est.growth == pytest.approx(growth, abs=0.03)
+    assert est.decay == pytest.approx(decay, abs=0.05)
+    assert est.growth < 0 < est.decay
+
+
+def _planar_mode_equation(m, h, steps=400):
+    """b(θ2; λ) of the linearised equations about the planar radial field (a → ∞, χ = 0) for a mode
+    δσ = r^(1+λ) a(θ), δψ = r^λ b(θ) from a(θ1) = 1, b(θ1) = 0 (RK4): its zeros are the modes' exponents
+    (δψ = 0 on both walls, where ψ is fixed)."""
+    import casadi as ca
+
+    p = parameter_vector(m, h)
+    series = solve_series(p, 0, 0.0, 0.87)
+    P = np.array([p[0], p[1], p[2], p[3], 0.0, 0.0])
+    rho, th = ca.SX.sym("rho"), ca.SX.sym("th")
+    u, ur, ut, Ps = ca.SX.sym("u", 2), ca.SX.sym("ur", 2), ca.SX.sym("ut", 2), ca.SX.sym("P", 6)
+    E = local.functions()["residual"](rho, th, u, ur, ut, Ps)
+    lin = ca.Function("planar_modes_lin", [rho, th, u, ur, ut, Ps],
+                      [E, ca.jacobian(E, u), ca.jacobian(E, ur), ca.jacobian(E, ut)])
+    thg = np.linspace(-p[3], p[3], 2 * steps + 1)
+    n = thg.size
+    s, q = in_plane(series.stress(np.ones(n), thg))
+    fn = lin.map(n)
+    u0, u0r = np.vstack([s, q]), np.vstack([s, np.zeros(n)])
+
+    def mats(u0t):
+        out = fn(np.zeros((1, n)), thg[None, :], u0, u0r, u0t, P)
+        return [np.asarray(out[0]).T] + [np.asarray(o).reshape(2, n, 2).transpose(1, 0, 2) for o in out[1:]]
+
+    E0, _, _, B = mats(np.zeros((2, n)))
+    u0t = -np.linalg.solve(B, E0[:, :, None])[:, :, 0].T
+    _, Eu, A, B = mats(u0t)
+    M0 = -np.linalg.solve(B, Eu + A @ np.diag([1.0, 0.0]))
+    M1 = -np.linalg.solve(B, A)
+
+    def b_end(lam):
+        y = np.array([1.0, 0.0], dtype=complex)
+        hs = 2 * (thg[1] - thg[0])
+        for k in range(0, n - 2, 2):
+            Ms = [M0[i] + lam * M1[i] for i in (k, k + 1, k + 2)]
+            k1 = Ms[0] @ y
+            k2 = Ms[1] @ (y + hs / 2 * k1)
+            k3 = Ms[1] @ (y + hs / 2 * k2)
+            k4 = Ms[2] @ (y + hs * k3)
+            y = y + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return y[1]
+
+    return b_end
+
+
+def test_planar_mode_exponents_are_the_linearised_equations_modes():
+    """The planar limit (a → ∞, χ = 0) about the exact radial field T = r T⁰ (δ 30°, μ 0.2, θW 20°): the net
+    is self-similar and the linearised equations have modes r^λ φ(θ), their λ the zeros of a shooting
+    function in θ.  The net's leading growing and decaying exponents (N = 16) are such zeros to 0.02, the
+    growing one complex (an oscillating mode pair), the decaying one real; the Eulerian change of ψ on the
+    walls (fixed there) is zero."""
+    from scipy.optimize import brentq
+
+    from hoppercas.tasks.fullfield.data import SeriesDatum
+    from hoppercas.tasks.fullfield.modes import mode_exponents, propagator
+
+    m, h = CONVERGING
+    p = parameter_vector(m, h)
+    P = np.array([p[0], p[1], p[2], p[3], 0.0, 0.0])
+    data = SeriesDatum(solve_series(p, 0, 0.0, 0.87), 0)
+    me = mode_exponents(data, P, 1.0, h.theta_w_rad, 16, windows=((0.9, 0.6),))
+    assert me.success, me.message
+    grow = min(me.eigen[0], key=lambda z: z.real)
+    decay = max(me.eigen[0], key=lambda z: z.real)
+    f = _planar_mode_equation(m, h)
+    z0, z1 = grow, grow + 1e-3
+    f0, f1 = f(z0), f(z1)
+    for _ in range(30):  # secant from the net's value to the nearest zero
+        z0, z1, f0 = z1, z1 - f1 * (z1 - z0) / (f1 - f0), f1
+        f1 = f(z1)
+        if abs(z1 - z0) < 1e-10:
+            break
+    assert abs(f1) < 1e-8 and abs(z1.imag) > 1 and abs(z1 - grow) < 0.02, (z1, grow)
+    real = brentq(lambda x: f(x).real, decay.real - 0.3, decay.real + 0.3, xtol=1e-10)
+    assert abs(decay.imag) < 1e-9 and abs(real - me.decay[0]) < 0.02, (real, me.decay)
+    _, _, X = propagator(data, P, 1.0, h.theta_w_rad, 16, r_stop=0.5)
+    walls = X[1:-1][:, [17, 33]]  # δψ at the insert and hopper nodes
+    assert np.max(np.abs(walls)) < 1e-8

@@ -2,8 +2,9 @@
 
 Each answer is computed on N and 2N intervals (grid estimate |W/R(2N) − W/R(N)| / 3, second order).
 Over the top data :func:`size_full` reports the spread of W/R, the growth exponents of small top
-perturbations and a verdict ("determined by the model to ±p %" or "depends on the flow above the
-insert").  docs/fullfield.md §5, §9.
+perturbations, the homogeneous modes' exponents of the linearised march on N and 2N
+(:mod:`~hoppercas.tasks.fullfield.modes`) and a verdict ("determined by the model to ±p %" or "depends on
+the flow above the insert").  docs/fullfield.md §5, §9.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from hoppercas.status import Attempt, Status, StatusResult
 from hoppercas.tasks.fullfield.data import DEFAULT_TOPS, DatumError, TopDatum
 from hoppercas.tasks.fullfield.field import DEFAULT_N, FullField, check_common, solve_full
 from hoppercas.tasks.fullfield.johanson import W_over_R_of, johanson
+from hoppercas.tasks.fullfield.modes import ModeExponentEstimate, estimate_modes
 
 __all__ = ["FullSizing", "FullSizingByDatum", "size_full", "size_one", "mode_exponent", "RC_LADDER",
            "VERDICT_PERCENT"]
@@ -114,6 +116,13 @@ class FullSizing(StatusResult):
         "smooth" / "oscillating" → λ of the size of a small top perturbation of ψ (1e-4 sin(m π s), m = 1
         and m = N/2), ∝ (r / r_c)^λ, fitted (:func:`mode_exponent`) on the 2N net below 0.7 r_c (λ < 0: it
         grows going down).
+    mode_exponents : ModeExponentEstimate or None
+        The homogeneous modes of the march linearised about the reference datum's net, on N and 2N
+        (:func:`~hoppercas.tasks.fullfield.modes.estimate_modes`): ``growth`` and ``decay``, the leading
+        growing (min Re λ) and decaying (max Re λ) exponents of perturbation size ∝ (r / r_c)^λ between
+        0.9 and 0.6 r_c on 2N, the same on N (``growth_coarse``, ``decay_coarse``), their differences
+        (``grid_error``), and every window's exponents on both nets (``fine``, ``coarse``).  None without
+        ``exponents`` or where the reference datum gave no W/R.
     answered_by : str
     attempts : tuple of Attempt
     solve_time_s : float
@@ -138,6 +147,7 @@ class FullSizing(StatusResult):
     spread_percent_series: float | None = None
     verdict: str = ""
     exponents: dict = field(default_factory=dict)
+    mode_exponents: ModeExponentEstimate | None = field(default=None, repr=False, compare=False)
     answered_by: str = "net"
     attempts: tuple = ()
     solve_time_s: float = math.nan
@@ -160,6 +170,7 @@ class FullSizing(StatusResult):
                 "W_over_R_net": self.W_over_R_net, "grid_error": self.grid_error,
                 "spread_percent": self.spread_percent, "spread_percent_series": self.spread_percent_series,
                 "verdict": self.verdict, "exponents": self.exponents,
+                "mode_exponents": None if self.mode_exponents is None else self.mode_exponents.as_dict(),
                 "by_top": [d.as_dict() for d in self.by_datum], "answered_by": self.answered_by,
                 "attempts": [a.as_dict() for a in self.attempts], "solve_time_s": self.solve_time_s}
 
@@ -232,7 +243,9 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
     N : int
         The coarse net (answers on 2N, grid estimate from N).
     exponents : bool
-        Also measure the growth of a smooth and an oscillating top perturbation (two more nets).
+        Also measure the growth of a smooth and an oscillating top perturbation (two more nets) and the
+        homogeneous modes' exponents on N and 2N (``mode_exponents``: 2(K + 1) + 1 more nets on each,
+        K = :func:`~hoppercas.tasks.fullfield.modes.mode_count` (N)).
     refine : bool
         False: the net of N intervals alone (no grid estimate; the fast sizing).
 
@@ -294,6 +307,9 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
             f1 = solve_full(material, hopper, top=TopDatum("perturbed", t_ref.order, 1e-4, mode), closure=closure,
                             r_c=r_c, N=2 * N, r_end=deep)
             lam[name] = mode_exponent(f0, f1) if f0.net is not None and f1.net is not None else None
+        modes = estimate_modes(material, hopper, ref.top, closure, r_c, N)
+    else:
+        modes = None
     status = ref.status
     message = ref.message if status is Status.OK else f"reference top datum {ref.top.name}: {ref.message}"
     if ladder and tried:
@@ -306,4 +322,4 @@ def size_full(material: Material, hopper: Hopper, *, tops=DEFAULT_TOPS, closure:
                       r_wall=ref.r_wall.get("slip"), W_over_R=ref.W_over_R.get("slip"),
                       W_over_R_net=ref.W_over_R.get("net"), grid_error=ref.grid_error.get("slip"),
                       spread_percent=spread, spread_percent_series=spread_series, verdict=verdict, exponents=lam,
-                      attempts=(attempt,), solve_time_s=dt, **base)
+                      mode_exponents=modes, attempts=(attempt,), solve_time_s=dt, **base)
