@@ -490,8 +490,10 @@ def steps_of(task, rung: Rung) -> tuple:
     return declared(rung.options) if callable(declared) else declared
 
 
-#: auto's RK4 rung: IPOPT's wall-time limit per stage, seconds.
-AUTO_RK4_WALL_S = 0.5
+#: auto's RK4 rung: IPOPT's iteration limit per stage (a work limit, the same on any machine), with a
+#: clear margin above the iterations of every stage of this rung that converged on the sizing designs of
+#: problems/ and the random designs (docs/performance.md, where the counts are).
+AUTO_RK4_ITERATIONS = 80
 #: auto's CVODES rung: IPOPT's iteration limit per stage (a work limit, the same on any machine).
 AUTO_CVODES_ITERATIONS = 30
 
@@ -505,12 +507,14 @@ def _default_ladders():
     # auto: the same graded IPOPT rungs, without the half-angle continuation (the reference answers
     # those designs), within AUTO_BUDGET_S, of which the reference keeps AUTO_RESERVE_S; the reference
     # finishes past it (one status per design: only it proves NO_SOLUTION).
-    # Its RK4 rung keeps a wall-time limit per stage: a failing RK4 solve hands on soon.  The CVODES
-    # rung has no wall-time limit but the budget's deadline (it is the rung that answers the Φ → δ
-    # designs), and a work limit instead: warm from the RK4 rung's iterate it answers within a few
-    # iterations where it answers at all, so AUTO_CVODES_ITERATIONS end a failing solve (a design
-    # without a solution) long before IPOPT's default limit (docs/ladder.md).
-    auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_wall_time_s=AUTO_RK4_WALL_S), continuation=True)
+    # Both IPOPT rungs have work limits, no wall-time limits (only the budget's deadline), so that
+    # which rung answers does not depend on the machine's load.  The RK4 rung's, AUTO_RK4_ITERATIONS,
+    # lets the solves that converge there finish and ends a failing one (a design without a solution,
+    # a monolithic NLP that will not converge) before IPOPT's default limit, so that it hands on
+    # sooner.  The CVODES rung answers the Φ → δ designs warm from the RK4 rung's iterate within a few
+    # iterations where it answers at all, so AUTO_CVODES_ITERATIONS end a failing solve long before
+    # IPOPT's default limit (docs/ladder.md).
+    auto_nlp = Rung("nlp", IpoptNLP(GRADED_TRANSCRIPTION, max_iter=AUTO_RK4_ITERATIONS), continuation=True)
     auto_cvodes = Rung("nlp", IpoptNLP(GRADED_CVODES_TRANSCRIPTION, max_iter=AUTO_CVODES_ITERATIONS))
     return {"auto": Ladder((fast, auto_nlp, auto_cvodes, shooting), budget_s=AUTO_BUDGET_S, reserve_s=AUTO_RESERVE_S,
                            past_budget=True),

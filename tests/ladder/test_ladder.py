@@ -386,3 +386,17 @@ def test_the_doc_lists_exactly_the_ladders_the_code_declares():
                    for l in ladders.values()) \
         + sum(len(ladder_for(m, fast_available=False).rungs) for m in ("auto", "nlp", "shooting"))
     assert len(rows) == declared
+
+
+def test_the_doc_s_auto_ladder_is_the_code_s():
+    """docs/ladder.md spells out ``auto`` in Python (its rungs' options and limits, its budget): that code
+    builds LADDERS["auto"] exactly, so the doc cannot keep a limit the code has dropped."""
+    import pathlib
+    import re
+
+    doc = (pathlib.Path(__file__).parents[2] / "docs" / "ladder.md").read_text()
+    block = next(b for b in re.findall(r"```python\n(.*?)```", doc, re.S) if "AUTO = Ladder(" in b)
+    namespace = {}
+    exec(block, namespace)
+    assert namespace["AUTO"] == LADDERS["auto"]
+    assert all(r.options.max_wall_time_s is None for r in LADDERS["auto"].rungs if r.method == "nlp")

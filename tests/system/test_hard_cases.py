@@ -5,8 +5,8 @@ Every method ends with the reference (hoppercas.ladder), so every one must give 
 status; only ``fast-only`` (the fast path alone, for throughput) may give up (NOT_CONVERGED,
 RECHECK_FAILED), and then it must say why.
 
-``auto`` runs without its time budget here (``budget_s=None``, and no IPOPT wall-time limit per stage:
-the methods' own iteration and step limits alone), so that no outcome depends on the machine's load.
+``auto`` runs without its time budget here (``budget_s=None``: the methods' own iteration and step
+limits alone), so that no outcome depends on the machine's load.
 """
 
 import dataclasses
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from hoppercas import Status, size_insert, solve
-from hoppercas.ladder import ANSWER_METHODS, LADDERS
+from hoppercas.ladder import ANSWER_METHODS, ladder_for
 from hoppercas.testing import family, reference, rel_error
 from hoppercas.verification import recheck_fields, recheck_sizing
 
@@ -43,15 +43,11 @@ def _expected(scenario, task):
 
 
 def _untimed(method, task):
-    """``method``, with ``auto`` as its ladder without a time budget and without its IPOPT rungs'
-    per-stage wall-time limit (their iteration limits alone), for fields without its fast rung."""
+    """``method``, with ``auto`` as its ladder without a time budget (its rungs' work limits alone), for
+    fields without its fast rung."""
     if method != "auto":
         return method
-    ladder = LADDERS["auto"]
-    rungs = ladder.rungs if task == "size" else tuple(r for r in ladder.rungs if r.method != "fast")
-    rungs = tuple(dataclasses.replace(r, options=dataclasses.replace(r.options, max_wall_time_s=None))
-                  if r.method == "nlp" else r for r in rungs)
-    return dataclasses.replace(ladder, rungs=rungs, budget_s=None)
+    return dataclasses.replace(ladder_for("auto", fast_available=task == "size"), budget_s=None)
 
 
 @pytest.mark.slow
