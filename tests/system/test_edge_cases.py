@@ -1,4 +1,4 @@
-"""The edge designs of issue 18 (problems/edge.toml): the default method answers wherever the shooting
+"""The edge designs (problems/edge.toml): the default method answers wherever the shooting
 reference does, with the same value (relative 1e-8), and gives the reference's status elsewhere."""
 
 import pytest
@@ -46,7 +46,7 @@ def test_the_phi_near_delta_designs_are_found():
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", PHI_NEAR_DELTA, ids=lambda s: s.name)
 def test_nlp_alone_agrees_with_shooting_near_phi_equal_delta(scenario):
-    """IPOPT by itself (graded nodes, no shooting warm start) gives shooting's status and values (issue 18)."""
+    """IPOPT by itself (graded nodes, no shooting warm start) gives shooting's status and values."""
     import numpy as np
 
     from hoppercas import Status, solve

@@ -2,7 +2,8 @@
 
 Each design must give, from every method of the ladder, an answer equal to shooting's within the
 relative tolerance, or the same physical status (a property of the equations); ``auto`` may never
-report "not converged" where the reference answers.  Every disagreement is printed with its
+report "not converged" where the reference answers.  Where the reference itself gives up (Newton
+stalled), an answer stands only if it passes the independent re-check.  Every disagreement is printed with its
 parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60, marked slow; the quick subset
 runs the first 6).
 """
@@ -10,12 +11,14 @@ runs the first 6).
 import functools
 import math
 import os
+import sys
 
 import numpy as np
 import pytest
 
 from hoppercas import Hopper, Material, Status, size_insert
 from hoppercas.testing import rel_error
+from hoppercas.verification import recheck_sizing
 
 N_DESIGNS = int(os.environ.get("HOPPERCAS_RANDOM_DESIGNS", "60"))
 RNG = np.random.default_rng(20261215)
@@ -38,14 +41,22 @@ def _compare(design, method):
     res = size_insert(m, h, method=method)
     where = f"delta={delta:.4f}, wall_friction={phi:.4f}, half_angle={theta_w:.4f}, method={method}"
     problems = []
-    if res.status is not ref.status:  # every method ends with the reference: no give-up allowed
+    # Where the reference gives up (NOT_CONVERGED: Newton stalled, not a property of the equations), an
+    # answer of the ladder's other rungs stands if it passes the independent re-check: whether a rung
+    # before the reference is reached within auto's budget may depend on the machine's speed.
+    reference_gave_up = ref.status is Status.NOT_CONVERGED and res.status is Status.OK
+    if reference_gave_up:
+        ok, worst, why = recheck_sizing(res)
+        if not ok:
+            problems.append(f"{where}: OK where shooting gave up ({ref.message[:120]}), and the re-check fails: {why}")
+    elif res.status is not ref.status:  # every method ends with the reference: no give-up allowed
         problems.append(f"{where}: status {res.status.name} ({res.message[:120]}) vs shooting "
                         f"{ref.status.name} ({ref.message[:120]})")
     for key in ("W_over_R_order0", "W_over_R_order1"):
         a, b = getattr(res, key), getattr(ref, key)
         if a is not None and b is not None and not rel_error(a, b) <= RTOL:
             problems.append(f"{where}: {key} {a!r} vs shooting {b!r} (relative {rel_error(a, b):.2g})")
-        if a is not None and b is None:
+        if a is not None and b is None and not reference_gave_up:
             problems.append(f"{where}: {key} = {a!r} where shooting has none ({ref.message[:120]})")
     return problems
 
@@ -98,6 +109,15 @@ def test_the_comparison_catches_a_wrong_answer(monkeypatch):
 
     monkeypatch.setattr(sizing.SizingSolver, "solve", gives_up)
     assert _compare((40.0, 23.0, 35.0), "auto")
+
+    # where the reference gives up, a wrong answer still fails (the re-check), a right one passes
+    design = (40.0, 23.0, 35.0)
+    gave_up = dataclasses.replace(_reference(design), status=Status.NOT_CONVERGED, r_star_order1=None)
+    monkeypatch.setattr(sys.modules[__name__], "_reference", lambda d: gave_up)
+    monkeypatch.setattr(sizing.SizingSolver, "solve", real)
+    assert not _compare(design, "auto")
+    monkeypatch.setattr(sizing.SizingSolver, "solve", off)
+    assert _compare(design, "auto")
 
 
 INVALID = [
