@@ -104,7 +104,10 @@ class IpoptNLP:
     def describe(self) -> str:
         tr = self.transcription
         graded = ", nodes graded to singular walls" if tr.grading else ""
-        return f"IPOPT on {tr.integrator} multiple shooting, N = {tr.N}, substeps = {tr.substeps}{graded}"
+        limits = "" if self.max_iter == IpoptNLP.max_iter else f", at most {self.max_iter} iterations per stage"
+        if self.max_wall_time_s is not None:
+            limits += f", at most {self.max_wall_time_s:g} s per stage"
+        return f"IPOPT on {tr.integrator} multiple shooting, N = {tr.N}, substeps = {tr.substeps}{graded}{limits}"
 
 
 @dataclass(frozen=True)
