@@ -5,6 +5,7 @@ docs/img/fullfield_bench.png (time against error); run from the root:
 
     python examples/fullfield_bench.py            # about 15 s
     python examples/fullfield_bench.py out.png    # the figure to out.png, the table printed, docs untouched
+    python examples/fullfield_bench.py out.png 3  # the same with 3 calls per row (a check that it runs)
 
 The process is pinned to one core.  Every time is CPU time (``time.process_time``) of one call, over
 ``REPEATS`` calls after a warm-up call (compiled Functions loaded, caches of other parameters warm); the
@@ -39,8 +40,10 @@ def fresh(material, k):
     return Material(material.delta, mu=float(material.mu) + k * 1e-6)
 
 
-def timed(fn, repeats=REPEATS):
-    """(median, worst) CPU seconds of ``fn(k)``, k = 1 … repeats, after ``fn(0)``; fn's last value."""
+def timed(fn, repeats=None):
+    """(median, worst) CPU seconds of ``fn(k)``, k = 1 … repeats (default REPEATS), after ``fn(0)``; fn's
+    last value."""
+    repeats = REPEATS if repeats is None else min(repeats, REPEATS)
     fn(0)
     times = []
     for k in range(1, repeats + 1):
@@ -85,6 +88,9 @@ def figure(points, path):
 
 
 def main():
+    global REPEATS
+    if len(sys.argv) > 2:
+        REPEATS = int(sys.argv[2])
     try:
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
         pinned = "one core"

@@ -24,8 +24,9 @@ def test_every_example_is_covered():
 
 
 #: Arguments after the output path: the expansion study to order 2 (its default, 4, is the docs' table;
-#: order 2 runs the same code on fewer stages).
-ARGS = {"expansion_study.py": ["2"]}
+#: order 2 runs the same code on fewer stages); the full-field benchmark with 3 calls per row (its default
+#: is for the docs' timings, the check here is that it runs).
+ARGS = {"expansion_study.py": ["2"], "fullfield_bench.py": ["3"]}
 #: Scripts run in a process of their own: the benchmark pins its process to one core.
 OWN_PROCESS = {"fullfield_bench.py"}
 

@@ -41,7 +41,8 @@ def test_the_trail_is_the_same_in_a_fresh_process_and_a_warm_one():
     the same design takes the same path first in a fresh process and after other designs."""
     design = [19.48, 18.98, 37.27]
     first = _trails([design])[0]
-    warm = _trails([[40, 23, 35], [5, 2, 30], design])[-1]
+    # after a design the fast path answers and one an IPOPT rung answers (its NLPs built)
+    warm = _trails([[40, 23, 35], [30, 29.5, 30], design])[-1]
     assert first == warm
     assert [a[0] for a in first][:2] == ["fast", "nlp"] and first[-1][2] == int(Status.OK)
 

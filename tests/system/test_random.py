@@ -4,8 +4,8 @@ Each design must give, from every method of the ladder, an answer equal to shoot
 relative tolerance, or the same physical status (a property of the equations); ``auto`` may never
 report "not converged" where the reference answers.  Where the reference itself gives up (Newton
 stalled), an answer stands only if it passes the independent re-check.  Every disagreement is printed with its
-parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60, marked slow; the quick subset
-runs the first 6).
+parameters.  ``HOPPERCAS_RANDOM_DESIGNS`` sets the count (default 60: the quick subset runs the first 6,
+the full suite the rest too, marked slow).
 """
 
 import functools
@@ -68,20 +68,23 @@ def _check(designs):
     assert not problems, "\n".join(problems)
 
 
-#: The designs in chunks of this many, one test each (so that parallel workers share them).
+#: The quick subset's designs: the first QUICK (the full suite runs the rest in the chunks below).
+QUICK = 6
+#: The other designs in chunks of this many, one test each (so that parallel workers share them).
 CHUNK = 10
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("start", range(0, N_DESIGNS, CHUNK))
+@pytest.mark.parametrize("start", range(QUICK, N_DESIGNS, CHUNK))
 def test_random_designs_agree_with_shooting(start):
-    """All the designs (60 by default, in chunks), every method: the full suite's randomised check."""
+    """The designs after the quick subset's (60 in all by default, in chunks), every method: the full
+    suite's randomised check."""
     _check(DESIGNS[start:start + CHUNK])
 
 
 def test_a_handful_of_random_designs_agree_with_shooting():
     """The quick subset's share of the randomised check."""
-    _check(DESIGNS[:6])
+    _check(DESIGNS[:QUICK])
 
 
 def test_the_comparison_catches_a_wrong_answer(monkeypatch):

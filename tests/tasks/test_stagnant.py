@@ -37,9 +37,10 @@ def test_stagnant_zone_exactly_when_psi_w_exceeds_45():
 
 def _critical_friction(delta, steps=8):
     """The wall friction angle (deg) where a stagnant zone appears, by bisection of the solver's own
-    verdict over [δ/2, δ − 1°] (to (δ/2) / 2^steps; the verdict is monotone in Φ: Fig. 4.4)."""
+    verdict over [δ/2, δ − 1°] (to (δ/2) / 2^steps; the verdict is monotone in Φ: Fig. 4.4), by the default
+    method (its answers are re-checked; the reference's agreement is tested below)."""
     def has(phi):
-        return stagnant_zone(Material(delta, wall_friction=phi), HOPPER, method="shooting").has_stagnant_zone
+        return stagnant_zone(Material(delta, wall_friction=phi), HOPPER).has_stagnant_zone
 
     lo, hi = 0.5 * delta, delta - 1.0
     assert not has(lo) and has(hi)
