@@ -182,14 +182,14 @@ def test_hard_designs_are_seeded_and_hold_the_near_delta_ones():
 
 
 def test_hard_distribution_rows_targets_and_report_on_three_designs():
-    """Three designs (a typical one, a failing one, one 0.5 deg from Phi = delta, which a rung after the
+    """Three designs (a typical one, one without a solution (Phi = delta), one 0.5 deg from it, which a rung after the
     fast path answers): the rows, the summary, the targets and the list of designs the fast path did not
     answer (no time is asserted)."""
     from hoppercas.bench_hard import (format_hard, hard_distribution, hard_markdown, hard_targets, not_fast_rows,
                                       summarize)
     from hoppercas.model.parameters import Hopper, Material
 
-    designs = [("typical", Material(40, mu=0.2), Hopper(30)), ("none", Material(5, wall_friction=2), Hopper(30)),
+    designs = [("typical", Material(40, mu=0.2), Hopper(30)), ("none", Material(30, wall_friction=30), Hopper(30)),
                ("near", Material(30, wall_friction=29.5), Hopper(30))]
     d = hard_distribution(designs, repeats=1)
     by = {r["name"]: r for r in d["rows"]}
