@@ -2,7 +2,6 @@
 
 import csv
 import json
-from concurrent.futures import Executor, Future
 import math
 import os
 import sys
@@ -16,6 +15,8 @@ from hoppercas.tasks import atlas as atlas_mod
 from hoppercas.tasks import points as points_mod
 from hoppercas.tasks.sizing import size_insert
 from hoppercas.tasks.atlas import INVALID_INPUT, MissingDependency, atlas, failures, write_atlas
+
+from executors import InlineExecutor
 
 xr = pytest.importorskip("xarray")  # the [atlas] extra is part of [test]: present in CI
 
@@ -308,21 +309,9 @@ def test_cli_atlas_with_plots(tmp_path, capsys):
 # Parallel: process pool and a real dask LocalCluster
 # ---------------------------------------------------------------------------
 
-class _InlineExecutor(Executor):
-    """Runs each submitted call at once; keeps the calls (what would travel to a worker)."""
-
-    def __init__(self):
-        self.calls = []
-
-    def submit(self, fn, *args, **kwargs):
-        self.calls.append(args)
-        fut = Future()
-        fut.set_result(fn(*args, **kwargs))
-        return fut
-
 
 def test_any_executor_gets_plain_parameters_only(size_atlas):
-    ex = _InlineExecutor()
+    ex = InlineExecutor()
     ds = atlas("size", GRID, method="fast", executor=ex, workers=2)
     _same(ds, size_atlas)
     assert len(ex.calls) == 6  # one line per chunk here (3 points a line, 6 lines, 2 workers)

@@ -1,7 +1,6 @@
 """Batch sizing (size_many, ``hoppercas size --from``): one row per design, bad rows on their own, nothing lost."""
 
 import csv
-from concurrent.futures import Executor, Future
 
 import pytest
 
@@ -10,23 +9,14 @@ from hoppercas.cli import main
 from hoppercas.tasks import batch
 from hoppercas.tasks.batch import size_many
 
+from executors import InlineExecutor
+
 DESIGNS = [{"name": "paper", "delta": 40.0, "wall_friction": 23.0, "half_angle": 35.0},
            {"name": "too much friction", "delta": 40.0, "wall_friction": 50.0, "half_angle": 35.0},
            {"name": "text", "delta": "forty", "wall_friction": 23.0, "half_angle": 35.0},
            {"name": "no half angle", "delta": 40.0, "wall_friction": 23.0},
            {"name": "tiny", "delta": 40.0, "wall_friction": 23.0, "half_angle": 1e-9},
            {"name": "wide", "delta": 40.0, "mu": 0.2, "half_angle": 30.0, "a": 2.0}]
-
-
-class _InlineExecutor(Executor):
-    def __init__(self):
-        self.calls = 0
-
-    def submit(self, fn, *args, **kwargs):
-        self.calls += 1
-        fut = Future()
-        fut.set_result(fn(*args, **kwargs))
-        return fut
 
 
 @pytest.fixture(scope="module")
@@ -49,9 +39,9 @@ def test_one_row_per_design_with_its_status(sized):
 
 
 def test_executor_gives_the_same_rows(sized):
-    ex = _InlineExecutor()
+    ex = InlineExecutor()
     again = size_many(DESIGNS, method="fast", executor=ex, chunk_size=4)
-    assert ex.calls == 2
+    assert len(ex.calls) == 2
     assert [r.status for r in again.rows] == [r.status for r in sized.rows]
     assert again.rows[0].outputs["W_over_R_order1"] == pytest.approx(sized.rows[0].outputs["W_over_R_order1"],
                                                                      rel=1e-12)

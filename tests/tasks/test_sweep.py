@@ -2,7 +2,7 @@
 
 import csv
 import json
-from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -12,6 +12,8 @@ from hoppercas import Hopper, Material
 from hoppercas.cli import main
 from hoppercas.tasks.sizing import size_insert
 from hoppercas.tasks.sweep import sweep
+
+from executors import InlineExecutor
 
 BASE = {"delta": 40.0, "half_angle": 35.0}
 MUS = np.linspace(0.0, 0.35, 8)
@@ -89,29 +91,16 @@ def test_cli_sweep(tmp_path, capsys):
     assert "--half-angle is required" in capsys.readouterr().err
 
 
-class _InlineExecutor(Executor):
-    """Runs each submitted call at once, recording how many chunks it was given."""
-
-    def __init__(self):
-        self.calls = 0
-
-    def submit(self, fn, *args, **kwargs):
-        self.calls += 1
-        fut = Future()
-        fut.set_result(fn(*args, **kwargs))
-        return fut
-
-
 def test_chunk_count_is_explicit(size_sweep):
-    ex = _InlineExecutor()
+    ex = InlineExecutor()
     res = sweep("size", "mu", MUS, BASE, executor=ex, workers=3)
-    assert ex.calls == 3  # chunks from workers=, never from a private attribute of the executor
+    assert len(ex.calls) == 3  # chunks from workers=, never from a private attribute of the executor
     np.testing.assert_allclose(res.column("W_over_R_order1"), size_sweep.column("W_over_R_order1"), rtol=1e-9)
-    ex = _InlineExecutor()
+    ex = InlineExecutor()
     sweep("size", "mu", MUS, BASE, executor=ex, chunk_size=2)
-    assert ex.calls == 4
+    assert len(ex.calls) == 4
     with pytest.raises(ValueError, match="give workers="):
-        sweep("size", "mu", MUS, BASE, executor=_InlineExecutor())
+        sweep("size", "mu", MUS, BASE, executor=InlineExecutor())
 
 
 def test_progress_is_tqdm_on_stderr(capsys):
