@@ -57,7 +57,7 @@ from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.model.parameters import Hopper
 from hoppercas.status import Attempt, Status
 
-__all__ = ["Step", "StepOutcome", "Rung", "Ladder", "LADDERS", "TASK_STEPS", "SIZING_NLP_STEPS", "steps_of", "shooting_steps", "MASSFLOW_LADDERS", "EXPANSION_LADDERS", "design_start_ladder", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
+__all__ = ["Step", "StepOutcome", "Rung", "Ladder", "LADDERS", "TASK_STEPS", "SIZING_NLP_STEPS", "steps_of", "shooting_steps", "field_shooting_steps", "at_noise_floor", "MASSFLOW_LADDERS", "EXPANSION_LADDERS", "design_start_ladder", "METHODS", "ANSWER_METHODS", "FAST_METHODS", "AUTO_BUDGET_S",
            "AUTO_RESERVE_S", "LADDER_BUDGET",
            "FRICTION_SCHEDULE", "HALF_ANGLE_FROM", "ladder_for"]
 
@@ -458,13 +458,14 @@ SIZING_NLP_STEPS = (Step("monolithic", "one NLP of both orders"),
                     Step("seeded", "order 1 re-solved from order 0"))
 
 
-def shooting_steps(options: Shooting) -> tuple:
-    """The reference's steps for insert sizing: near a singular wall at ``RTOL_TIGHTEST`` at once; else at
-    the rung's tolerance, then, where Newton on r* stalls at CVODES' noise floor (steep fields near
-    Φ = δ), tightened tenfold down to ``RTOL_TIGHTEST`` (twice from the default), rather than the check
-    loosened."""
-    steps, rtol = [Step("rtol")], options.rtol
-    if rtol > 1.5 * RTOL_TIGHTEST:
+def shooting_steps(options: Shooting, singular_wall: bool = True) -> tuple:
+    """The reference's steps: near a singular wall at ``RTOL_TIGHTEST`` at once (``singular_wall``, insert
+    sizing); else at the rung's tolerance, then, where CVODES' noise exceeds the boundary tolerance
+    (Newton on r* stalls at the noise floor, or the fields' re-check fails: steep fields near Φ = δ
+    and the existence limits, where ψ⁰(θ2) is extremely sensitive to σ⁰(θ1)), tightened tenfold
+    down to ``RTOL_TIGHTEST`` (twice from the default), rather than the check loosened."""
+    steps, rtol = [Step("rtol", "at the rung's tolerance")], options.rtol
+    if singular_wall and rtol > 1.5 * RTOL_TIGHTEST:
         # Near a singular wall (Φ → δ, D_w < NEAR_SINGULAR_D) CVODES at the default tolerance leaves the
         # order-1 curves about 1e-8 apart (the independent re-check sees it), at 1e-14 well within: there
         # the reference starts at its tightest tolerance (a step that applies to those designs alone).
@@ -472,14 +473,28 @@ def shooting_steps(options: Shooting) -> tuple:
                              replace(options, rtol=RTOL_TIGHTEST)))
     while rtol > 1.5 * RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
         rtol /= 10
-        steps.append(Step("tightened", "tightened: Newton stalled at the integrator's noise floor",
+        steps.append(Step("tightened", "tightened: CVODES' noise above the boundary tolerance",
                           replace(options, rtol=rtol)))
     return tuple(steps)
 
 
+def field_shooting_steps(options: Shooting) -> tuple:
+    """The reference's steps for the fields (and the expansion's orders): :func:`shooting_steps` without
+    the singular-wall step."""
+    return shooting_steps(options, singular_wall=False)
+
+
+def at_noise_floor(result) -> bool:
+    """Whether the reference's ``result`` met CVODES' noise floor (its re-check failed, or Newton did not
+    converge): the next of :func:`shooting_steps`, tighter, applies after it."""
+    return result.status is Status.RECHECK_FAILED or (result.status is Status.NOT_CONVERGED
+                                                      and "Newton did not converge" in result.message)
+
+
 #: The steps each task declares for a method's rungs (a tuple, or a function of the rung's options);
 #: a rung's own ``steps`` override them; a method without an entry is one try.
-TASK_STEPS = {"size": {"nlp": SIZING_NLP_STEPS, "shooting": shooting_steps}}
+TASK_STEPS = {"size": {"nlp": SIZING_NLP_STEPS, "shooting": shooting_steps},
+              "fields": {"shooting": field_shooting_steps}, "expansion": {"shooting": field_shooting_steps}}
 
 
 def steps_of(task, rung: Rung) -> tuple:
@@ -598,6 +613,13 @@ def ladder_for(method, *, fast_available: bool = True) -> Ladder:
     return LADDERS[method]
 
 
+def _step_text(step) -> str:
+    """A step in the table: what it solves, and its own tolerance where it has one."""
+    text = step.what or step.name
+    rtol = getattr(step.options, "rtol", None)
+    return text if rtol is None else f"{text} (rtol = {rtol:g})"
+
+
 def ladder_tables() -> str:
     """The ladders every task climbs, as the Markdown table of docs/ladder.md ("The ladders"), generated
     from :data:`LADDERS`, :data:`MASSFLOW_LADDERS` and :data:`TASK_STEPS` (a test keeps the doc equal to it)."""
@@ -617,9 +639,7 @@ def ladder_tables() -> str:
                 budget = f"{ladder.budget_s:g} s, {ladder.reserve_s:g} s kept for the reference"
                 budget += ", which may finish past it" if ladder.past_budget else ""
             for i, rung in enumerate(ladder.rungs):
-                steps = " → ".join(step.what or step.name for step in steps_of(task, rung)) or "one try"
-                if rung.method == "shooting" and task == "size":
-                    steps = "rtol as set → tenfold tighter, to RTOL_TIGHTEST, where Newton stalls"
+                steps = " → ".join(_step_text(step) for step in steps_of(task, rung)) or "one try"
                 cont = ("wall friction" if rung.continuation else "") + (
                     f", then the half-angle from {rung.half_angle_from:g}°" if rung.half_angle_from is not None else "")
                 lines.append(f"| {title if i == 0 else ''} | {f'`{name}`' if i == 0 else ''} | {i + 1} | "

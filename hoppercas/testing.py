@@ -96,7 +96,8 @@ def reference(scenario: Scenario, task: str = "velocity"):
     ``"size_velocity"`` (a sizing result by the shooting method at its tightest tolerance).
     """
     from hoppercas.ladder import Ladder, Rung
-    from hoppercas.methods.shooting import RTOL_TIGHTEST, Shooting, solve_shooting
+    from hoppercas.methods.shooting import RTOL_TIGHTEST, Shooting
+    from hoppercas.tasks.fields import field_task
     from hoppercas.tasks.sizing import size_insert
 
     key = (scenario.name, task)
@@ -109,7 +110,7 @@ def reference(scenario: Scenario, task: str = "velocity"):
             tightest = Ladder((Rung("shooting", Shooting(rtol=RTOL_TIGHTEST)),))
             _REFERENCES[key] = size_insert(material, hopper, characteristics=kind, method=tightest)
         else:
-            _REFERENCES[key] = solve_shooting(material, hopper, task)
+            _REFERENCES[key] = field_task(task, method="shooting").solve(material, hopper)
     return _REFERENCES[key]
 
 

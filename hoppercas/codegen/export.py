@@ -161,6 +161,7 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     ----------
     kind : {"stress", "velocity"}
     steps : int, optional
+        RK6 steps of the first grid (default: the fast path's for ``order``, ``default_steps(order)``).
     rtol, atol : float, optional
     order : int
         K, 1 … :data:`EXPORT_ORDERS`; named :func:`sizing_function_name`.
@@ -177,7 +178,7 @@ def fast_sizing_function(kind: str = "stress", steps: int | None = None, rtol: f
     W/R (<= rtol where status is 0, with atol/|W/R| added).
     """
     _validate_export_order(order)
-    steps = _fast.DEFAULT_STEPS if steps is None else steps
+    steps = _fast.default_steps(order) if steps is None else steps
     rtol = _fast.DEFAULT_RTOL if rtol is None else rtol
     atol = _fast.DEFAULT_ATOL if atol is None else atol
     p = ca.MX.sym("p", len(equations.PARAMETER_NAMES))
@@ -424,7 +425,7 @@ def _readme(what, order: int = 1) -> str:
 
             | code | name | meaning | what to do in C |
             |---|---|---|---|
-            """).format(name=name, signature=signature, order=order, steps=_fast.DEFAULT_STEPS) + statuses
+            """).format(name=name, signature=signature, order=order, steps=_fast.default_steps(order)) + statuses
             + textwrap.dedent("""
 
             `detail` is the fast path's finer reason (`hoppercas.codegen.export.Detail`, `enum hoppercas_detail`),

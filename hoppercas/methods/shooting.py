@@ -234,7 +234,10 @@ def newton_stage(name, known, p, rtol=DEFAULT_RTOL, nodes=DEFAULT_NODES, guess=N
 
 def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *,
                    rtol: float = DEFAULT_RTOL, nodes: int = DEFAULT_NODES, check: bool = False) -> FieldSolution:
-    """Solve the staged system by shooting from the insert wall.
+    """Solve the staged system by shooting from the insert wall, once, at ``rtol``.
+
+    Where CVODES' noise exceeds the boundary tolerance the re-check fails (``RECHECK_FAILED``); the
+    tasks' ladders then try again tighter (:func:`hoppercas.ladder.shooting_steps`).
 
     Parameters
     ----------
@@ -265,11 +268,10 @@ def solve_shooting(material: Material, hopper: Hopper, task: str = "velocity", *
 
     t_start = time.perf_counter()
     try:
+        # One try at rtol: where CVODES' noise exceeds the BC tolerance (near the existence limits
+        # ψ⁰(θ2) is extremely sensitive to σ⁰(θ1)) the re-check fails, and the ladder's steps try
+        # again tighter (hoppercas.ladder.shooting_steps), each recorded as an attempt.
         result = _solve(material, hopper, task, rtol, nodes)
-        # Near the existence limits ψ⁰(θ2) is extremely sensitive to σ⁰(θ1) and CVODES' noise can
-        # exceed the BC tolerance: tighten the integration (twice at most) rather than loosen the check.
-        while result.status is Status.RECHECK_FAILED and result.diagnostics["rtol"] > 1.5 * RTOL_TIGHTEST:
-            result = _solve(material, hopper, task, result.diagnostics["rtol"] / 10, nodes)
     except OutOfTime as exc:
         result = assemble_fields(material, hopper, [], None, parameter_vector(material, hopper),
                                  (Status.NOT_CONVERGED, f"out of time: {exc}"), {"rtol": rtol, "nodes": nodes})

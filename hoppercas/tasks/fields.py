@@ -12,7 +12,7 @@ import threading
 import time
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import ladder_for
+from hoppercas.ladder import at_noise_floor, ladder_for
 from hoppercas.methods.ipopt import TASKS, FieldSolver
 from hoppercas.methods.shooting import solve_shooting
 from hoppercas.model.parameters import Hopper, Material, require_problem
@@ -39,9 +39,12 @@ class FieldTask:
         self._solvers = {}
         self._lock = threading.Lock()
 
-    def _solve_rung(self, rung, material, hopper, guess):
-        if rung.method == "shooting":
-            return solve_shooting(material, hopper, self.task, rtol=rung.options.rtol, nodes=rung.options.nodes)
+    def _solve_rung(self, rung, material, hopper, guess, step=None, so_far=None):
+        if rung.method == "shooting":  # by its steps (hoppercas.ladder.field_shooting_steps)
+            if so_far is not None and not at_noise_floor(so_far):
+                return None  # a tighter step applies only where the one before met CVODES' noise floor
+            options = rung.options if step is None else step.options_of(rung)
+            return solve_shooting(material, hopper, self.task, rtol=options.rtol, nodes=options.nodes)
         if rung.options not in self._solvers:
             self._solvers[rung.options] = FieldSolver(self.task, rung.options)
         return self._solvers[rung.options].solve(material, hopper,
@@ -58,7 +61,7 @@ class FieldTask:
 
         t0 = time.perf_counter()
         with self._lock:
-            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess, finish=timing)
+            result = self.ladder.climb(self._solve_rung, material, hopper, initial_guess, finish=timing, task="fields")
         if check and not result.success:
             raise SolverError(f"fields ({self.task}): {result.message}", result)
         return result

@@ -31,7 +31,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import EXPANSION_LADDERS, LADDER_BUDGET, Ladder, StepOutcome, ladder_for
+from hoppercas.ladder import EXPANSION_LADDERS, LADDER_BUDGET, Ladder, StepOutcome, at_noise_floor, ladder_for
 from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastOutcome, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
@@ -560,9 +560,9 @@ def _fields_or_none(guess):
 
 def _size_shooting(material, hopper, kind, options: shooting.Shooting, so_far=None):
     """One step of the reference (:func:`hoppercas.ladder.shooting_steps`): at the rung's tolerance, or
-    tightened where the step before stalled (Newton at CVODES' noise floor); None where it did not."""
-    if so_far is not None and not (so_far.status is Status.NOT_CONVERGED
-                                   and "Newton did not converge" in so_far.message):
+    tightened where the step before met CVODES' noise floor (:func:`~hoppercas.ladder.at_noise_floor`);
+    None where it did not."""
+    if so_far is not None and not at_noise_floor(so_far):
         return None
     try:
         return _size_shooting_at(material, hopper, kind, options.rtol)
@@ -803,11 +803,14 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
         t0 = time.perf_counter()
         ladder = EXPANSION_LADDERS[method if isinstance(method, str) else "shooting"]
 
-        def by_order(rung, material, hopper, guess):
+        def by_order(rung, material, hopper, guess, step=None, so_far=None):
+            options = rung.options if step is None else step.options_of(rung)
             if rung.method == "nlp":
                 return size_by_order(material, hopper, order, characteristics, method="nlp",
-                                     transcription=rung.options.transcription)
-            return size_by_order(material, hopper, order, characteristics, method="shooting", rtol=rung.options.rtol)
+                                     transcription=options.transcription)
+            if so_far is not None and not at_noise_floor(so_far):
+                return None  # a tighter step of the reference applies only at CVODES' noise floor
+            return size_by_order(material, hopper, order, characteristics, method="shooting", rtol=options.rtol)
 
         expansion = ladder.climb(by_order, material, hopper, task="expansion")
         expansion = replace(expansion, diagnostics={**expansion.diagnostics, "solve_time_s": time.perf_counter() - t0})

@@ -348,7 +348,8 @@ def test_a_continuation_runs_every_step_at_each_of_its_steps_as_one_attempt():
 
 def test_the_tasks_declare_their_steps():
     """Insert sizing: the IPOPT rungs take SIZING_NLP_STEPS, the reference its tolerance, then tightened
-    tenfold to RTOL_TIGHTEST; fields take none; a rung's own steps override them."""
+    tenfold to RTOL_TIGHTEST; the fields' and the expansion's reference the same without the singular-wall
+    step, their IPOPT rungs none; a rung's own steps override them."""
     from hoppercas.methods.shooting import DEFAULT_RTOL, RTOL_TIGHTEST
 
     nlp, ref = LADDERS["auto"].rungs[1], LADDERS["auto"].rungs[-1]
@@ -362,7 +363,12 @@ def test_the_tasks_declare_their_steps():
     assert rtols[-1] == pytest.approx(RTOL_TIGHTEST)
     assert [s.options.rtol for s in shooting_steps(Shooting(rtol=1e-13))[2:]] == pytest.approx([1e-14])
     assert [s.name for s in shooting_steps(Shooting(rtol=RTOL_TIGHTEST))] == ["rtol"]
-    assert steps_of("fields", nlp) == () and steps_of(None, ref) == () and set(TASK_STEPS) == {"size", "massflow"}
+    assert steps_of("fields", nlp) == () and steps_of(None, ref) == ()
+    assert set(TASK_STEPS) == {"size", "massflow", "fields", "expansion"}
+    # the fields and the expansion's orders: the rung's tolerance, then tightened (no singular-wall step)
+    for task in ("fields", "expansion"):
+        assert [s.name for s in steps_of(task, ref)] == ["rtol", "tightened", "tightened"], task
+        assert [s.options_of(ref).rtol for s in steps_of(task, ref)] == pytest.approx(rtols[1:]), task
     own = Rung("nlp", IpoptNLP(), steps=(Step("staged"),))
     assert steps_of("size", own) == (Step("staged"),)
     with pytest.raises(ValueError, match="steps"):

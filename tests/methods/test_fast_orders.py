@@ -72,14 +72,30 @@ def test_every_order_against_the_reference(fast_k, references):
 
 
 def test_orders_0_to_k_minus_1_are_the_same_numbers_at_every_order():
+    # on one first grid (the default steps grow with the order: the next test)
     p = parameter_vector(Material(40, mu=0.2), Hopper(30))
-    outs = {k: FastSizing("stress", order=k).solve(p) for k in (1, 2, 3, K)}
+    settings = F.FixedStepShooting(steps=F.DEFAULT_STEPS)
+    outs = {k: FastSizing("stress", settings, order=k).solve(p) for k in (1, 2, 3, K)}
     for k, out in outs.items():
         assert out.status_by_order == (F.OK,) * (k + 1), (k, out.reason_by_order)
         below = outs[1] if k == 1 else outs[k - 1] if k - 1 in outs else outs[2]
         n = min(below.order, k) + 1
         assert np.array_equal(out.W_over_R[:n], below.W_over_R[:n]), k
         assert np.array_equal(out.nodes, outs[1].nodes) and np.array_equal(out.grid, outs[1].grid)
+
+
+def test_the_default_first_grid_grows_with_the_order_and_the_orders_below_agree_within_their_estimates():
+    p = parameter_vector(Material(40, mu=0.2), Hopper(30))
+    one = FastSizing("stress").solve(p)
+    for k in (2, 3, K):
+        fast = FastSizing("stress", order=k)
+        assert fast.steps == F.default_steps(k) == F.STEPS_BY_ORDER[k] and fast.settings.steps is None
+        out = fast.solve(p)
+        assert out.status_by_order == (F.OK,) * (k + 1) and out.steps == fast.steps, (k, out.reason_by_order)
+        gap = np.abs(out.W_over_R[:2] - one.W_over_R[:2])
+        assert np.all(gap <= out.estimates[:2] + one.estimates[:2]) and np.all(gap <= 1e-8 * np.abs(one.W_over_R[:2])), k
+    assert [F.default_steps(k) for k in F.ORDERS] == sorted(F.default_steps(k) for k in F.ORDERS)
+    assert F.default_steps(1) == F.default_steps(2) == F.DEFAULT_STEPS
 
 
 def test_velocity_singular_at_order_2_is_singular_above():

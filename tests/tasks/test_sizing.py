@@ -246,7 +246,7 @@ def test_the_reference_tightens_its_tolerance_as_declared_steps(monkeypatch):
     res = size_insert(Material(41, mu=0.2), Hopper(33), method="shooting")
     assert rtols == pytest.approx([1e-12, 1e-13, 1e-14]) and res.status is Status.NOT_CONVERGED
     assert [a.settings for a in res.attempts][1:] == [
-        f"CVODES shooting, rtol = {r:g}, tightened: Newton stalled at the integrator's noise floor" for r in (1e-13, 1e-14)]
+        f"CVODES shooting, rtol = {r:g}, tightened: CVODES' noise above the boundary tolerance" for r in (1e-13, 1e-14)]
     rtols.clear()
     monkeypatch.setattr(shooting, "solve_shooting", lambda m, h, task, rtol: rtols.append(rtol) or SimpleNamespace(
         success=False, status=Status.NOT_CONVERGED, message="the stresses failed"))

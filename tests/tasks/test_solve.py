@@ -197,3 +197,31 @@ def test_bad_arguments():
         solver.solve(Material(30, mu=0.1), Hopper(40), initial_guess=np.zeros(3))
     with pytest.raises(ValueError, match="method must be"):
         solve(Material(30, mu=0.1), Hopper(40), method="ipopt")
+
+
+def test_the_fields_reference_tightens_its_tolerance_as_recorded_steps(monkeypatch):
+    """One shooting solve is one try; where its re-check fails at CVODES' noise floor the ladder runs
+    the next step, tenfold tighter, and records each (no retry inside the solve); any other failure
+    ends the rung."""
+    from hoppercas.methods.shooting import DEFAULT_RTOL, assemble_fields
+    from hoppercas.model.parameters import parameter_vector
+    from hoppercas.tasks import fields
+
+    rtols, statuses = [], []
+
+    def scripted(material, hopper, task, rtol, nodes):
+        rtols.append(rtol)
+        status = statuses[min(len(rtols), len(statuses)) - 1]
+        return assemble_fields(material, hopper, [], None, parameter_vector(material, hopper),
+                               (status, f"scripted {status.name}"), {"rtol": rtol, "nodes": nodes})
+
+    monkeypatch.setattr(fields, "solve_shooting", scripted)
+    statuses[:] = [Status.RECHECK_FAILED, Status.RECHECK_FAILED, Status.NO_SOLUTION]
+    res = fields.FieldTask("order1", method="shooting").solve(Material(41, mu=0.2), Hopper(33))
+    assert rtols == pytest.approx([DEFAULT_RTOL, DEFAULT_RTOL / 10, DEFAULT_RTOL / 100])
+    assert res.status is Status.NO_SOLUTION and [a.status for a in res.attempts] == statuses
+    assert all("tightened" in a.settings for a in res.attempts[1:])
+    rtols.clear()
+    statuses[:] = [Status.NO_SOLUTION]
+    res = fields.FieldTask("order1", method="shooting").solve(Material(41, mu=0.2), Hopper(33))
+    assert rtols == [DEFAULT_RTOL] and len(res.attempts) == 1

@@ -63,7 +63,7 @@ from hoppercas.methods.fast.path import fast_path_function, order_prefix
 from hoppercas.methods.fast.scheme import ESTIMATE_DIVISOR, ORDER, STAGES, TABLEAU_A, TABLEAU_B, TABLEAU_C
 from hoppercas.methods.fast.settings import (CONTINUATION, CURVE_KEYS, DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_STEPS,
                                              MAX_FAST_ORDER, MAX_ITERATIONS, ORDERS, REGRADES, RESIDUAL_TOLERANCE,
-                                             STEP_TOLERANCE, FixedStepShooting)
+                                             STEP_TOLERANCE, STEPS_BY_ORDER, FixedStepShooting, default_steps)
 from hoppercas.methods.fast.solver import FastSizing
 from hoppercas.methods.fast.unknowns import default_guess
 
@@ -71,7 +71,7 @@ __all__ = ["FastSizing", "FixedStepShooting", "FastOutcome", "OrderOutcome", "Or
            "AS_STATUS", "ORDERS", "MAX_FAST_ORDER", "attempt_function_order", "order_prefix", "status_name",
            "fast_sizing_function", "FastSizingFunction", "higher_orders", "default_guess", "CURVE_KEYS",
            "STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "CONTINUATION", "REGRADES", "DEFAULT_STEPS",
-           "DEFAULT_RTOL", "DEFAULT_ATOL", "uniform_grid", "attempt_function", "attempt_function_order2",
+           "STEPS_BY_ORDER", "default_steps", "DEFAULT_RTOL", "DEFAULT_ATOL", "uniform_grid", "attempt_function", "attempt_function_order2",
            "fast_path_function", "FIELD_EXPORTS", "OK", "NOT_CONVERGED", "BREAKDOWN", "NO_INSERT", "ESTIMATE",
            "NON_FINITE", "VELOCITY_SINGULAR", "DECLINED", "near_singular_code", "TABLEAU_A", "TABLEAU_B", "TABLEAU_C", "ORDER", "STAGES",
            "ESTIMATE_DIVISOR"]

@@ -165,10 +165,11 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     (nodes and RK stages, fine and coarse) are used instead of being solved again (the same numbers:
     the same RK6 solution on the same grid), so only the order-k velocity, stress and curve blocks
     are solved.  With ``export`` the column ends with :data:`FIELD_EXPORTS` (the order-(k + 1)
-    attempt reuses them).  The status (:data:`FAST_STATUS`) is checked in this order: the
-    inherited fields (the blocks of order k − 1) not finite or not converged; |ψ⁰| ≥ 45° at a node or RK
-    stage of the fine solve (VELOCITY_SINGULAR: the velocity equations are singular there, and with
-    them every stress of order >= 2); the downstream curve (from the top, independent of r*_k) not
+    attempt reuses them).  The status (:data:`FAST_STATUS`) is checked in this order: |ψ⁰| ≥ 45° at a
+    node or RK stage of the fine solve, with the order-0 stresses finite and converged
+    (VELOCITY_SINGULAR: the velocity equations are singular there, and with them every stress of
+    order >= 2); the inherited fields (the blocks of order k − 1) not finite or not converged; |ψ⁰| ≥ 45°
+    (where order 0 did not converge); the downstream curve (from the top, independent of r*_k) not
     admissible at a node or RK stage (BREAKDOWN); anything else not finite; a boundary residual
     above :data:`RESIDUAL_TOLERANCE`; an order-k curve not admissible at a node or RK stage;
     r*_k ≤ 0 or W/R_k ≤ 0; the estimate above ``rtol·|W/R_k| + atol``.
@@ -261,7 +262,14 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
     residual = ca.fmax(ca.mmax(ca.fabs(res_fine)), ca.mmax(ca.fabs(res_coarse)))
     bound = tol[0] * ca.fabs(ratio_fine) + tol[1]
     worst = ca.fmax(estimate, curve_estimate)
-    status = ca.if_else(ca.logic_not(inherited_finite), NON_FINITE,
+    # |ψ⁰| ≥ 45° is a fact of the order-0 stresses alone: where they are finite and converged it is the
+    # verdict, whatever the velocity blocks inherited (solved through the singularity) came to.
+    n_0 = len(shooting_unknowns(chain[0]))
+    order0_ok = ca.logic_and(all_finite(nodes[psi, :], all_stages[psi, :]),
+                             ca.fmax(ca.mmax(ca.fabs(res_fine[:n_0])), ca.mmax(ca.fabs(res_coarse[:n_0])))
+                             <= RESIDUAL_TOLERANCE)
+    status = ca.if_else(ca.logic_and(order0_ok, ca.logic_not(max_abs_psi0 < math.pi / 4)), VELOCITY_SINGULAR,
+             ca.if_else(ca.logic_not(inherited_finite), NON_FINITE,
              ca.if_else(ca.logic_not(inherited_residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
              ca.if_else(ca.logic_not(max_abs_psi0 < math.pi / 4), VELOCITY_SINGULAR,
              ca.if_else(downstream_margin <= ADMISSIBLE_MARGIN, BREAKDOWN,
@@ -269,7 +277,7 @@ def attempt_function_order(kind: str, k: int, steps: int, reuse: bool = False, e
              ca.if_else(ca.logic_not(residual <= RESIDUAL_TOLERANCE), NOT_CONVERGED,
              ca.if_else(ca.logic_not(ca.mmin(min_margin) > ADMISSIBLE_MARGIN), BREAKDOWN,
              ca.if_else(ca.logic_not(ca.fmin(r_fine, ratio_fine) > 0), NO_INSERT,
-             ca.if_else(ca.logic_not(worst - bound <= 0), ESTIMATE, OK)))))))))
+             ca.if_else(ca.logic_not(worst - bound <= 0), ESTIMATE, OK))))))))))
     outputs = {"status": status, "u_fine": u_fine, "u_coarse": u_coarse, "r_star_fine": r_fine,
                "r_star_coarse": r_coarse, "residual_fine": res_fine, "residual_coarse": res_coarse,
                "iterations": ca.vertcat(it_fine, it_coarse), "grid": grid.T, "nodes": nodes, "rates": rates,

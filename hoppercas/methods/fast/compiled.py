@@ -10,7 +10,7 @@ import numpy as np
 
 from hoppercas.model.stages import N_PARAMETERS, sizing_stage_name, stage, stages_for
 from hoppercas.methods.fast.codes import NON_FINITE
-from hoppercas.methods.fast.settings import DEFAULT_ATOL, DEFAULT_RTOL, DEFAULT_STEPS, ORDERS, validate_order, validate_steps
+from hoppercas.methods.fast.settings import DEFAULT_ATOL, DEFAULT_RTOL, ORDERS, default_steps, validate_order, validate_steps
 from hoppercas.methods.fast.unknowns import stage_chain, chain_unknown_names, default_guess
 from hoppercas.methods.fast.path import fast_path_orders, fast_path_function, order_prefix
 
@@ -186,14 +186,15 @@ def higher_orders(kind: str, order: int) -> dict:
 _CACHE: dict = {}
 
 
-def fast_sizing_function(kind: str = "stress", steps: int = DEFAULT_STEPS, compiled="auto",
+def fast_sizing_function(kind: str = "stress", steps: int | None = None, compiled="auto",
                          order: int = 1) -> FastSizingFunction:
-    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps, orders 0..``order`` (1 …
-    :data:`MAX_FAST_ORDER`), built once per setting."""
+    """The fast path for ``kind`` characteristics on ``steps`` RK6 steps (None: :func:`default_steps` of
+    ``order``), orders 0..``order`` (1 … :data:`MAX_FAST_ORDER`), built once per setting."""
+    validate_order(order)
+    steps = default_steps(order) if steps is None else steps
     validate_steps(steps)
     if compiled not in (True, False, "auto"):
         raise ValueError(f"compiled must be one of (True, False, 'auto'), got {compiled!r}")
-    validate_order(order)
     sizing_stage_name(kind)
     key = (kind, steps, compiled, order)
     if key in _CACHE:

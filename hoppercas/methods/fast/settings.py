@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from hoppercas.tolerances import ATOL, TOLERANCES
 
-__all__ = ["STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "MAX_FAST_ORDER", "ORDERS", "MAX_STEP", "CONTINUATION", "SIGMA0_CANDIDATES", "HOMOTOPY_STEPS", "REGRADES", "DEFAULT_STEPS", "DEFAULT_RTOL", "CURVE_KEYS", "FixedStepShooting", "REFINE_STEP", "REGRADE_FLOOR", "DEFAULT_ATOL", "SAFEGUARD_ORDER0"]
+__all__ = ["STEP_TOLERANCE", "RESIDUAL_TOLERANCE", "MAX_ITERATIONS", "MAX_FAST_ORDER", "ORDERS", "MAX_STEP", "CONTINUATION", "SIGMA0_CANDIDATES", "HOMOTOPY_STEPS", "REGRADES", "DEFAULT_STEPS", "STEPS_BY_ORDER", "default_steps", "DEFAULT_RTOL", "CURVE_KEYS", "FixedStepShooting", "REFINE_STEP", "REGRADE_FLOOR", "DEFAULT_ATOL", "SAFEGUARD_ORDER0"]
 
 
 #: A block stops iterating after a Newton step of max-norm at most this (relative to max(1, |u|)):
@@ -70,7 +70,23 @@ SAFEGUARD_ORDER0 = False
 REGRADES = 1
 
 
+#: Steps of the first grid at orders 0 and 1 (``FastSizing(order=1)``).
 DEFAULT_STEPS = 48
+
+
+#: Steps of the first grid by the highest order sized, where the settings leave them open
+#: (``FixedStepShooting(steps=None)``, the default).  An order-k estimate is larger than order 1's on
+#: the same grid, and a regrade at order k solves the chain of orders 0 … k again, so a first grid
+#: that already serves the highest order asked for is cheaper than one refined after it; a finer one
+#: costs every call, a warm one too, in proportion to its steps.  The counts chosen between, and the
+#: cost of order K against order 1 they give, are measured in docs/performance.md.
+STEPS_BY_ORDER = {1: DEFAULT_STEPS, 2: DEFAULT_STEPS, 3: 50, **{k: 56 for k in range(4, MAX_FAST_ORDER + 1)}}
+
+
+def default_steps(order: int) -> int:
+    """The first grid's steps of a fast sizing of orders 0 … ``order`` (:data:`STEPS_BY_ORDER`)."""
+    validate_order(order)
+    return STEPS_BY_ORDER[order]
 
 
 #: The acceptance of an answer: estimates <= DEFAULT_RTOL |W/R| + DEFAULT_ATOL (``TOLERANCES["fast_estimate"]``
@@ -88,8 +104,9 @@ class FixedStepShooting:
 
     Parameters
     ----------
-    steps : int
-        RK6 steps of every attempt (even, >= 8); the error estimates solve again on ``steps // 2``.
+    steps : int or None
+        RK6 steps of the first attempt (even, >= 8); the error estimates solve again on ``steps // 2``.
+        None (the default): by the highest order sized, :data:`STEPS_BY_ORDER`.
     rtol, atol : float
         An answer is accepted where both error estimates of each order are at most
         ``rtol * |W/R| + atol`` (relative: W/R can be as small as 1e-5).
@@ -100,14 +117,15 @@ class FixedStepShooting:
         Compile to C (True: required; "auto": if a compiler is found).
     """
 
-    steps: int = DEFAULT_STEPS
+    steps: int | None = None
     rtol: float = DEFAULT_RTOL
     atol: float = DEFAULT_ATOL
     tolerance: float | None = None
     compiled: object = "auto"
 
     def __post_init__(self):
-        validate_steps(self.steps)
+        if self.steps is not None:
+            validate_steps(self.steps)
         for name in ("rtol", "atol", "tolerance"):
             value = getattr(self, name)
             if value is None and name == "tolerance":
@@ -122,7 +140,13 @@ class FixedStepShooting:
     def describe(self) -> str:
         tol = (f"absolute tolerance {self.tolerance:g}" if self.tolerance is not None
                else f"rtol {self.rtol:g} (relative)")
-        return f"fixed-step RK6 shooting on {self.steps} graded steps, refined inside; estimate {tol}"
+        steps = (f"{self.steps} graded steps" if self.steps is not None else
+                 f"{STEPS_BY_ORDER[2]} graded steps ({STEPS_BY_ORDER[3]} at order 3, {STEPS_BY_ORDER[4]} above)")
+        return f"fixed-step RK6 shooting on {steps}, refined inside; estimate {tol}"
+
+    def steps_at(self, order: int) -> int:
+        """The first grid's steps of a sizing of orders 0 … ``order``: ``steps``, else :func:`default_steps`."""
+        return default_steps(order) if self.steps is None else self.steps
 
     @property
     def tolerances(self) -> tuple:

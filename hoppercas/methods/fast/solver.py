@@ -36,7 +36,8 @@ class FastSizing:
     kind : {"stress", "velocity"}
         The characteristics.
     settings : FixedStepShooting, optional
-        Steps, tolerances, compilation (default: ``FixedStepShooting()``, 48 steps, rtol and atol
+        Steps, tolerances, compilation (default: ``FixedStepShooting()``: the first grid's steps by the order,
+        :data:`~hoppercas.methods.fast.settings.STEPS_BY_ORDER`, rtol and atol
         ``TOLERANCES["fast_estimate"]`` and ``ATOL`` of hoppercas/tolerances.py).
     order : int
         The highest order of the expansion sized, 1 … :data:`MAX_FAST_ORDER`: 1 (orders 0 and 1,
@@ -63,7 +64,7 @@ class FastSizing:
             raise ValueError(f"settings must be a FixedStepShooting or None, got {type(settings).__name__}")
         validate_order(order)
         self.kind, self.settings, self.order = kind, settings, order
-        self.function = fast_sizing_function(kind, settings.steps, settings.compiled, order)
+        self.function = fast_sizing_function(kind, settings.steps_at(order), settings.compiled, order)
         self.state_names = (self.function.state_names if self.function.state_names is not None
                             else stage(self.function.stage_names[-1]).states)
         self._keys = {k: order_keys(k) for k in self.function.higher}
@@ -74,7 +75,7 @@ class FastSizing:
 
     @property
     def steps(self) -> int:
-        return self.settings.steps
+        return self.function.steps
 
     def solve(self, p, guess=None) -> FastOutcome:
         """Size the insert for the parameter vector ``p`` (5,), from ``guess``.
