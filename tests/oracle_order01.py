@@ -7,7 +7,7 @@ Units ρ = g = 1, angles in radians, ``p = (delta, mu_insert, mu_hopper, theta_w
 
 import casadi as ca
 
-from hoppercas.model.equations import (A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THETA_W, solve_affine,
+from hoppercas.model.equations import (A_SCALE, DELTA, solve_affine,
                                        total_derivative, unpack_parameters, wall_traction)
 from hoppercas.model.expansion import equation_terms
 
@@ -175,7 +175,7 @@ def full_equation_terms(r, theta, x0, x1, xv, p, with_order1=True, phiphi_factor
 def functions() -> dict:
     """The oracle's equations as CasADi Functions, named and shaped as the library's
     (:func:`hoppercas.model.named.functions`)."""
-    theta, r, lnr = ca.SX.sym("theta"), ca.SX.sym("r"), ca.SX.sym("ln_r")
+    theta, r = ca.SX.sym("theta"), ca.SX.sym("r")
     p = ca.SX.sym("p", 5)
     x0, x1, xv = ca.SX.sym("x0", 2), ca.SX.sym("x1", 2), ca.SX.sym("xv", 4)
     x0b, x1b = ca.SX.sym("x0b", 2), ca.SX.sym("x1b", 2)
