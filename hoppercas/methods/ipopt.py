@@ -25,7 +25,7 @@ from hoppercas.methods.integrate import IntegrationFailure, interval_defects
 from hoppercas.methods.transcription import MultipleShooting, Transcription
 from hoppercas.model import equations, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
-from hoppercas.model.stages import STAGE_NAMES, initial_guess as stage_initial_guess, stage, stages_for
+from hoppercas.model.stages import STAGE_NAMES, initial_guess as stage_initial_guess, stage, stage_key, stages_for
 from hoppercas.results import FieldSolution, velocity_singularity
 from hoppercas.status import Status
 from hoppercas.tolerances import TOLERANCES
@@ -305,7 +305,7 @@ class FieldSolver:
         failure, solved, good, last_iterate = None, [], None, None
         for name in self.chain:
             tr = self._built[name][0]
-            if name.startswith("velocity"):  # also "velocity{k}" of the expansion to any order
+            if stage_key(name).kind == "velocity":  # also "velocity{k}" of the expansion to any order
                 failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_at(p))
                 if failure is not None:
                     break

@@ -40,7 +40,7 @@ from hoppercas.model.equations import A_SCALE, DELTA, MU_HOPPER, MU_INSERT, THET
 
 __all__ = ["Stage", "stage", "STAGE_NAMES", "stages_for", "sizing_stage_name", "initial_guess", "r_top",
            "order_stage_name", "sizing_order_stage_name", "sizing_upto_stage_name", "trace_stage_name",
-           "StageKey", "CATALOGUE", "STAGE_KINDS", "STAGE_VARIANTS", "stage_name", "stage_key"]
+           "StageKey", "CATALOGUE", "STAGE_KINDS", "CURVE_KINDS", "is_curves_stage", "STAGE_VARIANTS", "stage_name", "stage_key"]
 
 N_PARAMETERS = len(equations.PARAMETER_NAMES)
 
@@ -246,6 +246,8 @@ def _characteristic_block(fn, kind, order, zero2):
 #: * "sizing_upto": the characteristics of orders 0 … k in one stage, r*_0 … r*_k free;
 #: * "trace": one characteristic of order k, integration only (no boundary conditions).
 STAGE_KINDS = ("stress", "velocity", "sizing_order", "sizing_upto", "trace")
+#: The kinds whose stages carry characteristic curves (the unknowns r*), as against the fields' stages.
+CURVE_KINDS = ("sizing_order", "sizing_upto")
 
 #: Which of several stages with one (kind, order, characteristics) (the ``variant`` of a :class:`StageKey`):
 #:
@@ -379,6 +381,12 @@ def stage_key(name: str) -> StageKey:
         return _KEY_OF[name]
     except (KeyError, TypeError):
         raise ValueError(f"stage must be one of {STAGE_NAMES}, got {name!r}") from None
+
+
+def is_curves_stage(name: str) -> bool:
+    """True for a stage of :data:`CURVE_KINDS` (its last block the characteristic curves), False for a
+    stage of the fields (stress, velocity) or a trace."""
+    return stage_key(name).kind in CURVE_KINDS
 
 
 def _check_order(k) -> None:

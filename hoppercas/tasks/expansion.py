@@ -32,7 +32,7 @@ import numpy as np
 from hoppercas.model import equations, expansion, geometry
 from hoppercas.model.parameters import Hopper, Material, parameter_vector, require_problem
 from hoppercas.model.stages import (order_stage_name, sizing_order_stage_name, sizing_upto_stage_name, stage,
-                                    stages_for)
+                                    stage_key, stages_for)
 from hoppercas.ladder import EXPANSION_TRANSCRIPTION
 from hoppercas.methods.transcription import MultipleShooting
 from hoppercas.results import FieldSolution, OrderSizing, velocity_singularity
@@ -219,7 +219,7 @@ def _shoot_chain(material, hopper, target, rtol=None, nodes=None):
     p = parameter_vector(material, hopper)
     states, solved, failure = base.states, list(base.stages), None
     for name in chain[len(solved):]:
-        if name.startswith("velocity"):
+        if stage_key(name).kind == "velocity":
             failure = velocity_singularity(states[1], np.degrees(base.theta))
             if failure is not None:
                 break

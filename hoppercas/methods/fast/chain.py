@@ -6,7 +6,7 @@ import functools
 
 import casadi as ca
 
-from hoppercas.model.stages import N_PARAMETERS, stage
+from hoppercas.model.stages import N_PARAMETERS, is_curves_stage, stage
 from hoppercas.methods.fast.scheme import STAGES
 from hoppercas.methods.fast.columns import stack_rows
 from hoppercas.methods.fast.unknowns import stage_chain, iteration_limit, is_linear, shooting_unknowns
@@ -23,7 +23,7 @@ def _solver_of(name: str, steps: int, max_iterations: int, margins: bool = False
     half-step solution, :data:`REFINE_STEP`)."""
     if is_linear(name):
         return homogeneous_block_solver(name, steps) if is_homogeneous(name) else affine_block_solver(name, steps)
-    if name.startswith("sizing"):
+    if is_curves_stage(name):
         return curves_block_solver(name, steps, max_iterations, margins, refine)
     return block_solver(name, steps, max_iterations)
 

@@ -6,7 +6,7 @@ import functools
 
 import casadi as ca
 
-from hoppercas.model.stages import N_PARAMETERS, stage
+from hoppercas.model.stages import N_PARAMETERS, is_curves_stage, stage, stage_key
 from hoppercas.methods.fast.scheme import STAGES, TABLEAU_A, TABLEAU_B, TABLEAU_C
 from hoppercas.methods.fast.columns import stack_rows
 from hoppercas.methods.fast.unknowns import bc_functions, parametrisation
@@ -19,7 +19,8 @@ def _rearrangeable(name: str) -> bool:
     """True for the blocks above order 1 (never in an order-0/1 solve): their generated code may be
     rearranged to the last bit (:func:`_shared_reciprocals`); the order-0/1 blocks' may not, so that
     orders 0 and 1 are the same numbers from every Function."""
-    return name not in ("order0", "order1") and not name.startswith("sizing")
+    key = stage_key(name)
+    return not is_curves_stage(name) and not (key.kind == "stress" and key.order <= 1)
 
 
 def _shared_reciprocals(fn: ca.Function) -> ca.Function:

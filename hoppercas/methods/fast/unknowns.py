@@ -8,7 +8,8 @@ import casadi as ca
 
 from hoppercas.model import geometry
 from hoppercas.model.equations import A_SCALE, THETA_W
-from hoppercas.model.stages import N_PARAMETERS, sizing_order_stage_name, sizing_stage_name, stage, stages_for
+from hoppercas.model.stages import (N_PARAMETERS, is_curves_stage, sizing_order_stage_name, sizing_stage_name, stage,
+                                     stage_key, stages_for)
 from hoppercas.methods.fast.settings import MAX_ITERATIONS
 
 __all__ = ["shooting_unknowns", "is_linear", "default_guess"]
@@ -60,15 +61,14 @@ def is_linear(name: str) -> bool:
     x = ca.SX.sym("x", st.n_states)
     f = st.rhs(ca.SX.sym("s"), x, ca.SX.sym("p", N_PARAMETERS))[st.unknown.start:]
     own = x[st.unknown.start:]
-    return not name.startswith("sizing") and not ca.depends_on(ca.jacobian(f, own), own)
+    return not is_curves_stage(name) and not ca.depends_on(ca.jacobian(f, own), own)
 
 
 def _block_key(name):
     """The role of a nonlinear stage in MAX_ITERATIONS: "order0", "sizing" (the order-0/1 curves) or
     "sizing_order" (the curves of one order k >= 2, either kind)."""
-    if name.startswith("sizing_order"):
-        return "sizing_order"
-    return "sizing" if name.startswith("sizing") else name
+    kind = stage_key(name).kind
+    return {"sizing_order": "sizing_order", "sizing_upto": "sizing"}.get(kind, name)
 
 
 def iteration_limit(name: str, limits: str) -> int:
