@@ -542,7 +542,7 @@ BRANCH_END_SIGMA = 1e-7
 #: The branch end must match θ_c to this (relative) at BRANCH_END_SIGMA (it does, well within):
 #: ``TOLERANCES["massflow_branch_end"]``.
 BRANCH_END_RTOL = TOLERANCES["massflow_branch_end"]
-#: Height (radians) of a fold above θ_c that the scan cannot resolve (its RK4 noise, ~4e-5 measured).
+#: Height (radians) of a fold above θ_c that the scan cannot resolve (above its RK4 noise; docs/massflow.md §6).
 SCAN_RESOLUTION = 1e-4
 
 
