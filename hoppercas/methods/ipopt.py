@@ -305,7 +305,10 @@ class FieldSolver:
         failure, solved, good, last_iterate = None, [], None, None
         for name in self.chain:
             tr = self._built[name][0]
-            if stage_key(name).kind == "velocity":  # also "velocity{k}" of the expansion to any order
+            key = stage_key(name)
+            # the velocities after the stresses they need (also "velocity{k}" of the expansion to any
+            # order), not the monolithic stage that solves both at once
+            if key.kind == "velocity" and key.variant != "monolithic":
                 failure = velocity_singularity(good[0][1], -hopper.half_angle + 2 * hopper.half_angle * tr.s_at(p))
                 if failure is not None:
                     break

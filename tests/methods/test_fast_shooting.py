@@ -125,14 +125,15 @@ def test_hard_case_is_answered_after_refinement(fast):
     assert np.min(np.diff(out.grid)) < 0.5 / 48  # graded
 
 
-def test_homotopy_reaches_psi_w_45():
-    """delta 30, mu 0.5 (psi_w = 45 deg), theta_W 40: the cold Newton fails; the homotopy in friction
-    inside the compiled call reaches the design."""
+def test_psi_w_45_is_answered_from_the_boundary_value_guess():
+    """delta 30, mu 0.5 (psi_w = 45 deg), theta_W 40: the plain order-0 Newton integrates into the stress
+    singularity from the boundary-value guess (it needed the homotopy in friction); the safeguarded one
+    (settings.SAFEGUARD_ORDER0) answers in the first attempts, W/R as the reference's."""
     fast = FastSizing("stress")
     material, hopper = Material(30, mu=0.5), Hopper(40)
     out = fast.solve(parameter_vector(material, hopper))
     ref = size_insert(material, hopper, method="shooting")
-    assert out.status == 0 and out.homotopy, out.reason
+    assert out.status == 0 and not out.homotopy, out.reason
     assert out.W_over_R[1] == pytest.approx(ref.W_over_R_order1, rel=1e-8)
 
 

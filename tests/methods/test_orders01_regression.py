@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from hoppercas import Status
 from hoppercas import testing as problems
 from hoppercas.methods.fast import AS_STATUS, FastSizing
 from hoppercas.model.parameters import parameter_vector
@@ -30,18 +31,33 @@ def test_every_sizing_scenario_is_recorded():
     assert len(SCENARIOS) == len(BEFORE) >= 50
 
 
+#: The fast path's declines (it gave up: the ladder hands on), as against an answer or a physical verdict.
+DECLINES = (Status.NOT_CONVERGED, Status.RECHECK_FAILED)
+#: Designs the recorded fast path declined and the safeguarded order-0 Newton answers (settings.SAFEGUARD_ORDER0):
+#: checked against the recorded shooting reference instead.
+NOW_ANSWERED = ("edge_d44.28_phi33.53_tw51.92",)
+
+
 def test_fast_path_orders_0_and_1_unchanged():
+    """Every recorded answer within 1e-12; every recorded physical verdict the same; a recorded decline a
+    decline (for any detail: not converged, non-finite, an estimate too large), or, for NOW_ANSWERED, an
+    answer within 1e-8 of the recorded shooting reference."""
     fast = FastSizing("stress")
     compared = 0
     for scenario in SCENARIOS:
         before = BEFORE[scenario.name]
         out = fast.solve(parameter_vector(*scenario.build()))
-        # a declined design may decline for another detail (e.g. non-finite against not converged)
-        assert AS_STATUS[int(out.status)] is AS_STATUS[before["fast_status"]], scenario.name
-        for now, then in zip(out.W_over_R, before["fast_W_over_R"]):
-            if math.isfinite(then):
+        now, then = AS_STATUS[int(out.status)], AS_STATUS[before["fast_status"]]
+        if scenario.name in NOW_ANSWERED:
+            assert then in DECLINES and now is Status.OK, (scenario.name, out.reason)
+            for value, ref in zip(out.W_over_R, before["shooting_W_over_R"]):
+                assert abs(value - ref) <= 1e-8 * abs(ref), (scenario.name, value, ref)
+            continue
+        assert now is then or (now in DECLINES and then in DECLINES), (scenario.name, out.reason)
+        for value, ref in zip(out.W_over_R, before["fast_W_over_R"]):
+            if math.isfinite(ref):
                 compared += 1
-                assert abs(now - then) <= RTOL * abs(then), (scenario.name, now, then)
+                assert abs(value - ref) <= RTOL * abs(ref), (scenario.name, value, ref)
     assert compared >= 60
 
 

@@ -59,11 +59,11 @@ HOMOTOPY_STEPS = 40
 
 
 #: Whether the order-0 Newton is safeguarded against the stress singularity (newton.py:
-#: ``_safeguarded_iterations``, docs/sizing.md "Near Φ = δ").  Off: on, it answers δ = 22.5°, Φ = 21.5°,
-#: θW = 30° and the ψ_w = 45° design from the boundary-value guess, leaves every answer of problems/ as
-#: it is, but turns the decline of edge_d19.48_phi18.98_tw37.27 from NOT_CONVERGED into ESTIMATE, which
-#: tests/methods/test_orders01_regression.py (its recorded statuses) does not allow; switch it on with that record.
-SAFEGUARD_ORDER0 = False
+#: ``_safeguarded_iterations``, docs/sizing.md "Near Φ = δ"): where a sweep leaves the principal band,
+#: the iterate goes back towards the last one whose sweep stayed in it, instead of Newton's step from
+#: a residual that means nothing.  Where every sweep stays in the band the iterates are the plain
+#: ones; what it changes on the hard designs is counted in docs/sizing.md.
+SAFEGUARD_ORDER0 = True
 
 
 #: How often an attempt whose estimates are too large is repeated on a regraded grid.
