@@ -42,10 +42,11 @@ class FastSizing:
     order : int
         The highest order of the expansion sized, 1 … :data:`MAX_FAST_ORDER`: 1 (orders 0 and 1,
         the default), K >= 2 also the sizes of orders 2 … K, each with its own status in
-        ``FastOutcome.higher`` (docs/expansion.md, "The fast path above order 1").  Orders 0 and 1
-        are the same numbers at every K from the same start and grid; a warm start from an
-        outcome of order >= 2 begins on its order-2 grid (see :meth:`solve`), so along a sweep they
-        can differ within their estimates.
+        ``FastOutcome.higher`` (docs/expansion.md §10–11).  Orders 0 and 1 are the same numbers at
+        every K from the same start on the same first grid; the default first grid has more steps
+        at higher K (:data:`~hoppercas.methods.fast.settings.STEPS_BY_ORDER`), where they agree
+        within their estimates, and a warm start from an outcome of order >= 2 begins on the grid of
+        its highest order answered on as many steps (see :meth:`solve`).
 
     Examples
     --------
