@@ -74,13 +74,15 @@ def timed(*fns, repeats):
 
 
 def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str = "stress", settings=None,
-               reference_floor: float = 1e-10, progress=None) -> dict:
-    """Share answered, time and error of the fast path over :func:`designs`.
+               reference_floor: float = 1e-10, progress=None, design_list=None) -> dict:
+    """Share answered, time and error of the fast path over :func:`designs` (or ``design_list``).
 
     Parameters
     ----------
     n_random, seed : int
         How many seeded random designs besides those of problems/.
+    design_list : list of (name, Material, Hopper), optional
+        These designs instead of :func:`designs` (``n_random`` and ``seed`` then unused).
     repeats : int
         Warm calls per design; the minimum is reported.
     settings : FixedStepShooting, optional
@@ -105,7 +107,7 @@ def bench_rows(n_random: int = 60, seed: int = 14, repeats: int = 20, kind: str 
 
     fast = FastSizing(kind, settings)
     rows = []
-    for name, material, hopper in designs(n_random, seed):
+    for name, material, hopper in designs(n_random, seed) if design_list is None else design_list:
         ref = size_insert(material, hopper, characteristics=kind, method="shooting")
         p = parameter_vector(material, hopper)
         phi = material.wall_friction

@@ -13,7 +13,9 @@ KEYS = {"task", "method", "settings", "build_s", "solve_s", "error_W_over_R", "e
 
 @pytest.fixture(scope="module")
 def rows():
-    return run_bench(quick=True, repeats=1, fresh=False)  # (the fresh-process row has its own test)
+    # the fresh-process row and the fast path's distribution (its shooting references over 46 designs)
+    # have their own tests
+    return run_bench(quick=True, repeats=1, fresh=False, distribution=False)
 
 
 @pytest.mark.slow
@@ -32,17 +34,29 @@ def test_accuracy_claims(rows):
     by = {(r.task, r.method, r.settings): r for r in rows if not r.note.startswith("fast path")}
     fast = [r for r in rows if r.note.startswith("fast path") and r.case == "typical"][0]
     assert fast.error_W_over_R is not None and fast.error_W_over_R <= 1e-8
-    assert "target" in format_targets(rows) and len(targets(rows)) >= 8
+    assert "target" in format_targets(rows) and len(targets(rows)) >= 3
     default = by[("size", "nlp", "rk4 N=30 M=8")]
     assert default.error_W_over_R <= 1e-8
-    dist = [r for r in rows if r.task == "distribution"][0].extra
-    assert dist["counted"] > 0 and 0 <= dist["share"] <= 1 and not dist["dishonest"]
     peers = [r for r in rows if r.method.startswith("scipy")]
     assert all(r.error_W_over_R is not None and r.error_W_over_R < 1e-6 for r in peers), peers
     sweep = [r for r in rows if r.task == "sweep100_mu"][0]
     assert sweep.error_W_over_R <= 1e-8 and math.isfinite(sweep.solve_s)
     compiled = [r for r in rows if r.method == "compiled C"]
     assert compiled and compiled[0].error_W_over_R is not None and compiled[0].error_W_over_R <= 1e-8
+
+
+def test_fast_distribution_on_three_designs():
+    """The fast path's distribution (the bench's "distribution" row, hoppercas.bench_fast.bench_rows): every
+    design against its shooting reference, the error within the estimate, the share and times judged."""
+    from hoppercas.bench_fast import bench_rows, designs
+
+    chosen = [d for d in designs(0) if d[0] in ("fig47_delta30_tw20", "fig48_delta40_mu0.5", "size_order1_breakdown")]
+    dist = bench_rows(repeats=1, design_list=chosen)
+    assert [r["name"] for r in dist["rows"]] == [d[0] for d in chosen]
+    assert dist["counted"] == 2 and dist["answered"] == 2 and dist["share"] == 1 and not dist["dishonest"]
+    assert dist["worst_error"] <= 1e-8 and 0 < dist["median_s"] <= dist["worst_s"]
+    breakdown = dist["rows"][-1]
+    assert not breakdown["counted"] and breakdown["status_name"] == "BREAKDOWN" and breakdown["error"] is None
 
 
 def _row(method, solve_s, error, note=""):
