@@ -90,11 +90,14 @@ class Step:
     optionally, options of its own (``options``: instead of the rung's, e.g. a tighter tolerance).
 
     ``what`` says in words what the step solves (its attempt's settings: the rung's options, then it).
+    ``after``, if given, is a predicate on the rung's result so far: the step is tried only where it
+    holds (the rung's first step tried always runs), else passed over, as a step that does not apply.
     """
 
     name: str
     what: str = ""
     options: object = None
+    after: object = None
 
     def options_of(self, rung):
         """The options this step solves with: its own, else the rung's."""
@@ -338,6 +341,8 @@ def _run_steps(solve, rung, steps, material, hopper, guess):
     for step in steps:
         if tried and deadline.expired():
             break  # (no step is started past the deadline: the rung ends with what it reached)
+        if carried is not None and step.after is not None and not step.after(carried):
+            continue  # (the step applies only after a result its predicate accepts)
         t0, b0 = deadline.now(), deadline.built_s()
         out = solve(rung, material, hopper, guess, step=step, so_far=carried)
         if out is None:
@@ -464,17 +469,17 @@ def shooting_steps(options: Shooting, singular_wall: bool = True) -> tuple:
     (Newton on r* stalls at the noise floor, or the fields' re-check fails: steep fields near Φ = δ
     and the existence limits, where ψ⁰(θ2) is extremely sensitive to σ⁰(θ1)), tightened tenfold
     down to ``RTOL_TIGHTEST`` (twice from the default), rather than the check loosened."""
-    steps, rtol = [Step("rtol", "at the rung's tolerance")], options.rtol
+    steps, rtol = [Step("rtol", "at the rung's tolerance", after=at_noise_floor)], options.rtol
     if singular_wall and rtol > 1.5 * RTOL_TIGHTEST:
         # Near a singular wall (Φ → δ, D_w < NEAR_SINGULAR_D) CVODES at the default tolerance leaves the
         # order-1 curves about 1e-8 apart (the independent re-check sees it), at 1e-14 well within: there
         # the reference starts at its tightest tolerance (a step that applies to those designs alone).
         steps.insert(0, Step("singular-wall", "at the tightest tolerance: a wall near the stress singularity",
-                             replace(options, rtol=RTOL_TIGHTEST)))
+                             replace(options, rtol=RTOL_TIGHTEST), after=at_noise_floor))
     while rtol > 1.5 * RTOL_TIGHTEST:  # 1.5: the tenfold steps' rounding
         rtol /= 10
         steps.append(Step("tightened", "tightened: CVODES' noise above the boundary tolerance",
-                          replace(options, rtol=rtol)))
+                          replace(options, rtol=rtol), after=at_noise_floor))
     return tuple(steps)
 
 
@@ -486,7 +491,7 @@ def field_shooting_steps(options: Shooting) -> tuple:
 
 def at_noise_floor(result) -> bool:
     """Whether the reference's ``result`` met CVODES' noise floor (its re-check failed, or Newton did not
-    converge): the next of :func:`shooting_steps`, tighter, applies after it."""
+    converge): the next of :func:`shooting_steps`, tighter, applies after it (their ``after``)."""
     return result.status is Status.RECHECK_FAILED or (result.status is Status.NOT_CONVERGED
                                                       and "Newton did not converge" in result.message)
 

@@ -12,7 +12,7 @@ import threading
 import time
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import at_noise_floor, ladder_for
+from hoppercas.ladder import ladder_for
 from hoppercas.methods.ipopt import TASKS, FieldSolver
 from hoppercas.methods.shooting import solve_shooting
 from hoppercas.model.parameters import Hopper, Material, require_problem
@@ -41,8 +41,6 @@ class FieldTask:
 
     def _solve_rung(self, rung, material, hopper, guess, step=None, so_far=None):
         if rung.method == "shooting":  # by its steps (hoppercas.ladder.field_shooting_steps)
-            if so_far is not None and not at_noise_floor(so_far):
-                return None  # a tighter step applies only where the one before met CVODES' noise floor
             options = rung.options if step is None else step.options_of(rung)
             return solve_shooting(material, hopper, self.task, rtol=options.rtol, nodes=options.nodes)
         if rung.options not in self._solvers:

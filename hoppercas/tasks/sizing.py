@@ -31,7 +31,7 @@ from dataclasses import replace
 import numpy as np
 
 from hoppercas.errors import SolverError
-from hoppercas.ladder import EXPANSION_LADDERS, LADDER_BUDGET, Ladder, StepOutcome, at_noise_floor, ladder_for
+from hoppercas.ladder import EXPANSION_LADDERS, LADDER_BUDGET, Ladder, StepOutcome, ladder_for
 from hoppercas.methods import deadline, shooting
 from hoppercas.methods.fast import AS_STATUS, ORDERS as FAST_ORDERS, FastSizing, FixedStepShooting
 from hoppercas.methods.integrate import IntegrationFailure
@@ -390,12 +390,9 @@ def _fields_or_none(guess):
 # The shooting rung (the reference)
 # ---------------------------------------------------------------------------
 
-def _size_shooting(material, hopper, kind, options: shooting.Shooting, so_far=None):
-    """One step of the reference (:func:`hoppercas.ladder.shooting_steps`): at the rung's tolerance, or
-    tightened where the step before met CVODES' noise floor (:func:`~hoppercas.ladder.at_noise_floor`);
-    None where it did not."""
-    if so_far is not None and not at_noise_floor(so_far):
-        return None
+def _size_shooting(material, hopper, kind, options: shooting.Shooting):
+    """One step of the reference (:func:`hoppercas.ladder.shooting_steps`, which the ladder tries after a
+    step only where that one met CVODES' noise floor), at the step's tolerance."""
     try:
         return _size_shooting_at(material, hopper, kind, options.rtol)
     except shooting.OutOfTime as exc:
@@ -506,7 +503,7 @@ class SizingSolver:
             if step is not None and step.name == "singular-wall":
                 return (_size_shooting(material, hopper, self.characteristics, options)
                         if near_singular_wall(material) else None)
-            return _size_shooting(material, hopper, self.characteristics, options, so_far)
+            return _size_shooting(material, hopper, self.characteristics, options)
         except deadline.OutOfTime as exc:  # any CVODES call of a rung (its curves' tracing included)
             return _failed(rung.method, self.characteristics, material, hopper, Status.NOT_CONVERGED,
                            f"out of time: {exc}")
@@ -640,8 +637,6 @@ def size_insert(material: Material, hopper: Hopper, *, characteristics: str = "s
             if rung.method == "nlp":
                 return size_by_order(material, hopper, order, characteristics, method="nlp",
                                      transcription=options.transcription)
-            if so_far is not None and not at_noise_floor(so_far):
-                return None  # a tighter step of the reference applies only at CVODES' noise floor
             return size_by_order(material, hopper, order, characteristics, method="shooting", rtol=options.rtol)
 
         expansion = ladder.climb(by_order, material, hopper, task="expansion")
